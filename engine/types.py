@@ -1,0 +1,477 @@
+"""Port types: stable content hashes, file codecs and wire codecs.
+
+A port type is a Python class. Plain values (int, float, str, bool, None, lists, tuples, dicts
+and numpy arrays) are handled here directly. Richer values subclass :class:`PortType`, usually as
+a frozen dataclass whose fields are numpy arrays, numbers, strings, lists or other port types:
+the base class then derives the content hash, the byte size, freezing and the wire codec from
+the fields, and the subclass only says how it is written to files.
+
+Every subclass registers itself by its ``type_name`` (default: the class name) so that graphs,
+the CLI and the bridge can name it. The engine never looks inside a type beyond this protocol,
+so it stays free of geometry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import struct
+import types as _pytypes
+import typing
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+__all__ = [
+    "PortType",
+    "Report",
+    "TYPE_REGISTRY",
+    "fingerprint",
+    "freeze",
+    "nbytes_of",
+    "type_name_of",
+    "resolve_type",
+    "is_list_type",
+    "list_item_type",
+    "type_accepts",
+    "to_wire",
+    "from_wire",
+    "write_value",
+    "read_value",
+]
+
+TYPE_REGISTRY: dict[str, type] = {}
+
+
+class PortType:
+    """Base of structured port values.
+
+    Subclasses are normally ``@dataclasses.dataclass(frozen=True, eq=False)``. Override
+    :meth:`write` / :meth:`read` for the file codec and :attr:`file_ext` for the main file's
+    extension. ``write`` may also write pictures (PNG) or CAD files next to the data file.
+    """
+
+    type_name: ClassVar[str] = ""
+    file_ext: ClassVar[str] = ".pkl"
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        name = cls.__dict__.get("type_name") or cls.__name__
+        cls.type_name = name
+        TYPE_REGISTRY[name] = cls
+
+    # -- content -----------------------------------------------------------------------------
+    def _fields(self) -> dict[str, Any]:
+        if dataclasses.is_dataclass(self):
+            return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return dict(vars(self))
+
+    def fingerprint(self) -> str:
+        """Stable hex digest of the content (type name included)."""
+        h = hashlib.blake2b(digest_size=20)
+        h.update(self.type_name.encode())
+        _feed(h, self._fields())
+        return h.hexdigest()
+
+    def nbytes(self) -> int:
+        """Approximate memory size in bytes, used by the cache's byte budget."""
+        return nbytes_of(self._fields())
+
+    def freeze(self) -> PortType:
+        """Make the arrays inside read-only (in place) and return self."""
+        freeze(self._fields())
+        return self
+
+    # -- wire --------------------------------------------------------------------------------
+    def to_wire(self) -> tuple[dict, list[np.ndarray]]:
+        """JSON-able header plus binary arrays (referenced from the header by index)."""
+        arrays: list[np.ndarray] = []
+        header = {"type": self.type_name, "fields": _to_wire(self._fields(), arrays)}
+        return header, arrays
+
+    @classmethod
+    def from_wire(cls, header: dict, arrays: list[np.ndarray]) -> PortType:
+        fields = _from_wire(header["fields"], arrays)
+        return cls(**fields)
+
+    # -- files -------------------------------------------------------------------------------
+    def write(self, path: Path) -> list[Path]:
+        """Write to ``path`` (its suffix is :attr:`file_ext`); return every file written."""
+        import pickle
+
+        path.write_bytes(pickle.dumps(self))
+        return [path]
+
+    @classmethod
+    def read(cls, path: Path) -> PortType:
+        import pickle
+
+        obj = pickle.loads(Path(path).read_bytes())
+        if not isinstance(obj, cls):
+            raise TypeError(f"{path}: holds a {type(obj).__name__}, expected {cls.__name__}")
+        return obj
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Report(PortType):
+    """Named figures and pass/fail checks, written as JSON.
+
+    ``figures`` maps names to numbers, strings or small lists; ``checks`` maps names to
+    ``{"passed": bool, ...details}``; ``table`` is an optional list of rows for the CLI.
+    """
+
+    title: str = ""
+    figures: dict = dataclasses.field(default_factory=dict)
+    checks: dict = dataclasses.field(default_factory=dict)
+    table: list = dataclasses.field(default_factory=list)
+
+    file_ext: ClassVar[str] = ".json"
+
+    @property
+    def passed(self) -> bool:
+        return all(bool(c.get("passed", True)) for c in self.checks.values())
+
+    def write(self, path: Path) -> list[Path]:
+        path.write_text(json.dumps(_jsonable(self._fields()), indent=2))
+        return [path]
+
+    @classmethod
+    def read(cls, path: Path) -> Report:
+        return cls(**json.loads(Path(path).read_text()))
+
+
+# ---------------------------------------------------------------------------------------------
+# hashing
+def _feed(h: Any, v: Any) -> None:
+    """Feed a value into a hash, tagging every value with its kind, dtype and shape."""
+    if isinstance(v, PortType):
+        h.update(b"P")
+        h.update(v.fingerprint().encode())
+    elif isinstance(v, np.ndarray):
+        a = np.ascontiguousarray(v)
+        h.update(b"A" + a.dtype.str.encode() + repr(a.shape).encode())
+        if a.dtype.hasobject:
+            for x in a.ravel():
+                _feed(h, x)
+        else:
+            h.update(memoryview(a).cast("B"))
+    elif isinstance(v, bool) or v is None:
+        h.update(b"B" + repr(v).encode())
+    elif isinstance(v, int):
+        h.update(b"I" + repr(v).encode())
+    elif isinstance(v, float):
+        h.update(b"F" + struct.pack("<d", v))
+    elif isinstance(v, complex):
+        h.update(b"C" + struct.pack("<dd", v.real, v.imag))
+    elif isinstance(v, str):
+        b = v.encode()
+        h.update(b"S" + struct.pack("<q", len(b)) + b)
+    elif isinstance(v, bytes):
+        h.update(b"Y" + struct.pack("<q", len(v)) + v)
+    elif isinstance(v, np.generic):
+        _feed(h, np.asarray(v))
+    elif isinstance(v, (list, tuple)):
+        h.update(b"L" if isinstance(v, list) else b"T")
+        h.update(struct.pack("<q", len(v)))
+        for x in v:
+            _feed(h, x)
+    elif isinstance(v, dict):
+        h.update(b"D" + struct.pack("<q", len(v)))
+        for k in sorted(v, key=repr):
+            _feed(h, k)
+            _feed(h, v[k])
+    elif dataclasses.is_dataclass(v) and not isinstance(v, type):
+        h.update(b"O" + type(v).__qualname__.encode())
+        _feed(h, {f.name: getattr(v, f.name) for f in dataclasses.fields(v)})
+    else:
+        raise TypeError(
+            f"cannot fingerprint a value of type {type(v).__name__}: make it a PortType, "
+            "a dataclass, a numpy array or a plain Python value"
+        )
+
+
+def fingerprint(value: Any) -> str:
+    """Stable content hash of any port value (hex, 40 characters)."""
+    if isinstance(value, PortType):
+        return value.fingerprint()
+    h = hashlib.blake2b(digest_size=20)
+    _feed(h, value)
+    return h.hexdigest()
+
+
+def nbytes_of(v: Any) -> int:
+    """Approximate size in bytes of a value (arrays exactly, the rest roughly)."""
+    if isinstance(v, PortType):
+        return v.nbytes()
+    if isinstance(v, np.ndarray):
+        return int(v.nbytes) + 96
+    if isinstance(v, (list, tuple)):
+        return 56 + 8 * len(v) + sum(nbytes_of(x) for x in v)
+    if isinstance(v, dict):
+        return 64 + sum(nbytes_of(k) + nbytes_of(x) for k, x in v.items())
+    if isinstance(v, (str, bytes)):
+        return 49 + len(v)
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return 56 + sum(nbytes_of(getattr(v, f.name)) for f in dataclasses.fields(v))
+    return 32
+
+
+def freeze(v: Any) -> Any:
+    """Make every numpy array inside ``v`` read-only (in place) and return ``v``."""
+    if isinstance(v, PortType):
+        v.freeze()
+    elif isinstance(v, np.ndarray):
+        v.setflags(write=False)
+        if v.dtype.hasobject:
+            for x in v.ravel():
+                freeze(x)
+    elif isinstance(v, (list, tuple)):
+        for x in v:
+            freeze(x)
+    elif isinstance(v, dict):
+        for x in v.values():
+            freeze(x)
+    elif dataclasses.is_dataclass(v) and not isinstance(v, type):
+        for f in dataclasses.fields(v):
+            freeze(getattr(v, f.name))
+    return v
+
+
+# ---------------------------------------------------------------------------------------------
+# wire codec: JSON header + binary arrays
+def _to_wire(v: Any, arrays: list[np.ndarray]) -> Any:
+    if isinstance(v, PortType):
+        header, sub = v.to_wire()
+        return {"$port": _shift(header, len(arrays), arrays, sub)}
+    if isinstance(v, np.ndarray):
+        a = np.ascontiguousarray(v)
+        if a.dtype.hasobject:
+            return {"$list": [_to_wire(x, arrays) for x in a.tolist()]}
+        if a.dtype.byteorder == ">":
+            a = a.astype(a.dtype.newbyteorder("<"))
+        arrays.append(a)
+        return {"$array": len(arrays) - 1, "dtype": a.dtype.str, "shape": list(a.shape)}
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, tuple):
+        return {"$tuple": [_to_wire(x, arrays) for x in v]}
+    if isinstance(v, list):
+        return [_to_wire(x, arrays) for x in v]
+    if isinstance(v, dict):
+        if all(isinstance(k, str) for k in v):
+            return {"$dict": {k: _to_wire(x, arrays) for k, x in v.items()}}
+        return {"$items": [[_to_wire(k, arrays), _to_wire(x, arrays)] for k, x in v.items()]}
+    if isinstance(v, complex):
+        return {"$complex": [v.real, v.imag]}
+    if isinstance(v, float) and not np.isfinite(v):
+        return {"$float": repr(v)}
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {"$dict": {f.name: _to_wire(getattr(v, f.name), arrays)
+                          for f in dataclasses.fields(v)}}
+    raise TypeError(f"cannot send a value of type {type(v).__name__} over the wire")
+
+
+def _shift(header: dict, offset: int, arrays: list, sub: list) -> dict:
+    """Re-number a nested value's array references after appending its arrays."""
+    arrays.extend(sub)
+
+    def walk(x: Any) -> Any:
+        if isinstance(x, dict):
+            if "$array" in x and isinstance(x["$array"], int):
+                return {**x, "$array": x["$array"] + offset}
+            return {k: walk(y) for k, y in x.items()}
+        if isinstance(x, list):
+            return [walk(y) for y in x]
+        return x
+
+    return walk(header)
+
+
+def _from_wire(x: Any, arrays: list[np.ndarray]) -> Any:
+    if isinstance(x, list):
+        return [_from_wire(y, arrays) for y in x]
+    if not isinstance(x, dict):
+        return x
+    if "$array" in x:
+        i = x["$array"]
+        if not isinstance(i, int) or not 0 <= i < len(arrays):
+            raise ValueError(f"array reference {i!r} out of range (have {len(arrays)} arrays)")
+        a = arrays[i]
+        dtype = np.dtype(x.get("dtype", a.dtype.str))
+        shape = tuple(x.get("shape", a.shape))
+        if a.dtype != dtype:
+            a = np.frombuffer(a.tobytes(), dtype=dtype)
+        if int(np.prod(shape)) != a.size:
+            raise ValueError(f"array {i}: {a.size} items cannot take the shape {list(shape)}")
+        return a.reshape(shape)
+    if "$port" in x:
+        return from_wire(x["$port"], arrays)
+    if "$tuple" in x:
+        return tuple(_from_wire(y, arrays) for y in x["$tuple"])
+    if "$dict" in x:
+        return {k: _from_wire(y, arrays) for k, y in x["$dict"].items()}
+    if "$items" in x:
+        return {_hashable(_from_wire(k, arrays)): _from_wire(y, arrays) for k, y in x["$items"]}
+    if "$list" in x:
+        return [_from_wire(y, arrays) for y in x["$list"]]
+    if "$complex" in x:
+        return complex(*x["$complex"])
+    if "$float" in x:
+        return float(x["$float"])
+    return {k: _from_wire(y, arrays) for k, y in x.items()}
+
+
+def _hashable(k: Any) -> Any:
+    return tuple(k) if isinstance(k, list) else k
+
+
+def to_wire(value: Any) -> tuple[dict, list[np.ndarray]]:
+    """Encode any port value as a JSON-able header and a list of little-endian arrays."""
+    arrays: list[np.ndarray] = []
+    return {"value": _to_wire(value, arrays)}, arrays
+
+
+def from_wire(header: dict, arrays: list[np.ndarray]) -> Any:
+    """Decode :func:`to_wire`'s output (also a bare PortType header)."""
+    if "value" in header and len(header) == 1:
+        return _from_wire(header["value"], arrays)
+    tname = header.get("type")
+    cls = TYPE_REGISTRY.get(tname) if isinstance(tname, str) else None
+    if cls is None:
+        raise ValueError(f"unknown port type {tname!r} in wire value")
+    return cls.from_wire(header, arrays)
+
+
+# ---------------------------------------------------------------------------------------------
+# file codec for any value
+def write_value(value: Any, directory: Path, name: str) -> list[Path]:
+    """Write a port value into ``directory`` as ``name.<ext>``; lists as ``name_<i>.<ext>``."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    if isinstance(value, PortType):
+        return value.write(directory / f"{name}{value.file_ext}")
+    if isinstance(value, np.ndarray):
+        p = directory / f"{name}.npy"
+        np.save(p, value)
+        return [p]
+    if isinstance(value, (list, tuple)) and value and all(
+        isinstance(x, (PortType, np.ndarray)) for x in value
+    ):
+        width = len(str(len(value) - 1))
+        files: list[Path] = []
+        for i, x in enumerate(value):
+            files += write_value(x, directory, f"{name}_{i:0{width}d}")
+        return files
+    p = directory / f"{name}.json"
+    p.write_text(json.dumps(_jsonable(value), indent=2))
+    return [p]
+
+
+def read_value(path: Path, type_name: str | None = None) -> Any:
+    """Read a value from a file, through the named port type's reader when given."""
+    path = Path(path)
+    if type_name and type_name in TYPE_REGISTRY:
+        return TYPE_REGISTRY[type_name].read(path)
+    if path.suffix == ".npy":
+        return np.load(path, allow_pickle=False)
+    if path.suffix == ".json":
+        return json.loads(path.read_text())
+    raise ValueError(f"{path}: no reader for this file (port type {type_name or 'unknown'})")
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, PortType):
+        return {"type": v.type_name, **_jsonable(v._fields())}
+    if isinstance(v, float) and not np.isfinite(v):
+        return repr(v)
+    if isinstance(v, complex):
+        return [v.real, v.imag]
+    return v
+
+
+# ---------------------------------------------------------------------------------------------
+# static types of ports (from annotations)
+_BUILTIN_NAMES = {
+    int: "int", float: "float", str: "str", bool: "bool", dict: "dict", list: "list",
+    type(None): "None", np.ndarray: "ndarray", complex: "complex", tuple: "tuple",
+}
+_NAME_TO_BUILTIN = {v: k for k, v in _BUILTIN_NAMES.items()}
+
+
+def type_name_of(tp: Any) -> str:
+    """A readable, parseable name for an annotation: ``Mesh``, ``list[Mesh]``, ``float``."""
+    if tp is Any or tp is None or tp is typing.Any:
+        return "Any"
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return type_name_of(typing.get_args(tp)[0])
+    if origin is typing.Literal:
+        return "str" if all(isinstance(a, str) for a in typing.get_args(tp)) else "Any"
+    if origin in (typing.Union, _pytypes.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return type_name_of(args[0]) if len(args) == 1 else "Any"
+    if origin in (list, tuple) or origin is typing.Sequence:
+        args = typing.get_args(tp)
+        return f"list[{type_name_of(args[0])}]" if args else "list"
+    if origin is dict:
+        return "dict"
+    if isinstance(tp, type):
+        if tp in _BUILTIN_NAMES:
+            return _BUILTIN_NAMES[tp]
+        if issubclass(tp, PortType):
+            return tp.type_name
+        return tp.__name__
+    return "Any"
+
+
+def resolve_type(name: str) -> Any:
+    """Inverse of :func:`type_name_of` for registered and builtin names."""
+    if name == "Any":
+        return Any
+    if name.startswith("list[") and name.endswith("]"):
+        return list[resolve_type(name[5:-1])]
+    if name in _NAME_TO_BUILTIN:
+        return _NAME_TO_BUILTIN[name]
+    if name in TYPE_REGISTRY:
+        return TYPE_REGISTRY[name]
+    raise KeyError(name)
+
+
+def is_list_type(name: str) -> bool:
+    return name == "list" or name.startswith("list[")
+
+
+def list_item_type(name: str) -> str:
+    return name[5:-1] if name.startswith("list[") else "Any"
+
+
+def type_accepts(port: str, value: str) -> bool:
+    """Whether a port declared as type name ``port`` takes a value of type name ``value``."""
+    if port == "Any" or value == "Any" or port == value:
+        return True
+    if port == "float" and value in ("int", "bool"):
+        return True
+    if port == "int" and value == "bool":
+        return True
+    if port == "list" and is_list_type(value):
+        return True
+    if is_list_type(port) and value == "list":
+        return True
+    if is_list_type(port) and is_list_type(value):
+        return type_accepts(list_item_type(port), list_item_type(value))
+    pc, vc = TYPE_REGISTRY.get(port), TYPE_REGISTRY.get(value)
+    if pc is not None and vc is not None:
+        return issubclass(vc, pc)
+    return False

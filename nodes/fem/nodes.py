@@ -1,0 +1,1 @@
+"""Node wrappers of the fem domain (registered through the fabflow.nodes entry point)."""

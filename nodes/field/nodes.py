@@ -1,0 +1,1 @@
+"""Node wrappers of the field domain (registered through the fabflow.nodes entry point)."""

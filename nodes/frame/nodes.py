@@ -1,0 +1,1 @@
+"""Node wrappers of the frame domain (registered through the fabflow.nodes entry point)."""

@@ -1,0 +1,1 @@
+"""Node wrappers of the mesh domain (registered through the fabflow.nodes entry point)."""

@@ -1,0 +1,1 @@
+"""Node wrappers of the sculpt domain (registered through the fabflow.nodes entry point)."""
