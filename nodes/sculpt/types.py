@@ -1,0 +1,294 @@
+"""Port types of the RobotSculptor pipeline: tool poses, the loop tool, robot trajectories.
+
+Conventions (shared by ``sculpt.tool_frames`` which produces :class:`ToolPoses` and
+``sculpt.plan`` which consumes them):
+
+* Units are SI (metres, radians inside, seconds).
+* A tool frame is a rotation matrix ``F`` (3, 3) whose **columns** are
+
+  - ``F[:, 0]`` = *inclining* ``n``: the outward surface normal at the sample,
+  - ``F[:, 1]`` = *facing* ``f``: the path tangent projected into the tangent plane (unit),
+  - ``F[:, 2]`` = *aligning* ``a = n × f``.
+
+  so ``det F = +1`` (right-handed: ``n × f = a``, ``f × a = n``, ``a × n = f``).
+* The loop tool (:class:`LoopTool`) is modelled in its own tool frame T whose axes are the
+  same three directions: a pose (p, F) puts T at p with axes F, i.e. ``world_T_tool = [F | p]``.
+  In T: x = inclining (the handle rises along +x, away from the surface), y = facing (normal of
+  the loop plane; the loop should move along ±y when cutting), z = aligning (loop width). The
+  loop lies in the x–z plane and hangs into the clay (x < 0) by ``depth``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+from fabflow.engine.types import PortType
+from fabflow.nodes.types import Mesh
+
+__all__ = ["ToolPoses", "LoopTool", "Trajectory", "SEGMENT_LABELS"]
+
+#: segment labels of trajectory samples (Trajectory.labels holds their indices)
+SEGMENT_LABELS = ("free", "inter", "cut")
+
+
+def _render():
+    try:
+        from fabflow.nodes.viz import render
+    except ImportError:  # picture module is optional for the codecs
+        return None
+    return render
+
+
+def _tolist(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, dict):
+        return {k: _tolist(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_tolist(x) for x in v]
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    return v
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ToolPoses(PortType):
+    """Loop-tool poses along the initial toolpaths (the style), one row per sample.
+
+    positions (s, 3): tool centre on the target surface, metres (workpiece / object frame).
+    frames (s, 3, 3): columns [inclining n (= outward surface normal), facing f (path tangent in
+        the tangent plane), aligning a = n × f]; orthonormal, det = +1.
+    path_id (s,) int: toolpath index; samples of one path are consecutive and ordered along the
+        cut direction.
+    patch_id (s,) int: patch index of each sample.
+    target: the target surface (optional; the planner's E_prime samples it).
+    attrs: optional extras (e.g. ``{"tool_width": 0.02, "curvature_realigned": [...]}``).
+    """
+
+    positions: np.ndarray
+    frames: np.ndarray
+    path_id: np.ndarray
+    patch_id: np.ndarray
+    target: Mesh | None = None
+    attrs: dict = dataclasses.field(default_factory=dict)
+
+    file_ext: ClassVar[str] = ".json"
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(self.frames, dtype=np.float64).reshape(-1, 3, 3)
+        s = p.shape[0]
+        pid = np.asarray(self.path_id, dtype=np.int64).reshape(-1)
+        cid = np.asarray(self.patch_id, dtype=np.int64).reshape(-1)
+        if f.shape[0] != s or pid.shape[0] != s or cid.shape[0] != s:
+            raise ValueError(f"ToolPoses: positions {p.shape}, frames {f.shape}, path_id "
+                             f"{pid.shape}, patch_id {cid.shape} must agree in length")
+        object.__setattr__(self, "positions", p)
+        object.__setattr__(self, "frames", f)
+        object.__setattr__(self, "path_id", pid)
+        object.__setattr__(self, "patch_id", cid)
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def inclining(self) -> np.ndarray:
+        return self.frames[:, :, 0]
+
+    @property
+    def facing(self) -> np.ndarray:
+        return self.frames[:, :, 1]
+
+    @property
+    def aligning(self) -> np.ndarray:
+        return self.frames[:, :, 2]
+
+    def paths(self) -> list[np.ndarray]:
+        """Sample indices of each toolpath, in order of first appearance."""
+        _, first = np.unique(self.path_id, return_index=True)
+        return [np.flatnonzero(self.path_id == self.path_id[i]) for i in np.sort(first)]
+
+    def subset(self, idx) -> ToolPoses:
+        idx = np.asarray(idx)
+        return ToolPoses(self.positions[idx], self.frames[idx], self.path_id[idx],
+                         self.patch_id[idx], self.target, dict(self.attrs))
+
+    def write(self, path: Path) -> list[Path]:
+        path = Path(path)
+        path.write_text(json.dumps({
+            "positions": self.positions.tolist(), "frames": self.frames.tolist(),
+            "path_id": self.path_id.tolist(), "patch_id": self.patch_id.tolist(),
+            "attrs": _tolist(self.attrs),
+        }))
+        files = [path]
+        if self.target is not None:
+            files += self.target.write(path.with_suffix(".target.ply"))
+        render = _render()
+        if render is not None and len(self) > 0:
+            step = max(1, len(self) // 60)
+            L = float(self.attrs.get("arrow_length", 0.01))
+            arrows = []
+            for i in range(0, len(self), step):
+                for k in range(3):
+                    arrows.append((self.positions[i], self.positions[i] + L * self.frames[i, :, k]))
+            v = np.zeros((0, 3)) if self.target is None else self.target.vertices
+            f = np.zeros((0, 3), int) if self.target is None else self.target.faces
+            try:
+                lines = [self.positions[ix] for ix in self.paths()]
+                files.append(render.mesh_png(path.with_suffix(".png"), v, f, lines=lines,
+                                             arrows=np.asarray(arrows), title="tool poses"))
+            except Exception:  # pictures never break the data file
+                pass
+        return files
+
+    @classmethod
+    def read(cls, path: Path) -> ToolPoses:
+        d = json.loads(Path(path).read_text())
+        tgt = Path(path).with_suffix(".target.ply")
+        target = Mesh.read(tgt) if tgt.exists() else None
+        return cls(np.asarray(d["positions"], float), np.asarray(d["frames"], float),
+                   np.asarray(d["path_id"], int), np.asarray(d["patch_id"], int), target,
+                   d.get("attrs", {}))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LoopTool(PortType):
+    """The wire loop tool, in its own tool frame T (origin = loop centre, the point placed on
+    the surface by a ToolPoses sample).
+
+    Tool axes match the pose frame columns: x_T = inclining (the handle rises along +x_T),
+    y_T = facing (normal of the loop plane, the cutting direction), z_T = aligning (the loop's
+    width). The cutting profile hangs into the clay: z in [-width/2, width/2], x in [-depth, 0];
+    two wire legs close it above x = 0, meeting at the handle tip on the +x_T axis.
+
+    loop (k, 3): wire centre-line points of the closed loop polygon (profile + legs, tool
+        frame, metres, in the plane y = 0); the first point is not repeated at the end.
+    handle (h, 3): sample points on the handle axis (for collision spheres, tool frame).
+    centerline (c, 3): the cutting profile (open curve from z = -width/2 to +width/2 through
+        x = -depth, tool frame): the planner's toolsurface is this curve swept between poses.
+    profile: "rectangular" | "triangular" | "semicircular".
+    width, depth, wire_diameter, handle_size, handle_length: metres.
+    mesh: triangle mesh of wire + handle in the tool frame, for pictures.
+    offset (4, 4): transform tool0 (flange) -> tool frame T.
+    """
+
+    loop: np.ndarray
+    handle: np.ndarray
+    centerline: np.ndarray
+    profile: str
+    width: float
+    depth: float
+    wire_diameter: float = 0.001
+    handle_size: float = 0.010
+    handle_length: float = 0.12
+    mesh: Mesh | None = None
+    offset: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+
+    file_ext: ClassVar[str] = ".json"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "loop", np.asarray(self.loop, float).reshape(-1, 3))
+        object.__setattr__(self, "handle", np.asarray(self.handle, float).reshape(-1, 3))
+        object.__setattr__(self, "centerline", np.asarray(self.centerline, float).reshape(-1, 3))
+        object.__setattr__(self, "offset", np.asarray(self.offset, float).reshape(4, 4))
+
+    def write(self, path: Path) -> list[Path]:
+        path = Path(path)
+        path.write_text(json.dumps({
+            "loop": self.loop.tolist(), "handle": self.handle.tolist(),
+            "centerline": self.centerline.tolist(), "profile": self.profile,
+            "width": self.width, "depth": self.depth, "wire_diameter": self.wire_diameter,
+            "handle_size": self.handle_size, "handle_length": self.handle_length,
+            "offset": self.offset.tolist()}))
+        files = [path]
+        if self.mesh is not None:
+            files += self.mesh.write(path.with_suffix(".ply"))
+            render = _render()
+            if render is not None:
+                try:
+                    files.append(render.mesh_png(path.with_suffix(".png"), self.mesh.vertices,
+                                                 self.mesh.faces, title=f"loop tool "
+                                                 f"({self.profile})"))
+                except Exception:
+                    pass
+        return files
+
+    @classmethod
+    def read(cls, path: Path) -> LoopTool:
+        d = json.loads(Path(path).read_text())
+        ply = Path(path).with_suffix(".ply")
+        mesh = Mesh.read(ply) if ply.exists() else None
+        return cls(mesh=mesh, **d)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Trajectory(PortType):
+    """Joint-space robot trajectory.
+
+    q (T, 7): joint samples, radians: the 6 UR5 joints then the turntable angle.
+    labels (T,) int: segment label per sample, index into SEGMENT_LABELS (0 free, 1 inter, 2 cut).
+    path_id (T,) int: input toolpath of each sample (-1 for free transitions).
+    times (T,) float: time stamp of each sample, seconds (times[0] = 0).
+    safe (T,) bool: samples that passed the final collision / joint-limit check; the URScript
+        export refuses unsafe samples.
+    attrs: extras (patch id, program name, per-path status, report figures).
+    """
+
+    q: np.ndarray
+    labels: np.ndarray
+    path_id: np.ndarray
+    times: np.ndarray
+    safe: np.ndarray | None = None
+    attrs: dict = dataclasses.field(default_factory=dict)
+
+    file_ext: ClassVar[str] = ".json"
+
+    def __post_init__(self) -> None:
+        q = np.asarray(self.q, float).reshape(-1, 7)
+        n = q.shape[0]
+        lab = np.asarray(self.labels, np.int64).reshape(-1)
+        pid = np.asarray(self.path_id, np.int64).reshape(-1)
+        t = np.asarray(self.times, float).reshape(-1)
+        safe = np.ones(n, bool) if self.safe is None else np.asarray(self.safe, bool).reshape(-1)
+        if not (lab.shape[0] == pid.shape[0] == t.shape[0] == safe.shape[0] == n):
+            raise ValueError("Trajectory: q, labels, path_id, times, safe must agree in length")
+        for k, v in (("q", q), ("labels", lab), ("path_id", pid), ("times", t), ("safe", safe)):
+            object.__setattr__(self, k, v)
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    def label_names(self) -> list[str]:
+        return [SEGMENT_LABELS[i] for i in self.labels]
+
+    def write(self, path: Path) -> list[Path]:
+        path = Path(path)
+        path.write_text(json.dumps({
+            "q": self.q.tolist(), "labels": self.label_names(), "path_id": self.path_id.tolist(),
+            "times": self.times.tolist(), "safe": self.safe.tolist(),
+            "attrs": _tolist(self.attrs)}))
+        files = [path]
+        try:
+            from fabflow.nodes.sculpt.urscript import trajectory_programs
+        except ImportError:
+            return files
+        if len(self) and self.safe.all():
+            progs = trajectory_programs(self, name=str(self.attrs.get("program", "fabflow_sculpt")))
+            for i, text in enumerate(progs):
+                p = path.with_suffix(".script") if len(progs) == 1 else \
+                    path.with_name(f"{path.stem}_{i:02d}.script")
+                p.write_text(text)
+                files.append(p)
+        return files
+
+    @classmethod
+    def read(cls, path: Path) -> Trajectory:
+        d = json.loads(Path(path).read_text())
+        labels = [SEGMENT_LABELS.index(x) if isinstance(x, str) else int(x) for x in d["labels"]]
+        return cls(np.asarray(d["q"], float), np.asarray(labels, int),
+                   np.asarray(d["path_id"], int), np.asarray(d["times"], float),
+                   np.asarray(d.get("safe", [True] * len(labels)), bool), d.get("attrs", {}))
