@@ -1,0 +1,545 @@
+"""Pictures of meshes, fields and polylines: PNG through matplotlib (Agg) and coloured PLY.
+
+Everything here is headless: the Agg backend is selected at import and figures are built as
+``matplotlib.figure.Figure`` objects (no pyplot state), so rendering is safe in worker
+processes and threads.
+
+- :func:`mesh_png` renders a triangle mesh (shaded, or coloured by vertex/face values) with
+  optional polylines, arrows and points; 1000 x 800 px.
+- :func:`colored_ply` writes a binary PLY with per-vertex colours; :func:`lines_ply` a PLY with
+  vertices and edge elements (MeshLab, Rhino and trimesh read both).
+- :func:`field_pictures` and :func:`polyline_files` are what the port types' file codecs call
+  (``fabflow.nodes.types``).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+from matplotlib import colormaps  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.cm import ScalarMappable  # noqa: E402
+from matplotlib.colors import Normalize, to_rgba, to_rgba_array  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
+
+__all__ = ["mesh_png", "colored_ply", "lines_ply", "field_pictures", "polyline_files",
+           "DEFAULT_VIEW", "values_to_rgba"]
+
+log = logging.getLogger(__name__)
+
+#: (elevation, azimuth) in degrees: a 3/4 view from the front-right, slightly above.
+DEFAULT_VIEW = (25.0, -60.0)
+_SIZE_IN = (10.0, 8.0)
+_DPI = 100
+_BASE_GREY = np.array([0.78, 0.80, 0.84])
+_NAN_GREY = np.array([0.55, 0.55, 0.55, 1.0])
+_MAX_ARROWS = 1500
+_MAX_LINE_POINTS = 200_000
+_MAX_POINTS = 20_000
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+def _as_points(a: Any) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.size == 0:
+        return np.zeros((0, 3))
+    a = a.reshape(-1, a.shape[-1]) if a.ndim >= 2 else a.reshape(1, -1)
+    if a.shape[1] == 2:
+        a = np.column_stack([a, np.zeros(len(a))])
+    return a[:, :3]
+
+
+def _clim(values: np.ndarray, clim: Sequence[float] | None) -> tuple[float, float]:
+    """Colour limits: given ones, else the finite min/max; widened when constant."""
+    if clim is not None:
+        lo, hi = float(clim[0]), float(clim[1])
+    else:
+        finite = values[np.isfinite(values)]
+        if finite.size == 0:
+            lo, hi = 0.0, 1.0
+        else:
+            lo, hi = float(finite.min()), float(finite.max())
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        lo, hi = 0.0, 1.0
+    if hi < lo:
+        lo, hi = hi, lo
+    if hi - lo <= 1e-12 * max(1.0, abs(lo), abs(hi)):
+        pad = 0.5 if lo == 0 else 0.05 * abs(lo)
+        lo, hi = lo - pad, hi + pad
+    return lo, hi
+
+
+def _real(values: Any) -> np.ndarray:
+    v = np.asarray(values)
+    if np.iscomplexobj(v):
+        v = np.abs(v)
+    if v.dtype == bool:
+        v = v.astype(np.float64)
+    return np.asarray(v, dtype=np.float64)
+
+
+def values_to_rgba(values: Any, cmap: str = "viridis",
+                   clim: Sequence[float] | None = None) -> tuple[np.ndarray, Normalize]:
+    """Map scalar values to RGBA (n, 4) floats; NaN/inf become grey. Returns (rgba, norm)."""
+    v = _real(values).ravel()
+    lo, hi = _clim(v, clim)
+    norm = Normalize(lo, hi, clip=True)
+    cm = colormaps[cmap] if isinstance(cmap, str) else cmap
+    rgba = np.asarray(cm(norm(np.where(np.isfinite(v), v, lo))), dtype=np.float64).reshape(-1, 4)
+    rgba[~np.isfinite(v)] = _NAN_GREY
+    return rgba, norm
+
+
+def _view_dir(elev: float, azim: float) -> np.ndarray:
+    e, a = np.radians(elev), np.radians(azim)
+    return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
+def _shade(tri: np.ndarray, elev: float, azim: float) -> np.ndarray:
+    """Lambert factor in [0, 1] per triangle, two-sided, light from above-left of the eye."""
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(n, axis=1)
+    ok = ln > 0
+    n[ok] /= ln[ok, None]
+    light = _view_dir(elev + 30.0, azim - 35.0)
+    s = np.abs(n @ light)
+    s[~ok] = 0.5
+    return s
+
+
+def _bounds(*arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    pts = [a[np.all(np.isfinite(a), axis=1)] for a in arrays if a is not None and len(a)]
+    pts = [p for p in pts if len(p)]
+    if not pts:
+        return np.full(3, -1.0), np.full(3, 1.0)
+    allp = np.vstack(pts)
+    return allp.min(axis=0), allp.max(axis=0)
+
+
+def _equal_axes(ax: Any, lo: np.ndarray, hi: np.ndarray) -> None:
+    ext = hi - lo
+    size = float(ext.max())
+    if not np.isfinite(size) or size <= 0:
+        size = 1.0
+    pad = 0.03 * size
+    ext = np.maximum(ext, 0.02 * size)
+    mid = 0.5 * (lo + hi)
+    ax.set_xlim(mid[0] - ext[0] / 2 - pad, mid[0] + ext[0] / 2 + pad)
+    ax.set_ylim(mid[1] - ext[1] / 2 - pad, mid[1] + ext[1] / 2 + pad)
+    ax.set_zlim(mid[2] - ext[2] / 2 - pad, mid[2] + ext[2] / 2 + pad)
+    ax.set_box_aspect(tuple(ext + 2 * pad))
+
+
+def _line_colors(line_colors: Any, n: int, cmap: str) -> list:
+    if line_colors is None:
+        return [colormaps["tab10"](i % 10) for i in range(n)]
+    if isinstance(line_colors, str) or (
+        isinstance(line_colors, tuple) and len(line_colors) in (3, 4)
+        and all(isinstance(c, (int, float)) for c in line_colors)
+    ):
+        return [to_rgba(line_colors)] * n
+    arr = np.asarray(line_colors, dtype=object)
+    try:
+        num = np.asarray(line_colors, dtype=np.float64)
+    except (TypeError, ValueError):
+        num = None
+    if num is not None and num.ndim == 1 and len(num) == n:
+        rgba, _ = values_to_rgba(num, cmap)
+        return list(rgba)
+    if num is not None and num.ndim == 2 and num.shape[1] in (3, 4) and len(num) >= n:
+        return list(to_rgba_array(num[:n]))
+    if arr.ndim == 1 and len(arr) >= n:
+        return [to_rgba(c) for c in arr[:n]]
+    return [colormaps["tab10"](i % 10) for i in range(n)]
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=_DPI, format="png")
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# PNG
+def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any = None,
+             face_values: Any = None, face_colors: Any = None, cmap: str = "viridis",
+             lines: Sequence[Any] | None = None, line_colors: Any = None,
+             arrows: tuple[Any, Any] | None = None, points: Any = None,
+             title: str | None = None, view: tuple[float, float] | None = None,
+             clim: Sequence[float] | None = None) -> Path:
+    """Render a triangle mesh to a 1000 x 800 PNG and return its path.
+
+    vertices (n, 3), faces (m, 3): the mesh (either may be empty: then only lines/points).
+    vertex_values (n,) / face_values (m,): colour by value through ``cmap`` (vertex values are
+    averaged per face), with a colour bar; ``clim`` = (lo, hi) fixes the colour range.
+    face_colors: (m, 3|4) RGB(A) in [0, 1] or one colour for all faces.
+    Without values or colours the mesh is grey, shaded by a light tied to the view.
+    lines: list of (k, 3) polylines; line_colors: one colour, a colour per line, or one number
+    per line (mapped through ``cmap``). arrows: (origins (k, 3), vectors (k, 3)); drawn with
+    their relative lengths, scaled so that they read at the mesh's size; subsampled to
+    ~1500. points: (k, 3). view: (elevation, azimuth) in degrees (default :data:`DEFAULT_VIEW`).
+    """
+    elev, azim = view if view is not None else DEFAULT_VIEW
+    V = _as_points(vertices)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3) if np.size(faces) else \
+        np.zeros((0, 3), np.int64)
+    if len(F) and (F.min() < 0 or F.max() >= len(V)):
+        keep = np.all((F >= 0) & (F < len(V)), axis=1)
+        log.warning("mesh_png: %d faces index missing vertices; not drawn", int((~keep).sum()))
+    else:
+        keep = np.ones(len(F), bool)
+
+    fig = Figure(figsize=_SIZE_IN, dpi=_DPI)
+    ax = fig.add_subplot(projection="3d")
+    ax.view_init(elev=elev, azim=azim)
+    mappable = None
+
+    # --- face colours
+    rgba = None
+    if face_colors is not None:
+        fc = np.asarray(face_colors)
+        if fc.ndim == 1 or (fc.ndim == 0):
+            rgba = np.tile(to_rgba(face_colors if fc.ndim == 0 or fc.dtype.kind in "US"
+                                   else tuple(fc)), (len(F), 1))
+        else:
+            rgba = np.asarray(to_rgba_array(fc.reshape(len(fc), -1)[:, :4]), dtype=np.float64)
+            if len(rgba) != len(F):
+                log.warning("mesh_png: %d face colours for %d faces; ignored", len(rgba), len(F))
+                rgba = None
+    elif face_values is not None or vertex_values is not None:
+        if face_values is not None:
+            fv = _real(face_values).ravel()
+            if len(fv) != len(F):
+                log.warning("mesh_png: %d face values for %d faces; ignored", len(fv), len(F))
+                fv = None
+        else:
+            vv = _real(vertex_values).ravel()
+            if len(vv) != len(V):
+                log.warning("mesh_png: %d vertex values for %d vertices; ignored",
+                            len(vv), len(V))
+                fv = None
+            else:
+                fv = vv[np.clip(F, 0, max(len(V) - 1, 0))].mean(axis=1) if len(F) else \
+                    np.zeros(0)
+                finite = np.isfinite(vv)
+                if len(finite):
+                    # keep the colour range of the vertex values (averages shrink it)
+                    clim = clim if clim is not None else _clim(vv, None)
+        if fv is not None:
+            rgba, norm = values_to_rgba(fv, cmap, clim)
+            mappable = ScalarMappable(norm=norm, cmap=cmap)
+
+    # --- mesh
+    Fk = F[keep]
+    tri = V[Fk] if len(Fk) else np.zeros((0, 3, 3))
+    if len(tri):
+        finite = np.all(np.isfinite(tri), axis=(1, 2))
+        shade = _shade(tri, elev, azim)
+        if rgba is None:
+            col = np.clip(_BASE_GREY[None, :] * (0.35 + 0.65 * shade[:, None]), 0, 1)
+            col = np.column_stack([col, np.ones(len(col))])
+        else:
+            col = rgba[keep].copy()
+            col[:, :3] *= (0.72 + 0.28 * shade[:, None])
+        tri, col = tri[finite], col[finite]
+        # painter's order: far faces first (matplotlib sorts again per draw; this keeps ties
+        # stable and the sort cheap)
+        depth = tri.mean(axis=1) @ _view_dir(elev, azim)
+        order = np.argsort(depth, kind="stable")
+        tri, col = tri[order], col[order]
+        lw = 0.15 if len(tri) < 20_000 else 0.0
+        coll = Poly3DCollection(tri, facecolors=col, edgecolors=col, linewidths=lw,
+                                antialiased=len(tri) < 20_000)
+        ax.add_collection3d(coll)
+
+    # --- polylines
+    line_pts = []
+    if lines is not None and len(lines):
+        pls = [_as_points(p) for p in lines]
+        cols = _line_colors(line_colors, len(pls), cmap)
+        total = sum(len(p) for p in pls)
+        stride = max(1, int(np.ceil(total / _MAX_LINE_POINTS)))
+        segs, scol = [], []
+        for p, c in zip(pls, cols, strict=False):
+            if len(p) < 2:
+                if len(p) == 1:
+                    line_pts.append(p)
+                continue
+            if stride > 1:
+                idx = np.unique(np.r_[np.arange(0, len(p), stride), len(p) - 1])
+                p = p[idx]
+            s = np.stack([p[:-1], p[1:]], axis=1)
+            s = s[np.all(np.isfinite(s), axis=(1, 2))]
+            if len(s):
+                segs.append(s)
+                scol.append(np.tile(np.asarray(c, float)[None, :], (len(s), 1)))
+                line_pts.append(p)
+        if segs:
+            lc = Line3DCollection(np.vstack(segs), colors=np.vstack(scol),
+                                  linewidths=1.6 if total < 50_000 else 0.8)
+            ax.add_collection3d(lc)
+
+    # --- bounds (before arrows, so arrows scale to the scene)
+    P = _as_points(points) if points is not None else np.zeros((0, 3))
+    lo, hi = _bounds(V[np.unique(Fk)] if len(Fk) else V, *line_pts, P)
+    diag = float(np.linalg.norm(hi - lo)) or 1.0
+
+    # --- arrows
+    arrow_pts = []
+    if arrows is not None:
+        O = _as_points(arrows[0])
+        D = _as_points(arrows[1])
+        n = min(len(O), len(D))
+        O, D = O[:n], D[:n]
+        ok = np.all(np.isfinite(O), axis=1) & np.all(np.isfinite(D), axis=1)
+        O, D = O[ok], D[ok]
+        if len(O) > _MAX_ARROWS:
+            idx = np.random.default_rng(0).choice(len(O), _MAX_ARROWS, replace=False)
+            O, D = O[idx], D[idx]
+        if len(O):
+            L = np.linalg.norm(D, axis=1)
+            ref = float(np.percentile(L, 95)) if np.any(L > 0) else 0.0
+            if ref > 0:
+                spacing = diag / max(np.sqrt(len(O)), 1.0)
+                D = D * (min(0.8 * spacing, 0.08 * diag) / ref)
+                ax.quiver(O[:, 0], O[:, 1], O[:, 2], D[:, 0], D[:, 1], D[:, 2],
+                          color="#c0392b", linewidth=0.9, arrow_length_ratio=0.3,
+                          normalize=False)
+                arrow_pts += [O, O + D]
+
+    if len(P):
+        Ps = P[np.all(np.isfinite(P), axis=1)]
+        if len(Ps) > _MAX_POINTS:
+            Ps = Ps[np.random.default_rng(0).choice(len(Ps), _MAX_POINTS, replace=False)]
+        if len(Ps):
+            ax.scatter(Ps[:, 0], Ps[:, 1], Ps[:, 2], s=12 if len(Ps) < 2000 else 3,
+                       c="#e74c3c", depthshade=False)
+
+    if arrow_pts:
+        lo2, hi2 = _bounds(*arrow_pts)
+        lo, hi = np.minimum(lo, lo2), np.maximum(hi, hi2)
+    _equal_axes(ax, lo, hi)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.tick_params(labelsize=7)
+    if mappable is not None:
+        fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.08)
+    if title:
+        ax.set_title(str(title))
+    fig.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=0.95)
+    return _save(fig, Path(path))
+
+
+# ---------------------------------------------------------------------------------------------
+# PLY
+def colored_ply(path: str | Path, vertices: Any, faces: Any, vertex_values: Any,
+                cmap: str = "viridis", clim: Sequence[float] | None = None) -> Path:
+    """Binary PLY of the mesh with per-vertex colours from ``vertex_values`` through ``cmap``.
+
+    ``vertex_values`` may also be an (n, 3|4) array of RGB(A) colours in [0, 1].
+    """
+    import trimesh
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    V = _as_points(vertices)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    vals = np.asarray(vertex_values)
+    if vals.ndim == 2 and vals.shape[1] in (3, 4) and len(vals) == len(V):
+        rgba = np.asarray(to_rgba_array(vals), dtype=np.float64)
+    else:
+        rgba, _ = values_to_rgba(vals, cmap, clim)
+        if len(rgba) != len(V):
+            raise ValueError(f"colored_ply: {len(rgba)} values for {len(V)} vertices")
+    colors = np.clip(np.round(rgba * 255), 0, 255).astype(np.uint8)
+    tm = trimesh.Trimesh(V, F, vertex_colors=colors, process=False, validate=False)
+    path.write_bytes(trimesh.exchange.ply.export_ply(tm, encoding="binary",
+                                                     vertex_normal=False))
+    return path
+
+
+def _face_colored_ply(path: Path, V: np.ndarray, F: np.ndarray, face_rgba: np.ndarray) -> Path:
+    import trimesh
+
+    colors = np.clip(np.round(face_rgba * 255), 0, 255).astype(np.uint8)
+    tm = trimesh.Trimesh(V, F, face_colors=colors, process=False, validate=False)
+    path.write_bytes(trimesh.exchange.ply.export_ply(tm, encoding="binary",
+                                                     vertex_normal=False))
+    return path
+
+
+def lines_ply(path: str | Path, lines: Sequence[Any], closed: Sequence[bool] | None = None,
+              ) -> Path:
+    """ASCII PLY with ``element vertex`` (x, y, z) and ``element edge`` (vertex1, vertex2).
+
+    Each polyline (k, 3) becomes k vertices and k - 1 edges (k when ``closed[i]``). MeshLab,
+    Rhino (``_Import``) and trimesh (as a Path3D) read it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    verts, edges = [], []
+    off = 0
+    for i, p in enumerate(lines or []):
+        p = _as_points(p)
+        p = np.where(np.isfinite(p), p, 0.0)
+        k = len(p)
+        if k == 0:
+            continue
+        verts.append(p)
+        if k >= 2:
+            a = np.arange(off, off + k - 1)
+            e = [np.column_stack([a, a + 1])]
+            if closed is not None and i < len(closed) and closed[i] and k >= 3:
+                e.append(np.array([[off + k - 1, off]]))
+            edges.append(np.vstack(e))
+        off += k
+    V = np.vstack(verts) if verts else np.zeros((0, 3))
+    E = np.vstack(edges) if edges else np.zeros((0, 2), np.int64)
+    header = ("ply\nformat ascii 1.0\ncomment fabflow polylines\n"
+              f"element vertex {len(V)}\nproperty double x\nproperty double y\n"
+              f"property double z\nelement edge {len(E)}\nproperty int vertex1\n"
+              "property int vertex2\nend_header\n")
+    with open(path, "w") as fh:
+        fh.write(header)
+        if len(V):
+            np.savetxt(fh, V, fmt="%.9g")
+        if len(E):
+            np.savetxt(fh, E, fmt="%d")
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# codecs' pictures
+def _mesh_arrays(mesh: Any) -> tuple[np.ndarray, np.ndarray]:
+    return (np.asarray(mesh.vertices, dtype=np.float64),
+            np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3))
+
+
+def _front_facing(V: np.ndarray, F: np.ndarray, O: np.ndarray, D: np.ndarray,
+                  at_faces: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Drop arrows on the far side of the mesh (matplotlib draws lines over all faces)."""
+    if not len(F) or not len(O):
+        return O, D
+    tri = V[F]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    if at_faces:
+        n = fn
+    else:
+        n = np.zeros_like(V)
+        for k in range(3):
+            np.add.at(n, F[:, k], fn)
+    # only closed meshes hide their far side; orientation from the signed volume
+    e = np.sort(np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    if not np.all(counts == 2):
+        return O, D
+    vol = float(np.einsum("ij,ij->", tri[:, 0], fn))
+    c = n @ _view_dir(*DEFAULT_VIEW) * (1.0 if vol >= 0 else -1.0)
+    keep = c >= 0
+    if keep.sum() < 0.2 * len(keep):
+        return O, D
+    return O[keep], D[keep]
+
+
+def field_pictures(field: Any, stem: str | Path) -> list[Path]:
+    """Pictures of a field on its mesh: ``stem.png`` and, for scalars, a coloured ``stem.ply``.
+
+    ScalarField at vertices or faces (corner values are averaged to faces); VectorField as
+    arrows (subsampled) on the mesh, which is coloured by the vectors' length. Returns the
+    files written ([] when the field has no mesh or its values do not fit the mesh).
+    """
+    stem = Path(stem)
+    mesh = getattr(field, "mesh", None)
+    if mesh is None:
+        return []
+    V, F = _mesh_arrays(mesh)
+    vals = np.asarray(field.values)
+    loc = str(getattr(field, "location", "vertex") or "vertex")
+    name = getattr(field, "name", "") or type(field).__name__
+    png, ply = stem.with_suffix(".png"), stem.with_suffix(".ply")
+    kind = type(field).__name__
+    try:
+        if kind == "VectorField" or (vals.ndim == 2 and vals.shape[1] in (2, 3)
+                                     and kind != "ScalarField"):
+            D = _as_points(np.real(vals)) if vals.size else np.zeros((0, 3))
+            if loc == "face" and len(D) == len(F):
+                O = V[F].mean(axis=1)
+            elif len(D) == len(V):
+                O = V
+            else:
+                log.warning("field_pictures: %d vectors fit neither %d vertices nor %d faces",
+                            len(D), len(V), len(F))
+                return []
+            mag = np.linalg.norm(D, axis=1)
+            O, Dv = _front_facing(V, F, O, D, loc == "face" and len(D) == len(F))
+            kw = {"face_values": mag} if len(D) == len(F) and loc == "face" else \
+                {"vertex_values": mag}
+            mesh_png(png, V, F, arrows=(O, Dv), title=f"{name} ({loc}, colour = length)",
+                     **kw)
+            return [png]
+        v = _real(vals)
+        if loc == "corner":
+            v = v.reshape(len(F), -1).mean(axis=1) if len(F) and v.size % len(F) == 0 else v
+            loc = "face"
+        v = v.ravel()
+        if loc == "face" or (len(v) == len(F) and len(v) != len(V)):
+            if len(v) != len(F):
+                log.warning("field_pictures: %d face values for %d faces", len(v), len(F))
+                return []
+            mesh_png(png, V, F, face_values=v, title=f"{name} (per face)")
+            rgba, _ = values_to_rgba(v)
+            _face_colored_ply(ply, V, F, rgba)
+            return [png, ply]
+        if len(v) != len(V):
+            log.warning("field_pictures: %d vertex values for %d vertices", len(v), len(V))
+            return []
+        mesh_png(png, V, F, vertex_values=v, title=f"{name} (per vertex)")
+        colored_ply(ply, V, F, v)
+        return [png, ply]
+    except Exception:  # a picture must never break writing the data file
+        log.warning("field_pictures: could not draw %s", stem, exc_info=True)
+        return [p for p in (png, ply) if p.exists()]
+
+
+def polyline_files(polylines: Any, stem: str | Path) -> list[Path]:
+    """``stem.ply`` (vertices + edges) and ``stem.png`` (over the mesh when it is set)."""
+    stem = Path(stem)
+    lines = [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in (polylines.lines or [])]
+    closed = list(getattr(polylines, "closed", None) or [])
+    ply, png = stem.with_suffix(".ply"), stem.with_suffix(".png")
+    files = [lines_ply(ply, lines, closed)]
+    try:
+        draw = [np.vstack([p, p[:1]]) if (i < len(closed) and closed[i] and len(p) > 2) else p
+                for i, p in enumerate(lines)]
+        values = getattr(polylines, "values", None)
+        colors = None
+        if values is not None and len(values) == len(lines) and len(lines):
+            try:
+                colors = np.asarray(values, dtype=np.float64)
+            except (TypeError, ValueError):
+                colors = None
+        mesh = getattr(polylines, "mesh", None)
+        if mesh is not None:
+            V, F = _mesh_arrays(mesh)
+        else:
+            V, F = np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+        name = getattr(polylines, "name", "") or "polylines"
+        mesh_png(png, V, F, lines=draw, line_colors=colors, cmap="plasma",
+                 title=f"{name} ({len(lines)} lines)")
+        files.append(png)
+    except Exception:
+        log.warning("polyline_files: could not draw %s", png, exc_info=True)
+    return files
