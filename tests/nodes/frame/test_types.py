@@ -1,0 +1,59 @@
+import pickle
+
+import numpy as np
+import pytest
+from fabflow.nodes.frame.types import (
+    Frame,
+    cantilever,
+    grid_frame,
+    l_frame,
+    portal,
+    stool_unit,
+)
+
+
+@pytest.mark.parametrize("make", [cantilever, l_frame, portal, grid_frame, stool_unit])
+def test_helpers_are_consistent(make):
+    f = make()
+    assert f.validate() == []
+    assert f.nodes.shape[1] == 3 and f.bars.shape[1] == 2
+    assert f.support_mask.shape == (f.n_nodes, 6)
+    assert f.support_mask.any()
+    assert f.load_vector.shape == (f.n_nodes, 6)
+    pickle.loads(pickle.dumps(f))
+
+
+def test_from_chains_orders_bars():
+    f = grid_frame(3, 2)
+    assert f.n_bars == 2 * 2 + 3
+    assert (f.bar_kind[:4] == 0).all() and (f.bar_kind[4:] == 1).all()
+    assert np.allclose(f.area, np.pi * f.diameter**2 / 4)
+    assert np.isclose(f.material["G"], 210e9 / 2.6)
+
+
+def test_stool_unit_shape():
+    f = stool_unit()
+    assert len(f.chains) == 5
+    assert f.straight.sum() == 40
+    # staggering: no node is the end of two straight bars
+    ends = f.bars[f.straight].ravel()
+    assert len(np.unique(ends)) == len(ends)
+
+
+def test_json_roundtrip_and_files(tmp_path):
+    f = stool_unit()
+    f.attrs["bar_values"] = np.linspace(0, 1, f.n_bars)
+    files = f.write(tmp_path / "unit.json")
+    g = Frame.read(tmp_path / "unit.json")
+    assert np.allclose(g.nodes, f.nodes) and (g.bars == f.bars).all()
+    assert [list(c) for c in g.chains] == [list(c) for c in f.chains]
+    assert np.allclose(g.loads, f.loads)
+    names = {p.name for p in files}
+    assert "unit_tubes.obj" in names and "unit_tubes.ply" in names
+
+
+def test_bad_shapes():
+    with pytest.raises(ValueError, match="nodes"):
+        Frame.from_chains(np.zeros((3, 2)), [[0, 1, 2]])
+    with pytest.raises(ValueError, match="outside"):
+        Frame.from_chains(np.zeros((3, 3)), [[0, 1, 5]])
