@@ -15,7 +15,8 @@ Conventions (shared by ``sculpt.tool_frames`` which produces :class:`ToolPoses` 
   same three directions: a pose (p, F) puts T at p with axes F, i.e. ``world_T_tool = [F | p]``.
   In T: x = inclining (the handle rises along +x, away from the surface), y = facing (normal of
   the loop plane; the loop should move along ±y when cutting), z = aligning (loop width). The
-  loop lies in the x–z plane and hangs into the clay (x < 0) by ``depth``.
+  loop lies in the x–z plane; the tool origin is the deepest point of its cutting profile,
+  which rises to x = depth at the two ends z = ±width/2.
 """
 
 from __future__ import annotations
@@ -162,14 +163,15 @@ class LoopTool(PortType):
 
     Tool axes match the pose frame columns: x_T = inclining (the handle rises along +x_T),
     y_T = facing (normal of the loop plane, the cutting direction), z_T = aligning (the loop's
-    width). The cutting profile hangs into the clay: z in [-width/2, width/2], x in [-depth, 0];
-    two wire legs close it above x = 0, meeting at the handle tip on the +x_T axis.
+    width). The origin is the deepest point of the cutting profile (the point a pose puts on the
+    target surface); the profile spans z in [-width/2, width/2], x in [0, depth]; two wire
+    legs close it above x = depth, meeting at the handle tip on the +x_T axis.
 
     loop (k, 3): wire centre-line points of the closed loop polygon (profile + legs, tool
         frame, metres, in the plane y = 0); the first point is not repeated at the end.
     handle (h, 3): sample points on the handle axis (for collision spheres, tool frame).
-    centerline (c, 3): the cutting profile (open curve from z = -width/2 to +width/2 through
-        x = -depth, tool frame): the planner's toolsurface is this curve swept between poses.
+    centerline (c, 3): the cutting profile (open curve from (x,z) = (depth, -width/2) through
+        the origin to (depth, +width/2), tool frame): the toolsurface is this curve swept.
     profile: "rectangular" | "triangular" | "semicircular".
     width, depth, wire_diameter, handle_size, handle_length: metres.
     mesh: triangle mesh of wire + handle in the tool frame, for pictures.
