@@ -1,0 +1,533 @@
+"""FrameForm fabrication rules as constraint values ``g(p) ≤ 0`` with a sparse Jacobian.
+
+ONE implementation, shared by ``frame.check`` (which evaluates and reports) and
+``frame.optimize`` (which hands the same rows to IPOPT). Every rule is a *block* of rows; a row
+depends on a few node positions (its "points") through a small complex-safe function, so its
+gradient is exact by complex step (one evaluation per point coordinate, vectorized over rows).
+
+All rows are dimensionless (lengths divided by their bound, angles as cosines):
+
+============  ==============================================  =========================
+block         row value g (feasible when g ≤ 0)               points
+============  ==============================================  =========================
+bend          cos α_bend − cos∠(p_i − p_l, p_k − p_i)         chain l → i → k
+plane         n̂₁·n̂₂ − cos ε_plane, n̂₁ = ê_ij × ê_il / |·|,    straight end j, l, i, k
+              n̂₂ = ê_ij × ê_ik / |·| (unit edge vectors,
+              normalized cross products)
+straight_min  1 − |e_ij| / l_min                              straight bar i, j
+straight_max  |e_ij| / l_max − 1                              straight bar i, j
+cont_min      1 − |e_ik| / l_cont                             chain segment i, k
+insert_back   cos α_back − cos∠(e_ij, e_il)                   straight end j, i, previous l
+insert_forw   cos α_forw − cos∠(e_ij, e_ik)                   straight end j, i, next k
+crossing      1 − dist(seg₁, seg₂) / (c · (d₁ + d₂))          4 end points
+reach         ±(p_n − c_u)·e_axis / h_axis − 1                node n of unit u
+============  ==============================================  =========================
+
+Here ``e_ij = p_j − p_i``, i the chain node, ``l`` its predecessor and ``k`` its successor in
+chain order, ``j`` the other end of a straight bar welded at ``i``; ``c`` the crossing clearance
+factor (default 1: centre-line distance above the *sum* of the diameters). The reach box is
+centred on ``centres[u]`` (default: the centre of the unit's bounding box, so ``reach ≤ 0`` for
+every row iff the unit fits the box); the optimizer fixes the centres at the initial frame.
+
+Topological rules (straight bars welded only to continuous bars, never to each other nor two at
+one node) have no gradient: :func:`topology_violations` reports them; the optimizer does not
+change topology (it only removes straight bars).
+
+Stress rows (:func:`stress_rows`) need an analysis: ``|σ|/σ_y − 1`` and buckling
+``(−σ − σ_cr)/σ_y`` with ``σ_cr = π² E I_ref / (a_ref (K l)²)``, ``I_ref = a_ref²/(4π)``,
+``a_ref = a_max`` for straight bars and the bar's own area for continuous segments.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from .types import STRAIGHT, Frame
+
+__all__ = [
+    "FabParams",
+    "Block",
+    "FabConstraints",
+    "crossing_pairs",
+    "topology_violations",
+    "stress_rows",
+    "buckling_stress",
+    "complex_step_jacobian",
+    "check_report",
+]
+
+H_CS = 1e-30  # complex-step size
+
+
+@dataclasses.dataclass(frozen=True)
+class FabParams:
+    """Process bounds (angles in degrees, lengths in metres)."""
+
+    alpha_bend: float = 60.0
+    eps_plane: float = 20.0
+    straight_min: float = 0.028
+    straight_max: float = 0.105
+    cont_min: float = 0.015
+    alpha_back: float = 98.0
+    alpha_forw: float = 105.0
+    crossing_factor: float = 1.0
+    reach_box: tuple | None = (1.0, 1.0, 1.0)  # full box size per axis (m); None: no rule
+    K_buckling: float = 1.2
+    tol: float = 1e-6  # a row passes when g ≤ tol
+
+
+# ---------------------------------------------------------------------------------------------
+# complex-safe geometry
+def _dot(a, b):
+    return np.sum(a * b, axis=-1)
+
+
+def _norm(a):
+    return np.sqrt(_dot(a, a))
+
+
+def _cos(a, b):
+    return _dot(a, b) / (_norm(a) * _norm(b))
+
+
+def _where(mask, a, b):
+    return np.where(mask, a, b)
+
+
+def _clamp01(t):
+    r = t.real
+    return _where(r < 0, 0 * t, _where(r > 1, 0 * t + 1, t))
+
+
+def segment_distance(P1, Q1, P2, Q2):
+    """Distance between segments P1Q1 and P2Q2 (rows), complex-safe (clamping decided on real
+    parts, the envelope theorem makes the derivative correct almost everywhere)."""
+    d1, d2, r = Q1 - P1, Q2 - P2, P1 - P2
+    a, e = _dot(d1, d1), _dot(d2, d2)
+    b, c, f = _dot(d1, d2), _dot(d1, r), _dot(d2, r)
+    den = a * e - b * b
+    par = den.real <= 1e-12 * (a.real * e.real)
+    s = _where(par, 0 * a, _clamp01((b * f - c * e) / _where(par, 1 + 0 * den, den)))
+    t = (b * s + f) / e
+    tr = t.real
+    # t outside [0, 1]: clamp t and recompute s
+    s_lo = _clamp01(-c / a)
+    s_hi = _clamp01((b - c) / a)
+    s = _where(tr < 0, s_lo, _where(tr > 1, s_hi, s))
+    t = _where(tr < 0, 0 * t, _where(tr > 1, 0 * t + 1, t))
+    D = P1 + d1 * s[..., None] - (P2 + d2 * t[..., None])
+    return _norm(D)
+
+
+# ---------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Block:
+    """One rule: rows of ``fn(X, data) -> g`` with X (m, n_pts, 3) the rows' points."""
+
+    name: str
+    entity: str  # "node" or "bar" (what the row is reported on)
+    ids: np.ndarray  # (m,) node or bar id per row
+    pts: np.ndarray  # (m, n_pts) node ids feeding the row
+    fn: Callable
+    data: dict
+    natural: Callable  # g -> value in natural units (for reports)
+    unit: str
+    bound: float
+    sense: str  # "<=" or ">=" for the natural value against bound
+    description: str = ""
+
+    @property
+    def m(self) -> int:
+        return int(self.ids.shape[0])
+
+    def values(self, P) -> np.ndarray:
+        if self.m == 0:
+            return np.zeros(0)
+        return np.real(self.fn(P[self.pts], self.data))
+
+    def gradients(self, P) -> np.ndarray:
+        """(m, n_pts, 3) exact gradients by complex step."""
+        return complex_step_jacobian(lambda X: self.fn(X, self.data), P[self.pts])
+
+
+def complex_step_jacobian(fn, X) -> np.ndarray:
+    """d fn(X)_r / d X[r, s, c] for row-wise functions fn: (m, n, 3) -> (m,)."""
+    m, n, _ = X.shape
+    out = np.zeros((m, n, 3))
+    if m == 0:
+        return out
+    Xc = X.astype(complex)
+    for s in range(n):
+        for c in range(3):
+            Xc[:, s, c] += 1j * H_CS
+            out[:, s, c] = np.imag(fn(Xc)) / H_CS
+            Xc[:, s, c] -= 1j * H_CS
+    return out
+
+
+# rule functions (X: (m, n_pts, 3)) -----------------------------------------------------------
+def _g_bend(X, d):
+    l, i, k = X[:, 0], X[:, 1], X[:, 2]
+    return d["c"] - _cos(i - l, k - i)
+
+
+def _g_plane(X, d):
+    j, l, i, k = X[:, 0], X[:, 1], X[:, 2], X[:, 3]
+    eij, eil, eik = j - i, l - i, k - i
+    eij = eij / _norm(eij)[:, None]
+    eil = eil / _norm(eil)[:, None]
+    eik = eik / _norm(eik)[:, None]
+    n1 = np.cross(eij, eil)
+    n2 = np.cross(eij, eik)
+    eps = 1e-12
+    n1 = n1 / np.sqrt(_dot(n1, n1) + eps)[:, None]
+    n2 = n2 / np.sqrt(_dot(n2, n2) + eps)[:, None]
+    return _dot(n1, n2) - d["c"]
+
+
+def _g_len_min(X, d):
+    return 1.0 - _norm(X[:, 1] - X[:, 0]) / d["L"]
+
+
+def _g_len_max(X, d):
+    return _norm(X[:, 1] - X[:, 0]) / d["L"] - 1.0
+
+
+def _g_insert(X, d):
+    j, i, o = X[:, 0], X[:, 1], X[:, 2]
+    return d["c"] - _cos(j - i, o - i)
+
+
+def _g_cross(X, d):
+    dist = segment_distance(X[:, 0], X[:, 1], X[:, 2], X[:, 3])
+    return 1.0 - dist / d["clear"]
+
+
+def _g_reach(X, d):
+    x = X[:, 0]
+    return d["sign"] * (np.sum(x * d["axis"], axis=1) - d["centre"]) / d["half"] - 1.0
+
+
+def _deg(c):
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+# ---------------------------------------------------------------------------------------------
+def chain_triples(frame: Frame) -> np.ndarray:
+    """(m, 3) consecutive chain nodes (l, i, k)."""
+    out = [np.stack([c[:-2], c[1:-1], c[2:]], 1) for c in frame.chains if len(c) >= 3]
+    return np.concatenate(out) if out else np.zeros((0, 3), np.int64)
+
+
+def chain_neighbours(frame: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per node: previous and next node on its chain (-1 if none), and its chain (-1)."""
+    k = frame.n_nodes
+    prev = np.full(k, -1, np.int64)
+    nxt = np.full(k, -1, np.int64)
+    ch = np.full(k, -1, np.int64)
+    for ci, c in enumerate(frame.chains):
+        c = np.asarray(c)
+        if len(c) == 0:
+            continue
+        fresh = ch[c] < 0
+        cc = c[fresh]
+        ch[cc] = ci
+        p = np.r_[-1, c[:-1]]
+        n = np.r_[c[1:], -1]
+        prev[cc] = p[fresh]
+        nxt[cc] = n[fresh]
+    return prev, nxt, ch
+
+
+def straight_ends(frame: Frame) -> np.ndarray:
+    """(m, 3) rows (bar, chain node i, other end j) for both ends of every straight bar."""
+    sb = np.flatnonzero(frame.bar_kind == STRAIGHT)
+    if sb.size == 0:
+        return np.zeros((0, 3), np.int64)
+    B = frame.bars[sb]
+    return np.concatenate([np.c_[sb, B[:, 0], B[:, 1]], np.c_[sb, B[:, 1], B[:, 0]]])
+
+
+def crossing_pairs(frame: Frame, P: np.ndarray | None = None, margin: float = 0.0,
+                   factor: float = 1.0) -> np.ndarray:
+    """(m, 2) pairs of bars sharing no node whose centre-line distance is below
+    ``factor·(d₁ + d₂) + margin`` (candidates for the crossing rule)."""
+    P = frame.nodes if P is None else P
+    bars = frame.bars
+    b = len(bars)
+    if b < 2:
+        return np.zeros((0, 2), np.int64)
+    from scipy.spatial import cKDTree
+
+    mid = 0.5 * (P[bars[:, 0]] + P[bars[:, 1]])
+    L = frame.lengths(P)
+    reach = L.max() + factor * 2 * frame.diameter.max() + margin
+    pairs = cKDTree(mid).query_pairs(reach, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros((0, 2), np.int64)
+    p, q = pairs[:, 0], pairs[:, 1]
+    Bp, Bq = bars[p], bars[q]
+    share = ((Bp[:, :1] == Bq).any(1)) | ((Bp[:, 1:] == Bq).any(1))
+    p, q = p[~share], q[~share]
+    dist = segment_distance(P[bars[p, 0]], P[bars[p, 1]], P[bars[q, 0]], P[bars[q, 1]])
+    keep = dist < factor * (frame.diameter[p] + frame.diameter[q]) + margin
+    return np.stack([p[keep], q[keep]], 1).astype(np.int64)
+
+
+class FabConstraints:
+    """The fabrication rows of a frame's topology (fixed structure).
+
+    ``evaluate(P) -> g`` (m,), ``jacobian(P) -> values`` in the order of ``structure`` (rows,
+    cols) with cols = 3·node + axis, ``sparse_jacobian(P)`` as CSR (m, 3k).
+    """
+
+    def __init__(self, frame: Frame, params: FabParams | None = None, *,
+                 pairs: np.ndarray | None = None, centres: dict | None = None,
+                 include: tuple[str, ...] | None = None) -> None:
+        self.frame = frame
+        self.params = prm = params or FabParams()
+        P = frame.nodes
+        blocks: list[Block] = []
+        trip = chain_triples(frame)
+        cb = np.cos(np.radians(prm.alpha_bend))
+        blocks.append(Block("bend", "node", trip[:, 1], trip, _g_bend, {"c": cb},
+                            lambda g, cb=cb: _deg(cb - g), "deg", prm.alpha_bend, "<=",
+                            "bending angle between consecutive continuous-bar segments"))
+        prev, nxt, ch = chain_neighbours(frame)
+        ends = straight_ends(frame)  # (bar, i, j)
+        on_chain = ch[ends[:, 1]] >= 0 if len(ends) else np.zeros(0, bool)
+        e = ends[on_chain]
+        inner = (prev[e[:, 1]] >= 0) & (nxt[e[:, 1]] >= 0)
+        ei = e[inner]
+        cp = np.cos(np.radians(prm.eps_plane))
+        blocks.append(Block("plane", "node", ei[:, 1],
+                            np.c_[ei[:, 2], prev[ei[:, 1]], ei[:, 1], nxt[ei[:, 1]]]
+                            if len(ei) else np.zeros((0, 4), np.int64), _g_plane,
+                            {"c": cp}, lambda g, cp=cp: _deg(g + cp), "deg", prm.eps_plane, ">=",
+                            "angle between the planes (e_ij, e_il) and (e_ij, e_ik) at a bend"))
+        sb = np.flatnonzero(frame.bar_kind == STRAIGHT)
+        cs = np.flatnonzero(frame.bar_kind != STRAIGHT)
+        lmin, lmax, lc = prm.straight_min, prm.straight_max, prm.cont_min
+        blocks.append(Block("straight_min", "bar", sb, frame.bars[sb], _g_len_min, {"L": lmin},
+                            lambda g, L=lmin: 1e3 * L * (1 - g), "mm", 1e3 * lmin, ">=",
+                            "straight-bar length"))
+        blocks.append(Block("straight_max", "bar", sb, frame.bars[sb], _g_len_max, {"L": lmax},
+                            lambda g, L=lmax: 1e3 * L * (1 + g), "mm", 1e3 * lmax, "<=",
+                            "straight-bar length"))
+        blocks.append(Block("cont_min", "bar", cs, frame.bars[cs], _g_len_min, {"L": lc},
+                            lambda g, L=lc: 1e3 * L * (1 - g), "mm", 1e3 * lc, ">=",
+                            "continuous-bar segment length"))
+        for name, nb, ang in (("insert_back", prev, prm.alpha_back),
+                              ("insert_forw", nxt, prm.alpha_forw)):
+            sel = e[nb[e[:, 1]] >= 0]
+            c = np.cos(np.radians(ang))
+            blocks.append(Block(name, "bar", sel[:, 0],
+                                np.c_[sel[:, 2], sel[:, 1], nb[sel[:, 1]]] if len(sel)
+                                else np.zeros((0, 3), np.int64), _g_insert, {"c": c},
+                                lambda g, c=c: _deg(c - g), "deg", ang, "<=",
+                                "insertion angle of a straight bar against the "
+                                + ("previous" if name.endswith("back") else "next")
+                                + " continuous segment"))
+        if pairs is None:
+            pairs = crossing_pairs(frame, P, factor=prm.crossing_factor)
+        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        clear = prm.crossing_factor * (frame.diameter[pairs[:, 0]] + frame.diameter[pairs[:, 1]])
+        blocks.append(Block("crossing", "bar", pairs[:, 0],
+                            np.c_[frame.bars[pairs[:, 0]], frame.bars[pairs[:, 1]]],
+                            _g_cross, {"clear": clear, "pairs": pairs},
+                            lambda g, cl=clear: 1e3 * cl * (1 - g), "mm",
+                            1e3 * float(clear.min()) if len(clear) else 0.0, ">=",
+                            "distance between non-adjacent bars (vs the diameter sum)"))
+        if prm.reach_box is not None:
+            half = 0.5 * np.asarray(prm.reach_box, float)
+            if centres is None:
+                centres = {}
+                for u in np.unique(frame.unit):
+                    X = P[frame.unit == u]
+                    centres[int(u)] = 0.5 * (X.min(0) + X.max(0))
+            self.centres = centres
+            nodes = np.arange(frame.n_nodes)
+            rows_n, rows_ax, rows_s = [], [], []
+            for ax in range(3):
+                for s in (1.0, -1.0):
+                    rows_n.append(nodes)
+                    rows_ax.append(np.full(len(nodes), ax))
+                    rows_s.append(np.full(len(nodes), s))
+            rn = np.concatenate(rows_n)
+            rax = np.concatenate(rows_ax)
+            rs = np.concatenate(rows_s)
+            cen = np.array([centres[int(u)] for u in frame.unit]).reshape(-1, 3)
+            data = {"axis": np.eye(3)[rax], "sign": rs, "centre": cen[rn, rax],
+                    "half": half[rax]}
+            blocks.append(Block("reach", "node", rn, rn[:, None], _g_reach, data,
+                                lambda g, h=half[rax]: 1e3 * 2 * h * (1 + g), "mm",
+                                float(1e3 * np.asarray(prm.reach_box).min()), "<=",
+                                "unit extent against the robot's reach box (per axis)"))
+        if include is not None:
+            blocks = [b for b in blocks if b.name in include]
+        self.blocks = blocks
+        off = 0
+        self.slices: dict[str, slice] = {}
+        rows, cols = [], []
+        for blk in blocks:
+            self.slices[blk.name] = slice(off, off + blk.m)
+            n = blk.pts.shape[1]
+            r = np.repeat(np.arange(off, off + blk.m), n * 3)
+            c = (3 * blk.pts[:, :, None] + np.arange(3)).reshape(-1)
+            rows.append(r)
+            cols.append(c)
+            off += blk.m
+        self.m = off
+        self.rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+        self.cols = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+
+    @property
+    def structure(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.rows, self.cols
+
+    def evaluate(self, P: np.ndarray) -> np.ndarray:
+        P = np.asarray(P, float).reshape(-1, 3)
+        return np.concatenate([b.values(P) for b in self.blocks]) if self.blocks else np.zeros(0)
+
+    def jacobian(self, P: np.ndarray) -> np.ndarray:
+        P = np.asarray(P, float).reshape(-1, 3)
+        parts = [b.gradients(P).reshape(-1) for b in self.blocks]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def sparse_jacobian(self, P: np.ndarray) -> sp.csr_matrix:
+        return sp.coo_matrix((self.jacobian(P), (self.rows, self.cols)),
+                             shape=(self.m, 3 * self.frame.n_nodes)).tocsr()
+
+    def summary(self, P: np.ndarray | None = None) -> dict:
+        """{block: {passed, count, worst (natural units), bound, unit, bars/nodes, values}}."""
+        P = self.frame.nodes if P is None else np.asarray(P, float).reshape(-1, 3)
+        tol = self.params.tol
+        out = {}
+        for b in self.blocks:
+            g = b.values(P)
+            bad = g > tol
+            ids = np.unique(b.ids[bad]).astype(int).tolist()
+            if b.name == "crossing" and bad.any():
+                ids = np.unique(b.data["pairs"][bad].ravel()).astype(int).tolist()
+            if b.m:
+                w = int(np.argmax(g))
+                worst = float(b.natural(g)[w])
+            else:
+                worst = None
+            entry = {"passed": not bad.any(), "count": int(bad.sum()), "rows": b.m,
+                     "worst": worst, "worst_g": float(g.max()) if b.m else None,
+                     "bound": b.bound, "sense": b.sense, "unit": b.unit,
+                     "description": b.description}
+            entry["bars" if b.entity == "bar" else "nodes"] = ids
+            out[b.name] = entry
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+def topology_violations(frame: Frame) -> dict:
+    """Welding rules without gradient: {rule: {passed, count, bars, nodes, ...}}."""
+    prev, nxt, ch = chain_neighbours(frame)
+    sb = np.flatnonzero(frame.bar_kind == STRAIGHT)
+    B = frame.bars[sb]
+    off = ~(ch[B] >= 0)  # (s, 2) end not on any chain
+    bad_off = sb[off.any(1)]
+    same = sb[(ch[B[:, 0]] == ch[B[:, 1]]) & (ch[B[:, 0]] >= 0)]
+    cnt = np.bincount(B.ravel(), minlength=frame.n_nodes) if len(B) else np.zeros(frame.n_nodes)
+    shared_nodes = np.flatnonzero(cnt > 1)
+    bad_shared = sb[np.isin(B, shared_nodes).any(1)] if len(B) else np.zeros(0, int)
+    out = {
+        "welded_to_continuous": {
+            "passed": bad_off.size == 0, "count": int(bad_off.size), "worst": None,
+            "bars": bad_off.tolist(),
+            "nodes": np.unique(B[off]).tolist() if len(B) else [],
+            "description": "every straight-bar end lies on a continuous bar (chain node)"},
+        "distinct_weld_points": {
+            "passed": shared_nodes.size == 0, "count": int(shared_nodes.size), "worst": None,
+            "bars": bad_shared.tolist(), "nodes": shared_nodes.tolist(),
+            "description": "no two straight bars meet at one node (not welded to each other "
+                           "nor at the same location)"},
+        "joins_two_continuous": {
+            "passed": same.size == 0, "count": int(same.size), "worst": None,
+            "bars": same.tolist(), "nodes": [],
+            "description": "a straight bar joins two different continuous bars"},
+    }
+    return out
+
+
+def buckling_stress(frame: Frame, P: np.ndarray, a_ref: np.ndarray, K: float = 1.2):
+    """Euler buckling stress π² E I_ref / (a_ref (K l)²), I_ref = a_ref²/(4π) -> (b,)."""
+    L = frame.lengths(P)
+    E = frame.material["E"]
+    return np.pi**2 * E * (a_ref / (4 * np.pi)) / (K * L) ** 2
+
+
+def stress_rows(frame: Frame, sigma: np.ndarray, P: np.ndarray | None = None,
+                a_ref: np.ndarray | None = None, K: float = 1.2,
+                bars: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Stress constraint values (≤ 0 feasible) per bar: ``yield`` |σ|/σ_y − 1 and ``buckling``
+    (−σ − σ_cr)/σ_y."""
+    P = frame.nodes if P is None else P
+    a_ref = frame.area if a_ref is None else a_ref
+    sy = frame.material["sigma_yield"]
+    scr = buckling_stress(frame, P, a_ref, K)
+    g_y = np.abs(sigma) / sy - 1.0
+    g_b = (-sigma - scr) / sy
+    if bars is not None:
+        return {"yield": g_y[bars], "buckling": g_b[bars], "sigma_cr": scr[bars]}
+    return {"yield": g_y, "buckling": g_b, "sigma_cr": scr}
+
+
+def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool = True,
+                 a_max: float | None = None, title: str = "frame.check"):
+    """Evaluate every rule (and, with loads, the stress bounds) and build a Report.
+
+    checks: {rule: {passed, count, worst, bound, unit, bars | nodes}}; figures: totals;
+    table: one row per rule. Stress rows are skipped when the frame has no loads.
+    """
+    from fabflow.engine.types import Report
+
+    prm = params or FabParams()
+    fc = FabConstraints(frame, prm)
+    checks = fc.summary()
+    checks.update(topology_violations(frame))
+    figures = {"nodes": frame.n_nodes, "bars": frame.n_bars,
+               "straight_bars": int(frame.straight.sum()), "chains": len(frame.chains),
+               "weight_kg": frame.weight()}
+    if stress and frame.loads is not None and np.any(frame.loads):
+        from fabflow.engine import NodeError
+
+        from .analysis import analyze
+
+        try:
+            res = analyze(frame)
+        except NodeError as e:
+            checks["stable"] = {"passed": False, "count": 1, "worst": None, "bars": [],
+                                "description": str(e)}
+        else:
+            amax = float(a_max) if a_max is not None else float(frame.area.max())
+            a_ref = np.where(frame.straight, amax, frame.area)
+            rows = stress_rows(frame, res.axial_stress, frame.nodes, a_ref, prm.K_buckling)
+            for name, g in (("yield", rows["yield"]), ("buckling", rows["buckling"])):
+                bad = g > prm.tol
+                w = int(np.argmax(g))
+                checks[name] = {"passed": not bad.any(), "count": int(bad.sum()),
+                                "rows": len(g), "worst": float(g[w] + 1.0) if name == "yield"
+                                else float(-res.axial_stress[w] / rows["sigma_cr"][w]),
+                                "bound": 1.0, "sense": "<=", "unit": "ratio",
+                                "bars": np.flatnonzero(bad).tolist(),
+                                "description": "|σ|/σ_yield" if name == "yield"
+                                else "compression / Euler buckling stress"}
+            figures["max_stress_ratio"] = float(np.abs(res.axial_stress).max()
+                                                / frame.material["sigma_yield"])
+            figures["compliance"] = res.compliance
+    table = []
+    for name, c in checks.items():
+        table.append({"rule": name, "passed": c["passed"], "count": c["count"],
+                      "worst": c.get("worst"), "bound": c.get("bound"), "unit": c.get("unit", "")})
+    figures["violations"] = int(sum(c["count"] for c in checks.values()))
+    figures["fabricable"] = all(c["passed"] for c in checks.values())
+    return Report(title=title, figures=figures, checks=checks, table=table)

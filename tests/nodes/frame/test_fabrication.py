@@ -1,0 +1,185 @@
+import numpy as np
+import pytest
+from fabflow.nodes.frame.fabrication import (
+    FabConstraints,
+    FabParams,
+    check_report,
+    crossing_pairs,
+    segment_distance,
+)
+from fabflow.nodes.frame.types import Frame, stool_unit
+
+S = 0.03  # chain spacing
+W = 0.05  # straight-bar length
+
+
+def tee(p2=None, b_shift=(0.0, 0.0, 0.0), b_nodes=(0, 1, 2), extra_chains=(), extra_straight=(),
+        straight=((1, 4),)):
+    """Chain A: nodes 0-1-2 along x; chain B: nodes 3-4-5 at y = W; straight bar 1-4.
+
+    b_nodes: which of chain B's three nodes exist (0, 1, 2 -> nodes 3, 4, 5)."""
+    P = [[0, 0, 0], [S, 0, 0], [2 * S, 0, 0] if p2 is None else p2]
+    B = np.array([[0, W, 0], [S, W, 0], [2 * S, W, 0]]) + np.asarray(b_shift)
+    P += B.tolist()
+    chains = [[0, 1, 2], [3 + i for i in b_nodes]] if len(b_nodes) > 1 else [[0, 1, 2]]
+    for c, pts in extra_chains:
+        chains.append(c)
+        P += pts
+    return Frame.from_chains(np.array(P, float), chains, list(straight) + list(extra_straight))
+
+
+def failing(rep):
+    return sorted(name for name, c in rep.checks.items() if not c["passed"])
+
+
+def test_base_passes():
+    rep = check_report(tee())
+    assert failing(rep) == []
+    assert rep.figures["fabricable"]
+
+
+def unit(v):
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v)
+
+
+def test_bend():
+    p2 = np.array([S, 0, 0]) + S * np.array([np.cos(np.radians(70)), 0, np.sin(np.radians(70))])
+    rep = check_report(tee(p2=p2))
+    assert failing(rep) == ["bend"]
+    c = rep.checks["bend"]
+    assert c["count"] == 1 and c["nodes"] == [1] and np.isclose(c["worst"], 70.0)
+
+
+def test_plane():
+    # the plane rule is implied by the bend and insertion rules at their default bounds
+    # (see fabrication.py), so loosen those to isolate it
+    prm = FabParams(alpha_bend=179, alpha_back=179, alpha_forw=179)
+    p2 = np.array([S, 0, 0]) + S * unit([-0.3, 0.5, 0.05])
+    rep = check_report(tee(p2=p2), prm)
+    assert failing(rep) == ["plane"]
+    assert rep.checks["plane"]["nodes"] == [1]
+    assert rep.checks["plane"]["worst"] < 20
+
+
+def test_straight_min_max():
+    rep = check_report(tee(b_shift=(0, 0.02 - W, 0)))
+    assert failing(rep) == ["straight_min"]
+    assert np.isclose(rep.checks["straight_min"]["worst"], 20.0)
+    rep = check_report(tee(b_shift=(0, 0.12 - W, 0)))
+    assert failing(rep) == ["straight_max"]
+    assert rep.checks["straight_max"]["bars"] == [4]
+
+
+def test_cont_min():
+    rep = check_report(tee(p2=[S + 0.01, 0, 0]))
+    assert failing(rep) == ["cont_min"]
+    assert np.isclose(rep.checks["cont_min"]["worst"], 10.0)
+
+
+def _tilted(theta_deg, b_nodes=(0, 1, 2)):
+    t = np.radians(theta_deg)
+    e = W * np.array([np.cos(t), np.sin(t), 0])
+    shift = np.array([S, 0, 0]) + e - np.array([S, W, 0])
+    return tee(b_shift=shift, b_nodes=b_nodes)
+
+
+def test_insertion_back():
+    rep = check_report(_tilted(80))
+    assert failing(rep) == ["insert_back"]
+    assert np.isclose(rep.checks["insert_back"]["worst"], 100.0)
+
+
+def test_insertion_forw():
+    # straight bar lands on the first node of chain B (no previous node there)
+    rep = check_report(_tilted(107, b_nodes=(1, 2)))
+    assert failing(rep) == ["insert_forw"]
+    assert np.isclose(rep.checks["insert_forw"]["worst"], 107.0)
+
+
+def test_crossing():
+    f = tee(extra_chains=[([6, 7], [[0.045, -0.03, 0.005], [0.045, 0.03, 0.005]])])
+    rep = check_report(f)
+    assert failing(rep) == ["crossing"]
+    assert np.isclose(rep.checks["crossing"]["worst"], 5.0)
+    assert 1 in rep.checks["crossing"]["bars"]  # chain A's segment 1-2
+
+
+def test_reach():
+    rep = check_report(tee(), FabParams(reach_box=(0.055, 0.1, 0.1)))
+    assert failing(rep) == ["reach"]
+    assert np.isclose(rep.checks["reach"]["worst"], 60.0)
+
+
+def test_welded_to_continuous():
+    rep = check_report(tee(b_nodes=(1,)))
+    assert failing(rep) == ["welded_to_continuous"]
+    assert rep.checks["welded_to_continuous"]["nodes"] == [4]
+
+
+def test_distinct_weld_points():
+    f = tee(extra_chains=[([6, 7, 8], [[0, 2 * W, 0], [S, 2 * W, 0], [2 * S, 2 * W, 0]])],
+            extra_straight=[(4, 7)])
+    rep = check_report(f)
+    assert failing(rep) == ["distinct_weld_points"]
+    assert rep.checks["distinct_weld_points"]["nodes"] == [4]
+
+
+def test_joins_two_continuous():
+    # a U-shaped chain closed by a straight bar (the U's 90° bends need a loose bend bound)
+    u = [[0, -0.03, 0], [0, -0.08, 0], [0.05, -0.08, 0], [0.05, -0.03, 0]]
+    f = tee(extra_chains=[([6, 7, 8, 9], u)], extra_straight=[(6, 9)])
+    rep = check_report(f, FabParams(alpha_bend=179))
+    assert failing(rep) == ["joins_two_continuous"]
+
+
+def test_stress_rules():
+    f = stool_unit(3, 4)
+    assert failing(check_report(f)) == []
+    loads = f.load_vector * 200.0  # crushing load: yield and buckling
+    rep = check_report(f.replace(loads=loads))
+    assert "yield" in failing(rep) and "buckling" in failing(rep)
+    # buckling alone: long slender compressed bars fail buckling before yield
+    rep = check_report(f.replace(loads=f.load_vector * 12.0), FabParams(K_buckling=6.0))
+    assert failing(rep) == ["buckling"]
+
+
+def test_segment_distance():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(200, 4, 3))
+    d = segment_distance(X[:, 0], X[:, 1], X[:, 2], X[:, 3])
+    t = np.linspace(0, 1, 401)
+    for r in range(0, 200, 20):
+        A = X[r, 0] + t[:, None] * (X[r, 1] - X[r, 0])
+        B = X[r, 2] + t[:, None] * (X[r, 3] - X[r, 2])
+        brute = np.min(np.linalg.norm(A[:, None] - B[None], axis=2))
+        assert d[r] <= brute + 1e-12 and d[r] > brute - 1e-4
+
+
+def test_jacobian_matches_finite_differences():
+    f = stool_unit(3, 4, jitter=0.004, seed=2)
+    pairs = crossing_pairs(f, margin=0.05)
+    assert len(pairs) > 0
+    fc = FabConstraints(f, pairs=pairs, centres={0: np.zeros(3)})
+    P = f.nodes.copy()
+    Jc = fc.sparse_jacobian(P).toarray()
+    h = 1e-7
+    x = P.reshape(-1)
+    Jfd = np.zeros_like(Jc)
+    for c in range(x.size):
+        xp, xm = x.copy(), x.copy()
+        xp[c] += h
+        xm[c] -= h
+        Jfd[:, c] = (fc.evaluate(xp) - fc.evaluate(xm)) / (2 * h)
+    assert fc.m == Jc.shape[0] and fc.m > 100
+    err = np.abs(Jc - Jfd).max() / np.abs(Jc).max()
+    assert err < 1e-5, err
+
+
+@pytest.mark.parametrize("name", ["bend", "plane", "insert_back", "crossing"])
+def test_structure_is_fixed(name):
+    f = stool_unit(3, 4)
+    fc = FabConstraints(f, pairs=crossing_pairs(f, margin=0.05))
+    r, c = fc.structure
+    assert len(r) == len(fc.jacobian(f.nodes)) == len(c)
+    assert fc.slices[name].stop >= fc.slices[name].start
