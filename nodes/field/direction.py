@@ -1,0 +1,382 @@
+"""n-direction fields: Knöppel, Crane, Pinkall, Schröder 2013, "Globally Optimal Direction Fields".
+
+A field of n directions (n = 1 vectors, n = 2 lines, n = 4 crosses) is stored per vertex as the
+complex number ``Z = Xⁿ`` in the intrinsic vertex frames of :mod:`.halfedge` (X = e^{iφ} one of
+the n directions). The smoothness energy is the connection Laplacian
+
+    E(u) = Σ_faces Σ_halfedges i→j  (cot β_ij / 2) |u_j − r_ijⁿ u_i|²,   r_ij = e^{i ρ_ij},
+
+(β_ij the angle opposite the halfedge, ρ the transport of :mod:`.halfedge`), a Hermitian
+positive-semidefinite matrix A; M is the lumped (barycentric) vertex area.
+
+* Smoothest field: the eigenvector of the smallest eigenvalue of ``A u = λ M u``
+  (shift-invert Lanczos on the real 2n × 2n embedding, the shifted matrix factored once).
+* Guided field: ``(A − λ_T M) u = M q̂`` with ``q̂ᴴ M q̂ = 1`` and ``λ_T < λ₁``. λ_T → λ₁ gives
+  the smoothest field (the guidance only picks its phase), λ_T → −∞ returns the guidance.
+  The node parameterises λ_T by ``alignment`` a ∈ [0, 1]: ``λ_T = λ₁ − 1/ℓ²`` with the
+  smoothing length ``ℓ = L (1 − a)/a``, L = √(mesh area). a = 0 is the smoothest field, a = 1
+  the (normalised) guidance itself, a = 0.5 smooths over the size of the mesh, a = 0.9 over a
+  ninth of it. ``(A − λ_T M)`` is a screened Laplacian with decay length ℓ.
+* Output: ``Z = u/|u|`` (n-th power of a unit direction), ``magnitude = |u|/max|u|``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import halfedge as he
+from . import operators as op
+
+__all__ = ["connection_laplacian", "lumped_mass", "smallest_eigenpair", "smoothest_field",
+           "guided_field", "guidance_from_vectors", "guidance_from_tensors", "direction_field",
+           "DirectionResult", "lambda_from_alignment", "field_vectors"]
+
+
+def lumped_mass(V, F) -> np.ndarray:
+    """Barycentric dual vertex areas (n,) (a third of each incident face area)."""
+    return np.asarray(op.mass_matrix(V, F, kind="barycentric").diagonal()).copy()
+
+
+def connection_laplacian(frames: he.VertexFrames, n: int) -> sp.csr_matrix:
+    """Hermitian PSD connection Laplacian (nv, nv) complex of an n-direction field."""
+    conn = frames.conn
+    nv = conn.n_vertices
+    cot = frames.cot
+    # halfedge 3f+k (corner k -> k+1) is opposite corner k+2
+    w = 0.5 * cot[:, [2, 0, 1]].reshape(-1)
+    r = np.exp(1j * n * frames.rho)
+    a, b = conn.tail, conn.head
+    rows = np.concatenate([a, b, b, a])
+    cols = np.concatenate([a, b, a, b])
+    vals = np.concatenate([w.astype(complex), w.astype(complex), -w * r, -w * np.conj(r)])
+    A = sp.csr_matrix((vals, (rows, cols)), shape=(nv, nv))
+    A.sum_duplicates()
+    return A
+
+
+def _factor(K: sp.spmatrix):
+    """SuperLU of a (Hermitian) positive-definite sparse matrix, symmetric ordering."""
+    K = sp.csc_matrix(K)
+    return spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options={"SymmetricMode": True})
+
+
+def smallest_eigenpair(A: sp.spmatrix, mass: np.ndarray, *, tol: float = 1e-10,
+                       maxiter: int = 2000) -> tuple[float, np.ndarray]:
+    """Smallest eigenvalue and eigenvector of ``A x = λ diag(mass) x``.
+
+    A: symmetric (real) or Hermitian (complex) positive-semidefinite. The matrix
+    ``A − σ M`` with a small negative shift σ is factored once; ARPACK's shift-invert Lanczos
+    runs on the real embedding ``[[Re A, −Im A], [Im A, Re A]]`` of a complex A (each eigenvalue
+    doubled, which Lanczos does not mind for k = 1). Deterministic start vector.
+    Returns (λ, x) with ``xᴴ M x = 1``.
+    """
+    A = sp.csr_matrix(A)
+    nv = A.shape[0]
+    mass = np.asarray(mass, dtype=np.float64)
+    scale = float(np.abs(A.diagonal()).sum() / max(mass.sum(), 1e-300))
+    sigma = -1e-6 * max(scale, 1e-300)
+    K = (A - sigma * sp.diags(mass)).tocsc()
+    lu = _factor(K)
+    cplx = np.iscomplexobj(A.data)
+    if cplx:
+        N = 2 * nv
+        mm = np.concatenate([mass, mass])
+
+        def opinv(x):
+            z = x[:nv] + 1j * x[nv:]
+            y = lu.solve(np.ascontiguousarray(z, dtype=np.complex128))
+            return np.concatenate([y.real, y.imag])
+
+        Ar, Ai = A.real.tocsr(), A.imag.tocsr()
+
+        def amat(x):
+            xr, xi = x[:nv], x[nv:]
+            return np.concatenate([Ar @ xr - Ai @ xi, Ai @ xr + Ar @ xi])
+    else:
+        N = nv
+        mm = mass
+
+        def opinv(x):
+            return lu.solve(np.ascontiguousarray(x, dtype=np.float64))
+
+        def amat(x):
+            return A @ x
+
+    Aop = spla.LinearOperator((N, N), matvec=amat, dtype=np.float64)
+    Mop = sp.diags(mm).tocsr()
+    OPinv = spla.LinearOperator((N, N), matvec=opinv, dtype=np.float64)
+    v0 = np.ones(N) + 0.01 * np.cos(np.arange(N))  # deterministic, generic
+    if N <= 3:
+        dense = Aop @ np.eye(N) if N else np.zeros((0, 0))
+        from scipy.linalg import eigh
+
+        lam_all, vec_all = eigh(dense, np.diag(mm))
+        lam, x = lam_all[:1], vec_all[:, :1]
+    else:
+        try:
+            lam, x = spla.eigsh(Aop, k=1, M=Mop, sigma=sigma, which="LM", OPinv=OPinv,
+                                v0=v0, tol=tol, maxiter=maxiter)
+        except spla.ArpackNoConvergence as exc:  # fall back to inverse iteration
+            x = exc.eigenvectors[:, :1] if exc.eigenvectors.size else v0[:, None]
+            lam, x = _inverse_iteration(opinv, amat, mm, x[:, 0], 500)
+            x = x[:, None]
+    x = x[:, 0]
+    if cplx:
+        x = x[:nv] + 1j * x[nv:]
+    nrm = np.sqrt(np.real(np.vdot(x, mass * x)))
+    x = x / max(nrm, 1e-300)
+    return float(lam[0]), x
+
+
+def _inverse_iteration(opinv, amat, mm, x, iters):
+    for _ in range(iters):
+        y = opinv(mm * x)
+        y /= np.sqrt(np.dot(y, mm * y))
+        if np.linalg.norm(y - x) < 1e-12 or np.linalg.norm(y + x) < 1e-12:
+            x = y
+            break
+        x = y
+    lam = float(np.dot(x, amat(x)) / np.dot(x, mm * x))
+    return np.array([lam]), x
+
+
+def lambda_from_alignment(lam1: float, alignment: float, area: float) -> float:
+    """λ_T = λ₁ − 1/ℓ², ℓ = √area (1 − a)/a (see the module docstring); a in (0, 1)."""
+    a = float(np.clip(alignment, 1e-12, 1.0 - 1e-12))
+    ell = np.sqrt(max(area, 1e-300)) * (1.0 - a) / a
+    return float(lam1 - 1.0 / ell**2)
+
+
+def _fix_phase(u: np.ndarray, mass: np.ndarray, q: np.ndarray | None) -> np.ndarray:
+    """Deterministic global phase: aligned with the guidance, else arg of the largest entry."""
+    if q is not None:
+        s = np.vdot(u, mass * q)
+        if abs(s) > 0:
+            return u * (s / abs(s))
+    if u.size:
+        i = int(np.argmax(np.abs(u)))
+        if abs(u[i]) > 0:
+            return u * (abs(u[i]) / u[i])
+    return u
+
+
+def smoothest_field(V, F, n: int = 2, frames: he.VertexFrames | None = None):
+    """``(λ₁, u)``: the smoothest n-direction field (u complex per vertex, ``uᴴMu = 1``)."""
+    V, F = op.as_arrays(V, F)
+    frames = frames or he.vertex_frames(V, F)
+    A = connection_laplacian(frames, n)
+    mass = lumped_mass(V, F)
+    lam, u = smallest_eigenpair(A, mass)
+    return lam, _fix_phase(u, mass, None)
+
+
+def guided_field(V, F, q: np.ndarray, n: int = 2, lambda_t: float = 0.0,
+                 frames: he.VertexFrames | None = None, A=None, mass=None) -> np.ndarray:
+    """Solve ``(A − λ_T M) u = M q̂`` (``q̂ = q/‖q‖_M``); λ_T must lie below λ₁."""
+    V, F = op.as_arrays(V, F)
+    frames = frames or he.vertex_frames(V, F)
+    A = connection_laplacian(frames, n) if A is None else A
+    mass = lumped_mass(V, F) if mass is None else mass
+    q = np.asarray(q, dtype=np.complex128)
+    nq = np.sqrt(np.real(np.vdot(q, mass * q)))
+    if not nq > 0:
+        raise ValueError("guidance is zero everywhere")
+    qh = q / nq
+    K = (A - lambda_t * sp.diags(mass)).tocsc()
+    lu = _factor(K)
+    return lu.solve(np.ascontiguousarray(mass * qh, dtype=np.complex128))
+
+
+def _face_to_vertex_power(V, F, frames, vectors_f, weights_f, n):
+    """Per-face vectors -> per-vertex n-th powers (area-weighted, in each corner's frame)."""
+    nv = V.shape[0]
+    area = op.face_areas(V, F)
+    out = np.zeros(nv, complex)
+    for k in range(3):
+        vi = F[:, k]
+        c = (np.einsum("ij,ij->i", vectors_f, frames.e1[vi])
+             + 1j * np.einsum("ij,ij->i", vectors_f, frames.e2[vi]))
+        mag = np.abs(c)
+        unit = np.where(mag > 0, c / np.where(mag > 0, mag, 1.0), 0)
+        w = (mag if weights_f is None else weights_f) * area / 3.0
+        val = w * unit**n
+        out += np.bincount(vi, weights=val.real, minlength=nv) + 1j * np.bincount(
+            vi, weights=val.imag, minlength=nv)
+    mass = np.bincount(F.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=nv)
+    return np.where(mass > 0, out / np.where(mass > 0, mass, 1.0), 0)
+
+
+def guidance_from_vectors(V, F, vectors, weights=None, n: int = 2,
+                          frames: he.VertexFrames | None = None,
+                          location: str | None = None) -> np.ndarray:
+    """Per-vertex guidance ``q = w (c/|c|)ⁿ``, ``c = <v, e1> + i <v, e2>`` the frame coordinates.
+
+    vectors: (nv, 3) per vertex or (m, 3) per face (3D, projected to the tangent planes; a
+    face vector is raised to the n-th power in each of its corners' frames and area-averaged,
+    so opposite vectors of a line field do not cancel). weights: per vertex (or per face),
+    default the vector length |c|. Zero vectors give q = 0 (no guidance there).
+    location: "vertex" or "face"; inferred from the row count when None (vertex on a tie).
+    """
+    V, F = op.as_arrays(V, F)
+    frames = frames or he.vertex_frames(V, F)
+    v = np.asarray(vectors, dtype=np.float64)
+    nv, m = V.shape[0], F.shape[0]
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] not in (nv, m):
+        raise ValueError(f"vectors must have shape ({nv}, 3) or ({m}, 3), got {v.shape}")
+    w = None if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    loc = location or ("vertex" if v.shape[0] == nv else "face")
+    if loc not in ("vertex", "face") or v.shape[0] != (nv if loc == "vertex" else m):
+        raise ValueError(f"{v.shape[0]} vectors do not fit location {loc!r}")
+    if loc == "vertex":
+        c = he.frame_components(v, frames)
+        mag = np.abs(c)
+        unit = np.where(mag > 0, c / np.where(mag > 0, mag, 1.0), 0)
+        if w is None:
+            w = mag
+        if w.size != nv:
+            raise ValueError(f"weights must have {nv} values, got {w.size}")
+        return w * unit**n
+    if w is not None and w.size != m:
+        raise ValueError(f"per-face weights must have {m} values, got {w.size}")
+    return _face_to_vertex_power(V, F, frames, v, w, n)
+
+
+def guidance_from_tensors(V, F, tensors, n: int = 2, weight: str = "anisotropy",
+                          direction: str = "first",
+                          frames: he.VertexFrames | None = None) -> np.ndarray:
+    """Per-vertex guidance from symmetric (stress) tensors.
+
+    tensors: (nv, 3, 3) in world coordinates (projected to each vertex's tangent plane), or
+    (nv, 3) in-plane components ``(σxx, σyy, σxy)`` already in the vertex frames.
+    In the frame, ``q₂ = (σxx − σyy) + 2iσxy = (σ1 − σ2) e^{2iφ1}``: the line field of the
+    first (algebraically largest) principal stress weighted by the anisotropy.
+
+    direction: "first" (σ1) or "max_abs" (the principal stress of largest magnitude; turns the
+    line field by 90° where |σ2| > |σ1|). weight: "anisotropy" (σ1 − σ2, isotropic points give
+    no guidance), "squared" (the chosen principal stress squared, as FrameForm weights its
+    guidance), or "none" (unit weight wherever the direction is defined).
+    n: 2 gives the line field, 4 the cross field of both principal directions, 1 a vector field
+    along the chosen direction (its sign is arbitrary).
+    """
+    V, F = op.as_arrays(V, F)
+    frames = frames or he.vertex_frames(V, F)
+    T = np.asarray(tensors, dtype=np.float64)
+    nv = V.shape[0]
+    if T.shape == (nv, 3, 3):
+        e1, e2 = frames.e1, frames.e2
+        sxx = np.einsum("ni,nij,nj->n", e1, T, e1)
+        syy = np.einsum("ni,nij,nj->n", e2, T, e2)
+        sxy = np.einsum("ni,nij,nj->n", e1, T, e2)
+    elif T.shape == (nv, 3):
+        sxx, syy, sxy = T[:, 0], T[:, 1], T[:, 2]
+    else:
+        raise ValueError(f"tensors must have shape ({nv}, 3, 3) or ({nv}, 3), got {T.shape}")
+    q2 = (sxx - syy) + 2j * sxy
+    aniso = np.abs(q2)  # σ1 − σ2
+    mean = 0.5 * (sxx + syy)
+    s1, s2 = mean + 0.5 * aniso, mean - 0.5 * aniso
+    unit2 = np.where(aniso > 0, q2 / np.where(aniso > 0, aniso, 1.0), 0)
+    chosen = s1
+    if direction == "max_abs":
+        flip = np.abs(s2) > np.abs(s1)
+        unit2 = np.where(flip, -unit2, unit2)
+        chosen = np.where(flip, s2, s1)
+    elif direction != "first":
+        raise ValueError(f"direction must be 'first' or 'max_abs', got {direction!r}")
+    if weight == "anisotropy":
+        w = aniso
+    elif weight == "squared":
+        w = chosen**2
+    elif weight == "none":
+        w = (aniso > 0).astype(float)
+    else:
+        raise ValueError(f"weight must be 'anisotropy', 'squared' or 'none', got {weight!r}")
+    if n == 2:
+        return w * unit2
+    if n == 4:
+        return w * unit2**2
+    if n == 1:
+        return w * np.sqrt(unit2)
+    raise ValueError(f"n must be 1, 2 or 4, got {n}")
+
+
+@dataclasses.dataclass
+class DirectionResult:
+    """Kernel result: unit ``z = Xⁿ``, ``magnitude`` (n,), λ₁, λ_T (nan when smoothest),
+    singular faces and their indices (units of 1/n turn), and the frames used."""
+
+    z: np.ndarray
+    magnitude: np.ndarray
+    n: int
+    eigenvalue: float
+    lambda_t: float
+    singular_faces: np.ndarray
+    singular_index: np.ndarray
+    frames: he.VertexFrames
+
+
+def direction_field(V, F, n: int = 2, guidance=None, *, alignment: float = 0.5,
+                    lambda_t: float | None = None,
+                    frames: he.VertexFrames | None = None) -> DirectionResult:
+    """Smoothest (``guidance is None``) or guided n-direction field; see the module docstring.
+
+    guidance: per-vertex complex ``q`` (already the n-th power, weighted), e.g. from
+    :func:`guidance_from_vectors`. lambda_t: explicit λ_T (must be < λ₁); overrides alignment.
+    """
+    V, F = op.as_arrays(V, F)
+    if n not in (1, 2, 4):
+        raise ValueError(f"n must be 1, 2 or 4, got {n}")
+    frames = frames or he.vertex_frames(V, F)
+    A = connection_laplacian(frames, n)
+    mass = lumped_mass(V, F)
+    lam1, u1 = smallest_eigenpair(A, mass)
+    q = None if guidance is None else np.asarray(guidance, dtype=np.complex128).reshape(-1)
+    lt = float("nan")
+    if q is not None and q.size != V.shape[0]:
+        raise ValueError(f"guidance must have one value per vertex ({V.shape[0]}), got {q.size}")
+    if q is not None and not np.any(np.abs(q) > 0):
+        raise ValueError("guidance is zero everywhere")
+    if q is None or (lambda_t is None and alignment <= 0.0):
+        u = _fix_phase(u1, mass, q)
+    elif lambda_t is None and alignment >= 1.0:
+        u = q.copy()
+        # fill vertices without guidance from the strongly aligned solve
+        if np.any(q == 0):
+            lt = lambda_from_alignment(lam1, 1 - 1e-6, float(mass.sum()))
+            ug = guided_field(V, F, q, n, lt, frames, A, mass)
+            u = np.where(q == 0, ug * np.sqrt(np.real(np.vdot(q, mass * q))), q)
+    else:
+        lt = float(lambda_t) if lambda_t is not None else lambda_from_alignment(
+            lam1, alignment, float(mass.sum()))
+        if not lt < lam1:
+            raise ValueError(f"lambda_t = {lt:g} must be below the smallest eigenvalue "
+                             f"λ₁ = {lam1:g} of the connection Laplacian")
+        u = guided_field(V, F, q, n, lt, frames, A, mass)
+    mag = np.abs(u)
+    z = np.where(mag > 0, u / np.where(mag > 0, mag, 1.0), 0)
+    mx = mag.max() if mag.size else 0.0
+    magnitude = mag / mx if mx > 0 else mag
+    idx = he.face_indices(z, frames, n)
+    sf = np.flatnonzero(idx)
+    return DirectionResult(z, magnitude, n, lam1, lt, sf, idx[sf], frames)
+
+
+def field_vectors(z: np.ndarray, n: int, e1: np.ndarray, e2: np.ndarray,
+                  all_directions: bool = False) -> np.ndarray:
+    """3D unit vectors of an n-direction field ``z = Xⁿ``: (nv, 3) representative
+    ``X = e^{i arg(z)/n}``, or (nv, n, 3) all n directions ``X e^{2πik/n}``."""
+    z = np.asarray(z, dtype=np.complex128)
+    phi = np.angle(z) / n
+    valid = (np.abs(z) > 0)[:, None]
+    if not all_directions:
+        x = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+        return np.where(valid, x, 0.0)
+    k = np.arange(n) * (2 * np.pi / n)
+    ph = phi[:, None] + k[None, :]
+    x = np.cos(ph)[:, :, None] * e1[:, None, :] + np.sin(ph)[:, :, None] * e2[:, None, :]
+    return np.where(valid[:, :, None], x, 0.0)

@@ -1,0 +1,197 @@
+"""Stripe patterns: Knöppel, Crane, Pinkall, Schröder 2015, "Stripe Patterns on Surfaces".
+
+Input: a unit line field (n = 2 direction field, ``Z = X²`` in the vertex frames of
+:mod:`.halfedge`) and a per-vertex frequency ν in **stripes per metre** (geometry-central's
+convention: the phase advances by ``2π ν`` radians per metre along X, so neighbouring stripes
+are ``1/ν`` metres apart; Crane's original code takes radians per metre).
+
+Orientation (which way round): the phase gradient is ``2π ν X``, so the stripes (isolines
+``α ≡ 0 mod 2π``) run **perpendicular** to X. ``rotate_deg`` turns X first
+(``X → e^{i rotate} X``, i.e. ``Z → e^{2i rotate} Z``; 90° is ``Z → −Z``): with
+``rotate_deg = 90`` the stripes run **along** X. For bars along a direction d feed d with
+``rotate_deg = 90`` (or d turned by 90° with ``rotate_deg = 0``).
+
+Discretisation (per halfedge i → j, θ_i the angle of i → j at i, θ_j the angle of i → j at j):
+``X_i = e^{i arg(Z_i)/2}``; sheet sign ``s = sign<r_ij X_i, X_j>`` (X_j is flipped when s < 0);
+``ω_ij = (ℓ_ij/2)(ν_i cos(φ_i − θ_i) + ν_j cos(φ_j − θ_j))`` (ν in radians per metre here);
+weights ``cot β / 2`` per face, set to 0 in the singular faces of the line field. The energy
+``Σ w |ψ_j − e^{iω} ψ_i|²`` (``|ψ_j − e^{−iω} conj ψ_i|²`` across a sheet flip) is a real
+quadratic form on ``x_i = (Re ψ_i, Im ψ_i)``; ψ is the eigenvector of its smallest eigenvalue
+``A x = λ B x`` (B the barycentric vertex areas), normalised per vertex.
+Crane adds ``10⁻⁴ I`` to A to make it definite; here the definiteness comes from a spectral
+shift ``A − σB`` inside the shift-invert solver instead, which leaves the eigenvector unchanged.
+
+Texture per face (i, j, k): ``α_i = arg ψ_i`` and ``α_j = α_i + ω_ij − arg(e^{iω_ij} ψ_i/ψ_j)``
+around to ``α_l`` (all in the sheet of corner i); ``n_f = round((α_l − α_i)/2π) ≠ 0`` marks a
+fork or an end of stripes inside the face (*branch faces*). The sign of α and its multiple of
+2π are per face: isolines are well defined, integer stripe numbers are not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import halfedge as he
+from . import operators as op
+from .direction import lumped_mass, smallest_eigenpair
+
+__all__ = ["stripe_energy", "stripe_pattern", "StripeResult", "face_texture",
+           "line_field_from"]
+
+TWO_PI = 2.0 * np.pi
+
+
+def line_field_from(z: np.ndarray, n: int) -> np.ndarray:
+    """Unit line field ``X²`` from an n-direction field ``z = Xⁿ`` (n = 1, 2, 4; for n = 4 the
+    representative direction's line family is used)."""
+    z = np.asarray(z, dtype=np.complex128)
+    mag = np.abs(z)
+    u = np.where(mag > 0, z / np.where(mag > 0, mag, 1.0), 0)
+    if n == 2:
+        return u
+    if n == 1:
+        return u**2
+    if n == 4:
+        return np.where(mag > 0, np.exp(0.5j * np.angle(u)), 0)
+    raise ValueError(f"n must be 1, 2 or 4, got {n}")
+
+
+def _halfedge_forms(V, F, frames: he.VertexFrames, z2: np.ndarray, nu: np.ndarray):
+    """Per halfedge: sheet sign s (±1), ω (radians), length; also φ (per vertex)."""
+    conn = frames.conn
+    a, b = conn.tail, conn.head
+    phi = 0.5 * np.angle(z2)
+    rho = frames.rho
+    s = np.where(np.cos(phi[a] + rho - phi[b]) >= 0.0, 1.0, -1.0)
+    phib = phi[b] + np.where(s < 0, np.pi, 0.0)
+    th_i = frames.theta_tail
+    th_j = frames.theta_head + np.pi
+    ell = np.linalg.norm(V[b] - V[a], axis=1)
+    omega = 0.5 * ell * (nu[a] * np.cos(phi[a] - th_i) + nu[b] * np.cos(phib - th_j))
+    return s, omega, ell, phi
+
+
+def stripe_energy(V, F, frames: he.VertexFrames, z2, nu, singular_faces=None) -> sp.csr_matrix:
+    """Real (2n, 2n) symmetric PSD stripe energy (see the module docstring); ν in rad/m."""
+    V, F = op.as_arrays(V, F)
+    conn = frames.conn
+    nv = conn.n_vertices
+    s, omega, _, _ = _halfedge_forms(V, F, frames, z2, nu)
+    w = 0.5 * frames.cot[:, [2, 0, 1]].copy()
+    if singular_faces is not None and len(singular_faces):
+        w[np.asarray(singular_faces, dtype=np.int64)] = 0.0
+    w = w.reshape(-1)
+    a, b = conn.tail, conn.head
+    c, sn = w * np.cos(omega), w * np.sin(omega)
+    pos = s > 0
+    # block A_ab (rows of a, columns of b); A_ba is its transpose
+    # s > 0: [[-c, -sn], [sn, -c]];  s < 0: [[-c, sn], [sn, c]]
+    b00 = -c
+    b01 = np.where(pos, -sn, sn)
+    b10 = sn
+    b11 = np.where(pos, -c, c)
+    ra, rb = 2 * a, 2 * b
+    rows = [ra, ra + 1, rb, rb + 1,
+            ra, ra, ra + 1, ra + 1,
+            rb, rb + 1, rb, rb + 1]
+    cols = [ra, ra + 1, rb, rb + 1,
+            rb, rb + 1, rb, rb + 1,
+            ra, ra, ra + 1, ra + 1]
+    vals = [w, w, w, w,
+            b00, b01, b10, b11,
+            b00, b01, b10, b11]
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(2 * nv, 2 * nv))
+    A.sum_duplicates()
+    return A
+
+
+def _wrap(x):
+    return x - TWO_PI * np.ceil((x - np.pi) / TWO_PI)
+
+
+def face_texture(V, F, frames: he.VertexFrames, z2, nu, psi):
+    """Per-corner phase ``alpha`` (m, 3) and the fork number ``n_f`` (m,) of every face.
+
+    The third edge (corner 2 -> corner 0) ends at ``alpha[:, 0] + 2π n_f``.
+    """
+    V, F = op.as_arrays(V, F)
+    m = F.shape[0]
+    s, _, ell, phi = _halfedge_forms(V, F, frames, z2, nu)
+    s = s.reshape(m, 3)
+    # sheet of each corner relative to corner 0 (via the edges 0->1 and 2->0)
+    sig = np.stack([np.ones(m), s[:, 0], s[:, 2]], axis=1)
+    phif = phi[F] + np.where(sig < 0, np.pi, 0.0)
+    psif = np.where(sig < 0, np.conj(psi[F]), psi[F])
+    th_i = frames.theta_tail.reshape(m, 3)
+    th_j = frames.theta_head.reshape(m, 3) + np.pi
+    ell = ell.reshape(m, 3)
+    nuf = nu[F]
+    nxt = [1, 2, 0]
+    omega = 0.5 * ell * (nuf * np.cos(phif - th_i) + nuf[:, nxt] * np.cos(phif[:, nxt] - th_j))
+    ang = np.angle(psif)
+    alpha = np.empty((m, 3))
+    alpha[:, 0] = ang[:, 0]
+    for k in range(3):
+        j = nxt[k]
+        step = omega[:, k] - _wrap(omega[:, k] + ang[:, k] - ang[:, j])
+        if k < 2:
+            alpha[:, j] = alpha[:, k] + step
+        else:
+            end = alpha[:, 2] + step
+    nf = np.rint((end - alpha[:, 0]) / TWO_PI).astype(np.int64)
+    return alpha, nf
+
+
+@dataclasses.dataclass
+class StripeResult:
+    """alpha (m, 3) per-corner phase (radians); psi (n,) unit complex; branch_faces with
+    branch_index n_f; singular_faces of the line field; z2 the (rotated) line field used;
+    frequency (n,) stripes per metre; eigenvalue; max_phase_step = max 2πνℓ over edges."""
+
+    alpha: np.ndarray
+    psi: np.ndarray
+    branch_faces: np.ndarray
+    branch_index: np.ndarray
+    singular_faces: np.ndarray
+    z2: np.ndarray
+    frequency: np.ndarray
+    eigenvalue: float
+    max_phase_step: float
+    frames: he.VertexFrames
+
+
+def stripe_pattern(V, F, z2, frequency, *, rotate_deg: float = 0.0,
+                   frames: he.VertexFrames | None = None) -> StripeResult:
+    """Stripe pattern of a line field ``z2`` (n,) and frequency (scalar or (n,), stripes/m)."""
+    V, F = op.as_arrays(V, F)
+    nv = V.shape[0]
+    frames = frames or he.vertex_frames(V, F)
+    z2 = np.asarray(z2, dtype=np.complex128).reshape(-1)
+    if z2.size != nv:
+        raise ValueError(f"line field must have one value per vertex ({nv}), got {z2.size}")
+    mag = np.abs(z2)
+    z2 = np.where(mag > 0, z2 / np.where(mag > 0, mag, 1.0), 1.0 + 0j)
+    if rotate_deg:
+        z2 = z2 * np.exp(2j * np.deg2rad(rotate_deg))
+    freq = np.broadcast_to(np.asarray(frequency, dtype=np.float64), (nv,)).copy()
+    if not np.all(np.isfinite(freq)) or np.any(freq <= 0):
+        raise ValueError("frequency must be finite and > 0 at every vertex")
+    nu = TWO_PI * freq
+    idx = he.face_indices(z2, frames, 2)
+    sing = np.flatnonzero(idx)
+    A = stripe_energy(V, F, frames, z2, nu, sing)
+    mass = lumped_mass(V, F)
+    lam, x = smallest_eigenpair(A, np.repeat(mass, 2))
+    psi = x[0::2] + 1j * x[1::2]
+    pm = np.abs(psi)
+    psi = np.where(pm > 0, psi / np.where(pm > 0, pm, 1.0), 1.0 + 0j)
+    alpha, nf = face_texture(V, F, frames, z2, nu, psi)
+    bf = np.flatnonzero(nf)
+    conn = frames.conn
+    ell = np.linalg.norm(V[conn.head] - V[conn.tail], axis=1)
+    step = float(np.max(0.5 * (nu[conn.tail] + nu[conn.head]) * ell)) if ell.size else 0.0
+    return StripeResult(alpha, psi, bf, nf[bf], sing, z2, freq, lam, step, frames)
