@@ -1,0 +1,788 @@
+"""Graph files: parsing YAML with source positions, subgraphs, and validation.
+
+A graph file (see DESIGN.md)::
+
+    fabflow: 1
+    name: demo
+    inputs:
+      surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: stool}}}
+    nodes:
+      fem: {type: fem.shell, in: {mesh: $surface}, params: {thickness: 0.005}}
+    outputs:
+      stress: fem.von_mises
+
+References: in ``in:`` a string is a reference, either ``$input`` (a graph input) or
+``node.port`` / ``node`` (a node's port, or its only output); any other value is a literal, and
+``{value: X}`` makes any X a literal (strings included). Params are literal values or
+``$input``. A node ``type`` ending in ``.yaml`` names a subgraph file (relative to this file):
+its inputs become input ports (params may set them too), its outputs become output ports.
+
+YAML is loaded only with a safe loader. :func:`load_graph` validates everything before anything
+runs and raises :class:`GraphError` listing every problem with file, line and column.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import re
+from pathlib import Path
+from typing import Any
+
+import networkx as nx
+import yaml
+
+from .node import NodeSpec
+from .registry import Registry, default_registry
+from .types import (
+    TYPE_REGISTRY,
+    is_list_type,
+    list_item_type,
+    type_accepts,
+    type_name_of,
+)
+
+__all__ = [
+    "Problem", "GraphError", "Ref", "NodeInst", "GraphInput", "Graph", "FlatNode", "Source",
+    "load_graph", "parse_graph", "flatten",
+]
+
+GRAPH_VERSION = 1
+_ID = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_TOP_KEYS = ("fabflow", "name", "description", "inputs", "nodes", "outputs")
+_NODE_KEYS = ("type", "in", "params", "description")
+_BUILTIN_TYPES = ("int", "float", "str", "bool", "dict", "list", "Any", "ndarray")
+
+
+# ---------------------------------------------------------------------------------------------
+# problems
+@dataclasses.dataclass
+class Problem:
+    file: str
+    line: int
+    col: int
+    message: str
+    name: str | None = None
+    severity: str = "error"
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.col}: {self.severity}: {self.message}"
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class GraphError(Exception):
+    """A graph that cannot run; ``problems`` lists every reason."""
+
+    def __init__(self, problems: list[Problem]) -> None:
+        self.problems = problems
+        super().__init__("\n".join(str(p) for p in problems))
+
+
+def _suggest(name: str, options) -> str:
+    close = difflib.get_close_matches(str(name), [str(o) for o in options], n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+# ---------------------------------------------------------------------------------------------
+# YAML with positions
+class _Map(dict):
+    """A mapping that remembers where its keys and values stand in the file."""
+
+    mark: Any = None
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.key_marks: dict = {}
+        self.value_marks: dict = {}
+
+
+class _Loader(yaml.SafeLoader):
+    pass
+
+
+def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False) -> _Map:
+    loader.flatten_mapping(node)
+    m = _Map()
+    m.mark = node.start_mark
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if not isinstance(key, (str, int, float, bool)) and key is not None:
+            raise yaml.constructor.ConstructorError(
+                None, None, "mapping keys must be plain scalars", key_node.start_mark)
+        if key in m:
+            loader.fabflow_duplicates.append((key, key_node.start_mark))
+        m[key] = loader.construct_object(value_node, deep=True)
+        m.key_marks[key] = key_node.start_mark
+        m.value_marks[key] = value_node.start_mark
+    return m
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _pos(mark: Any) -> tuple[int, int]:
+    return (mark.line + 1, mark.column + 1) if mark is not None else (1, 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# model
+@dataclasses.dataclass(frozen=True)
+class Ref:
+    """``$input`` (input set) or ``node.port`` (node set; port None = the node's only output)."""
+
+    node: str | None = None
+    port: str | None = None
+    input: str | None = None
+
+    def __str__(self) -> str:
+        if self.input is not None:
+            return f"${self.input}"
+        return f"{self.node}.{self.port}" if self.port else str(self.node)
+
+
+@dataclasses.dataclass(frozen=True)
+class Lit:
+    value: Any
+
+
+@dataclasses.dataclass
+class NodeInst:
+    id: str
+    type: str
+    inputs: dict[str, Ref | Lit]
+    params: dict[str, Any]
+    pos: tuple[int, int]
+    key_pos: dict[str, tuple[int, int]]
+    subgraph: Graph | None = None
+    spec: NodeSpec | None = None
+
+
+@dataclasses.dataclass
+class GraphInput:
+    name: str
+    type: str
+    default: Any = None  # Lit, a NodeInst (node default) or None (required)
+    pos: tuple[int, int] = (1, 1)
+    doc: str = ""
+
+
+@dataclasses.dataclass
+class Graph:
+    name: str
+    description: str
+    inputs: dict[str, GraphInput]
+    nodes: dict[str, NodeInst]
+    outputs: dict[str, Ref]
+    source: str
+    base_dir: Path | None
+    output_pos: dict[str, tuple[int, int]] = dataclasses.field(default_factory=dict)
+    warnings: list[Problem] = dataclasses.field(default_factory=list)
+
+    def output_type(self, name: str) -> str:
+        return _ref_type(self, self.outputs[name]) or "Any"
+
+    def describe(self) -> dict:
+        """Inputs, params (with defaults and ranges), outputs: for clients and the bridge."""
+        inputs = []
+        for gi in self.inputs.values():
+            d: dict = {"name": gi.name, "type": gi.type, "required": gi.default is None}
+            if isinstance(gi.default, Lit):
+                d["default"] = _jsonish(gi.default.value)
+            elif isinstance(gi.default, NodeInst):
+                d["default"] = {"node": gi.default.type, "params": _jsonish(gi.default.params)}
+            inputs.append(d)
+        params = []
+        for n in self.nodes.values():
+            if n.spec is None:
+                continue
+            for p in n.spec.params:
+                d = {"node": n.id, "name": p.name, "type": p.type,
+                     "default": _jsonish(n.params.get(p.name, p.default)), "doc": p.doc}
+                if p.lo is not None or p.hi is not None:
+                    d["range"] = [p.lo, p.hi]
+                if p.choices is not None:
+                    d["choices"] = list(p.choices)
+                params.append(d)
+        outputs = [{"name": k, "type": self.output_type(k)} for k in self.outputs]
+        return {"name": self.name, "description": self.description, "inputs": inputs,
+                "params": params, "outputs": outputs}
+
+
+def _jsonish(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonish(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonish(x) for x in v]
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    return repr(v)
+
+
+# ---------------------------------------------------------------------------------------------
+# parsing
+class _Parser:
+    def __init__(self, source: str, registry: Registry, base_dir: Path | None,
+                 stack: tuple[str, ...]) -> None:
+        self.source = source
+        self.registry = registry
+        self.base_dir = base_dir
+        self.stack = stack
+        self.problems: list[Problem] = []
+        self.warnings: list[Problem] = []
+
+    def err(self, pos: tuple[int, int], msg: str, name: str | None = None) -> None:
+        self.problems.append(Problem(self.source, pos[0], pos[1], msg, name))
+
+    def warn(self, pos: tuple[int, int], msg: str, name: str | None = None) -> None:
+        self.warnings.append(Problem(self.source, pos[0], pos[1], msg, name, "warning"))
+
+    # -- entry ---------------------------------------------------------------------------------
+    def parse(self, text: str) -> Graph | None:
+        loader = _Loader(text)
+        loader.fabflow_duplicates = []
+        try:
+            doc = loader.get_single_data()
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            line, col = _pos(mark)
+            self.err((line, col), f"not valid YAML: {getattr(exc, 'problem', exc)}")
+            return None
+        finally:
+            loader.dispose()
+        for key, mark in loader.fabflow_duplicates:
+            self.err(_pos(mark), f"duplicate key {key!r} (node ids and keys must be unique)",
+                     str(key))
+        if not isinstance(doc, _Map):
+            self.err((1, 1), "a graph file must be a YAML mapping with 'nodes:'")
+            return None
+        for k in doc:
+            if k not in _TOP_KEYS:
+                self.err(_pos(doc.key_marks[k]),
+                         f"unknown top-level key {k!r}{_suggest(k, _TOP_KEYS)}", str(k))
+        version = doc.get("fabflow", GRAPH_VERSION)
+        if version != GRAPH_VERSION:
+            self.err(_pos(doc.value_marks.get("fabflow")),
+                     f"graph format version {version!r} is not supported (this fabflow reads "
+                     f"version {GRAPH_VERSION})")
+        name = str(doc.get("name") or (Path(self.source).stem if self.source else "graph"))
+        inputs = self._inputs(doc.get("inputs") or _Map(), doc)
+        nodes = self._nodes(doc.get("nodes"), doc)
+        outputs, out_pos = self._outputs(doc.get("outputs") or _Map())
+        g = Graph(name, str(doc.get("description") or ""), inputs, nodes, outputs, self.source,
+                  self.base_dir, out_pos)
+        self._check(g)
+        g.warnings = self.warnings
+        return g
+
+    def _inputs(self, raw: Any, doc: _Map) -> dict[str, GraphInput]:
+        out: dict[str, GraphInput] = {}
+        if not isinstance(raw, dict):
+            self.err(_pos(doc.value_marks.get("inputs")), "'inputs' must be a mapping")
+            return out
+        for name, spec in raw.items():
+            pos = _pos(raw.key_marks.get(name)) if isinstance(raw, _Map) else (1, 1)
+            if not isinstance(name, str) or not _ID.match(name):
+                self.err(pos, f"graph input name {name!r} is not a valid identifier", str(name))
+                continue
+            if not isinstance(spec, dict):
+                spec = {"type": type_name_of(type(spec)), "default": spec}
+            tname = str(spec.get("type", "Any"))
+            if not _known_type(tname):
+                self.err(pos, f"graph input {name!r}: unknown type {tname!r}"
+                         f"{_suggest(tname, list(TYPE_REGISTRY) + list(_BUILTIN_TYPES))}", name)
+            default: Any = None
+            if "default" in spec:
+                d = spec["default"]
+                if isinstance(d, dict) and "node" in d:
+                    dpos = _pos(spec.value_marks.get("default")) if isinstance(spec, _Map) \
+                        else pos
+                    default = self._node_inst(f"${name}", {"type": d["node"],
+                                                            "params": d.get("params") or {}},
+                                              dpos, d if isinstance(d, _Map) else None)
+                else:
+                    default = Lit(d.get("value") if isinstance(d, dict) and set(d) == {"value"}
+                                  else d)
+            out[name] = GraphInput(name, tname, default, pos, str(spec.get("description", "")))
+        return out
+
+    def _nodes(self, raw: Any, doc: _Map) -> dict[str, NodeInst]:
+        out: dict[str, NodeInst] = {}
+        if raw is None:
+            self.err(_pos(doc.mark), "the graph has no 'nodes:' section")
+            return out
+        if not isinstance(raw, dict):
+            self.err(_pos(doc.value_marks.get("nodes")), "'nodes' must be a mapping of node ids")
+            return out
+        for nid, body in raw.items():
+            pos = _pos(raw.key_marks.get(nid)) if isinstance(raw, _Map) else (1, 1)
+            if not isinstance(nid, str) or not _ID.match(nid):
+                self.err(pos, f"node id {nid!r} must start with a letter and use letters, "
+                         "digits, '_' or '-'", str(nid))
+                continue
+            if not isinstance(body, dict):
+                self.err(pos, f"node {nid!r} must be a mapping with 'type:'", nid)
+                continue
+            for k in body:
+                if k not in _NODE_KEYS:
+                    kp = _pos(body.key_marks.get(k)) if isinstance(body, _Map) else pos
+                    self.err(kp, f"node {nid!r}: unknown key {k!r}{_suggest(k, _NODE_KEYS)}",
+                             str(k))
+            inst = self._node_inst(nid, body, pos, body if isinstance(body, _Map) else None)
+            if inst is not None:
+                out[nid] = inst
+        return out
+
+    def _node_inst(self, nid: str, body: dict, pos: tuple[int, int],
+                   marks: _Map | None) -> NodeInst | None:
+        tname = body.get("type")
+        if not isinstance(tname, str) or not tname:
+            self.err(pos, f"node {nid!r} has no 'type:'", nid)
+            return None
+        ins_raw = body.get("in") or {}
+        params_raw = body.get("params") or {}
+        key_pos: dict[str, tuple[int, int]] = {"type": _pos(marks.value_marks.get("type"))
+                                                if marks else pos}
+        inputs: dict[str, Ref | Lit] = {}
+        if not isinstance(ins_raw, dict):
+            self.err(pos, f"node {nid!r}: 'in' must be a mapping of port: reference", nid)
+            ins_raw = {}
+        for port, v in ins_raw.items():
+            key_pos[f"in.{port}"] = _pos(ins_raw.key_marks.get(port)) \
+                if isinstance(ins_raw, _Map) else pos
+            inputs[str(port)] = _parse_ref(v)
+        params: dict[str, Any] = {}
+        if not isinstance(params_raw, dict):
+            self.err(pos, f"node {nid!r}: 'params' must be a mapping", nid)
+            params_raw = {}
+        for k, v in params_raw.items():
+            key_pos[f"params.{k}"] = _pos(params_raw.key_marks.get(k)) \
+                if isinstance(params_raw, _Map) else pos
+            if isinstance(v, str) and v.startswith("$"):
+                params[str(k)] = Ref(input=v[1:])
+            else:
+                params[str(k)] = _plain(v)
+        inst = NodeInst(nid, tname, inputs, params, pos, key_pos)
+        if tname.endswith((".yaml", ".yml")):
+            inst.subgraph = self._subgraph(tname, key_pos["type"], nid)
+        else:
+            inst.spec = self.registry.get(tname)
+            if inst.spec is None:
+                self.err(key_pos["type"], f"unknown node type {tname!r}"
+                         f"{_suggest(tname, self.registry.names())}", tname)
+        return inst
+
+    def _subgraph(self, tname: str, pos: tuple[int, int], nid: str) -> Graph | None:
+        path = (self.base_dir / tname) if self.base_dir else Path(tname)
+        key = str(path.resolve())
+        if key in self.stack:
+            self.err(pos, f"subgraph {tname!r} includes itself: "
+                     f"{' -> '.join(Path(s).name for s in (*self.stack, key))}", tname)
+            return None
+        if not path.is_file():
+            self.err(pos, f"subgraph file {tname!r} not found (looked at {path})", tname)
+            return None
+        sub = _Parser(str(path), self.registry, path.parent, (*self.stack, key))
+        g = sub.parse(path.read_text())
+        self.problems += sub.problems
+        return g
+
+    def _outputs(self, raw: Any) -> tuple[dict[str, Ref], dict[str, tuple[int, int]]]:
+        out: dict[str, Ref] = {}
+        pos: dict[str, tuple[int, int]] = {}
+        if not isinstance(raw, dict):
+            self.err((1, 1), "'outputs' must be a mapping of name: node.port")
+            return out, pos
+        for name, v in raw.items():
+            p = _pos(raw.key_marks.get(name)) if isinstance(raw, _Map) else (1, 1)
+            pos[str(name)] = p
+            r = _parse_ref(v)
+            if not isinstance(r, Ref):
+                self.err(p, f"output {name!r} must reference a node port like 'node.port'",
+                         str(name))
+                continue
+            out[str(name)] = r
+        return out, pos
+
+    # -- checks --------------------------------------------------------------------------------
+    def _check(self, g: Graph) -> None:
+        for gi in g.inputs.values():
+            if isinstance(gi.default, NodeInst):
+                self._check_node(g, gi.default)
+        for n in g.nodes.values():
+            self._check_node(g, n)
+        for name, ref in g.outputs.items():
+            self._check_ref(g, ref, g.output_pos[name], f"output {name!r}")
+        # cycles
+        dg = nx.DiGraph()
+        dg.add_nodes_from(g.nodes)
+        for n in g.nodes.values():
+            for r in list(n.inputs.values()):
+                if isinstance(r, Ref) and r.node in g.nodes:
+                    dg.add_edge(r.node, n.id)
+        for cycle in nx.simple_cycles(dg):
+            first = g.nodes[cycle[0]]
+            self.err(first.pos, "cycle: " + " -> ".join([*cycle, cycle[0]]), cycle[0])
+        # unused outputs (warnings)
+        used = {r.node for n in g.nodes.values() for r in n.inputs.values()
+                if isinstance(r, Ref)} | {r.node for r in g.outputs.values()}
+        for n in g.nodes.values():
+            if n.id not in used:
+                self.warn(n.pos, f"the outputs of node {n.id!r} are not used", n.id)
+
+    def _check_ref(self, g: Graph, ref: Ref, pos: tuple[int, int], where: str) -> str | None:
+        if ref.input is not None:
+            if ref.input not in g.inputs:
+                self.err(pos, f"{where}: unknown graph input ${ref.input}"
+                         f"{_suggest(ref.input, g.inputs)}", ref.input)
+                return None
+            return g.inputs[ref.input].type
+        if ref.node not in g.nodes:
+            self.err(pos, f"{where}: unknown node {ref.node!r}"
+                     f"{_suggest(ref.node, list(g.nodes) + ['$' + i for i in g.inputs])}",
+                     ref.node)
+            return None
+        src = g.nodes[ref.node]
+        ports = _output_ports(src)
+        if ports is None:
+            return None
+        if ref.port is None:
+            if len(ports) != 1:
+                self.err(pos, f"{where}: node {ref.node!r} has several outputs "
+                         f"({', '.join(ports)}); name one as '{ref.node}.<port>'", ref.node)
+                return None
+            return _mapped_type(g, src, next(iter(ports.values())))
+        if ref.port not in ports:
+            self.err(pos, f"{where}: node {ref.node!r} ({src.type}) has no output "
+                     f"{ref.port!r}{_suggest(ref.port, ports)}", ref.port)
+            return None
+        return _mapped_type(g, src, ports[ref.port])
+
+    def _check_node(self, g: Graph, n: NodeInst) -> None:
+        if n.subgraph is None and n.spec is None:
+            for r in n.inputs.values():
+                if isinstance(r, Ref):
+                    self._check_ref(g, r, n.pos, f"node {n.id!r}")
+            return
+        in_ports = _input_ports(n)
+        if in_ports is None:
+            return
+        for port, r in n.inputs.items():
+            pos = n.key_pos.get(f"in.{port}", n.pos)
+            if port not in in_ports:
+                self.err(pos, f"node {n.id!r} ({n.type}) has no input {port!r}"
+                         f"{_suggest(port, in_ports)}", port)
+                continue
+            want = in_ports[port][0]
+            if isinstance(r, Ref):
+                got = self._check_ref(g, r, pos, f"node {n.id!r} input {port!r}")
+            else:
+                got = type_name_of(type(r.value))
+            if got is None:
+                continue
+            if not (type_accepts(want, got) or
+                    (is_list_type(got) and type_accepts(want, list_item_type(got)))):
+                self.err(pos, f"node {n.id!r} input {port!r} expects {want}, but {r} gives "
+                         f"{got}", port)
+        for port, (_t, required) in in_ports.items():
+            if required and port not in n.inputs and not (n.subgraph and port in n.params):
+                self.err(n.pos, f"node {n.id!r} ({n.type}) is missing its required input "
+                         f"{port!r}", port)
+        if n.spec is not None:
+            for k, v in n.params.items():
+                pos = n.key_pos.get(f"params.{k}", n.pos)
+                ps = n.spec.param(k)
+                if ps is None:
+                    self.err(pos, f"node {n.id!r} ({n.type}) has no param {k!r}"
+                             f"{_suggest(k, [p.name for p in n.spec.params])}", k)
+                    continue
+                if isinstance(v, Ref):
+                    if v.input not in g.inputs:
+                        self.err(pos, f"node {n.id!r} param {k!r}: unknown graph input "
+                                 f"${v.input}{_suggest(v.input, g.inputs)}", v.input)
+                    continue
+                problem = ps.check(v)
+                if problem:
+                    self.err(pos, f"node {n.id!r} param {k!r} {problem}", k)
+            for ps in n.spec.params:
+                if ps.required and ps.name not in n.params:
+                    self.err(n.pos, f"node {n.id!r} ({n.type}) needs param {ps.name!r}",
+                             ps.name)
+        elif n.subgraph is not None:
+            for k in n.params:
+                if k not in n.subgraph.inputs:
+                    self.err(n.key_pos.get(f"params.{k}", n.pos),
+                             f"subgraph node {n.id!r} has no input {k!r}"
+                             f"{_suggest(k, n.subgraph.inputs)}", k)
+
+
+def _known_type(t: str) -> bool:
+    if t in _BUILTIN_TYPES or t in TYPE_REGISTRY:
+        return True
+    return t.startswith("list[") and t.endswith("]") and _known_type(t[5:-1])
+
+
+def _parse_ref(v: Any) -> Ref | Lit:
+    if isinstance(v, dict) and set(v) == {"value"}:
+        return Lit(_plain(v["value"]))
+    if isinstance(v, str):
+        if v.startswith("$"):
+            return Ref(input=v[1:])
+        node, _, port = v.partition(".")
+        return Ref(node=node, port=port or None)
+    return Lit(_plain(v))
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _input_ports(n: NodeInst) -> dict[str, tuple[str, bool]] | None:
+    if n.spec is not None:
+        return {p.name: (p.type, p.required) for p in n.spec.inputs}
+    if n.subgraph is not None:
+        return {gi.name: (gi.type, gi.default is None) for gi in n.subgraph.inputs.values()}
+    return None
+
+
+def _output_ports(n: NodeInst) -> dict[str, str] | None:
+    if n.spec is not None:
+        return {p.name: p.type for p in n.spec.outputs}
+    if n.subgraph is not None:
+        return {k: n.subgraph.output_type(k) for k in n.subgraph.outputs}
+    return None
+
+
+def _ref_type(g: Graph, ref: Ref) -> str | None:
+    if ref.input is not None:
+        gi = g.inputs.get(ref.input)
+        return gi.type if gi else None
+    n = g.nodes.get(ref.node)
+    if n is None:
+        return None
+    ports = _output_ports(n) or {}
+    t = ports.get(ref.port) if ref.port else (next(iter(ports.values())) if len(ports) == 1
+                                              else None)
+    return _mapped_type(g, n, t) if t else None
+
+
+def _mapped_type(g: Graph, n: NodeInst, t: str, _seen: frozenset = frozenset()) -> str:
+    """The type a node's port really delivers: list[t] when the node maps over a list."""
+    if n.id in _seen:
+        return t
+    ports = _input_ports(n) or {}
+    for port, r in n.inputs.items():
+        want = ports.get(port, ("Any", False))[0]
+        if isinstance(r, Ref):
+            if r.node is not None and r.node in g.nodes:
+                src = g.nodes[r.node]
+                sp = _output_ports(src) or {}
+                st = sp.get(r.port) if r.port else (next(iter(sp.values())) if len(sp) == 1
+                                                    else None)
+                got = _mapped_type(g, src, st, _seen | {n.id}) if st else "Any"
+            else:
+                got = _ref_type(g, r) or "Any"
+        else:
+            got = type_name_of(type(r.value))
+        if _is_mapped(want, got):
+            return f"list[{t}]"
+    return t
+
+
+def _is_mapped(want: str, got: str) -> bool:
+    if want == "Any" or type_accepts(want, got):
+        return False
+    return is_list_type(got) and type_accepts(want, list_item_type(got))
+
+
+def parse_graph(text: str, source: str = "<inline>", base_dir: str | Path | None = None,
+                registry: Registry | None = None) -> Graph:
+    """Parse and validate graph YAML text; raise :class:`GraphError` with every problem."""
+    reg = registry or default_registry()
+    p = _Parser(source, reg, Path(base_dir) if base_dir else None, ())
+    g = p.parse(text)
+    if p.problems or g is None:
+        raise GraphError(sorted(p.problems, key=lambda q: (q.file, q.line, q.col)))
+    return g
+
+
+def load_graph(path: str | Path, registry: Registry | None = None) -> Graph:
+    """Load and validate a graph file."""
+    path = Path(path)
+    if not path.is_file():
+        raise GraphError([Problem(str(path), 1, 1, f"graph file {str(path)!r} not found")])
+    return parse_graph(path.read_text(), str(path), path.parent, registry)
+
+
+# ---------------------------------------------------------------------------------------------
+# flattening: subgraphs expanded, graph inputs resolved
+@dataclasses.dataclass(frozen=True)
+class Source:
+    """Where a value comes from: a flat node's port, or a literal value."""
+
+    node: str | None = None
+    port: str | None = None
+    value: Any = None
+    is_value: bool = False
+
+
+@dataclasses.dataclass
+class FlatNode:
+    id: str
+    spec: NodeSpec
+    inputs: dict[str, Source]
+    params: dict[str, Any]
+    mapped: tuple[str, ...]
+
+
+def flatten(g: Graph, inputs: dict[str, Any] | None = None,
+            overrides: dict[str, Any] | None = None) -> tuple[dict[str, FlatNode],
+                                                              dict[str, Source]]:
+    """Expand subgraphs and bind graph inputs.
+
+    Returns the flat nodes (ids ``sub/inner`` for subgraph members, ``$name`` for node-valued
+    input defaults) and the graph outputs as sources. ``overrides`` maps ``node.param`` (or a
+    graph input name) to a value. Raises :class:`GraphError` for missing inputs or bad
+    overrides.
+    """
+    inputs = dict(inputs or {})
+    problems: list[Problem] = []
+    overrides = dict(overrides or {})
+    for key, v in list(overrides.items()):
+        if "." not in key:
+            if key not in g.inputs:
+                problems.append(Problem(g.source, 1, 1, f"--set {key}: no graph input {key!r}"
+                                        f"{_suggest(key, g.inputs)}", key))
+            inputs.setdefault(key, v)
+            del overrides[key]
+    flat: dict[str, FlatNode] = {}
+    used_overrides: set[str] = set()
+    outs = _flatten_into(g, "", {k: Source(value=v, is_value=True) for k, v in inputs.items()},
+                         overrides, used_overrides, flat, problems)
+    for key in overrides:
+        if key not in used_overrides:
+            nid, _, pname = key.rpartition(".")
+            cands = [f"{f.id}.{p.name}" for f in flat.values() for p in f.spec.params]
+            problems.append(Problem(g.source, 1, 1, f"--set {key}: no node param {key!r}"
+                                    f"{_suggest(key, cands)}", key))
+    if problems:
+        raise GraphError(problems)
+    return flat, outs
+
+
+def _flatten_into(g: Graph, prefix: str, bound: dict[str, Source], overrides: dict,
+                  used: set, flat: dict[str, FlatNode], problems: list[Problem]
+                  ) -> dict[str, Source]:
+    inputs: dict[str, Source] = {}
+    for gi in g.inputs.values():
+        if gi.name in bound:
+            inputs[gi.name] = bound[gi.name]
+        elif isinstance(gi.default, Lit):
+            inputs[gi.name] = Source(value=gi.default.value, is_value=True)
+        elif isinstance(gi.default, NodeInst):
+            fid = prefix + gi.default.id
+            _add_flat(gi.default, fid, {}, overrides, used, flat, problems, g, prefix)
+            inputs[gi.name] = Source(node=fid, port=gi.default.spec.outputs[0].name)
+        else:
+            problems.append(Problem(g.source, gi.pos[0], gi.pos[1],
+                                    f"graph input {gi.name!r} ({gi.type}) has no default and "
+                                    f"was not given: pass --input {gi.name}=FILE", gi.name))
+    node_out: dict[str, dict[str, Source]] = {}
+    for nid in _topo(g):
+        n = g.nodes[nid]
+        fid = prefix + nid
+
+        def resolve(r: Ref | Lit) -> Source | None:
+            if isinstance(r, Lit):
+                return Source(value=r.value, is_value=True)
+            if r.input is not None:
+                return inputs.get(r.input)
+            ports = node_out.get(r.node, {})
+            if r.port is None:
+                return next(iter(ports.values()), None) if len(ports) == 1 else None
+            return ports.get(r.port)
+
+        wired = {p: s for p, r in n.inputs.items() if (s := resolve(r)) is not None}
+        if n.subgraph is not None:
+            for k, v in n.params.items():
+                if isinstance(v, Ref):
+                    s = inputs.get(v.input)
+                    if s is not None:
+                        wired[k] = s
+                else:
+                    wired.setdefault(k, Source(value=v, is_value=True))
+            node_out[nid] = _flatten_into(n.subgraph, fid + "/", wired, overrides, used, flat,
+                                          problems)
+        else:
+            _add_flat(n, fid, wired, overrides, used, flat, problems, g, prefix, inputs)
+            node_out[nid] = {p.name: Source(node=fid, port=p.name) for p in n.spec.outputs}
+    outs: dict[str, Source] = {}
+    for name, r in g.outputs.items():
+        if r.input is not None:
+            s = inputs.get(r.input)
+        else:
+            ports = node_out.get(r.node, {})
+            s = ports.get(r.port) if r.port else next(iter(ports.values()), None)
+        if s is not None:
+            outs[name] = s
+    return outs
+
+
+def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, used: set,
+              flat: dict[str, FlatNode], problems: list[Problem], g: Graph, prefix: str,
+              inputs: dict[str, Source] | None = None) -> None:
+    spec = n.spec
+    params: dict[str, Any] = {}
+    for ps in spec.params:
+        v = n.params.get(ps.name, ps.default)
+        if isinstance(v, Ref):
+            s = (inputs or {}).get(v.input)
+            if s is None or not s.is_value:
+                problems.append(Problem(g.source, n.pos[0], n.pos[1],
+                                        f"node {n.id!r} param {ps.name!r}: ${v.input} must be "
+                                        "a plain value", ps.name))
+                continue
+            v = s.value
+        key = f"{fid}.{ps.name}"
+        if key in overrides:
+            v = overrides[key]
+            used.add(key)
+        problem = ps.check(v) if (v is not None or ps.required) else None
+        if problem:
+            problems.append(Problem(g.source, n.pos[0], n.pos[1],
+                                    f"node {fid!r} param {ps.name!r} {problem}", ps.name))
+        params[ps.name] = ps.coerce(v)
+    mapped = []
+    for p in spec.inputs:
+        s = wired.get(p.name)
+        if s is None:
+            continue
+        st = _source_type(s, flat)
+        if _is_mapped(p.type, st):
+            mapped.append(p.name)
+    flat[fid] = FlatNode(fid, spec, wired, params, tuple(mapped))
+
+
+def _source_type(s: Source, flat: dict[str, FlatNode]) -> str:
+    if s.is_value:
+        return type_name_of(type(s.value))
+    fn = flat.get(s.node)
+    if fn is None:
+        return "Any"
+    t = fn.spec.output(s.port).type
+    return f"list[{t}]" if fn.mapped else t
+
+
+def _topo(g: Graph) -> list[str]:
+    dg = nx.DiGraph()
+    dg.add_nodes_from(g.nodes)
+    for n in g.nodes.values():
+        for r in n.inputs.values():
+            if isinstance(r, Ref) and r.node in g.nodes:
+                dg.add_edge(r.node, n.id)
+    return list(nx.topological_sort(dg))
