@@ -1,0 +1,198 @@
+"""Distance queries with gradients: open3d raycasting scenes for the workpiece and target,
+precomputed distance grids for static obstacles (table, turntable).
+
+Both give ``(d, g)``: signed distance (negative inside) of query points (n, 3) and its gradient
+(n, 3) (unit, pointing away from the surface). Objects pickle (the scene is rebuilt lazily).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["MeshDistance", "DistanceGrid", "obstacle_meshes", "obstacle_grid", "QueryTimer"]
+
+
+class QueryTimer:
+    """Accumulates seconds and query counts of distance evaluations."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.queries = 0
+
+
+class MeshDistance:
+    """Signed (watertight mesh) or unsigned distance to a triangle mesh via open3d.
+
+    Queries are float32 inside open3d (about 1e-7 relative accuracy): gradients are exact
+    directions to the closest point, values accurate to ~1e-7 m near the workpiece.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, signed: bool | None = None,
+                 timer: QueryTimer | None = None) -> None:
+        self.vertices = np.asarray(vertices, float)
+        self.faces = np.asarray(faces, np.int64)
+        if signed is None:
+            import trimesh
+
+            signed = bool(trimesh.Trimesh(self.vertices, self.faces, process=False).is_watertight)
+        self.signed = signed
+        self.timer = timer or QueryTimer()
+        self._scene = None
+
+    def __getstate__(self):
+        return {"vertices": self.vertices, "faces": self.faces, "signed": self.signed,
+                "timer": QueryTimer(), "_scene": None}
+
+    def _get_scene(self):
+        if self._scene is None:
+            import open3d as o3d
+
+            sc = o3d.t.geometry.RaycastingScene()
+            sc.add_triangles(o3d.core.Tensor(self.vertices.astype(np.float32)),
+                             o3d.core.Tensor(self.faces.astype(np.uint32)))
+            self._scene = sc
+        return self._scene
+
+    def query(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        import time
+
+        import open3d as o3d
+
+        t0 = time.perf_counter()
+        x = np.asarray(x, float)
+        shape = x.shape[:-1]
+        xf = x.reshape(-1, 3)
+        if xf.shape[0] == 0:
+            return np.zeros(shape), np.zeros(shape + (3,))
+        sc = self._get_scene()
+        xt = o3d.core.Tensor(xf.astype(np.float32))
+        res = sc.compute_closest_points(xt)
+        cp = res["points"].numpy().astype(float)
+        diff = xf - cp
+        dist = np.linalg.norm(diff, axis=1)
+        nrm = res["primitive_normals"].numpy().astype(float)
+        g = np.where(dist[:, None] > 1e-9, diff / np.maximum(dist, 1e-300)[:, None], nrm)
+        if self.signed:
+            occ = sc.compute_occupancy(xt).numpy() > 0.5
+            sgn = np.where(occ, -1.0, 1.0)
+            d = sgn * dist
+            g = g * sgn[:, None]
+        else:
+            d = dist
+        self.timer.seconds += time.perf_counter() - t0
+        self.timer.queries += xf.shape[0]
+        return d.reshape(shape), g.reshape(shape + (3,))
+
+
+class DistanceGrid:
+    """Signed distance sampled on a regular grid; trilinear value (scipy.ndimage.map_coordinates,
+    order 1) and the exact gradient of that trilinear interpolant. Outside the grid the value
+    continues as (boundary value + distance to the box)."""
+
+    def __init__(self, values: np.ndarray, origin: np.ndarray, spacing: float,
+                 timer: QueryTimer | None = None) -> None:
+        self.values = np.asarray(values, float)
+        self.origin = np.asarray(origin, float)
+        self.h = float(spacing)
+        self.timer = timer or QueryTimer()
+
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d["timer"] = QueryTimer()
+        return d
+
+    def query(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        import time
+
+        from scipy.ndimage import map_coordinates
+
+        t0 = time.perf_counter()
+        x = np.asarray(x, float)
+        shape = x.shape[:-1]
+        xf = x.reshape(-1, 3)
+        u = (xf - self.origin) / self.h
+        hi = np.array(self.values.shape, float) - 1
+        uc = np.clip(u, 0, hi)
+        outside = u - uc
+        d = map_coordinates(self.values, uc.T, order=1, mode="nearest")
+        i0 = np.minimum(np.floor(uc).astype(int), np.array(self.values.shape) - 2)
+        f = uc - i0
+        V = self.values
+        g = np.zeros_like(xf)
+        for dx in (0, 1):
+            for dy in (0, 1):
+                for dz in (0, 1):
+                    v = V[i0[:, 0] + dx, i0[:, 1] + dy, i0[:, 2] + dz]
+                    wx = f[:, 0] if dx else 1 - f[:, 0]
+                    wy = f[:, 1] if dy else 1 - f[:, 1]
+                    wz = f[:, 2] if dz else 1 - f[:, 2]
+                    g[:, 0] += v * (1 if dx else -1) * wy * wz
+                    g[:, 1] += v * wx * (1 if dy else -1) * wz
+                    g[:, 2] += v * wx * wy * (1 if dz else -1)
+        g /= self.h
+        on = np.linalg.norm(outside, axis=1)
+        out = on > 0
+        if out.any():
+            d = d + on * self.h
+            g[out] = outside[out] / on[out, None] + 0 * g[out]
+        self.timer.seconds += time.perf_counter() - t0
+        self.timer.queries += xf.shape[0]
+        return d.reshape(shape), g.reshape(shape + (3,))
+
+
+def obstacle_meshes(robot) -> list:
+    """Static obstacles of the cell as trimesh meshes in the world: the table (a slab below
+    z = table_z, with a hole around the robot base) and the turntable drum."""
+    import trimesh
+
+    c = robot.turntable_center
+    a = robot.turntable_axis
+    h = robot.turntable_height
+    drum = trimesh.creation.cylinder(radius=robot.turntable_radius, height=h, sections=48)
+    # cylinder is centred on the origin along z: align with the axis, top at the centre
+    z = np.array([0, 0, 1.0])
+    R = np.eye(4)
+    v = np.cross(z, a)
+    if np.linalg.norm(v) > 1e-9:
+        R = trimesh.transformations.rotation_matrix(np.arccos(np.clip(z @ a, -1, 1)), v)
+    drum.apply_transform(R)
+    drum.apply_translation(c - a * h / 2)
+    table = trimesh.creation.box(extents=[2.0, 2.0, 0.05])
+    table.apply_translation([0.3, 0, robot.table_z - 0.025])
+    return [table, drum]
+
+
+_GRID_CACHE: dict = {}
+
+
+def obstacle_grid(robot, spacing: float = 0.02, bounds=None, timer: QueryTimer | None = None,
+                  extra: list | None = None) -> DistanceGrid:
+    """Distance grid of the union of the static obstacles (min of their signed distances);
+    ``extra``: more watertight obstacle meshes (trimesh or objects with vertices/faces) in the
+    world frame. Cached per process by content."""
+    import hashlib
+
+    meshes = obstacle_meshes(robot) + list(extra or [])
+    h = hashlib.blake2b(repr((spacing, None if bounds is None else np.asarray(bounds).tolist()))
+                        .encode(), digest_size=16)
+    for m in meshes:
+        h.update(np.ascontiguousarray(np.asarray(m.vertices, float)).tobytes())
+        h.update(np.ascontiguousarray(np.asarray(m.faces, np.int64)).tobytes())
+    key = h.hexdigest()
+    if key in _GRID_CACHE:
+        g = _GRID_CACHE[key]
+        return DistanceGrid(g.values, g.origin, g.h, timer)
+    if bounds is None:
+        bounds = np.array([[-0.9, -0.9, robot.table_z - 0.1], [1.1, 0.9, 1.0]])
+    lo, hi = np.asarray(bounds, float)
+    n = np.maximum(2, np.ceil((hi - lo) / spacing).astype(int) + 1)
+    axes = [lo[k] + spacing * np.arange(n[k]) for k in range(3)]
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    vals = np.full(len(X), np.inf)
+    for m in meshes:
+        md = MeshDistance(m.vertices, m.faces, signed=True)
+        d, _ = md.query(X)
+        vals = np.minimum(vals, d)
+    g = DistanceGrid(vals.reshape(n), lo, spacing, timer)
+    _GRID_CACHE[key] = g
+    return g

@@ -1,0 +1,724 @@
+"""Joint-space trajectory optimisation of the loop-tool robot (RobotSculptor II, after RoboCut).
+
+The trajectory is a sequence of samples q_i (6 arm joints; the turntable angle is fixed per
+toolpath and turns only in the free transitions between toolpaths, in 1.8 degree steps):
+
+    rest | S_free | S_inter(in) S_cut(path 0) S_inter(out) | S_free | ... | S_free | rest
+
+E = E_prime + E_constr + E_sec + E_match is a sum of squared residuals (see
+:mod:`.penalties`); it is minimised by Gauss-Newton/Newton steps with a Levenberg-Marquardt
+shift (start 1e-4, x10 whenever the step is not a descent direction or the halving line search
+fails), solving the banded normal equations with a sparse LU (scipy.sparse.linalg.splu).
+
+Stage 1 matches the input poses (quadratic penalty on tool position and the inclining/facing
+axes); stage 2 fades that term out over a few rounds while the surface-matching term E_prime
+(smooth step, quadratic near zero, constant beyond tau) fades in. The result is checked, not
+trusted: every sample's clearances and joint margins are recomputed, offending toolpaths are
+reported and left out (the remaining ones are planned again).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+from scipy.spatial import cKDTree
+
+from .collision import config_violation
+from .distance import MeshDistance, QueryTimer, obstacle_grid
+from .penalties import Block, assemble, one_sided, smooth_step
+from .robot import RobotModel
+from .types import ToolPoses, Trajectory
+
+__all__ = ["PlanSettings", "Problem", "build_problem", "evaluate", "optimize", "plan",
+           "check_trajectory", "PlanResult"]
+
+FREE, INTER, CUT = 0, 1, 2
+
+
+@dataclasses.dataclass
+class PlanSettings:
+    margin: float = 0.01          # lambda: arm/tool clearance to workpiece and obstacles (m)
+    self_margin: float = 0.005    # between link spheres
+    tool_margin: float = 0.003    # tool handle vs workpiece while cutting
+    joint_margin: float = 0.05    # rad
+    tau: float = 0.004            # E_prime transition width (m)
+    lift: float = 0.03            # S_inter height above the first/last pose (m)
+    n_inter: int = 3
+    n_free: int = 8
+    delta_cut: float | None = None  # tool step bound while cutting (default 2x pose spacing)
+    delta_free: float = 0.08
+    interp_tol: float = 0.002     # joint-interpolation tolerance (m), sagitta r (1 - cos(b/2))
+    interp_tol_free: float = 0.01  # same for free transitions
+    free_joint_step: float = 0.2  # rad per free step used to size each transition
+    target_spacing: float = 0.002
+    iters_stage1: int = 25
+    iters_stage2: int = 10
+    fade_rounds: int = 3
+    turntable: str = "fixed"      # "fixed" (use turntable_angle) or "search"
+    turntable_angle: float = 0.0  # rad
+    w_match: float = 1e4
+    w_orient: float = 30.0
+    w_prime: float = 30.0
+    w_constr: float = 1e6
+    w_facing: float = 1.0
+    w_smooth: float = 0.05
+    w_jsmooth: float = 0.1
+    w_interp: float = 1e4
+    w_step: float = 1e4
+    w_reg: float = 1e-3
+    replan: bool = True
+    debug: bool = False
+
+
+@dataclasses.dataclass
+class Timers:
+    distance: float = 0.0
+    kinematics: float = 0.0
+    solve: float = 0.0
+    assemble: float = 0.0
+    evaluations: int = 0
+    iterations: int = 0
+
+
+@dataclasses.dataclass
+class Problem:
+    robot: RobotModel
+    settings: PlanSettings
+    q0: np.ndarray           # (N, 6) initial arm joints
+    theta: np.ndarray        # (N,) turntable angle per sample
+    labels: np.ndarray       # (N,)
+    path_id: np.ndarray      # (N,)
+    fixed: np.ndarray        # (N,) bool
+    match_pos: np.ndarray    # (N, 3) world target of the tool origin (nan: none)
+    match_axes: np.ndarray   # (N, 3, 3) world target axes
+    cut_pairs: np.ndarray    # (P, 2) consecutive cut samples of one path
+    cut_triples: np.ndarray  # (Q, 3)
+    lbar: np.ndarray         # (P,) input spacing of the pairs
+    delta: np.ndarray        # (N-1,) tool step bound per consecutive pair
+    target_pts: np.ndarray   # (Y, 3) object-frame samples of the target
+    target_w: np.ndarray     # (Y,) area weights
+    prof_local: np.ndarray   # (K, 3) profile points (tool frame) of the toolsurface
+    workpiece: MeshDistance
+    target: MeshDistance
+    obstacles: object
+    timers: Timers
+    dtimer: QueryTimer
+    w: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def var_of_sample(self) -> np.ndarray:
+        v = -np.ones(len(self.q0), int)
+        v[~self.fixed] = np.arange(int((~self.fixed).sum()))
+        return v
+
+
+# ---------------------------------------------------------------------------------------------
+# set-up
+def _lifted(positions, frames, lift, n):
+    """n poses from `lift` above (along inclining) down to the pose (excluded)."""
+    s = np.linspace(1.0, 0.0, n + 1)[:-1]
+    return positions[None, :] + (lift * s)[:, None] * frames[:, 0][None, :], s
+
+
+def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None):
+    """Turntable angle (multiple of the step) at which IK reaches every pose; 'fixed' mode
+    just checks the given angle. Returns (theta, feasible mask at that angle)."""
+    if settings.turntable == "fixed":
+        cands = [robot.quantize_turntable(settings.turntable_angle)]
+    else:
+        k = np.arange(-100, 100, 5)
+        cands = list(k * robot.turntable_step)
+        ref = 0.0 if prev is None else prev
+        cands.sort(key=lambda t: abs(t - ref))
+    best = None
+    for th in cands:
+        P = robot.to_world(pos_o, th)
+        F = np.einsum("ab,nbc->nac", _R(robot, th), frames_o)
+        _, feas = robot.ik_path(P, F)
+        score = feas.mean()
+        if best is None or score > best[1] + 1e-12:
+            best = (th, score, feas)
+        if score == 1.0:
+            break
+    return best[0], best[2]
+
+
+def _R(robot, th):
+    from .kinematics import rot_axis
+
+    return rot_axis(robot.turntable_axis, th)
+
+
+class _Layout:
+    """Accumulates trajectory segments while the problem is laid out."""
+
+    def __init__(self) -> None:
+        self.Q, self.TH, self.LAB, self.PID, self.MP, self.MA, self.FIX = ([] for _ in range(7))
+
+    def add(self, q, theta, label, pid, fixed=False, mp=None, ma=None) -> None:
+        n = len(q)
+        self.Q.append(np.asarray(q, float).reshape(n, 6))
+        self.TH.append(np.broadcast_to(np.asarray(theta, float), (n,)))
+        self.LAB.append(np.broadcast_to(np.asarray(label), (n,)))
+        self.PID.append(np.full(n, pid))
+        self.MP.append(np.full((n, 3), np.nan) if mp is None else mp)
+        self.MA.append(np.full((n, 3, 3), np.nan) if ma is None else ma)
+        self.FIX.append(np.full(n, fixed))
+
+    def __len__(self) -> int:
+        return sum(len(x) for x in self.Q)
+
+
+def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
+                  settings: PlanSettings | None = None, obstacles=None,
+                  extra_obstacles: list | None = None, paths: list | None = None,
+                  report: dict | None = None) -> Problem:
+    """Lay out the samples, initialise them by IK (branch DP) and joint interpolation."""
+    st = settings or PlanSettings()
+    report = report if report is not None else {}
+    dtimer = QueryTimer()
+    tv, tf = (target.vertices, target.faces)
+    wv, wf = (workpiece.vertices, workpiece.faces) if workpiece is not None else (tv, tf)
+    wp = MeshDistance(wv, wf, timer=dtimer)
+    tg = MeshDistance(tv, tf, timer=dtimer)
+    if obstacles is None:
+        obstacles = obstacle_grid(robot, extra=extra_obstacles)
+    obstacles.timer = dtimer
+    paths = poses.paths() if paths is None else paths
+    q_rest = robot.q_rest[:6]
+    lay = _Layout()
+    cut_pairs, lbar, delta = [], [], []
+    unreachable = report.setdefault("unreachable", {})
+    prev_th = None
+    last_q = q_rest
+    # start at rest
+    lay.add(q_rest[None], 0.0, FREE, -1, fixed=True)
+    kept_paths = []
+    for ix in paths:
+        pos_o = poses.positions[ix]
+        fr_o = poses.frames[ix]
+        pid = int(poses.path_id[ix[0]])
+        th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th)
+        if not feas.all():
+            unreachable[pid] = {"samples": ix[~feas].tolist(), "turntable": float(th)}
+            continue
+        R = _R(robot, th)
+        P = robot.to_world(pos_o, th)
+        F = np.einsum("ab,nbc->nac", R, fr_o)
+        up_in, _ = _lifted(P[0], F[0], st.lift, st.n_inter)
+        up_out, _ = _lifted(P[-1], F[-1], st.lift, st.n_inter)
+        up_out = up_out[::-1]
+        allP = np.vstack([up_in, P, up_out])
+        allF = np.concatenate([np.repeat(F[:1], st.n_inter, 0), F,
+                               np.repeat(F[-1:], st.n_inter, 0)])
+
+        def pen(QQ, th=th):
+            return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
+
+        qp, feas2 = robot.ik_path(allP, allF, q_start=last_q, penalty=pen)
+        if not feas2.all():
+            bad = np.flatnonzero(~feas2)
+            unreachable[pid] = {"samples": [int(ix[min(max(b - st.n_inter, 0), len(ix) - 1)])
+                                            for b in bad], "turntable": float(th),
+                                "reason": "approach/retreat unreachable"}
+            continue
+        kept_paths.append(pid)
+        # free transition (joint interpolation) from last_q to qp[0]
+        nf = _n_free(st, last_q, qp[0])
+        s = np.linspace(0, 1, nf + 2)[1:-1]
+        qf = last_q[None] + s[:, None] * (qp[0] - last_q)[None]
+        th_prev = 0.0 if prev_th is None else prev_th
+        lay.add(qf, np.where(s < 0.5, th_prev, th), FREE, -1)
+        base = len(lay)
+        lab = np.array([INTER] * st.n_inter + [CUT] * len(ix) + [INTER] * st.n_inter)
+        lay.add(qp, th, lab, pid, mp=allP, ma=allF)
+        spacing = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        c0 = base + st.n_inter
+        for k in range(len(ix) - 1):
+            cut_pairs.append((c0 + k, c0 + k + 1))
+            lbar.append(spacing[k])
+        last_q = qp[-1]
+        prev_th = th
+    nf = _n_free(st, last_q, q_rest)
+    s = np.linspace(0, 1, nf + 2)[1:-1]
+    th_prev = 0.0 if prev_th is None else prev_th
+    lay.add(last_q[None] + s[:, None] * (q_rest - last_q)[None], np.where(s < 0.5, th_prev, 0.0),
+            FREE, -1)
+    lay.add(q_rest[None], 0.0, FREE, -1, fixed=True)
+    q0 = np.vstack(lay.Q)
+    N = len(q0)
+    labels = np.concatenate(lay.LAB).astype(int)
+    cut_pairs = np.array(cut_pairs, int).reshape(-1, 2)
+    lbar = np.array(lbar, float)
+    trip = [(a, b, c) for (a, b), (b2, c) in zip(cut_pairs[:-1], cut_pairs[1:], strict=True)
+            if b == b2]
+    # tool step bounds
+    dcut = st.delta_cut if st.delta_cut is not None else \
+        (2 * np.median(lbar) if len(lbar) else 0.01)
+    delta = np.full(N - 1, st.delta_free)
+    both = (labels[:-1] != FREE) & (labels[1:] != FREE)
+    delta[both] = max(dcut, 2 * st.lift / st.n_inter)
+    # target samples near the kept paths (object frame)
+    tpts, tw = _target_samples(target, poses, kept_paths, robot.tool.width, st)
+    prof = robot.tool.centerline
+    K = max(5, int(np.ceil(robot.tool.width / 0.002)) | 1)
+    sel = np.unique(np.linspace(0, len(prof) - 1, K).round().astype(int))
+    pr = Problem(robot, st, q0, np.concatenate(lay.TH).astype(float), labels,
+                 np.concatenate(lay.PID).astype(int), np.concatenate(lay.FIX).astype(bool),
+                 np.vstack(lay.MP), np.concatenate(lay.MA), cut_pairs, np.array(trip, int).reshape(-1, 3),
+                 lbar, delta, tpts, tw, prof[sel], wp, tg, obstacles, Timers(), dtimer)
+    pr.w = stage_weights(st, 1.0, 0.0)
+    report["kept_paths"] = kept_paths
+    return pr
+
+
+def _n_free(st, qa, qb):
+    return int(max(st.n_free, np.ceil(np.abs(qb - qa).max() / st.free_joint_step) - 1))
+
+
+def _target_samples(target, poses, kept_paths, width, st):
+    import trimesh
+
+    if not kept_paths:
+        return np.zeros((0, 3)), np.zeros(0)
+    tm = trimesh.Trimesh(target.vertices, target.faces, process=False)
+    n = int(min(200000, max(200, tm.area / st.target_spacing ** 2)))
+    pts, _ = trimesh.sample.sample_surface_even(tm, n, seed=0)
+    if len(pts) == 0:
+        pts, _ = trimesh.sample.sample_surface(tm, n, seed=0)
+    keep = np.isin(poses.path_id, kept_paths)
+    tree = cKDTree(poses.positions[keep])
+    d, _ = tree.query(pts, k=1)
+    pts = pts[d < 0.5 * width]
+    return pts, np.full(len(pts), st.target_spacing ** 2)
+
+
+def stage_weights(st: PlanSettings, match: float, prime: float) -> dict:
+    return {"match": st.w_match * match, "orient": st.w_orient * match,
+            "prime": st.w_prime * prime}
+
+
+# ---------------------------------------------------------------------------------------------
+# energy
+def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False):
+    """Residual blocks of E at arm joints X (N, 6). With detail, also the clearances."""
+    st, rb, w, tm = pr.settings, pr.robot, pr.w, pr.timers
+    t0 = time.perf_counter()
+    k = rb.kin(X)
+    N = len(X)
+    Ps, Js = rb.points(k, rb.spheres_link, rb.spheres_c)
+    Pt, Jt = rb.tool_points(k, pr.prof_local)
+    X0, J0 = rb.tool_points(k, np.zeros((1, 3)))
+    X0, J0 = X0[:, 0], J0[:, 0]
+    U, dU = rb.tool_axes(k)
+    tm.kinematics += time.perf_counter() - t0
+    td0 = pr.dtimer.seconds
+    blocks = []
+    lab = pr.labels
+    allS = np.arange(N)
+    # -- E_match (stage 1) ----------------------------------------------------------------------
+    mm = ~np.isnan(pr.match_pos[:, 0])
+    if w["match"] > 0 and mm.any():
+        idx = np.flatnonzero(mm)
+        s = np.sqrt(w["match"])
+        blocks.append(Block("match_pos", (s * (X0[idx] - pr.match_pos[idx])).reshape(-1),
+                            [(np.repeat(idx, 3), (s * J0[idx]).reshape(-1, 6))]))
+        so = np.sqrt(w["orient"])
+        for c in (0, 1):
+            blocks.append(Block(f"match_axis{c}",
+                                (so * (U[idx, :, c] - pr.match_axes[idx, :, c])).reshape(-1),
+                                [(np.repeat(idx, 3), (so * dU[idx, c]).reshape(-1, 6))]))
+    # -- E_prime --------------------------------------------------------------------------------
+    if w["prime"] > 0 and len(pr.target_pts) and len(pr.cut_pairs):
+        blocks.append(_prime_block(pr, Pt, Jt, w["prime"]))
+    # -- E_constr -------------------------------------------------------------------------------
+    W = st.w_constr
+    # self collision
+    a, b = rb.pairs[:, 0], rb.pairs[:, 1]
+    diff = Ps[:, a] - Ps[:, b]
+    dist = np.linalg.norm(diff, axis=2)
+    dd = dist - rb.spheres_r[a] - rb.spheres_r[b]
+    act = dd < st.self_margin
+    if act.any():
+        n_i, p_i = np.nonzero(act)
+        r, dr = one_sided(dd[act], st.self_margin, W)
+        nrm = diff[n_i, p_i] / dist[n_i, p_i, None]
+        Jd = np.einsum("ma,mak->mk", nrm, Js[n_i, a[p_i]] - Js[n_i, b[p_i]])
+        blocks.append(Block("self", r, [(n_i, dr[:, None] * Jd)]))
+    # spheres vs static obstacles (links >= 2, tool)
+    mov = rb.spheres_link >= 2
+    sidx = np.flatnonzero(mov)
+    nS = len(sidx)
+    samp = np.repeat(allS, nS)
+    P = Ps[:, sidx].reshape(-1, 3)
+    JP = Js[:, sidx].reshape(-1, 3, 6)
+    rr = np.tile(rb.spheres_r[sidx], N)
+    d_obs, g_obs = pr.obstacles.query(P)
+    blocks.append(_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, st.margin, W))
+    # spheres vs workpiece (object frame of each sample's turntable angle)
+    th_rep = np.repeat(pr.theta, nS)
+    d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep)
+    is_tool = np.tile(rb.spheres_link[sidx] == 7, N)
+    lam = np.where(is_tool & (lab[samp] != FREE), st.tool_margin, st.margin)
+    blocks.append(_pre_block("spheres_workpiece", samp, d_wp - rr, g_wp, JP, lam, W))
+    # toolsurface (profile points) vs obstacles, all samples
+    nK = Pt.shape[1]
+    sampK = np.repeat(allS, nK)
+    PK = Pt.reshape(-1, 3)
+    JK = Jt.reshape(-1, 3, 6)
+    d_to, g_to = pr.obstacles.query(PK)
+    blocks.append(_pre_block("tool_obstacles", sampK, d_to, g_to, JK, st.margin, W))
+    # S_free vs workpiece: profile points of free samples
+    fr = lab[sampK] == FREE
+    d_fw, g_fw = _obj_query(pr, pr.workpiece, PK[fr], pr.theta[sampK[fr]])
+    blocks.append(_pre_block("free_workpiece", sampK[fr], d_fw, g_fw, JK[fr], st.margin, W))
+    # penetration of S_cut / S_inter into the target
+    ci = ~fr
+    d_pt, g_pt = _obj_query(pr, pr.target, PK[ci], pr.theta[sampK[ci]])
+    blocks.append(_pre_block("penetration", sampK[ci], d_pt, g_pt, JK[ci], 0.0, W))
+    # joint limits
+    lo, hi = rb.q_lo[:6], rb.q_hi[:6]
+    for nm, d in (("joint_lo", X - lo), ("joint_hi", hi - X)):
+        act = d < st.joint_margin
+        if act.any():
+            n_i, j_i = np.nonzero(act)
+            r, dr = one_sided(d[act], st.joint_margin, W)
+            J = np.zeros((len(r), 6))
+            J[np.arange(len(r)), j_i] = dr * (1 if nm == "joint_lo" else -1)
+            blocks.append(Block(nm, r, [(n_i, J)]))
+    tm.distance += pr.dtimer.seconds - td0
+    # -- E_sec ----------------------------------------------------------------------------------
+    blocks += _sec_blocks(pr, X, X0, J0, U, dU)
+    tm.evaluations += 1
+    if detail:
+        info = {"self": dd, "spheres_obstacles": (d_obs - rr).reshape(N, nS),
+                "spheres_workpiece": (d_wp - rr).reshape(N, nS),
+                "tool_obstacles": d_to.reshape(N, nK), "tool_pos": X0, "axes": U,
+                "sphere_is_tool": rb.spheres_link[sidx] == 7}
+        return blocks, info
+    return blocks
+
+
+def _obj_query(pr, md, P, theta):
+    if len(P) == 0:
+        return np.zeros(0), np.zeros((0, 3))
+    rb = pr.robot
+    Po = rb.to_object(P, theta) if np.ndim(theta) == 0 else \
+        np.einsum("nab,nb->na", _R(rb, -np.asarray(theta)), P - rb.turntable_center)
+    d, go = md.query(Po)
+    if np.ndim(theta):
+        g = np.einsum("nab,nb->na", _R(rb, np.asarray(theta)), go)
+    else:
+        g = go @ _R(rb, theta).T
+    return d, g
+
+
+def _pre_block(name, samp, d, g, JP, lam, w):
+    act = d < lam
+    if not np.any(act):
+        return Block(name, np.zeros(0), [])
+    lam_a = lam[act] if np.ndim(lam) else lam
+    r, dr = one_sided(d[act], lam_a, w)
+    J = dr[:, None] * np.einsum("ma,mak->mk", g[act], JP[act])
+    return Block(name, r, [(samp[act], J)])
+
+
+def _prime_block(pr: Problem, Pt, Jt, wp):
+    """E_prime: target samples vs the swept profile (segments between consecutive cut samples
+    for each profile point), smooth step of the distance to the closest segment."""
+    rb = pr.robot
+    i0, i1 = pr.cut_pairs[:, 0], pr.cut_pairs[:, 1]
+    th = pr.theta[i0]
+    # profile points in the object frame
+    A = np.einsum("nab,nkb->nka", _R(rb, -th), Pt[i0] - rb.turntable_center)
+    B = np.einsum("nab,nkb->nka", _R(rb, -th), Pt[i1] - rb.turntable_center)
+    nP, nK = A.shape[:2]
+    Af, Bf = A.reshape(-1, 3), B.reshape(-1, 3)
+    Y = pr.target_pts
+    tree = cKDTree(0.5 * (Af + Bf))
+    kq = min(4, len(Af))
+    _, cand = tree.query(Y, k=kq)
+    cand = cand.reshape(len(Y), kq)
+    a, b = Af[cand], Bf[cand]
+    ab = b - a
+    t = np.clip(np.einsum("yca,yca->yc", Y[:, None] - a, ab) /
+                np.maximum(np.einsum("yca,yca->yc", ab, ab), 1e-18), 0, 1)
+    S = a + t[..., None] * ab
+    dist = np.linalg.norm(Y[:, None] - S, axis=2)
+    j = np.argmin(dist, axis=1)
+    ar = np.arange(len(Y))
+    c = cand[ar, j]
+    t = t[ar, j]
+    S = S[ar, j]
+    d = dist[ar, j]
+    wy = wp * pr.target_w / max(pr.target_w.sum(), 1e-18)
+    r, dr = smooth_step(d, pr.settings.tau, 1.0)
+    sw = np.sqrt(wy)
+    r = sw * r
+    dr = sw * dr
+    pair, kk = np.divmod(c, nK)
+    gdir = (S - Y) / np.maximum(d, 1e-12)[:, None]
+    # back to world axes
+    gw = np.einsum("nab,nb->na", _R(rb, th[pair]), gdir)
+    Ja = np.einsum("ma,mak->mk", gw, Jt[i0[pair], kk]) * ((1 - t) * dr)[:, None]
+    Jb = np.einsum("ma,mak->mk", gw, Jt[i1[pair], kk]) * (t * dr)[:, None]
+    return Block("prime", r, [(i0[pair], Ja), (i1[pair], Jb)])
+
+
+def _unit(v):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    u = v / np.maximum(n, 1e-15)
+    # d u / d v = (I - u u^T) / |v|
+    D = (np.eye(3)[None] - u[..., :, None] * u[..., None, :]) / np.maximum(n, 1e-15)[..., None]
+    return u, n[..., 0], D
+
+
+def _sec_blocks(pr: Problem, X, X0, J0, U, dU):
+    st = pr.settings
+    out = []
+    N = len(X)
+    # facing orthogonal to cut direction: r = sqrt(w l) (1 - cos^2)
+    if len(pr.cut_pairs):
+        i, j = pr.cut_pairs[:, 0], pr.cut_pairs[:, 1]
+        v = X0[j] - X0[i]
+        vh, _, Dv = _unit(v)
+        u = U[i, :, 1]
+        c = np.einsum("ma,ma->m", u, vh)
+        s = np.sqrt(st.w_facing * pr.lbar)
+        r = s * (1 - c * c)
+        g_vh = (-2 * c * s)[:, None] * u  # dr/dvh
+        g_v = np.einsum("ma,mab->mb", g_vh, Dv)
+        g_u = (-2 * c * s)[:, None] * vh
+        Ji = np.einsum("ma,mak->mk", g_u, dU[i, 1]) - np.einsum("ma,mak->mk", g_v, J0[i])
+        Jj = np.einsum("ma,mak->mk", g_v, J0[j])
+        out.append(Block("facing", r, [(i, Ji), (j, Jj)]))
+    # smooth cut paths: sqrt(w l) (vhat_{k+1} - vhat_k)
+    if len(pr.cut_triples):
+        a, b, c3 = pr.cut_triples.T
+        v1h, _, D1 = _unit(X0[b] - X0[a])
+        v2h, _, D2 = _unit(X0[c3] - X0[b])
+        lb = np.sqrt(st.w_smooth * np.median(pr.lbar))
+        s = np.full((len(a), 1, 1), lb)
+        Ja = s * (D1 @ J0[a])
+        Jb = s * (-(D2 @ J0[b]) - D1 @ J0[b])
+        Jc = s * (D2 @ J0[c3])
+        r = (s[:, :, 0] * (v2h - v1h)).reshape(-1)
+        rep = lambda x: np.repeat(x, 3)  # noqa: E731
+        out.append(Block("smooth", r, [(rep(a), Ja.reshape(-1, 6)), (rep(b), Jb.reshape(-1, 6)),
+                                       (rep(c3), Jc.reshape(-1, 6))]))
+    # joint-space smoothness (second differences), all samples
+    if N >= 3:
+        s = np.sqrt(st.w_jsmooth)
+        r = s * (X[2:] - 2 * X[1:-1] + X[:-2])
+        idx = np.arange(1, N - 1)
+        m = len(idx)
+        E = np.tile(np.eye(6), (m, 1))
+        rows = lambda k: np.repeat(idx + k, 6)  # noqa: E731
+        out.append(Block("jsmooth", r.reshape(-1), [(rows(-1), s * E), (rows(0), -2 * s * E),
+                                                    (rows(1), s * E)]))
+    # joint-step interpolation tolerance: one-sided on r_k (1 - cos(b/2)) - tol
+    reach = np.array([0.9, 0.9, 0.5, 0.25, 0.2, 0.12])
+    dq = X[1:] - X[:-1]
+    sag = reach[None] * (1 - np.cos(dq / 2))
+    tol = np.where((pr.labels[1:] != FREE) & (pr.labels[:-1] != FREE), st.interp_tol,
+                   st.interp_tol_free)[:, None]
+    act = sag > tol
+    if act.any():
+        n_i, k_i = np.nonzero(act)
+        sw = np.sqrt(st.w_interp)
+        r = sw * (sag[act] - np.broadcast_to(tol, sag.shape)[act])
+        dr = sw * reach[k_i] * 0.5 * np.sin(dq[act] / 2)
+        J1 = np.zeros((len(r), 6))
+        J1[np.arange(len(r)), k_i] = dr
+        out.append(Block("interp", r, [(n_i + 1, J1), (n_i, -J1)]))
+    # tool step bound
+    v = X0[1:] - X0[:-1]
+    ln = np.linalg.norm(v, axis=1)
+    act = ln > pr.delta
+    if act.any():
+        n_i = np.flatnonzero(act)
+        sw = np.sqrt(st.w_step)
+        r = sw * (ln[n_i] - pr.delta[n_i])
+        g = sw * v[n_i] / ln[n_i, None]
+        out.append(Block("step", r, [(n_i + 1, np.einsum("ma,mak->mk", g, J0[n_i + 1])),
+                                     (n_i, -np.einsum("ma,mak->mk", g, J0[n_i]))]))
+    # weak regularizer on steps
+    s = np.sqrt(st.w_reg)
+    idx = np.arange(N - 1)
+    E = np.tile(np.eye(6), (N - 1, 1))
+    out.append(Block("reg", (s * dq).reshape(-1), [(np.repeat(idx + 1, 6), s * E),
+                                                   (np.repeat(idx, 6), -s * E)]))
+    return out
+
+
+def total_energy(blocks) -> float:
+    return float(sum(b.r @ b.r for b in blocks))
+
+
+# ---------------------------------------------------------------------------------------------
+# solver
+def optimize(pr: Problem, X: np.ndarray, iters: int, ctx=None, tol: float = 1e-7,
+             log: list | None = None) -> np.ndarray:
+    """Gauss-Newton / LM with halving line search on the banded normal equations."""
+    var = pr.var_of_sample
+    nvar = int((var >= 0).sum())
+    free = ~pr.fixed
+    mu = 1e-4
+    tm = pr.timers
+    blocks = evaluate(pr, X)
+    E = total_energy(blocks)
+    for _ in range(iters):
+        if ctx is not None:
+            ctx.check_cancelled()
+        t0 = time.perf_counter()
+        r, J = assemble(blocks, var, nvar)
+        g = 2 * (J.T @ r)
+        H = (2 * (J.T @ J)).tocsc()
+        tm.assemble += time.perf_counter() - t0
+        accepted = False
+        for _ in range(8):
+            t0 = time.perf_counter()
+            A = H + mu * sp.identity(6 * nvar, format="csc")
+            try:
+                step = -splu(A).solve(g)
+            except RuntimeError:
+                step = None
+            tm.solve += time.perf_counter() - t0
+            if step is None or not np.all(np.isfinite(step)) or g @ step >= 0:
+                mu *= 10
+                continue
+            alpha = 1.0
+            while alpha > 1e-3:
+                Xn = X.copy()
+                Xn[free] += alpha * step.reshape(-1, 6)
+                bn = evaluate(pr, Xn, jac=False)
+                En = total_energy(bn)
+                if En < E + 1e-4 * alpha * (g @ step):
+                    accepted = True
+                    break
+                alpha *= 0.5
+            if accepted:
+                break
+            mu *= 10
+        tm.iterations += 1
+        if not accepted:
+            break
+        dE = E - En
+        X, blocks, E = Xn, bn, En
+        mu = max(mu * (0.3 if alpha == 1.0 else 1.0), 1e-8)
+        if log is not None:
+            log.append({"iter": tm.iterations, "E": E, "mu": mu, "alpha": alpha})
+        if dE < tol * max(E, 1.0) and np.abs(step).max() * alpha < 1e-6:
+            break
+    return X
+
+
+# ---------------------------------------------------------------------------------------------
+# checks and the driver
+def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
+    """Recompute clearances and margins per sample (not trusting the energy)."""
+    st, rb = pr.settings, pr.robot
+    blocks, info = evaluate(pr, X, detail=True)
+    N = len(X)
+    self_min = info["self"].min(axis=1) if info["self"].size else np.full(N, np.inf)
+    sob = info["spheres_obstacles"].min(axis=1)
+    swp_arm = np.where(info["sphere_is_tool"][None], np.inf, info["spheres_workpiece"]).min(1)
+    swp_tool = np.where(info["sphere_is_tool"][None], info["spheres_workpiece"], np.inf).min(1)
+    tob = info["tool_obstacles"].min(axis=1)
+    jl = np.minimum(X - rb.q_lo[:6], rb.q_hi[:6] - X).min(axis=1)
+    tol = 1e-4
+    lab = pr.labels
+    tool_lam = np.where(lab == FREE, st.margin, st.tool_margin)
+    ok = ((self_min >= -tol) & (sob >= st.margin - 1e-3) & (swp_arm >= st.margin - 1e-3)
+          & (swp_tool >= tool_lam - 1e-3) & (tob >= st.margin - 1e-3) & (jl >= 0))
+    pos_err = np.linalg.norm(info["tool_pos"] - pr.match_pos, axis=1)
+    return {"ok": ok, "self": self_min, "spheres_obstacles": sob, "arm_workpiece": swp_arm,
+            "tool_workpiece": swp_tool, "tool_obstacles": tob, "joint_margin": jl,
+            "pos_err": pos_err, "energy": {b.name: float(b.r @ b.r) for b in blocks}}
+
+
+@dataclasses.dataclass
+class PlanResult:
+    trajectory: Trajectory
+    report: dict
+    initial_check: dict
+    final_check: dict
+    problem: Problem
+    X: np.ndarray
+
+
+def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
+         settings: PlanSettings | None = None, extra_obstacles: list | None = None,
+         obstacles=None, ctx=None) -> PlanResult:
+    """Plan one patch (all toolpaths of ``poses``, optimised together)."""
+    st = settings or PlanSettings()
+    t_start = time.perf_counter()
+    report: dict = {"excluded": {}}
+    if obstacles is None:
+        obstacles = obstacle_grid(robot, extra=extra_obstacles)
+    paths = poses.paths()
+    for attempt in range(2):
+        pr = build_problem(robot, poses, target, workpiece, st, obstacles=obstacles,
+                           paths=paths, report=report)
+        X = pr.q0.copy()
+        init = check_trajectory(pr, X)
+        log: list = []
+        pr.w = stage_weights(st, 1.0, 0.0)
+        X = optimize(pr, X, st.iters_stage1, ctx, log=log)
+        report["stage1_check"] = check_trajectory(pr, X) if st.debug else None
+        if ctx is not None:
+            ctx.progress(0.4, "stage 1 done")
+        for k in range(1, st.fade_rounds + 1):
+            f = k / st.fade_rounds
+            pr.w = stage_weights(st, (1 - f) ** 2 * 1.0 + 1e-3 * (1 - f), f)
+            X = optimize(pr, X, st.iters_stage2, ctx, log=log)
+        fin = check_trajectory(pr, X)
+        bad_paths = sorted({int(p) for p in pr.path_id[~fin["ok"]] if p >= 0})
+        bad_free = np.flatnonzero(~fin["ok"] & (pr.path_id < 0))
+        if bad_paths and st.replan and attempt == 0:
+            for p in bad_paths:
+                report["excluded"][p] = {"samples": np.flatnonzero(
+                    (~fin["ok"]) & (pr.path_id == p)).tolist(), "reason": "collision/limits"}
+            paths = [ix for ix in paths if int(poses.path_id[ix[0]]) not in bad_paths]
+            if paths:
+                continue
+        break
+    safe = fin["ok"].copy()
+    report.update({
+        "samples": int(len(X)), "cut_samples": int((pr.labels == CUT).sum()),
+        "iterations": pr.timers.iterations, "evaluations": pr.timers.evaluations,
+        "time_total": time.perf_counter() - t_start, "time_distance": pr.timers.distance,
+        "time_kinematics": pr.timers.kinematics, "time_solve": pr.timers.solve,
+        "time_assemble": pr.timers.assemble, "distance_queries": pr.dtimer.queries,
+        "unsafe_samples": np.flatnonzero(~safe).tolist(),
+        "unsafe_free_samples": bad_free.tolist(), "log": log[-5:],
+        "initial_collisions": int((~init["ok"]).sum()),
+    })
+    q = np.column_stack([X, pr.theta])
+    times = trajectory_times(robot, pr, X)
+    traj = Trajectory(q, pr.labels, pr.path_id, times, safe,
+                      {"patch": int(poses.patch_id[0]) if len(poses) else 0,
+                       "excluded_paths": sorted(list(report["excluded"]) +
+                                                list(report.get("unreachable", {})))})
+    return PlanResult(traj, report, init, fin, pr, X)
+
+
+def trajectory_times(robot, pr: Problem, X, cut_speed: float = 0.05, free_speed: float = 1.0):
+    """Time stamps: cut/inter steps at the cutting speed (m/s) of the tool origin, free steps
+    with at most ``free_speed`` rad/s on the leading axis (and the joints' speed limits)."""
+    k = robot.kin(X)
+    x0 = k.tool[:, :3, 3]
+    dt = np.zeros(len(X))
+    for i in range(1, len(X)):
+        dq = np.abs(X[i] - X[i - 1])
+        t_joint = max((dq / np.minimum(robot.v_max[:6], free_speed)).max(), 1e-3)
+        if pr.labels[i] != FREE and pr.labels[i - 1] != FREE:
+            t_cut = np.linalg.norm(x0[i] - x0[i - 1]) / cut_speed
+            dt[i] = max(t_cut, (dq / robot.v_max[:6]).max(), 1e-3)
+        else:
+            dt[i] = t_joint
+    return np.cumsum(dt)
