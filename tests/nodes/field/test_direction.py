@@ -6,7 +6,6 @@ import pickle
 
 import numpy as np
 import pytest
-
 from fabflow.engine import NodeError
 from fabflow.engine.types import from_wire
 from fabflow.nodes.field import direction as dk
