@@ -262,3 +262,24 @@ def test_real_meshes_load(name):
         assert m.n_vertices == 134345 and m.n_faces > 260_000
     if name == "stanford-bunny.obj":
         assert s["boundary_loops"] >= 1
+
+
+def test_textured_glb_loads_without_pil(tmp_path):
+    """Materials are skipped: a textured GLB loads even when PIL cannot be imported."""
+    import subprocess
+    import sys
+
+    pil = pytest.importorskip("PIL.Image")
+    box = trimesh.creation.box()
+    img = pil.fromarray((np.random.rand(8, 8, 3) * 255).astype(np.uint8))
+    box.visual = trimesh.visual.TextureVisuals(uv=np.random.rand(8, 2), image=img)
+    box.export(tmp_path / "tex.glb")
+    code = (
+        "import sys; sys.modules['PIL'] = None; sys.modules['PIL.Image'] = None\n"
+        "from fabflow.nodes.mesh.io import load_mesh\n"
+        f"r = load_mesh({str(tmp_path / 'tex.glb')!r})\n"
+        "print(r.mesh.n_vertices, r.mesh.n_faces)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["8", "12"]
