@@ -107,3 +107,21 @@ def test_resolution_and_size():
         primitive(shape="teapot")
     with pytest.raises(ValueError):
         make_primitive("stool", resolution=2)
+
+
+def test_relief_features():
+    r = primitive(shape="relief")
+    v = r.vertices
+    top = v[v[:, 2] > 0.0199]
+
+    def height(x, y):
+        return top[np.argmin(np.hypot(top[:, 0] - x, top[:, 1] - y)), 2]
+
+    # eye hollows (u = +-0.38, v = 0.28 of the half sizes) lie below the brow between them
+    eye_l, eye_r = height(-0.038, 0.021), height(0.038, 0.021)
+    between = height(-0.019, 0.021)
+    assert eye_l < between - 0.003 and eye_r < between - 0.003
+    # the nose ridge: a sharp crest on x = 0 (higher than both neighbours by a kink)
+    crest, left, right = height(0.0, -0.004), height(-0.01, -0.004), height(0.01, -0.004)
+    assert crest > left + 0.004 and crest > right + 0.004
+    assert np.isclose(crest - left, crest - right, atol=1e-3)
