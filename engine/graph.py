@@ -748,10 +748,11 @@ def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, 
                                         "a plain value", ps.name))
                 continue
             v = s.value
-        key = f"{fid}.{ps.name}"
-        if key in overrides:
-            v = overrides[key]
-            used.add(key)
+        for key in (f"{fid}.{ps.name}", f"{fid.replace('$', '')}.{ps.name}"):
+            if key in overrides:  # an input's default node answers to "surface.shape" too
+                v = overrides[key]
+                used.add(key)
+                break
         problem = ps.check(v) if (v is not None or ps.required) else None
         if problem:
             problems.append(Problem(g.source, n.pos[0], n.pos[1],

@@ -55,7 +55,7 @@ class Registry:
                 self.add_module(ep.value)
             except Exception as exc:  # a broken plug-in must not take the others down
                 self.load_errors[ep.name] = f"{type(exc).__name__}: {exc}"
-                log.warning("could not load node module %s (%s): %s", ep.name, ep.value, exc)
+                log.debug("could not load node module %s (%s): %s", ep.name, ep.value, exc)
         return self
 
     def get(self, name: str) -> NodeSpec | None:

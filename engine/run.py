@@ -527,7 +527,8 @@ class _Run:
         try:
             outs = nr.fn.spec.split_outputs(res.value)
             freeze(outs)
-            entry = {"outputs": outs, "fps": {k: self.e._fp(v, memo=False) for k, v in outs.items()}}
+            fps = {k: self.e._fp(v, memo=False) for k, v in outs.items()}
+            entry = {"outputs": outs, "fps": fps}
         except Exception as exc:
             for f in nr.futures.values():
                 self.ex.cancel(f)

@@ -37,6 +37,13 @@ def _pairs(items: list[str], what: str) -> dict[str, str]:
     return out
 
 
+def _plugins(modules: list[str] | None) -> None:
+    """Load extra node modules (``--plugin pkg.mod``) into the default registry."""
+    reg = default_registry()
+    for m in modules or []:
+        reg.add_module(m)
+
+
 def _load(path: str) -> Graph | None:
     default_registry()
     try:
@@ -103,8 +110,9 @@ class _Progress:
 
 def _print_report(name: str, rep: Report) -> None:
     print(f"\n{name}: {rep.title or 'report'}  [{'PASS' if rep.passed else 'FAIL'}]")
-    for k, v in rep.figures.items():
-        print(f"  {k:<32} {v}")
+    if not rep.table:
+        for k, v in rep.figures.items():
+            print(f"  {k:<32} {v}")
     for k, c in rep.checks.items():
         detail = ", ".join(f"{a}={b}" for a, b in c.items() if a != "passed" and
                            not isinstance(b, (list, dict)))
@@ -117,6 +125,7 @@ def _print_report(name: str, rep: Report) -> None:
 
 
 def cmd_run(a: argparse.Namespace) -> int:
+    _plugins(a.plugin)
     g = _load(a.graph)
     if g is None:
         return 2
@@ -193,6 +202,7 @@ def _write_outputs(g: Graph, res: RunResult, out: Path) -> None:
 
 
 def cmd_validate(a: argparse.Namespace) -> int:
+    _plugins(a.plugin)
     code = 0
     for path in a.graphs:
         g = _load(path)
@@ -205,6 +215,7 @@ def cmd_validate(a: argparse.Namespace) -> int:
 
 
 def cmd_nodes(a: argparse.Namespace) -> int:
+    _plugins(a.plugin)
     reg = default_registry()
     if a.json:
         print(json.dumps({"nodes": reg.catalogue(), "load_errors": reg.load_errors}, indent=2))
@@ -247,11 +258,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--progress", action="store_true", help="show the bar even without a tty")
     r.set_defaults(func=cmd_run)
+    plugin_help = "also load the nodes of this Python module (repeatable)"
+    r.add_argument("--plugin", action="append", default=[], help=plugin_help)
     v = sub.add_parser("validate", help="check graphs without running them")
     v.add_argument("graphs", nargs="+")
+    v.add_argument("--plugin", action="append", default=[], help=plugin_help)
     v.set_defaults(func=cmd_validate)
     n = sub.add_parser("nodes", help="list node types")
     n.add_argument("--json", action="store_true", help="the full catalogue as JSON")
+    n.add_argument("--plugin", action="append", default=[], help=plugin_help)
     n.set_defaults(func=cmd_nodes)
     gr = sub.add_parser("graph", help="draw a graph")
     gr.add_argument("graph")
