@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from fabflow.engine.types import (
-    Report, fingerprint, freeze, from_wire, nbytes_of, read_value, to_wire, type_accepts,
+    Report,
+    fingerprint,
+    freeze,
+    from_wire,
+    nbytes_of,
+    read_value,
+    to_wire,
+    type_accepts,
     write_value,
 )
 from fabflow.nodes.types import Mesh, Polylines, ScalarField

@@ -7,6 +7,7 @@ import time
 from typing import Annotated, Literal
 
 import numpy as np
+
 from fabflow.engine import Context, NodeError, Range, node
 
 
