@@ -100,12 +100,14 @@ def _crossings(va, vb, levels, period):
 
 def isolines_from_halfedge_values(V, F, va, vb, *, levels=None, period: float | None = None,
                                   conn: he.Connectivity | None = None,
-                                  orient: bool = False) -> list[Isoline]:
+                                  orient: bool = False, lone_faces=None) -> list[Isoline]:
     """Isolines of per-face linear data given on halfedges (see the module docstring).
 
     va, vb: (m, 3) values at the start and end of halfedge (f, k) = corner k -> k+1.
     levels: sorted isovalues, or period: every multiple of ``period`` is a level.
     orient: turn every line so that larger values lie on its left (consistent data only).
+    lone_faces: (m,) bool, faces whose crossings are not paired but all joined to the centroid
+    (faces where the data are not one linear function, e.g. sheet flips of a stripe pattern).
     """
     V, F = op.as_arrays(V, F)
     m = F.shape[0]
@@ -154,6 +156,10 @@ def isolines_from_halfedge_values(V, F, va, vb, *, levels=None, period: float | 
     gsize = np.diff(np.append(gstart, total))[gid]
     first_of_pair = (g % 2 == 0) & (g + 1 < gsize)
     lone = (g % 2 == 0) & (g + 1 >= gsize)
+    if lone_faces is not None:
+        isl = np.asarray(lone_faces, bool).reshape(-1)[fs]
+        first_of_pair &= ~isl
+        lone |= isl
     p0 = order[first_of_pair]
     p1 = order[np.flatnonzero(first_of_pair) + 1]
     seg_a = node[p0]
@@ -313,21 +319,32 @@ def scalar_isolines(V, F, f, levels) -> list[Isoline]:
     return isolines_from_halfedge_values(V, F, fa, fa[:, [1, 2, 0]], levels=lv, orient=True)
 
 
-def stripe_isolines(V, F, alpha, fork=None, *, offset: float = 0.0) -> list[Isoline]:
+def stripe_isolines(V, F, alpha, fork=None, alpha_end=None, *, offset: float = 0.0,
+                    lone_faces=None) -> list[Isoline]:
     """Stripes ``alpha ≡ offset (mod 2π)`` of a per-corner phase (m, 3) (see :mod:`.stripes`).
 
     fork: (m,) n_f per face (the edge corner 2 -> corner 0 ends at ``alpha_0 + 2π n_f``);
-    omitted = 0. offset: phase of the isolines in radians (e.g. π for the mid-lines).
-    Each polyline's value is the offset.
+    omitted = 0. alpha_end: (m, 3) per-halfedge end phases (:func:`.stripes.face_texture`);
+    when given it replaces the values derived from alpha and fork, and faces where it does not
+    continue alpha (sheet flips inside singular faces) have all their crossings joined to the
+    centroid, where the stripes end. offset: phase of the isolines in radians (π for the
+    mid-lines). Each polyline's value is the offset.
     """
     V, F = op.as_arrays(V, F)
     al = np.asarray(alpha, dtype=np.float64).reshape(-1, 3) - offset
     if al.shape[0] != F.shape[0]:
         raise ValueError(f"alpha has {al.shape[0]} rows for {F.shape[0]} faces")
-    end = al[:, [1, 2, 0]].copy()
+    chain = al[:, [1, 2, 0]].copy()
     if fork is not None:
-        end[:, 2] += TWO_PI * np.asarray(fork, dtype=np.float64).reshape(-1)
-    lines = isolines_from_halfedge_values(V, F, al, end, period=TWO_PI)
+        chain[:, 2] += TWO_PI * np.asarray(fork, dtype=np.float64).reshape(-1)
+    if alpha_end is not None:
+        end = np.asarray(alpha_end, dtype=np.float64).reshape(-1, 3) - offset
+        if lone_faces is None:
+            gap = np.abs(end - chain)
+            lone_faces = (gap > 1e-9 * np.maximum(1.0, np.abs(chain))).any(axis=1)
+    else:
+        end = chain
+    lines = isolines_from_halfedge_values(V, F, al, end, period=TWO_PI, lone_faces=lone_faces)
     for ln in lines:
         ln.value = float(offset)
     return lines

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import numpy as np
+
 from fabflow.engine import Context, NodeError, Range, node
 from fabflow.nodes.types import Mesh, Polylines, ScalarField, VectorField
 
@@ -233,7 +234,7 @@ def stripes(field: DirectionField, frequency_field: ScalarField = None, mesh: Me
     fork = np.zeros(F.shape[0], np.int64)
     fork[res.branch_faces] = res.branch_index
     ctx.progress(1.0)
-    return StripePattern(alpha=res.alpha, psi=res.psi, fork=fork,
+    return StripePattern(alpha=res.alpha, alpha_end=res.alpha_end, psi=res.psi, fork=fork,
                          branch_faces=res.branch_faces, singular_faces=res.singular_faces,
                          field=fd, frequency=res.frequency, rotate=float(rotate),
                          eigenvalue=res.eigenvalue, mesh=mesh, name="stripes")
@@ -275,7 +276,8 @@ def isolines(field: ScalarField = None, stripes: StripePattern = None, mesh: Mes
         if alpha.shape != F.shape:
             raise NodeError(f"field.isolines: the stripe pattern has {alpha.shape[0]} faces, "
                             f"the mesh {F.shape[0]}")
-        lines = ik.stripe_isolines(V, F, alpha, stripes.fork, offset=np.deg2rad(phase))
+        lines = ik.stripe_isolines(V, F, alpha, stripes.fork, stripes.alpha_end,
+                                   offset=np.deg2rad(phase))
         ctx.progress(1.0)
         return ik.to_polylines(lines, mesh, "stripes")
     f = _values(field, "field").astype(np.float64)

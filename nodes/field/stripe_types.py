@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+
 from fabflow.engine.types import PortType
 from fabflow.nodes.types import Mesh
 
@@ -42,6 +43,24 @@ def _mesh_from(d) -> Mesh | None:
         return None
     name = str(d["mesh_name"]) if "mesh_name" in d else ""
     return Mesh(np.asarray(d["mesh_vertices"]), np.asarray(d["mesh_faces"]), name)
+
+
+def _df_arrays(df: DirectionField, prefix: str = "") -> dict:
+    d = {prefix + f.name: getattr(df, f.name) for f in dataclasses.fields(df)
+         if f.name not in ("mesh", "magnitude")}
+    if df.magnitude is not None:
+        d[prefix + "magnitude"] = df.magnitude
+    return d
+
+
+def _df_from(d, prefix: str, mesh: Mesh | None) -> DirectionField:
+    p = prefix
+    return DirectionField(
+        z=d[p + "z"], n=int(d[p + "n"]), e1=d[p + "e1"], normal=d[p + "normal"],
+        singular_faces=d[p + "singular_faces"], singular_index=d[p + "singular_index"],
+        magnitude=d[p + "magnitude"] if p + "magnitude" in d else None,
+        eigenvalue=float(d[p + "eigenvalue"]), lambda_t=float(d[p + "lambda_t"]),
+        mesh=mesh, name=str(d[p + "name"]))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -88,10 +107,7 @@ class DirectionField(PortType):
 
     def write(self, path: Path) -> list[Path]:
         path = Path(path)
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
-             if f.name not in ("mesh", "magnitude")}
-        if self.magnitude is not None:
-            d["magnitude"] = self.magnitude
+        d = _df_arrays(self)
         _mesh_arrays(d, self.mesh)
         with open(path, "wb") as fh:
             np.savez_compressed(fh, **{k: np.asarray(v) for k, v in d.items()})
@@ -116,12 +132,7 @@ class DirectionField(PortType):
     @classmethod
     def read(cls, path: Path) -> DirectionField:
         with np.load(path, allow_pickle=False) as d:
-            return cls(
-                z=d["z"], n=int(d["n"]), e1=d["e1"], normal=d["normal"],
-                singular_faces=d["singular_faces"], singular_index=d["singular_index"],
-                magnitude=d["magnitude"] if "magnitude" in d else None,
-                eigenvalue=float(d["eigenvalue"]), lambda_t=float(d["lambda_t"]),
-                mesh=_mesh_from(d), name=str(d["name"]))
+            return _df_from(d, "", _mesh_from(d))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -131,6 +142,9 @@ class StripePattern(PortType):
     alpha: (m, 3) per-corner phase in radians, linear inside each face; its sign and multiple
     of 2π are per face (only the isolines are global). The third edge of a face (corner 2 ->
     corner 0) ends at ``alpha[f, 0] + 2π fork[f]``.
+    alpha_end: (m, 3) phase at the end of halfedge k (corner k -> k+1) unwrapped along that edge
+    alone; equal to the next corner's alpha except in faces where the line field's sheets flip
+    (odd-index singular faces), which the isolines treat as ends of stripes.
     psi: (nv,) unit complex per-vertex phase, relative to the representative direction
     ``X = e^{i arg(z)/2}`` of the line field (conjugated where X is flipped).
     fork: (m,) int ``n_f``; branch_faces (k,) = faces with ``n_f ≠ 0`` (forks or ends of stripes).
@@ -142,6 +156,7 @@ class StripePattern(PortType):
     """
 
     alpha: np.ndarray
+    alpha_end: np.ndarray
     psi: np.ndarray
     fork: np.ndarray
     branch_faces: np.ndarray
@@ -163,10 +178,7 @@ class StripePattern(PortType):
         path = Path(path)
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
              if f.name not in ("mesh", "field")}
-        fd = self.field
-        d.update({"field_z": fd.z, "field_n": fd.n, "field_e1": fd.e1,
-                  "field_normal": fd.normal, "field_singular_faces": fd.singular_faces,
-                  "field_singular_index": fd.singular_index})
+        d.update(_df_arrays(self.field, "field_"))
         _mesh_arrays(d, self.mesh)
         with open(path, "wb") as fh:
             np.savez_compressed(fh, **{k: np.asarray(v) for k, v in d.items()})
@@ -177,7 +189,7 @@ class StripePattern(PortType):
                 from .isolines import stripe_isolines
 
                 V, F = self.mesh.vertices, self.mesh.faces
-                lines = stripe_isolines(V, F, self.alpha, self.fork)
+                lines = stripe_isolines(V, F, self.alpha, self.fork, self.alpha_end)
                 draw = [np.vstack([ln.points, ln.points[:1]]) if ln.closed else ln.points
                         for ln in lines]
                 files.append(render.mesh_png(
@@ -194,11 +206,8 @@ class StripePattern(PortType):
     def read(cls, path: Path) -> StripePattern:
         with np.load(path, allow_pickle=False) as d:
             mesh = _mesh_from(d)
-            fd = DirectionField(z=d["field_z"], n=int(d["field_n"]), e1=d["field_e1"],
-                                normal=d["field_normal"],
-                                singular_faces=d["field_singular_faces"],
-                                singular_index=d["field_singular_index"], mesh=mesh)
-            return cls(alpha=d["alpha"], psi=d["psi"], fork=d["fork"],
+            fd = _df_from(d, "field_", mesh)
+            return cls(alpha=d["alpha"], alpha_end=d["alpha_end"], psi=d["psi"], fork=d["fork"],
                        branch_faces=d["branch_faces"], singular_faces=d["singular_faces"],
                        field=fd, frequency=d["frequency"], rotate=float(d["rotate"]),
                        eigenvalue=float(d["eigenvalue"]), mesh=mesh, name=str(d["name"]))

@@ -114,45 +114,55 @@ def _wrap(x):
 
 
 def face_texture(V, F, frames: he.VertexFrames, z2, nu, psi):
-    """Per-corner phase ``alpha`` (m, 3) and the fork number ``n_f`` (m,) of every face.
+    """Per-corner phase ``alpha`` (m, 3), per-halfedge end phase ``alpha_end`` (m, 3), the fork
+    number ``n_f`` (m,) and the faces whose sheets do not close (``flip``, (m,) bool).
 
-    The third edge (corner 2 -> corner 0) ends at ``alpha[:, 0] + 2π n_f``.
+    Halfedge k of a face runs from ``alpha[:, k]`` to ``alpha_end[:, k]``, unwrapped along the
+    edge alone (ψ of the far end taken in the sheet continued across that edge), so the two
+    faces of an edge see the same crossings. In a face whose sheets close (every face but the
+    odd-index singular faces of the line field) ``alpha_end[:, k] = alpha[:, k+1]`` and the last
+    edge ends at ``alpha[:, 0] + 2π n_f``.
     """
     V, F = op.as_arrays(V, F)
     m = F.shape[0]
-    s, _, ell, phi = _halfedge_forms(V, F, frames, z2, nu)
+    s, omega_h, _, _ = _halfedge_forms(V, F, frames, z2, nu)
     s = s.reshape(m, 3)
+    omega_h = omega_h.reshape(m, 3)  # in the sheet of each halfedge's tail
     # sheet of each corner relative to corner 0 (via the edges 0->1 and 2->0)
     sig = np.stack([np.ones(m), s[:, 0], s[:, 2]], axis=1)
-    phif = phi[F] + np.where(sig < 0, np.pi, 0.0)
-    psif = np.where(sig < 0, np.conj(psi[F]), psi[F])
-    th_i = frames.theta_tail.reshape(m, 3)
-    th_j = frames.theta_head.reshape(m, 3) + np.pi
-    ell = ell.reshape(m, 3)
-    nuf = nu[F]
-    nxt = [1, 2, 0]
-    omega = 0.5 * ell * (nuf * np.cos(phif - th_i) + nuf[:, nxt] * np.cos(phif[:, nxt] - th_j))
-    ang = np.angle(psif)
+    flip = sig[:, 1] * s[:, 1] != sig[:, 2]
+    psiF = psi[F]
+    ang = np.angle(psiF)  # own sheet; the conjugate sheet negates the argument
+
+    def step(k, sa):
+        """Phase increment along halfedge k starting in sheet sa of its tail."""
+        j = (k + 1) % 3
+        sb = sa * s[:, k]
+        om = sa * omega_h[:, k]
+        return om - _wrap(om + sa * ang[:, k] - sb * ang[:, j])
+
     alpha = np.empty((m, 3))
+    end = np.empty((m, 3))
     alpha[:, 0] = ang[:, 0]
-    for k in range(3):
-        j = nxt[k]
-        step = omega[:, k] - _wrap(omega[:, k] + ang[:, k] - ang[:, j])
-        if k < 2:
-            alpha[:, j] = alpha[:, k] + step
-        else:
-            end = alpha[:, 2] + step
-    nf = np.rint((end - alpha[:, 0]) / TWO_PI).astype(np.int64)
-    return alpha, nf
+    end[:, 0] = alpha[:, 0] + step(0, sig[:, 0])
+    alpha[:, 1] = end[:, 0]
+    end[:, 1] = alpha[:, 1] + step(1, sig[:, 1])
+    alpha[:, 2] = np.where(flip, sig[:, 2] * ang[:, 2], end[:, 1])
+    end[:, 2] = alpha[:, 2] + step(2, sig[:, 2])
+    nf = np.rint((end[:, 2] - alpha[:, 0]) / TWO_PI).astype(np.int64)
+    nf[flip] = 0  # no consistent phase around these faces (they are singular faces)
+    return alpha, end, nf, flip
 
 
 @dataclasses.dataclass
 class StripeResult:
-    """alpha (m, 3) per-corner phase (radians); psi (n,) unit complex; branch_faces with
+    """alpha (m, 3) per-corner phase (radians); alpha_end (m, 3) per-halfedge end phase (see
+    :func:`face_texture`); psi (n,) unit complex; branch_faces with
     branch_index n_f; singular_faces of the line field; z2 the (rotated) line field used;
     frequency (n,) stripes per metre; eigenvalue; max_phase_step = max 2πνℓ over edges."""
 
     alpha: np.ndarray
+    alpha_end: np.ndarray
     psi: np.ndarray
     branch_faces: np.ndarray
     branch_index: np.ndarray
@@ -189,9 +199,9 @@ def stripe_pattern(V, F, z2, frequency, *, rotate_deg: float = 0.0,
     psi = x[0::2] + 1j * x[1::2]
     pm = np.abs(psi)
     psi = np.where(pm > 0, psi / np.where(pm > 0, pm, 1.0), 1.0 + 0j)
-    alpha, nf = face_texture(V, F, frames, z2, nu, psi)
+    alpha, alpha_end, nf, _ = face_texture(V, F, frames, z2, nu, psi)
     bf = np.flatnonzero(nf)
     conn = frames.conn
     ell = np.linalg.norm(V[conn.head] - V[conn.tail], axis=1)
     step = float(np.max(0.5 * (nu[conn.tail] + nu[conn.head]) * ell)) if ell.size else 0.0
-    return StripeResult(alpha, psi, bf, nf[bf], sing, z2, freq, lam, step, frames)
+    return StripeResult(alpha, alpha_end, psi, bf, nf[bf], sing, z2, freq, lam, step, frames)
