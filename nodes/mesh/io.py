@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from fabflow.engine import NodeError
 from fabflow.nodes.types import Mesh
 
@@ -57,37 +58,120 @@ class LoadResult:
 
 # ---------------------------------------------------------------------------------------------
 # polygons and strips
-def triangulate_polygons(polys: list[np.ndarray] | np.ndarray) -> np.ndarray:
-    """Fan-triangulate polygons (each a sequence of >= 3 vertex ids) into (m, 3) triangles.
+def _fan(polys: np.ndarray) -> np.ndarray:
+    k = polys.shape[1]
+    tris = [np.column_stack([polys[:, 0], polys[:, i], polys[:, i + 1]]) for i in range(1, k - 1)]
+    return np.stack(tris, axis=1).reshape(-1, 3)  # the triangles of one polygon together
 
-    Polygons with fewer than 3 vertices are skipped. Fans are exact for convex polygons, which
-    is what OBJ/PLY/OFF writers emit (quads, n-gon caps).
+
+def _ear_clip(poly: np.ndarray, V: np.ndarray) -> np.ndarray | None:
+    """Ear clipping of one (possibly concave) planar-ish polygon; None when it fails."""
+    P = V[poly]
+    n = np.zeros(3)
+    for i in range(len(P)):  # Newell normal
+        a, b = P[i], P[(i + 1) % len(P)]
+        n += [(a[1] - b[1]) * (a[2] + b[2]), (a[2] - b[2]) * (a[0] + b[0]),
+              (a[0] - b[0]) * (a[1] + b[1])]
+    if not np.linalg.norm(n) > 0:
+        return None
+    n /= np.linalg.norm(n)
+    e1 = P[1] - P[0] - np.dot(P[1] - P[0], n) * n
+    if not np.linalg.norm(e1) > 0:
+        e1 = np.cross(n, [1.0, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    q = np.column_stack([P @ e1, P @ e2])  # ccw in (e1, e2) by construction of n
+    idx = list(range(len(poly)))
+    out = []
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    guard = 0
+    while len(idx) > 3 and guard < 4 * len(poly) ** 2:
+        guard += 1
+        m = len(idx)
+        for t in range(m):
+            i0, i1, i2 = idx[t - 1], idx[t], idx[(t + 1) % m]
+            if cross(q[i0], q[i1], q[i2]) <= 0:
+                continue  # reflex corner
+            inside = False
+            for j in idx:
+                if j in (i0, i1, i2):
+                    continue
+                if (cross(q[i0], q[i1], q[j]) >= 0 and cross(q[i1], q[i2], q[j]) >= 0
+                        and cross(q[i2], q[i0], q[j]) >= 0):
+                    inside = True
+                    break
+            if not inside:
+                out.append((poly[i0], poly[i1], poly[i2]))
+                idx.pop(t)
+                break
+        else:
+            return None
+    if len(idx) == 3:
+        out.append(tuple(poly[i] for i in idx))
+    return np.asarray(out, dtype=np.int64) if len(out) == len(poly) - 2 else None
+
+
+def triangulate_polygons(polys: list[np.ndarray] | np.ndarray,
+                         vertices: np.ndarray | None = None) -> np.ndarray:
+    """Triangulate polygons (each a sequence of >= 3 vertex ids) into (m, 3) triangles.
+
+    Polygons with fewer than 3 vertices are skipped; the triangles of each polygon come in
+    the polygon's order. Without ``vertices``: fans from each polygon's first vertex. With
+    them: quads are split along their shorter diagonal, convex n-gons fanned, and concave
+    polygons ear-clipped (in their best-fit plane), so no triangle leaves its polygon.
     """
+    V = None if vertices is None else np.asarray(vertices, dtype=np.float64)
     if isinstance(polys, np.ndarray) and polys.ndim == 2:
+        polys = polys.astype(np.int64)
         k = polys.shape[1]
-        if k < 3:
+        if k < 3 or len(polys) == 0:
             return np.zeros((0, 3), np.int64)
         if k == 3:
-            return polys.astype(np.int64)
-        tris = [np.column_stack([polys[:, 0], polys[:, i], polys[:, i + 1]])
-                for i in range(1, k - 1)]
-        # keep the faces of one polygon together: interleave
-        return np.stack(tris, axis=1).reshape(-1, 3).astype(np.int64)
+            return polys
+        if V is None or polys.max() >= len(V) or polys.min() < 0:
+            return _fan(polys)  # out-of-range ids are reported later, by the checks
+        P = V[polys]  # (n, k, 3)
+        edges = np.roll(P, -1, axis=1) - P
+        turn = np.cross(edges, np.roll(edges, -1, axis=1))  # at corner i + 1
+        normal = turn.sum(axis=1)
+        with np.errstate(invalid="ignore"):
+            convex = np.all(np.einsum("nkd,nd->nk", turn, normal) >= 0, axis=1)
+        if k == 4:
+            d02 = np.linalg.norm(P[:, 2] - P[:, 0], axis=1)
+            d13 = np.linalg.norm(P[:, 3] - P[:, 1], axis=1)
+            alt = d13 < d02 - 1e-12 * (d13 + d02)  # shorter diagonal (ties: 0 -- 2)
+            # a concave quad must be cut through its reflex corner r: diagonal r -- r + 2
+            if not convex.all():
+                with np.errstate(invalid="ignore"):
+                    dots = np.einsum("nkd,nd->nk", turn, normal)
+                reflex = (np.argmin(np.nan_to_num(dots, nan=0.0), axis=1) + 1) % 4
+                alt = np.where(convex, alt, reflex % 2 == 1)
+            tri = np.where(alt[:, None, None],
+                           np.stack([polys[:, [0, 1, 3]], polys[:, [1, 2, 3]]], axis=1),
+                           np.stack([polys[:, [0, 1, 2]], polys[:, [0, 2, 3]]], axis=1))
+            return tri.reshape(-1, 3)
+        out = _fan(polys).reshape(len(polys), k - 2, 3)
+        for i in np.flatnonzero(~convex):
+            t = _ear_clip(polys[i], V)
+            if t is not None:
+                out[i] = t
+        return out.reshape(-1, 3)
     by_len: dict[int, list[int]] = {}
     polys = list(polys)
     for i, p in enumerate(polys):
         by_len.setdefault(len(p), []).append(i)
-    out = np.zeros((0, 3), np.int64)
     parts, order = [], []
     for k, idx in by_len.items():
         if k < 3:
             continue
         arr = np.asarray([polys[i] for i in idx], dtype=np.int64).reshape(len(idx), k)
-        t = triangulate_polygons(arr)
-        parts.append(t)
+        parts.append(triangulate_polygons(arr, V))
         order.append(np.repeat(np.asarray(idx), k - 2))
     if not parts:
-        return out
+        return np.zeros((0, 3), np.int64)
     tris = np.vstack(parts)
     return tris[np.argsort(np.concatenate(order), kind="stable")]
 
@@ -165,7 +249,7 @@ def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray, int]:
                    + (" ..." if len(bad_lines) > 10 else ""),
                    "Fix or remove those lines (each 'v' needs x y z, each 'f' vertex numbers).")
     V = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
-    F = triangulate_polygons(polys)
+    F = triangulate_polygons(polys, V)
     return V, F, len(polys)
 
 
@@ -198,7 +282,7 @@ def _read_off(path: str) -> tuple[np.ndarray, np.ndarray, int]:
             # them apart by tokens, so faces are re-read per line below when counts disagree
     except (IndexError, ValueError):
         V, polys = _read_off_lines(path, lines)
-    return V, triangulate_polygons(polys), len(polys)
+    return V, triangulate_polygons(polys, V), len(polys)
 
 
 def _read_off_lines(path: str, lines: list[str]) -> tuple[np.ndarray, list[list[int]]]:
@@ -399,7 +483,7 @@ def _ply_arrays(path: str) -> tuple[np.ndarray, np.ndarray, int]:
         polys = el[key]
         n_polys += len(polys)
         tris.append(triangulate_polygons(polys if isinstance(polys, np.ndarray)
-                                         else [np.asarray(p) for p in polys]))
+                                         else [np.asarray(p) for p in polys], V))
     for ename in ("tristrips", "tristrip", "strips"):
         el = els.get(ename)
         if el is None:

@@ -32,6 +32,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+
 from fabflow.nodes.types import Mesh
 
 __all__ = ["make_primitive", "SHAPES", "revolve", "grid_faces", "stool", "table", "wall",

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from matplotlib.image import imsave
+
 from fabflow.engine import Context, NodeError
 from fabflow.nodes.field import texture as tex
 from fabflow.nodes.field.texture_nodes import texture
 from fabflow.nodes.mesh.primitives import bust, grid
 from fabflow.nodes.types import ScalarField
-from matplotlib.image import imsave
 
 
 @pytest.fixture(scope="module")

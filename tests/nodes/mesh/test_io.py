@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+
 from fabflow.engine import Context, NodeError, Report
 from fabflow.nodes.mesh import io as mio
 from fabflow.nodes.mesh.nodes import info, load, save
@@ -65,6 +66,28 @@ def test_decode_tristrips_alternating_winding_and_restart():
 def test_triangulate_polygons_keeps_order():
     t = mio.triangulate_polygons([[0, 1, 2, 3], [1, 4, 2], [0, 1]])
     assert t.tolist() == [[0, 1, 2], [0, 2, 3], [1, 4, 2]]
+
+
+def _signed_areas(V, tris):
+    V = np.asarray(V, float)
+    return np.array([0.5 * np.cross(V[b] - V[a], V[c] - V[a])[2] for a, b, c in tris])
+
+
+@pytest.mark.parametrize("rot", range(6))
+def test_concave_polygons_stay_inside(rot):
+    arrow = np.array([[0, 0, 0], [2, 1, 0], [0.5, 0.5, 0], [1, 2, 0.0]])  # reflex at 2
+    t = mio.triangulate_polygons(np.array([np.roll(np.arange(4), rot % 4)]), arrow)
+    assert np.all(_signed_areas(arrow, t) > 0) and np.isclose(_signed_areas(arrow, t).sum(), 0.5)
+    ell = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [1, 1, 0], [1, 2, 0], [0, 2, 0.0]])
+    t = mio.triangulate_polygons([np.roll(np.arange(6), rot)], ell)
+    assert len(t) == 4 and np.all(_signed_areas(ell, t) > 0)
+    assert np.isclose(_signed_areas(ell, t).sum(), 3.0)
+
+
+def test_quads_split_along_the_shorter_diagonal():
+    v = np.array([[0, 0, 0], [3, 0, 0], [3.2, 1, 0], [0.2, 1, 0.0]])
+    assert mio.triangulate_polygons(np.array([[0, 1, 2, 3]]), v).tolist() == \
+        [[0, 1, 3], [1, 2, 3]]
 
 
 # --- good files -------------------------------------------------------------------------------

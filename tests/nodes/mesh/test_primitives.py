@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from fabflow.engine import NodeError
 from fabflow.nodes.mesh.io import mesh_stats
 from fabflow.nodes.mesh.nodes import primitive

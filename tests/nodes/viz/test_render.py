@@ -7,6 +7,7 @@ import struct
 import numpy as np
 import pytest
 import trimesh
+
 from fabflow.nodes.types import Mesh, Polylines, ScalarField, VectorField
 from fabflow.nodes.viz import render
 
