@@ -22,8 +22,9 @@ import dataclasses
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from fabflow.engine import NodeError
 from scipy.sparse.csgraph import connected_components
+
+from fabflow.engine import NodeError
 
 from .types import Frame
 
@@ -216,12 +217,25 @@ class FrameSolution:
     T: np.ndarray            # (b, 12, 12) rotation
     lengths: np.ndarray
     area: np.ndarray
+    _cho: object = None
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        """Solve K x = rhs on the free DOFs (rhs (6k,) or (6k, m)); fixed DOFs get 0."""
+        """Solve K x = rhs on the free DOFs (rhs (6k,) or (6k, m)); fixed DOFs get 0.
+
+        Several right-hand sides (adjoints) go through a dense Cholesky factor of K_ff when the
+        system is small (SuperLU solves column by column, which is slow for many columns)."""
         rhs = np.asarray(rhs, float)
         out = np.zeros_like(rhs)
-        out[self.free] = self.lu.solve(np.ascontiguousarray(rhs[self.free]))
+        r = np.ascontiguousarray(rhs[self.free])
+        if rhs.ndim == 2 and rhs.shape[1] > 4 and self.free.sum() <= 4000:
+            import scipy.linalg as sla
+
+            if self._cho is None:
+                Kff = self.K[self.free][:, self.free].toarray()
+                self._cho = sla.cho_factor(Kff, lower=True, check_finite=False)
+            out[self.free] = sla.cho_solve(self._cho, r, check_finite=False)
+        else:
+            out[self.free] = self.lu.solve(r)
         return out
 
     @property

@@ -88,3 +88,144 @@ def check(frame: Frame, *,
 
 # Mesh and ScalarField are used by the optimization nodes defined below.
 _ = (Mesh, ScalarField)
+
+
+# ---------------------------------------------------------------------------------------------
+import dataclasses as _dc  # noqa: E402
+
+import numpy as _np  # noqa: E402
+
+from .collapse import Collapse  # noqa: E402
+from .collapse import collapse_load as _collapse  # noqa: E402
+from .types import OptHistory  # noqa: E402
+
+
+@_dc.dataclass
+class Optimized:
+    """frame: the optimized, cleaned-up frame (small straight bars removed, the rest at a_max,
+    coloured by stress ratio, removed bars in ``attrs['removed_bars']``); initial: the input
+    frame coloured by stress ratio; report: fabricability and figures (``figures['fabricable']``
+    False when constraints remain violated); history: objective and violation per iteration."""
+
+    frame: Frame
+    initial: Frame
+    report: Report
+    history: OptHistory
+
+
+@node("frame.optimize", version=1)
+def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
+             w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
+             alpha: Annotated[float, Range(0.0, None)] = 1.0,
+             w_sparse: Annotated[float, Range(0.0, None)] = 0.1,
+             gamma: Annotated[float, Range(1.0, None)] = 3.0,
+             w_target: Annotated[float, Range(0.0, None)] = 1.0,
+             w_reg_length: Annotated[float, Range(0.0, None)] = 0.1,
+             w_reg_sine: Annotated[float, Range(0.0, None)] = 0.1,
+             w_reg_cosine: Annotated[float, Range(0.0, None)] = 0.1,
+             tau: Annotated[float, Range(1.0, None)] = 5.0,
+             w_art: Annotated[float, Range(0.0, None)] = 0.0,
+             a_max: Annotated[float, Range(0.0, None)] = 0.0,
+             move_limit: Annotated[float, Range(1e-6, None)] = 0.01,
+             area_threshold: Annotated[float, Range(0.0, 1.0)] = 0.1,
+             fixed_topology: bool = False,
+             stress: bool = True,
+             stress_screen: Annotated[float, Range(0.0, None)] = 0.5,
+             max_iter: Annotated[int, Range(1, None)] = 150,
+             tol: Annotated[float, Range(0.0, None)] = 1e-6,
+             outer_iterations: Annotated[int, Range(1, 20)] = 1,
+             alpha_bend: Annotated[float, Range(0.0, 180.0)] = 60.0,
+             eps_plane: Annotated[float, Range(0.0, 90.0)] = 20.0,
+             straight_min: Annotated[float, Range(0.0, None)] = 0.028,
+             straight_max: Annotated[float, Range(0.0, None)] = 0.105,
+             cont_min: Annotated[float, Range(0.0, None)] = 0.015,
+             alpha_back: Annotated[float, Range(0.0, 180.0)] = 98.0,
+             alpha_forw: Annotated[float, Range(0.0, 180.0)] = 105.0,
+             crossing_factor: Annotated[float, Range(0.0, None)] = 1.0,
+             reach_box: list = (1.0, 1.0, 1.0),
+             K_buckling: Annotated[float, Range(0.1, None)] = 1.2,
+             ctx: Context = None) -> Optimized:
+    """Fabrication-aware shape and topology optimization with IPOPT (FrameForm II).
+
+    frame: initial frame with supports and loads
+    target: target surface (target-matching term and the artistic field's mesh)
+    art_field: per-vertex scalar s on the target mesh (artistic target, with w_art > 0)
+    w_s_to_w: weight of volume/V0 + alpha compliance/C0
+    alpha: compliance weight inside the strength-to-weight term
+    w_sparse: weight of the approximate-L0 sparsity term on straight-bar areas
+    gamma: sparsity exponent ((a²)^(1/gamma))
+    w_target: weight of the squared distance of nodes to the target's tangent planes
+    w_reg_length: weight of ½((|e| − |e0|)/|e0|)² over bars
+    w_reg_sine: weight of sin²(β − β0) along continuous bars
+    w_reg_cosine: weight of (1 + cos β')^tau along continuous bars
+    tau: exponent of the cosine regularity term
+    w_art: weight of the artistic attraction term
+    a_max: largest straight-bar area (m²); 0: the largest straight-bar area of the input
+    move_limit: max node displacement per coordinate (m)
+    area_threshold: straight bars below this fraction of a_max are removed afterwards
+    fixed_topology: keep every straight bar (shape only)
+    stress: constrain |σ| < σ_yield and Euler buckling
+    stress_screen: per-bar stress rows for bars above this initial ratio (all bars are also
+        covered by one KS aggregate row)
+    max_iter: IPOPT iteration limit
+    tol: IPOPT convergence tolerance
+    outer_iterations: IPOPT runs, recomputing the target tangent planes in between
+    """
+    from .optimize import OptParams, optimize_frame
+
+    ctx = ctx or Context()
+    prm = fab_params(alpha_bend, eps_plane, straight_min, straight_max, cont_min, alpha_back,
+                     alpha_forw, crossing_factor, reach_box, K_buckling)
+    op = OptParams(w_s_to_w, alpha, w_sparse, gamma, w_target, w_reg_length, w_reg_sine,
+                   w_reg_cosine, tau, w_art, a_max or None, move_limit, area_threshold,
+                   fixed_topology, stress, stress_screen, 50.0, int(max_iter), tol,
+                   int(outer_iterations), prm)
+    field = None if art_field is None else _np.asarray(art_field.values, float)
+    if field is not None and art_field.location != "vertex":
+        raise NodeError("art_field must be a per-vertex scalar field on the target mesh")
+    ctx.progress(0.0, "optimizing")
+    res = optimize_frame(frame, op, target, field, cancel=ctx.cancelled,
+                         progress=lambda t: ctx.progress(t, "optimizing"))
+    rep = res.report
+    if res.status not in (0, 1):
+        ctx.warn(f"frame.optimize: IPOPT stopped: {res.message} (status {res.status}); the "
+                 f"{'last feasible' if rep.figures.get('last_feasible_used') else 'final'} "
+                 f"design is kept")
+    if not rep.figures.get("fabricable", False):
+        bad = [f"{n} ({c['count']})" for n, c in rep.checks.items() if not c["passed"]]
+        ctx.warn("frame.optimize: the optimized frame is NOT fabricable; violated: "
+                 + ", ".join(bad))
+    try:
+        init = _analysis.analyze(frame).frame
+    except NodeError:
+        init = frame
+    return Optimized(res.frame, init, rep, OptHistory.from_records(res.history, frame.name))
+
+
+@node("frame.collapse_load", version=1)
+def collapse_load(frame: Frame, *, a_max: Annotated[float, Range(0.0, None)] = 0.0,
+                  K_buckling: Annotated[float, Range(0.1, None)] = 1.2,
+                  ctx: Context = None) -> Collapse:
+    """Load at which the first bar reaches yield or its Euler buckling limit (linear scaling).
+
+    a_max: straight-bar area of the buckling limit (m²); 0: the largest bar area
+    K_buckling: effective-length factor
+    """
+    return _collapse(frame, a_max or None, K_buckling)
+
+
+@node("frame.report", version=1)
+def report(initial: Frame, optimized: Frame = None, optimization: Report = None, *,
+           a_max: Annotated[float, Range(0.0, None)] = 0.0,
+           ctx: Context = None) -> Report:
+    """Weight, bar counts, max stress ratio, compliance and collapse load before/after,
+    constraint violations by kind, IPOPT iterations and time.
+
+    initial: the frame before optimization
+    optimized: the frame after optimization
+    optimization: frame.optimize's report (IPOPT figures)
+    a_max: straight-bar area of the buckling limit; 0: from the optimization or the frames
+    """
+    from .report import frame_report
+
+    return frame_report(initial, optimized, optimization, FabParams(), a_max or None)

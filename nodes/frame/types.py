@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+
 from fabflow.engine.types import PortType
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     "portal",
     "grid_frame",
     "stool_unit",
+    "OptHistory",
 ]
 
 CONTINUOUS = 0
@@ -551,3 +553,60 @@ def stool_unit(n_cont: int = 5, n_straight: int = 10, *, radius: float = 0.2,
     loads[top, :2] = lateral * load / len(top) * radial
     return Frame.from_chains(P, chains, straight, diameter=diameter, supports=sup, loads=loads,
                              material=material, name="stool_unit")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class OptHistory(PortType):
+    """Per-iteration log of an optimization: objective and constraint violation (max over the
+    constraints, in their dimensionless units), IPOPT's primal/dual infeasibilities, time."""
+
+    iteration: np.ndarray
+    objective: np.ndarray
+    violation: np.ndarray
+    inf_pr: np.ndarray
+    inf_du: np.ndarray
+    time: np.ndarray
+    name: str = ""
+
+    file_ext: ClassVar[str] = ".json"
+
+    @classmethod
+    def from_records(cls, records: list, name: str = "") -> OptHistory:
+        def col(k):
+            return np.array([np.nan if r.get(k) is None else float(r[k]) for r in records], float)
+
+        return cls(np.arange(len(records)), col("objective"), col("violation"), col("inf_pr"),
+                   col("inf_du"), col("time"), name)
+
+    def write(self, path: Path) -> list[Path]:
+        path = Path(path)
+        path.write_text(json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                                    for k, v in self._fields().items()}))
+        files = [path]
+        try:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+
+            fig = Figure(figsize=(6, 3.5), dpi=100)
+            FigureCanvasAgg(fig)
+            ax = fig.add_subplot(1, 1, 1)
+            ax.plot(self.iteration, self.objective, "b-", label="objective")
+            ax.set_xlabel("IPOPT iteration")
+            ax.set_ylabel("objective", color="b")
+            ax2 = ax.twinx()
+            v = np.where(np.isfinite(self.violation), self.violation, np.nan)
+            ax2.semilogy(self.iteration, np.maximum(v, 1e-12), "r-", label="violation")
+            ax2.set_ylabel("max constraint violation", color="r")
+            ax.set_title(self.name or "optimization")
+            fig.tight_layout()
+            png = path.with_suffix(".png")
+            fig.savefig(png)
+            files.append(png)
+        except Exception:
+            pass
+        return files
+
+    @classmethod
+    def read(cls, path: Path) -> OptHistory:
+        d = json.loads(Path(path).read_text())
+        return cls(**{k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d.items()})

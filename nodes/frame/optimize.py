@@ -1,0 +1,654 @@
+"""Fabrication-aware shape and topology optimization of a frame with IPOPT (FrameForm II).
+
+Design variables: node positions ``p`` (supports fixed) and, for straight bars only, areas
+``a ∈ [0, a_max]``. IPOPT sees scaled variables ``z_p = (p − p⁰)/move_limit ∈ [−1, 1]`` and
+``z_a = a/a_max ∈ [0, 1]``.
+
+Equilibrium ``K(a, p) u = f`` is solved at every new design (cached on x); straight bars are
+analysed with ``a + AREA_FLOOR·a_max`` so that a vanishing bar never makes K singular.
+Derivatives: compliance ``dC/dx = −uᵀ (dK/dx) u``; stresses by adjoint solves
+``K λ_b = ∂σ_b/∂u``, ``dσ_b/dx = ∂σ_b/∂x − λ_bᵀ (dK/dx) u``. ``dK_e/dp`` is taken per element
+by complex step on :func:`analysis.element_matrices` (vectorized over bars, exact to round-off);
+``dK_e/da = K1_e + 2 a K2_e``.
+
+Objective (weights as in the thesis's Table 4.1):
+
+- ``w_s_to_w · (ΣV/V⁰ + alpha · C/C⁰)`` (volume over all bars, compliance fᵀu);
+- ``w_sparse · (1/|E_s|) Σ ((a/a_max)² + ε²)^(1/γ)`` (approximate L0; ε = 1e-3 keeps the
+  gradient finite at a = 0);
+- ``w_target · (1/k) Σ w_i (n_iᵀ(p_i − q_i))² / h²``: squared distance of node i to the tangent
+  plane (q_i, n_i) at its nearest point on the target mesh, with weights
+  ``w_i = 1/(1 + d⁰_i/h)`` decaying with the initial distance, h the mean initial bar length.
+  The planes are a smooth local implicit approximation of the surface; they are recomputed
+  between outer IPOPT runs (``outer_iterations``), not inside one (IPOPT needs a fixed
+  objective); sharp features survive because each node keeps its own plane;
+- regularity: ``w_reg_length · (1/b) Σ ½((|e| − |e⁰|)/|e⁰|)²`` over all bars,
+  ``w_reg_sine · (1/t) Σ sin²(β − β⁰)`` and ``w_reg_cosine · (1/t) Σ (1 + cos β')^τ`` over
+  consecutive chain segments (β the bending angle, β' = π − β the angle between the two
+  segments at the node);
+- artistic target ``w_art · (1/k) Σ d̂_iᵀ(p_i − p⁰_i)/h`` with
+  ``d_i = Σ_j s(x_j) w(|p⁰_i − x_j|)(p⁰_i − x_j)/|p⁰_i − x_j|``, ``w(d) = 1/(1 + d)``
+  (d in units of h), over the target mesh's vertices x_j and the scalar field s; d̂ = d/max|d|.
+
+Constraints: all rows of :class:`fabrication.FabConstraints` (same code as ``frame.check``;
+crossing candidates are every pair that could come within reach inside the move limit, the reach
+box centres are fixed at the initial frame), and per bar ``−1 ≤ σ/σ_y ≤ 1`` and buckling
+``(−σ − σ_cr(l))/σ_y ≤ 0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from fabflow.engine import NodeError
+
+from .analysis import AREA_FLOOR, bar_dofs, check_mechanism, element_matrices, solve_frame
+from .fabrication import (
+    FabConstraints,
+    FabParams,
+    buckling_stress,
+    chain_triples,
+    check_report,
+    complex_step_jacobian,
+    crossing_pairs,
+)
+from .types import STRAIGHT, Frame
+
+__all__ = ["OptParams", "FrameProblem", "OptResult", "optimize_frame", "target_planes",
+           "artistic_directions"]
+
+H_CS = 1e-30
+
+
+@dataclasses.dataclass(frozen=True)
+class OptParams:
+    w_s_to_w: float = 1.0
+    alpha: float = 1.0
+    w_sparse: float = 0.1
+    gamma: float = 3.0
+    w_target: float = 1.0
+    w_reg_length: float = 0.1
+    w_reg_sine: float = 0.1
+    w_reg_cosine: float = 0.1
+    tau: float = 5.0
+    w_art: float = 0.0
+    a_max: float | None = None  # default: the largest straight-bar area of the input
+    move_limit: float = 0.01  # m, per coordinate
+    area_threshold: float = 0.1  # bars below this fraction of a_max are removed
+    fixed_topology: bool = False  # keep every straight bar (areas stay at a_max)
+    stress: bool = True
+    stress_screen: float = 0.5  # per-bar stress rows for bars above this initial ratio
+    ks_rho: float = 50.0  # KS aggregation sharpness of the all-bar stress row
+    max_iter: int = 150
+    tol: float = 1e-6
+    outer_iterations: int = 1
+    fab: FabParams = dataclasses.field(default_factory=FabParams)
+
+
+# ---------------------------------------------------------------------------------------------
+# target surface helpers
+def _closest(mesh, Q):
+    """Closest points, distances and face normals of points Q on a Mesh."""
+    V = np.asarray(mesh.vertices, float)
+    F = np.asarray(mesh.faces, np.int64)
+    try:
+        import open3d as o3d
+
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)),
+                            o3d.core.Tensor(F.astype(np.uint32)))
+        ans = scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
+        fid = ans["primitive_ids"].numpy().astype(np.int64)
+        # refine in double precision on the found face
+    except Exception:
+        import trimesh
+
+        tm = trimesh.Trimesh(V, F, process=False)
+        _, _, fid = trimesh.proximity.closest_point(tm, Q)
+        fid = np.asarray(fid, np.int64)
+    A, B, C = V[F[fid, 0]], V[F[fid, 1]], V[F[fid, 2]]
+    n = np.cross(B - A, C - A)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    import trimesh
+
+    q = trimesh.triangles.closest_point(np.stack([A, B, C], 1), Q)
+    return q, np.linalg.norm(Q - q, axis=1), n
+
+
+def target_planes(mesh, P: np.ndarray, h: float):
+    """(q, n, w): tangent plane of the nearest surface point per node, weights 1/(1 + d/h)."""
+    q, d, n = _closest(mesh, P)
+    return q, n, 1.0 / (1.0 + d / h)
+
+
+def artistic_directions(mesh, s: np.ndarray, P0: np.ndarray, h: float) -> np.ndarray:
+    """d_i = Σ_j s_j w(|p⁰_i − x_j|)(p⁰_i − x_j)/|p⁰_i − x_j|, w(d) = 1/(1 + d/h); d/max|d|."""
+    X = np.asarray(mesh.vertices, float)
+    s = np.asarray(s, float).reshape(-1)
+    if s.shape[0] != X.shape[0]:
+        raise NodeError(f"the artistic field has {s.shape[0]} values but the target mesh has "
+                        f"{X.shape[0]} vertices: give one value per vertex")
+    D = np.zeros_like(P0)
+    for lo in range(0, len(P0), 256):
+        R = P0[lo:lo + 256, None, :] - X[None]
+        dist = np.linalg.norm(R, axis=2)
+        dist = np.maximum(dist, 1e-12)
+        w = s[None] / (1.0 + dist / h)
+        D[lo:lo + 256] = np.einsum("ij,ijk->ik", w / dist, R)
+    m = np.linalg.norm(D, axis=1).max()
+    return D / m if m > 0 else D
+
+
+# ---------------------------------------------------------------------------------------------
+# row-wise regularity terms (complex-safe)
+def _dot(a, b):
+    return np.sum(a * b, axis=-1)
+
+
+def _reg_length(X, d):
+    e = X[:, 1] - X[:, 0]
+    r = (np.sqrt(_dot(e, e)) - d["L0"]) / d["L0"]
+    return 0.5 * r * r
+
+
+def _bend_cos_sin(X):
+    a = X[:, 1] - X[:, 0]
+    b = X[:, 2] - X[:, 1]
+    na, nb = np.sqrt(_dot(a, a)), np.sqrt(_dot(b, b))
+    c = _dot(a, b) / (na * nb)
+    x = np.cross(a, b)
+    s = np.sqrt(_dot(x, x) + 1e-30) / (na * nb)
+    return c, s
+
+
+def _reg_sine(X, d):
+    c, s = _bend_cos_sin(X)
+    v = s * d["c0"] - c * d["s0"]
+    return v * v
+
+
+def _reg_cosine(X, d):
+    c, _ = _bend_cos_sin(X)  # cos β' = −cos β
+    return (1.0 - c) ** d["tau"]
+
+
+class _RowTerm:
+    def __init__(self, fn, pts, data, weight):
+        self.fn, self.pts, self.data = fn, pts, data
+        self.weight = weight / max(len(pts), 1)
+
+    def value_grad(self, P):
+        if len(self.pts) == 0 or self.weight == 0:
+            return 0.0, np.zeros_like(P)
+        X = P[self.pts]
+        v = float(np.sum(np.real(self.fn(X, self.data)))) * self.weight
+        G = complex_step_jacobian(lambda Y: self.fn(Y, self.data), X) * self.weight
+        out = np.zeros_like(P)
+        np.add.at(out, self.pts.reshape(-1), G.reshape(-1, 3))
+        return v, out
+
+
+# ---------------------------------------------------------------------------------------------
+class FrameProblem:
+    """The NLP in cyipopt's problem interface (objective, gradient, constraints, jacobian,
+    jacobianstructure, intermediate). Also usable directly for gradient checks."""
+
+    def __init__(self, frame: Frame, params: OptParams, target=None, art_field=None) -> None:
+        self.frame = frame
+        self.prm = prm = params
+        check_mechanism(frame)
+        if frame.loads is None or not np.any(frame.loads):
+            raise NodeError("frame.optimize needs loads on the frame (strength-to-weight and "
+                            "stress constraints): give the frame nodal loads")
+        self.k = frame.n_nodes
+        self.s_idx = np.flatnonzero(frame.bar_kind == STRAIGHT)
+        self.ns = len(self.s_idx)
+        amax = prm.a_max or (float(frame.area[self.s_idx].max()) if self.ns else 1.0)
+        self.a_max = amax
+        self.P0 = frame.nodes.copy()
+        self.s_p = float(prm.move_limit)
+        self.E = frame.material["E"]
+        self.sy = frame.material["sigma_yield"]
+        self.a_fixed = frame.area.copy()
+        self.a_ref = np.where(frame.bar_kind == STRAIGHT, amax, frame.area)
+        self.h = float(np.mean(frame.lengths()))
+        # fabrication rows (shared implementation)
+        margin = 2 * np.sqrt(3) * self.s_p
+        pairs = crossing_pairs(frame, self.P0, margin=margin, factor=prm.fab.crossing_factor)
+        self.fab = FabConstraints(frame, prm.fab, pairs=pairs)
+        # objective data
+        a0 = np.clip(frame.area[self.s_idx], 0, amax)
+        self.z0 = np.r_[np.zeros(3 * self.k), a0 / amax]
+        self.V0 = float(np.sum(frame.lengths() * frame.area))
+        sol0 = solve_frame(frame, area=self._area_eff(frame.area), check=False)
+        self.C0 = sol0.compliance
+        trip = chain_triples(frame)
+        if len(trip):
+            c0, s0 = _bend_cos_sin(self.P0[trip])
+            n = np.sqrt(c0**2 + s0**2)
+            c0, s0 = c0 / n, s0 / n
+        else:
+            c0 = s0 = np.zeros(0)
+        self.terms = [
+            _RowTerm(_reg_length, frame.bars, {"L0": frame.lengths()}, prm.w_reg_length),
+            _RowTerm(_reg_sine, trip, {"c0": c0, "s0": s0}, prm.w_reg_sine),
+            _RowTerm(_reg_cosine, trip, {"tau": prm.tau}, prm.w_reg_cosine),
+        ]
+        self.target = target
+        self.planes = None
+        if target is not None and prm.w_target > 0:
+            self.planes = target_planes(target, self.P0, self.h)
+        self.art = None
+        if art_field is not None and prm.w_art > 0:
+            if target is None:
+                raise NodeError("the artistic field needs the target mesh it lives on")
+            self.art = artistic_directions(target, art_field, self.P0, self.h)
+        # bounds
+        fixed = frame.support_mask.any(axis=1)
+        lo = np.full((self.k, 3), -1.0)
+        hi = np.full((self.k, 3), 1.0)
+        lo[fixed] = hi[fixed] = 0.0
+        alo = np.zeros(self.ns)
+        ahi = np.ones(self.ns)
+        if prm.fixed_topology:
+            alo[:] = 1.0
+        self.lb = np.r_[lo.reshape(-1), alo]
+        self.ub = np.r_[hi.reshape(-1), ahi]
+        self.z0 = np.clip(self.z0, self.lb, self.ub)
+        if prm.fixed_topology:
+            self.z0[3 * self.k:] = 1.0
+        # constraint layout
+        self.m_fab = self.fab.m
+        self.nb = frame.n_bars
+        # stress rows: per bar for the critical bars (initial yield or buckling ratio above
+        # stress_screen), plus one KS aggregate over every bar's three stress rows
+        self.crit = np.zeros(0, np.int64)
+        if prm.stress:
+            from .analysis import axial_stress
+
+            sig0, _ = axial_stress(self.P0, frame.bars, sol0.u, self.E)
+            scr0 = buckling_stress(frame, self.P0, self.a_ref, prm.fab.K_buckling)
+            ratio0 = np.maximum(np.abs(sig0) / self.sy, -sig0 / scr0)
+            self.crit = np.flatnonzero(ratio0 >= prm.stress_screen)
+        nc = len(self.crit)
+        self.m_stress = 2 * nc + 1 if prm.stress else 0
+        self.m = self.m_fab + self.m_stress
+        cl = np.r_[np.full(self.m_fab, -2e19)]
+        cu = np.r_[np.zeros(self.m_fab)]
+        if prm.stress:
+            cl = np.r_[cl, -np.ones(nc), np.full(nc + 1, -2e19)]
+            cu = np.r_[cu, np.ones(nc), np.zeros(nc + 1)]
+        self.cl, self.cu = cl, cu
+        n = self.n = 3 * self.k + self.ns
+        fr, fcol = self.fab.structure
+        if prm.stress:
+            sr = np.repeat(np.arange(self.m_fab, self.m), n)
+            sc = np.tile(np.arange(n), self.m_stress)
+            self.rows = np.r_[fr, sr]
+            self.cols = np.r_[fcol, sc]
+        else:
+            self.rows, self.cols = fr, fcol
+        self._cache_key = None
+        self._state = None
+        self.history: list[dict] = []
+        self.last_feasible: np.ndarray | None = None
+        self.n_solves = 0
+        self._last_eval = None
+        self.extra_options: dict = {}
+
+    # -- design ------------------------------------------------------------------------------
+    def design(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """(P (k, 3), a (b,)) of scaled variables z (a: the true areas, no floor)."""
+        z = np.asarray(z, float)
+        P = self.P0 + self.s_p * z[:3 * self.k].reshape(-1, 3)
+        a = self.a_fixed.copy()
+        a[self.s_idx] = self.a_max * z[3 * self.k:]
+        return P, a
+
+    def _area_eff(self, a):
+        a = np.asarray(a, float).copy()
+        a[self.s_idx] = a[self.s_idx] + AREA_FLOOR * self.a_max
+        return a
+
+    def _solve(self, z):
+        key = np.asarray(z, float).tobytes()
+        if key == self._cache_key:
+            return self._state
+        P, a = self.design(z)
+        ae = self._area_eff(a)
+        sol = solve_frame(self.frame, nodes=P, area=ae, check=False)
+        self.n_solves += 1
+        self._cache_key = key
+        self._state = {"P": P, "a": a, "ae": ae, "sol": sol, "dK": None}
+        return self._state
+
+    def _dK(self, st):
+        """Per-element derivatives: dKp (b, 6, 12, 12) wrt end coordinates, dKa (b, 12, 12)."""
+        if st["dK"] is None:
+            P, ae = st["P"], st["ae"]
+            bars = self.frame.bars
+            Pi, Pj = P[bars[:, 0]], P[bars[:, 1]]
+            b = len(bars)
+            dKp = np.zeros((b, 6, 12, 12))
+            for c in range(6):
+                Pic, Pjc = Pi.astype(complex), Pj.astype(complex)
+                (Pic if c < 3 else Pjc)[:, c % 3] += 1j * H_CS
+                K1, K2, _, _ = element_matrices(Pic, Pjc, self.E, self.frame.material["G"])
+                dKp[:, c] = (ae[:, None, None] * K1.imag + (ae**2)[:, None, None] * K2.imag) / H_CS
+            sol = st["sol"]
+            dKa = sol.K1 + 2 * ae[:, None, None] * sol.K2
+            st["dK"] = (dKp, dKa)
+        return st["dK"]
+
+    def _adjoint_grad(self, st, lam: np.ndarray) -> np.ndarray:
+        """−λᵀ (dK/dz) u for adjoint vectors lam (6k, r) -> (r, n) gradient wrt z."""
+        dKp, dKa = self._dK(st)
+        bars = self.frame.bars
+        dofs = bar_dofs(bars)
+        ue = st["sol"].u[dofs]  # (b, 12)
+        le = lam[dofs]  # (b, 12, r)
+        vp = np.einsum("bcij,bj->bci", dKp, ue)  # (b, 6, 12)
+        gp = -np.einsum("bir,bci->rbc", le, vp)  # (r, b, 6)
+        r = lam.shape[1]
+        G = np.zeros((r, self.k, 3))
+        np.add.at(G.transpose(1, 0, 2), bars[:, 0], gp[:, :, :3].transpose(1, 0, 2))
+        np.add.at(G.transpose(1, 0, 2), bars[:, 1], gp[:, :, 3:].transpose(1, 0, 2))
+        va = np.einsum("bij,bj->bi", dKa[self.s_idx], ue[self.s_idx])  # (s, 12)
+        ga = -np.einsum("sir,si->rs", le[self.s_idx], va)  # (r, s)
+        return np.concatenate([G.reshape(r, -1) * self.s_p, ga * self.a_max], axis=1)
+
+    # -- objective ---------------------------------------------------------------------------
+    def objective_terms(self, z) -> dict[str, float]:
+        return self._objective(z, grad=False)[0]
+
+    def _objective(self, z, grad: bool):
+        st = self._solve(z)
+        P, a = st["P"], st["a"]
+        prm = self.prm
+        bars = self.frame.bars
+        d = P[bars[:, 1]] - P[bars[:, 0]]
+        L = np.sqrt(np.sum(d * d, axis=1))
+        e = d / L[:, None]
+        gP = np.zeros((self.k, 3))
+        ga = np.zeros(self.ns)
+        terms = {}
+        # strength to weight
+        V = float(np.sum(L * a))
+        C = st["sol"].compliance
+        terms["volume"] = prm.w_s_to_w * V / self.V0
+        terms["compliance"] = prm.w_s_to_w * prm.alpha * C / self.C0
+        if grad:
+            wv = prm.w_s_to_w / self.V0
+            np.add.at(gP, bars[:, 1], wv * a[:, None] * e)
+            np.add.at(gP, bars[:, 0], -wv * a[:, None] * e)
+            ga += wv * L[self.s_idx]
+            gc = self._adjoint_grad(st, st["sol"].u[:, None])[0]  # dC/dz = −uᵀ dK u
+            gc *= prm.w_s_to_w * prm.alpha / self.C0
+        # sparsity
+        if self.ns and prm.w_sparse:
+            t = a[self.s_idx] / self.a_max
+            q = t * t + 1e-6
+            terms["sparsity"] = prm.w_sparse * float(np.sum(q ** (1 / prm.gamma))) / self.ns
+            if grad:
+                ga += (prm.w_sparse / self.ns * (1 / prm.gamma) * q ** (1 / prm.gamma - 1)
+                       * 2 * t / self.a_max)
+        # target
+        if self.planes is not None:
+            q, n, w = self.planes
+            r = np.sum(n * (P - q), axis=1)
+            c = prm.w_target / (self.k * self.h**2)
+            terms["target"] = c * float(np.sum(w * r * r))
+            if grad:
+                gP += 2 * c * (w * r)[:, None] * n
+        # regularity
+        for name, term in zip(("reg_length", "reg_sine", "reg_cosine"), self.terms, strict=True):
+            v, g = term.value_grad(P) if grad else (term.value_grad(P)[0], None)
+            terms[name] = v
+            if grad:
+                gP += g
+        # artistic
+        if self.art is not None:
+            c = prm.w_art / (self.k * self.h)
+            terms["artistic"] = c * float(np.sum(self.art * (P - self.P0)))
+            if grad:
+                gP += c * self.art
+        if not grad:
+            return terms, None
+        g = np.r_[gP.reshape(-1) * self.s_p, ga * self.a_max] + gc
+        return terms, g
+
+    def objective(self, z):
+        return float(sum(self._objective(z, grad=False)[0].values()))
+
+    def gradient(self, z):
+        return self._objective(z, grad=True)[1]
+
+    # -- constraints -------------------------------------------------------------------------
+    def _stress_values(self, st):
+        """σ (b,) linear axial stress and σ_cr (b,) at the cached design."""
+        from .analysis import axial_stress
+
+        sig, _ = axial_stress(st["P"], self.frame.bars, st["sol"].u, self.E)
+        scr = buckling_stress(self.frame, st["P"], self.a_ref, self.prm.fab.K_buckling)
+        return sig, scr
+
+    def _ks(self, sig, scr):
+        """KS aggregate of [σ/σ_y − 1, −σ/σ_y − 1, (−σ − σ_cr)/σ_y] and its weights."""
+        rho = self.prm.ks_rho
+        g = np.r_[sig / self.sy - 1, -sig / self.sy - 1, (-sig - scr) / self.sy]
+        gm = g.max()
+        e = np.exp(rho * (g - gm))
+        ks = gm + np.log(e.sum()) / rho
+        w = (e / e.sum()).reshape(3, -1)
+        return ks, w
+
+    def _stress_rows(self, z):
+        st = self._solve(z)
+        sig, scr = self._stress_values(st)
+        ks, _ = self._ks(sig, scr)
+        c = self.crit
+        return np.r_[sig[c] / self.sy, (-sig[c] - scr[c]) / self.sy, ks]
+
+    def _combo_grad(self, st, Ws: np.ndarray, Wc: np.ndarray) -> np.ndarray:
+        """Gradients wrt z of Σ_b Ws[b, r] σ_b + Wc[b, r] σ_cr,b for every column r -> (r, n)."""
+        P, u = st["P"], st["sol"].u
+        bars = self.frame.bars
+        U = u.reshape(-1, 6)[:, :3]
+        d = P[bars[:, 1]] - P[bars[:, 0]]
+        du = U[bars[:, 1]] - U[bars[:, 0]]
+        L2 = np.sum(d * d, axis=1)
+        dd = np.sum(d * du, axis=1)
+        r = Ws.shape[1]
+        # adjoint right-hand sides Σ_b Ws[b, r] ∂σ_b/∂u
+        Gu = np.zeros((self.k, 6, r))
+        cu = (self.E * d / L2[:, None])[:, :, None] * Ws[:, None, :]  # (b, 3, r)
+        np.add.at(Gu[:, :3], bars[:, 1], cu)
+        np.add.at(Gu[:, :3], bars[:, 0], -cu)
+        lam = st["sol"].solve(Gu.reshape(6 * self.k, r))
+        J = self._adjoint_grad(st, lam)  # (r, n)
+        # explicit ∂σ/∂p and ∂σ_cr/∂p
+        gj = self.E * (du / L2[:, None] - 2 * (dd / L2**2)[:, None] * d)  # dσ/dp_j
+        scr = buckling_stress(self.frame, P, self.a_ref, self.prm.fab.K_buckling)
+        gcr = (-2 * scr / L2)[:, None] * d  # dσ_cr/dp_j
+        ex = gj[:, :, None] * Ws[:, None, :] + gcr[:, :, None] * Wc[:, None, :]  # (b, 3, r)
+        Gp = np.zeros((self.k, 3, r))
+        np.add.at(Gp, bars[:, 1], ex)
+        np.add.at(Gp, bars[:, 0], -ex)
+        J[:, :3 * self.k] += Gp.transpose(2, 0, 1).reshape(r, -1) * self.s_p
+        return J
+
+    def stress_jacobian(self, z) -> np.ndarray:
+        """(m_stress, n) dense Jacobian of the stress rows."""
+        st = self._solve(z)
+        sig, scr = self._stress_values(st)
+        nb, c = self.nb, self.crit
+        nc = len(c)
+        Ws = np.zeros((nb, 2 * nc + 1))
+        Wc = np.zeros((nb, 2 * nc + 1))
+        Ws[c, np.arange(nc)] = 1 / self.sy
+        Ws[c, nc + np.arange(nc)] = -1 / self.sy
+        Wc[c, nc + np.arange(nc)] = -1 / self.sy
+        _, w = self._ks(sig, scr)
+        Ws[:, -1] = (w[0] - w[1] - w[2]) / self.sy
+        Wc[:, -1] = -w[2] / self.sy
+        return self._combo_grad(st, Ws, Wc)
+
+    def constraints(self, z):
+        st = self._solve(z)
+        g = self.fab.evaluate(st["P"])
+        if self.prm.stress:
+            g = np.r_[g, self._stress_rows(z)]
+        viol = float(max(0.0, np.max(np.r_[g - self.cu, self.cl - g, 0.0])))
+        self._last_eval = (np.array(z, float), viol)
+        return g
+
+    def jacobianstructure(self):
+        return self.rows, self.cols
+
+    def jacobian(self, z):
+        st = self._solve(z)
+        jf = self.fab.jacobian(st["P"]) * self.s_p
+        if not self.prm.stress:
+            return jf
+        return np.r_[jf, self.stress_jacobian(z).reshape(-1)]
+
+    def violation(self, z) -> float:
+        g = self.constraints(z)
+        return float(max(0.0, np.max(np.r_[g - self.cu, self.cl - g, 0.0])))
+
+    def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
+                     regularization_size, alpha_du, alpha_pr, ls_trials):
+        self.history.append({"iter": int(iter_count), "objective": float(obj_value),
+                             "inf_pr": float(inf_pr), "inf_du": float(inf_du),
+                             "time": time.perf_counter() - self._t0})
+        # IPOPT 3.11 has no get_current_iterate: the last constraint evaluation before this
+        # callback is (normally) the accepted iterate
+        if self._last_eval is not None and self._last_eval[1] <= self.prm.fab.tol:
+            self.last_feasible = self._last_eval[0]
+        self.history[-1]["violation"] = (float(self._last_eval[1]) if self._last_eval
+                                         is not None else None)
+        if self._cancel is not None and self._cancel():
+            return False
+        return True
+
+    # -- run ---------------------------------------------------------------------------------
+    def solve(self, z0=None, cancel=None):
+        import cyipopt
+
+        self._cancel = cancel
+        self._t0 = time.perf_counter()
+        nlp = cyipopt.Problem(n=self.n, m=self.m, problem_obj=self, lb=self.lb, ub=self.ub,
+                              cl=self.cl, cu=self.cu)
+        self._ipopt = nlp
+        for k, v in (("sb", "yes"), ("print_level", 0), ("hessian_approximation",
+                                                         "limited-memory"),
+                     ("max_iter", int(self.prm.max_iter)), ("tol", float(self.prm.tol)),
+                     ("constr_viol_tol", 1e-8), ("acceptable_constr_viol_tol", 1e-7),
+                     ("mu_strategy", "adaptive"), ("bound_relax_factor", 0.0),
+                     ("acceptable_tol", 1e-4), ("acceptable_iter", 10),
+                     ("acceptable_obj_change_tol", 1e-5),
+                     *self.extra_options.items()):
+            nlp.add_option(k, v)
+        z, info = nlp.solve(np.asarray(self.z0 if z0 is None else z0, float))
+        return np.asarray(z, float), info
+
+
+@dataclasses.dataclass
+class OptResult:
+    frame: Frame
+    initial: Frame
+    report: object  # Report
+    history: list
+    z: np.ndarray
+    status: int
+    message: str
+
+
+def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Frame, list]:
+    """Remove straight bars below the area threshold, set the rest to a_max."""
+    f = problem.frame
+    P, a = problem.design(z)
+    keep = np.ones(f.n_bars, bool)
+    if not prm.fixed_topology:
+        keep[problem.s_idx] = a[problem.s_idx] >= prm.area_threshold * problem.a_max
+    area = f.area.copy()
+    area[problem.s_idx] = problem.a_max
+    dia = f.diameter.copy()
+    dia[problem.s_idx] = np.sqrt(4 * problem.a_max / np.pi)
+    removed = f.bars[~keep]
+    attrs = {**{k: v for k, v in f.attrs.items() if k not in ("bar_values", "violations")},
+             "removed_bars": removed}
+    out = f.replace(nodes=P, bars=f.bars[keep], bar_kind=f.bar_kind[keep], area=area[keep],
+                    diameter=dia[keep], attrs=attrs)
+    return out, removed.tolist()
+
+
+def optimize_frame(frame: Frame, params: OptParams | None = None, target=None, art_field=None,
+                   cancel=None, progress=None) -> OptResult:
+    """Run IPOPT (``outer_iterations`` times, refreshing the target planes) and finalize."""
+    from .analysis import analyze
+
+    prm = params or OptParams()
+    t0 = time.perf_counter()
+    prob = FrameProblem(frame, prm, target, art_field)
+    z = prob.z0
+    status, msg = 0, ""
+    history = []
+    iters = 0
+    used_last = False
+    for outer in range(max(1, prm.outer_iterations)):
+        if outer > 0 and prob.planes is not None:
+            P, _ = prob.design(z)
+            prob.planes = target_planes(target, P, prob.h)
+            prob._cache_key = None
+        z_new, info = prob.solve(z, cancel)
+        history += [dict(h, outer=outer) for h in prob.history]
+        iters += len(prob.history)
+        prob.history = []
+        status, msg = int(info["status"]), info["status_msg"]
+        if isinstance(msg, bytes):
+            msg = msg.decode()
+        ok = status in (0, 1) and np.all(np.isfinite(z_new))
+        if not ok:
+            if np.all(np.isfinite(z_new)) and prob.violation(z_new) <= prm.fab.tol:
+                z = z_new
+            elif prob.last_feasible is not None:
+                z = prob.last_feasible
+                used_last = True
+            break
+        z = z_new
+        if progress:
+            progress((outer + 1) / max(1, prm.outer_iterations))
+    terms = prob.objective_terms(z)
+    out, removed = _finalize(prob, z, prm)
+    rep = check_report(out, prm.fab, stress=prm.stress, a_max=prob.a_max,
+                       title="frame.optimize")
+    try:
+        res = analyze(out)
+        ratio = np.abs(res.axial_stress) / frame.material["sigma_yield"]
+        out = out.replace(attrs={**out.attrs, "bar_values": ratio,
+                                 "bar_values_name": "axial stress ratio",
+                                 "violations": sorted({b for c in rep.checks.values()
+                                                       for b in c.get("bars", [])})})
+    except NodeError:
+        pass
+    init_rep = check_report(frame, prm.fab, stress=prm.stress, a_max=prob.a_max)
+    fig = dict(rep.figures)
+    fig.update({
+        "ipopt_status": status, "ipopt_message": msg, "ipopt_iterations": iters,
+        "time_s": time.perf_counter() - t0, "fe_solves": prob.n_solves,
+        "bars_before": frame.n_bars, "bars_after": out.n_bars,
+        "straight_before": int(frame.straight.sum()), "straight_after": int(out.straight.sum()),
+        "removed_bars": len(removed), "weight_before_kg": frame.weight(),
+        "weight_after_kg": out.weight(), "a_max": prob.a_max,
+        "initial_fabricable": init_rep.figures["fabricable"],
+        "objective_terms": terms, "objective": float(sum(terms.values())),
+        "last_feasible_used": used_last,
+    })
+    from fabflow.engine.types import Report
+
+    report = Report(title="frame.optimize", figures=fig, checks=rep.checks, table=rep.table)
+    return OptResult(out, frame, report, history, z, status, msg)

@@ -1,0 +1,72 @@
+"""The FrameForm summary report: weight, bars, stresses, compliance, collapse loads before and
+after optimization, constraint violations by kind, IPOPT iterations and time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fabflow.engine import NodeError
+from fabflow.engine.types import Report
+
+from .analysis import analyze
+from .collapse import collapse_load
+from .fabrication import FabParams, check_report
+from .types import Frame
+
+__all__ = ["frame_report"]
+
+
+def _figures(frame: Frame, a_max, prm: FabParams) -> tuple[dict, dict]:
+    fig = {"weight_kg": frame.weight(), "bars": frame.n_bars,
+           "straight_bars": int(frame.straight.sum())}
+    rep = check_report(frame, prm, stress=True, a_max=a_max)
+    try:
+        res = analyze(frame)
+        c = collapse_load(frame, a_max, prm.K_buckling)
+        fig.update({"max_stress_ratio": float(np.abs(res.axial_stress).max()
+                                              / frame.material["sigma_yield"]),
+                    "compliance": res.compliance, "collapse_load_N": c.load,
+                    "collapse_factor": c.factor, "collapse_mode": c.mode,
+                    "collapse_bar": c.critical_bar})
+    except NodeError as e:
+        fig["analysis_error"] = str(e)
+    fig["violations"] = {n: ch["count"] for n, ch in rep.checks.items()}
+    fig["fabricable"] = rep.figures["fabricable"]
+    return fig, rep.checks
+
+
+def frame_report(initial: Frame, optimized: Frame | None = None,
+                 optimization: Report | None = None, prm: FabParams | None = None,
+                 a_max: float | None = None) -> Report:
+    prm = prm or FabParams()
+    if a_max is None and optimization is not None:
+        a_max = optimization.figures.get("a_max")
+    before, _ = _figures(initial, a_max, prm)
+    figures = {f"{k}_before": v for k, v in before.items()}
+    checks = {}
+    table = []
+    if optimized is not None:
+        after, checks = _figures(optimized, a_max, prm)
+        figures.update({f"{k}_after": v for k, v in after.items()})
+        for key in ("weight_kg", "bars", "straight_bars", "max_stress_ratio", "compliance",
+                    "collapse_load_N"):
+            table.append({"figure": key, "before": before.get(key), "after": after.get(key)})
+        if "collapse_load_N" in before and "collapse_load_N" in after:
+            checks["collapse_load_not_lower"] = {
+                "passed": after["collapse_load_N"] >= before["collapse_load_N"] * (1 - 1e-9),
+                "count": int(after["collapse_load_N"] < before["collapse_load_N"]),
+                "worst": after["collapse_load_N"], "bound": before["collapse_load_N"]}
+        checks["weight_not_higher"] = {
+            "passed": after["weight_kg"] <= before["weight_kg"] * (1 + 1e-9),
+            "count": int(after["weight_kg"] > before["weight_kg"]),
+            "worst": after["weight_kg"], "bound": before["weight_kg"]}
+    else:
+        _, checks = _figures(initial, a_max, prm)
+    if optimization is not None:
+        for key in ("ipopt_iterations", "ipopt_status", "ipopt_message", "time_s", "fe_solves",
+                    "removed_bars", "objective"):
+            if key in optimization.figures:
+                figures[key] = optimization.figures[key]
+    fab = figures.get("fabricable_after", figures.get("fabricable_before"))
+    figures["fabricable"] = bool(fab)
+    return Report(title="frame.report", figures=figures, checks=checks, table=table)
