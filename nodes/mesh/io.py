@@ -254,34 +254,38 @@ def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def _read_off(path: str) -> tuple[np.ndarray, np.ndarray, int]:
+    """OFF / COFF / NOFF: one vertex and one face per line (face colours after the ids are
+    ignored); files that wrap records across lines are read as a token stream."""
     with open(path, "rb") as fh:
         text = fh.read().decode("utf-8", errors="replace")
     lines = [ln.split("#", 1)[0].strip() for ln in text.splitlines()]
     lines = [ln for ln in lines if ln]
     if not lines:
         raise _bad(path, "the file is empty", "Export the mesh again.")
-    head = lines[0]
-    m = re.match(r"^([CN4]*n?OFF)(.*)$", head)
+    m = re.match(r"^(ST)?(C)?(N)?(4)?(n)?OFF(.*)$", lines[0])
     if not m:
-        raise _bad(path, f"not an OFF file (first line {head!r})", "Check the file type.")
-    rest = m.group(2).split()
-    tokens = (" ".join(rest) + " " + " ".join(lines[1:])).split()
+        raise _bad(path, f"not an OFF file (first line {lines[0]!r})", "Check the file type.")
     try:
-        nv, nf = int(tokens[0]), int(tokens[1])
-        cols = 3 + (3 if "N" in m.group(1) else 0) + (4 if "C" in m.group(1) else 0)
-        cols = cols + 1 if m.group(1).startswith("4") else cols
-        body = tokens[3:]
-        V = np.asarray(body[: nv * cols], dtype=np.float64).reshape(nv, cols)[:, :3]
-        pos = nv * cols
-        polys = []
-        for _ in range(nf):
-            k = int(body[pos])
-            polys.append([int(x) for x in body[pos + 1: pos + 1 + k]])
-            pos += 1 + k
-            # optional per-face colour values follow on the same line: OFF readers cannot tell
-            # them apart by tokens, so faces are re-read per line below when counts disagree
-    except (IndexError, ValueError):
         V, polys = _read_off_lines(path, lines)
+    except NodeError:
+        # token stream: vertices of 3 coordinates (+ normals/colours), faces 'k i1 .. ik'
+        # without colours
+        tokens = (m.group(6) + " " + " ".join(lines[1:])).split()
+        try:
+            nv, nf = int(tokens[0]), int(tokens[1])
+            cols = 3 + (3 if m.group(3) else 0) + (4 if m.group(2) else 0) + \
+                (2 if m.group(1) else 0)
+            body = tokens[3:]
+            V = np.asarray(body[: nv * cols], dtype=np.float64).reshape(nv, cols)[:, :3]
+            pos = nv * cols
+            polys = []
+            for _ in range(nf):
+                k = int(body[pos])
+                polys.append([int(x) for x in body[pos + 1: pos + 1 + k]])
+                pos += 1 + k
+        except (IndexError, ValueError):
+            raise _bad(path, "the OFF data is truncated or malformed",
+                       "Export the mesh again; the header counts must match the data.") from None
     return V, triangulate_polygons(polys, V), len(polys)
 
 
@@ -298,6 +302,8 @@ def _read_off_lines(path: str, lines: list[str]) -> tuple[np.ndarray, list[list[
         for ln in lines[start + nv:start + nv + nf]:
             t = ln.split()
             k = int(t[0])
+            if len(t) < 1 + k:
+                raise ValueError(f"face line {ln!r} lists fewer than {k} vertices")
             polys.append([int(x) for x in t[1:1 + k]])
     except (IndexError, ValueError) as e:
         raise _bad(path, f"the OFF data is truncated or malformed ({e})",

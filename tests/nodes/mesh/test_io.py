@@ -108,6 +108,18 @@ def test_polygons_are_triangulated(tmp_path, fmt):
     assert np.isclose(trimesh.Trimesh(r.mesh.vertices, r.mesh.faces).area, 2.0)
 
 
+def test_off_with_face_colours_and_wrapped_records(tmp_path):
+    v = "\n".join(" ".join(map(str, p)) for p in QUAD_V)
+    p = write(tmp_path, "c.off", f"COFF\n# comment\n6 2 0\n{v}\n"
+              "4 0 1 2 3 255 0 0\n3 1 4 2 0 255 0\n")
+    assert mio.load_mesh(p).mesh.n_faces == 3
+    flat = " ".join(" ".join(map(str, q)) for q in QUAD_V)
+    p = write(tmp_path, "w.off", f"OFF 6 2 0\n{flat}\n4 0 1 2 3 3 1 4 2\n")
+    assert mio.load_mesh(p).mesh.n_faces == 3
+    with pytest.raises(NodeError, match="w2.off.*truncated"):
+        mio.load_mesh(write(tmp_path, "w2.off", f"OFF\n6 2 0\n{v}\n4 0 1 2\n"))
+
+
 def test_binary_ply_mixed_polygon_sizes(tmp_path):
     p = write(tmp_path, "m.ply", ply_binary(QUAD_V, [[0, 1, 2, 3], [1, 4, 2]], count="int"))
     r = mio.load_mesh(p)
