@@ -227,6 +227,10 @@ def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray, int]:
     for lineno, line in enumerate(text.splitlines(), 1):
         if len(line) < 2:
             continue
+        if line[0] in " \t":
+            line = line.lstrip()
+            if len(line) < 2:
+                continue
         c0, c1 = line[0], line[1]
         if c0 == "v" and (c1 == " " or c1 == "\t"):
             parts = line.split()

@@ -318,3 +318,11 @@ def test_textured_glb_loads_without_pil(tmp_path):
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["8", "12"]
+
+
+def test_obj_indentation_vertex_colours_negative_indices(tmp_path):
+    text = "  v 0 0 0\n\tv 1 0 0\nv 0 1 0 0.5 0.5 0.5\n # c\n  f -3 -2 -1\n\n"
+    r = mio.load_mesh(write(tmp_path, "w.obj", text))
+    assert r.mesh.faces.tolist() == [[0, 1, 2]] and r.mesh.n_vertices == 3
+    with pytest.raises(NodeError, match="lines \\[2\\]"):
+        mio.load_mesh(write(tmp_path, "bad.obj", "v 0 0 0\nv 1 x 0\nf 1 2 1\n"))
