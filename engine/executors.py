@@ -88,6 +88,7 @@ def run_task(task: Task, progress: Callable | None = None, warn: Callable | None
 
 class Executor:
     name = "base"
+    max_inflight = 4  # nodes the engine keeps in flight at once (mapped items not counted)
 
     def submit(self, task: Task, on_progress: Callable | None = None,
                on_warning: Callable | None = None, cancelled: Callable | None = None) -> Future:
@@ -108,6 +109,7 @@ class Executor:
 
 class SerialExecutor(Executor):
     name = "serial"
+    max_inflight = 1
 
     def submit(self, task, on_progress=None, on_warning=None, cancelled=None) -> Future:
         fut: Future = Future()
@@ -181,6 +183,7 @@ class ProcessExecutor(Executor):
 
     def __init__(self, workers: int | None = None, start_method: str | None = None) -> None:
         self.workers = max(1, workers or os.cpu_count() or 1)
+        self.max_inflight = 2 * self.workers
         method = start_method or ("forkserver" if "forkserver" in mp.get_all_start_methods()
                                   else "spawn")
         self._ctx = mp.get_context(method)
@@ -351,6 +354,7 @@ class DaskExecutor(Executor):
     """Runs tasks on a Dask ``distributed`` cluster; task keys are the engine's cache keys."""
 
     name = "dask"
+    max_inflight = 256
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
         from distributed import Client, LocalCluster

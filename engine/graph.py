@@ -452,12 +452,12 @@ class _Parser:
                 self.err(pos, f"{where}: node {ref.node!r} has several outputs "
                          f"({', '.join(ports)}); name one as '{ref.node}.<port>'", ref.node)
                 return None
-            return _mapped_type(g, src, next(iter(ports.values())))
+            return _ref_type(g, ref)
         if ref.port not in ports:
             self.err(pos, f"{where}: node {ref.node!r} ({src.type}) has no output "
                      f"{ref.port!r}{_suggest(ref.port, ports)}", ref.port)
             return None
-        return _mapped_type(g, src, ports[ref.port])
+        return _ref_type(g, ref)
 
     def _check_node(self, g: Graph, n: NodeInst) -> None:
         if n.subgraph is None and n.spec is None:
@@ -562,36 +562,48 @@ def _ref_type(g: Graph, ref: Ref) -> str | None:
     if ref.input is not None:
         gi = g.inputs.get(ref.input)
         return gi.type if gi else None
-    n = g.nodes.get(ref.node)
-    if n is None:
+    ports = _delivered(g).get(ref.node)
+    if ports is None:
         return None
-    ports = _output_ports(n) or {}
-    t = ports.get(ref.port) if ref.port else (next(iter(ports.values())) if len(ports) == 1
-                                              else None)
-    return _mapped_type(g, n, t) if t else None
+    if ref.port is None:
+        return next(iter(ports.values())) if len(ports) == 1 else None
+    return ports.get(ref.port)
 
 
-def _mapped_type(g: Graph, n: NodeInst, t: str, _seen: frozenset = frozenset()) -> str:
-    """The type a node's port really delivers: list[t] when the node maps over a list."""
-    if n.id in _seen:
-        return t
-    ports = _input_ports(n) or {}
-    for port, r in n.inputs.items():
-        want = ports.get(port, ("Any", False))[0]
-        if isinstance(r, Ref):
-            if r.node is not None and r.node in g.nodes:
-                src = g.nodes[r.node]
-                sp = _output_ports(src) or {}
-                st = sp.get(r.port) if r.port else (next(iter(sp.values())) if len(sp) == 1
-                                                    else None)
-                got = _mapped_type(g, src, st, _seen | {n.id}) if st else "Any"
+def _delivered(g: Graph) -> dict[str, dict[str, str]]:
+    """Per node, the types its output ports deliver (mapping included), computed once."""
+    cached = g.__dict__.get("_delivered")
+    if cached is not None:
+        return cached
+    out: dict[str, dict] = {"__mapped__": {}}
+    g.__dict__["_delivered"] = out
+    try:
+        order = _topo(g)
+    except nx.NetworkXUnfeasible:  # a cycle: reported elsewhere; no mapping inferred
+        order = list(g.nodes)
+    for nid in order:
+        n = g.nodes[nid]
+        ports = _output_ports(n)
+        if ports is None:
+            continue
+        want = _input_ports(n) or {}
+        mapped = False
+        for port, r in n.inputs.items():
+            w = want.get(port, ("Any", False))[0]
+            if isinstance(r, Ref):
+                if r.input is not None:
+                    got = g.inputs[r.input].type if r.input in g.inputs else "Any"
+                else:
+                    src = out.get(r.node) or {}
+                    got = (src.get(r.port) if r.port else
+                           (next(iter(src.values())) if len(src) == 1 else None)) or "Any"
             else:
-                got = _ref_type(g, r) or "Any"
-        else:
-            got = type_name_of(type(r.value))
-        if _is_mapped(want, got):
-            return f"list[{t}]"
-    return t
+                got = type_name_of(type(r.value))
+            mapped = mapped or _is_mapped(w, got)
+        if mapped:
+            out["__mapped__"][nid] = True
+        out[nid] = {k: (f"list[{t}]" if mapped else t) for k, t in ports.items()}
+    return out
 
 
 def _is_mapped(want: str, got: str) -> bool:

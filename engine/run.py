@@ -301,6 +301,7 @@ class _Run:
         self.item_fps: dict[tuple[str, str], list[str]] = {}
         self.done = queue.Queue()
         self.running: dict[str, _NodeRun] = {}
+        self._settled: list[str] = []  # nodes that reached a final state, to release below
         self.upstream = {fid: {s.node for s in fn.inputs.values() if not s.is_value}
                          for fid, fn in flat.items()}
         self.consumers: dict[str, int] = {fid: 0 for fid in flat}
@@ -341,45 +342,59 @@ class _Run:
         t0 = time.perf_counter()
         self.emit("run_started", graph=self.graph.name, nodes=len(self.order))
         skeys = self._skeys = self.e._structural_keys(self.flat, self.order)
-        pending = list(self.order)
+        down: dict[str, list[str]] = {fid: [] for fid in self.order}
+        for fid in self.order:
+            for u in self.upstream[fid]:
+                down[u].append(fid)
+        remaining = {fid: len(self.upstream[fid]) for fid in self.order}
+        # a stack: nodes whose inputs just became ready run first (depth first), so values
+        # are consumed soon after they are made and the run's live memory stays small
+        ready = [fid for fid in reversed(self.order) if remaining[fid] == 0]
+        limit = max(1, int(getattr(self.ex, "max_inflight", 4)))
+
+        def settle() -> None:
+            while self._settled:
+                for d in down[self._settled.pop()]:
+                    remaining[d] -= 1
+                    if remaining[d] == 0:
+                        ready.append(d)
+
         cancelled = False
         try:
-            while pending or self.running:
+            while ready or self.running:
                 if self.cancel.cancelled:
                     cancelled = True
                     break
-                still = []
-                for fid in pending:
-                    ups = self.upstream[fid]
-                    st = [self.status[u].state for u in ups]
-                    if any(s in ("failed", "skipped", "cancelled") for s in st):
-                        bad = next(u for u in ups if self.status[u].state in
-                                   ("failed", "skipped", "cancelled"))
-                        self.status[fid].state = "skipped"
-                        self.status[fid].error = f"skipped: upstream node {bad!r} did not finish"
-                        self.emit("node_skipped", fid, reason=self.status[fid].error)
+                while ready and len(self.running) < limit and not self.cancel.cancelled:
+                    fid = ready.pop()
+                    bad = next((u for u in self.upstream[fid]
+                                if self.status[u].state not in ("cached", "computed")), None)
+                    if bad is not None:
+                        st = self.status[fid]
+                        st.state = "skipped"
+                        st.error = f"skipped: upstream node {bad!r} did not finish"
+                        self.emit("node_skipped", fid, reason=st.error)
                         self._release_inputs(fid)
-                    elif all(s in ("cached", "computed") for s in st):
-                        self._start(fid, skeys[fid])
+                        self._settled.append(fid)
                     else:
-                        still.append(fid)
-                pending = still
+                        self._start(fid, skeys[fid])
+                    settle()
                 if self.cancel.cancelled:
                     cancelled = True
                     break
                 if not self.running:
                     continue
                 try:
-                    fid, idx, fut = self.done.get(timeout=0.05)
+                    item = self.done.get(timeout=0.05)
                 except queue.Empty:
                     continue
-                self._complete(fid, idx, fut)
-                while True:  # drain what else finished
+                while True:  # this completion and whatever else finished meanwhile
+                    self._complete(*item)
                     try:
-                        fid, idx, fut = self.done.get_nowait()
+                        item = self.done.get_nowait()
                     except queue.Empty:
                         break
-                    self._complete(fid, idx, fut)
+                settle()
         except KeyboardInterrupt:
             cancelled = True
         if cancelled:
@@ -391,9 +406,9 @@ class _Run:
                 self.status[nr.fn.id].state = "cancelled"
                 self.emit("node_failed", nr.fn.id, error="cancelled", cancelled=True)
             self.running.clear()
-            for fid in pending:
-                if self.status[fid].state == "pending":
-                    self.status[fid].state = "cancelled"
+            for st in self.status.values():
+                if st.state == "pending":
+                    st.state = "cancelled"
         outputs = {}
         for name, s in self.outs.items():
             if s.is_value:
@@ -566,6 +581,7 @@ class _Run:
         self.emit("node_finished", fid, cached=all_cached, seconds=st.seconds,
                   items=nr.n_items, items_cached=st.items_cached)
         self._release_inputs(fid)
+        self._settled.append(fid)
 
     def _record(self, fn: FlatNode) -> None:
         skeys = {}
@@ -585,6 +601,7 @@ class _Run:
         st.traceback = tb
         self.emit("node_failed", fid, error=msg)
         self._release_inputs(fid)
+        self._settled.append(fid)
 
     def _release_inputs(self, fid: str) -> None:
         """Drop run-local references to values no pending node needs (the cache keeps its own)."""
