@@ -1,0 +1,164 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fabflow.nodes.frame.analysis import element_matrices
+from fabflow.nodes.frame.optimize import FrameProblem, OptParams, optimize_frame
+from fabflow.nodes.frame.types import stool_unit
+from fabflow.nodes.types import Mesh
+
+ALL_OFF = dict(w_s_to_w=0.0, w_sparse=0.0, w_target=0.0, w_reg_length=0.0, w_reg_sine=0.0,
+               w_reg_cosine=0.0, w_art=0.0)
+
+
+def cylinder_target(radius=0.2):
+    import trimesh
+
+    m = trimesh.creation.cylinder(radius=radius, height=0.4, sections=64)
+    V = m.vertices + [0, 0, 0.1]
+    return Mesh(V, m.faces)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return stool_unit(3, 4, jitter=0.003, seed=1)
+
+
+def _random_design(pr, seed=0):
+    rng = np.random.default_rng(seed)
+    z = pr.z0.copy()
+    free = pr.ub[:3 * pr.k] > pr.lb[:3 * pr.k]
+    z[:3 * pr.k] += rng.uniform(-0.3, 0.3, 3 * pr.k) * free
+    z[3 * pr.k:] = rng.uniform(0.2, 1.0, pr.ns)
+    return z
+
+
+def _fd(fun, z, h):
+    out = []
+    for i in range(len(z)):
+        e = np.zeros_like(z)
+        e[i] = h
+        out.append((fun(z + e) - fun(z - e)) / (2 * h))
+    return np.array(out).T
+
+
+def test_element_matrix_derivative_complex_step_vs_fd():
+    rng = np.random.default_rng(0)
+    Pi, Pj = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+    h = 1e-30
+    Pc = Pi.astype(complex)
+    Pc[:, 1] += 1j * h
+    K1c, K2c, _, _ = element_matrices(Pc, Pj.astype(complex), 210e9, 80e9)
+    d = 1e-6
+    Pp, Pm = Pi.copy(), Pi.copy()
+    Pp[:, 1] += d
+    Pm[:, 1] -= d
+    K2p = element_matrices(Pp, Pj, 210e9, 80e9)[1]
+    K2m = element_matrices(Pm, Pj, 210e9, 80e9)[1]
+    fd = (K2p - K2m) / (2 * d)
+    assert np.abs(K2c.imag / h - fd).max() < 1e-6 * np.abs(fd).max()
+
+
+TERMS = {
+    "volume": dict(ALL_OFF, w_s_to_w=1.0, alpha=0.0),
+    "compliance": dict(ALL_OFF, w_s_to_w=1.0, alpha=1.0),
+    "sparsity": dict(ALL_OFF, w_sparse=1.0),
+    "target": dict(ALL_OFF, w_target=1.0),
+    "reg_length": dict(ALL_OFF, w_reg_length=1.0),
+    "reg_sine": dict(ALL_OFF, w_reg_sine=1.0),
+    "reg_cosine": dict(ALL_OFF, w_reg_cosine=100.0),
+    "artistic": dict(ALL_OFF, w_art=1.0),
+}
+
+
+@pytest.mark.parametrize("term", list(TERMS))
+def test_objective_term_gradients(small, term):
+    tgt = cylinder_target()
+    s = np.sin(10 * tgt.vertices[:, 2])
+    pr = FrameProblem(small, OptParams(**TERMS[term], stress=False), tgt, s)
+    z = _random_design(pr)
+    assert pr.objective(z) != 0 or term == "volume"
+    g = pr.gradient(z)
+    fd = _fd(pr.objective, z, 1e-5 if term == "compliance" else 1e-6)
+    err = np.abs(g - fd).max() / np.abs(fd).max()
+    assert err < 1e-6, (term, err)
+
+
+def test_constraint_jacobian_and_stress_sensitivities(small):
+    pr = FrameProblem(small, OptParams(stress_screen=0.0, ks_rho=5.0))
+    assert len(pr.crit) == small.n_bars  # per-bar rows for every bar
+    z = _random_design(pr, 3)
+    r, c = pr.jacobianstructure()
+    J = np.zeros((pr.m, pr.n))
+    J[r, c] = pr.jacobian(z)
+    fd = _fd(pr.constraints, z, 1e-6)
+    fab, st = slice(0, pr.m_fab), slice(pr.m_fab, pr.m)
+    assert np.abs(J[fab] - fd[fab]).max() < 1e-6 * np.abs(fd[fab]).max()
+    # per-bar stress rows and the KS aggregate: adjoint vs finite differences
+    assert np.abs(J[st] - fd[st]).max() < 1e-6 * np.abs(fd[st]).max()
+
+
+def test_stress_rows_match_analysis(small):
+    from fabflow.nodes.frame.analysis import analyze
+
+    pr = FrameProblem(small, OptParams(stress_screen=0.0))
+    z = pr.z0.copy()
+    P, a = pr.design(z)
+    sig = analyze(small.replace(area=pr._area_eff(a))).axial_stress
+    rows = pr.constraints(z)[pr.m_fab:pr.m_fab + small.n_bars]
+    assert np.allclose(rows * small.material["sigma_yield"], sig, rtol=1e-10, atol=1e-3)
+
+
+def test_small_optimization_reduces_weight_and_passes_check():
+    f = stool_unit(3, 5)
+    res = optimize_frame(f, OptParams(max_iter=60))
+    fig = res.report.figures
+    assert fig["fabricable"], [n for n, c in res.report.checks.items() if not c["passed"]]
+    assert fig["weight_after_kg"] < fig["weight_before_kg"]
+    assert fig["ipopt_iterations"] > 0 and len(res.history) == fig["ipopt_iterations"]
+    assert res.frame.validate() == []
+    # kept straight bars are at a_max, removed ones are listed
+    assert np.allclose(res.frame.area[res.frame.straight], fig["a_max"])
+    assert len(res.frame.attrs["removed_bars"]) == fig["removed_bars"]
+    assert fig["bars_after"] == fig["bars_before"] - fig["removed_bars"]
+
+
+def test_iteration_limit_keeps_a_feasible_design():
+    f = stool_unit(3, 4)
+    res = optimize_frame(f, OptParams(max_iter=2))
+    assert res.status == -1
+    assert "Maximum" in res.message
+    assert res.report.figures["fabricable"]
+
+
+def test_unfabricable_result_is_reported():
+    # removing every straight bar leaves the upper continuous bars unconnected
+    f = stool_unit(3, 4)
+    res = optimize_frame(f, OptParams(max_iter=3, area_threshold=1.0 + 1e-9))
+    assert not res.report.figures["fabricable"]
+    assert not res.report.checks["stable"]["passed"]
+    assert "not supported" in res.report.checks["stable"]["description"] or \
+        "no supports" in res.report.checks["stable"]["description"]
+
+
+def test_fixed_topology_keeps_bars():
+    f = stool_unit(3, 4)
+    res = optimize_frame(f, OptParams(max_iter=10, fixed_topology=True))
+    assert res.frame.n_bars == f.n_bars
+    assert res.report.figures["fabricable"]
+
+
+@pytest.mark.slow
+def test_stool_unit_optimization():
+    f = stool_unit()
+    res = optimize_frame(f, OptParams())
+    fig = res.report.figures
+    assert fig["fabricable"]
+    assert fig["weight_after_kg"] < 0.9 * fig["weight_before_kg"]
+
+
+def test_params_are_frozen():
+    p = OptParams()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.alpha = 2.0
