@@ -1,0 +1,121 @@
+"""Mesh checks and sparse global assembly of the facet shell (vectorized over faces)."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from fabflow.engine import NodeError
+
+from .element import element_stiffness_global
+
+__all__ = ["check_mesh", "element_dofs", "assemble_stiffness", "corner_angles",
+           "vertex_normals", "connected_components"]
+
+
+def _fmt_ids(ids, limit: int = 12) -> str:
+    ids = [int(i) for i in np.asarray(ids).ravel()]
+    s = ", ".join(str(i) for i in ids[:limit])
+    return s + (f", … ({len(ids)} in all)" if len(ids) > limit else "")
+
+
+def check_mesh(V: np.ndarray, F: np.ndarray, *, allow_nonmanifold: bool = False,
+               rel_area_tol: float = 1e-10) -> np.ndarray:
+    """Validate a triangle mesh for the shell solver; return the face areas.
+
+    Raises NodeError naming the offending faces for: empty meshes, non-finite coordinates,
+    out-of-range indices, faces that repeat a vertex, zero-area (degenerate) faces and — unless
+    ``allow_nonmanifold`` — edges shared by more than two faces.
+    """
+    V = np.asarray(V, dtype=float)
+    F = np.asarray(F, dtype=np.int64)
+    if F.shape[0] == 0 or V.shape[0] < 3:
+        raise NodeError("fem.shell: the mesh has no faces; give a triangle mesh of the surface")
+    if not np.isfinite(V).all():
+        bad = np.nonzero(~np.isfinite(V).all(axis=1))[0]
+        raise NodeError(f"fem.shell: vertices {_fmt_ids(bad)} have non-finite coordinates")
+    if F.min() < 0 or F.max() >= V.shape[0]:
+        bad = np.nonzero((F < 0).any(1) | (F >= V.shape[0]).any(1))[0]
+        raise NodeError(f"fem.shell: faces {_fmt_ids(bad)} refer to vertices that do not exist "
+                        f"(the mesh has {V.shape[0]} vertices)")
+    rep = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    if rep.any():
+        raise NodeError(f"fem.shell: faces {_fmt_ids(np.nonzero(rep)[0])} repeat a vertex "
+                        "(degenerate); remove them, e.g. with a mesh clean-up node")
+    P = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    lmax = np.max(np.linalg.norm(P - P[:, [1, 2, 0]], axis=2), axis=1)
+    deg = area <= rel_area_tol * np.maximum(lmax, 1e-300) ** 2
+    if deg.any():
+        raise NodeError(f"fem.shell: faces {_fmt_ids(np.nonzero(deg)[0])} have (almost) zero "
+                        "area (degenerate slivers); remesh or collapse them")
+    if not allow_nonmanifold:
+        e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+        key = e[:, 0] * V.shape[0] + e[:, 1]
+        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+        nm = cnt[inv] > 2
+        if nm.any():
+            faces = np.unique(np.tile(np.arange(F.shape[0]), 3)[nm])
+            raise NodeError(f"fem.shell: non-manifold edges (shared by more than two faces) "
+                            f"in faces {_fmt_ids(faces)}; split the mesh there or set "
+                            "allow_nonmanifold: true for intended shell junctions")
+    return area
+
+
+def element_dofs(F: np.ndarray) -> np.ndarray:
+    """Global DOF numbers (m, 18) of each element (vertex-major, 6 per vertex)."""
+    return (6 * np.asarray(F, dtype=np.int64)[:, :, None] + np.arange(6)).reshape(-1, 18)
+
+
+def assemble_stiffness(V: np.ndarray, F: np.ndarray, E: float, nu: float, t,
+                       drill: float = 1e-3):
+    """Global stiffness (6n × 6n CSR), element matrices (m, 18, 18), frames and areas."""
+    Ke, R, area = element_stiffness_global(V, F, E, nu, t, drill)
+    dofs = element_dofs(F)
+    rows = np.repeat(dofs, 18, axis=1).ravel()
+    cols = np.tile(dofs, (1, 18)).ravel()
+    n = 6 * V.shape[0]
+    K = sp.coo_matrix((Ke.ravel(), (rows, cols)), shape=(n, n)).tocsr()
+    K = 0.5 * (K + K.T)
+    return K.tocsr(), Ke, R, area
+
+
+def corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Interior angle (m, 3) at each corner."""
+    P = V[F]
+    a = P[:, [1, 2, 0]] - P
+    b = P[:, [2, 0, 1]] - P
+    cos = np.einsum("mki,mki->mk", a, b)
+    sin = np.linalg.norm(np.cross(a, b), axis=2)
+    return np.arctan2(sin, cos)
+
+
+def vertex_normals(V: np.ndarray, F: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
+    """Angle-weighted vertex normals (n, 3); (0, 0, 1) where undefined."""
+    w = corner_angles(V, F)
+    N = np.zeros((V.shape[0], 3))
+    for k in range(3):
+        np.add.at(N, F[:, k], w[:, k, None] * face_normals)
+    nrm = np.linalg.norm(N, axis=1)
+    bad = nrm < 1e-12
+    N[~bad] /= nrm[~bad, None]
+    N[bad] = (0.0, 0.0, 1.0)
+    return N
+
+
+def connected_components(n: int, F: np.ndarray) -> tuple[int, np.ndarray]:
+    """Number of face-connected components and a label per vertex (-1: in no face)."""
+    from scipy.sparse.csgraph import connected_components as cc
+
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]]])
+    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    k, lab = cc(A, directed=False)
+    used = np.zeros(n, bool)
+    used[F.ravel()] = True
+    lab = lab.copy()
+    lab[~used] = -1
+    uniq = np.unique(lab[used])
+    remap = -np.ones(lab.max() + 2, dtype=np.int64)
+    remap[uniq] = np.arange(len(uniq))
+    lab[used] = remap[lab[used]]
+    return len(uniq), lab
