@@ -21,8 +21,17 @@ def clearances(robot, Q: np.ndarray, theta, obstacles=None, workpiece=None) -> d
     Ps, _ = robot.points(k, robot.spheres_link, robot.spheres_c)
     r = robot.spheres_r
     a, b = robot.pairs[:, 0], robot.pairs[:, 1]
-    dself = (np.linalg.norm(Ps[:, a] - Ps[:, b], axis=2) - r[a] - r[b]).min(axis=1)
+    dpair = np.linalg.norm(Ps[:, a] - Ps[:, b], axis=2) - r[a] - r[b]
+    dself = dpair.min(axis=1)
     out = {"self": dself}
+    # minimum over samples per link pair
+    la, lb = robot.spheres_link[a], robot.spheres_link[b]
+    per = {}
+    mins = dpair.min(axis=0)
+    for x, y, v in zip(la, lb, mins, strict=True):
+        key = (int(min(x, y)), int(max(x, y)))
+        per[key] = min(per.get(key, np.inf), float(v))
+    out["pairs"] = per
     mov = np.flatnonzero(robot.spheres_link >= 2)
     if obstacles is not None:
         d, _ = obstacles.query(Ps[:, mov].reshape(-1, 3))

@@ -53,10 +53,12 @@ class MeshDistance:
             self._scene = sc
         return self._scene
 
-    def query(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def query(self, x: np.ndarray, cutoff: float | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance and gradient. With ``cutoff``, points whose distance to the mesh's
+        bounding box exceeds it get that box distance instead (a lower bound of the true
+        distance, with its gradient): enough for one-sided penalties active below cutoff."""
         import time
-
-        import open3d as o3d
 
         t0 = time.perf_counter()
         x = np.asarray(x, float)
@@ -64,6 +66,34 @@ class MeshDistance:
         xf = x.reshape(-1, 3)
         if xf.shape[0] == 0:
             return np.zeros(shape), np.zeros(shape + (3,))
+        if cutoff is not None:
+            lo, hi = self.vertices.min(0), self.vertices.max(0)
+            off = xf - np.clip(xf, lo, hi)
+            dbox = np.linalg.norm(off, axis=1)
+            far = dbox > cutoff
+            d = dbox.copy()
+            g = off / np.maximum(dbox, 1e-300)[:, None]
+            near = ~far
+            if near.any():
+                dn, gn = self._exact(xf[near])
+                d[near], g[near] = dn, gn
+        else:
+            d, g = self._exact(xf)
+        self.timer.seconds += time.perf_counter() - t0
+        self.timer.queries += xf.shape[0]
+        return d.reshape(shape), g.reshape(shape + (3,))
+
+    def inside(self, x: np.ndarray) -> np.ndarray:
+        """Occupancy (bool) of query points (watertight mesh)."""
+        import open3d as o3d
+
+        xf = np.asarray(x, float).reshape(-1, 3)
+        occ = self._get_scene().compute_occupancy(o3d.core.Tensor(xf.astype(np.float32)))
+        return occ.numpy().reshape(np.shape(x)[:-1]) > 0.5
+
+    def _exact(self, xf):
+        import open3d as o3d
+
         sc = self._get_scene()
         xt = o3d.core.Tensor(xf.astype(np.float32))
         res = sc.compute_closest_points(xt)
@@ -79,9 +109,7 @@ class MeshDistance:
             g = g * sgn[:, None]
         else:
             d = dist
-        self.timer.seconds += time.perf_counter() - t0
-        self.timer.queries += xf.shape[0]
-        return d.reshape(shape), g.reshape(shape + (3,))
+        return d, g
 
 
 class DistanceGrid:

@@ -50,10 +50,10 @@ class PlanSettings:
     n_inter: int = 3
     n_free: int = 8
     delta_cut: float | None = None  # tool step bound while cutting (default 2x pose spacing)
-    delta_free: float = 0.08
+    delta_free: float = 0.15
     interp_tol: float = 0.002     # joint-interpolation tolerance (m), sagitta r (1 - cos(b/2))
     interp_tol_free: float = 0.01  # same for free transitions
-    free_joint_step: float = 0.2  # rad per free step used to size each transition
+    free_joint_step: float = 0.15  # rad per free step used to size each transition
     target_spacing: float = 0.002
     iters_stage1: int = 25
     iters_stage2: int = 10
@@ -269,7 +269,8 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     sel = np.unique(np.linspace(0, len(prof) - 1, K).round().astype(int))
     pr = Problem(robot, st, q0, np.concatenate(lay.TH).astype(float), labels,
                  np.concatenate(lay.PID).astype(int), np.concatenate(lay.FIX).astype(bool),
-                 np.vstack(lay.MP), np.concatenate(lay.MA), cut_pairs, np.array(trip, int).reshape(-1, 3),
+                 np.vstack(lay.MP), np.concatenate(lay.MA), cut_pairs,
+                 np.array(trip, int).reshape(-1, 3),
                  lbar, delta, tpts, tw, prof[sel], wp, tg, obstacles, Timers(), dtimer)
     pr.w = stage_weights(st, 1.0, 0.0)
     report["kept_paths"] = kept_paths
@@ -361,7 +362,8 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     blocks.append(_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, st.margin, W))
     # spheres vs workpiece (object frame of each sample's turntable angle)
     th_rep = np.repeat(pr.theta, nS)
-    d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep)
+    cut = None if detail else st.margin + rb.spheres_r.max() + 0.01
+    d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep, cut)
     is_tool = np.tile(rb.spheres_link[sidx] == 7, N)
     lam = np.where(is_tool & (lab[samp] != FREE), st.tool_margin, st.margin)
     blocks.append(_pre_block("spheres_workpiece", samp, d_wp - rr, g_wp, JP, lam, W))
@@ -374,11 +376,13 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     blocks.append(_pre_block("tool_obstacles", sampK, d_to, g_to, JK, st.margin, W))
     # S_free vs workpiece: profile points of free samples
     fr = lab[sampK] == FREE
-    d_fw, g_fw = _obj_query(pr, pr.workpiece, PK[fr], pr.theta[sampK[fr]])
+    d_fw, g_fw = _obj_query(pr, pr.workpiece, PK[fr], pr.theta[sampK[fr]],
+                            None if detail else st.margin + 0.01)
     blocks.append(_pre_block("free_workpiece", sampK[fr], d_fw, g_fw, JK[fr], st.margin, W))
     # penetration of S_cut / S_inter into the target
     ci = ~fr
-    d_pt, g_pt = _obj_query(pr, pr.target, PK[ci], pr.theta[sampK[ci]])
+    d_pt, g_pt = _obj_query(pr, pr.target, PK[ci], pr.theta[sampK[ci]],
+                            None if detail else 0.01)
     blocks.append(_pre_block("penetration", sampK[ci], d_pt, g_pt, JK[ci], 0.0, W))
     # joint limits
     lo, hi = rb.q_lo[:6], rb.q_hi[:6]
@@ -403,13 +407,13 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     return blocks
 
 
-def _obj_query(pr, md, P, theta):
+def _obj_query(pr, md, P, theta, cutoff=None):
     if len(P) == 0:
         return np.zeros(0), np.zeros((0, 3))
     rb = pr.robot
     Po = rb.to_object(P, theta) if np.ndim(theta) == 0 else \
         np.einsum("nab,nb->na", _R(rb, -np.asarray(theta)), P - rb.turntable_center)
-    d, go = md.query(Po)
+    d, go = md.query(Po, cutoff=cutoff)
     if np.ndim(theta):
         g = np.einsum("nab,nb->na", _R(rb, np.asarray(theta)), go)
     else:
@@ -561,7 +565,7 @@ def total_energy(blocks) -> float:
 
 # ---------------------------------------------------------------------------------------------
 # solver
-def optimize(pr: Problem, X: np.ndarray, iters: int, ctx=None, tol: float = 1e-7,
+def optimize(pr: Problem, X: np.ndarray, iters: int, ctx=None, tol: float = 1e-4,
              log: list | None = None) -> np.ndarray:
     """Gauss-Newton / LM with halving line search on the banded normal equations."""
     var = pr.var_of_sample
@@ -592,7 +596,7 @@ def optimize(pr: Problem, X: np.ndarray, iters: int, ctx=None, tol: float = 1e-7
                 mu *= 10
                 continue
             alpha = 1.0
-            while alpha > 1e-3:
+            while alpha > 0.004:
                 Xn = X.copy()
                 Xn[free] += alpha * step.reshape(-1, 6)
                 bn = evaluate(pr, Xn, jac=False)
@@ -609,10 +613,11 @@ def optimize(pr: Problem, X: np.ndarray, iters: int, ctx=None, tol: float = 1e-7
             break
         dE = E - En
         X, blocks, E = Xn, bn, En
+        # trust-region-like LM update: short accepted steps mean the quadratic model is poor
         mu = max(mu * (0.3 if alpha == 1.0 else 1.0), 1e-8)
         if log is not None:
             log.append({"iter": tm.iterations, "E": E, "mu": mu, "alpha": alpha})
-        if dE < tol * max(E, 1.0) and np.abs(step).max() * alpha < 1e-6:
+        if dE < tol * max(E, 1e-3):
             break
     return X
 
@@ -722,3 +727,8 @@ def trajectory_times(robot, pr: Problem, X, cut_speed: float = 0.05, free_speed:
         else:
             dt[i] = t_joint
     return np.cumsum(dt)
+
+
+def energy_terms(pr: Problem, X: np.ndarray) -> dict:
+    """Energy per term at X (for logs and reports)."""
+    return {b.name: float(b.r @ b.r) for b in evaluate(pr, X, jac=False)}

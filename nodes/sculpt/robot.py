@@ -365,3 +365,15 @@ def make_robot(tool: LoopTool, *, turntable_center=(0.45, 0.0, 0.06), turntable_
     return RobotModel(tool, np.asarray(turntable_center, float),
                       np.asarray(turntable_axis, float), turntable_radius, turntable_height,
                       table_z)
+
+
+def make_cell(tool: LoopTool, **kw):
+    """A :class:`~fabflow.nodes.sculpt.types.RobotCell` port value (see :func:`make_robot`)."""
+    from .types import RobotCell
+
+    m = make_robot(tool, **kw)
+    cell = RobotCell(tool, m.turntable_center, m.turntable_axis, m.turntable_radius,
+                     m.turntable_height, m.table_z, m.q_rest, m.spheres_c, m.spheres_r,
+                     m.spheres_link, m.q_lo, m.q_hi, m.v_max)
+    object.__setattr__(cell, "_model", m)
+    return cell

@@ -10,6 +10,7 @@ straight wire legs close it at the handle tip (x = depth + leg height, z = 0).
 from __future__ import annotations
 
 import numpy as np
+
 from fabflow.nodes.types import Mesh
 
 from .types import LoopTool

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+
 from fabflow.engine.types import PortType
 from fabflow.nodes.types import Mesh
 
@@ -132,16 +133,15 @@ class ToolPoses(PortType):
         if render is not None and len(self) > 0:
             step = max(1, len(self) // 60)
             L = float(self.attrs.get("arrow_length", 0.01))
-            arrows = []
-            for i in range(0, len(self), step):
-                for k in range(3):
-                    arrows.append((self.positions[i], self.positions[i] + L * self.frames[i, :, k]))
+            idx = np.arange(0, len(self), step)
+            org = np.repeat(self.positions[idx], 3, axis=0)
+            vec = L * np.transpose(self.frames[idx], (0, 2, 1)).reshape(-1, 3)
             v = np.zeros((0, 3)) if self.target is None else self.target.vertices
             f = np.zeros((0, 3), int) if self.target is None else self.target.faces
             try:
                 lines = [self.positions[ix] for ix in self.paths()]
                 files.append(render.mesh_png(path.with_suffix(".png"), v, f, lines=lines,
-                                             arrows=np.asarray(arrows), title="tool poses"))
+                                             arrows=(org, vec), title="tool poses"))
             except Exception:  # pictures never break the data file
                 pass
         return files
@@ -294,3 +294,100 @@ class Trajectory(PortType):
         return cls(np.asarray(d["q"], float), np.asarray(labels, int),
                    np.asarray(d["path_id"], int), np.asarray(d["times"], float),
                    np.asarray(d.get("safe", [True] * len(labels)), bool), d.get("attrs", {}))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobotCell(PortType):
+    """The robot cell: UR5 (pinocchio model from example-robot-data), the loop tool on the
+    flange, a turntable (7th joint) and the table. World = the controller's base frame.
+
+    turntable_center (3,): top centre of the turntable = origin of the workpiece's object frame;
+    turntable_axis (3,): unit rotation axis; turntable_radius/height: drum size (m); table_z:
+    table surface height; q_rest (7,): rest pose; spheres_c (s,3) / spheres_r (s,) /
+    spheres_link (s,): collision spheres in joint frames (link 7 = tool); q_lo, q_hi, v_max
+    (7,): joint limits (rad) and speed limits (rad/s), turntable last.
+    """
+
+    tool: LoopTool
+    turntable_center: np.ndarray
+    turntable_axis: np.ndarray
+    turntable_radius: float
+    turntable_height: float
+    table_z: float
+    q_rest: np.ndarray
+    spheres_c: np.ndarray
+    spheres_r: np.ndarray
+    spheres_link: np.ndarray
+    q_lo: np.ndarray
+    q_hi: np.ndarray
+    v_max: np.ndarray
+
+    file_ext: ClassVar[str] = ".json"
+
+    def model(self):
+        """The kinematic model (fabflow.nodes.sculpt.robot.RobotModel), cached per object."""
+        m = self.__dict__.get("_model")
+        if m is None:
+            from fabflow.nodes.sculpt.robot import RobotModel
+
+            m = RobotModel(self.tool, np.asarray(self.turntable_center, float),
+                           np.asarray(self.turntable_axis, float), float(self.turntable_radius),
+                           float(self.turntable_height), float(self.table_z),
+                           q_rest=np.asarray(self.q_rest, float),
+                           spheres_c=np.asarray(self.spheres_c, float),
+                           spheres_r=np.asarray(self.spheres_r, float),
+                           spheres_link=np.asarray(self.spheres_link, int),
+                           q_lo=np.asarray(self.q_lo, float), q_hi=np.asarray(self.q_hi, float),
+                           v_max=np.asarray(self.v_max, float))
+            object.__setattr__(self, "_model", m)
+        return m
+
+    def __getstate__(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+
+    def write(self, path: Path) -> list[Path]:
+        path = Path(path)
+        d = {f.name: _tolist(getattr(self, f.name)) for f in dataclasses.fields(self)
+             if f.name != "tool"}
+        path.write_text(json.dumps(d))
+        return [path, *self.tool.write(path.with_name(path.stem + ".tool.json"))]
+
+    @classmethod
+    def read(cls, path: Path) -> RobotCell:
+        path = Path(path)
+        d = json.loads(path.read_text())
+        tool = LoopTool.read(path.with_name(path.stem + ".tool.json"))
+        return cls(tool=tool, **{k: (np.asarray(v) if isinstance(v, list) else v)
+                                 for k, v in d.items()})
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class URScriptPrograms(PortType):
+    """URScript program texts (one per chunk) with their names; written as .script files."""
+
+    programs: list
+    names: list
+
+    file_ext: ClassVar[str] = ".script"
+
+    def write(self, path: Path) -> list[Path]:
+        path = Path(path)
+        if len(self.programs) == 1:
+            path.write_text(self.programs[0])
+            return [path]
+        out = []
+        for n, text in zip(self.names, self.programs, strict=True):
+            p = path.with_name(f"{path.stem}_{n}.script")
+            p.write_text(text)
+            out.append(p)
+        return out
+
+    @classmethod
+    def read(cls, path: Path) -> URScriptPrograms:
+        text = Path(path).read_text()
+        first = text.splitlines()[0]
+        return cls([text], [first[4:].split("(")[0]])

@@ -1,0 +1,213 @@
+"""Material-removal preview of the wire loop and deviation metrics.
+
+The stock is a voxel model (occupancy of voxel centres). Between two consecutive tool poses a
+voxel centre x is removed when the loop plane passes it — its facing coordinate
+y_T = f . (x - o) changes sign — and, at the crossing, its in-plane coordinates (x_T, z_T)
+(interpolated linearly between the two poses) lie inside the closed loop polygon.
+
+The carved surface is the set of boundary faces between full and empty voxels (exact for the
+voxel model; scikit-image's marching cubes is not available here). Deviation from the target:
+RMS and Hausdorff both ways, signed over-/under-cut (distances and volumes), coverage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from matplotlib.path import Path as MplPath
+
+from .distance import MeshDistance
+
+__all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation",
+           "SimResult"]
+
+
+@dataclasses.dataclass
+class VoxelStock:
+    occ: np.ndarray      # (nx, ny, nz) bool
+    origin: np.ndarray   # centre of voxel (0,0,0)
+    h: float
+
+    def centres(self, idx=None) -> np.ndarray:
+        if idx is None:
+            idx = np.argwhere(self.occ)
+        return self.origin + self.h * np.asarray(idx, float)
+
+    @property
+    def volume(self) -> float:
+        return float(self.occ.sum()) * self.h ** 3
+
+    def copy(self) -> VoxelStock:
+        return VoxelStock(self.occ.copy(), self.origin.copy(), self.h)
+
+
+def voxelize(vertices, faces, h: float, pad: int = 2) -> VoxelStock:
+    """Voxel model of a watertight mesh (centres inside are full), spacing h."""
+    V = np.asarray(vertices, float)
+    lo = V.min(0) + 0.5 * h - pad * h   # cell-centred: the cells tile the bounding box
+    hi = V.max(0) + pad * h
+    n = np.ceil((hi - lo) / h).astype(int) + 1
+    axes = [lo[k] + h * np.arange(n[k]) for k in range(3)]
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    md = MeshDistance(V, faces, signed=True)
+    occ = np.zeros(len(X), bool)
+    for s in range(0, len(X), 2_000_000):
+        occ[s:s + 2_000_000] = md.inside(X[s:s + 2_000_000])
+    return VoxelStock(occ.reshape(n), lo, h)
+
+
+def carve_poses(stock: VoxelStock, origins, frames, loop_xz, active=None) -> int:
+    """Remove (in place) the voxels swept by the loop between consecutive poses.
+
+    origins (T, 3), frames (T, 3, 3) (columns = tool axes x, y, z) in the stock's frame;
+    loop_xz (k, 2): closed loop polygon in the tool's (x, z) plane; active (T-1,) bool: which
+    pairs cut. Returns the number of voxels removed.
+    """
+    poly = MplPath(np.vstack([loop_xz, loop_xz[:1]]))
+    h = stock.h
+    L3 = np.column_stack([loop_xz[:, 0], np.zeros(len(loop_xz)), loop_xz[:, 1]])
+    removed = 0
+    T = len(origins)
+    for i in range(T - 1):
+        if active is not None and not active[i]:
+            continue
+        oa, ob = origins[i], origins[i + 1]
+        # bounding box of the loop at both poses (the swept region lies between them; the
+        # rotation between two samples is small)
+        W = np.vstack([oa + L3 @ frames[i].T, ob + L3 @ frames[i + 1].T])
+        lo = np.maximum(np.floor((W.min(0) - h - stock.origin) / h).astype(int), 0)
+        hi = np.minimum(np.ceil((W.max(0) + h - stock.origin) / h).astype(int) + 1,
+                        stock.occ.shape)
+        if np.any(hi <= lo):
+            continue
+        sub = stock.occ[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+        idx = np.argwhere(sub)
+        if len(idx) == 0:
+            continue
+        x = stock.origin + h * (idx + lo)
+        ta = (x - oa) @ frames[i]       # tool coordinates at pose a
+        tb = (x - ob) @ frames[i + 1]
+        ya, yb = ta[:, 1], tb[:, 1]
+        cross = (ya * yb <= 0) & (ya != yb)
+        if not cross.any():
+            continue
+        t = ya[cross] / (ya[cross] - yb[cross])
+        p = (1 - t)[:, None] * ta[cross][:, [0, 2]] + t[:, None] * tb[cross][:, [0, 2]]
+        inside = poly.contains_points(p)
+        kill = idx[np.flatnonzero(cross)[inside]]
+        sub[kill[:, 0], kill[:, 1], kill[:, 2]] = False
+        removed += len(kill)
+    return removed
+
+
+def carve(stock: VoxelStock, robot, traj, tool=None) -> int:
+    """Carve the stock (object frame) along a Trajectory: cut and inter samples, the
+    turntable angle of each sample mapping world poses into the object frame."""
+    tool = tool or robot.tool
+    X = traj.q[:, :6]
+    k = robot.kin(X)
+    th = traj.q[:, 6]
+    o = robot.to_object(k.tool[:, None, :3, 3], th)[:, 0] if len(th) else np.zeros((0, 3))
+    from .kinematics import rot_axis
+
+    F = np.einsum("nab,nbc->nac", rot_axis(robot.turntable_axis, -th), k.tool[:, :3, :3])
+    lab = traj.labels
+    act = (lab[:-1] != 0) & (lab[1:] != 0) & (traj.path_id[:-1] == traj.path_id[1:])
+    return carve_poses(stock, o, F, tool.loop[:, [0, 2]], act)
+
+
+def boundary_mesh(stock: VoxelStock):
+    """Triangle mesh of the faces between full and empty voxels (outward oriented)."""
+    occ = np.pad(stock.occ, 1)
+    h = stock.h
+    V, F = [], []
+    nv = 0
+    # unit-cube face corners per axis direction (+/-)
+    for ax in range(3):
+        for sgn in (1, -1):
+            sh = np.roll(occ, -sgn, axis=ax)
+            face = occ & ~sh
+            idx = np.argwhere(face) - 1  # voxel indices in the unpadded grid
+            if len(idx) == 0:
+                continue
+            c = stock.origin + h * idx.astype(float)
+            u, v = [a for a in range(3) if a != ax]
+            off = np.zeros(3)
+            off[ax] = 0.5 * sgn * h
+            du = np.zeros(3)
+            du[u] = 0.5 * h
+            dv = np.zeros(3)
+            dv[v] = 0.5 * h
+            quad = np.stack([c + off - du - dv, c + off + du - dv, c + off + du + dv,
+                             c + off - du + dv], axis=1)
+            m = len(idx)
+            V.append(quad.reshape(-1, 3))
+            base = nv + 4 * np.arange(m)[:, None]
+            tri = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]])
+            # orientation: normal along sgn * e_ax
+            n = np.cross(du, dv)
+            if np.dot(n, off) < 0:
+                tri = tri[:, ::-1]
+            F.append(tri)
+            nv += 4 * m
+    if not V:
+        return np.zeros((0, 3)), np.zeros((0, 3), int)
+    V = np.vstack(V)
+    F = np.vstack(F)
+    q = np.round((V - stock.origin) / (0.5 * h)).astype(np.int64)
+    uq, inv = np.unique(q, axis=0, return_inverse=True)
+    Vu = stock.origin + 0.5 * h * uq
+    return Vu, inv.reshape(-1)[F]
+
+
+def _surface_samples(V, F, n: int, seed: int = 0):
+    import trimesh
+
+    tm = trimesh.Trimesh(V, F, process=False)
+    pts, _ = trimesh.sample.sample_surface(tm, n, seed=seed)
+    return np.asarray(pts)
+
+
+def deviation(carved_v, carved_f, target_v, target_f, n_samples: int = 20000,
+              coverage_tol: float = 0.001, region=None) -> dict:
+    """Deviation of a carved surface C from the target T (metres).
+
+    C->T uses signed distance to the target (positive outside: material left = under-cut;
+    negative inside: over-cut). ``region`` optionally restricts both sample sets to points
+    within a box ((lo, hi) arrays). Coverage: fraction of target samples within coverage_tol
+    of C. Vertices are included in the samples so that the extremes are found.
+    """
+    cs = np.vstack([_surface_samples(carved_v, carved_f, n_samples, 1), carved_v])
+    ts = np.vstack([_surface_samples(target_v, target_f, n_samples, 2), target_v])
+    if region is not None:
+        lo, hi = (np.asarray(a, float) for a in region)
+        cs = cs[np.all((cs >= lo) & (cs <= hi), axis=1)]
+        ts = ts[np.all((ts >= lo) & (ts <= hi), axis=1)]
+    tgt = MeshDistance(target_v, target_f)
+    car = MeshDistance(carved_v, carved_f, signed=False)
+    d_ct, _ = tgt.query(cs)
+    d_tc, _ = car.query(ts)
+    a_ct = np.abs(d_ct)
+    return {
+        "rms_carved_to_target": float(np.sqrt(np.mean(a_ct ** 2))),
+        "rms_target_to_carved": float(np.sqrt(np.mean(d_tc ** 2))),
+        "hausdorff_carved_to_target": float(a_ct.max()),
+        "hausdorff_target_to_carved": float(d_tc.max()),
+        "hausdorff": float(max(a_ct.max(), d_tc.max())),
+        "p95_carved_to_target": float(np.percentile(a_ct, 95)),
+        "chamfer": float(0.5 * (a_ct.mean() + d_tc.mean())),
+        "max_undercut": float(max(d_ct.max(), 0.0)) if tgt.signed else float("nan"),
+        "max_overcut": float(max(-d_ct.min(), 0.0)) if tgt.signed else float("nan"),
+        "coverage": float(np.mean(d_tc <= coverage_tol)),
+        "signed_carved_to_target": d_ct, "carved_samples": cs,
+    }
+
+
+@dataclasses.dataclass
+class SimResult:
+    stock: VoxelStock
+    vertices: np.ndarray
+    faces: np.ndarray
+    metrics: dict
+    removed_volume: float
