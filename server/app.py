@@ -22,6 +22,7 @@ import hmac
 import json
 import logging
 import os
+import threading
 import time
 import traceback
 import uuid
@@ -176,20 +177,29 @@ class Connection:
         self.session: Session | None = None
         self.out: collections.deque = collections.deque()
         self.out_bytes = 0
+        self.live_items = 0
+        self.live_bytes = 0
         self.wake = asyncio.Event()
         self.closing = False
 
-    def push(self, payload: str | bytes | list) -> None:
+    def push(self, payload: str | bytes | list, replay: bool = False) -> None:
+        """Queue a payload. Replayed events (already bounded by the session log) do not count
+        against the slow-client limits; live ones do."""
         if self.closing:
             return
         n = _size(payload)
-        self.out.append((payload, n))
+        self.out.append((payload, n, replay))
         self.out_bytes += n
-        cfg = self.server.config
-        if (len(self.out) > cfg.send_queue_items
-                or self.out_bytes - self.out[0][1] > cfg.send_queue_bytes):
-            self.too_slow()
-            return
+        if not replay:
+            self.live_items += 1
+            self.live_bytes += n
+            cfg = self.server.config
+            head = self.out[0]
+            in_flight = head[1] if not head[2] else 0
+            if (self.live_items > cfg.send_queue_items
+                    or self.live_bytes - in_flight > cfg.send_queue_bytes):
+                self.too_slow()
+                return
         self.wake.set()
 
     def reply(self, msg: dict) -> None:
@@ -200,7 +210,7 @@ class Connection:
                     len(self.out), self.out_bytes)
         self.closing = True
         self.out.clear()
-        self.out_bytes = 0
+        self.out_bytes = self.live_bytes = self.live_items = 0
         if self.session is not None:
             self.session.detach(self)
         asyncio.get_running_loop().create_task(self.ws.close(
@@ -214,11 +224,14 @@ class Connection:
                     self.wake.clear()
                     await self.wake.wait()
                     continue
-                payload, n = self.out[0]
+                payload, n, replay = self.out[0]
                 await self.ws.send(payload)
                 if self.out and self.out[0][0] is payload:
                     self.out.popleft()
                     self.out_bytes -= n
+                    if not replay:
+                        self.live_items -= 1
+                        self.live_bytes -= n
         except ConnectionClosed:
             pass
 
@@ -414,7 +427,7 @@ class BridgeServer:
             hello["re"] = msg.id
         conn.reply(hello)
         for e in replay:
-            conn.push(e.payload)
+            conn.push(e.payload, replay=True)
         return True
 
     async def _dispatch(self, conn: Connection, payload: str | bytes) -> None:
@@ -616,7 +629,25 @@ class BridgeServer:
                       loop: asyncio.AbstractEventLoop) -> tuple:
         from fabflow.engine.graph import GraphError
 
+        # Progress is coalesced per node while the loop is busy (only the latest fraction is
+        # delivered), so a node reporting progress in a tight loop cannot flood the loop.
+        pending: dict = {}
+        lock = threading.Lock()
+
+        def flush(node: Any) -> None:
+            with lock:
+                ev = pending.pop(node, None)
+            if ev is not None:
+                sess.event_from_engine(run, ev)
+
         def on_event(ev: Any) -> None:
+            if getattr(ev, "kind", None) == "node_progress":
+                with lock:
+                    first = ev.node not in pending
+                    pending[ev.node] = ev
+                if first:
+                    loop.call_soon_threadsafe(flush, ev.node)
+                return
             loop.call_soon_threadsafe(sess.event_from_engine, run, ev)
 
         try:

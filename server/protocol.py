@@ -317,10 +317,9 @@ def _schema_error(type_: str, data: dict, side: str = "client") -> ProtocolError
     err = jsonschema.exceptions.best_match(errors)
     path = list(err.absolute_path)
     if err.validator == "additionalProperties":
-        props = err.params if isinstance(err.params, list) else None
         extra = sorted(set(err.instance) - set(err.schema.get("properties", {})), key=str) \
             if isinstance(err.instance, dict) else []
-        name = (props or extra or ["?"])[0]
+        name = (extra or ["?"])[0]
         known = sorted(err.schema.get("properties", {}))
         return ProtocolError(ErrorCode.INVALID_FIELD,
                              f"unknown field {name!r} in {type_} (known: {', '.join(known)})",

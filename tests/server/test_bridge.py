@@ -19,7 +19,8 @@ def grid_mesh(n: int = 10) -> Mesh:
     xs, ys = np.meshgrid(np.arange(n + 1, dtype=float), np.arange(n + 1, dtype=float))
     v = np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)]
     idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
     f = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
     return Mesh(v, f)
 

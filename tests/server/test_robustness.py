@@ -1,0 +1,483 @@
+"""Malformed messages, broken frames, oversized messages, tokens, disconnects, slow clients,
+inline-YAML security, and a 50-client load test. Every case: a structured error (or a clean
+close) for the offender, and the server keeps serving everyone else."""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import json
+import os
+import struct
+import time
+import weakref
+
+import numpy as np
+import psutil
+import pytest
+import websockets
+from websockets.asyncio.client import connect as ws_connect
+
+from fabflow.server import protocol as P
+from fabflow.server.client import AsyncClient, BridgeError
+
+from .conftest import GRAPHS, ServerThread, arun, assert_schema_clean, config, connect
+
+
+async def raw(server, hello: bool = True, **kw):
+    ws = await ws_connect(server.url, max_size=None, **kw)
+    if hello:
+        await ws.send(json.dumps({"type": "hello", "version": P.PROTOCOL_VERSION}))
+        h = json.loads(await ws.recv())
+        assert h["type"] == "hello"
+    return ws
+
+
+async def recv_json(ws, timeout=5.0) -> dict:
+    payload = await asyncio.wait_for(ws.recv(), timeout)
+    msg, _ = P.decode_frame(payload)
+    assert P.check_server_message(msg) == [], msg
+    return msg
+
+
+async def expect_error(ws, payload, code, path=None) -> dict:
+    await ws.send(payload)
+    msg = await recv_json(ws)
+    assert msg["type"] == "error", msg
+    assert msg["code"] == code, msg
+    if path is not None:
+        assert msg.get("path") == path, msg
+    return msg
+
+
+async def still_serving(server, ws=None):
+    """The offender's connection (if given) and a fresh client both still work."""
+    if ws is not None:
+        await ws.send(json.dumps({"type": "ping", "id": "alive"}))
+        m = await recv_json(ws)
+        assert m["type"] == "pong" and m["re"] == "alive"
+    c = await connect(server)
+    assert (await c.run_and_wait("trivial", inputs={"x": 1.0}, timeout=10)).outputs == {"y": 2.0}
+    assert_schema_clean(c)
+    await c.close()
+
+
+def frame(header: dict, *bufs: bytes, magic=P.MAGIC, hlen=None) -> bytes:
+    h = json.dumps(header).encode()
+    out = struct.pack("<4sI", magic, len(h) if hlen is None else hlen) + h
+    out += b"\0" * ((-len(out)) % 8)
+    for b in bufs:
+        out += b + b"\0" * ((-len(b)) % 8)
+    return out
+
+
+def test_malformed_messages_get_structured_errors(server):
+    async def main():
+        ws = await raw(server)
+        await expect_error(ws, "{not json", "bad_json")
+        await expect_error(ws, "", "bad_json")
+        await expect_error(ws, "[1, 2, 3]", "bad_message")
+        await expect_error(ws, '"hello"', "bad_message")
+        await expect_error(ws, "{}", "bad_message", "/type")
+        await expect_error(ws, '{"type": 7}', "bad_message", "/type")
+        await expect_error(ws, '{"type": "explode", "id": 3}', "unknown_type", "/type")
+        m = await expect_error(ws, '{"type": "describe_graph", "id": "q"}', "invalid_field",
+                               "/graph")
+        assert m["re"] == "q"
+        await expect_error(ws, '{"type": "describe_graph", "graph": 5}', "invalid_field",
+                           "/graph")
+        await expect_error(ws, '{"type": "run", "graph": "identity", "grpah": 1}',
+                           "invalid_field", "/grpah")
+        await expect_error(ws, '{"type": "run"}', "invalid_field", "/graph")
+        await expect_error(ws, '{"type": "run", "graph": "a", "yaml": "b"}', "invalid_field",
+                           "/yaml")
+        await expect_error(ws, '{"type": "run", "graph": "identity", "run_id": "a b/c"}',
+                           "invalid_field", "/run_id")
+        await expect_error(ws, '{"type": "run", "graph": "identity", "inputs": {"x": 3}}',
+                           "invalid_field", "/inputs/x")
+        await expect_error(ws, '{"type": "run", "graph": "identity", "inputs": '
+                               '{"x": {"value": {"$array": 0}}}}', "bad_input",
+                           "/inputs/x/value/$array")
+        await expect_error(ws, '{"type": "cancel", "run_id": 5}', "invalid_field", "/run_id")
+        await expect_error(ws, '{"type": "ping", "id": [1]}', "invalid_field", "/id")
+        await expect_error(ws, '{"type": "hello", "version": "1.0"}', "bad_message", "/type")
+        await expect_error(ws, "[" * 100000 + "]" * 100000, "bad_json")
+        await expect_error(ws, '{"type": "run", "graph": "identity", "buffers": []}',
+                           "bad_frame", "/buffers")
+        await still_serving(server, ws)
+        await ws.close()
+    arun(main())
+    assert server.server.stats["internal"] == 0
+
+
+def test_broken_binary_frames(server):
+    v = np.arange(12, dtype="<f8").tobytes()
+    run = {"type": "run", "graph": "identity",
+           "inputs": {"x": {"value": {"$array": 0, "dtype": "<f8", "shape": [4, 3]}}}}
+
+    async def main():
+        ws = await raw(server)
+        await expect_error(ws, b"", "bad_frame")
+        await expect_error(ws, b"\x00\x01\x02", "bad_frame")
+        await expect_error(ws, os.urandom(64), "bad_frame")
+        await expect_error(ws, b'{"type": "ping"}', "bad_frame")  # JSON sent as binary
+        await expect_error(ws, frame({"type": "ping"}, magic=b"XXXX"), "bad_frame")
+        await expect_error(ws, frame({"type": "ping"}, hlen=10**6), "bad_frame")
+        await expect_error(ws, struct.pack("<4sI", P.MAGIC, 4) + b"{{{{", "bad_json")
+        await expect_error(ws, frame([1, 2]), "bad_message")
+        # buffer declared but too short / too long / extra bytes
+        spec = {**run, "buffers": [{"dtype": "<f8", "shape": [4, 3]}]}
+        await expect_error(ws, frame(spec, v[:40]), "bad_frame", "/buffers/0")
+        await expect_error(ws, frame(spec, v + b"\0" * 16), "bad_frame")
+        await expect_error(ws, frame({**run, "buffers": [{"dtype": "|O", "shape": [1]}]}, v),
+                           "bad_frame", "/buffers/0/dtype")
+        await expect_error(ws, frame({**run, "buffers": [{"dtype": "<f8", "shape": [-1]}]}, v),
+                           "bad_frame", "/buffers/0/shape")
+        await expect_error(ws, frame({**run, "buffers": [{"dtype": "<f8"}]}, v), "bad_frame",
+                           "/buffers/0")
+        await expect_error(ws, frame({**run, "buffers": "x"}, v), "bad_frame", "/buffers")
+        # array reference beyond the buffers
+        bad_ref = {**run, "inputs": {"x": {"value": {"$array": 1}}},
+                   "buffers": [{"dtype": "<f8", "shape": [4, 3]}]}
+        await expect_error(ws, frame(bad_ref, v), "bad_input", "/inputs/x/value/$array")
+        # wrong declared shape in the value vs the buffer
+        bad_shape = {**run, "inputs": {"x": {"value": {"$array": 0, "dtype": "<f8",
+                                                        "shape": [5, 3]}}},
+                     "buffers": [{"dtype": "<f8", "shape": [4, 3]}]}
+        await expect_error(ws, frame(bad_shape, v), "bad_input", "/inputs/x")
+        # a correct frame works on the same connection
+        await ws.send(frame({**run, "id": "ok", "buffers": [{"dtype": "<f8", "shape": [4, 3]}]},
+                            v))
+        acc = await recv_json(ws)
+        assert acc["type"] == "accepted" and acc["re"] == "ok"
+        while True:
+            payload = await asyncio.wait_for(ws.recv(), 10)
+            msg, arrays = P.decode_frame(payload)
+            assert P.check_server_message(msg) == []
+            if msg["type"] == "result":
+                out = P.unpack_values(msg["outputs"], arrays)["out"]
+                np.testing.assert_array_equal(out, np.arange(12.0).reshape(4, 3))
+            if msg["type"] == "run_finished":
+                assert msg["ok"]
+                break
+        await still_serving(server, ws)
+        await ws.close()
+    arun(main())
+    assert server.server.stats["internal"] == 0
+
+
+def test_oversized_message():
+    s = ServerThread(config(max_message_size=64 * 1024))
+    try:
+        async def main():
+            c = await connect(s)
+            assert c.server_hello["max_message_size"] == 65536
+            # the client refuses locally, with the same error code
+            with pytest.raises(BridgeError) as ei:
+                await c.run("identity", inputs={"x": np.zeros(20000)})
+            assert ei.value.code == "too_large"
+            # a raw client sending it anyway: closed with 1009 without the server reading it
+            ws = await raw(s)
+            await ws.send(b"\0" * 200000)
+            with pytest.raises(websockets.ConnectionClosed):
+                await asyncio.wait_for(ws.recv(), 5)
+            assert ws.close_code == 1009
+            # just under the limit is fine
+            res = await c.run_and_wait("identity", inputs={"x": np.zeros(7000)}, timeout=10)
+            assert res.ok and res.outputs["out"].shape == (7000,)
+            await still_serving(s)
+            await c.close()
+        arun(main())
+    finally:
+        s.stop()
+
+
+def test_hello_phase():
+    s = ServerThread(config(hello_timeout=0.5))
+    try:
+        async def main():
+            ws = await raw(s, hello=False)
+            await expect_error(ws, '{"type": "ping"}', "hello_required", "/type")
+            await expect_error(ws, "garbage", "bad_json")
+            # another major version: told, then closed cleanly
+            await ws.send(json.dumps({"type": "hello", "version": "2.0"}))
+            m = await recv_json(ws)
+            assert m["code"] == "version_mismatch" and m["details"]["server_version"] == "1.0"
+            with pytest.raises(websockets.ConnectionClosed) as ei:
+                await ws.recv()
+            assert ws.close_code == P.CloseCode.VERSION_MISMATCH
+            assert ei.value.rcvd is not None and ei.value.sent is not None  # a clean handshake
+            # another minor version is fine
+            ws = await raw(s, hello=False)
+            await ws.send(json.dumps({"type": "hello", "version": "1.7"}))
+            assert (await recv_json(ws))["type"] == "hello"
+            await ws.close()
+            # silence: closed after the hello timeout
+            ws = await raw(s, hello=False)
+            with pytest.raises(websockets.ConnectionClosed):
+                await asyncio.wait_for(ws.recv(), 5)
+            assert ws.close_code == P.CloseCode.HELLO_TIMEOUT
+            await still_serving(s)
+        arun(main())
+    finally:
+        s.stop()
+
+
+def test_token():
+    s = ServerThread(config(token="s3cret-token"))
+    try:
+        async def main():
+            for tok, what in ((None, "missing token"), ("wrong", "wrong token"),
+                              ("s3cret-token-but-longer", "wrong token")):
+                with pytest.raises(BridgeError) as ei:
+                    await AsyncClient.connect(s.url, tok)
+                assert ei.value.code == "unauthorized" and ei.value.message == what
+                assert ei.value.path == "/token"
+            ws = await raw(s, hello=False)
+            await ws.send(json.dumps({"type": "hello", "version": "1.0", "token": "nope"}))
+            assert (await recv_json(ws))["code"] == "unauthorized"
+            with pytest.raises(websockets.ConnectionClosed):
+                await ws.recv()
+            assert ws.close_code == P.CloseCode.UNAUTHORIZED
+            c = await AsyncClient.connect(s.url, "s3cret-token", validate=True)
+            assert (await c.run_and_wait("trivial", inputs={"x": 2.0}, timeout=10)).ok
+            await c.close()
+        arun(main())
+        assert s.server.stats["unauthorized"] == 4
+    finally:
+        s.stop()
+
+
+def test_disconnect_mid_run_cancels_and_releases():
+    from tests.server import nodes_for_tests as T
+
+    s = ServerThread(config(grace=0.3))
+    try:
+        async def main():
+            c = await connect(s)
+            sid = c.session_id
+            events = []
+            await c.run("sleep", overrides={"nap.seconds": 30, "nap.steps": 300},
+                        on_event=events.append)
+            while not any(e["type"] == "node_progress" for e in events):
+                await asyncio.sleep(0.01)
+            sess = s.run_sync(lambda: s.server.sessions[sid])
+            eng = weakref.ref(sess.engine)
+            del sess
+            c.ws.transport.abort()
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 5:
+                gone = s.run_sync(lambda: sid not in s.server.sessions)
+                if gone and s.server.stats["runs_cancelled"] >= 1:
+                    break
+                await asyncio.sleep(0.05)
+            assert gone, "session not released after the grace period"
+            assert s.server.stats["runs_cancelled"] == 1
+            assert time.monotonic() - t0 < 3  # not the 30 s of the node
+            for _ in range(50):
+                gc.collect()
+                if eng() is None:
+                    break
+                await asyncio.sleep(0.05)
+            assert eng() is None, "the session's engine (and its cache) is still alive"
+            await still_serving(s)
+        n0 = T.CALLS.get("sleep", 0)
+        arun(main())
+        assert T.CALLS["sleep"] == n0 + 1
+    finally:
+        s.stop()
+
+
+def test_slow_client_is_bounded():
+    s = ServerThread(config(send_queue_items=500, send_queue_bytes=4 * 2**20,
+                            event_log_items=1000, event_log_bytes=8 * 2**20, grace=5.0))
+    try:
+        async def main():
+            # a client that sends a run and then never reads (tiny read buffers)
+            ws = await ws_connect(s.url, max_size=None, max_queue=1)
+            ws.transport.set_write_buffer_limits(0)
+            sock = ws.transport.get_extra_info("socket")
+            import socket
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+            await ws.send(json.dumps({"type": "hello", "version": "1.0"}))
+            hello = json.loads(await ws.recv())
+            sid = hello["session"]
+            await ws.send(json.dumps({"type": "run", "graph": "chatty", "overrides": {
+                "talk.n": 200000, "talk.payload": 300}}))
+            big = "fabflow: 1\nnodes:\n  b: {type: bt.big, params: {n: 20000}}\n" \
+                  "outputs:\n  out: b\n"
+            for i in range(14):  # 3.2 MB results: more than socket buffers and the send queue
+                await ws.send(json.dumps({"type": "run", "yaml": big,
+                                          "overrides": {"b.n": 400000 + i}}))
+            # ... and the server stays responsive and bounded meanwhile
+            peak_log = peak_out = 0
+            t0 = time.monotonic()
+            closed = False
+            while time.monotonic() - t0 < 20:
+                c = await connect(s)
+                assert await c.ping() < 1.0
+                await c.close()
+
+                def probe():
+                    sess = s.server.sessions.get(sid)
+                    if sess is None:
+                        return None
+                    out = sess.conn.live_bytes if sess.conn is not None else -1
+                    return sess.log.bytes, out, sess.conn is None, len(sess.runs)
+                p = s.run_sync(probe)
+                if p is None:
+                    break
+                peak_log = max(peak_log, p[0])
+                peak_out = max(peak_out, p[1])
+                if p[2]:
+                    closed = True
+                    if p[3] == 0:
+                        break
+                await asyncio.sleep(0.05)
+            assert closed, "the slow client was never disconnected"
+            assert peak_log <= 8 * 2**20 + 4 * 2**20  # the bound plus at most one message
+            assert peak_out <= 4 * 2**20 + 4 * 2**20
+            # (the server closed it with 4004 slow_client; a client that does not read never
+            # sees that close frame, and the server aborts the socket after its close timeout)
+            ws.transport.abort()
+            # it can resume its session: what is still in the log is replayed, the rest lost
+            c = await AsyncClient.connect(s.url, session=sid, last_seq=1, validate=True)
+            assert c.server_hello["resumed"] and c.server_hello["lost"] > 0
+            await c.close()
+            await still_serving(s)
+        arun(main(), timeout=60)
+    finally:
+        s.stop()
+
+
+def test_inline_yaml_cannot_escape_or_run_code(server, tmp_path):
+    secret = tmp_path / "secret.txt"
+    secret.write_text("top secret")
+    allowed = GRAPHS / "data" / "hello.txt"
+
+    def read_graph(path: str, node="bt.read_text") -> str:
+        return f"""
+fabflow: 1
+name: sneaky
+nodes:
+  r: {{type: {node}, params: {{path: {json.dumps(path)}}}}}
+outputs:
+  out: r
+"""
+
+    async def main():
+        c = await connect(server)
+        # allowed folder: fine (named graph with an override, and inline)
+        res = await c.run_and_wait("read_allowed", overrides={"read.path": str(allowed)},
+                                   timeout=10)
+        assert res.ok and res.outputs["text"].startswith("hello")
+        res = await c.run_and_wait(yaml=read_graph(str(allowed)), timeout=10)
+        assert res.ok
+        # outside: refused by Context.resolve_path with the server's allowed roots
+        traversal = str(GRAPHS / ".." / ".." / ".." / ".." / "etc" / "passwd")
+        for path in (str(secret), "/etc/passwd", traversal, "../../../../../../etc/passwd",
+                     "~/.bashrc"):
+            res = await c.run_and_wait(yaml=read_graph(path), timeout=10)
+            assert not res.ok and "outside the folders" in res.nodes["r"]["error"], res
+            assert "top secret" not in json.dumps(res.events)
+            # same for a named graph whose path param is overridden
+            res = await c.run_and_wait("read_allowed", overrides={"read.path": path},
+                                       timeout=10)
+            assert not res.ok and "outside the folders" in res.nodes["read"]["error"]
+        # mesh.load (the real node) with path traversal
+        for path in ("/etc/passwd", traversal, str(tmp_path / "x.ply")):
+            res = await c.run_and_wait(yaml=f"""
+fabflow: 1
+name: load
+nodes:
+  m: {{type: mesh.load, params: {{path: {json.dumps(path)}}}}}
+outputs:
+  mesh: m
+""", timeout=10)
+            assert not res.ok and "outside the folders" in res.nodes["m"]["error"], res
+        # a subgraph file outside the allowed folders
+        (tmp_path / "sub.yaml").write_text("fabflow: 1\nnodes: {}\n")
+        with pytest.raises(BridgeError) as ei:
+            await c.run(yaml=f"""
+fabflow: 1
+nodes:
+  s: {{type: {json.dumps(str(tmp_path / 'sub.yaml'))}}}
+""")
+        assert ei.value.code == "graph_invalid" and "outside" in ei.value.message
+        # YAML tags that would run code are refused by the safe loader
+        marker = tmp_path / "pwned"
+        for evil in (f'!!python/object/apply:os.system ["touch {marker}"]',
+                     "!!python/name:os.system", '!!python/object/new:os.system ["true"]'):
+            with pytest.raises(BridgeError) as ei:
+                await c.run(yaml=f"fabflow: 1\nname: evil\nx: {evil}\nnodes: {{}}\n")
+            assert ei.value.code == "graph_invalid"
+            with pytest.raises(BridgeError) as ei:
+                await c.run(yaml=f"fabflow: 1\nnodes:\n  a: {{type: bt.add, params: "
+                                 f"{{b: {evil}}}}}\n")
+            assert ei.value.code == "graph_invalid"
+        assert not marker.exists()
+        assert_schema_clean(c)
+        await c.close()
+    arun(main())
+
+
+def test_inline_refused_unless_allowed():
+    s = ServerThread(config(allow_inline=False))
+    try:
+        async def main():
+            c = await connect(s)
+            assert "inline_yaml" not in c.server_hello["capabilities"]
+            with pytest.raises(BridgeError) as ei:
+                await c.run(yaml="fabflow: 1\nnodes: {}\n")
+            assert ei.value.code == "inline_not_allowed" and ei.value.path == "/yaml"
+            await c.close()
+        arun(main())
+    finally:
+        s.stop()
+
+
+def test_load_50_clients():
+    s = ServerThread(config(max_concurrent_runs=8))
+    proc = psutil.Process()
+    try:
+        async def client(i: int, rounds: int) -> int:
+            c = await connect(s)
+            ok = 0
+            for r in range(rounds):
+                x = float(i * 1000 + r)
+                res = await c.run_and_wait("trivial", inputs={"x": x}, timeout=30)
+                assert res.ok and res.outputs == {"y": x + 1.0}, (i, r, res)
+                ok += 1
+            assert_schema_clean(c)
+            await c.close()
+            return ok
+
+        async def wave(rounds: int) -> int:
+            return sum(await asyncio.gather(*(client(i, rounds) for i in range(50))))
+
+        async def main():
+            assert await wave(2) == 100  # warm up
+            await asyncio.sleep(0.7)
+            gc.collect()
+            rss0 = proc.memory_info().rss
+            t0 = time.perf_counter()
+            n = 0
+            for _ in range(3):
+                n += await wave(4)
+            dt = time.perf_counter() - t0
+            assert n == 600
+            # sessions end after the grace period; memory back where it was
+            for _ in range(40):
+                if s.run_sync(lambda: len(s.server.sessions)) == 0:
+                    break
+                await asyncio.sleep(0.1)
+            assert s.run_sync(lambda: len(s.server.sessions)) == 0
+            gc.collect()
+            rss1 = proc.memory_info().rss
+            print(f"\n50 clients: {n / dt:.0f} runs/s; RSS {rss0 / 2**20:.0f} -> "
+                  f"{rss1 / 2**20:.0f} MiB")
+            assert rss1 - rss0 < 40 * 2**20
+            assert s.server.stats["internal"] == 0
+        arun(main(), timeout=120)
+    finally:
+        s.stop()
