@@ -5,7 +5,9 @@ Everything here is headless: the Agg backend is selected at import and figures a
 processes and threads.
 
 - :func:`mesh_png` renders a triangle mesh (shaded, or coloured by vertex/face values) with
-  optional polylines, arrows and points; 1000 x 800 px.
+  optional polylines, arrows and points; 1000 x 800 px, orthographic 3/4 view. Faces, line
+  ribbons and arrows share one depth-sorted ``Poly3DCollection``, so a surface hides the
+  lines and arrows behind it (points are drawn on top).
 - :func:`colored_ply` writes a binary PLY with per-vertex colours; :func:`lines_ply` a PLY with
   vertices and edge elements (MeshLab, Rhino and trimesh read both).
 - :func:`field_pictures` and :func:`polyline_files` are what the port types' file codecs call
@@ -29,7 +31,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.cm import ScalarMappable  # noqa: E402
 from matplotlib.colors import Normalize, to_rgba, to_rgba_array  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 __all__ = ["mesh_png", "colored_ply", "lines_ply", "field_pictures", "polyline_files",
            "DEFAULT_VIEW", "values_to_rgba"]
@@ -45,6 +47,7 @@ _NAN_GREY = np.array([0.55, 0.55, 0.55, 1.0])
 _MAX_ARROWS = 1500
 _MAX_LINE_POINTS = 200_000
 _MAX_POINTS = 20_000
+_ARROW_COLOR = "#c0392b"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -163,6 +166,43 @@ def _line_colors(line_colors: Any, n: int, cmap: str) -> list:
     return [colormaps["tab10"](i % 10) for i in range(n)]
 
 
+def _perp(d: np.ndarray, eye: np.ndarray) -> np.ndarray:
+    """Unit vectors perpendicular to ``d`` and to the view direction (the screen's normal)."""
+    s = np.cross(d, eye)
+    ln = np.linalg.norm(s, axis=1)
+    bad = ln < 1e-12 * max(float(np.max(ln, initial=0.0)), 1e-300)
+    if bad.any():  # segments along the view direction: any screen direction will do
+        alt = np.cross(eye, [0.0, 0.0, 1.0] if abs(eye[2]) < 0.9 else [1.0, 0.0, 0.0])
+        s[bad] = alt
+        ln[bad] = np.linalg.norm(alt)
+    return s / ln[:, None]
+
+
+def _ribbons(segs: np.ndarray, half_width: float, eye: np.ndarray) -> np.ndarray:
+    """Two triangles per segment (k, 2, 3): a ribbon facing the viewer."""
+    a, b = segs[:, 0], segs[:, 1]
+    s = _perp(b - a, eye) * half_width
+    t1 = np.stack([a - s, b - s, b + s], axis=1)
+    t2 = np.stack([a - s, b + s, a + s], axis=1)
+    return np.stack([t1, t2], axis=1).reshape(-1, 3, 3)
+
+
+def _arrow_triangles(O: np.ndarray, D: np.ndarray, half_width: float, eye: np.ndarray
+                     ) -> np.ndarray:
+    """Shaft ribbon (2 triangles) plus a head triangle per arrow, facing the viewer."""
+    L = np.linalg.norm(D, axis=1)
+    ok = L > 0
+    O, D, L = O[ok], D[ok], L[ok]
+    if not len(O):
+        return np.zeros((0, 3, 3))
+    s = _perp(D, eye)
+    base = O + 0.7 * D
+    shaft = _ribbons(np.stack([O, base], axis=1), half_width, eye)
+    hw = np.maximum(0.12 * L, 2.5 * half_width)[:, None] * s
+    head = np.stack([base - hw, O + D, base + hw], axis=1)
+    return np.concatenate([shaft.reshape(-1, 2, 3, 3), head[:, None]], axis=1).reshape(-1, 3, 3)
+
+
 def _save(fig: Figure, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -189,7 +229,8 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     lines: list of (k, 3) polylines; line_colors: one colour, a colour per line, or one number
     per line (mapped through ``cmap``). arrows: (origins (k, 3), vectors (k, 3)); drawn with
     their relative lengths, scaled so that they read at the mesh's size; subsampled to
-    ~1500. points: (k, 3). view: (elevation, azimuth) in degrees (default :data:`DEFAULT_VIEW`).
+    ~1500. points: (k, 3), drawn on top. view: (elevation, azimuth) in degrees (default
+    :data:`DEFAULT_VIEW`). Lines beyond 200k points are subsampled.
     """
     elev, azim = view if view is not None else DEFAULT_VIEW
     V = _as_points(vertices)
@@ -204,6 +245,7 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     fig = Figure(figsize=_SIZE_IN, dpi=_DPI)
     ax = fig.add_subplot(projection="3d")
     ax.view_init(elev=elev, azim=azim)
+    ax.set_proj_type("ortho")
     mappable = None
 
     # --- face colours
@@ -241,9 +283,24 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
             rgba, norm = values_to_rgba(fv, cmap, clim)
             mappable = ScalarMappable(norm=norm, cmap=cmap)
 
-    # --- mesh
+    # --- scene size (mesh, lines, points; arrows are scaled to it)
     Fk = F[keep]
+    pls = [_as_points(p) for p in lines] if lines is not None and len(lines) else []
+    P = _as_points(points) if points is not None else np.zeros((0, 3))
+    lo, hi = _bounds(V[np.unique(Fk)] if len(Fk) else V, *pls, P)
+    diag = float(np.linalg.norm(hi - lo)) or 1.0
+    ext = float(np.max(hi - lo)) or diag
+    eye = _view_dir(elev, azim)
+
+    # Everything is drawn as triangles of ONE Poly3DCollection, which matplotlib depth-sorts
+    # (painter's algorithm, far to near) at draw time: lines and arrows become thin ribbons
+    # facing the viewer, nudged towards the viewer by a few edge lengths, so the near side of
+    # a surface hides them and they show on top of the faces they lie on. The projection is
+    # orthographic, so the nudge does not move them on screen.
+    tris: list[np.ndarray] = []
+    cols: list[np.ndarray] = []
     tri = V[Fk] if len(Fk) else np.zeros((0, 3, 3))
+    nudge = 0.0
     if len(tri):
         finite = np.all(np.isfinite(tri), axis=(1, 2))
         shade = _shade(tri, elev, azim)
@@ -254,47 +311,34 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
             col = rgba[keep].copy()
             col[:, :3] *= (0.72 + 0.28 * shade[:, None])
         tri, col = tri[finite], col[finite]
-        # painter's order: far faces first (matplotlib sorts again per draw; this keeps ties
-        # stable and the sort cheap)
-        depth = tri.mean(axis=1) @ _view_dir(elev, azim)
-        order = np.argsort(depth, kind="stable")
-        tri, col = tri[order], col[order]
-        lw = 0.15 if len(tri) < 20_000 else 0.0
-        coll = Poly3DCollection(tri, facecolors=col, edgecolors=col, linewidths=lw,
-                                antialiased=len(tri) < 20_000)
-        ax.add_collection3d(coll)
+        tris.append(tri)
+        cols.append(col)
+        if len(tri):
+            edge = np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1)
+            nudge = min(2.5 * float(np.median(edge)), 0.02 * ext)
 
     # --- polylines
-    line_pts = []
-    if lines is not None and len(lines):
-        pls = [_as_points(p) for p in lines]
-        cols = _line_colors(line_colors, len(pls), cmap)
+    if pls:
+        lcols = _line_colors(line_colors, len(pls), cmap)
         total = sum(len(p) for p in pls)
         stride = max(1, int(np.ceil(total / _MAX_LINE_POINTS)))
         segs, scol = [], []
-        for p, c in zip(pls, cols, strict=False):
+        for p, c in zip(pls, lcols, strict=False):
             if len(p) < 2:
-                if len(p) == 1:
-                    line_pts.append(p)
                 continue
             if stride > 1:
                 idx = np.unique(np.r_[np.arange(0, len(p), stride), len(p) - 1])
                 p = p[idx]
-            s = np.stack([p[:-1], p[1:]], axis=1)
-            s = s[np.all(np.isfinite(s), axis=(1, 2))]
-            if len(s):
-                segs.append(s)
-                scol.append(np.tile(np.asarray(c, float)[None, :], (len(s), 1)))
-                line_pts.append(p)
+            sg = np.stack([p[:-1], p[1:]], axis=1)
+            sg = sg[np.all(np.isfinite(sg), axis=(1, 2))]
+            if len(sg):
+                segs.append(sg)
+                scol.append(np.tile(np.asarray(c, float)[None, :], (len(sg), 1)))
         if segs:
-            lc = Line3DCollection(np.vstack(segs), colors=np.vstack(scol),
-                                  linewidths=1.6 if total < 50_000 else 0.8)
-            ax.add_collection3d(lc)
-
-    # --- bounds (before arrows, so arrows scale to the scene)
-    P = _as_points(points) if points is not None else np.zeros((0, 3))
-    lo, hi = _bounds(V[np.unique(Fk)] if len(Fk) else V, *line_pts, P)
-    diag = float(np.linalg.norm(hi - lo)) or 1.0
+            width = (0.0022 if total < 50_000 else 0.0012) * ext
+            t = _ribbons(np.vstack(segs) + nudge * eye, width, eye)
+            tris.append(t)
+            cols.append(np.repeat(np.vstack(scol), 2, axis=0))
 
     # --- arrows
     arrow_pts = []
@@ -314,10 +358,18 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
             if ref > 0:
                 spacing = diag / max(np.sqrt(len(O)), 1.0)
                 D = D * (min(0.8 * spacing, 0.08 * diag) / ref)
-                ax.quiver(O[:, 0], O[:, 1], O[:, 2], D[:, 0], D[:, 1], D[:, 2],
-                          color="#c0392b", linewidth=0.9, arrow_length_ratio=0.3,
-                          normalize=False)
+                t = _arrow_triangles(O + nudge * eye, D, 0.0012 * ext, eye)
+                tris.append(t)
+                cols.append(np.tile(to_rgba(_ARROW_COLOR), (len(t), 1)))
                 arrow_pts += [O, O + D]
+
+    if tris:
+        allt = np.concatenate(tris)
+        allc = np.concatenate(cols)
+        big = len(allt) >= 20_000
+        coll = Poly3DCollection(allt, facecolors=allc, edgecolors=allc,
+                                linewidths=0.0 if big else 0.15, antialiased=not big)
+        ax.add_collection3d(coll)
 
     if len(P):
         Ps = P[np.all(np.isfinite(P), axis=1)]

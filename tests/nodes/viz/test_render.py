@@ -141,3 +141,27 @@ def test_codecs_write_pictures(tmp_path, sphere):
     assert {f.suffix for f in files} == {".npy", ".png", ".ply"}
     files = Polylines([sphere.vertices[:10]], [False]).write(tmp_path / "p.json")
     assert {f.suffix for f in files} == {".json", ".ply", ".png"}
+
+
+def test_far_side_lines_and_arrows_are_hidden(tmp_path, sphere):
+    """Lines/arrows are depth-sorted with the faces: the sphere hides its far side."""
+    from matplotlib.image import imread
+
+    v, f = sphere.vertices, sphere.faces
+    eye = render._view_dir(*render.DEFAULT_VIEW)
+    t = np.linspace(0, 2 * np.pi, 200)
+    a = np.cross(eye, [0, 0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(eye, a)
+    # circles of radius 0.6 on the sphere, centred on the near and the far pole of the view
+    ring = 0.6 * (np.outer(np.cos(t), a) + np.outer(np.sin(t), b))
+    near = ring + np.sqrt(1 - 0.36) * eye
+    far = ring - np.sqrt(1 - 0.36) * eye
+    plain = imread(render.mesh_png(tmp_path / "plain.png", v, f))
+    with_far = imread(render.mesh_png(tmp_path / "far.png", v, f, lines=[far],
+                                      line_colors="red"))
+    with_near = imread(render.mesh_png(tmp_path / "near.png", v, f, lines=[near],
+                                       line_colors="red"))
+    changed_far = np.mean(np.any(np.abs(with_far - plain) > 0.1, axis=2))
+    changed_near = np.mean(np.any(np.abs(with_near - plain) > 0.1, axis=2))
+    assert changed_near > 0.002 and changed_far < 0.1 * changed_near
