@@ -146,7 +146,7 @@ def kirsch_plate(nr: int, nth: int, a: float = 1.0, ratio: float = 5.0, S: float
     tol = 1e-9
     specs = [{"select": "lowest", "axis": "y", "tol": tol, "dofs": ["uy"]},   # θ = 0 line
              {"select": "lowest", "axis": "x", "tol": tol, "dofs": ["ux"]},   # θ = 90° line
-             {"select": "all", "dofs": ["uz", "rx", "ry", "rz"]}]             # pure membrane
+             {"select": "all", "dofs": ["uz", "rx", "ry"]}]                   # pure membrane
     ids = np.nonzero(np.abs(nodal).sum(1) > 0)[0]
     cases = [{"name": "kirsch", "loads": [{"type": "nodal", "ids": ids.tolist(),
                                            "values": nodal[ids].tolist()}]}]

@@ -14,6 +14,8 @@ A *selector* is a dict naming a set of vertices (shared by supports and loads):
     point (error when farther than ``tol``, if given)
 ``{"select": "all"}``
 
+Without ``select``, a spec holding ``ids``, ``points`` or ``box`` selects by that key.
+
 A support spec is a selector plus ``"kind"``: ``fixed`` (6 DOF), ``pinned`` (translations),
 ``roller`` (the translation along ``axis`` only), ``symmetry`` (plane normal to ``axis``:
 that translation and the two rotations about the in-plane axes), or ``"dofs"``: a list of DOF
@@ -68,7 +70,8 @@ def select_vertices(V: np.ndarray, F: np.ndarray, spec: dict) -> np.ndarray:
                         f"got {spec!r}")
     V = np.asarray(V, float)
     n = V.shape[0]
-    kind = str(spec.get("select", "ids" if "ids" in spec else "lowest")).lower()
+    default = next((k for k in ("ids", "points", "box") if spec.get(k) is not None), "lowest")
+    kind = str(spec.get("select", default)).lower()
     diag = float(np.linalg.norm(V.max(0) - V.min(0))) if n else 1.0
     tol = spec.get("tol")
     if kind in ("lowest", "min", "highest", "max"):

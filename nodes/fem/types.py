@@ -192,8 +192,8 @@ class ShellResult(PortType):
         scale = 0.1 * diag / umax if umax > 0 else 0.0
         Vd = V + scale * u
         vm = self.governing_von_mises(c)
-        d = self.vertex_principal_dir[c, 0]
-        s = self.vertex_principal[c, 0]
+        d = self.vertex_principal_dir[c, 0]          # mid-surface σ1 direction
+        s = self.vertex_principal[c, 0, :, 0]
         arrows = (Vd, d * (np.abs(s) / max(float(np.abs(s).max()), 1e-300))[:, None])
         title = (f"{self.mesh.name or 'shell'} — case {self.case_names[c]}: von Mises "
                  f"(max {vm.max():.3g} Pa), σ1 directions, deformation ×{scale:.3g}")
