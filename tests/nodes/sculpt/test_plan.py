@@ -1,0 +1,129 @@
+"""Planner: penalty functions, every energy term's gradient against finite differences, and
+a small real plan in which the IK-initialised path collides and the planned one does not."""
+
+import numpy as np
+import pytest
+from _sculpt_scenes import bar_obstacle, concat, line_poses, slab
+
+from fabflow.nodes.sculpt import plan as P
+from fabflow.nodes.sculpt.distance import obstacle_grid
+from fabflow.nodes.sculpt.penalties import assemble, one_sided, smooth_step
+from fabflow.nodes.sculpt.robot import make_robot
+from fabflow.nodes.sculpt.tool import make_loop_tool
+
+
+@pytest.fixture(scope="module")
+def rb():
+    return make_robot(make_loop_tool("semicircular", 0.02, 0.01))
+
+
+def test_smooth_step_shape_and_derivative():
+    tau = 0.004
+    d = np.linspace(0, 0.01, 2001)
+    r, dr = smooth_step(d, tau, 2.0)
+    E = r ** 2
+    # quadratic near zero: E ~ w * 2 (d / tau)^2, constant w beyond tau, C1 at tau
+    np.testing.assert_allclose(E[1:20], 2.0 * 2 * (d[1:20] / tau) ** 2, rtol=1e-3)
+    assert np.allclose(E[d >= tau], 2.0)
+    assert np.all(np.diff(E) >= -1e-12)
+    fd = np.gradient(r, d)
+    inner = (d > 1e-4) & (np.abs(d - tau) > 1e-4)
+    np.testing.assert_allclose(dr[inner], fd[inner], rtol=2e-3, atol=1e-3)
+    r, dr = one_sided(np.array([-0.01, 0.0, 0.005, 0.02]), 0.01, 4.0)
+    np.testing.assert_allclose(r ** 2, 4.0 * np.array([0.02 ** 2, 0.01 ** 2, 0.005 ** 2, 0]))
+    np.testing.assert_allclose(dr, [2, 2, 2, 0])
+
+
+def _fd_check(pr, X, names=None, h=1e-6, rtol=2e-4, seed=0):
+    rng = np.random.default_rng(seed)
+    var = pr.var_of_sample
+    nv = int((var >= 0).sum())
+    blocks = P.evaluate(pr, X)
+    checked = set()
+    for b in blocks:
+        if len(b.r) == 0 or (names and b.name not in names):
+            continue
+        r, J = assemble([b], var, nv)
+        g = 2 * (J.T @ r)
+        for trial in range(2):
+            d = rng.normal(size=(nv, 6))
+            Xp, Xm = X.copy(), X.copy()
+            Xp[~pr.fixed] += h * d
+            Xm[~pr.fixed] -= h * d
+
+            def E(Y, name=b.name):
+                return sum(float(c.r @ c.r) for c in P.evaluate(pr, Y, jac=False)
+                           if c.name == name)
+            fd = (E(Xp) - E(Xm)) / (2 * h)
+            an = float(g @ d.reshape(-1))
+            assert abs(an - fd) <= rtol * max(abs(fd), abs(an)) + 1e-6, (b.name, trial, an, fd)
+        checked.add(b.name)
+    return checked
+
+
+def test_gradients_all_terms_fd(rb):
+    target = slab()
+    tp = line_poses(target, n=8)
+    st = P.PlanSettings(n_free=3, n_inter=2)
+    obst = obstacle_grid(rb, extra=[bar_obstacle(rb)])
+    pr = P.build_problem(rb, tp, target, settings=st, obstacles=obst)
+    rng = np.random.default_rng(4)
+    X = pr.q0 + rng.normal(0, 0.01, pr.q0.shape)
+    X[pr.fixed] = pr.q0[pr.fixed]
+    pr.w = P.stage_weights(st, 1.0, 1.0)
+    # widen margins so that every constraint family is active somewhere
+    st.self_margin, st.margin, st.joint_margin = 0.15, 0.12, 3.5
+    st.tool_margin, st.interp_tol, st.interp_tol_free = 0.05, 1e-6, 1e-6
+    pr.delta[:] = 1e-3
+    smooth = {"match_pos", "match_axis0", "match_axis1", "facing", "smooth", "jsmooth",
+              "interp", "step", "reg", "self", "joint_lo", "joint_hi", "prime"}
+    got = _fd_check(pr, X, smooth)
+    assert smooth - got <= {"joint_lo", "joint_hi"} and ({"joint_lo", "joint_hi"} & got)
+    # distance-query terms: open3d works in float32, use a larger step
+    dist_terms = {"spheres_obstacles", "spheres_workpiece", "tool_obstacles",
+                  "free_workpiece", "penetration"}
+    got = _fd_check(pr, X, dist_terms, h=1e-5, rtol=5e-3)
+    assert {"spheres_obstacles", "spheres_workpiece"} <= got
+
+
+def test_gn_step_is_descent_on_banded_system(rb):
+    target = slab()
+    pr = P.build_problem(rb, line_poses(target, n=10), target, settings=P.PlanSettings())
+    var = pr.var_of_sample
+    nv = int((var >= 0).sum())
+    r, J = assemble(P.evaluate(pr, pr.q0), var, nv)
+    H = (J.T @ J).tocsr()
+    # banded in time: couplings only between samples at most 2 apart
+    rows, cols = H.nonzero()
+    assert np.abs(rows // 6 - cols // 6).max() <= 2
+    X = P.optimize(pr, pr.q0.copy(), 3)
+    assert P.total_energy(P.evaluate(pr, X)) <= P.total_energy(P.evaluate(pr, pr.q0))
+
+
+def test_small_plan_resolves_collision_and_reports_unreachable(rb):
+    """One short cut over a flat workpiece; a bar over the path makes the IK-initialised
+    (vertical tool) trajectory collide; the planned one is collision-free. A second path
+    far outside the robot's reach is reported and left out."""
+    target = slab()
+    tp = concat(line_poses(target, n=12, path=0),
+                line_poses(target, x0=1.5, x1=1.6, n=5, path=1))
+    st = P.PlanSettings()
+    res = P.plan(rb, tp, target, settings=st, extra_obstacles=[bar_obstacle(rb)])
+    init, fin = res.initial_check, res.final_check
+    assert not init["ok"].all()
+    assert init["spheres_obstacles"].min() < st.margin - 1e-3
+    assert fin["ok"].all()
+    assert fin["spheres_obstacles"].min() >= st.margin - 1e-3
+    assert fin["self"].min() >= 0 and fin["joint_margin"].min() > 0
+    tr = res.trajectory
+    assert tr.safe.all()
+    assert 1 in res.report["unreachable"] and res.report["unreachable"][1]["samples"]
+    assert set(np.unique(tr.path_id)) == {-1, 0}
+    # the cut still follows the input path closely
+    cut = res.problem.labels == 2
+    assert np.nanmax(fin["pos_err"][cut]) < 0.02
+    for k in ("time_distance", "time_kinematics", "time_solve"):
+        assert res.report[k] > 0
+    # tool tilted away from the bar (towards -y) in the middle of the path
+    mid = np.flatnonzero(cut)[len(np.flatnonzero(cut)) // 2]
+    assert fin["tool_obstacles"][mid] > 0 and res.X[mid].shape == (6,)
