@@ -3,7 +3,7 @@
 Method: per-face second fundamental form from normal variation (Rusinkiewicz 2004,
 "Estimating curvatures and their derivatives on triangle meshes"), fully vectorized:
 
-1. angle-weighted vertex normals ``n_i``;
+1. vertex normals ``n_i`` with Max's weights (exact on spheres);
 2. per face, in an orthonormal face frame (u, v), the symmetric 2x2 tensor II minimizing
    ``Σ_edges |II [e·u, e·v] − [Δn·u, Δn·v]|²`` (six equations, three unknowns);
 3. each face tensor is re-expressed in the vertex frames of its corners (the vertex frame is
@@ -24,7 +24,7 @@ import numpy as np
 
 from . import operators as op
 
-__all__ = ["CurvatureResult", "principal_curvatures", "angle_defect_gaussian",
+__all__ = ["CurvatureResult", "principal_curvatures", "max_vertex_normals", "angle_defect_gaussian",
            "mean_curvature_normal"]
 
 
@@ -54,6 +54,32 @@ def _corner_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return corner
 
 
+def max_vertex_normals(V, F) -> np.ndarray:
+    """Vertex normals with Max's (1999) weights ``(e1 × e2) / (|e1|² |e2|²)`` per corner.
+
+    Exact for vertices whose one-ring lies on a sphere, hence the choice for curvature
+    (angle-weighted normals bias the normal variation by O(h) on irregular meshes).
+    Falls back to the angle-weighted normal where the sum vanishes.
+    """
+    V, F = op.as_arrays(V, F)
+    n = V.shape[0]
+    P = V[F]
+    e1 = P[:, [1, 2, 0]] - P
+    e2 = P[:, [2, 0, 1]] - P
+    c = np.cross(e1, e2)
+    den = np.einsum("fkc,fkc->fk", e1, e1) * np.einsum("fkc,fkc->fk", e2, e2)
+    w = np.where(den > 0, 1.0 / np.where(den > 0, den, 1.0), 0.0)
+    contrib = (c * w[..., None]).reshape(-1, 3)
+    idx = F.reshape(-1)
+    N = np.stack([np.bincount(idx, weights=contrib[:, j], minlength=n) for j in range(3)], 1)
+    nrm = np.linalg.norm(N, axis=1)
+    ok = nrm > 0
+    N[ok] /= nrm[ok, None]
+    if not ok.all():
+        N[~ok] = op.vertex_normals(V, F)[~ok]
+    return N
+
+
 def _rotate_frames(u: np.ndarray, v: np.ndarray, new_n: np.ndarray):
     """Rotate frames (u, v) (normal u×v) about the axis taking their normal onto ``new_n``."""
     old_n = np.cross(u, v)
@@ -72,21 +98,24 @@ def _rotate_frames(u: np.ndarray, v: np.ndarray, new_n: np.ndarray):
 def principal_curvatures(V, F, normals: np.ndarray | None = None) -> CurvatureResult:
     """Principal curvatures and directions per vertex (see the module docstring).
 
-    normals: optional (n, 3) unit vertex normals (default: angle-weighted). Vertices without a
+    normals: optional (n, 3) unit vertex normals (default: Max's weights, see
+    :func:`max_vertex_normals`). Vertices without a
     non-degenerate incident face get zero curvature and an arbitrary tangent frame.
     """
     V, F = op.as_arrays(V, F)
     n, m = V.shape[0], F.shape[0]
     e1v, e2v, N = op.vertex_tangent_frames(V, F)
-    if normals is not None:
-        N = np.asarray(normals, dtype=np.float64)
-        N = N / np.maximum(np.linalg.norm(N, axis=1), 1e-300)[:, None]
-        # re-orthogonalize the frames to the supplied normals
-        e1v = e1v - np.einsum("ij,ij->i", e1v, N)[:, None] * N
-        bad = np.linalg.norm(e1v, axis=1) < 1e-8
-        e1v[bad] = np.cross(N[bad], np.eye(3)[np.argmin(np.abs(N[bad]), axis=1)])
-        e1v /= np.linalg.norm(e1v, axis=1)[:, None]
-        e2v = np.cross(N, e1v)
+    if normals is None:
+        normals = max_vertex_normals(V, F)
+    N = np.asarray(normals, dtype=np.float64)
+    N = N / np.maximum(np.linalg.norm(N, axis=1), 1e-300)[:, None]
+    N[np.linalg.norm(N, axis=1) < 0.5] = (0.0, 0.0, 1.0)  # unreferenced vertices
+    # re-orthogonalize the frames to the supplied normals
+    e1v = e1v - np.einsum("ij,ij->i", e1v, N)[:, None] * N
+    bad = np.linalg.norm(e1v, axis=1) < 1e-8
+    e1v[bad] = np.cross(N[bad], np.eye(3)[np.argmin(np.abs(N[bad]), axis=1)])
+    e1v /= np.linalg.norm(e1v, axis=1)[:, None]
+    e2v = np.cross(N, e1v)
     P = V[F]
     Nf = op.face_normals(V, F)
     E = P[:, [2, 0, 1]] - P[:, [1, 2, 0]]  # edge opposite corner k: from k+1 to k+2

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from _field_meshes import grid, icosphere, load_shared
+
 from fabflow.nodes.field import operators as op
 
 igl = pytest.importorskip("igl")
