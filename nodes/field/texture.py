@@ -12,8 +12,9 @@ Plane frames (u to the right, v up, n towards the viewer, u x v = n):
 - ``z``: seen from +z, u = x, v = y;  ``y``: seen from -y (the bust's face), u = x, v = z;
 - ``x``: seen from +x, u = y, v = z;
 - ``fit``: n = the direction of least spread, v = the in-plane direction closest to +z (the
-  second principal direction when the plane is horizontal), n's sign towards the mesh's
-  average face normal.
+  second principal direction when the plane is horizontal); n's sign follows the faces of an
+  open surface, and for closed meshes points towards the default picture view (front right,
+  above), so the letter reads correctly in the pictures.
 
 Smooth falloff: for letters, the value is a smoothstep of the signed distance to the outline
 over a band ``falloff`` wide (a fraction of the picture height; 0 = a hard 0/1 mask); for images,
@@ -132,11 +133,21 @@ def projection_frame(vertices: np.ndarray, faces: np.ndarray | None = None, axis
     c = V - V.mean(axis=0)
     _, _, vt = np.linalg.svd(c, full_matrices=False)
     n = vt[-1] / np.linalg.norm(vt[-1])
+    # sign: towards the side the faces look at (open surfaces); closed meshes look both ways,
+    # so they are seen from the side of the pictures' default view
+    side = 0.0
     if faces is not None and len(faces):
         t = V[np.asarray(faces)]
-        avg = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]).sum(axis=0)
-        if np.dot(avg, n) < 0:
-            n = -n
+        fn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        total = float(np.linalg.norm(fn, axis=1).sum())
+        side = float(np.dot(fn.sum(axis=0), n))
+        if abs(side) < 0.1 * total:
+            side = 0.0
+    if side == 0.0:
+        e, a = np.radians(25.0), np.radians(-60.0)  # viz.render.DEFAULT_VIEW
+        side = float(np.dot([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], n))
+    if side < 0:
+        n = -n
     up = ez - np.dot(ez, n) * n
     if np.linalg.norm(up) < 1e-6:  # horizontal plane: up = the second principal direction
         up = vt[1] - np.dot(vt[1], n) * n

@@ -9,7 +9,7 @@ from matplotlib.image import imsave
 from fabflow.engine import Context, NodeError
 from fabflow.nodes.field import texture as tex
 from fabflow.nodes.field.texture_nodes import texture
-from fabflow.nodes.mesh.primitives import bust, grid
+from fabflow.nodes.mesh.primitives import bust, grid, relief
 from fabflow.nodes.types import ScalarField
 
 
@@ -63,7 +63,11 @@ def test_projection_frames():
     assert np.allclose(np.cross(u, v), n) and abs(v[2]) > 0.9  # upright on a standing bust
     g = grid(10)
     u, v, n = tex.projection_frame(g.vertices, g.faces, "fit")
-    assert np.allclose(np.abs(n), [0, 0, 1])
+    assert np.allclose(n, [0, 0, 1])  # the side the faces look at
+    flipped = tex.projection_frame(g.vertices, g.faces[:, ::-1], "fit")
+    assert np.allclose(flipped[2], [0, 0, -1])
+    r = relief()  # closed: seen from above (the default view's side)
+    assert tex.projection_frame(r.vertices, r.faces, "fit")[2][2] > 0.99
 
 
 def test_front_only_and_fit_plane_on_bust():
