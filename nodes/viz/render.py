@@ -252,6 +252,8 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     rgba = None
     if face_colors is not None:
         fc = np.asarray(face_colors)
+        if fc.ndim == 1 and fc.dtype.kind in "US" and len(fc) == len(F) and len(F) != 1:
+            fc = np.asarray(to_rgba_array(list(fc)))  # one colour name per face
         if fc.ndim == 1 or (fc.ndim == 0):
             rgba = np.tile(to_rgba(face_colors if fc.ndim == 0 or fc.dtype.kind in "US"
                                    else tuple(fc)), (len(F), 1))
