@@ -50,7 +50,7 @@ def _support_specs(preset: str, select: str, axis: str, tol, kind: str, dofs, bo
     out: list[dict] = []
     if preset != "none":
         out += [dict(s) for s in SUPPORT_PRESETS[preset]]
-    elif not specs:
+    elif select != "none":
         spec = {"select": select, "axis": axis, "kind": kind}
         for k, v in (("tol", tol), ("dofs", dofs), ("box", box), ("ids", ids),
                      ("points", points), ("loop", loop)):
@@ -68,7 +68,7 @@ def _support_specs(preset: str, select: str, axis: str, tol, kind: str, dofs, bo
 def supports(mesh: Mesh, *,
              preset: SupportPreset = "none",
              select: Literal["lowest", "highest", "boundary", "box", "ids", "points",
-                             "all"] = "lowest",
+                             "all", "none"] = "lowest",
              axis: Literal["x", "y", "z"] = "z",
              tol: float = None,
              kind: Literal["fixed", "pinned", "roller", "symmetry"] = "fixed",
@@ -84,7 +84,7 @@ def supports(mesh: Mesh, *,
     preset: a named support set (stool/table/wall: fixed lowest ring; wall_cantilever: fixed
         at the x-minimum side); "none" builds one set from the params below
     select: lowest/highest (within tol of the min/max along axis), boundary (a loop), box,
-        ids, points (snapped to the nearest vertices) or all
+        ids, points (snapped to the nearest vertices), all, or none (only specs/preset)
     axis: coordinate axis of lowest/highest, roller and symmetry supports
     tol: metres; default 1e-6 of the bounding-box diagonal (lowest/highest) or none (points)
     kind: fixed (6 DOF), pinned (translations), roller (translation along axis), symmetry
@@ -94,7 +94,8 @@ def supports(mesh: Mesh, *,
     ids: vertex ids for select: ids
     points: [[x, y, z], ...] for select: points
     loop: boundary loop: an index (longest first), lowest, highest or all
-    specs: further support specs (mappings with the keys above), all combined
+    specs: further support specs (mappings with the keys above), combined with the preset or
+        the set the params above describe
     """
     ctx = ctx or Context()
     all_specs = _support_specs(preset, select, axis, tol, kind, dofs, box, ids, points,

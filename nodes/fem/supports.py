@@ -207,41 +207,41 @@ def rigid_body_problems(V: np.ndarray, fixed: np.ndarray, vertex_ids: np.ndarray
         modes[:, :3, 3 + a] = np.cross(e, X - c) / L
         modes[:, 3 + a, 3 + a] = 1.0 / L
     Rm = modes[fixed[vertex_ids]]  # (n_fixed, 6)
-    if Rm.shape[0] == 0:
-        s = np.zeros(6)
-        Vt = np.eye(6)
-    else:
-        _, s, Vt = np.linalg.svd(Rm, full_matrices=False)
-        s = np.concatenate([s, np.zeros(6 - len(s))])
-    smax = max(float(s.max()), 1.0) if s.size else 1.0
+    if Rm.shape[0] < 6:  # pad so that the SVD returns all 6 right singular vectors
+        Rm = np.concatenate([Rm, np.zeros((6 - Rm.shape[0], 6))])
+    _, s, Vt = np.linalg.svd(Rm, full_matrices=False)
+    smax = max(float(s.max()), 1e-300)
     null = Vt[s <= tol * smax]
     if null.shape[0] == 0:
         return []
-    # prefer a basis aligned with the coordinate modes when possible (rref-like rotation)
+    # reduced row echelon form with the rotation columns first: each row is then a rotation
+    # about a coordinate axis (when possible) or a translation, as simple as the null space allows
+    A = np.concatenate([null[:, 3:], null[:, :3]], axis=1)
+    rows, piv_row = A.copy(), 0
+    for col in range(6):
+        if piv_row >= rows.shape[0]:
+            break
+        p = piv_row + int(np.argmax(np.abs(rows[piv_row:, col])))
+        if abs(rows[p, col]) < 1e-9:
+            continue
+        rows[[piv_row, p]] = rows[[p, piv_row]]
+        rows[piv_row] /= rows[piv_row, col]
+        for r in range(rows.shape[0]):
+            if r != piv_row:
+                rows[r] -= rows[r, col] * rows[piv_row]
+        piv_row += 1
+    rows[np.abs(rows) < 1e-9] = 0.0
     out = []
-    basis = []
-    for j in range(6):
-        ej = np.zeros(6)
-        ej[j] = 1.0
-        if np.linalg.norm(null.T @ (null @ ej)) > 1 - 1e-6:
-            basis.append(ej)
-    for ej in basis:
-        jj = int(np.argmax(ej))
-        out.append(f"translate along {'xyz'[jj]}" if jj < 3 else f"rotate about {'xyz'[jj - 3]}")
-    if len(basis) < null.shape[0]:
-        # remaining directions: orthogonal complement of the aligned ones inside the null space
-        Q = null.T
-        if basis:
-            Bm = np.array(basis).T
-            Q = Q - Bm @ (Bm.T @ Q)
-            u, sv, _ = np.linalg.svd(Q, full_matrices=False)
-            Q = u[:, sv > 1e-6]
-        for q in Q.T:
-            v, w = q[:3], q[3:] / L
-            if np.linalg.norm(w) * L < 1e-9:
-                out.append(f"translate along {_axis_name(v)}")
-            else:
-                p = c + np.cross(w, v) / (w @ w)
-                out.append(f"rotate about an axis along {_axis_name(w)} through "
-                           f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})")
+    for q in rows[:piv_row]:
+        w, v = q[:3] / L, q[3:]
+        if np.linalg.norm(w) * L < 1e-9:
+            out.append(f"translate along {_axis_name(v)}")
+            continue
+        p = c + np.cross(w, v) / (w @ w)
+        along = _axis_name(w)
+        if np.linalg.norm(v) < 1e-9 and len(along) == 1:
+            out.append(f"rotate about {along}")
+        else:
+            out.append(f"rotate about an axis along {along} through "
+                       f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g})")
     return out

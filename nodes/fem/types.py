@@ -104,7 +104,8 @@ class ShellResult(PortType):
     * ``displacements``, ``rotations`` (C, n, 3) global; ``reactions`` (C, n, 6) at fixed DOFs
     * ``face_frames`` (m, 3, 3) rows e1, e2, n; ``vertex_frames`` (n, 3, 3) rows e1, e2, n
     * ``membrane_forces`` (C, m, 3) [Nxx, Nyy, Nxy] N/m; ``moments`` (C, m, 3) [Mxx, Myy, Mxy]
-      N·m/m, both in the face frames
+      N·m/m, both in the face frames; ``M = ∫σ z dz`` with z along the face normal, so
+      ``σ_top = N/t + 6M/t²`` (a plate sagging away from its normal has M < 0)
     * ``face_stress_local`` (C, 3, m, 3) [σxx, σyy, σxy] Pa; ``face_stress`` (C, 3, m, 3, 3) global
     * ``face_principal`` (C, 3, m, 2) σ1 ≥ σ2; ``face_principal_dir`` (C, 3, m, 3) σ1 direction
     * ``vertex_stress`` (C, 3, n, 3, 3) corner-angle averaged global tensors
