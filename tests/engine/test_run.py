@@ -148,9 +148,10 @@ def test_inputs_are_read_only(reg):
           n: {type: t.norm, in: {x: a}}
         outputs: {n: n, m: m}
     """, reg)
-    r = Engine(registry=reg).run(g)
-    assert r.status["m"].state == "failed" and "read-only" in r.status["m"].error
-    assert r.outputs["n"] == 0.0
+    for ex in ("serial", "process"):
+        r = Engine(registry=reg).run(g, executor=ex)
+        assert r.status["m"].state == "failed" and "read-only" in r.status["m"].error
+        assert r.outputs["n"] == 0.0
 
 
 def test_events_and_warnings(reg):
