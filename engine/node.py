@@ -213,9 +213,10 @@ class Context:
     def warn(self, message: str) -> None:
         """Record a warning; it reaches the run's events and ``run.json``."""
         self.warnings.append(message)
-        self.log.warning(message)
         if self._warn_cb is not None:
-            self._warn_cb(message)
+            self._warn_cb(message)  # the engine reports it (events, run.json, the CLI)
+        else:
+            self.log.warning(message)
 
     def cancelled(self) -> bool:
         return bool(self._cancelled and self._cancelled())
