@@ -524,10 +524,12 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
             figures["max_stress_ratio"] = float(np.abs(res.axial_stress).max()
                                                 / frame.material["sigma_yield"])
             figures["compliance"] = res.compliance
-    table = []
+    table = [["rule", "passed", "count", "worst", "bound", "unit"]]
     for name, c in checks.items():
-        table.append({"rule": name, "passed": c["passed"], "count": c["count"],
-                      "worst": c.get("worst"), "bound": c.get("bound"), "unit": c.get("unit", "")})
+        w, bd = c.get("worst"), c.get("bound")
+        table.append([name, "yes" if c["passed"] else "NO", str(c["count"]),
+                      "-" if w is None else f"{w:.4g}", "-" if bd is None else f"{bd:.4g}",
+                      c.get("unit", "")])
     figures["violations"] = int(sum(c["count"] for c in checks.values()))
     figures["fabricable"] = all(c["passed"] for c in checks.values())
     return Report(title=title, figures=figures, checks=checks, table=table)

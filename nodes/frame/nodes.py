@@ -6,7 +6,7 @@ Analysis, fabrication checks, optimization, collapse load and report of FrameFor
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fabflow.engine import Context, NodeError, Range, node
 from fabflow.engine.types import Report
@@ -120,9 +120,9 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              w_sparse: Annotated[float, Range(0.0, None)] = 0.1,
              gamma: Annotated[float, Range(1.0, None)] = 3.0,
              w_target: Annotated[float, Range(0.0, None)] = 1.0,
-             w_reg_length: Annotated[float, Range(0.0, None)] = 0.1,
-             w_reg_sine: Annotated[float, Range(0.0, None)] = 0.1,
-             w_reg_cosine: Annotated[float, Range(0.0, None)] = 0.1,
+             w_reg_length: Annotated[float, Range(0.0, None)] = 1.0,
+             w_reg_sine: Annotated[float, Range(0.0, None)] = 3.0,
+             w_reg_cosine: Annotated[float, Range(0.0, None)] = 1.0,
              tau: Annotated[float, Range(1.0, None)] = 5.0,
              w_art: Annotated[float, Range(0.0, None)] = 0.0,
              a_max: Annotated[float, Range(0.0, None)] = 0.0,
@@ -131,6 +131,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              fixed_topology: bool = False,
              stress: bool = True,
              stress_screen: Annotated[float, Range(0.0, None)] = 0.5,
+             load_factor: Annotated[float, Range(0.0, None)] = 1.0,
+             keep_collapse: bool = False,
              max_iter: Annotated[int, Range(1, None)] = 150,
              tol: Annotated[float, Range(0.0, None)] = 1e-6,
              outer_iterations: Annotated[int, Range(1, 20)] = 1,
@@ -167,6 +169,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     stress: constrain |σ| < σ_yield and Euler buckling
     stress_screen: per-bar stress rows for bars above this initial ratio (all bars are also
         covered by one KS aggregate row)
+    load_factor: the stress bounds hold at this multiple of the design load
+    keep_collapse: also keep the collapse load at least at the initial frame's (+2%)
     max_iter: IPOPT iteration limit
     tol: IPOPT convergence tolerance
     outer_iterations: IPOPT runs, recomputing the target tangent planes in between
@@ -176,10 +180,14 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     ctx = ctx or Context()
     prm = fab_params(alpha_bend, eps_plane, straight_min, straight_max, cont_min, alpha_back,
                      alpha_forw, crossing_factor, reach_box, K_buckling)
-    op = OptParams(w_s_to_w, alpha, w_sparse, gamma, w_target, w_reg_length, w_reg_sine,
-                   w_reg_cosine, tau, w_art, a_max or None, move_limit, area_threshold,
-                   fixed_topology, stress, stress_screen, 50.0, int(max_iter), tol,
-                   int(outer_iterations), prm)
+    op = OptParams(w_s_to_w=w_s_to_w, alpha=alpha, w_sparse=w_sparse, gamma=gamma,
+                   w_target=w_target, w_reg_length=w_reg_length, w_reg_sine=w_reg_sine,
+                   w_reg_cosine=w_reg_cosine, tau=tau, w_art=w_art, a_max=a_max or None,
+                   move_limit=move_limit, area_threshold=area_threshold,
+                   fixed_topology=fixed_topology, stress=stress, stress_screen=stress_screen,
+                   load_factor=load_factor, keep_collapse=keep_collapse,
+                   max_iter=int(max_iter), tol=tol, outer_iterations=int(outer_iterations),
+                   fab=prm)
     field = None if art_field is None else _np.asarray(art_field.values, float)
     if field is not None and art_field.location != "vertex":
         raise NodeError("art_field must be a per-vertex scalar field on the target mesh")
@@ -229,3 +237,35 @@ def report(initial: Frame, optimized: Frame = None, optimization: Report = None,
     from .report import frame_report
 
     return frame_report(initial, optimized, optimization, FabParams(), a_max or None)
+
+
+@node("frame.example", version=1)
+def example(*, shape: Literal["stool_unit", "grid", "cantilever", "l_frame", "portal"]
+            = "stool_unit",
+            n_cont: Annotated[int, Range(2, 50)] = 5,
+            n_straight: Annotated[int, Range(1, 100)] = 10,
+            load: Annotated[float, Range(0.0, None)] = 500.0,
+            jitter: Annotated[float, Range(0.0, 0.01)] = 0.0,
+            seed: int = 0,
+            ctx: Context = None) -> Frame:
+    """Generated test frames: a stool-like unit on a cylinder patch (n_cont continuous bars,
+    n_straight straight bars per gap, staggered), a small grid, a cantilever, an L-frame, a
+    fixed-base portal.
+
+    shape: which frame
+    n_cont: continuous bars (stool_unit; rows of the grid)
+    n_straight: straight bars per gap (stool_unit; columns of the grid)
+    load: total load (N)
+    jitter: random node perturbation (m) to make the unit irregular
+    """
+    from . import types as T
+
+    if shape == "stool_unit":
+        return T.stool_unit(n_cont, n_straight, load=load, jitter=jitter, seed=seed)
+    if shape == "grid":
+        return T.grid_frame(n_straight, n_cont, load=load)
+    if shape == "cantilever":
+        return T.cantilever(tip_load=(0, 0, -load, 0, 0, 0))
+    if shape == "l_frame":
+        return T.l_frame(P=load)
+    return T.portal(H=load)

@@ -32,8 +32,18 @@ Objective (weights as in the thesis's Table 4.1):
 
 Constraints: all rows of :class:`fabrication.FabConstraints` (same code as ``frame.check``;
 crossing candidates are every pair that could come within reach inside the move limit, the reach
-box centres are fixed at the initial frame), and per bar ``−1 ≤ σ/σ_y ≤ 1`` and buckling
-``(−σ − σ_cr(l))/σ_y ≤ 0``.
+box centres are fixed at the initial frame), and the stress bounds ``|σ| ≤ σ_y`` and buckling
+``(−σ − σ_cr(l))/σ_y ≤ 0`` (σ the linearized axial stress, σ_cr with K = 1.2 and I at a_max).
+Stress rows: exact per-bar rows ``−1 ≤ σ/σ_y ≤ 1`` and ``(−σ − σ_cr)/σ_y ≤ 0`` for the bars whose
+initial ratio (yield or buckling) is at least ``stress_screen``, plus ONE Kreisselmeier-
+Steinhauser row ``KS_ρ(all 3b stress rows) ≤ 0`` covering every bar (KS ≥ max, so it is
+conservative by at most log(3b)/ρ; ρ = ``ks_rho``). The KS gradient costs one adjoint solve,
+so the Jacobian stays cheap; per-bar rows cost one adjoint each. Stresses are evaluated at
+``load_factor`` × the design load (``keep_collapse``: at least the initial collapse factor
++ ``collapse_margin``, so the collapse load cannot fall).
+
+The final frame (small straight bars removed, the rest at a_max) is re-analysed and re-checked
+with the exact per-bar rules of ``frame.check``; anything still violated is reported.
 """
 
 from __future__ import annotations
@@ -70,9 +80,9 @@ class OptParams:
     w_sparse: float = 0.1
     gamma: float = 3.0
     w_target: float = 1.0
-    w_reg_length: float = 0.1
-    w_reg_sine: float = 0.1
-    w_reg_cosine: float = 0.1
+    w_reg_length: float = 1.0
+    w_reg_sine: float = 3.0
+    w_reg_cosine: float = 1.0
     tau: float = 5.0
     w_art: float = 0.0
     a_max: float | None = None  # default: the largest straight-bar area of the input
@@ -82,6 +92,9 @@ class OptParams:
     stress: bool = True
     stress_screen: float = 0.5  # per-bar stress rows for bars above this initial ratio
     ks_rho: float = 50.0  # KS aggregation sharpness of the all-bar stress row
+    load_factor: float = 1.0  # stress rows hold at load_factor × the design load
+    keep_collapse: bool = False  # ... and at least at the initial collapse factor (+ margin)
+    collapse_margin: float = 0.02
     max_iter: int = 150
     tol: float = 1e-6
     outer_iterations: int = 1
@@ -266,12 +279,20 @@ class FrameProblem:
         # stress rows: per bar for the critical bars (initial yield or buckling ratio above
         # stress_screen), plus one KS aggregate over every bar's three stress rows
         self.crit = np.zeros(0, np.int64)
+        self.lf = 1.0
+        self.collapse0 = None
         if prm.stress:
             from .analysis import axial_stress
 
             sig0, _ = axial_stress(self.P0, frame.bars, sol0.u, self.E)
             scr0 = buckling_stress(frame, self.P0, self.a_ref, prm.fab.K_buckling)
             ratio0 = np.maximum(np.abs(sig0) / self.sy, -sig0 / scr0)
+            self.collapse0 = 1.0 / max(float(ratio0.max()), 1e-300)
+            lf = float(prm.load_factor)
+            if prm.keep_collapse:
+                lf = max(lf, self.collapse0 * (1.0 + prm.collapse_margin))
+            self.lf = lf
+            ratio0 = ratio0 * lf
             self.crit = np.flatnonzero(ratio0 >= prm.stress_screen)
         nc = len(self.crit)
         self.m_stress = 2 * nc + 1 if prm.stress else 0
@@ -448,6 +469,7 @@ class FrameProblem:
     def _stress_rows(self, z):
         st = self._solve(z)
         sig, scr = self._stress_values(st)
+        sig = sig * self.lf
         ks, _ = self._ks(sig, scr)
         c = self.crit
         return np.r_[sig[c] / self.sy, (-sig[c] - scr[c]) / self.sy, ks]
@@ -491,10 +513,10 @@ class FrameProblem:
         Ws[c, np.arange(nc)] = 1 / self.sy
         Ws[c, nc + np.arange(nc)] = -1 / self.sy
         Wc[c, nc + np.arange(nc)] = -1 / self.sy
-        _, w = self._ks(sig, scr)
+        _, w = self._ks(sig * self.lf, scr)
         Ws[:, -1] = (w[0] - w[1] - w[2]) / self.sy
         Wc[:, -1] = -w[2] / self.sy
-        return self._combo_grad(st, Ws, Wc)
+        return self._combo_grad(st, Ws * self.lf, Wc)
 
     def constraints(self, z):
         st = self._solve(z)
@@ -548,8 +570,8 @@ class FrameProblem:
                      ("max_iter", int(self.prm.max_iter)), ("tol", float(self.prm.tol)),
                      ("constr_viol_tol", 1e-8), ("acceptable_constr_viol_tol", 1e-7),
                      ("mu_strategy", "adaptive"), ("bound_relax_factor", 0.0),
-                     ("acceptable_tol", 1e-4), ("acceptable_iter", 10),
-                     ("acceptable_obj_change_tol", 1e-5),
+                     ("acceptable_tol", 1e-2), ("acceptable_iter", 8),
+                     ("acceptable_obj_change_tol", 1e-4),
                      *self.extra_options.items()):
             nlp.add_option(k, v)
         z, info = nlp.solve(np.asarray(self.z0 if z0 is None else z0, float))

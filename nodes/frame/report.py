@@ -35,6 +35,12 @@ def _figures(frame: Frame, a_max, prm: FabParams) -> tuple[dict, dict]:
     return fig, rep.checks
 
 
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
 def frame_report(initial: Frame, optimized: Frame | None = None,
                  optimization: Report | None = None, prm: FabParams | None = None,
                  a_max: float | None = None) -> Report:
@@ -44,22 +50,19 @@ def frame_report(initial: Frame, optimized: Frame | None = None,
     before, _ = _figures(initial, a_max, prm)
     figures = {f"{k}_before": v for k, v in before.items()}
     checks = {}
-    table = []
+    table = [["figure", "before", "after"]]
     if optimized is not None:
         after, checks = _figures(optimized, a_max, prm)
         figures.update({f"{k}_after": v for k, v in after.items()})
         for key in ("weight_kg", "bars", "straight_bars", "max_stress_ratio", "compliance",
                     "collapse_load_N"):
-            table.append({"figure": key, "before": before.get(key), "after": after.get(key)})
+            table.append([key, _fmt(before.get(key)), _fmt(after.get(key))])
+        # goals, not fabrication requirements: reported as figures
         if "collapse_load_N" in before and "collapse_load_N" in after:
-            checks["collapse_load_not_lower"] = {
-                "passed": after["collapse_load_N"] >= before["collapse_load_N"] * (1 - 1e-9),
-                "count": int(after["collapse_load_N"] < before["collapse_load_N"]),
-                "worst": after["collapse_load_N"], "bound": before["collapse_load_N"]}
-        checks["weight_not_higher"] = {
-            "passed": after["weight_kg"] <= before["weight_kg"] * (1 + 1e-9),
-            "count": int(after["weight_kg"] > before["weight_kg"]),
-            "worst": after["weight_kg"], "bound": before["weight_kg"]}
+            figures["collapse_load_ratio"] = after["collapse_load_N"] / before["collapse_load_N"]
+            figures["collapse_load_raised"] = after["collapse_load_N"] >= before["collapse_load_N"]
+        figures["weight_ratio"] = after["weight_kg"] / before["weight_kg"]
+        figures["weight_reduced"] = after["weight_kg"] < before["weight_kg"]
     else:
         _, checks = _figures(initial, a_max, prm)
     if optimization is not None:
@@ -69,4 +72,6 @@ def frame_report(initial: Frame, optimized: Frame | None = None,
                 figures[key] = optimization.figures[key]
     fab = figures.get("fabricable_after", figures.get("fabricable_before"))
     figures["fabricable"] = bool(fab)
+    if len(table) == 1:
+        table = []
     return Report(title="frame.report", figures=figures, checks=checks, table=table)

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from fabflow.engine import NodeError
 from fabflow.nodes.frame.analysis import analyze, element_matrices
 from fabflow.nodes.frame.types import Frame, cantilever, grid_frame, l_frame, portal

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from fabflow.nodes.frame.fabrication import (
     FabConstraints,
     FabParams,

@@ -162,3 +162,14 @@ def test_params_are_frozen():
     p = OptParams()
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.alpha = 2.0
+
+
+def test_keep_collapse_raises_collapse_load():
+    from fabflow.nodes.frame.collapse import collapse_load
+
+    f = stool_unit(3, 5)
+    res = optimize_frame(f, OptParams(keep_collapse=True, max_iter=80))
+    fig = res.report.figures
+    assert fig["fabricable"]
+    assert fig["weight_after_kg"] <= fig["weight_before_kg"]
+    assert collapse_load(res.frame, fig["a_max"]).load >= collapse_load(f).load

@@ -2,6 +2,7 @@ import pickle
 
 import numpy as np
 import pytest
+
 from fabflow.nodes.frame.types import (
     Frame,
     cantilever,
