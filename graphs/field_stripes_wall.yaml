@@ -4,7 +4,7 @@ description: >
   Knöppel direction field aligned with the principal curvature of the bulged wall, the two
   orthogonal stripe families of that field (Knöppel 2015) and their isolines.
 inputs:
-  surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall}}}
+  surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 100}}}
   spacing: {type: float, default: 0.1}
 nodes:
   curvature:
