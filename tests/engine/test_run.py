@@ -302,3 +302,13 @@ def test_memory_cache_budget_and_lru(reg):
     """, reg)
     e.run(g)
     assert e.cache.memory.bytes <= 3 * 2**20 and e.cache.memory.evictions >= 1
+
+
+def test_dask_existing_scheduler_address(reg):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        r = Engine(registry=reg).run(G(MAP, reg), executor="dask",
+                                     scheduler=cluster.scheduler_address)
+        assert r.ok and r.outputs["s"] == 14850.0
