@@ -88,15 +88,16 @@ def main() -> None:
     rb = make_robot(make_loop_tool("semicircular", 0.02, 0.01))
     target = relief()
     poses = relief_poses(target, args.points, args.paths)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = P.plan(rb, poses, target, settings=P.PlanSettings())
-    t = time.perf_counter() - t0
+    t, cpu = time.perf_counter() - t0, time.process_time() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2  # KiB -> GiB
     r = res.report
     lo, hi = 81 * 60 / 9, 333 * 60 / 3  # thesis per-patch time range, seconds
     print(f"patch: {len(poses)} tool poses, {args.paths} paths -> {r['samples']} trajectory "
           f"samples, {r['iterations']} iterations, {r['evaluations']} energy evaluations")
-    print(f"plan time        {t:8.1f} s   (target <= 120 s)")
+    print(f"plan time        {t:8.1f} s   (target <= 120 s); process CPU {cpu:.1f} s "
+          f"(wall > CPU when the machine is shared)")
     print(f"thesis per patch {lo:8.0f}-{hi:.0f} s; ratio ours/thesis {t / lo:.4f} (vs 9 min) "
           f"... {t / hi:.5f} (vs 111 min)")
     print(f"  distance       {r['time_distance']:8.2f} s  ({r['distance_queries']} queries)")

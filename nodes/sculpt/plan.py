@@ -58,7 +58,7 @@ class PlanSettings:
     iters_stage1: int = 25
     iters_stage2: int = 10
     fade_rounds: int = 3
-    turntable: str = "fixed"      # "fixed" (use turntable_angle) or "search"
+    turntable: str = "search"     # "fixed" (only turntable_angle) or "search" (1.8 deg steps)
     turntable_angle: float = 0.0  # rad
     w_match: float = 1e4
     w_orient: float = 30.0
@@ -124,16 +124,20 @@ def _lifted(positions, frames, lift, n):
     return positions[None, :] + (lift * s)[:, None] * frames[:, 0][None, :], s
 
 
-def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None):
-    """Turntable angle (multiple of the step) at which IK reaches every pose; 'fixed' mode
-    just checks the given angle. Returns (theta, feasible mask at that angle)."""
+def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None,
+                     penalty=None):
+    """Turntable angle (a multiple of the 1.8 degree step) for one toolpath.
+
+    'fixed' mode only tries ``settings.turntable_angle``; 'search' tries multiples of 9 degrees
+    around the whole circle, nearest to the previous path's angle (or the given angle) first,
+    and takes the first at which IK reaches every pose. Returns (theta, feasible mask) — the
+    best-covering angle when none reaches all poses."""
+    ref = robot.quantize_turntable(settings.turntable_angle if prev is None else prev)
     if settings.turntable == "fixed":
         cands = [robot.quantize_turntable(settings.turntable_angle)]
     else:
-        k = np.arange(-100, 100, 5)
-        cands = list(k * robot.turntable_step)
-        ref = 0.0 if prev is None else prev
-        cands.sort(key=lambda t: abs(t - ref))
+        k = np.arange(-20, 20)
+        cands = sorted((ref + k * 5 * robot.turntable_step).tolist(), key=lambda t: abs(t - ref))
     best = None
     for th in cands:
         P = robot.to_world(pos_o, th)
@@ -141,7 +145,7 @@ def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings,
         _, feas = robot.ik_path(P, F)
         score = feas.mean()
         if best is None or score > best[1] + 1e-12:
-            best = (th, score, feas)
+            best = (float(th), score, feas)
         if score == 1.0:
             break
     return best[0], best[2]
@@ -635,11 +639,10 @@ def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
     swp_tool = np.where(info["sphere_is_tool"][None], info["spheres_workpiece"], np.inf).min(1)
     tob = info["tool_obstacles"].min(axis=1)
     jl = np.minimum(X - rb.q_lo[:6], rb.q_hi[:6] - X).min(axis=1)
-    tol = 1e-4
     lab = pr.labels
     tool_lam = np.where(lab == FREE, st.margin, st.tool_margin)
-    ok = ((self_min >= -tol) & (sob >= st.margin - 1e-3) & (swp_arm >= st.margin - 1e-3)
-          & (swp_tool >= tool_lam - 1e-3) & (tob >= st.margin - 1e-3) & (jl >= 0))
+    ok = ((self_min >= st.self_margin - 1e-3) & (sob >= st.margin - 1e-3)
+          & (swp_arm >= st.margin - 1e-3) & (swp_tool >= tool_lam - 1e-3) & (tob >= st.margin - 1e-3) & (jl >= 0))
     pos_err = np.linalg.norm(info["tool_pos"] - pr.match_pos, axis=1)
     return {"ok": ok, "self": self_min, "spheres_obstacles": sob, "arm_workpiece": swp_arm,
             "tool_workpiece": swp_tool, "tool_obstacles": tob, "joint_margin": jl,

@@ -102,7 +102,7 @@ def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mes
          obstacles: Mesh = None, *,
          margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
          tau: Annotated[float, Range(1e-4, 0.05)] = 0.004,
-         turntable: Literal["fixed", "search"] = "fixed",
+         turntable: Literal["fixed", "search"] = "search",
          turntable_angle: Annotated[float, Range(-360.0, 360.0)] = 0.0,
          iters_stage1: Annotated[int, Range(1, 500)] = 25,
          iters_stage2: Annotated[int, Range(0, 500)] = 10,
@@ -115,7 +115,9 @@ def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mes
     poses: tool poses in the workpiece's object frame; target: the target surface (default
     poses.target); workpiece: the current stock for clearance (default the target);
     obstacles: extra static obstacles in the robot base frame (watertight mesh).
-    turntable_angle: degrees (fixed mode); search mode picks 1.8-degree multiples per path.
+    turntable_angle: degrees; 'fixed' uses only it, 'search' (default) starts there and picks,
+        per toolpath, the nearest multiple of 9 degrees (1.8-degree steps) at which every pose
+        is reachable.
     Unreachable or unresolved toolpaths are reported and left out of the trajectory.
     """
     from .plan import PlanSettings
@@ -261,7 +263,7 @@ def report(robot: RobotCell, trajectory: Trajectory, plan_report: Report = None,
         if src is not None:
             figs.update({k: v for k, v in src.figures.items() if k not in figs})
     checks = {
-        "self_clearance": {"passed": bool(min(pairs.values()) >= -1e-4),
+        "self_clearance": {"passed": bool(min(pairs.values()) >= self_margin - 1e-3),
                            "min": float(min(pairs.values())), "planner_margin": self_margin},
         "obstacle_clearance": {"passed": bool(c["obstacles"].min() >= margin - 1e-3),
                                "min": float(c["obstacles"].min()), "margin": margin},

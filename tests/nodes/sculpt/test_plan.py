@@ -3,13 +3,14 @@ a small real plan in which the IK-initialised path collides and the planned one 
 
 import numpy as np
 import pytest
-from _sculpt_scenes import bar_obstacle, concat, line_poses, slab
 
 from fabflow.nodes.sculpt import plan as P
 from fabflow.nodes.sculpt.distance import obstacle_grid
 from fabflow.nodes.sculpt.penalties import assemble, one_sided, smooth_step
 from fabflow.nodes.sculpt.robot import make_robot
 from fabflow.nodes.sculpt.tool import make_loop_tool
+
+from ._sculpt_scenes import bar_obstacle, concat, line_poses, slab
 
 
 @pytest.fixture(scope="module")
@@ -127,3 +128,17 @@ def test_small_plan_resolves_collision_and_reports_unreachable(rb):
     # tool tilted away from the bar (towards -y) in the middle of the path
     mid = np.flatnonzero(cut)[len(np.flatnonzero(cut)) // 2]
     assert fin["tool_obstacles"][mid] > 0 and res.X[mid].shape == (6,)
+
+
+def test_turntable_search_reaches_a_path_fixed_angle_cannot(rb):
+    # a short path 0.45 m from the turntable axis on the far side from the robot
+    target = slab()
+    tp = line_poses(target, x0=0.45, x1=0.49, n=5)
+    ix = tp.paths()[0]
+    fixed = P.PlanSettings(turntable="fixed", turntable_angle=0.0)
+    th, feas = P.choose_turntable(rb, tp.positions[ix], tp.frames[ix], fixed)
+    assert th == 0.0 and not feas.all()
+    th, feas = P.choose_turntable(rb, tp.positions[ix], tp.frames[ix], P.PlanSettings())
+    assert feas.all() and th != 0.0
+    steps = th / rb.turntable_step
+    assert abs(steps - round(steps)) < 1e-9  # a whole number of 1.8 degree steps
