@@ -29,6 +29,13 @@ factor (default 1: centre-line distance above the *sum* of the diameters). The r
 centred on ``centres[u]`` (default: the centre of the unit's bounding box, so ``reach ≤ 0`` for
 every row iff the unit fits the box); the optimizer fixes the centres at the initial frame.
 
+Note on the plane rule, literally as the brief writes it: with ``e_il``, ``e_ik`` pointing from
+the bend node to its neighbours, ``n̂₁·n̂₂ = cos`` of the dihedral angle between the half-planes
+through ``e_ij`` containing l and k; a straight chain gives −1. Under the default bend (60°) and
+insertion (98°/105°) bounds the angle between ``e_il`` and ``e_ik`` is at least 120° while both
+stay within 105° of ``e_ij``, which already keeps the dihedral angle above 20°: at the default
+bounds the plane rule is implied by the others (its test loosens them to isolate it).
+
 Topological rules (straight bars welded only to continuous bars, never to each other nor two at
 one node) have no gradient: :func:`topology_violations` reports them; the optimizer does not
 change topology (it only removes straight bars).
@@ -494,6 +501,10 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
     fc = FabConstraints(frame, prm)
     checks = fc.summary()
     checks.update(topology_violations(frame))
+    problems = frame.validate()
+    checks["consistent"] = {"passed": not problems, "count": len(problems), "worst": None,
+                            "bars": [], "problems": problems[:20],
+                            "description": "chains and kind-0 bars describe the same segments"}
     figures = {"nodes": frame.n_nodes, "bars": frame.n_bars,
                "straight_bars": int(frame.straight.sum()), "chains": len(frame.chains),
                "weight_kg": frame.weight()}

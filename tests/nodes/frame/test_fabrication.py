@@ -184,3 +184,10 @@ def test_structure_is_fixed(name):
     r, c = fc.structure
     assert len(r) == len(fc.jacobian(f.nodes)) == len(c)
     assert fc.slices[name].stop >= fc.slices[name].start
+
+
+def test_inconsistent_chains_reported():
+    f = tee()
+    g = f.replace(bar_kind=np.array([0, 0, 0, 0, 0]))  # the straight bar marked continuous
+    rep = check_report(g)
+    assert "consistent" in failing(rep)

@@ -173,3 +173,48 @@ def test_keep_collapse_raises_collapse_load():
     assert fig["fabricable"]
     assert fig["weight_after_kg"] <= fig["weight_before_kg"]
     assert collapse_load(res.frame, fig["a_max"]).load >= collapse_load(f).load
+
+
+def test_infeasible_problem_is_reported():
+    # straight bars are 60 mm, the bound 50 mm, and nodes may move 1 mm only
+    from fabflow.nodes.frame.fabrication import FabParams
+
+    f = stool_unit(3, 4)
+    res = optimize_frame(f, OptParams(max_iter=30, move_limit=0.001,
+                                      fab=FabParams(straight_max=0.05)))
+    assert res.status not in (0, 1)
+    assert not res.report.figures["fabricable"]
+    assert not res.report.checks["straight_max"]["passed"]
+    assert res.report.checks["straight_max"]["bars"]
+
+
+def test_target_matching_keeps_nodes_on_surface():
+    from fabflow.nodes.frame.optimize import _closest
+
+    f = stool_unit(3, 5)
+    tgt = cylinder_target()
+    free = ~f.support_mask.any(1)
+    d0 = _closest(tgt, f.nodes)[1][free].mean()
+    without = optimize_frame(f, OptParams(max_iter=40, w_target=0.0))
+    with_t = optimize_frame(f, OptParams(max_iter=40, w_target=50.0), target=tgt)
+    d_without = _closest(tgt, without.frame.nodes)[1][free].mean()
+    d_with = _closest(tgt, with_t.frame.nodes)[1][free].mean()
+    assert d0 < 5e-4  # the cylinder is a 64-gon
+    assert d_with < 0.5 * d_without
+    assert with_t.report.figures["objective_terms"]["target"] >= 0
+
+
+def test_results_pickle_and_write(tmp_path):
+    import pickle
+
+    from fabflow.nodes.frame import nodes as N
+
+    out = N.optimize(stool_unit(3, 4), max_iter=5)
+    pickle.loads(pickle.dumps(out))
+    files = out.history.write(tmp_path / "h.json")
+    assert any(p.suffix == ".png" for p in files)
+    files = out.frame.write(tmp_path / "f.json")
+    assert (tmp_path / "f_tubes.obj").exists()
+    header, arrays = out.frame.to_wire()
+    back = type(out.frame).from_wire(header, arrays)
+    assert np.allclose(back.nodes, out.frame.nodes) and len(back.chains) == 3
