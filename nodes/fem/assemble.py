@@ -69,15 +69,27 @@ def element_dofs(F: np.ndarray) -> np.ndarray:
 
 def assemble_stiffness(V: np.ndarray, F: np.ndarray, E: float, nu: float, t,
                        drill: float = 1e-3):
-    """Global stiffness (6n × 6n CSR), element matrices (m, 18, 18), frames and areas."""
+    """Global stiffness (6n × 6n CSR), element matrices (m, 18, 18), frames and areas.
+
+    Assembled as 6×6 vertex blocks: the 9 blocks of every element are sorted by (row, column)
+    vertex and summed with one ``np.add.reduceat`` into a BSR matrix (no Python loop over
+    faces; faster than COO→CSR duplicate summation over 324 scalars per face).
+    """
     Ke, R, area = element_stiffness_global(V, F, E, nu, t, drill)
-    dofs = element_dofs(F)
-    rows = np.repeat(dofs, 18, axis=1).ravel()
-    cols = np.tile(dofs, (1, 18)).ravel()
-    n = 6 * V.shape[0]
-    K = sp.coo_matrix((Ke.ravel(), (rows, cols)), shape=(n, n)).tocsr()
-    K = 0.5 * (K + K.T)
-    return K.tocsr(), Ke, R, area
+    n = V.shape[0]
+    m = F.shape[0]
+    F = np.asarray(F, np.int64)
+    blocks = Ke.reshape(m, 3, 6, 3, 6).transpose(0, 1, 3, 2, 4).reshape(9 * m, 6, 6)
+    key = (F[:, :, None] * n + F[:, None, :]).ravel()
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    starts = np.concatenate([[0], np.flatnonzero(ks[1:] != ks[:-1]) + 1])
+    data = np.add.reduceat(blocks[order], starts, axis=0)
+    brow = ks[starts] // n
+    bcol = ks[starts] % n
+    indptr = np.searchsorted(brow, np.arange(n + 1))
+    K = sp.bsr_matrix((data, bcol, indptr), shape=(6 * n, 6 * n)).tocsr()
+    return K, Ke, R, area
 
 
 def corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:

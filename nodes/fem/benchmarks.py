@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["grid", "square_plate", "scordelis_lo", "pinched_cylinder", "kirsch_plate",
-           "revolution_surface", "kirsch_stress", "stool_surface"]
+           "revolution_surface", "kirsch_stress", "stool_surface", "hypar_patch",
+           "spherical_cap", "opensees_solve"]
 
 
 def grid(nx: int, ny: int, pattern: str = "alternate") -> tuple[np.ndarray, np.ndarray]:
@@ -177,3 +178,58 @@ def stool_surface(n_rings: int = 24, n_around: int = 64, height: float = 0.45,
     z = height * s
     r = r_bottom * (1 - s) + r_top * s - (r_bottom + r_top - 2 * r_waist) * 2 * s * (1 - s)
     return revolution_surface(r, z, n_around)
+
+
+def hypar_patch(n: int, c: float = 0.3, size: float = 2.0):
+    """Hyperbolic paraboloid z = c(x² − y²) over a size×size square (checkerboard grid)."""
+    uv, F = grid(n, n, "alternate")
+    x = size * (uv[:, 0] - 0.5)
+    y = size * (uv[:, 1] - 0.5)
+    return np.column_stack([x, y, c * (x * x - y * y)]), F
+
+
+def spherical_cap(n_rings: int, n_around: int, R: float = 1.0, half_angle_deg: float = 40.0):
+    """Doubly curved spherical cap (open, pole cut off by a tiny ring), about z."""
+    ang = np.radians(half_angle_deg)
+    a = np.linspace(0.05 * ang, ang, n_rings + 1)
+    return revolution_surface(R * np.sin(a), R * np.cos(a), n_around)
+
+
+def opensees_solve(V: np.ndarray, F: np.ndarray, E: float, nu: float, t: float,
+                   fixed: np.ndarray, nodal: np.ndarray, element: str = "ShellDKGT"):
+    """Solve the same linear model with openseespy (peer check; imports it lazily).
+
+    Returns (U (n, 6), seconds for the whole model build + analysis, seconds of analyze()).
+    """
+    import time
+
+    import openseespy.opensees as ops
+
+    t0 = time.perf_counter()
+    ops.wipe()
+    ops.model("basic", "-ndm", 3, "-ndf", 6)
+    for i, p in enumerate(np.asarray(V, float)):
+        ops.node(i + 1, *map(float, p))
+    ops.section("ElasticMembranePlateSection", 1, float(E), float(nu), float(t), 0.0)
+    for k, f in enumerate(np.asarray(F)):
+        ops.element(element, k + 1, *[int(i) + 1 for i in f], 1)
+    for i in np.nonzero(np.asarray(fixed).any(1))[0]:
+        ops.fix(int(i) + 1, *[int(b) for b in fixed[i]])
+    ops.timeSeries("Linear", 1)
+    ops.pattern("Plain", 1, 1)
+    for i in np.nonzero(np.abs(nodal).sum(1))[0]:
+        ops.load(int(i) + 1, *map(float, nodal[i]))
+    ops.system("UmfPack")
+    ops.numberer("RCM")
+    ops.constraints("Plain")
+    ops.integrator("LoadControl", 1.0)
+    ops.algorithm("Linear")
+    ops.analysis("Static")
+    t1 = time.perf_counter()
+    ok = ops.analyze(1)
+    t2 = time.perf_counter()
+    if ok != 0:
+        raise RuntimeError(f"openseespy analyze failed ({ok})")
+    U = np.array([ops.nodeDisp(i + 1) for i in range(len(V))])
+    ops.wipe()
+    return U, t2 - t0, t2 - t1

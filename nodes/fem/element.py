@@ -161,9 +161,12 @@ def _dkt_coefficients(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return Cx, Cy
 
 
-def dkt_B(xy: np.ndarray, xi: float, eta: float) -> np.ndarray:
-    """DKT curvature matrix (m, 3, 9) at reference point (ξ, η): ``κ = B (w, θx, θy)_{1..3}``."""
-    Cx, Cy = _dkt_coefficients(xy)
+def dkt_B(xy: np.ndarray, xi: float, eta: float, coefficients=None) -> np.ndarray:
+    """DKT curvature matrix (m, 3, 9) at reference point (ξ, η): ``κ = B (w, θx, θy)_{1..3}``.
+
+    ``coefficients``: the per-element ``(Cx, Cy)`` when already computed.
+    """
+    Cx, Cy = _dkt_coefficients(xy) if coefficients is None else coefficients
     dxi, deta = _quadratic_shape_derivatives(xi, eta)
     Hx_xi = Cx @ dxi
     Hx_eta = Cx @ deta
@@ -192,14 +195,15 @@ def element_stiffness_local(xy: np.ndarray, E: float, nu: float, t,
     K = np.zeros((m, 18, 18))
     Bm, A, bw = membrane_B(xy)
     Dm = membrane_D(E, nu, t)
-    Km = A[:, None, None] * np.einsum("mki,mkl,mlj->mij", Bm, Dm, Bm)
+    Km = A[:, None, None] * (Bm.transpose(0, 2, 1) @ (Dm @ Bm))
     K[:, LOCAL_MEMBRANE[:, None], LOCAL_MEMBRANE[None, :]] += Km
     Db = bending_D(E, nu, t)
     pts, wts = dkt_gauss_points()
     Kb = np.zeros((m, 9, 9))
+    coef = _dkt_coefficients(xy)
     for (xi, eta), w in zip(pts, wts, strict=True):  # 3 quadrature points, not faces
-        Bb = dkt_B(xy, xi, eta)
-        Kb += (w * 2.0 * A)[:, None, None] * np.einsum("mki,mkl,mlj->mij", Bb, Db, Bb)
+        Bb = dkt_B(xy, xi, eta, coef)
+        Kb += (w * 2.0 * A)[:, None, None] * (Bb.transpose(0, 2, 1) @ (Db @ Bb))
     K[:, LOCAL_BENDING[:, None], LOCAL_BENDING[None, :]] += Kb
     if drill > 0:
         # g_i · u = θz_i − ω, over the 9 DOFs (u1 v1 u2 v2 u3 v3 θz1 θz2 θz3)
@@ -208,7 +212,7 @@ def element_stiffness_local(xy: np.ndarray, E: float, nu: float, t,
         G = np.zeros((m, 3, 9))
         G[:, :, :6] = -bw[:, None, :]
         G[:, [0, 1, 2], [6, 7, 8]] = 1.0
-        Kd = kd[:, None, None] * np.einsum("mki,mkj->mij", G, G)
+        Kd = kd[:, None, None] * (G.transpose(0, 2, 1) @ G)
         K[:, idx[:, None], idx[None, :]] += Kd
     return K
 
@@ -228,7 +232,7 @@ def element_stiffness_global(V: np.ndarray, F: np.ndarray, E: float, nu: float, 
     R, area = face_frames(V, F)
     xy = local_coordinates(V, F, R)
     Kl = element_stiffness_local(xy, E, nu, t, drill)
-    # K_g = Tᵀ K_l T, done block-wise: (m, 6, 3, 6, 3)
-    K5 = Kl.reshape(-1, 6, 3, 6, 3)
-    Kg = np.einsum("mai,mpaqb,mbj->mpiqj", R, K5, R, optimize=True)
-    return Kg.reshape(-1, 18, 18), R, area
+    # K_g = Tᵀ K_l T with T block-diagonal (six 3×3 blocks R): batched matmuls
+    T = transformation(R)
+    Kg = T.transpose(0, 2, 1) @ Kl @ T
+    return 0.5 * (Kg + Kg.transpose(0, 2, 1)), R, area
