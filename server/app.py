@@ -521,8 +521,12 @@ class BridgeServer:
                                   "this server does not run inline graphs (start it with "
                                   "--allow-inline); run a graph by name instead", "/yaml",
                                   msg.id)
-        sess.remember_run_id(run_id)
         graph, inputs, name = await asyncio.to_thread(self._prepare, msg)
+        if run_id in sess.runs or run_id in sess.recent_run_ids:  # raced while preparing
+            raise P.ProtocolError(P.ErrorCode.DUPLICATE_RUN_ID,
+                                  f"run id {run_id!r} was already used in this session",
+                                  "/run_id", msg.id)
+        sess.remember_run_id(run_id)
         run = RunState(run_id, name, graph, inputs, d.get("overrides") or {},
                        d.get("outputs"), d.get("array_encoding", "binary"),
                        _cancel_token())

@@ -112,3 +112,10 @@ def read_text(*, path: str, ctx: Context = None) -> str:
 def big(*, n: int = 1000000) -> np.ndarray:
     """A float64 array of n zeros (memory tests)."""
     return np.zeros(n)
+
+
+@node("bt.stuck", version=1)
+def stuck(x: Any = None, *, seconds: float = 30.0) -> Any:
+    """Sleeps without ever reporting progress (a solver stuck in one long call)."""
+    time.sleep(seconds)
+    return x

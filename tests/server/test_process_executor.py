@@ -1,0 +1,52 @@
+"""The bridge on the engine's process executor: real library nodes, and cancellation of a
+node stuck in one long call (the executor terminates its worker)."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import numpy as np
+
+from fabflow.engine.types import Report
+from fabflow.nodes.types import Mesh
+
+from .conftest import ServerThread, arun, assert_schema_clean, config, connect
+
+
+def test_process_executor_real_nodes_and_stuck_cancel():
+    s = ServerThread(config(executor="process", workers=2))
+    try:
+        async def main():
+            c = await connect(s)
+            # the library's mesh nodes, default input from mesh.primitive, on worker processes
+            res = await c.run_and_wait("real_mesh", timeout=60)
+            assert res.ok, res
+            rep = res.outputs["report"]
+            assert isinstance(rep, Report) and rep.figures
+            # the same graph with the client's own mesh
+            m = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.0]]),
+                     np.array([[0, 1, 2], [1, 3, 2]]))
+            res = await c.run_and_wait("real_mesh", inputs={"surface": m}, timeout=60)
+            assert res.ok and res.outputs["report"].figures != rep.figures
+            # a node stuck in a long call: cancel terminates its worker
+            events = []
+            h = await c.run("stuck", on_event=events.append)
+            while not any(e["type"] == "node_started" for e in events):
+                await asyncio.sleep(0.02)
+            await asyncio.sleep(0.3)
+            t0 = time.monotonic()
+            await h.cancel()
+            r = await h.result(20)
+            assert r.cancelled and time.monotonic() - t0 < 5
+            # the pool still works afterwards, for this client and others
+            assert (await c.run_and_wait("trivial", inputs={"x": 1.0}, timeout=30)).outputs == \
+                {"y": 2.0}
+            other = await connect(s)
+            assert (await other.run_and_wait("trivial", inputs={"x": 2.0}, timeout=30)).ok
+            assert_schema_clean(c)
+            await c.close()
+            await other.close()
+        arun(main(), timeout=120)
+    finally:
+        s.stop()
