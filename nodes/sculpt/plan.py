@@ -642,7 +642,8 @@ def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
     lab = pr.labels
     tool_lam = np.where(lab == FREE, st.margin, st.tool_margin)
     ok = ((self_min >= st.self_margin - 1e-3) & (sob >= st.margin - 1e-3)
-          & (swp_arm >= st.margin - 1e-3) & (swp_tool >= tool_lam - 1e-3) & (tob >= st.margin - 1e-3) & (jl >= 0))
+          & (swp_arm >= st.margin - 1e-3) & (swp_tool >= tool_lam - 1e-3)
+          & (tob >= st.margin - 1e-3) & (jl >= 0))
     pos_err = np.linalg.norm(info["tool_pos"] - pr.match_pos, axis=1)
     return {"ok": ok, "self": self_min, "spheres_obstacles": sob, "arm_workpiece": swp_arm,
             "tool_workpiece": swp_tool, "tool_obstacles": tob, "joint_margin": jl,
