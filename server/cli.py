@@ -20,6 +20,7 @@ import importlib
 import json
 import logging
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -73,7 +74,8 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--grace", type=float, default=30.0,
                    help="seconds a disconnected session keeps running and buffering events "
                         "for its client to reconnect (default 30)")
-    p.add_argument("--nodes-module", action="append", default=[], metavar="MODULE",
+    p.add_argument("--nodes-module", "--plugin", dest="nodes_module", action="append",
+                   default=[], metavar="MODULE",
                    help="also register the nodes of this importable module (repeatable)")
     p.add_argument("--log-level", default="INFO")
 
@@ -141,10 +143,19 @@ def serve_main(args: argparse.Namespace) -> int:
               f"{', '.join(graphs) or 'none'}; token {'required' if token else 'off'}; "
               f"inline YAML {'allowed' if cfg.allow_inline else 'off'})", file=sys.stderr,
               flush=True)
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                loop.add_signal_handler(sig, stop.set)
+            except (NotImplementedError, RuntimeError):  # e.g. Windows, or not main thread
+                pass
         try:
-            await server.serve_forever()
+            await stop.wait()
         finally:
+            # cancels every run (process workers are ended), closes every connection (1001)
             await server.close()
+        print("fabflow serve: stopped", file=sys.stderr)
 
     try:
         asyncio.run(main())
