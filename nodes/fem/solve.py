@@ -90,6 +90,12 @@ def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, densit
             f[:, :3] += self_weight_loads(V, F, area, density, t, grav)
         Fext[c] = f.ravel()
     free = ~fixed.ravel()
+    for c in range(C):
+        tot = np.abs(Fext[c]).sum()
+        on_fixed = np.abs(Fext[c, ~free]).sum()
+        if tot > 0 and on_fixed > 1e-9 * tot:
+            warnings.append(f"load case {c}: {100 * on_fixed / tot:.3g} % of the applied load "
+                            "acts on supported DOFs and goes straight into the reactions")
     U = np.zeros((C, 6 * n))
     t1 = time.perf_counter()
     nonzero = np.abs(Fext).max(axis=1) > 0

@@ -103,11 +103,22 @@ def vertex_average(V, F, face_values: np.ndarray, axis: int = 0) -> np.ndarray:
 
 
 def vertex_frames(V, F) -> np.ndarray:
-    """Per-vertex frames (n, 3, 3), rows ``(e1, e2, n)``.
+    """Per-vertex frames (n, 3, 3), rows ``(e1, e2, n)``: the frames ``field.direction`` uses.
 
-    The same frames as ``fabflow.nodes.field.operators.vertex_tangent_frames`` (angle-weighted
-    normal, first incident edge projected to the tangent plane), used when that module exists.
+    First choice: the intrinsic halfedge frames of ``fabflow.nodes.field.halfedge.vertex_frames``
+    (so ``guidance`` can be fed to field.direction as is); else the tangent frames of
+    ``fabflow.nodes.field.operators.vertex_tangent_frames`` (angle-weighted normal, first
+    incident edge projected); else the same definition computed here.
     """
+    try:
+        from fabflow.nodes.field.halfedge import vertex_frames as he_frames
+
+        fr = he_frames(V, F)
+        out = np.stack([fr.e1, fr.e2, fr.normal], axis=1)
+        if np.isfinite(out).all():
+            return out
+    except Exception:  # noqa: BLE001 - optional module; any failure falls back
+        pass
     try:
         from fabflow.nodes.field.operators import vertex_tangent_frames
 

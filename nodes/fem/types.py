@@ -196,8 +196,8 @@ class ShellResult(PortType):
         d = self.vertex_principal_dir[c, 0]          # mid-surface σ1 direction
         s = self.vertex_principal[c, 0, :, 0]
         arrows = (Vd, d * (np.abs(s) / max(float(np.abs(s).max()), 1e-300))[:, None])
-        title = (f"{self.mesh.name or 'shell'} — case {self.case_names[c]}: von Mises "
-                 f"(max {vm.max():.3g} Pa), σ1 directions, deformation ×{scale:.3g}")
+        title = (f"{self.mesh.name or 'shell'}, case {self.case_names[c]}: von Mises "
+                 f"(max {vm.max():.3g} Pa)\nmid-surface σ1 directions, deformation ×{scale:.3g}")
         files = []
         files.append(render.mesh_png(stem.with_suffix(".png"), Vd, F, vertex_values=vm,
                                      arrows=arrows, title=title, cmap="inferno"))

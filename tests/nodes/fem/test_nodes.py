@@ -144,3 +144,29 @@ def test_case_and_layer_selection(stool_run):
     assert np.allclose(o2.displacements.values, o.result.displacements[1])
     assert np.allclose(o2.stress_tensors, o.result.vertex_stress[1, 2])
     assert np.allclose(o2.envelope.values, o.envelope.values)
+
+
+def test_guidance_matches_field_direction_frames(stool_run):
+    he = pytest.importorskip("fabflow.nodes.field.halfedge")
+    dk = pytest.importorskip("fabflow.nodes.field.direction")
+    m, o = stool_run
+    fr = he.vertex_frames(m.vertices, m.faces)
+    assert np.allclose(o.vertex_frames[:, 0], fr.e1) and np.allclose(o.vertex_frames[:, 1], fr.e2)
+    q = dk.guidance_from_tensors(m.vertices, m.faces, o.stress_tensors, 2, "anisotropy",
+                                 "first", fr)
+    assert np.allclose(o.guidance, q, atol=1e-9 * np.abs(q).max())
+
+
+@pytest.mark.parametrize("shape, sup, case", [
+    ("stool", "stool", "stool"), ("table", "table", "table"), ("wall", "wall", "wall_all"),
+    ("wall", "wall_cantilever", "wall_cantilever")])
+def test_demo_shapes_with_presets(shape, sup, case):
+    prim = pytest.importorskip("fabflow.nodes.mesh.primitives")
+    m = prim.make_primitive(shape)
+    o = shell(m, supports(m, preset=sup), loads(m, preset=case), thickness=0.005)
+    assert o.report.passed
+    for name in o.result.case_names:
+        app = np.abs(o.result.applied[o.result.case_index(name)][:, :3].sum(0)).max()
+        assert np.isclose(app, 1500.0 if shape != "wall" else 300.0)
+    assert np.isfinite(o.von_mises.values).all() and o.von_mises.values.max() > 0
+    assert np.count_nonzero(np.linalg.norm(o.principal_directions.values, axis=1)) > 0

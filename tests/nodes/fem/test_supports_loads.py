@@ -222,3 +222,10 @@ def test_mismatched_inputs_are_node_errors():
         loads(m, cases=[{"name": "x", "loads": [{"type": "wind"}]}])
     with pytest.raises(NodeError, match="no load case"):
         shell(m, supports(m), loads(m, preset="stool"), case="nope")
+
+
+def test_load_on_supported_dofs_warns():
+    m = _stool()
+    ctx = Context()
+    shell(m, supports(m), loads(m, force=[0, 0, -10.0], select="lowest"), ctx=ctx)
+    assert any("supported DOFs" in w for w in ctx.warnings)
