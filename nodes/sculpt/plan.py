@@ -58,6 +58,7 @@ class PlanSettings:
     iters_stage1: int = 25
     iters_stage2: int = 10
     fade_rounds: int = 3
+    match_final: float = 0.01     # fraction of the pose-matching weight kept in the end (style)
     turntable: str = "search"     # "fixed" (only turntable_angle) or "search" (1.8 deg steps)
     turntable_angle: float = 0.0  # rad
     w_match: float = 1e4
@@ -683,7 +684,7 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             ctx.progress(0.4, "stage 1 done")
         for k in range(1, st.fade_rounds + 1):
             f = k / st.fade_rounds
-            pr.w = stage_weights(st, (1 - f) ** 2 * 1.0 + 1e-3 * (1 - f), f)
+            pr.w = stage_weights(st, max((1 - f) ** 2, st.match_final), f)
             X = optimize(pr, X, st.iters_stage2, ctx, log=log)
         fin = check_trajectory(pr, X)
         bad_paths = sorted({int(p) for p in pr.path_id[~fin["ok"]] if p >= 0})

@@ -142,3 +142,19 @@ def test_turntable_search_reaches_a_path_fixed_angle_cannot(rb):
     assert feas.all() and th != 0.0
     steps = th / rb.turntable_step
     assert abs(steps - round(steps)) < 1e-9  # a whole number of 1.8 degree steps
+
+
+@pytest.mark.slow
+def test_eye_concavity_initial_collides_planned_does_not():
+    from ._sculpt_scenes import eye_scene
+
+    rb = make_robot(make_loop_tool("semicircular", 0.008, 0.004))
+    target, tp = eye_scene()
+    res = P.plan(rb, tp, target, settings=P.PlanSettings())
+    st = res.problem.settings
+    assert res.initial_check["tool_workpiece"].min() < 0  # handle inside the clay at first
+    assert res.final_check["ok"].all() and res.trajectory.safe.all()
+    assert res.final_check["tool_workpiece"].min() >= st.tool_margin - 1e-3
+    cut = res.problem.labels == 2
+    err = res.final_check["pos_err"][cut]
+    assert np.median(err) < 0.01  # away from the pit walls the path is kept
