@@ -1,0 +1,56 @@
+fabflow: 1
+name: frameform-stool
+description: >
+  FrameForm I on the stool: shell FEM under 1500 N on the top ring (fixed lowest ring),
+  stress-aligned stripes (continuous bars along sigma1, the hoop direction), three units cut
+  along the straight-bar stripes from three seeds at the waist, two Poisson parameterizations
+  per unit, initialized and checked frames (B500A 4.5 mm) and their fabrication sequences.
+inputs:
+  surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: stool, resolution: 64}}}
+  seeds:
+    type: list
+    default: [[0.12, 0.0, 0.225], [-0.06, 0.1039, 0.225], [-0.06, -0.1039, 0.225]]
+nodes:
+  supports:
+    type: fem.supports
+    in: {mesh: $surface}
+    params: {preset: stool}
+  loads:
+    type: fem.loads
+    in: {mesh: $surface}
+    params: {preset: stool}
+  fem:
+    type: fem.shell
+    in: {mesh: $surface, supports: supports, loads: loads}
+    params: {thickness: 0.005}
+  stripes:
+    type: frame.stripes
+    in: {mesh: $surface, tensors: fem.stress_tensors, stress: fem.von_mises}
+    params: {principal: first}
+  decompose:
+    type: frame.decompose
+    in: {stripes: stripes.stripes}
+    params: {seeds: $seeds}
+  parameterize:
+    type: frame.parameterize
+    in: {unit: decompose.units}
+  initialize:
+    type: frame.initialize
+    in: {param: parameterize}
+    params: {diameter: 0.0045, grade: B500A}
+  check:
+    type: frame.check
+    in: {frame: initialize}
+  sequence:
+    type: frame.sequence
+    in: {frame: initialize}
+outputs:
+  stripes: stripes.stripes
+  continuous_stripes: stripes.continuous
+  straight_stripes: stripes.straight
+  cuts: decompose.cuts
+  layout: decompose.layout
+  parameterizations: parameterize
+  frames: initialize
+  checks: check
+  sequences: sequence
