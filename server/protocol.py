@@ -391,7 +391,39 @@ def encode_message_parts(msg: dict, arrays: list[np.ndarray]) -> list:
             parts.append(memoryview(a.reshape(-1)).cast("B"))
         if _pad8(a.nbytes):
             parts.append(b"\0" * _pad8(a.nbytes))
-    return parts
+    return _fragments(parts)
+
+
+FRAGMENT_BYTES = 1 << 20
+
+
+def _fragments(parts: list) -> list:
+    """Regroup parts into WebSocket fragments of about 1 MiB: small parts are joined, big
+    arrays sliced (views, no copy). websockets reassembles many moderate frames far faster
+    than one huge frame, and accepts at most 4096 fragments per message."""
+    total = sum(len(p) if not isinstance(p, memoryview) else p.nbytes for p in parts)
+    chunk = max(FRAGMENT_BYTES, -(-total // 2048))
+    out: list = []
+    small: list = []
+    small_n = 0
+    for p in parts:
+        n = p.nbytes if isinstance(p, memoryview) else len(p)
+        if n < 65536:
+            small.append(bytes(p))
+            small_n += n
+            if small_n >= 65536:
+                out.append(b"".join(small))
+                small, small_n = [], 0
+            continue
+        if small:
+            out.append(b"".join(small))
+            small, small_n = [], 0
+        mv = p if isinstance(p, memoryview) else memoryview(p)
+        for i in range(0, n, chunk):
+            out.append(mv[i:i + chunk])
+    if small:
+        out.append(b"".join(small))
+    return out
 
 
 _LITTLE = np.little_endian

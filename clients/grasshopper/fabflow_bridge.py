@@ -333,6 +333,10 @@ class BridgeClient(object):
         if limit and len(payload) > limit:
             raise BridgeError("too_large", "message of %d bytes exceeds the server's limit of %d"
                               % (len(payload), limit))
+        if isinstance(payload, bytes) and len(payload) > (1 << 20):
+            # fragments of 1 MiB: websockets reassembles them much faster than one huge frame
+            mv = memoryview(payload)
+            payload = [mv[i:i + (1 << 20)] for i in range(0, len(payload), 1 << 20)]
         with self._lock:
             self._ws.send(payload)
 
