@@ -79,12 +79,12 @@ def test_gradients_all_terms_fd(rb):
     smooth = {"match_pos", "match_axis0", "match_axis1", "facing", "smooth", "jsmooth",
               "interp", "step", "reg", "self", "joint_lo", "joint_hi", "prime"}
     got = _fd_check(pr, X, smooth)
-    assert smooth - got <= {"joint_lo", "joint_hi"} and ({"joint_lo", "joint_hi"} & got)
+    assert got == smooth  # every term was active and checked
     # distance-query terms: open3d works in float32, use a larger step
     dist_terms = {"spheres_obstacles", "spheres_workpiece", "tool_obstacles",
                   "free_workpiece", "penetration"}
     got = _fd_check(pr, X, dist_terms, h=1e-5, rtol=5e-3)
-    assert {"spheres_obstacles", "spheres_workpiece"} <= got
+    assert got == dist_terms
 
 
 def test_gn_step_is_descent_on_banded_system(rb):
