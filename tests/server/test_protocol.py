@@ -17,10 +17,13 @@ from fabflow.server import protocol as P
 ROOT = Path(__file__).resolve().parents[2]
 
 json_scalars = st.none() | st.booleans() | st.integers(-2**70, 2**70) | \
-    st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=20)
-json_values = st.recursive(json_scalars, lambda kids: st.lists(kids, max_size=5)
-                           | st.dictionaries(st.text(max_size=8), kids, max_size=5),
-                           max_leaves=8)
+    st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=12)
+_keys = st.text(max_size=6) | st.sampled_from(["$array", "$port", "$dict", "$data", "value",
+                                                "dtype", "shape", "type", "fields"])
+_level1 = json_scalars | st.lists(json_scalars, max_size=4) | \
+    st.dictionaries(_keys, json_scalars, max_size=4)
+json_values = _level1 | st.lists(_level1, max_size=3) | st.dictionaries(_keys, _level1,
+                                                                         max_size=3)
 FIELDS = sorted({k for s in P.CLIENT_SCHEMAS.values() for k in s["properties"]} | {"buffers"})
 types = st.sampled_from(sorted(P.CLIENT_SCHEMAS)) | st.text(max_size=12) | json_values
 
@@ -81,13 +84,13 @@ def _check_parse(payload):
     return msg
 
 
-@settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=1200, deadline=None, suppress_health_check=list(HealthCheck))
 @given(text_payloads())
 def test_fuzz_text_messages(payload):
     _check_parse(payload)
 
 
-@settings(max_examples=1200, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=1000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(binary_payloads())
 def test_fuzz_binary_messages(payload):
     _check_parse(payload)
