@@ -32,6 +32,7 @@ from . import halfedge as he
 from . import operators as op
 
 __all__ = ["connection_laplacian", "lumped_mass", "smallest_eigenpair", "smoothest_field",
+           "real_embedding", "solve_hpd",
            "guided_field", "guidance_from_vectors", "guidance_from_tensors", "direction_field",
            "DirectionResult", "lambda_from_alignment", "field_vectors"]
 
@@ -59,90 +60,92 @@ def connection_laplacian(frames: he.VertexFrames, n: int) -> sp.csr_matrix:
 
 
 def _factor(K: sp.spmatrix):
-    """SuperLU of a (Hermitian) positive-definite sparse matrix, symmetric ordering."""
+    """SuperLU of a real symmetric positive-definite sparse matrix, symmetric ordering."""
     K = sp.csc_matrix(K)
     return spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                      options={"SymmetricMode": True})
+
+
+def real_embedding(A: sp.spmatrix) -> sp.csr_matrix:
+    """Interleaved real form (2n, 2n) of a complex matrix: entry a + ib becomes the block
+    ``[[a, −b], [b, a]]`` acting on ``(Re x_j, Im x_j)``. Hermitian A gives a symmetric matrix.
+
+    SciPy's complex SuperLU is an order of magnitude slower than the real one on the same
+    pattern, so every complex system here is factored in this form.
+    """
+    C = sp.coo_matrix(A)
+    r, c = C.row.astype(np.int64), C.col.astype(np.int64)
+    a, b = C.data.real, C.data.imag
+    n = A.shape[0]
+    rows = np.concatenate([2 * r, 2 * r, 2 * r + 1, 2 * r + 1])
+    cols = np.concatenate([2 * c, 2 * c + 1, 2 * c, 2 * c + 1])
+    vals = np.concatenate([a, -b, b, a])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, 2 * n))
 
 
 def smallest_eigenpair(A: sp.spmatrix, mass: np.ndarray, *, tol: float = 1e-10,
                        maxiter: int = 2000) -> tuple[float, np.ndarray]:
     """Smallest eigenvalue and eigenvector of ``A x = λ diag(mass) x``.
 
-    A: symmetric (real) or Hermitian (complex) positive-semidefinite. The matrix
-    ``A − σ M`` with a small negative shift σ is factored once; ARPACK's shift-invert Lanczos
-    runs on the real embedding ``[[Re A, −Im A], [Im A, Re A]]`` of a complex A (each eigenvalue
-    doubled, which Lanczos does not mind for k = 1). Deterministic start vector.
+    A: symmetric (real) or Hermitian (complex) positive-semidefinite. A complex A is solved in
+    its real embedding (:func:`real_embedding`; each eigenvalue doubled, which Lanczos does not
+    mind for k = 1). ``A − σ M`` with a small negative shift σ is factored once and ARPACK's
+    shift-invert Lanczos finds the eigenvalue nearest σ. Deterministic start vector.
     Returns (λ, x) with ``xᴴ M x = 1``.
     """
     A = sp.csr_matrix(A)
     nv = A.shape[0]
     mass = np.asarray(mass, dtype=np.float64)
-    scale = float(np.abs(A.diagonal()).sum() / max(mass.sum(), 1e-300))
-    sigma = -1e-6 * max(scale, 1e-300)
-    K = (A - sigma * sp.diags(mass)).tocsc()
-    lu = _factor(K)
     cplx = np.iscomplexobj(A.data)
-    if cplx:
-        N = 2 * nv
-        mm = np.concatenate([mass, mass])
-
-        def opinv(x):
-            z = x[:nv] + 1j * x[nv:]
-            y = lu.solve(np.ascontiguousarray(z, dtype=np.complex128))
-            return np.concatenate([y.real, y.imag])
-
-        Ar, Ai = A.real.tocsr(), A.imag.tocsr()
-
-        def amat(x):
-            xr, xi = x[:nv], x[nv:]
-            return np.concatenate([Ar @ xr - Ai @ xi, Ai @ xr + Ar @ xi])
-    else:
-        N = nv
-        mm = mass
-
-        def opinv(x):
-            return lu.solve(np.ascontiguousarray(x, dtype=np.float64))
-
-        def amat(x):
-            return A @ x
-
-    Aop = spla.LinearOperator((N, N), matvec=amat, dtype=np.float64)
-    Mop = sp.diags(mm).tocsr()
-    OPinv = spla.LinearOperator((N, N), matvec=opinv, dtype=np.float64)
-    v0 = np.ones(N) + 0.01 * np.cos(np.arange(N))  # deterministic, generic
+    R = real_embedding(A) if cplx else A
+    mm = np.repeat(mass, 2) if cplx else mass
+    N = R.shape[0]
+    scale = float(np.abs(R.diagonal()).sum() / max(mm.sum(), 1e-300))
+    sigma = -1e-6 * max(scale, 1e-300)
     if N <= 3:
-        dense = Aop @ np.eye(N) if N else np.zeros((0, 0))
         from scipy.linalg import eigh
 
-        lam_all, vec_all = eigh(dense, np.diag(mm))
-        lam, x = lam_all[:1], vec_all[:, :1]
+        lam_all, vec_all = eigh(R.toarray(), np.diag(mm))
+        lam, x = float(lam_all[0]), vec_all[:, 0]
     else:
+        lu = _factor((R - sigma * sp.diags(mm)).tocsc())
+        OPinv = spla.LinearOperator((N, N), matvec=lambda v: lu.solve(
+            np.ascontiguousarray(v, dtype=np.float64)), dtype=np.float64)
+        v0 = np.ones(N) + 0.01 * np.cos(np.arange(N))  # deterministic, generic
         try:
-            lam, x = spla.eigsh(Aop, k=1, M=Mop, sigma=sigma, which="LM", OPinv=OPinv,
-                                v0=v0, tol=tol, maxiter=maxiter)
-        except spla.ArpackNoConvergence as exc:  # fall back to inverse iteration
-            x = exc.eigenvectors[:, :1] if exc.eigenvectors.size else v0[:, None]
-            lam, x = _inverse_iteration(opinv, amat, mm, x[:, 0], 500)
-            x = x[:, None]
-    x = x[:, 0]
+            w, X = spla.eigsh(R, k=1, M=sp.diags(mm).tocsr(), sigma=sigma, which="LM",
+                              OPinv=OPinv, v0=v0, tol=tol, maxiter=maxiter)
+            lam, x = float(w[0]), X[:, 0]
+        except spla.ArpackNoConvergence:  # fall back to inverse iteration
+            lam, x = _inverse_iteration(lu, R, mm, v0, 500)
     if cplx:
-        x = x[:nv] + 1j * x[nv:]
+        x = x[0::2] + 1j * x[1::2]
     nrm = np.sqrt(np.real(np.vdot(x, mass * x)))
-    x = x / max(nrm, 1e-300)
-    return float(lam[0]), x
+    return lam, x / max(nrm, 1e-300)
 
 
-def _inverse_iteration(opinv, amat, mm, x, iters):
+def _inverse_iteration(lu, R, mm, x, iters):
+    x = x / np.sqrt(np.dot(x, mm * x))
     for _ in range(iters):
-        y = opinv(mm * x)
+        y = lu.solve(mm * x)
         y /= np.sqrt(np.dot(y, mm * y))
-        if np.linalg.norm(y - x) < 1e-12 or np.linalg.norm(y + x) < 1e-12:
-            x = y
-            break
+        done = min(np.linalg.norm(y - x), np.linalg.norm(y + x)) < 1e-12
         x = y
-    lam = float(np.dot(x, amat(x)) / np.dot(x, mm * x))
-    return np.array([lam]), x
+        if done:
+            break
+    return float(np.dot(x, R @ x) / np.dot(x, mm * x)), x
+
+
+def solve_hpd(K: sp.spmatrix, b: np.ndarray) -> np.ndarray:
+    """Solve a sparse Hermitian (or real symmetric) positive-definite system ``K x = b``."""
+    if np.iscomplexobj(K.data) or np.iscomplexobj(b):
+        R = real_embedding(sp.csr_matrix(K, dtype=np.complex128))
+        bb = np.asarray(b, dtype=np.complex128)
+        rb = np.empty(2 * bb.size)
+        rb[0::2], rb[1::2] = bb.real, bb.imag
+        y = _factor(R.tocsc()).solve(rb)
+        return y[0::2] + 1j * y[1::2]
+    return _factor(sp.csc_matrix(K)).solve(np.ascontiguousarray(b, dtype=np.float64))
 
 
 def lambda_from_alignment(lam1: float, alignment: float, area: float) -> float:
@@ -187,9 +190,8 @@ def guided_field(V, F, q: np.ndarray, n: int = 2, lambda_t: float = 0.0,
     if not nq > 0:
         raise ValueError("guidance is zero everywhere")
     qh = q / nq
-    K = (A - lambda_t * sp.diags(mass)).tocsc()
-    lu = _factor(K)
-    return lu.solve(np.ascontiguousarray(mass * qh, dtype=np.complex128))
+    K = (A - lambda_t * sp.diags(mass)).tocsr()
+    return solve_hpd(K, mass * qh)
 
 
 def _face_to_vertex_power(V, F, frames, vectors_f, weights_f, n):

@@ -186,8 +186,14 @@ def vertex_frames(V: np.ndarray, F: np.ndarray) -> VertexFrames:
     cb = 3 * f + (k + 1) % 3  # corner at the head inside the same face
     theta_head = scale[conn.head] * (cum[cb] + a[cb])
     # 3D frame from the reference halfedge
-    N = op.vertex_normals(V, F)
-    badn = np.linalg.norm(N, axis=1) < 0.5
+    # angle-weighted vertex normals (as op.vertex_normals, reusing the corner angles)
+    Nf = op.face_normals(V, F)
+    N = np.zeros((n, 3))
+    for d in range(3):
+        N[:, d] = np.bincount(vert, weights=(ang * Nf[:, d:d + 1]).reshape(-1), minlength=n)
+    nn = np.linalg.norm(N, axis=1)
+    badn = nn < 1e-300
+    N[~badn] /= nn[~badn, None]
     N[badn] = (0.0, 0.0, 1.0)
     e1 = np.zeros((n, 3))
     used = ref < nc

@@ -75,7 +75,12 @@ def _halfedge_forms(V, F, frames: he.VertexFrames, z2: np.ndarray, nu: np.ndarra
 
 
 def stripe_energy(V, F, frames: he.VertexFrames, z2, nu, singular_faces=None) -> sp.csr_matrix:
-    """Real (2n, 2n) symmetric PSD stripe energy (see the module docstring); ν in rad/m."""
+    """Real (2n, 2n) symmetric PSD stripe energy (see the module docstring); ν in rad/m.
+
+    Assembled per undirected edge: the two halfedges of an edge carry the same sheet sign and
+    the same energy term (ω_ji = −ω_ij without a sheet flip, ω_ji = ω_ij across one), so the
+    edge weight is the sum of the two faces' ``cot/2`` and one halfedge gives s and ω.
+    """
     V, F = op.as_arrays(V, F)
     conn = frames.conn
     nv = conn.n_vertices
@@ -84,29 +89,26 @@ def stripe_energy(V, F, frames: he.VertexFrames, z2, nu, singular_faces=None) ->
     if singular_faces is not None and len(singular_faces):
         w[np.asarray(singular_faces, dtype=np.int64)] = 0.0
     w = w.reshape(-1)
-    a, b = conn.tail, conn.head
-    c, sn = w * np.cos(omega), w * np.sin(omega)
+    ne = conn.edges.shape[0]
+    we = np.bincount(conn.edge, weights=w, minlength=ne)
+    first = np.full(ne, -1, np.int64)
+    first[conn.edge[::-1]] = np.arange(conn.edge.size)[::-1]  # one halfedge per edge
+    a, b = conn.tail[first], conn.head[first]
+    s, omega = s[first], omega[first]
+    c, sn = we * np.cos(omega), we * np.sin(omega)
     pos = s > 0
     # block A_ab (rows of a, columns of b); A_ba is its transpose
     # s > 0: [[-c, -sn], [sn, -c]];  s < 0: [[-c, sn], [sn, c]]
-    b00 = -c
     b01 = np.where(pos, -sn, sn)
-    b10 = sn
     b11 = np.where(pos, -c, c)
     ra, rb = 2 * a, 2 * b
-    rows = [ra, ra + 1, rb, rb + 1,
-            ra, ra, ra + 1, ra + 1,
-            rb, rb + 1, rb, rb + 1]
-    cols = [ra, ra + 1, rb, rb + 1,
-            rb, rb + 1, rb, rb + 1,
-            ra, ra, ra + 1, ra + 1]
-    vals = [w, w, w, w,
-            b00, b01, b10, b11,
-            b00, b01, b10, b11]
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(2 * nv, 2 * nv))
-    A.sum_duplicates()
-    return A
+    diag = np.bincount(a, weights=we, minlength=nv) + np.bincount(b, weights=we, minlength=nv)
+    d2 = np.repeat(diag, 2)
+    idx = np.arange(2 * nv)
+    rows = np.concatenate([idx, ra, ra, ra + 1, ra + 1, rb, rb + 1, rb, rb + 1])
+    cols = np.concatenate([idx, rb, rb + 1, rb, rb + 1, ra, ra, ra + 1, ra + 1])
+    vals = np.concatenate([d2, -c, b01, sn, b11, -c, b01, sn, b11])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * nv, 2 * nv))
 
 
 def _wrap(x):
