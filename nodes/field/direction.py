@@ -94,7 +94,6 @@ def smallest_eigenpair(A: sp.spmatrix, mass: np.ndarray, *, tol: float = 1e-10,
     Returns (λ, x) with ``xᴴ M x = 1``.
     """
     A = sp.csr_matrix(A)
-    nv = A.shape[0]
     mass = np.asarray(mass, dtype=np.float64)
     cplx = np.iscomplexobj(A.data)
     R = real_embedding(A) if cplx else A
