@@ -311,7 +311,13 @@ class BridgeServer:
             await self._server.wait_closed()
         for s in list(self.sessions.values()):
             s.close("server shutting down")
-        self.pool.shutdown(wait=True, cancel_futures=True)
+        # runs were cancelled; wait for their threads off the loop (a node stuck in a long
+        # call on the serial executor cannot be interrupted: give up waiting after a while)
+        try:
+            await asyncio.wait_for(asyncio.to_thread(
+                self.pool.shutdown, wait=True, cancel_futures=True), 15.0)
+        except TimeoutError:
+            log.warning("some runs did not stop within 15 s of the shutdown")
         if self._own_executor and self._executor is not None:
             self._executor.shutdown()
             self._executor = None
