@@ -65,6 +65,7 @@ __all__ = [
     "buckling_stress",
     "complex_step_jacobian",
     "check_report",
+    "reach_bounds",
 ]
 
 H_CS = 1e-30  # complex-step size
@@ -435,6 +436,19 @@ class FabConstraints:
 
 
 # ---------------------------------------------------------------------------------------------
+def reach_bounds(frame: Frame, params: FabParams, centres: dict | None = None):
+    """(lo, hi) (k, 3) node-coordinate bounds equivalent to the reach rows (±inf without a box):
+    ``reach ≤ 0`` for every row iff ``lo ≤ p ≤ hi`` (centres as in :class:`FabConstraints`)."""
+    k = frame.n_nodes
+    if params.reach_box is None:
+        return np.full((k, 3), -np.inf), np.full((k, 3), np.inf)
+    fc = FabConstraints(frame, params, pairs=np.zeros((0, 2), np.int64), centres=centres,
+                        include=("reach",))
+    half = 0.5 * np.asarray(params.reach_box, float)
+    cen = np.array([fc.centres[int(u)] for u in frame.unit]).reshape(-1, 3)
+    return cen - half, cen + half
+
+
 def topology_violations(frame: Frame) -> dict:
     """Welding rules without gradient: {rule: {passed, count, bars, nodes, ...}}."""
     prev, nxt, ch = chain_neighbours(frame)

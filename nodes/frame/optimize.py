@@ -64,8 +64,12 @@ from .fabrication import (
     check_report,
     complex_step_jacobian,
     crossing_pairs,
+    reach_bounds,
 )
 from .types import STRAIGHT, Frame
+
+FAB_BLOCKS = ("bend", "plane", "straight_min", "straight_max", "cont_min", "insert_back",
+              "insert_forw", "crossing", "reach")
 
 __all__ = ["OptParams", "FrameProblem", "OptResult", "optimize_frame", "target_planes",
            "artistic_directions"]
@@ -231,7 +235,11 @@ class FrameProblem:
         # fabrication rows (shared implementation)
         margin = 2 * np.sqrt(3) * self.s_p
         pairs = crossing_pairs(frame, self.P0, margin=margin, factor=prm.fab.crossing_factor)
-        self.fab = FabConstraints(frame, prm.fab, pairs=pairs)
+        # the reach rows are linear in p: the optimizer imposes them as the equivalent variable
+        # bounds (reach_bounds, same centres and box) instead of 6k constraint rows
+        self.fab = FabConstraints(frame, prm.fab, pairs=pairs,
+                                  include=tuple(n for n in FAB_BLOCKS if n != "reach"))
+        reach_lo, reach_hi = reach_bounds(frame, prm.fab)
         # objective data
         a0 = np.clip(frame.area[self.s_idx], 0, amax)
         self.z0 = np.r_[np.zeros(3 * self.k), a0 / amax]
@@ -261,8 +269,13 @@ class FrameProblem:
             self.art = artistic_directions(target, art_field, self.P0, self.h)
         # bounds
         fixed = frame.support_mask.any(axis=1)
-        lo = np.full((self.k, 3), -1.0)
-        hi = np.full((self.k, 3), 1.0)
+        with np.errstate(invalid="ignore"):
+            lo = np.clip((reach_lo - self.P0) / self.s_p, -1.0, 1.0)
+            hi = np.clip((reach_hi - self.P0) / self.s_p, -1.0, 1.0)
+        # a node farther outside the box than the move limit moves as far as it may towards it
+        # (the final check then reports the reach violation)
+        out = lo > hi
+        hi[out] = lo[out]
         lo[fixed] = hi[fixed] = 0.0
         alo = np.zeros(self.ns)
         ahi = np.ones(self.ns)

@@ -191,3 +191,19 @@ def test_inconsistent_chains_reported():
     g = f.replace(bar_kind=np.array([0, 0, 0, 0, 0]))  # the straight bar marked continuous
     rep = check_report(g)
     assert "consistent" in failing(rep)
+
+
+def test_reach_bounds_equal_reach_rows():
+    from fabflow.nodes.frame.fabrication import reach_bounds
+
+    f = stool_unit(3, 4, jitter=0.004)
+    prm = FabParams(reach_box=(0.3, 0.2, 0.1))
+    lo, hi = reach_bounds(f, prm, centres={0: np.zeros(3)})
+    fc = FabConstraints(f, prm, centres={0: np.zeros(3)}, include=("reach",))
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        P = rng.uniform(-0.1, 0.1, f.nodes.shape)
+        inside = ((P >= lo) & (P <= hi)).all(axis=1)  # per node
+        rows_ok = (fc.evaluate(P).reshape(6, -1) <= 1e-12).all(axis=0)
+        assert 0 < inside.sum() < len(inside)
+        assert (inside == rows_ok).all()
