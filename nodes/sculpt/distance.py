@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MeshDistance", "DistanceGrid", "obstacle_meshes", "obstacle_grid", "QueryTimer"]
+__all__ = ["MeshDistance", "DistanceGrid", "obstacle_meshes", "obstacle_grid", "QueryTimer",
+           "mesh_grid"]
 
 
 class QueryTimer:
@@ -129,7 +130,7 @@ class DistanceGrid:
         d["timer"] = QueryTimer()
         return d
 
-    def query(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def query(self, x: np.ndarray, cutoff=None) -> tuple[np.ndarray, np.ndarray]:
         import time
 
         from scipy.ndimage import map_coordinates
@@ -166,6 +167,17 @@ class DistanceGrid:
         self.timer.seconds += time.perf_counter() - t0
         self.timer.queries += xf.shape[0]
         return d.reshape(shape), g.reshape(shape + (3,))
+
+
+def mesh_grid(md: MeshDistance, pad: float, spacing: float, timer=None) -> DistanceGrid:
+    """Signed-distance grid of a mesh over its bounding box padded by ``pad``."""
+    lo = md.vertices.min(0) - pad
+    hi = md.vertices.max(0) + pad
+    n = np.maximum(2, np.ceil((hi - lo) / spacing).astype(int) + 1)
+    axes = [lo[k] + spacing * np.arange(n[k]) for k in range(3)]
+    X = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    d, _ = md.query(X)
+    return DistanceGrid(d.reshape(n), lo, spacing, timer)
 
 
 def obstacle_meshes(robot) -> list:

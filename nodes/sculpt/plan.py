@@ -72,6 +72,7 @@ class PlanSettings:
     w_step: float = 1e4
     w_reg: float = 1e-3
     replan: bool = True
+    workpiece_grid: float = 0.004  # spacing of the workpiece SDF grid for arm spheres (0: exact)
     debug: bool = False
 
 
@@ -109,6 +110,7 @@ class Problem:
     timers: Timers
     dtimer: QueryTimer
     w: dict = dataclasses.field(default_factory=dict)
+    wp_grid: object = None   # DistanceGrid of the workpiece (object frame) for the spheres
 
     @property
     def var_of_sample(self) -> np.ndarray:
@@ -278,6 +280,11 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                  np.array(trip, int).reshape(-1, 3),
                  lbar, delta, tpts, tw, prof[sel], wp, tg, obstacles, Timers(), dtimer)
     pr.w = stage_weights(st, 1.0, 0.0)
+    if st.workpiece_grid > 0:
+        from .distance import mesh_grid
+
+        pad = float(robot.spheres_r.max()) + st.margin + 0.03
+        pr.wp_grid = mesh_grid(wp, pad, st.workpiece_grid, dtimer)
     report["kept_paths"] = kept_paths
     return pr
 
@@ -367,8 +374,14 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     blocks.append(_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, st.margin, W))
     # spheres vs workpiece (object frame of each sample's turntable angle)
     th_rep = np.repeat(pr.theta, nS)
-    cut = None if detail else st.margin + rb.spheres_r.max() + 0.01
-    d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep, cut)
+    if pr.wp_grid is not None and not detail:
+        # the grid's trilinear interpolation is biased by half a cell to stay conservative;
+        # the final check uses exact queries
+        d_wp, g_wp = _obj_query(pr, pr.wp_grid, P, th_rep)
+        d_wp = d_wp - 0.5 * pr.wp_grid.h
+    else:
+        cut = None if detail else st.margin + rb.spheres_r.max() + 0.01
+        d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep, cut)
     is_tool = np.tile(rb.spheres_link[sidx] == 7, N)
     lam = np.where(is_tool & (lab[samp] != FREE), st.tool_margin, st.margin)
     blocks.append(_pre_block("spheres_workpiece", samp, d_wp - rr, g_wp, JP, lam, W))

@@ -234,19 +234,48 @@ class RobotModel:
         k = self.kin(q)
         return k.tool @ np.linalg.inv(self.tool.offset)
 
-    def kin(self, q: np.ndarray) -> Kin:
+    def kin(self, q: np.ndarray, use_pinocchio: bool = False) -> Kin:
+        """Batched forward kinematics of n samples. By default the chain is composed in numpy
+        from the pinocchio model's joint placements and axes (one batched product per joint,
+        checked against ``pinocchio.forwardKinematics`` in the tests); ``use_pinocchio`` runs
+        pinocchio per sample instead."""
         pin, model, data, fb, ft, Rb, pb, axes = self._pin
         q = np.atleast_2d(np.asarray(q, float))
         n = q.shape[0]
         RbT = Rb.T
         Rl = np.zeros((n, 7, 3, 3))
         pl = np.zeros((n, 7, 3))
-        for i in range(n):
-            pin.forwardKinematics(model, data, q[i, :6])
-            for j in range(7):
-                M = data.oMi[j]
-                Rl[i, j] = M.rotation
-                pl[i, j] = M.translation
+        if use_pinocchio:
+            for i in range(n):
+                pin.forwardKinematics(model, data, q[i, :6])
+                for j in range(7):
+                    M = data.oMi[j]
+                    Rl[i, j] = M.rotation
+                    pl[i, j] = M.translation
+        else:
+            Rl[:, 0] = np.eye(3)
+            for j in range(6):
+                Pj = model.jointPlacements[j + 1]
+                Rj = Pj.rotation
+                tj = Pj.translation
+                c, s_ = np.cos(q[:, j]), np.sin(q[:, j])
+                Rq = np.zeros((n, 3, 3))
+                a = axes[j]
+                b, d = [k for k in range(3) if k != a]
+                # rotation about axis a (right-handed: b -> d)
+                Rq[:, a, a] = 1
+                Rq[:, b, b] = c
+                Rq[:, d, d] = c
+                sgn = 1.0 if (a, b, d) in ((0, 1, 2), (2, 0, 1)) else -1.0
+                if a == 1:  # about y: z -> x
+                    Rq[:, 0, 2] = s_
+                    Rq[:, 2, 0] = -s_
+                else:
+                    Rq[:, d, b] = sgn * s_
+                    Rq[:, b, d] = -sgn * s_
+                Rpar = Rl[:, j]
+                pl[:, j + 1] = pl[:, j] + Rpar @ tj
+                Rl[:, j + 1] = (Rpar @ Rj) @ Rq
         # universe -> base frame
         Rl = RbT @ Rl
         pl = (pl - pb) @ Rb
@@ -269,11 +298,17 @@ class RobotModel:
         Rl, pl, o, w = k.Rl[idx], k.pl[idx], k.o[idx], k.w[idx]
         lk = np.minimum(np.asarray(link), 6)
         P = np.einsum("nmab,mb->nma", Rl[:, lk], local) + pl[:, lk]
+        n, m = P.shape[:2]
+        J = np.empty((n, m, 3, 6))
         d = P[:, :, None, :] - o[:, None, :, :]  # (n, m, 6, 3)
-        J = np.cross(w[:, None, :, :], d)  # (n, m, 6, 3)
+        wx, wy, wz = (w[:, None, :, c] for c in range(3))
+        dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+        J[:, :, 0] = wy * dz - wz * dy
+        J[:, :, 1] = wz * dx - wx * dz
+        J[:, :, 2] = wx * dy - wy * dx
         mask = (np.arange(6)[None, :] < lk[:, None]).astype(float)  # joint k+1 moves link>=k+1
-        J = J * mask[None, :, :, None]
-        return P, np.transpose(J, (0, 1, 3, 2))
+        J *= mask[None, :, None, :]
+        return P, J
 
     def tool_points(self, k: Kin, local_tool: np.ndarray, samples=None):
         """World positions and Jacobians of points given in the tool frame."""
