@@ -5,7 +5,10 @@
    ratio; target ≤ 20 s. Also the weight and collapse load before/after and fabricability.
 2. frame.analyze on a generated frame of ~1000 bars against PyNite (the peer) in the same run.
 
-Peak resident memory is printed at the end. Plain script: ``.venv/bin/python bench/bench_frame.py``.
+3. With ``--wall``: a letter-wall-size unit (15 × 20 per gap, 855 bars) against 67–119 min.
+
+Peak resident memory is printed at the end. Plain script: ``.venv/bin/python bench/bench_frame.py``
+(exit 0; misses are printed, not raised).
 """
 
 from __future__ import annotations
@@ -54,6 +57,21 @@ def bench_optimize() -> bool:
     return bool(fig["fabricable"]) and dt <= 20.0
 
 
+def bench_wall() -> None:
+    """Optional (--wall): a letter-wall-size unit (15 continuous bars × 20 straight per gap)
+    against the thesis's 67–119 min; target ≤ 5 min."""
+    f = stool_unit(15, 20, radius=2.0, load=300.0)
+    t = time.perf_counter()
+    res = optimize_frame(f, OptParams())
+    dt = time.perf_counter() - t
+    fig = res.report.figures
+    print(f"wall unit: {f.n_bars} bars ({int(f.straight.sum())} straight), {f.n_nodes} nodes: "
+          f"{dt:.1f} s, {fig['ipopt_iterations']} iterations; vs thesis 67-119 min: "
+          f"{67 * 60 / dt:.0f}x - {119 * 60 / dt:.0f}x faster; target <= 300 s: "
+          f"{'met' if dt <= 300 else 'MISSED'}; weight {fig['weight_before_kg']:.3f} -> "
+          f"{fig['weight_after_kg']:.3f} kg, fabricable {fig['fabricable']}")
+
+
 def bench_analysis() -> None:
     f = grid_frame(30, 18, spacing=0.05, z_wave=0.05, load=500.0)
     t = time.perf_counter()
@@ -80,6 +98,8 @@ def main() -> int:
     t0 = time.perf_counter()
     ok = bench_optimize()
     bench_analysis()
+    if "--wall" in sys.argv:
+        bench_wall()
     print(f"total {time.perf_counter() - t0:.1f} s, peak RSS {peak_rss_mib():.0f} MiB")
     if not ok:
         print("note: stool target not met or result not fabricable")
