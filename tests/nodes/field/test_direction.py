@@ -6,6 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
+
 from fabflow.engine import NodeError
 from fabflow.engine.types import from_wire
 from fabflow.nodes.field import direction as dk
@@ -181,3 +182,31 @@ def test_node_errors():
     bad[0] = bad[0, ::-1]  # one face flipped: inconsistent orientation
     with pytest.raises(NodeError, match="consistently oriented"):
         direction(Mesh(V, bad))
+
+
+@pytest.mark.parametrize("n", [1, 2, 4])
+def test_torus_indices_sum_to_zero(n):
+    import trimesh
+
+    t = trimesh.creation.torus(major_radius=1.0, minor_radius=0.4, major_sections=48,
+                               minor_sections=24)
+    res = dk.direction_field(np.asarray(t.vertices), np.asarray(t.faces), n)
+    assert int(res.singular_index.sum()) == 0  # n χ, χ = 0
+    fr = res.frames
+    assert abs(fr.holonomy.sum()) < 1e-9
+
+
+def test_node_tensor_guidance_and_weights():
+    V, F = flat_grid(10, 8)
+    mesh = Mesh(V, F)
+    T = np.zeros((len(V), 3, 3))
+    T[:, 0, 1] = T[:, 1, 0] = 3.0  # pure shear: principal directions at ±45°
+    df = direction(mesh, tensors=T, alignment=0.8)
+    X = df.to_vectors()
+    assert np.allclose(np.abs(X[:, 0] * X[:, 1]), 0.5, atol=1e-8)  # along the diagonals
+    assert np.allclose(X[:, 0] * X[:, 1], 0.5, atol=1e-8)  # σ1 = +3 along (1, 1)/√2
+    w = np.linspace(0.0, 1.0, len(V))
+    dfw = direction(mesh, tensors=T, weights=w, alignment=0.8)
+    assert np.allclose(dfw.to_vectors()[:, 0] * dfw.to_vectors()[:, 1], 0.5, atol=1e-8)
+    with pytest.raises(NodeError, match="at most one"):
+        direction(mesh, VectorField(np.ones((len(V), 3)), "vertex"), tensors=T)
