@@ -6,6 +6,7 @@ import dataclasses
 import time
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from fabflow.engine import NodeError
@@ -13,7 +14,8 @@ from fabflow.engine import NodeError
 from .assemble import assemble_stiffness, check_mesh, connected_components
 from .supports import rigid_body_problems
 
-__all__ = ["Solution", "solve_linear", "check_supports", "self_weight_loads"]
+__all__ = ["Solution", "solve_linear", "check_supports", "self_weight_loads", "vertex_order",
+           "free_dof_order"]
 
 
 @dataclasses.dataclass
@@ -56,13 +58,42 @@ def self_weight_loads(V: np.ndarray, F: np.ndarray, area: np.ndarray, density: f
     return f
 
 
+def vertex_order(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Fill-reducing vertex order: SuperLU's minimum degree on the vertex graph (Laplacian + I).
+
+    The 6 DOFs of a vertex are indistinguishable in the stiffness graph, so ordering vertices
+    is as good as ordering DOFs and 36× cheaper to compute.
+    """
+    n = V.shape[0]
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                      shape=(n, n)).tocsr()
+    A.data[:] = 1.0
+    L = (sp.diags(np.asarray(A.sum(axis=1)).ravel() + 1.0) - A).tocsc()
+    lu = spla.splu(L, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    return np.argsort(lu.perm_c)
+
+
+def free_dof_order(V: np.ndarray, F: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Permutation of the free DOFs (indices into the free-DOF vector) in vertex order."""
+    n = V.shape[0]
+    order = vertex_order(V, F)
+    dof = (6 * order[:, None] + np.arange(6)).ravel()
+    index = -np.ones(6 * n, np.int64)
+    index[np.nonzero(free)[0]] = np.arange(int(free.sum()))
+    p = index[dof]
+    return p[p >= 0]
+
+
 def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, density: float,
                  fixed: np.ndarray, cases: list[tuple[np.ndarray, np.ndarray]],
                  drill: float = 1e-3, allow_nonmanifold: bool = False,
                  progress=None) -> Solution:
     """Solve K u = f for every load case ``(nodal (n, 6), gravity (3,))`` with u = 0 on ``fixed``.
 
-    One sparse LU factorization (SuperLU, symmetric ordering) serves all cases.
+    One sparse LU factorization (SuperLU, vertex minimum-degree order, diagonal pivots) serves
+    all cases.
     """
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
@@ -100,22 +131,26 @@ def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, densit
     t1 = time.perf_counter()
     nonzero = np.abs(Fext).max(axis=1) > 0
     if nonzero.any() and free.any():
-        Kff = K[free][:, free].tocsc()
+        perm = free_dof_order(V, F, free)
+        Kff = K[free][:, free][perm][:, perm].tocsc()
         try:
-            # symmetric minimum-degree ordering with diagonal pivots only (K is SPD): partial
-            # pivoting would wreck the ordering (drilling DOFs have small diagonals)
-            lu = spla.splu(Kff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+            # vertex-level minimum-degree order (computed on the 6× smaller vertex graph),
+            # diagonal pivots only (K is SPD): partial pivoting would wreck the ordering
+            # (drilling DOFs have small diagonals)
+            lu = spla.splu(Kff, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                            options={"SymmetricMode": True})
         except RuntimeError as exc:
+            hint = ("drill is 0, so the in-plane rotation of coplanar facets is free: use a "
+                    "small drill such as 1e-3" if drill <= 0 else
+                    "look for parts held only along a line of pins, or DOFs no element stiffens")
             raise NodeError("fem.shell: the stiffness matrix is singular although the supports "
-                            "stop all rigid motions — the mesh has a mechanism (e.g. parts joined "
-                            f"at a single vertex) ({exc})") from None
+                            f"stop all rigid motions: the model has a mechanism; {hint} "
+                            f"({exc})") from None
         tm["factorize"] = time.perf_counter() - t1
         if progress:
             progress(0.7, "factorized")
-        rhs = Fext[nonzero][:, free].T
-        sol = lu.solve(np.ascontiguousarray(rhs))
-        sol = sol.reshape(rhs.shape)
+        rhs = Fext[nonzero][:, free].T[perm]
+        sol = lu.solve(np.ascontiguousarray(rhs)).reshape(rhs.shape)
         if not np.isfinite(sol).all():
             raise NodeError("fem.shell: the solve produced non-finite displacements; the mesh "
                             "has a mechanism or the material parameters are invalid")
@@ -123,7 +158,9 @@ def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, densit
         if resid > 1e-6:
             warnings.append(f"linear solve residual {resid:.2e} is large; the model is badly "
                             "conditioned (check for near-mechanisms)")
-        U[np.nonzero(nonzero)[0][:, None], np.nonzero(free)[0][None, :]] = sol.T
+        full = np.empty_like(sol)
+        full[perm] = sol
+        U[np.nonzero(nonzero)[0][:, None], np.nonzero(free)[0][None, :]] = full.T
     tm["solve"] = time.perf_counter() - t1
     reac = (K @ U.T).T - Fext
     reac[:, free] = 0.0

@@ -229,3 +229,10 @@ def test_load_on_supported_dofs_warns():
     ctx = Context()
     shell(m, supports(m), loads(m, force=[0, 0, -10.0], select="lowest"), ctx=ctx)
     assert any("supported DOFs" in w for w in ctx.warnings)
+
+
+def test_singular_model_is_a_node_error():
+    V, F, specs, cases, mat, probe, ref = B.square_plate(4)
+    m = Mesh(V, F)
+    with pytest.raises(NodeError, match="drill is 0"):
+        shell(m, supports(m, select="none", specs=specs), loads(m, cases=cases), drill=0.0)
