@@ -5,7 +5,9 @@ yield or its Euler buckling limit, scaling the design load linearly.
 ``min(σ_yield, σ_cr)`` in compression, ``σ_cr = π² E I_ref / (a_ref (K l)²)`` (the optimizer's
 buckling limit: ``a_ref = a_max`` for straight bars, the bar's area for continuous segments).
 The collapse load is ``λ · |F|`` with ``|F|`` the magnitude of the resultant applied force (the
-sum of nodal force magnitudes when the loads are self-balanced).
+sum of nodal force magnitudes when the loads are self-balanced). Only axial stresses count, as
+in the optimizer's constraints (bending stress is reported by ``frame.analyze`` as an extra);
+a frame without any axial stress gets an infinite collapse load and mode "none".
 """
 
 from __future__ import annotations
@@ -55,4 +57,6 @@ def collapse_load(frame: Frame, a_max: float | None = None, K: float = 1.2) -> C
     if mag < 1e-9 * max(np.abs(F).sum(), 1e-300):
         mag = float(np.linalg.norm(F, axis=1).sum())
     lam = float(fac[b])
+    if not np.isfinite(lam):  # no axial stress anywhere (e.g. pure bending of one bar)
+        return Collapse(float("inf"), lam, -1, "none", fac)
     return Collapse(lam * mag, lam, b, mode, fac)
