@@ -288,10 +288,15 @@ async def send_async(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             return 1
     except BridgeError as exc:
-        print(f"fabflow send: {exc}", file=sys.stderr)
-        for p in (exc.details or {}).get("problems", []):
-            print(f"  {p.get('file')}:{p.get('line')}:{p.get('col')}: {p.get('message')}",
-                  file=sys.stderr)
+        problems = (exc.details or {}).get("problems", [])
+        if problems:
+            print(f"fabflow send: {exc.code}: {len(problems)} problem"
+                  f"{'s' if len(problems) > 1 else ''}", file=sys.stderr)
+            for p in problems:
+                print(f"  {p.get('file')}:{p.get('line')}:{p.get('col')}: {p.get('message')}",
+                      file=sys.stderr)
+        else:
+            print(f"fabflow send: {exc}", file=sys.stderr)
         return 1
     finally:
         await client.close()
