@@ -50,3 +50,34 @@ def test_process_executor_real_nodes_and_stuck_cancel():
         arun(main(), timeout=120)
     finally:
         s.stop()
+
+
+def test_repository_graphs_over_the_bridge():
+    """The repository's own graphs/ folder with the installed node library."""
+    from pathlib import Path
+
+    from fabflow.engine.registry import default_registry
+
+    root = Path(__file__).resolve().parents[2] / "graphs"
+    s = ServerThread(config(graphs=[str(root)], allow_inline=False),
+                     registry=default_registry())
+    try:
+        async def main():
+            c = await connect(s)
+            listing = await c.list_graphs()
+            assert any(g["name"] == "mesh_info" for g in listing)
+            for g in listing:  # every graph is listed, described or reported as invalid
+                if "error" not in g:
+                    d = await c.describe_graph(g["name"])
+                    assert d["outputs"]
+            m = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]),
+                     np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]))
+            res = await c.run_and_wait("mesh_info", inputs={"surface": m}, timeout=60)
+            assert res.ok, res
+            assert isinstance(res.outputs["info"], Report)
+            np.testing.assert_array_equal(res.outputs["surface"].faces, m.faces)
+            assert_schema_clean(c)
+            await c.close()
+        arun(main(), timeout=120)
+    finally:
+        s.stop()
