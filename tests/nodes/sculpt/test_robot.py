@@ -192,3 +192,10 @@ def test_turntable_frames(rb):
     np.testing.assert_allclose(fd, -np.cross(rb.turntable_axis, xo), atol=1e-8)
     np.testing.assert_allclose(rot_axis([0, 0, 1], np.pi / 2) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
     assert abs(rb.quantize_turntable(np.deg2rad(4.0)) - np.deg2rad(3.6)) < 1e-12
+
+
+def test_numpy_chain_equals_pinocchio_fk(rb):
+    q = np.random.default_rng(5).uniform(-3, 3, (30, 6))
+    a, b = rb.kin(q), rb.kin(q, use_pinocchio=True)
+    for f in ("Rl", "pl", "o", "w", "tool"):
+        np.testing.assert_allclose(getattr(a, f), getattr(b, f), atol=1e-12)
