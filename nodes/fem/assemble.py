@@ -9,8 +9,8 @@ from fabflow.engine import NodeError
 
 from .element import element_stiffness_global
 
-__all__ = ["check_mesh", "element_dofs", "assemble_stiffness", "corner_angles",
-           "vertex_normals", "connected_components"]
+__all__ = ["check_mesh", "orientation_conflicts", "element_dofs", "assemble_stiffness",
+           "corner_angles", "vertex_normals", "connected_components"]
 
 
 def _fmt_ids(ids, limit: int = 12) -> str:
@@ -60,6 +60,26 @@ def check_mesh(V: np.ndarray, F: np.ndarray, *, allow_nonmanifold: bool = False,
                             f"in faces {_fmt_ids(faces)}; split the mesh there or set "
                             "allow_nonmanifold: true for intended shell junctions")
     return area
+
+
+def orientation_conflicts(F: np.ndarray) -> np.ndarray:
+    """Faces adjacent across an edge that both traverse in the same direction (ids, sorted).
+
+    Shell results are orientation-independent except for the layers: "top" is the side of each
+    face's normal, so inconsistently oriented faces mix top and bottom in vertex averages.
+    """
+    F = np.asarray(F, np.int64)
+    m = F.shape[0]
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    face = np.repeat(np.arange(m), 3)
+    key_dir = a * (int(F.max()) + 1) + b
+    order = np.argsort(key_dir, kind="stable")
+    k = key_dir[order]
+    dup = np.flatnonzero(k[1:] == k[:-1])
+    if dup.size == 0:
+        return np.zeros(0, np.int64)
+    return np.unique(np.concatenate([face[order][dup], face[order][dup + 1]]))
 
 
 def element_dofs(F: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 
 from fabflow.nodes.types import Mesh
 
+from .assemble import orientation_conflicts
 from .loads import resolve_case
 from .solve import resultant, solve_linear
 from .stress import (
@@ -96,6 +97,12 @@ def analyze(mesh: Mesh, supports: Supports, loads: Loads, *, E: float, nu: float
                      "n_dofs": int(6 * V.shape[0]), "n_free_dofs": int((~sol.fixed).sum()),
                      "timings_s": {**sol.timings, "solve_total": t1 - t0, "stresses": t2 - t1}}
     warnings = list(sol.warnings)
+    bad = orientation_conflicts(F)
+    if bad.size:
+        ids = ", ".join(str(int(i)) for i in bad[:12]) + (" …" if bad.size > 12 else "")
+        warnings.append(f"faces {ids} ({bad.size} in all) are not oriented consistently with "
+                        "their neighbours: top/bottom stresses mix in vertex averages; orient "
+                        "the mesh (e.g. trimesh fix_normals) before the analysis")
     c0 = V.mean(0)
     for c, name in enumerate(loads.names):
         app = resultant(sol.applied[c], V, c0)

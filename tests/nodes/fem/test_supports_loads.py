@@ -236,3 +236,16 @@ def test_singular_model_is_a_node_error():
     m = Mesh(V, F)
     with pytest.raises(NodeError, match="drill is 0"):
         shell(m, supports(m, select="none", specs=specs), loads(m, cases=cases), drill=0.0)
+
+
+def test_inconsistent_orientation_warns():
+    m = _stool()
+    F = m.faces.copy()
+    F[5] = F[5, [0, 2, 1]]
+    m2 = Mesh(m.vertices, F)
+    ctx = Context()
+    shell(m2, supports(m2), loads(m2, preset="stool"), ctx=ctx)
+    assert any("faces 5" in w and "oriented" in w for w in ctx.warnings)
+    ctx = Context()
+    shell(m, supports(m), loads(m, preset="stool"), ctx=ctx)
+    assert not any("oriented" in w for w in ctx.warnings)
