@@ -59,6 +59,7 @@ class ServerConfig:
     scheduler: str | None = None       # dask scheduler address
     max_concurrent_runs: int = 4       # runs executing at once, over all sessions
     max_runs_per_session: int = 16     # active (queued + running) runs of one session
+    max_active_runs: int = 256         # active runs over all sessions
     session_cache_bytes: int = 512 * 2**20
     grace: float = 30.0                # seconds a detached session waits for its client
     event_log_items: int = 20000       # per session, for replay after reconnect
@@ -522,6 +523,12 @@ class BridgeServer:
             raise P.ProtocolError(P.ErrorCode.TOO_MANY_RUNS,
                                   f"this session already has {len(sess.runs)} active runs "
                                   f"(limit {self.config.max_runs_per_session})", None, msg.id)
+        active = sum(len(x.runs) for x in self.sessions.values())
+        if active >= self.config.max_active_runs:
+            raise P.ProtocolError(P.ErrorCode.TOO_MANY_RUNS,
+                                  f"the server has {active} active runs (limit "
+                                  f"{self.config.max_active_runs}); try again later", None,
+                                  msg.id)
         if "yaml" in d and not self.config.allow_inline:
             raise P.ProtocolError(P.ErrorCode.INLINE_NOT_ALLOWED,
                                   "this server does not run inline graphs (start it with "
@@ -558,6 +565,9 @@ class BridgeServer:
                                     registry=self.registry)
             except GraphError as exc:
                 raise _graph_error(exc, msg.id, "/yaml") from None
+            except RecursionError:
+                raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID, "inline graph nested too "
+                                      "deeply", "/yaml", msg.id) from None
             name = str(graph.name)
         else:
             name = d["graph"]
@@ -597,9 +607,24 @@ class BridgeServer:
         """Inline graphs may use subgraph files only from the allowed folders."""
         import yaml
 
+        depth = deepest = 0
+        for ch in text:  # cheap guard before any YAML parsing (which is slow when deep)
+            if ch in "[{":
+                depth += 1
+                deepest = max(deepest, depth)
+            elif ch in "]}":
+                depth -= 1
+        indent = max((len(ln) - len(ln.lstrip(" ")) for ln in text.splitlines()), default=0)
+        if deepest > _MAX_INLINE_DEPTH or indent > 4 * _MAX_INLINE_DEPTH:
+            raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID,
+                                  "inline graph nested too deeply", "/yaml", re_id)
         try:
-            doc = yaml.safe_load(text)
-        except yaml.YAMLError:
+            doc = yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader
+        except _AliasFound as exc:  # "billion laughs": refuse aliases
+            raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID,
+                                  f"inline graphs may not use YAML aliases ({exc}); write the "
+                                  "values out", "/yaml", re_id) from None
+        except (yaml.YAMLError, RecursionError):
             return  # the engine's parser reports it with line and column
         nodes = doc.get("nodes") if isinstance(doc, dict) else None
         if not isinstance(nodes, dict):
@@ -754,6 +779,29 @@ BridgeServer._handlers = {
     "cancel": BridgeServer._cancel,
     "run": BridgeServer._run,
 }
+
+
+_MAX_INLINE_DEPTH = 64
+
+
+class _AliasFound(Exception):
+    pass
+
+
+def _no_alias_loader() -> type:
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            if self.check_event(yaml.AliasEvent):
+                ev = self.peek_event()
+                raise _AliasFound(f"line {ev.start_mark.line + 1}")
+            return super().compose_node(parent, index)
+
+    return Loader
+
+
+_NoAliasLoader = _no_alias_loader()
 
 
 def _cancel_token() -> Any:

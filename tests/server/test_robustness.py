@@ -416,6 +416,18 @@ nodes:
                                  f"{{b: {evil}}}}}\n")
             assert ei.value.code == "graph_invalid"
         assert not marker.exists()
+        # resource exhaustion through YAML: aliases ("billion laughs") and deep nesting
+        laughs = "fabflow: 1\nl0: &l0 [x, x, x, x, x, x, x, x, x]\n" + "".join(
+            f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 9)}]\n" for i in range(1, 10)) + \
+            "nodes:\n  a: {type: bt.add, params: {b: *l9}}\n"
+        with pytest.raises(BridgeError) as ei:
+            await c.run(yaml=laughs)
+        assert ei.value.code == "graph_invalid" and "aliases" in ei.value.message
+        with pytest.raises(BridgeError) as ei:
+            await c.run(yaml="fabflow: 1\nnodes: {a: {type: bt.add, params: {b: "
+                             + "[" * 5000 + "]" * 5000 + "}}}\n")
+        assert ei.value.code == "graph_invalid"
+        assert server.server.stats["internal"] == 0
         assert_schema_clean(c)
         await c.close()
     arun(main())
