@@ -69,7 +69,8 @@ def bench_wall() -> None:
     dt, cpu = time.perf_counter() - t, time.process_time() - c
     fig = res.report.figures
     print(f"wall unit: {f.n_bars} bars ({int(f.straight.sum())} straight), {f.n_nodes} nodes: "
-          f"{dt:.1f} s wall ({cpu:.1f} s CPU), {fig['ipopt_iterations']} iterations; vs thesis 67-119 min: "
+          f"{dt:.1f} s wall ({cpu:.1f} s CPU), {fig['ipopt_iterations']} iterations; "
+          f"vs thesis 67-119 min: "
           f"{67 * 60 / dt:.0f}x - {119 * 60 / dt:.0f}x faster; target <= 300 s: "
           f"{'met' if dt <= 300 else 'MISSED'}; weight {fig['weight_before_kg']:.3f} -> "
           f"{fig['weight_after_kg']:.3f} kg, fabricable {fig['fabricable']}")
