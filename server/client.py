@@ -273,9 +273,8 @@ class AsyncClient:
         except ConnectionClosed:
             pass
         finally:
-            rcvd = getattr(self.ws, "close_rcvd", None)
-            self.close_code = getattr(rcvd, "code", None)
-            self.close_reason = getattr(rcvd, "reason", None)
+            self.close_code = getattr(self.ws, "close_code", None)
+            self.close_reason = getattr(self.ws, "close_reason", None)
             err = BridgeError("closed", f"connection closed ({self.close_code} "
                               f"{self.close_reason or ''})".strip())
             for f in self._pending.values():

@@ -297,3 +297,35 @@ outputs:
         assert res.ok and res.outputs == {"y": 12.0}
         await c.close()
     arun(main())
+
+
+def test_resume_takes_over_a_live_connection(server):
+    async def main():
+        from fabflow.server.client import AsyncClient
+
+        a = await connect(server)
+        r = await a.run_and_wait("trivial", inputs={"x": 1.0}, timeout=10)
+        assert r.ok
+        b = await AsyncClient.connect(server.url, session=a.session_id, last_seq=0,
+                                      validate=True)
+        assert b.server_hello["resumed"] and b.server_hello["replayed"] >= 4
+        # the session cache came along: the same run is cached on the new connection
+        r2 = await b.run_and_wait("trivial", inputs={"x": 1.0}, timeout=10)
+        assert r2.cached == ["plus"]
+        await asyncio.sleep(0.2)
+        assert a.close_code == 1000  # the old connection was closed by the server
+        assert_schema_clean(b)
+        await b.close()
+    arun(main())
+
+
+def test_top_level_cli_wiring():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "fabflow.cli", "serve", "--help"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "--allow-inline" in out.stdout
+    out = subprocess.run([sys.executable, "-m", "fabflow.cli", "send", "--help"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "--input" in out.stdout
