@@ -131,7 +131,7 @@ class RobotModel:
     table_z: float = -0.05
     turntable_step: float = np.deg2rad(1.8)
     q_rest: np.ndarray = dataclasses.field(
-        default_factory=lambda: np.array([0.0, -1.9, 1.9, -1.57, -1.57, 0.0, 0.0]))
+        default_factory=lambda: np.array([np.pi, -1.9, 1.9, -1.57, -1.57, 0.0, 0.0]))
     # joint range of the elbow as on the real robot (the URDF says +-pi)
     spheres_c: np.ndarray = None
     spheres_r: np.ndarray = None

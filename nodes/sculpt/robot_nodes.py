@@ -152,6 +152,7 @@ def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mes
     traj = res.trajectory
     attrs = dict(traj.attrs)
     attrs["report"] = {k: v for k, v in rep.figures.items()}
+    attrs["tool_xyz"] = robot.model().kin(traj.q[:, :6]).tool[:, :3, 3]
     traj = Trajectory(traj.q, traj.labels, traj.path_id, traj.times, traj.safe, attrs)
     return PlanOutput(traj, rep)
 

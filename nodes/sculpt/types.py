@@ -237,7 +237,8 @@ class Trajectory(PortType):
     times (T,) float: time stamp of each sample, seconds (times[0] = 0).
     safe (T,) bool: samples that passed the final collision / joint-limit check; the URScript
         export refuses unsafe samples.
-    attrs: extras (patch id, program name, per-path status, report figures).
+    attrs: extras (patch id, program name, excluded paths, report figures, and "tool_xyz"
+        (T, 3) tool positions in the base frame, used for the PNG and the URScript blends).
     """
 
     q: np.ndarray
@@ -274,12 +275,33 @@ class Trajectory(PortType):
             "times": self.times.tolist(), "safe": self.safe.tolist(),
             "attrs": _tolist(self.attrs)}))
         files = [path]
+        xyz = self.attrs.get("tool_xyz")
+        xyz = None if xyz is None else np.asarray(xyz, float).reshape(-1, 3)
+        if xyz is not None and len(xyz) == len(self):
+            render = _render()
+            if render is not None:
+                try:
+                    lines, colors = [], []
+                    cuts = np.flatnonzero(np.diff(self.labels) != 0) + 1
+                    for seg in np.split(np.arange(len(self)), cuts):
+                        lo = max(seg[0] - 1, 0)
+                        lines.append(xyz[lo:seg[-1] + 1])
+                        colors.append(float(self.labels[seg[0]]))
+                    files.append(render.mesh_png(path.with_suffix(".png"), np.zeros((0, 3)),
+                                                 np.zeros((0, 3), int), lines=lines,
+                                                 line_colors=colors, cmap="viridis",
+                                                 title="tool path (free/inter/cut)"))
+                except Exception:  # pictures never break the data file
+                    pass
+        else:
+            xyz = None
         try:
             from fabflow.nodes.sculpt.urscript import trajectory_programs
         except ImportError:
             return files
         if len(self) and self.safe.all():
-            progs = trajectory_programs(self, name=str(self.attrs.get("program", "fabflow_sculpt")))
+            progs = trajectory_programs(self, name=str(self.attrs.get("program", "fabflow_sculpt")),
+                                        tool_xyz=xyz)
             for i, text in enumerate(progs):
                 p = path.with_suffix(".script") if len(progs) == 1 else \
                     path.with_name(f"{path.stem}_{i:02d}.script")

@@ -73,7 +73,7 @@ def test_gradients_all_terms_fd(rb):
     X[pr.fixed] = pr.q0[pr.fixed]
     pr.w = P.stage_weights(st, 1.0, 1.0)
     # widen margins so that every constraint family is active somewhere
-    st.self_margin, st.margin, st.joint_margin = 0.15, 0.12, 3.5
+    st.self_margin, st.margin, st.joint_margin = 0.15, 0.12, 6.0
     st.tool_margin, st.interp_tol, st.interp_tol_free = 0.05, 1e-6, 1e-6
     pr.delta[:] = 1e-3
     smooth = {"match_pos", "match_axis0", "match_axis1", "facing", "smooth", "jsmooth",
