@@ -58,3 +58,18 @@ def test_bad_shapes():
         Frame.from_chains(np.zeros((3, 2)), [[0, 1, 2]])
     with pytest.raises(ValueError, match="outside"):
         Frame.from_chains(np.zeros((3, 3)), [[0, 1, 5]])
+
+
+def test_frozen_inputs_are_not_mutated():
+    from fabflow.nodes.frame import nodes as N
+
+    f = stool_unit(3, 4)
+    f.attrs["note"] = {"a": None}
+    key = f.fingerprint()
+    f.freeze()
+    assert not f.nodes.flags.writeable
+    N.analyze(f)
+    N.check(f)
+    out = N.optimize(f, max_iter=3)
+    N.collapse_load(out.frame)
+    assert f.fingerprint() == key
