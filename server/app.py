@@ -358,6 +358,26 @@ class BridgeServer:
     async def _send_direct(self, ws: ServerConnection, msg: dict) -> None:
         await ws.send(P.encode_message(msg))
 
+    async def _other_major(self, ws: ServerConnection, payload: Any) -> bool:
+        """A hello of another major version (whatever else it contains): say so, close."""
+        try:
+            obj, _ = P.decode_frame(payload, self.config.max_message_size)
+        except P.ProtocolError:
+            return False
+        if not isinstance(obj, dict) or obj.get("type") != "hello":
+            return False
+        v = P.parse_version(obj.get("version"))
+        if v is None or v[0] == P.PROTOCOL_MAJOR:
+            return False
+        re_id = obj.get("id") if isinstance(obj.get("id"), (str, int)) else None
+        await self._send_direct(ws, P.error_message(
+            P.ErrorCode.VERSION_MISMATCH,
+            f"this server speaks protocol {P.PROTOCOL_VERSION} (major {P.PROTOCOL_MAJOR}); "
+            f"the client speaks {obj['version']}", "/version", re_id,
+            {"server_version": P.PROTOCOL_VERSION}))
+        await ws.close(P.CloseCode.VERSION_MISMATCH, "protocol version mismatch")
+        return True
+
     async def _handshake(self, conn: Connection) -> bool:
         c = self.config
         ws = conn.ws
@@ -367,6 +387,8 @@ class BridgeServer:
                 payload = await asyncio.wait_for(ws.recv(), max(0.01, deadline - time.monotonic()))
             except TimeoutError:
                 await ws.close(P.CloseCode.HELLO_TIMEOUT, "no hello received in time")
+                return False
+            if await self._other_major(ws, payload):
                 return False
             try:
                 msg = P.parse_message(payload, c.max_message_size)
@@ -393,15 +415,6 @@ class BridgeServer:
                     "missing token" if given is None else "wrong token", "/token", msg.id))
                 await ws.close(P.CloseCode.UNAUTHORIZED, "unauthorized")
                 return False
-        major, minor = P.parse_version(d["version"]) or (0, 0)
-        if major != P.PROTOCOL_MAJOR:
-            await self._send_direct(ws, P.error_message(
-                P.ErrorCode.VERSION_MISMATCH,
-                f"this server speaks protocol {P.PROTOCOL_VERSION} (major {P.PROTOCOL_MAJOR}); "
-                f"the client speaks {d['version']}", "/version", msg.id,
-                {"server_version": P.PROTOCOL_VERSION}))
-            await ws.close(P.CloseCode.VERSION_MISMATCH, "protocol version mismatch")
-            return False
         # session: resume or new
         resumed = False
         replay: list = []

@@ -207,6 +207,15 @@ def test_hello_phase():
                 await ws.recv()
             assert ws.close_code == P.CloseCode.VERSION_MISMATCH
             assert ei.value.rcvd is not None and ei.value.sent is not None  # a clean handshake
+            # a v2 hello with fields this server does not know: still told and closed
+            ws = await raw(s, hello=False)
+            await ws.send(json.dumps({"type": "hello", "version": "2.1", "id": 1,
+                                      "features": ["x"], "auth": {"k": 1}}))
+            m = await recv_json(ws)
+            assert m["code"] == "version_mismatch" and m["re"] == 1
+            with pytest.raises(websockets.ConnectionClosed):
+                await ws.recv()
+            assert ws.close_code == P.CloseCode.VERSION_MISMATCH
             # another minor version is fine
             ws = await raw(s, hello=False)
             await ws.send(json.dumps({"type": "hello", "version": "1.7"}))
