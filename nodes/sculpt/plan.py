@@ -750,3 +750,27 @@ def trajectory_times(robot, pr: Problem, X, cut_speed: float = 0.05, free_speed:
 def energy_terms(pr: Problem, X: np.ndarray) -> dict:
     """Energy per term at X (for logs and reports)."""
     return {b.name: float(b.r @ b.r) for b in evaluate(pr, X, jac=False)}
+
+
+def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None,
+                  voxel: float = 0.002, extra_obstacles=None, ctx=None):
+    """Plan patches one after another: after each patch the voxel stock is carved by that
+    patch's (safe) trajectory and its boundary becomes the workpiece of the next patch.
+
+    Returns (results (list of PlanResult), carved VoxelStock)."""
+    from fabflow.nodes.types import Mesh
+
+    from .simulate import boundary_mesh, carve, voxelize
+
+    vs = voxelize(stock.vertices, stock.faces, voxel)
+    wp = stock
+    obstacles = obstacle_grid(robot, extra=extra_obstacles)
+    results = []
+    for tp in patches:
+        res = plan(robot, tp, target, wp, settings, obstacles=obstacles, ctx=ctx)
+        if res.trajectory.safe.all():
+            carve(vs, robot, res.trajectory)
+            V, F = boundary_mesh(vs)
+            wp = Mesh(V, F, name="carved stock")
+        results.append(res)
+    return results, vs

@@ -274,3 +274,45 @@ def report(robot: RobotCell, trajectory: Trajectory, plan_report: Report = None,
     if plan_report is not None:
         checks.update({k: v for k, v in plan_report.checks.items() if k not in checks})
     return Report(f"sculpt patch {figs['patch']}", figs, checks)
+
+
+@dataclasses.dataclass
+class PlanSequenceOutput:
+    trajectories: list[Trajectory]
+    reports: list[Report]
+    workpiece: Mesh
+
+
+@node("sculpt.plan_sequence", version=1)
+def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
+                  obstacles: Mesh = None, *,
+                  margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
+                  voxel: Annotated[float, Range(5e-4, 0.02)] = 0.002,
+                  iters_stage1: Annotated[int, Range(1, 500)] = 25,
+                  iters_stage2: Annotated[int, Range(0, 500)] = 10,
+                  ctx: Context = None) -> PlanSequenceOutput:
+    """Plan the patches of one model in order, updating the workpiece after each patch by the
+    material it removed (voxel carving), so later patches see the carved clay.
+
+    voxel: voxel size of the stock model, metres
+    """
+    from .plan import PlanSettings
+    from .plan import plan_sequence as run
+
+    ctx = ctx or Context()
+    if not stock.trimesh.is_watertight:
+        raise NodeError("sculpt.plan_sequence: the stock mesh must be watertight")
+    st = PlanSettings(margin=margin, iters_stage1=iters_stage1, iters_stage2=iters_stage2)
+    extra = None if obstacles is None else [obstacles.trimesh]
+    results, vs = run(robot.model(), list(patches), target, stock, st, voxel, extra, ctx)
+    from .simulate import boundary_mesh
+
+    V, F = boundary_mesh(vs)
+    trajs, reps = [], []
+    for res in results:
+        tr = res.trajectory
+        attrs = dict(tr.attrs)
+        attrs["tool_xyz"] = robot.model().kin(tr.q[:, :6]).tool[:, :3, 3]
+        trajs.append(Trajectory(tr.q, tr.labels, tr.path_id, tr.times, tr.safe, attrs))
+        reps.append(_plan_report(res, f"plan patch {attrs.get('patch', 0)}"))
+    return PlanSequenceOutput(trajs, reps, Mesh(V, F, name="carved stock"))

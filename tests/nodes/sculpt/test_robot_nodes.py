@@ -67,3 +67,17 @@ def test_pipeline_poses_to_program_preview_report(tmp_path):
     for v, n in ((out.trajectory, "traj"), (sim.deviation, "dev"), (prog, "prog"), (rep, "rep")):
         files += v.write(tmp_path / (n + v.file_ext))
     assert any(p.suffix == ".png" for p in files) and any(p.suffix == ".script" for p in files)
+
+
+@pytest.mark.slow
+def test_plan_sequence_updates_workpiece():
+    cell = RN.robot(RN.tool())
+    target = slab(height=0.04)
+    b = trimesh.creation.box(extents=[0.16, 0.16, 0.046])
+    b.apply_translation([0, 0, 0.023])
+    stock = Mesh(b.vertices, b.faces)
+    p0 = line_poses(target, y=-0.01, n=8, path=0, patch=0)
+    p1 = line_poses(target, y=0.01, n=8, path=1, patch=1)
+    out = RN.plan_sequence(cell, [p0, p1], target, stock, iters_stage2=3)
+    assert len(out.trajectories) == 2 and all(t.safe.all() for t in out.trajectories)
+    assert out.workpiece.trimesh.volume < stock.trimesh.volume - 1e-7
