@@ -3,6 +3,8 @@
 Targets (brief): stripes ≤ 10 s, peak RSS ≤ 2 GiB. Printed as figures and as ratios to the
 targets, plus a same-run baseline (one SuperLU factorisation of the real cotan Laplacian of
 the same mesh, the unit of work every step here is made of) because these machines are noisy.
+With cvxopt installed the kernels factor with CHOLMOD (FABFLOW_SPARSE_SOLVER=superlu forces
+SuperLU); the backend is printed.
 
     .venv/bin/python bench/bench_stripes.py [--n 320] [--freq 40]
 """
@@ -38,21 +40,24 @@ def main() -> None:
     ap.add_argument("--freq", type=float, default=40.0, help="stripes per metre")
     args = ap.parse_args()
 
+    import scipy.sparse.linalg as spla
+
     from fabflow.nodes.field import direction as dk
     from fabflow.nodes.field import halfedge as he
     from fabflow.nodes.field import isolines as ik
     from fabflow.nodes.field import operators as op
     from fabflow.nodes.field import stripes as sk
-    from fabflow.nodes.field.direction import _factor
 
     V, F = wavy_sheet(args.n)
-    print(f"mesh: {len(V)} vertices, {len(F)} faces; frequency {args.freq} stripes/m")
+    print(f"mesh: {len(V)} vertices, {len(F)} faces; frequency {args.freq} stripes/m; "
+          f"sparse factorisation: {dk.sparse_backend()}")
     rss0 = peak_rss_bytes()
 
     t = time.perf_counter()
     L = op.cotan_laplacian(V, F)
     M = op.mass_matrix(V, F, "barycentric")
-    _factor((L + 1e-8 * M).tocsc())
+    spla.splu((L + 1e-8 * M).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+              options={"SymmetricMode": True})
     t_base = time.perf_counter() - t
 
     t = time.perf_counter()

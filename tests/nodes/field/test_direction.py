@@ -210,3 +210,20 @@ def test_node_tensor_guidance_and_weights():
     assert np.allclose(dfw.to_vectors()[:, 0] * dfw.to_vectors()[:, 1], 0.5, atol=1e-8)
     with pytest.raises(NodeError, match="at most one"):
         direction(mesh, VectorField(np.ones((len(V), 3)), "vertex"), tensors=T)
+
+
+def test_cholmod_and_superlu_backends_agree(monkeypatch):
+    pytest.importorskip("cvxopt")
+    import scipy.sparse as sp
+
+    V, F = icosphere(4)  # 2562 vertices: the real embedding (5124) takes the CHOLMOD path
+    fr = he.vertex_frames(V, F)
+    A = dk.connection_laplacian(fr, 2)
+    M = dk.lumped_mass(V, F)
+    K = (A + 0.5 * sp.diags(M)).tocsr()
+    b = np.exp(1j * V[:, 0])
+    x1 = dk.solve_hpd(K, b)
+    monkeypatch.setenv("FABFLOW_SPARSE_SOLVER", "superlu")
+    assert dk.sparse_backend() == "superlu"
+    x2 = dk.solve_hpd(K, b)
+    assert np.abs(x1 - x2).max() < 1e-10 * np.abs(x2).max()
