@@ -8,12 +8,14 @@ import numpy as np
 __all__ = ["clearances", "config_violation"]
 
 
-def clearances(robot, Q: np.ndarray, theta, obstacles=None, workpiece=None) -> dict:
+def clearances(robot, Q: np.ndarray, theta, obstacles=None, workpiece=None,
+               cutoff: float | None = None) -> dict:
     """Minimum clearance (m) per config for: 'self' (non-adjacent link sphere pairs),
     'obstacles' (spheres of links >= 2 and the tool vs table/turntable grid), 'workpiece'
     (arm spheres, tool handle excluded, vs the workpiece in the object frame).
 
-    Q (n, 6); theta scalar or (n,). Missing distance objects give +inf.
+    Q (n, 6); theta scalar or (n,). Missing distance objects give +inf. ``cutoff``: workpiece
+    distances beyond it may be returned as a lower bound (faster; enough for violations).
     """
     Q = np.atleast_2d(Q)
     n = len(Q)
@@ -46,7 +48,7 @@ def clearances(robot, Q: np.ndarray, theta, obstacles=None, workpiece=None) -> d
 
         R = rot_axis(robot.turntable_axis, -th)
         Po = np.einsum("nab,nkb->nka", R, P - robot.turntable_center)
-        d, _ = workpiece.query(Po.reshape(-1, 3))
+        d, _ = workpiece.query(Po.reshape(-1, 3), cutoff=cutoff)
         out["workpiece"] = (d.reshape(n, -1) - r[arm]).min(axis=1)
     else:
         out["workpiece"] = np.full(n, np.inf)
@@ -56,7 +58,8 @@ def clearances(robot, Q: np.ndarray, theta, obstacles=None, workpiece=None) -> d
 def config_violation(robot, Q, theta, obstacles=None, workpiece=None, margin=0.01,
                      self_margin=0.005) -> np.ndarray:
     """Summed clearance shortfall (m) per config: 0 when every margin holds."""
-    c = clearances(robot, Q, theta, obstacles, workpiece)
+    cut = margin + float(robot.spheres_r.max()) + 0.01
+    c = clearances(robot, Q, theta, obstacles, workpiece, cutoff=cut)
     v = np.maximum(self_margin - c["self"], 0)
     v += np.maximum(margin - c["obstacles"], 0)
     v += np.maximum(margin - c["workpiece"], 0)

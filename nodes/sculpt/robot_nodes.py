@@ -241,23 +241,30 @@ def urscript(trajectory: Trajectory, robot: RobotCell = None, *,
 
 @node("sculpt.report", version=1)
 def report(robot: RobotCell, trajectory: Trajectory, plan_report: Report = None,
-           sim_report: Report = None, *, margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
+           sim_report: Report = None, workpiece: Mesh = None, obstacles: Mesh = None, *,
+           margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
            self_margin: Annotated[float, Range(0.0, 0.1)] = 0.005,
            ctx: Context = None) -> Report:
     """Per-patch report: trajectory points, minimum clearance per collision pair (>= margin),
-    joint-limit margin, coverage, deviation, optimisation time and iterations."""
+    joint-limit margin, coverage, deviation, optimisation time and iterations.
+
+    workpiece: the clay (object frame) for the arm clearance; obstacles: the extra obstacles
+    given to the planner (base frame)."""
     from .collision import clearances
-    from .distance import obstacle_grid
+    from .distance import MeshDistance, obstacle_grid
 
     m = robot.model()
     q = trajectory.q
-    c = clearances(m, q[:, :6], q[:, 6], obstacle_grid(m))
+    grid = obstacle_grid(m, extra=None if obstacles is None else [obstacles.trimesh])
+    wp = None if workpiece is None else MeshDistance(workpiece.vertices, workpiece.faces)
+    c = clearances(m, q[:, :6], q[:, 6], grid, wp)
     jl = np.minimum(q[:, :6] - m.q_lo[:6], m.q_hi[:6] - q[:, :6])
     figs = {"patch": trajectory.attrs.get("patch", 0), "trajectory_points": len(trajectory),
             "cut_points": int((trajectory.labels == 2).sum()),
             "duration_s": float(trajectory.times[-1]) if len(trajectory) else 0.0,
             "min_joint_limit_margin": float(jl.min()),
-            "min_obstacle_clearance": float(c["obstacles"].min())}
+            "min_obstacle_clearance": float(c["obstacles"].min()),
+            "min_arm_workpiece_clearance": float(c["workpiece"].min())}
     pairs = {f"{LINK_NAMES[a]}-{LINK_NAMES[b]}": v for (a, b), v in c["pairs"].items()}
     figs["min_clearance_per_pair"] = {k: round(v, 5) for k, v in sorted(pairs.items())}
     for src in (plan_report, sim_report):
@@ -269,6 +276,8 @@ def report(robot: RobotCell, trajectory: Trajectory, plan_report: Report = None,
         "obstacle_clearance": {"passed": bool(c["obstacles"].min() >= margin - 1e-3),
                                "min": float(c["obstacles"].min()), "margin": margin},
         "joint_limits": {"passed": bool(jl.min() >= 0), "min_margin": float(jl.min())},
+        "arm_workpiece_clearance": {"passed": bool(c["workpiece"].min() >= margin - 1e-3),
+                                    "min": float(c["workpiece"].min())},
         "all_samples_safe": {"passed": bool(trajectory.safe.all())},
     }
     if plan_report is not None:

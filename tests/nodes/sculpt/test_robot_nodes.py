@@ -58,7 +58,7 @@ def test_pipeline_poses_to_program_preview_report(tmp_path):
     assert np.isfinite(f["rms_carved_to_target"]) and 0 <= f["coverage"] <= 1
     prog = RN.urscript(out.trajectory, cell, name="patch0")
     assert prog.programs[0].startswith("def patch0():")
-    rep = RN.report(cell, out.trajectory, out.report, sim.report)
+    rep = RN.report(cell, out.trajectory, out.report, sim.report, stock)
     assert rep.passed, rep.checks
     for k in ("trajectory_points", "min_clearance_per_pair", "min_joint_limit_margin",
               "coverage", "rms_carved_to_target", "time_total", "iterations"):
