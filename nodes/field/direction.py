@@ -145,6 +145,11 @@ def smallest_eigenpair(A: sp.spmatrix, mass: np.ndarray, *, tol: float = 1e-8,
     N = R.shape[0]
     scale = float(np.abs(R.diagonal()).sum() / max(mm.sum(), 1e-300))
     sigma = -1e-6 * max(scale, 1e-300)
+    zero = mm <= 0  # vertices in no face: decouple them with a huge eigenvalue
+    if zero.any() and not zero.all():
+        mm = mm.copy()
+        mm[zero] = mm[~zero].mean()
+        R = (R + sp.diags(np.where(zero, 1e6 * max(scale, 1e-300) * mm, 0.0))).tocsr()
     if N <= 3:
         from scipy.linalg import eigh
 
@@ -233,8 +238,11 @@ def guided_field(V, F, q: np.ndarray, n: int = 2, lambda_t: float = 0.0,
     if not nq > 0:
         raise ValueError("guidance is zero everywhere")
     qh = q / nq
-    K = (A - lambda_t * sp.diags(mass)).tocsr()
-    return solve_hpd(K, mass * qh)
+    K = A - lambda_t * sp.diags(mass)
+    zero = mass <= 0  # vertices in no face: u = 0 there
+    if zero.any():
+        K = K + sp.diags(np.where(zero, 1.0, 0.0))
+    return solve_hpd(K.tocsr(), mass * qh)
 
 
 def _face_to_vertex_power(V, F, frames, vectors_f, weights_f, n):
@@ -403,6 +411,7 @@ def direction_field(V, F, n: int = 2, guidance=None, *, alignment: float = 0.5,
                              f"λ₁ = {lam1:g} of the connection Laplacian")
         u = guided_field(V, F, q, n, lt, frames, A, mass)
     mag = np.abs(u)
+    mag[mass <= 0] = 0.0  # vertices in no face carry no direction
     z = np.where(mag > 0, u / np.where(mag > 0, mag, 1.0), 0)
     mx = mag.max() if mag.size else 0.0
     magnitude = mag / mx if mx > 0 else mag

@@ -227,3 +227,18 @@ def test_cholmod_and_superlu_backends_agree(monkeypatch):
     assert dk.sparse_backend() == "superlu"
     x2 = dk.solve_hpd(K, b)
     assert np.abs(x1 - x2).max() < 1e-10 * np.abs(x2).max()
+
+
+def test_tiny_meshes_and_unreferenced_vertices():
+    from fabflow.nodes.field.stripe_nodes import stripes
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [5, 5, 5.0]])
+    one = direction(Mesh(V[:3], np.array([[0, 1, 2]])))
+    assert np.allclose(np.abs(one.z), 1.0) and one.eigenvalue == pytest.approx(0, abs=1e-9)
+    mesh = Mesh(V, np.array([[0, 1, 2], [1, 3, 2]]))  # vertex 4 is in no face
+    df = direction(mesh)
+    assert df.z[4] == 0 and np.allclose(np.abs(df.z[:4]), 1.0)
+    sp_ = stripes(df, frequency=0.1)
+    assert np.all(np.isfinite(sp_.alpha))
+    g = direction(mesh, VectorField(np.tile([1.0, 0, 0], (5, 1)), "vertex"), alignment=0.5)
+    assert g.z[4] == 0 and np.allclose(np.abs(g.to_vectors()[:4, 0]), 1.0)
