@@ -149,11 +149,15 @@ def _clean_path(path):
 
 def trace_cut(V, F, pattern, seed, *, boundary: np.ndarray, taken: np.ndarray,
               cut_owner: np.ndarray, seed_tol: float = 0.02, index: int = 0,
-              family: str = "straight") -> Cut:
+              family: str = "straight", method: str = "streamline",
+              face_dirs: np.ndarray | None = None) -> Cut:
     """Trace the cut of one seed on stripe pattern ``pattern`` (see the module docstring).
 
     boundary: (n,) bool boundary vertices; taken: (n,) bool vertices of earlier cuts;
-    cut_owner: (n,) int index of the earlier cut owning each vertex (-1).
+    cut_owner: (n,) int index of the earlier cut owning each vertex (-1). method: streamline
+    (follow the stripes' direction field, face by face: never stops at a fork) or isoline (the
+    stripe isoline itself; stops with an error at forks). face_dirs: (m, 3) per-face unit
+    direction of the stripes (streamline).
     """
     seed = np.asarray(seed, float).reshape(3)
     c, d, tri = _closest_point(V, F, seed)
@@ -163,6 +167,9 @@ def trace_cut(V, F, pattern, seed, *, boundary: np.ndarray, taken: np.ndarray,
             f"surface (more than seed_tol = {seed_tol * 1e3:.0f} mm): move it onto the surface")
     f0 = int(tri[0])
     p0 = c[0]
+    if method == "streamline":
+        return _trace_streamline(V, F, face_dirs, f0, p0, seed, boundary, taken, cut_owner,
+                                 index, family)
     b0 = _bary(p0[None], V[F[f0]][None])[0]
     alpha = np.asarray(pattern.alpha, float)
     a0 = float(b0 @ alpha[f0])
@@ -178,6 +185,118 @@ def trace_cut(V, F, pattern, seed, *, boundary: np.ndarray, taken: np.ndarray,
         except DecomposeError as e:
             err = e
     raise err
+
+
+def _exit(V, F, f, p, w, skip_edge=-1):
+    """Where the ray p + t w (in face f's plane) leaves face f: (edge k, point, t)."""
+    A = V[F[f]]
+    e1 = A[1] - A[0]
+    e1 = e1 / np.linalg.norm(e1)
+    n = np.cross(A[1] - A[0], A[2] - A[0])
+    n = n / np.linalg.norm(n)
+    e2 = np.cross(n, e1)
+    X = np.stack([(A - A[0]) @ e1, (A - A[0]) @ e2], 1)
+    q = np.array([(p - A[0]) @ e1, (p - A[0]) @ e2])
+    r = np.array([w @ e1, w @ e2])
+    best = (np.inf, -1, None)
+    for k in range(3):
+        if k == skip_edge:
+            continue
+        a, b = X[k], X[(k + 1) % 3]
+        M = np.array([[r[0], a[0] - b[0]], [r[1], a[1] - b[1]]])
+        det = np.linalg.det(M)
+        if abs(det) < 1e-18:
+            continue
+        t, sp_ = np.linalg.solve(M, a - q)
+        if t > 1e-12 and -1e-9 <= sp_ <= 1 + 1e-9 and t < best[0]:
+            best = (t, k, np.clip(sp_, 0, 1))
+    if best[1] < 0:
+        return -1, None, 0.0
+    t, k, sp_ = best
+    sp_ = min(max(sp_, 1e-4), 1 - 1e-4)  # never exactly through a vertex
+    pt = A[k] + sp_ * (A[(k + 1) % 3] - A[k])
+    return k, pt, t
+
+
+def _trace_streamline(V, F, face_dirs, f0, p0, seed, boundary, taken, cut_owner, index,
+                      family):
+    from fabflow.nodes.field import halfedge as he
+
+    conn = he.connectivity(F, V.shape[0])
+    twin = conn.twin
+    m = F.shape[0]
+    vs = int(F[f0][np.argmin(np.linalg.norm(V[F[f0]] - p0, axis=1))])
+    if taken[vs] or boundary[vs]:
+        raise DecomposeError(f"seed {index} at {seed.round(4).tolist()} lies on the boundary "
+                             "or on an earlier cut: move it into the surface")
+
+    around = np.flatnonzero((F == vs).any(1))
+
+    def start(sign):
+        """A face and a point just inside it from which the ray leaves properly."""
+        w0 = sign * face_dirs[f0]
+        for f in [f0, *around.tolist()]:
+            cen = V[F[f]].mean(0)
+            base = p0 if f == f0 else V[vs]
+            q = base + 1e-3 * (cen - base)
+            w = face_dirs[f] if face_dirs[f] @ w0 >= 0 else -face_dirs[f]
+            k, _, _ = _exit(V, F, f, q, w)
+            if k >= 0:
+                return f, q, w
+        return f0, p0, w0
+
+    def walk(sign):
+        f, p, w = start(sign)
+        path, pts = [vs], [p0]
+        skip = -1
+        for _ in range(4 * m):
+            d = face_dirs[f]
+            if not np.any(d):
+                raise DecomposeError(
+                    f"the cut from seed {index} at {seed.round(4).tolist()} runs into a "
+                    f"singular point of the {family} stripes at {np.round(p, 4).tolist()} and "
+                    "cannot reach a boundary: move the seed")
+            w = d if d @ w >= 0 else -d
+            k, pt, _ = _exit(V, F, f, p, w, skip)
+            if k < 0:  # the ray does not enter this face: continue from a face around p
+                vx = int(F[f][np.argmin(np.linalg.norm(V[F[f]] - p, axis=1))])
+                for f2 in np.flatnonzero((F == vx).any(1)):
+                    d2 = face_dirs[f2] if face_dirs[f2] @ w >= 0 else -face_dirs[f2]
+                    q = p + 1e-3 * (V[F[f2]].mean(0) - p)
+                    k, pt, _ = _exit(V, F, f2, q, d2)
+                    if k >= 0:
+                        f, w = int(f2), d2
+                        break
+            if k < 0:
+                raise DecomposeError(f"the cut from seed {index} got stuck at "
+                                     f"{np.round(p, 4).tolist()}: move the seed")
+            a, b = F[f, k], F[f, (k + 1) % 3]
+            v = int(a if np.linalg.norm(pt - V[a]) <= np.linalg.norm(pt - V[b]) else b)
+            path.append(v)
+            pts.append(pt)
+            if taken[v] or taken[a] and taken[b]:
+                hit = v if taken[v] else a
+                if not taken[v]:
+                    path.append(int(a))
+                return path, f"cut {int(cut_owner[hit])}", pts
+            h = twin[3 * f + k]
+            if boundary[v] or h < 0:
+                if not boundary[v]:
+                    path.append(int(a if boundary[a] else b))
+                return path, "boundary", pts
+            f = int(h // 3)
+            skip = int(h % 3)
+            p = pt
+        raise DecomposeError(
+            f"the cut from seed {index} at {seed.round(4).tolist()} runs around a closed "
+            f"{family} stripe and cannot reach a boundary or an earlier cut: choose the other "
+            "stripe family, or seed an earlier cut that this one can end on")
+
+    pa, ea, qa = walk(+1.0)
+    pb, eb, qb = walk(-1.0)
+    path = _clean_path(list(reversed(pb)) + pa[1:])
+    pts = np.asarray(list(reversed(qb)) + qa[1:], float)
+    return Cut(path, pts, (eb, ea), seed, family)
 
 
 def _trace_at(V, F, pattern, alpha, a0, seed, p0, boundary, taken, cut_owner, index, family):
@@ -360,7 +479,7 @@ class Decomposition(PortType):
     face_unit: np.ndarray
     cuts: list
     cut_ends: list
-    seeds: np.ndarray
+    seeds: list
     figures: dict = dataclasses.field(default_factory=dict)
     name: str = "decomposition"
 
@@ -394,8 +513,46 @@ class Decomposition(PortType):
         return files
 
 
+def _straighten(V, F, cut: Cut, movable: np.ndarray, iterations: int = 3):
+    """Move the cut's own vertices onto the traced curve and smooth them along the cut, so
+    that the unit boundaries are smooth instead of zig-zagging along mesh edges. A move that
+    would flip a triangle is undone."""
+    V0 = V
+    V = V.copy()
+    path = cut.path
+    ids = path[movable]
+    if len(ids) == 0:
+        return V
+    Q = cut.points
+    if len(Q) >= 2:
+        A, B = Q[:-1], Q[1:]
+        d = B - A
+        dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        for v in ids:
+            t = np.clip(np.einsum("ij,j->i", d, V[v]) - np.einsum("ij,ij->i", d, A), 0, dd) / dd
+            C = A + t[:, None] * d
+            V[v] = C[np.argmin(np.linalg.norm(C - V[v], axis=1))]
+    P = V[path].copy()
+    mov = np.flatnonzero(movable)
+    mov = mov[(mov > 0) & (mov < len(path) - 1)]
+    for _ in range(iterations):
+        P[mov] = 0.25 * P[mov - 1] + 0.5 * P[mov] + 0.25 * P[mov + 1]
+    V[path[mov]] = P[mov]
+    # undo moves that flip or collapse triangles
+    for _ in range(3):
+        n_old = np.cross(V0[F[:, 1]] - V0[F[:, 0]], V0[F[:, 2]] - V0[F[:, 0]])
+        n_new = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        bad = np.einsum("ij,ij->i", n_old, n_new) <= 0.05 * np.einsum("ij,ij->i", n_old, n_old)
+        if not bad.any():
+            break
+        vb = np.intersect1d(np.unique(F[bad]), path)
+        V[vb] = V0[vb]
+    return V
+
+
 def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 0.02,
-              min_faces: int = 20) -> tuple[list[Patch], list[Cut], Decomposition]:
+              min_faces: int = 20, straighten: bool = True,
+              method: str = "streamline") -> tuple[list[Patch], list[Cut], Decomposition]:
     """Cut the surface along the cuts of ``seeds`` ((s, 3); ``families`` one family per seed,
     default straight) and build one :class:`Patch` per unit."""
     mesh = stripes.mesh
@@ -411,6 +568,10 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
         raise DecomposeError(f"families has {len(families)} entries for {len(seeds)} seeds: "
                              "give one family (straight or continuous) per seed")
     boundary, _ = _boundary_mask(F, n)
+    from .parameterize import face_directions
+
+    dcont, nrm = face_directions(V, F, stripes.direction_vectors())
+    fdirs = {"continuous": dcont, "straight": np.cross(nrm, dcont)}
     taken = np.zeros(n, bool)
     owner = np.full(n, -1, np.int64)
     cuts: list[Cut] = []
@@ -419,9 +580,14 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
             raise DecomposeError(f"family of seed {i} must be straight or continuous, got "
                                  f"{fam!r}")
         pat = stripes.straight if fam == "straight" else stripes.continuous
+        fd = None
+        if method == "streamline":
+            fd = fdirs[fam]
         c = trace_cut(V, F, pat, s, boundary=boundary, taken=taken, cut_owner=owner,
-                      seed_tol=seed_tol, index=i, family=fam)
+                      seed_tol=seed_tol, index=i, family=fam, method=method, face_dirs=fd)
         new = ~taken[c.path]
+        if straighten:
+            V = _straighten(V, F, c, new & ~boundary[c.path])
         owner[c.path[new]] = i
         taken[c.path] = True
         cuts.append(c)
@@ -471,8 +637,9 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
         units.append(Patch(sub, fc, pv, u, attrs))
     figs = {"units": nc, "cuts": len(cuts),
             "faces_per_unit": [int((flab == u).sum()) for u in range(nc)]}
-    dec = Decomposition(mesh, flab, [V[c.path] for c in cuts], [list(c.ends) for c in cuts],
-                        seeds, figs, name=f"{mesh.name or 'surface'} decomposition")
+    dec = Decomposition(Mesh(V, F, mesh.name), flab, [V[c.path] for c in cuts],
+                        [list(c.ends) for c in cuts], seeds.tolist(), figs,
+                        name=f"{mesh.name or 'surface'} decomposition")
     return units, cuts, dec
 
 

@@ -5,9 +5,10 @@
 2. Branching continuous bars: between two neighbouring bars at levels a < b, the isoline at
    ``(a + b)/2`` is kept where the two bars are farther apart than ``branch_gap`` (default: the
    continuous-bar spacing target's upper end, so both halves stay above the process minimum);
-   pieces shorter than ``min_branch`` are dropped; repeated on the finer dyadic levels up to
-   ``branch_depth`` times. A branching bar starts and ends at its branch points, where the gap
-   crosses ``branch_gap``, and is welded to its neighbours like any other bar.
+   pieces shorter than ``min_branch`` (1.5 × straight_max) are dropped; repeated on the finer
+   dyadic levels up to ``branch_depth`` times. A branching bar starts and ends at its branch
+   points, where the gap crosses ``branch_gap``, and is welded to its neighbours like any
+   other bar.
 3. Straight bars: along isolines of ``v`` at ``(j + ¼)/n_v`` (phase 0) and ``(j + ¾)/n_v``
    (phase 1). On every such isoline the continuous bars it crosses, sorted by their u level, are
    neighbours; each consecutive pair gives a candidate straight bar, whose ends are then moved
@@ -20,7 +21,9 @@
    are at least ``node_gap`` (default 1.2 × cont_min) from every node already on those bars.
 5. Chains: each continuous bar's nodes are its straight-bar ends (in order along the bar), its
    two end points (dropped when closer than node_gap to a weld node) and extra bend nodes where
-   a segment would be longer than ``max_segment``, so the chords follow the surface.
+   a segment would be longer than ``max_segment`` or the bar turns by more than
+   ``bend_target`` degrees (never closer than node_gap), so the chords follow the surface and
+   the bends at weld nodes stay small enough for the insertion-angle rules.
 6. Supports: nodes within ``support_tol`` of the unit's lowest node (z). Optional loads: a total
    force spread equally over the nodes within support_tol of the highest node.
 
@@ -55,9 +58,12 @@ class InitParams:
     branching: bool = True
     branch_gap: float | None = None  # default the continuous spacing target's upper end
     branch_depth: int = 3
-    min_branch: float | None = None  # default 3 × straight_max
+    min_branch: float | None = None  # default 1.5 × straight_max
     max_segment: float = 0.06
-    support_tol: float = 0.01
+    bend_target: float = 10.0
+    alpha_back: float = 98.0
+    alpha_forw: float = 105.0  # degrees of turning per segment before a bend node is added
+    support_tol: float = 0.03
     diameter: float = 4.5e-3
     straight_diameter: float | None = None
 
@@ -134,7 +140,7 @@ def continuous_bars(par: UnitParameterization, prm: InitParams, cont_max: float)
     n_branch = 0
     if prm.branching:
         gap = prm.branch_gap or cont_max
-        min_len = prm.min_branch if prm.min_branch is not None else 3 * prm.straight_max
+        min_len = prm.min_branch if prm.min_branch is not None else 1.5 * prm.straight_max
         h = 0.25 * prm.straight_min
         step = 1.0 / N
         for _depth in range(prm.branch_depth):
@@ -193,6 +199,50 @@ def straight_candidates(bars: list[Bar], n_v: int, prm: InitParams):
             sb2, pb2 = bars[bb].closest(m)
             out.setdefault((a, bb), {0: [], 1: []})[phase].append((float(c), sa2, sb2, pa2,
                                                                     pb2))
+    return out
+
+
+def _turning_profile(bar: Bar, h: float = 0.005):
+    """Cumulative turning angle (rad) of a bar as a function of arc length (sampled every h,
+    so mesh-scale kinks do not count)."""
+    n = max(int(np.ceil(bar.s[-1] / h)), 2)
+    t = np.linspace(0, bar.s[-1], n + 1)
+    Q = bar.point(t)
+    d = np.diff(Q, axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    ang = np.arccos(np.clip(np.einsum("ij,ij->i", d[:-1], d[1:]), -1, 1))
+    cum = np.r_[0, np.cumsum(ang)]
+    tm = 0.5 * (t[:-1] + t[1:])
+    return lambda x: float(np.interp(x, tm, cum))
+
+
+def orient_chains(P, chains, pairs, alpha_back: float = 98.0, alpha_forw: float = 105.0):
+    """Feed direction of every continuous bar: the insertion rules are asymmetric (a straight
+    bar may lean back by up to alpha_forw − 90° but forward only by alpha_back − 90°), and a
+    chain's orientation only affects the rows of its own nodes, so each chain independently
+    takes the orientation with the smaller total violation (ties: as traced)."""
+    cb, cf = np.cos(np.radians(alpha_back)), np.cos(np.radians(alpha_forw))
+    other = {}
+    for a, b in pairs:
+        other.setdefault(int(a), []).append(int(b))
+        other.setdefault(int(b), []).append(int(a))
+    out = []
+    for c in chains:
+        c = np.asarray(c)
+        cost = []
+        for cc in (c, c[::-1]):
+            tot = 0.0
+            for k, i in enumerate(cc):
+                for j in other.get(int(i), []):
+                    e = P[j] - P[i]
+                    e = e / max(np.linalg.norm(e), 1e-300)
+                    for nb, cbound in ((k - 1, cb), (k + 1, cf)):
+                        if 0 <= nb < len(cc):
+                            f = P[cc[nb]] - P[i]
+                            f = f / max(np.linalg.norm(f), 1e-300)
+                            tot += max(0.0, cbound - float(e @ f))
+            cost.append(tot)
+        out.append(c if cost[0] <= cost[1] else c[::-1].copy())
     return out
 
 
@@ -255,12 +305,16 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
             pos.insert(0, 0.0)
         if L - welds[-1] >= node_gap:
             pos.append(L)
-        # bend nodes on long segments
+        # bend nodes on long or strongly curved segments
+        turn = _turning_profile(bar)
         full = [pos[0]]
         for t in pos[1:]:
-            k = int(np.ceil((t - full[-1]) / prm.max_segment))
+            t0 = full[-1]
+            k = int(np.ceil((t - t0) / prm.max_segment))
+            k = max(k, int(np.ceil((turn(t) - turn(t0)) / np.radians(prm.bend_target))))
+            k = min(k, max(int(np.floor((t - t0) / node_gap)), 1))
             if k > 1:
-                full.extend(full[-1] + (t - full[-1]) * np.arange(1, k) / k)
+                full.extend(t0 + (t - t0) * np.arange(1, k) / k)
             full.append(t)
         ids = []
         for t in full:
@@ -277,6 +331,8 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
             pairs.append((key_to_id[ka], key_to_id[kb]))
     P = np.asarray(pts, float).reshape(-1, 3)
     k = len(P)
+    if pairs:
+        chains = orient_chains(P, chains, np.asarray(pairs), prm.alpha_back, prm.alpha_forw)
     if k == 0 or not pairs:
         raise ValueError(f"{par.name or 'unit'}: no straight bar fits between the continuous "
                          "bars at the process bounds; the unit is too small or too narrow")

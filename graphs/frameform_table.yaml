@@ -1,0 +1,57 @@
+fabflow: 1
+name: frameform-table
+description: >
+  FrameForm I on the table: shell FEM under 1500 N on the top rim (fixed foot rim), continuous
+  bars along sigma2 (the meridional compression down the stem), three units cut along the
+  continuous-bar stripes from three seeds on the stem, parameterizations with branching
+  continuous bars where the meridians fan out into the foot and the top, checked frames
+  (B500A 4.5 mm) and fabrication sequences.
+inputs:
+  surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: table}}}
+  seeds:
+    type: list
+    default: [[0.05, 0.0, 0.375], [-0.025, 0.0433, 0.375], [-0.025, -0.0433, 0.375]]
+nodes:
+  supports:
+    type: fem.supports
+    in: {mesh: $surface}
+    params: {preset: stool}
+  loads:
+    type: fem.loads
+    in: {mesh: $surface}
+    params: {preset: stool}
+  fem:
+    type: fem.shell
+    in: {mesh: $surface, supports: supports, loads: loads}
+    params: {thickness: 0.005}
+  stripes:
+    type: frame.stripes
+    in: {mesh: $surface, tensors: fem.stress_tensors, stress: fem.von_mises}
+    params: {principal: second}
+  decompose:
+    type: frame.decompose
+    in: {stripes: stripes.stripes}
+    params: {seeds: $seeds, families: [continuous, continuous, continuous]}
+  parameterize:
+    type: frame.parameterize
+    in: {unit: decompose.units}
+  initialize:
+    type: frame.initialize
+    in: {param: parameterize}
+    params: {diameter: 0.0045, grade: B500A}
+  check:
+    type: frame.check
+    in: {frame: initialize}
+  sequence:
+    type: frame.sequence
+    in: {frame: initialize}
+outputs:
+  stripes: stripes.stripes
+  continuous_stripes: stripes.continuous
+  straight_stripes: stripes.straight
+  cuts: decompose.cuts
+  layout: decompose.layout
+  parameterizations: parameterize
+  frames: initialize
+  checks: check
+  sequences: sequence
