@@ -207,3 +207,24 @@ def test_stripes_node_errors():
         stripes(df, mesh=Mesh(V, np.zeros((0, 3), int)), frequency=1.0)
     with pytest.raises(ValueError, match="frequency"):
         sk.stripe_pattern(V, F, np.ones(len(V)), np.zeros(len(V)))
+
+
+def test_node_specs_types_and_wire():
+    from fabflow.engine.types import TYPE_REGISTRY, from_wire, resolve_type
+
+    assert TYPE_REGISTRY["DirectionField"].__name__ == "DirectionField"
+    assert resolve_type("StripePattern") is StripePattern
+    spec = stripes.__fabflow_node__
+    assert spec.name == "field.stripes"
+    assert [p.name for p in spec.inputs] == ["field", "frequency_field", "mesh"]
+    assert {p.name for p in spec.params} == {"frequency", "spacing", "rotate"}
+    assert spec.outputs[0].type == "StripePattern"
+    assert direction.__fabflow_node__.outputs[0].type == "DirectionField"
+    assert isolines.__fabflow_node__.outputs[0].type == "Polylines"
+    V, F = flat_grid(10, 8)
+    mesh = Mesh(V, F)
+    df = direction(mesh, VectorField(np.tile([1.0, 0, 0], (len(V), 1)), "vertex", mesh))
+    sp = stripes(df, frequency=2.0)
+    header, arrays = sp.to_wire()
+    back = from_wire(header, arrays)
+    assert isinstance(back, StripePattern) and back.fingerprint() == sp.fingerprint()
