@@ -120,7 +120,9 @@ def assemble(Ke: np.ndarray, bars: np.ndarray, n_nodes: int) -> sp.csr_matrix:
 # ---------------------------------------------------------------------------------------------
 # mechanisms
 def _fmt(v) -> str:
-    return "(" + ", ".join(f"{x:.4g}" for x in np.asarray(v, float)) + ")"
+    v = np.asarray(v, float)
+    v = np.where(np.abs(v) < 1e-9 * max(np.abs(v).max(), 1e-300), 0.0, v) + 0.0
+    return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
 
 
 def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,

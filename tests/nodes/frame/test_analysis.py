@@ -150,3 +150,17 @@ def test_against_pynite_few_hundred_bars():
     ours = np.c_[r.displacements, r.rotations]
     rel = np.abs(ours - U).max() / np.abs(U).max()
     assert rel < 1e-8, rel
+
+
+def test_pinned_portal_rotates_about_base_line():
+    p = portal()
+    S = np.zeros((p.n_nodes, 6), bool)
+    S[[0, p.n_nodes - 1], :3] = True
+    with pytest.raises(NodeError, match=r"rotate about the axis through \(0.5, 0, 0\) "
+                                        r"along \(-?1, 0, 0\)"):
+        analyze(p.replace(supports=S))
+    # three non-collinear pins hold a grid
+    g = grid_frame(4, 3, z_wave=0.01)
+    S = np.zeros((g.n_nodes, 6), bool)
+    S[[0, 3, 11], :3] = True
+    assert analyze(g.replace(supports=S)).compliance > 0
