@@ -218,3 +218,35 @@ def test_results_pickle_and_write(tmp_path):
     header, arrays = out.frame.to_wire()
     back = type(out.frame).from_wire(header, arrays)
     assert np.allclose(back.nodes, out.frame.nodes) and len(back.chains) == 3
+
+
+def test_fe_solve_is_cached_per_design(small):
+    pr = FrameProblem(small, OptParams())
+    z = _random_design(pr, 5)
+    pr.objective(z)
+    pr.gradient(z)
+    pr.constraints(z)
+    pr.jacobian(z)
+    assert pr.n_solves == 1  # one solve for z (the initial C0 solve is not counted)
+    pr.objective(z.copy())
+    assert pr.n_solves == 1
+    pr.objective(z + 1e-3)
+    assert pr.n_solves == 2
+
+
+def test_ipopt_failure_keeps_last_feasible(monkeypatch):
+    from fabflow.nodes.frame import optimize as O
+
+    def failing_solve(self, z0=None, cancel=None):
+        self.last_feasible = np.array(self.z0)
+        self.history.append({"iter": 0, "objective": 1.0, "inf_pr": 0.0, "inf_du": 0.0,
+                             "time": 0.0, "violation": 0.0})
+        return np.full(self.n, np.nan), {"status": -13, "status_msg": b"Invalid number"}
+
+    monkeypatch.setattr(O.FrameProblem, "solve", failing_solve)
+    f = stool_unit(3, 4)
+    res = O.optimize_frame(f, OptParams())
+    assert res.status == -13 and res.message == "Invalid number"
+    assert res.report.figures["last_feasible_used"]
+    assert res.report.figures["fabricable"]
+    assert np.allclose(res.frame.nodes, f.nodes)
