@@ -536,12 +536,12 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
             amax = float(a_max) if a_max is not None else float(frame.area.max())
             a_ref = np.where(frame.straight, amax, frame.area)
             rows = stress_rows(frame, res.axial_stress, frame.nodes, a_ref, prm.K_buckling)
+            ratios = {"yield": rows["yield"] + 1.0,
+                      "buckling": -res.axial_stress / rows["sigma_cr"]}
             for name, g in (("yield", rows["yield"]), ("buckling", rows["buckling"])):
                 bad = g > prm.tol
-                w = int(np.argmax(g))
                 checks[name] = {"passed": not bad.any(), "count": int(bad.sum()),
-                                "rows": len(g), "worst": float(g[w] + 1.0) if name == "yield"
-                                else float(-res.axial_stress[w] / rows["sigma_cr"][w]),
+                                "rows": len(g), "worst": float(ratios[name].max()),
                                 "bound": 1.0, "sense": "<=", "unit": "ratio",
                                 "bars": np.flatnonzero(bad).tolist(),
                                 "description": "|σ|/σ_yield" if name == "yield"
