@@ -174,6 +174,16 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     max_iter: IPOPT iteration limit
     tol: IPOPT convergence tolerance
     outer_iterations: IPOPT runs, recomputing the target tangent planes in between
+    alpha_bend: max bending angle (deg), as frame.check
+    eps_plane: min angle between the planes at a bend (deg), as frame.check
+    straight_min: min straight-bar length (m), as frame.check
+    straight_max: max straight-bar length (m), as frame.check
+    cont_min: min continuous-bar segment length (m), as frame.check
+    alpha_back: max insertion angle, previous segment (deg), as frame.check
+    alpha_forw: max insertion angle, next segment (deg), as frame.check
+    crossing_factor: crossing clearance factor on the diameter sum, as frame.check
+    reach_box: robot reach box size per axis (m), as frame.check
+    K_buckling: effective-length factor of the buckling limit
     """
     from .optimize import OptParams, optimize_frame
 
