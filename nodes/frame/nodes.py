@@ -204,6 +204,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     ctx.progress(0.0, "optimizing")
     res = optimize_frame(frame, op, target, field, cancel=ctx.cancelled,
                          progress=lambda t: ctx.progress(t, "optimizing"))
+    ctx.check_cancelled()  # IPOPT stops at the next iteration when the run is cancelled
     rep = res.report
     if res.status not in (0, 1):
         ctx.warn(f"frame.optimize: IPOPT stopped: {res.message} (status {res.status}); the "

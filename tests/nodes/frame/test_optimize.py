@@ -250,3 +250,18 @@ def test_ipopt_failure_keeps_last_feasible(monkeypatch):
     assert res.report.figures["last_feasible_used"]
     assert res.report.figures["fabricable"]
     assert np.allclose(res.frame.nodes, f.nodes)
+
+
+def test_cancel_stops_ipopt():
+    from fabflow.engine import Cancelled, Context
+    from fabflow.nodes.frame import nodes as N
+
+    calls = {"n": 0}
+
+    def cancelled():
+        calls["n"] += 1
+        return calls["n"] > 3
+
+    with pytest.raises(Cancelled):
+        N.optimize(stool_unit(3, 4), max_iter=100, ctx=Context(cancelled=cancelled))
+    assert calls["n"] < 20
