@@ -88,14 +88,14 @@ def element_dofs(F: np.ndarray) -> np.ndarray:
 
 
 def assemble_stiffness(V: np.ndarray, F: np.ndarray, E: float, nu: float, t,
-                       drill: float = 1e-3):
+                       drill: float = 1e-3, membrane: str = "cst"):
     """Global stiffness (6n × 6n CSR), element matrices (m, 18, 18), frames and areas.
 
     Assembled as 6×6 vertex blocks: the 9 blocks of every element are sorted by (row, column)
     vertex and summed with one ``np.add.reduceat`` into a BSR matrix (no Python loop over
     faces; faster than COO→CSR duplicate summation over 324 scalars per face).
     """
-    Ke, R, area = element_stiffness_global(V, F, E, nu, t, drill)
+    Ke, R, area = element_stiffness_global(V, F, E, nu, t, drill, membrane)
     n = V.shape[0]
     m = F.shape[0]
     F = np.asarray(F, np.int64)

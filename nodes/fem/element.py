@@ -26,7 +26,8 @@ import numpy as np
 __all__ = [
     "face_frames", "local_coordinates", "membrane_B", "dkt_B", "dkt_gauss_points",
     "membrane_D", "bending_D", "element_stiffness_local", "element_stiffness_global",
-    "transformation", "LOCAL_MEMBRANE", "LOCAL_BENDING", "LOCAL_DRILL",
+    "transformation", "LOCAL_MEMBRANE", "LOCAL_BENDING", "LOCAL_DRILL", "LOCAL_OPT",
+    "membrane_opt", "opt_beta0",
 ]
 
 # positions of the sub-element DOFs inside the 18 local element DOFs (node-major, 6 per node)
@@ -93,6 +94,96 @@ def membrane_B(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     bw[:, 0::2] = -0.5 * by
     bw[:, 1::2] = 0.5 * bx
     return B, 0.5 * A2, bw
+
+
+def _opt_data(xy: np.ndarray, nu: float):
+    """Geometry terms of the ANDES OPT membrane (Felippa 2003), per element.
+
+    Returns L (m, 9, 3) without the thickness factor, Te (m, 3, 3), Q1..Q3 (m, 3, 3),
+    Tθu (m, 3, 9) and the signed area (m,). DOF order per element: (u1 v1 θ1 u2 v2 θ2 u3 v3 θ3).
+    """
+    x, y = xy[..., 0], xy[..., 1]
+    x1, x2, x3 = x[:, 0], x[:, 1], x[:, 2]
+    y1, y2, y3 = y[:, 0], y[:, 1], y[:, 2]
+    x12, x21, x23, x32, x31, x13 = x1 - x2, x2 - x1, x2 - x3, x3 - x2, x3 - x1, x1 - x3
+    y12, y21, y23, y32, y31, y13 = y1 - y2, y2 - y1, y2 - y3, y3 - y2, y3 - y1, y1 - y3
+    A = 0.5 * (x21 * y31 - x31 * y21)
+    ab = _OPT_ALPHA_B
+    m = xy.shape[0]
+    Lm = np.zeros((m, 9, 3))
+    for r, (ya, xb, yk, yl, xk, xl, p1, q1, p2, q2) in enumerate([
+            (y23, x32, y13, y21, x31, x12, x31, y13, x12, y21),
+            (y31, x13, y21, y32, x12, x23, x12, y21, x23, y32),
+            (y12, x21, y32, y13, x23, x31, x23, y32, x31, y13)]):
+        Lm[:, 3 * r, 0] = ya
+        Lm[:, 3 * r, 2] = xb
+        Lm[:, 3 * r + 1, 1] = xb
+        Lm[:, 3 * r + 1, 2] = ya
+        Lm[:, 3 * r + 2, 0] = ab / 6.0 * ya * (yk - yl)
+        Lm[:, 3 * r + 2, 1] = ab / 6.0 * xb * (xk - xl)
+        Lm[:, 3 * r + 2, 2] = ab / 3.0 * (p1 * q1 - p2 * q2)
+    Lm *= 0.5
+    l21, l32, l13 = x21 ** 2 + y21 ** 2, x32 ** 2 + y32 ** 2, x13 ** 2 + y13 ** 2
+    Te = np.stack([
+        np.stack([y23 * y13 * l21, y31 * y21 * l32, y12 * y32 * l13], -1),
+        np.stack([x23 * x13 * l21, x31 * x21 * l32, x12 * x32 * l13], -1),
+        np.stack([(y23 * x31 + x32 * y13) * l21, (y31 * x12 + x13 * y21) * l32,
+                  (y12 * x23 + x21 * y32) * l13], -1)], 1) / (4.0 * A * A)[:, None, None]
+    b = _OPT_BETA
+    inv = np.stack([1.0 / l21, 1.0 / l32, 1.0 / l13], -1)[:, :, None]  # rows scaled per side
+
+    def Q(idx):
+        return (2.0 * A / 3.0)[:, None, None] * inv * np.asarray(
+            [[b[i] for i in row] for row in idx], float)[None]
+
+    Q1 = Q([(1, 2, 3), (4, 5, 6), (7, 8, 9)])
+    Q2 = Q([(9, 7, 8), (3, 1, 2), (6, 4, 5)])
+    Q3 = Q([(5, 6, 4), (8, 9, 7), (2, 3, 1)])
+    A4 = 4.0 * A
+    T = np.zeros((m, 3, 9))
+    for r in range(3):
+        T[:, r, [0, 3, 6]] = np.stack([x32, x13, x21], -1)
+        T[:, r, [1, 4, 7]] = np.stack([y32, y13, y21], -1)
+        T[:, r, 3 * r + 2] = A4
+    T /= A4[:, None, None]
+    return Lm, Te, Q1, Q2, Q3, T, A
+
+
+_OPT_ALPHA_B = 1.5
+# β1..β9 of the OPT signature (index 0 unused)
+_OPT_BETA = (None, 1.0, 2.0, 1.0, 0.0, 1.0, -1.0, -1.0, -1.0, -2.0)
+
+
+def opt_beta0(nu: float) -> float:
+    """β0 of the OPT element for an isotropic material: max((1 − 4ν²)/2, 0.01)."""
+    return max(0.5 * (1.0 - 4.0 * nu * nu), 0.01)
+
+
+def membrane_opt(xy: np.ndarray, E: float, nu: float, t) -> tuple[np.ndarray, np.ndarray]:
+    """ANDES OPT membrane with corner drilling rotations (Felippa 2003), vectorized.
+
+    Returns the stiffness (m, 9, 9) in DOF order (u1 v1 θ1 u2 v2 θ2 u3 v3 θ3) and the strain
+    matrix at the centroid (m, 3, 9). ``K = K_basic + K_higher``: the basic part
+    ``L C Lᵀ / (A t)`` (α_b = 3/2) passes the patch test; the higher-order part
+    ``(3/4) β0 A t Tθuᵀ (Σ_mid Qᵀ Teᵀ C Te Q) Tθu`` stabilizes the three deviatoric rotation
+    modes, with Q4..Q6 the mid-side averages of Q1..Q3.
+    """
+    m = xy.shape[0]
+    t = np.broadcast_to(np.asarray(t, dtype=float), (m,))
+    C = membrane_D(E, nu, 1.0)
+    Lm, Te, Q1, Q2, Q3, T, A = _opt_data(xy, nu)
+    L = Lm * t[:, None, None]
+    V = A * t
+    Kb = (L @ C @ L.transpose(0, 2, 1)) / V[:, None, None]
+    Cn = Te.transpose(0, 2, 1) @ C @ Te
+    Kr = np.zeros((m, 3, 3))
+    for Qa, Qb in ((Q1, Q2), (Q2, Q3), (Q3, Q1)):
+        Qm = 0.5 * (Qa + Qb)
+        Kr += Qm.transpose(0, 2, 1) @ Cn @ Qm
+    Kr *= (0.75 * opt_beta0(nu) * V)[:, None, None]
+    Kh = T.transpose(0, 2, 1) @ Kr @ T
+    Bc = Lm.transpose(0, 2, 1) / A[:, None, None] + 0.5 * (Te @ (Q1 + Q2 + Q3) @ T)
+    return Kb + Kh, Bc
 
 
 def dkt_gauss_points() -> tuple[np.ndarray, np.ndarray]:
@@ -187,16 +278,39 @@ def dkt_B(xy: np.ndarray, xi: float, eta: float, coefficients=None) -> np.ndarra
     return B / A2[:, :, None]
 
 
+LOCAL_OPT = np.array([0, 1, 5, 6, 7, 11, 12, 13, 17])  # u v θz of the 3 nodes
+
+
 def element_stiffness_local(xy: np.ndarray, E: float, nu: float, t,
-                            drill: float = 1e-3) -> np.ndarray:
-    """Local 18×18 stiffness (m, 18, 18) from local node coordinates (m, 3, 2)."""
+                            drill: float = 1e-3, membrane: str = "cst") -> np.ndarray:
+    """Local 18×18 stiffness (m, 18, 18) from local node coordinates (m, 3, 2).
+
+    membrane: ``"cst"`` (constant strain + drilling penalty ``drill``) or ``"opt"`` (ANDES OPT
+    with true drilling rotations; ``drill`` is then not used).
+    """
     m = xy.shape[0]
     t = np.broadcast_to(np.asarray(t, dtype=float), (m,))
     K = np.zeros((m, 18, 18))
-    Bm, A, bw = membrane_B(xy)
-    Dm = membrane_D(E, nu, t)
-    Km = A[:, None, None] * (Bm.transpose(0, 2, 1) @ (Dm @ Bm))
-    K[:, LOCAL_MEMBRANE[:, None], LOCAL_MEMBRANE[None, :]] += Km
+    if membrane == "opt":
+        Kopt, _ = membrane_opt(xy, E, nu, t)
+        K[:, LOCAL_OPT[:, None], LOCAL_OPT[None, :]] += Kopt
+    elif membrane == "cst":
+        Bm, A, bw = membrane_B(xy)
+        Dm = membrane_D(E, nu, t)
+        Km = A[:, None, None] * (Bm.transpose(0, 2, 1) @ (Dm @ Bm))
+        K[:, LOCAL_MEMBRANE[:, None], LOCAL_MEMBRANE[None, :]] += Km
+        if drill > 0:
+            # g_i · u = θz_i − ω, over the 9 DOFs (u1 v1 u2 v2 u3 v3 θz1 θz2 θz3)
+            kd = drill * E * t * A
+            idx = np.concatenate([LOCAL_MEMBRANE, LOCAL_DRILL])
+            G = np.zeros((m, 3, 9))
+            G[:, :, :6] = -bw[:, None, :]
+            G[:, [0, 1, 2], [6, 7, 8]] = 1.0
+            Kd = kd[:, None, None] * (G.transpose(0, 2, 1) @ G)
+            K[:, idx[:, None], idx[None, :]] += Kd
+    else:
+        raise ValueError(f"membrane must be 'cst' or 'opt', got {membrane!r}")
+    _, A, _ = membrane_B(xy)
     Db = bending_D(E, nu, t)
     pts, wts = dkt_gauss_points()
     Kb = np.zeros((m, 9, 9))
@@ -205,15 +319,6 @@ def element_stiffness_local(xy: np.ndarray, E: float, nu: float, t,
         Bb = dkt_B(xy, xi, eta, coef)
         Kb += (w * 2.0 * A)[:, None, None] * (Bb.transpose(0, 2, 1) @ (Db @ Bb))
     K[:, LOCAL_BENDING[:, None], LOCAL_BENDING[None, :]] += Kb
-    if drill > 0:
-        # g_i · u = θz_i − ω, over the 9 DOFs (u1 v1 u2 v2 u3 v3 θz1 θz2 θz3)
-        kd = drill * E * t * A
-        idx = np.concatenate([LOCAL_MEMBRANE, LOCAL_DRILL])
-        G = np.zeros((m, 3, 9))
-        G[:, :, :6] = -bw[:, None, :]
-        G[:, [0, 1, 2], [6, 7, 8]] = 1.0
-        Kd = kd[:, None, None] * (G.transpose(0, 2, 1) @ G)
-        K[:, idx[:, None], idx[None, :]] += Kd
     return K
 
 
@@ -227,11 +332,12 @@ def transformation(R: np.ndarray) -> np.ndarray:
 
 
 def element_stiffness_global(V: np.ndarray, F: np.ndarray, E: float, nu: float, t,
-                             drill: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                             drill: float = 1e-3, membrane: str = "cst"
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Global element stiffness (m, 18, 18), frames R (m, 3, 3) and areas (m,)."""
     R, area = face_frames(V, F)
     xy = local_coordinates(V, F, R)
-    Kl = element_stiffness_local(xy, E, nu, t, drill)
+    Kl = element_stiffness_local(xy, E, nu, t, drill, membrane)
     # K_g = Tᵀ K_l T with T block-diagonal (six 3×3 blocks R): batched matmuls
     T = transformation(R)
     Kg = T.transpose(0, 2, 1) @ Kl @ T

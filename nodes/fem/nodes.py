@@ -1,8 +1,8 @@
 """Node wrappers of the fem domain (registered through the fabflow.nodes entry point).
 
 ``fem.supports`` and ``fem.loads`` turn selectors and load items (dicts, settable in YAML) into
-:class:`Supports` / :class:`Loads`; ``fem.shell`` runs the linear facet-shell analysis (CST
-membrane + DKT bending + drilling, see :mod:`.element`) for every load case.
+:class:`Supports` / :class:`Loads`; ``fem.shell`` runs the linear facet-shell analysis (OPT or
+CST membrane + DKT bending, see :mod:`.element`) for every load case.
 
 YAML, the thesis's stool (1500 N down on the top ring, fixed lowest ring)::
 
@@ -194,6 +194,7 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
           thickness: Annotated[float, Range(1e-9, None)] = 0.005,
           density: Annotated[float, Range(0.0, None)] = 7850.0,
           drill: Annotated[float, Range(0.0, 1.0)] = 1e-3,
+          membrane: Literal["cst", "opt"] = "cst",
           layer: Literal["mid", "top", "bottom"] = "mid",
           case: str = "",
           envelope_p: Annotated[float, Range(1.0, 256.0)] = 8.0,
@@ -203,15 +204,20 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
           ctx: Context = None) -> ShellOutputs:
     """Linear elastic shell analysis of a triangle mesh: displacements, stresses, principal field.
 
-    Flat facets: CST membrane + DKT bending (Batoz 1980) + drilling penalty, 6 DOF per vertex,
-    small displacements. Stresses in Pa, constant per face, corner-angle averaged to vertices.
+    Flat facets: membrane (CST + drilling penalty, or ANDES OPT with drilling rotations) + DKT
+    bending (Batoz 1980), 6 DOF per vertex, small displacements. Stresses in Pa, constant per
+    face, corner-angle averaged to vertices.
     supports: fixed DOFs (fem.supports); when absent, supports_preset is used
     loads: load cases (fem.loads); when absent, loads_preset is used
     E: Young's modulus (Pa)
     nu: Poisson's ratio
     thickness: shell thickness (m)
     density: kg/m³ for self-weight load items
-    drill: drilling stiffness factor (k = drill·E·t·area per node); small, 1e-3
+    drill: drilling penalty factor of the cst membrane (k = drill·E·t·area); small, 1e-3
+    membrane: cst (constant strain + drilling penalty; exact for constant stress under the
+        lumped loads used here) or opt (ANDES OPT triangle with drilling rotations, Felippa
+        2003: far better in-plane bending and coarse-mesh displacements, but lumped loads carry
+        no drilling moments, so stresses next to loaded edges/corners have a local error)
     layer: surface of the single-layer ports (principal directions, tensors, guidance)
     case: name of the load case of the single-case ports (default: the first)
     envelope_p: exponent of the envelope over cases: (Σ_c vm_c^p)^(1/p) of the governing von
@@ -241,7 +247,7 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
         raise NodeError("fem.shell: the loads hold no load case")
     ctx.progress(0.05, "assembling")
     res, warns = analyze(mesh, supports, loads, E=E, nu=nu, thickness=thickness,
-                         density=density, drill=drill, envelope_p=envelope_p,
+                         density=density, drill=drill, membrane=membrane, envelope_p=envelope_p,
                          allow_nonmanifold=allow_nonmanifold, progress=ctx.progress)
     for w in warns:
         ctx.warn(w)

@@ -54,7 +54,8 @@ def build_loads(V, F, cases: list[dict]) -> Loads:
 
 
 def analyze(mesh: Mesh, supports: Supports, loads: Loads, *, E: float, nu: float,
-            thickness, density: float = 0.0, drill: float = 1e-3, envelope_p: float = 8.0,
+            thickness, density: float = 0.0, drill: float = 1e-3, membrane: str = "cst",
+            envelope_p: float = 8.0,
             allow_nonmanifold: bool = False, progress=None) -> tuple[ShellResult, list[str]]:
     """Linear static analysis of every load case; returns the result and warnings."""
     V = np.asarray(mesh.vertices, float)
@@ -63,14 +64,15 @@ def analyze(mesh: Mesh, supports: Supports, loads: Loads, *, E: float, nu: float
     t0 = time.perf_counter()
     cases = [(loads.nodal[c], loads.gravity[c]) for c in range(loads.n_cases)]
     sol = solve_linear(V, F, E=E, nu=nu, t=t, density=density, fixed=supports.fixed,
-                       cases=cases, drill=drill, allow_nonmanifold=allow_nonmanifold,
+                       cases=cases, drill=drill, membrane=membrane,
+                       allow_nonmanifold=allow_nonmanifold,
                        progress=progress)
     t1 = time.perf_counter()
     R = sol.R
     C = loads.n_cases
     Nf, Mf = [], []
     for c in range(C):
-        N, M = face_forces(V, F, R, sol.U[c], E, nu, t)
+        N, M = face_forces(V, F, R, sol.U[c], E, nu, t, membrane)
         Nf.append(N)
         Mf.append(M)
     Nf = np.asarray(Nf).reshape(C, F.shape[0], 3)
@@ -126,6 +128,6 @@ def analyze(mesh: Mesh, supports: Supports, loads: Loads, *, E: float, nu: float
         face_von_mises=fvm, vertex_von_mises=vvm, guidance=guidance,
         envelope_vertex=env_v, envelope_face=env_f, envelope_p=float(envelope_p),
         material={"E": E, "nu": nu, "thickness": float(np.mean(t)), "density": density,
-                  "drill": drill},
+                  "drill": drill, "membrane": membrane},
         figures=figures)
     return res, warnings

@@ -88,7 +88,7 @@ def free_dof_order(V: np.ndarray, F: np.ndarray, free: np.ndarray) -> np.ndarray
 
 def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, density: float,
                  fixed: np.ndarray, cases: list[tuple[np.ndarray, np.ndarray]],
-                 drill: float = 1e-3, allow_nonmanifold: bool = False,
+                 drill: float = 1e-3, membrane: str = "cst", allow_nonmanifold: bool = False,
                  progress=None) -> Solution:
     """Solve K u = f for every load case ``(nodal (n, 6), gravity (3,))`` with u = 0 on ``fixed``.
 
@@ -109,7 +109,7 @@ def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, densit
         fixed[~used] = True
         warnings.append(f"{int((~used).sum())} vertices belong to no face; they are held fixed")
     check_supports(V, F, fixed)
-    K, _, R, area = assemble_stiffness(V, F, E, nu, t, drill)
+    K, _, R, area = assemble_stiffness(V, F, E, nu, t, drill, membrane)
     tm["assemble"] = time.perf_counter() - t0
     if progress:
         progress(0.3, "assembled")
@@ -141,7 +141,7 @@ def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, densit
                            options={"SymmetricMode": True})
         except RuntimeError as exc:
             hint = ("drill is 0, so the in-plane rotation of coplanar facets is free: use a "
-                    "small drill such as 1e-3" if drill <= 0 else
+                    "small drill such as 1e-3" if drill <= 0 and membrane == "cst" else
                     "look for parts held only along a line of pins, or DOFs no element stiffens")
             raise NodeError("fem.shell: the stiffness matrix is singular although the supports "
                             f"stop all rigid motions: the model has a mechanism; {hint} "

@@ -17,11 +17,13 @@ import numpy as np
 from .element import (
     LOCAL_BENDING,
     LOCAL_MEMBRANE,
+    LOCAL_OPT,
     bending_D,
     dkt_B,
     local_coordinates,
     membrane_B,
     membrane_D,
+    membrane_opt,
 )
 
 __all__ = ["LAYERS", "face_forces", "layer_stresses", "local_to_global", "principal_2d",
@@ -31,10 +33,11 @@ __all__ = ["LAYERS", "face_forces", "layer_stresses", "local_to_global", "princi
 LAYERS = ("mid", "top", "bottom")
 
 
-def face_forces(V, F, R, U, E, nu, t) -> tuple[np.ndarray, np.ndarray]:
+def face_forces(V, F, R, U, E, nu, t, membrane: str = "cst") -> tuple[np.ndarray, np.ndarray]:
     """Membrane forces N (m, 3) [Nxx, Nyy, Nxy] (N/m) and moments M (m, 3) (N·m/m), face-local.
 
-    ``U`` (n, 6) global displacements and rotations.
+    ``U`` (n, 6) global displacements and rotations; membrane strains at the centroid of the
+    chosen membrane element (CST: constant; OPT: basic + higher-order part at the centroid).
     """
     m = F.shape[0]
     t = np.broadcast_to(np.asarray(t, float), (m,))
@@ -42,8 +45,12 @@ def face_forces(V, F, R, U, E, nu, t) -> tuple[np.ndarray, np.ndarray]:
     ul = np.concatenate([np.einsum("mij,mkj->mki", R, Ue[:, :, :3]),
                          np.einsum("mij,mkj->mki", R, Ue[:, :, 3:])], axis=2).reshape(m, 18)
     xy = local_coordinates(V, F, R)
-    Bm, _, _ = membrane_B(xy)
-    eps = np.einsum("mij,mj->mi", Bm, ul[:, LOCAL_MEMBRANE])
+    if membrane == "opt":
+        _, Bc = membrane_opt(xy, E, nu, t)
+        eps = np.einsum("mij,mj->mi", Bc, ul[:, LOCAL_OPT])
+    else:
+        Bm, _, _ = membrane_B(xy)
+        eps = np.einsum("mij,mj->mi", Bm, ul[:, LOCAL_MEMBRANE])
     N = np.einsum("mij,mj->mi", membrane_D(E, nu, t), eps)
     Bb = dkt_B(xy, 1.0 / 3.0, 1.0 / 3.0)
     kap = np.einsum("mij,mj->mi", Bb, ul[:, LOCAL_BENDING])

@@ -8,10 +8,10 @@ from fabflow.nodes.fem.shell import analyze, build_loads, build_supports
 from fabflow.nodes.types import Mesh
 
 
-def _run(model):
+def _run(model, membrane="cst"):
     V, F, specs, cases, mat, probe, ref = model
     r, warns = analyze(Mesh(V, F), build_supports(V, F, specs), build_loads(V, F, cases),
-                       E=mat["E"], nu=mat["nu"], thickness=mat["t"])
+                       E=mat["E"], nu=mat["nu"], thickness=mat["t"], membrane=membrane)
     return r, probe, ref
 
 
@@ -37,6 +37,18 @@ def test_scordelis_lo_roof_and_convergence():
     assert all(b < a for a, b in zip(errs, errs[1:], strict=False)), errs
 
 
+def test_scordelis_lo_roof_opt_membrane():
+    # OPT membrane: 0.3142, 0.3033, 0.3012, 0.3007 (4², 8², 16², 32²): within 1 % from 8×8 on,
+    # converging (successive changes shrink) to the facet model's limit just below 0.3024
+    u = []
+    for n in (4, 8, 16, 32):
+        r, probe, ref = _run(B.scordelis_lo(n, n), "opt")
+        u.append(-r.displacements[0, probe, 2])
+    assert all(abs(x / ref - 1) < 0.01 for x in u[1:]), u
+    d = np.abs(np.diff(u))
+    assert d[0] > d[1] > d[2], u
+
+
 def test_pinched_cylinder():
     # flat CST+DKT facets, octant with P/4; measured w/ref 0.8778 (8×8), 0.9834 (16×16),
     # 1.0006 (32×32)
@@ -47,6 +59,9 @@ def test_pinched_cylinder():
     errs = [abs(x - 1) for x in ratios]
     assert errs[1] < 0.05 and errs[2] < 0.01, ratios
     assert errs[0] > errs[1] > errs[2], ratios
+    # OPT membrane: 0.9116, 0.9937, 1.0033
+    r, probe, ref = _run(B.pinched_cylinder(16, 16), "opt")
+    assert abs(-r.displacements[0, probe, 2] / ref - 1) < 0.01
 
 
 @pytest.mark.slow

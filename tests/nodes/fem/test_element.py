@@ -20,9 +20,10 @@ def _random_triangles(k, seed=0):
     return V, F
 
 
-def test_free_element_has_six_rigid_modes():
+@pytest.mark.parametrize("membrane", ["cst", "opt"])
+def test_free_element_has_six_rigid_modes(membrane):
     V, F = _random_triangles(20)
-    K, R, A = element_stiffness_global(V, F, 2.1e11, 0.3, 0.01, drill=1e-3)
+    K, R, A = element_stiffness_global(V, F, 2.1e11, 0.3, 0.01, drill=1e-3, membrane=membrane)
     for Ke in K:
         assert np.allclose(Ke, Ke.T, rtol=0, atol=1e-9 * np.abs(Ke).max())
         ev = np.linalg.eigvalsh(Ke)
@@ -32,9 +33,10 @@ def test_free_element_has_six_rigid_modes():
         assert rel[6] > 1e-10
 
 
-def test_rigid_motions_are_zero_energy():
+@pytest.mark.parametrize("membrane", ["cst", "opt"])
+def test_rigid_motions_are_zero_energy(membrane):
     V, F = _random_triangles(5, seed=1)
-    K, _, _ = element_stiffness_global(V, F, 1e9, 0.25, 0.02)
+    K, _, _ = element_stiffness_global(V, F, 1e9, 0.25, 0.02, membrane=membrane)
     rng = np.random.default_rng(2)
     for e in range(len(F)):
         X = V[F[e]]
@@ -70,8 +72,9 @@ def _patch():
     return P, F, ~inner
 
 
+@pytest.mark.parametrize("membrane", ["cst", "opt"])
 @pytest.mark.parametrize("tilt", [False, True])
-def test_membrane_patch_constant_strain(tilt):
+def test_membrane_patch_constant_strain(tilt, membrane):
     P, F, bnd = _patch()
     V = np.column_stack([P, np.zeros(len(P))])
     Rg = np.eye(3)
@@ -81,7 +84,7 @@ def test_membrane_patch_constant_strain(tilt):
             [[c, 0, s], [0, 1, 0], [-s, 0, c]])
         V = V @ Rg.T
     E, nu, t = 1e3, 0.3, 0.1
-    K, _, _, _ = assemble_stiffness(V, F, E, nu, t)
+    K, _, _, _ = assemble_stiffness(V, F, E, nu, t, membrane=membrane)
     # linear in-plane field in the patch's own plane: u = a x + b y + ..., v = ...
     ux = 1e-3 * (2 * P[:, 0] - P[:, 1] + 0.5)
     uy = 1e-3 * (0.5 * P[:, 0] + 3 * P[:, 1] - 1)
@@ -140,3 +143,44 @@ def test_bending_patch_constant_curvature():
         kyy = np.einsum("mi,ij,mj->m", e2, Kg, e2)
         kxy = np.einsum("mi,ij,mj->m", e1, Kg, e2)
         assert np.allclose(kap, np.column_stack([kxx, kyy, 2 * kxy]), atol=1e-10)
+
+
+def test_opt_membrane_strain_recovery_is_exact_for_linear_fields():
+    from fabflow.nodes.fem.element import membrane_opt
+
+    rng = np.random.default_rng(4)
+    xy = rng.normal(size=(6, 3, 2))
+    _, Bc = membrane_opt(xy, 1.0, 0.3, 0.1)
+    G = np.array([[0.3, -0.2], [0.5, 0.1]])   # u = G x: strain (0.3, 0.1, 0.3)
+    w = 0.5 * (G[1, 0] - G[0, 1])
+    u = np.concatenate([np.concatenate([xy[:, k] @ G.T, np.full((6, 1), w)], 1)
+                        for k in range(3)], 1)
+    eps = np.einsum("mij,mj->mi", Bc, u)
+    assert np.allclose(eps, [0.3, 0.1, 0.3])
+
+
+@pytest.mark.parametrize("membrane, n, lo, hi", [
+    ("cst", (10, 2), 0.55, 0.60), ("cst", (40, 8), 0.95, 0.96),
+    ("opt", (10, 2), 0.998, 1.001), ("opt", (40, 8), 0.9995, 1.0005)])
+def test_in_plane_cantilever(membrane, n, lo, hi):
+    """Membrane cantilever 10 × 2 under a tip shear: Timoshenko beam PL³/3EI + PL/κGA.
+
+    Measured tip deflection / reference: CST 0.571 (10×2), 0.955 (40×8); OPT 0.9993, 0.99996.
+    """
+    from fabflow.nodes.fem import benchmarks as B
+    from fabflow.nodes.fem.shell import analyze, build_loads, build_supports
+    from fabflow.nodes.types import Mesh
+
+    L, h, E = 10.0, 2.0, 1000.0
+    ref = L ** 3 / (3 * E * h ** 3 / 12) + L / (5 / 6 * E / 2 * h)
+    uv, F = B.grid(*n)
+    V = np.column_stack([uv[:, 0] * L, uv[:, 1] * h - h / 2, 0 * uv[:, 0]])
+    specs = [{"select": "lowest", "axis": "x", "kind": "fixed"},
+             {"select": "all", "dofs": ["uz", "rx", "ry"]}]
+    cases = [{"name": "tip", "loads": [{"type": "total_force", "force": [0, 1.0, 0],
+                                        "select": "highest", "axis": "x", "weight": "equal"}]}]
+    r, _ = analyze(Mesh(V, F), build_supports(V, F, specs), build_loads(V, F, cases), E=E,
+                   nu=0.0, thickness=1.0, membrane=membrane)
+    tip = np.isclose(V[:, 0], L)
+    ratio = r.displacements[0, tip, 1].mean() / ref
+    assert lo < ratio < hi, ratio

@@ -10,10 +10,10 @@ from fabflow.nodes.types import Mesh
 pytest.importorskip("openseespy.opensees")
 
 
-def _compare(V, F, specs, cases, E=210e9, nu=0.3, t=0.01):
+def _compare(V, F, specs, cases, E=210e9, nu=0.3, t=0.01, membrane="cst"):
     s = build_supports(V, F, specs)
     l = build_loads(V, F, cases)
-    r, _ = analyze(Mesh(V, F), s, l, E=E, nu=nu, thickness=t)
+    r, _ = analyze(Mesh(V, F), s, l, E=E, nu=nu, thickness=t, membrane=membrane)
     U = r.displacements[0]
     Uo, _, _ = B.opensees_solve(V, F, E, nu, t, s.fixed, l.nodal[0], "ShellDKGT")
     Uo = Uo[:, :3]
@@ -25,15 +25,17 @@ def _compare(V, F, specs, cases, E=210e9, nu=0.3, t=0.01):
     return rel_field, rel_max, rel_loaded
 
 
-def test_hypar_on_boundary_loop_under_point_loads():
-    # measured (32×32): field 0.69 %, max 0.57 %, loaded points 0.5–0.6 %
+@pytest.mark.parametrize("membrane", ["cst", "opt"])
+def test_hypar_on_boundary_loop_under_point_loads(membrane):
+    # measured (32×32), CST: field 0.69 %, max 0.57 %, loaded points 0.5–0.6 %;
+    # OPT: field 0.81 %, max −0.66 %, loaded points 0.6–0.8 %
     V, F = B.hypar_patch(32)
     specs = [{"select": "boundary", "loop": 0, "kind": "pinned"}]
     cases = [{"name": "p", "loads": [
         {"type": "point", "points": [[0.5, 0.5, 0.0], [-0.5, 0.25, 0.0]],
          "force": [0.0, 0.0, -1000.0]},
         {"type": "point", "points": [[0.0, -0.5, 0.0]], "force": [200.0, 0.0, -500.0]}]}]
-    field, mx, loaded = _compare(V, F, specs, cases)
+    field, mx, loaded = _compare(V, F, specs, cases, membrane=membrane)
     assert field < 0.02 and abs(mx) < 0.02 and loaded.max() < 0.02, (field, mx, loaded)
 
 
