@@ -21,6 +21,7 @@ def main(argv=None) -> int:
     ap.add_argument("--around", type=int, default=100)
     ap.add_argument("--no-peer", action="store_true", help="skip openseespy")
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--no-opt", action="store_true", help="skip the OPT-membrane timing")
     args = ap.parse_args(argv)
 
     from fabflow.engine import Context
@@ -48,6 +49,14 @@ def main(argv=None) -> int:
           f"{tim['assemble']:.2f} s, factorize {tim.get('factorize', 0):.2f} s, "
           f"factorize+solve {tim['solve']:.2f} s, stresses {tim['stresses']:.2f} s")
     print(f"target <= 10 s: {'met' if best <= 10 else 'MISSED'}")
+    if not args.no_opt:
+        t0 = time.perf_counter()
+        opt = shell(mesh, sup, lds, E=E, nu=nu, thickness=t, membrane="opt")
+        t_opt = time.perf_counter() - t0
+        d = np.linalg.norm(opt.result.displacements[0] - out.result.displacements[0]) / \
+            np.linalg.norm(out.result.displacements[0])
+        print(f"fem.shell membrane=opt: {t_opt:.2f} s (one run); displacement field differs "
+              f"from CST by {100 * d:.2f} %")
     U = out.result.displacements[0]
     print(f"max |u| = {np.linalg.norm(U, axis=1).max():.4e} m, max von Mises = "
           f"{out.von_mises.values.max():.4e} Pa, equilibrium error = "
