@@ -76,7 +76,7 @@ def supports(mesh: Mesh, *,
              box: list = None,
              ids: list = None,
              points: list = None,
-             loop: str = None,
+             loop: int | str = None,
              specs: list = None,
              ctx: Context = None) -> Supports:
     """Fixed or pinned vertex sets of a shell, chosen by selectors.

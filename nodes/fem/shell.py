@@ -66,7 +66,7 @@ def analyze(mesh: Mesh, supports: Supports, loads: Loads, *, E: float, nu: float
     sol = solve_linear(V, F, E=E, nu=nu, t=t, density=density, fixed=supports.fixed,
                        cases=cases, drill=drill, membrane=membrane,
                        allow_nonmanifold=allow_nonmanifold,
-                       progress=progress)
+                       progress=progress, names=list(loads.names))
     t1 = time.perf_counter()
     R = sol.R
     C = loads.n_cases

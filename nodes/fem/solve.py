@@ -89,7 +89,7 @@ def free_dof_order(V: np.ndarray, F: np.ndarray, free: np.ndarray) -> np.ndarray
 def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, density: float,
                  fixed: np.ndarray, cases: list[tuple[np.ndarray, np.ndarray]],
                  drill: float = 1e-3, membrane: str = "cst", allow_nonmanifold: bool = False,
-                 progress=None) -> Solution:
+                 progress=None, names: list[str] | None = None) -> Solution:
     """Solve K u = f for every load case ``(nodal (n, 6), gravity (3,))`` with u = 0 on ``fixed``.
 
     One sparse LU factorization (SuperLU, vertex minimum-degree order, diagonal pivots) serves
@@ -125,7 +125,8 @@ def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, densit
         tot = np.abs(Fext[c]).sum()
         on_fixed = np.abs(Fext[c, ~free]).sum()
         if tot > 0 and on_fixed > 1e-9 * tot:
-            warnings.append(f"load case {c}: {100 * on_fixed / tot:.3g} % of the applied load "
+            label = repr(names[c]) if names else str(c)
+            warnings.append(f"load case {label}: {100 * on_fixed / tot:.3g} % of the applied load "
                             "acts on supported DOFs and goes straight into the reactions")
     U = np.zeros((C, 6 * n))
     t1 = time.perf_counter()
