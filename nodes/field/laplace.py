@@ -29,21 +29,29 @@ __all__ = ["DirichletSolver", "factorize_spd", "laplace_field", "poisson_field",
 def factorize_spd(A: sp.spmatrix):
     """Factor a sparse symmetric positive-definite matrix once; returns ``solve(b)``.
 
-    SuperLU in symmetric mode (COLAMD column ordering, no pivoting, which an SPD matrix allows;
-    COLAMD measured fastest to factor and to solve here, MMD_AT_PLUS_A gives less fill but
-    orders 5x slower); ``solve`` accepts (k,) or (k, r) right-hand sides.
+    SuperLU in symmetric mode (no pivoting, which an SPD matrix allows) with the
+    MMD_AT_PLUS_A (minimum degree on A + Aᵀ) ordering, applied to the matrix pre-permuted by
+    reverse Cuthill–McKee. Measured here: minimum degree gives 1.5–2x less fill and 2x faster
+    solves than COLAMD, but its ordering time depends badly on the input numbering (135 s on a
+    trimesh icosphere of 41k vertices, 0.75 s after RCM). ``solve`` accepts (k,) or (k, r)
+    right-hand sides.
     """
-    A = sp.csc_matrix(A)
+    A = sp.csr_matrix(A)
     if A.shape[0] == 0:
         return lambda b: np.zeros_like(np.asarray(b, dtype=float))
-    lu = spla.splu(A, permc_spec="COLAMD", diag_pivot_thresh=0.0,
+    p = csgraph.reverse_cuthill_mckee(A, symmetric_mode=True).astype(np.int64)
+    Ap = sp.csc_matrix(A[p][:, p])
+    lu = spla.splu(Ap, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                    options={"SymmetricMode": True})
 
     def solve(b):
         b = np.asarray(b, dtype=np.float64)
-        return lu.solve(np.ascontiguousarray(b) if b.ndim == 1 else np.asfortranarray(b))
+        x = np.empty_like(b)
+        x[p] = lu.solve(np.ascontiguousarray(b[p]) if b.ndim == 1 else np.asfortranarray(b[p]))
+        return x
 
     solve.lu = lu
+    solve.perm = p
     return solve
 
 

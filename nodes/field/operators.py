@@ -113,19 +113,22 @@ def cotangents_with_count(V, F, clamp: float = 1e6) -> tuple[np.ndarray, int]:
     zero-area face with zero-length edges gets 0. The count includes both cases.
     """
     V, F = as_arrays(V, F)
-    P = V[F]
-    u = P[:, [1, 2, 0]] - P
-    w = P[:, [2, 0, 1]] - P
-    dt = np.einsum("fkc,fkc->fk", u, w)
-    # |u×w| is twice the face area for every corner: compute it once per face
-    cr = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
-    cr = np.broadcast_to(cr[:, None], dt.shape)
-    bad = np.abs(dt) >= clamp * cr  # also catches cr == 0
-    cot = np.zeros_like(dt)
-    good = ~bad
-    cot[good] = dt[good] / cr[good]
-    cot[bad] = np.sign(dt[bad]) * clamp
-    return cot, int(np.count_nonzero(bad))
+    P0, P1, P2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    e0, e1, e2 = P2 - P1, P0 - P2, P1 - P0  # edge opposite corner k
+    dt = np.empty((F.shape[0], 3))
+    dt[:, 0] = -np.einsum("ij,ij->i", e1, e2)
+    dt[:, 1] = -np.einsum("ij,ij->i", e2, e0)
+    dt[:, 2] = -np.einsum("ij,ij->i", e0, e1)
+    # |u×w| is twice the face area for every corner
+    c = np.cross(e1, e2)
+    cr = np.sqrt(np.einsum("ij,ij->i", c, c))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cot = dt / cr[:, None]
+    bad = ~(np.abs(cot) < clamp)  # also catches cr == 0 (inf, nan)
+    n_bad = int(np.count_nonzero(bad))
+    if n_bad:
+        cot = np.where(bad, np.sign(dt) * clamp, cot)
+    return cot, n_bad
 
 
 def cotangents(V, F, clamp: float = 1e6) -> np.ndarray:
@@ -141,9 +144,12 @@ def _laplacian_from_cot(cot: np.ndarray, F: np.ndarray, n: int) -> sp.csr_matrix
     i = F[:, [1, 2, 0]].reshape(-1)
     j = F[:, [2, 0, 1]].reshape(-1)
     w = 0.5 * cot.reshape(-1)
-    rows = np.concatenate([i, j, i, j])
-    cols = np.concatenate([j, i, i, j])
-    vals = np.concatenate([-w, -w, w, w])
+    # off-diagonal entries once per half-edge and direction; the diagonal from bincount
+    diag = np.bincount(i, weights=w, minlength=n) + np.bincount(j, weights=w, minlength=n)
+    ar = np.arange(n)
+    rows = np.concatenate([i, j, ar])
+    cols = np.concatenate([j, i, ar])
+    vals = np.concatenate([-w, -w, diag])
     L = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
     L.sum_duplicates()
     return L
