@@ -228,3 +228,26 @@ def test_node_specs_types_and_wire():
     header, arrays = sp.to_wire()
     back = from_wire(header, arrays)
     assert isinstance(back, StripePattern) and back.fingerprint() == sp.fingerprint()
+
+
+def test_variable_frequency_follows_the_integrated_phase():
+    # ν(x) = ν0 (1 + x/2) with X = x̂: the phase Φ = 2π ν0 (x + x²/4) has dΦ = ω exactly on
+    # every edge (trapezoid rule, ν linear along edges), so ψ = e^{iΦ} with zero energy.
+    V, F = flat_grid(53, 41)
+    mesh = Mesh(V, F)
+    nu0 = 3.0
+    nu = nu0 * (1 + 0.5 * V[:, 0])
+    df = direction(mesh, VectorField(np.tile([1.0, 0, 0], (len(V), 1)), "vertex", mesh),
+                   alignment=1.0)
+    sp = stripes(df, ScalarField(nu, "vertex", mesh))
+    assert abs(sp.eigenvalue) < 1e-8
+    phi = 2 * np.pi * nu0 * (V[:, 0] + V[:, 0] ** 2 / 4)
+    da = sp.alpha - sp.alpha[:, :1]
+    dp = phi[F] - phi[F][:, :1]
+    err = np.minimum(np.abs(da - dp).max(axis=1), np.abs(da + dp).max(axis=1))
+    assert err.max() < 1e-9
+    pl = isolines(stripes=sp)
+    xs = np.sort([np.mean(p[:, 0]) for p in pl.lines])
+    Phi = 2 * np.pi * nu0 * (xs + xs**2 / 4)
+    # α is linear per face while Φ is quadratic: crossings move by O(h² ν) (h = 1.3/52)
+    assert np.allclose(np.diff(Phi), 2 * np.pi, atol=0.05)
