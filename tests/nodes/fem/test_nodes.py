@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fabflow.engine.registry import Registry
-from fabflow.engine.types import fingerprint, write_value
+from fabflow.engine.types import fingerprint, from_wire, to_wire, write_value
 from fabflow.nodes.fem import benchmarks as B
 from fabflow.nodes.fem.nodes import loads, shell, supports
 from fabflow.nodes.fem.types import ShellResult
@@ -133,6 +133,8 @@ def test_codec_pickle_and_fingerprint(stool_run, tmp_path):
     assert back.fingerprint() == o.result.fingerprint()
     again = pickle.loads(pickle.dumps(o))
     assert fingerprint(again.result) == fingerprint(o.result)
+    h, arrays = to_wire(o.result)
+    assert from_wire(h, arrays).fingerprint() == o.result.fingerprint()
     o.result.freeze()
 
 
