@@ -249,3 +249,15 @@ def test_inconsistent_orientation_warns():
     ctx = Context()
     shell(m, supports(m), loads(m, preset="stool"), ctx=ctx)
     assert not any("oriented" in w for w in ctx.warnings)
+
+
+def test_unreferenced_vertices_are_held_and_reported():
+    m = _stool()
+    V = np.concatenate([m.vertices, [[5.0, 5.0, 5.0]]])
+    m2 = Mesh(V, m.faces)
+    ctx = Context()
+    o = shell(m2, supports(m2), loads(m2, preset="stool"), ctx=ctx)
+    assert any("belong to no face" in w for w in ctx.warnings)
+    assert np.all(o.displacements.values[-1] == 0)
+    ref = shell(m, supports(m), loads(m, preset="stool"))
+    assert np.allclose(o.displacements.values[:-1], ref.displacements.values)
