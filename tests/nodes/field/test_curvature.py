@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _field_meshes import icosphere, open_cylinder, torus
 
 from fabflow.nodes.field.curvature import (
     angle_defect_gaussian,
     mean_curvature_normal,
     principal_curvatures,
 )
+from tests.nodes.field._field_meshes import icosphere, open_cylinder, torus
 
 
 @pytest.mark.parametrize("radius", [0.5, 2.0])

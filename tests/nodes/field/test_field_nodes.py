@@ -6,11 +6,11 @@ import pickle
 
 import numpy as np
 import pytest
-from _field_meshes import annulus, grid, icosphere
 
 from fabflow.engine import Context, NodeError
 from fabflow.nodes.field import nodes as fn
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
+from tests.nodes.field._field_meshes import annulus, grid, icosphere
 
 
 def _mesh(V, F):

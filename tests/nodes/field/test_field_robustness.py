@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _field_meshes import load_shared
 
 from fabflow.engine import Context
 from fabflow.nodes.field import nodes as fn
 from fabflow.nodes.types import Mesh
+from tests.nodes.field._field_meshes import load_shared
 
 
 @pytest.mark.parametrize("name", ["stanford-bunny.obj", "fandisk.obj", "nefertiti.obj"])

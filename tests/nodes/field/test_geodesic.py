@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _field_meshes import grid, icosphere
 
 from fabflow.nodes.field.geodesic import HeatGeodesic, heat_geodesic
+from tests.nodes.field._field_meshes import grid, icosphere
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _field_meshes import annulus, grid, icosphere
 
 from fabflow.nodes.field import laplace as lk
 from fabflow.nodes.field import operators as op
+from tests.nodes.field._field_meshes import annulus, grid, icosphere
 
 
 def _annulus_error(nr, nt, a=0.5, b=1.0):

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _field_meshes import grid, icosphere, load_shared
 
 from fabflow.nodes.field import operators as op
+from tests.nodes.field._field_meshes import grid, icosphere, load_shared
 
 igl = pytest.importorskip("igl")
 TOL = 1e-10
