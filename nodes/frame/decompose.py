@@ -249,7 +249,11 @@ def _trace_streamline(V, F, face_dirs, f0, p0, seed, boundary, taken, cut_owner,
         f, p, w = start(sign)
         path, pts = [vs], [p0]
         skip = -1
+        visits: dict[int, int] = {}
         for _ in range(4 * m):
+            visits[f] = visits.get(f, 0) + 1
+            if visits[f] > 2:  # back in a face it crossed twice: a closed streamline
+                break
             d = face_dirs[f]
             if not np.any(d):
                 raise DecomposeError(
@@ -617,6 +621,20 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
         cosang = np.einsum("ij,ij->i", a, b) / np.maximum(
             np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
         corner_v[lp[cosang < np.cos(np.radians(45.0))]] = True
+    # bar counts along the cuts, one per cut family (zipper: neighbouring units that share a
+    # cut must place the same number of bars across it; parameterize uses these)
+    zip_counts = {}
+    for fam, dens, key in (("straight", stripes.density_cont, "zip_n_cont"),
+                           ("continuous", stripes.density_straight, "zip_n_straight")):
+        ints = []
+        for c in cuts:
+            if c.family != fam or len(c.path) < 2:
+                continue
+            P = V[c.path]
+            w = 0.5 * (dens[c.path[:-1]] + dens[c.path[1:]])
+            ints.append(float(np.sum(w * np.linalg.norm(np.diff(P, axis=0), axis=1))))
+        if ints:
+            zip_counts[key] = max(1, int(round(float(np.median(ints)))))
     units: list[Patch] = []
     for u in range(nc):
         fc = np.flatnonzero(flab == u)
@@ -633,7 +651,7 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
                  "density_straight": stripes.density_straight[pv],
                  "stress": stripes.stress[pv], "cut_vertex": taken[pv],
                  "corner": corner_v[pv], "bounds": dict(stripes.bounds),
-                 "n_units": nc}
+                 "n_units": nc, **zip_counts}
         units.append(Patch(sub, fc, pv, u, attrs))
     figs = {"units": nc, "cuts": len(cuts),
             "faces_per_unit": [int((flab == u).sum()) for u in range(nc)]}

@@ -3,9 +3,12 @@
 1. Continuous bars: isolines of ``u`` at ``k/n_u``, k = 0..n_u (the first and last run along the
    Dirichlet segments, at ``u = 10⁻⁶`` from them).
 2. Branching continuous bars: between two neighbouring bars at levels a < b, the isoline at
-   ``(a + b)/2`` is kept where the two bars are farther apart than ``branch_gap`` (default: the
-   continuous-bar spacing target's upper end, so both halves stay above the process minimum);
-   pieces shorter than ``min_branch`` (1.5 × straight_max) are dropped; repeated on the finer
+   ``(a + b)/2`` is kept where the two bars are farther apart than ``branch_factor`` (1.3) times
+   the local target spacing ``1/ν_c`` from the stress (so the frame follows the stress density
+   along the bars too, which one 0/1 parameterization cannot), clipped to
+   ``[2.2 straight_min, branch_gap]`` (branch_gap default: the continuous-bar spacing target's
+   upper end): both halves stay above the process minimum;
+   pieces shorter than ``min_branch`` (straight_max) are dropped; repeated on the finer
    dyadic levels up to ``branch_depth`` times. A branching bar starts and ends at its branch
    points, where the gap crosses ``branch_gap``, and is welded to its neighbours like any
    other bar.
@@ -18,9 +21,10 @@
    keep the larger distance (along the shared bar) from the nodes already placed there, so
    consecutive gaps alternate and no two straight bars meet a continuous bar at one point.
    A candidate is accepted when its length lies in [straight_min, straight_max] and both ends
-   are at least ``node_gap`` (default 1.2 × cont_min) from every node already on those bars.
+   are at least ``node_gap`` (default 1.1 × cont_min) from every node already on those bars.
 5. Chains: each continuous bar's nodes are its straight-bar ends (in order along the bar), its
-   two end points (dropped when closer than node_gap to a weld node) and extra bend nodes where
+   two end points (welds keep node_gap from them, so that the ends on a cut stay where the
+   neighbouring unit's bars end) and extra bend nodes where
    a segment would be longer than ``max_segment`` or the bar turns by more than
    ``bend_target`` degrees (never closer than node_gap), so the chords follow the surface and
    the bends at weld nodes stay small enough for the insertion-angle rules.
@@ -54,11 +58,12 @@ class InitParams:
     straight_min: float = 0.028
     straight_max: float = 0.105
     cont_min: float = 0.015
-    node_gap: float | None = None  # default 1.2 × cont_min
+    node_gap: float | None = None  # default 1.1 × cont_min
     branching: bool = True
     branch_gap: float | None = None  # default the continuous spacing target's upper end
     branch_depth: int = 3
-    min_branch: float | None = None  # default 1.5 × straight_max
+    branch_factor: float = 1.3  # branch where the gap exceeds this many target spacings
+    min_branch: float | None = None  # default straight_max
     max_segment: float = 0.06
     bend_target: float = 10.0
     alpha_back: float = 98.0
@@ -140,9 +145,11 @@ def continuous_bars(par: UnitParameterization, prm: InitParams, cont_max: float)
     n_branch = 0
     if prm.branching:
         gap = prm.branch_gap or cont_max
-        min_len = prm.min_branch if prm.min_branch is not None else 1.5 * prm.straight_max
+        min_len = prm.min_branch if prm.min_branch is not None else prm.straight_max
         h = 0.25 * prm.straight_min
         step = 1.0 / N
+        dens = np.asarray(par.density_cont, float)
+        lo_gap = 2.2 * prm.straight_min  # both halves clearly above the process minimum
         for _depth in range(prm.branch_depth):
             step /= 2
             cands = np.arange(step, 1.0, 2 * step)
@@ -157,7 +164,9 @@ def continuous_bars(par: UnitParameterization, prm: InitParams, cont_max: float)
                 for ln in ik.scalar_isolines(V, F, u, [float(ell)]):
                     P = ln.points
                     g = tlo.query(P)[0] + thi.query(P)[0]
-                    keep = g > gap
+                    nu = np.einsum("ij,ij->i", ln.bary, dens[F[ln.faces]])
+                    thr = np.clip(prm.branch_factor / nu, lo_gap, gap)
+                    keep = g > thr
                     if not keep.any():
                         continue
                     # runs of kept points
@@ -259,7 +268,7 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
                fab: FabParams | None = None, name: str = "") -> Frame:
     """The ``frame.initialize`` kernel (see the module docstring)."""
     prm = prm or InitParams()
-    node_gap = prm.node_gap if prm.node_gap is not None else 1.2 * prm.cont_min
+    node_gap = prm.node_gap if prm.node_gap is not None else 1.1 * prm.cont_min
     if cont_max is None:
         b = par.unit.attrs.get("bounds") or {}
         cont_max = float(b.get("cont_max", 0.85 * prm.straight_max))
@@ -285,7 +294,9 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
                 skipped["too_long"] += 1
                 continue
             if (nodes_s[a] and np.min(np.abs(np.asarray(nodes_s[a]) - sa)) < node_gap) or \
-               (nodes_s[b] and np.min(np.abs(np.asarray(nodes_s[b]) - sb)) < node_gap):
+               (nodes_s[b] and np.min(np.abs(np.asarray(nodes_s[b]) - sb)) < node_gap) or \
+               min(sa, bars[a].s[-1] - sa, sb, bars[b].s[-1] - sb) < node_gap:
+                # the bar ends are kept as nodes (they meet the neighbouring unit's bars)
                 skipped["too_close"] += 1
                 continue
             nodes_s[a].append(sa)
@@ -300,11 +311,7 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
         if not welds:
             continue  # a bar without straight bars would float: leave it out
         L = bar.s[-1]
-        pos = list(welds)
-        if welds[0] >= node_gap:
-            pos.insert(0, 0.0)
-        if L - welds[-1] >= node_gap:
-            pos.append(L)
+        pos = [0.0, *welds, L]
         # bend nodes on long or strongly curved segments
         turn = _turning_profile(bar)
         full = [pos[0]]

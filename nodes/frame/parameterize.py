@@ -24,7 +24,10 @@ Per unit (a disk-like Patch from ``frame.decompose``):
 5. Level counts: ``n_u`` gaps between continuous bars (levels ``k/n_u``) so that the spacing
    ``1/(n_u |∇u|)`` matches the target ``1/ν_c`` (median over the unit) without dropping below
    the process minimum (straight_min) in 98 % of the unit; ``n_v`` likewise for straight bars
-   (minimum ``2 · cont_min``). A unit too narrow for two continuous bars is an error.
+   (minimum ``2 · cont_min``). A unit with zipped segments takes the count frame.decompose
+   computed for its cuts instead (the median over the cuts of one family of ``∫ν ds`` along
+   the cut), so that neighbours place the same bars across a shared cut (still capped by the
+   minimum spacing). A unit too narrow for two continuous bars is an error.
 """
 
 from __future__ import annotations
@@ -353,9 +356,13 @@ def parameterize(unit: Patch, *, corners=None, zipper: bool = True,
             f"{label} is too narrow for two continuous bars: it is about {width_u * 1e3:.0f} mm "
             f"wide across the continuous bars where it is narrowest, below the process minimum "
             f"spacing {straight_min * 1e3:.0f} mm; remove a cut (seed) or make the unit wider")
-    nu_ = int(n_u) if n_u else int(np.clip(round(med_u), 1, nmax_u))
+    zip_u = any(z in pair_v for z in zipped)
+    zip_v = any(z in pair_u for z in zipped)
+    nu_auto = a.get("zip_n_cont") if zip_u and a.get("zip_n_cont") else round(med_u)
+    nu_ = int(n_u) if n_u else int(np.clip(nu_auto, 1, nmax_u))
     med_v, nmax_v, width_v = levels(v, nus_f, 2 * cont_min, "second")
-    nv_ = int(n_v) if n_v else int(np.clip(round(med_v), 1, max(nmax_v, 1)))
+    nv_auto = a.get("zip_n_straight") if zip_v and a.get("zip_n_straight") else round(med_v)
+    nv_ = int(n_v) if n_v else int(np.clip(nv_auto, 1, max(nmax_v, 1)))
     figs = {"unit": uid, "n_u": nu_, "n_v": nv_, "target_n_u": med_u, "max_n_u": nmax_u,
             "target_n_v": med_v, "max_n_v": nmax_v, "width_u_m": width_u,
             "width_v_m": width_v, "segments_u": [int(u0), int(u1)],
