@@ -94,12 +94,17 @@ def main() -> int:
     try:
         import potpourri3d as pp3d
 
-        t_ppre, S = best(lambda: pp3d.MeshHeatMethodDistanceSolver(V, F), repeat=1)
-        t_pq, dp = best(lambda: S.compute_distance(src))
-        line("precompute (factorizations) vs potpourri3d", t_pre, t_ppre)
-        line("query, one source vs potpourri3d", t_q, t_pq, "(target ratio <= 2)")
-        print(f"  {'max |ours - potpourri3d| / max distance':<46} "
-              f"{np.abs(d - dp).max() / dp.max():.2e}")
+        # use_robust=False: the plain cotan heat method, the same algorithm as ours;
+        # potpourri3d's default (use_robust=True) works on an intrinsic Delaunay mesh
+        for robust in (False, True):
+            t_ppre, S = best(lambda r=robust: pp3d.MeshHeatMethodDistanceSolver(
+                V, F, use_robust=r), repeat=1)
+            t_pq, dp = best(lambda S=S: S.compute_distance(src))
+            tag = f"potpourri3d(use_robust={robust})"
+            line(f"precompute vs {tag}", t_pre, t_ppre)
+            line(f"query, one source vs {tag}", t_q, t_pq, "(target ratio <= 2)")
+            print(f"  {'max |ours - peer| / max distance':<46} "
+                  f"{np.abs(d - dp).max() / dp.max():.2e}")
     except ImportError:
         line("precompute", t_pre)
         line("query (potpourri3d not installed)", t_q)

@@ -28,12 +28,15 @@ def test_sphere_against_great_circles_and_potpourri3d(sphere10k):
     # REFERENCES.md: max error about 0.019 for libigl and potpourri3d on this mesh
     assert max(errs) < 0.025, errs
     pp3d = pytest.importorskip("potpourri3d")
-    solver = pp3d.MeshHeatMethodDistanceSolver(V, F)
+    robust = pp3d.MeshHeatMethodDistanceSolver(V, F)  # default: intrinsic Delaunay
+    plain = pp3d.MeshHeatMethodDistanceSolver(V, F, use_robust=False)  # our algorithm
     for j, s in enumerate(src):
-        dp = solver.compute_distance(s)
+        dp = robust.compute_distance(s)
         ep = np.abs(dp - _great_circle(V, s)).max()
         assert errs[j] <= 1.1 * ep + 1e-3, (errs[j], ep)  # no worse than the peer
-        assert np.abs(D[:, j] - dp).max() < 5e-3  # same method, nearly the same numbers
+        # same algorithm, same t and mass: agreement up to solver round-off and the exact
+        # shift convention (observed 2e-4 on a torus; 1e-3 leaves margin)
+        assert np.abs(D[:, j] - plain.compute_distance(s)).max() < 1e-3
 
 
 def test_nearest_labels_and_each(sphere10k):
