@@ -65,6 +65,7 @@ class HeatGeodesic:
         else:
             self._heat_d = None
         self._poisson = DirichletSolver(self.L, np.zeros(0, np.int64))
+        self.last_flat_faces = 0
 
     def heat(self, delta: np.ndarray) -> np.ndarray:
         """Heat step for right-hand side(s) ``delta`` (n,) or (n, r)."""
@@ -91,6 +92,9 @@ class HeatGeodesic:
         u = self.heat(delta)  # (n, k)
         g = (self.G @ u).reshape(3, m, k)  # (3, m, k)
         nrm = np.sqrt((g * g).sum(axis=0))
+        # faces where the heat underflowed to exactly 0 (very fine meshes far from the source,
+        # or components without a source): their direction is unknown and set to zero
+        self.last_flat_faces = int((nrm == 0).sum(axis=0).max()) if k else 0
         with np.errstate(divide="ignore", invalid="ignore"):
             X = np.where(nrm > 0, -g / nrm, 0.0)
         div = self.D @ X.reshape(3 * m, k)

@@ -205,6 +205,10 @@ def geodesic(mesh: Mesh, sources: list, *,
     reached[lab[np.concatenate(sets)]] = True
     ctx.progress(0.5, "solving")
     each, dist, near = solver.nearest(sets)
+    n_flat = solver.last_flat_faces - int((~reached[lab[F[:, 0]]]).sum())
+    if n_flat > 0:
+        ctx.warn(f"{what}: the heat vanished (underflow) on {n_flat} faces far from a source; "
+                 f"distances there are unreliable: increase t_factor")
     if not reached.all():
         far = ~reached[lab]
         ctx.warn(f"{what}: {int(far.sum())} vertices lie on components without a source; "
