@@ -110,18 +110,25 @@ def wrap_near(q, ref):
 
 
 def select_branches(Q: np.ndarray, ok: np.ndarray, q_start=None, lo=None, hi=None,
-                    weights=None, unary=None) -> tuple[np.ndarray, np.ndarray]:
+                    weights=None, unary=None, max_jump: float = 1.0
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """Pick one IK branch per sample minimising the summed weighted joint change (dynamic
     programming over samples x branches), unwrapping angles by 2 pi to stay continuous.
 
     Q (n, 8, 6), ok (n, 8); unary (n, 8) optional extra cost per branch (e.g. collisions).
+    Transitions that move a joint by more than ``max_jump`` (a reconfiguration between two
+    neighbouring samples) or leave [lo, hi] once unwrapped cost 1e6 each (the step from
+    ``q_start`` is free of the jump cost: a free transition precedes it).
     Returns (q (n, 6), feasible (n,) bool) — samples without any
     valid branch keep the previous sample's choice and are flagged infeasible.
     """
     n = Q.shape[0]
     w = np.ones(6) if weights is None else np.asarray(weights, float)
     big = 1e9
+    soft = 1e6
     U = np.zeros((n, 8)) if unary is None else np.asarray(unary, float)
+    lo6 = None if lo is None else np.asarray(lo, float)[:6]
+    hi6 = None if hi is None else np.asarray(hi, float)[:6]
     cost = np.full((n, 8), big)
     back = np.zeros((n, 8), int)
     Qu = Q.copy()
@@ -130,11 +137,18 @@ def select_branches(Q: np.ndarray, ok: np.ndarray, q_start=None, lo=None, hi=Non
         cost[0] = np.where(ok[0], U[0], big)
     else:
         Qu[0] = wrap_near(Q[0], np.asarray(q_start)[None, :6])
-        cost[0] = np.where(ok[0], (w * (Qu[0] - q_start[:6]) ** 2).sum(1) + U[0], big)
+        c0 = (w * (Qu[0] - q_start[:6]) ** 2).sum(1) + U[0]
+        if lo6 is not None:
+            c0 += soft * np.any((Qu[0] < lo6) | (Qu[0] > hi6), axis=1)
+        cost[0] = np.where(ok[0], c0, big)
     for i in range(1, n):
         # distance from every previous branch to every current branch, angles wrapped
         diff = (Q[i][None, :, :] - Qu[i - 1][:, None, :] + np.pi) % (2 * np.pi) - np.pi
         c = cost[i - 1][:, None] + (w * diff ** 2).sum(2)
+        c = c + soft * (np.abs(diff).max(2) > max_jump)
+        if lo6 is not None:
+            new = Qu[i - 1][:, None, :] + diff
+            c = c + soft * np.any((new < lo6) | (new > hi6), axis=2)
         back[i] = np.argmin(c, axis=0)
         cost[i] = np.where(ok[i], c[back[i], np.arange(8)] + U[i], big)
         Qu[i] = Qu[i - 1][back[i]] + diff[back[i], np.arange(8)]

@@ -72,6 +72,7 @@ class PlanSettings:
     w_step: float = 1e4
     w_reg: float = 1e-3
     replan: bool = True
+    max_deviation: float = 0.05   # cut samples farther than this from their input pose fail
     workpiece_grid: float = 0.004  # spacing of the workpiece SDF grid for arm spheres (0: exact)
     debug: bool = False
 
@@ -111,6 +112,7 @@ class Problem:
     dtimer: QueryTimer
     w: dict = dataclasses.field(default_factory=dict)
     wp_grid: object = None   # DistanceGrid of the workpiece (object frame) for the spheres
+    pose_index: np.ndarray = None  # (N,) index into the input ToolPoses (-1: not a pose)
 
     @property
     def var_of_sample(self) -> np.ndarray:
@@ -165,9 +167,11 @@ class _Layout:
 
     def __init__(self) -> None:
         self.Q, self.TH, self.LAB, self.PID, self.MP, self.MA, self.FIX = ([] for _ in range(7))
+        self.POSE = []
 
-    def add(self, q, theta, label, pid, fixed=False, mp=None, ma=None) -> None:
+    def add(self, q, theta, label, pid, fixed=False, mp=None, ma=None, pose=None) -> None:
         n = len(q)
+        self.POSE.append(np.full(n, -1) if pose is None else np.asarray(pose))
         self.Q.append(np.asarray(q, float).reshape(n, 6))
         self.TH.append(np.broadcast_to(np.asarray(theta, float), (n,)))
         self.LAB.append(np.broadcast_to(np.asarray(label), (n,)))
@@ -242,7 +246,8 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         lay.add(qf, np.where(s < 0.5, th_prev, th), FREE, -1)
         base = len(lay)
         lab = np.array([INTER] * st.n_inter + [CUT] * len(ix) + [INTER] * st.n_inter)
-        lay.add(qp, th, lab, pid, mp=allP, ma=allF)
+        pose_idx = np.concatenate([np.full(st.n_inter, -1), ix, np.full(st.n_inter, -1)])
+        lay.add(qp, th, lab, pid, mp=allP, ma=allF, pose=pose_idx)
         spacing = np.linalg.norm(np.diff(P, axis=0), axis=1)
         c0 = base + st.n_inter
         for k in range(len(ix) - 1):
@@ -280,6 +285,7 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                  np.array(trip, int).reshape(-1, 3),
                  lbar, delta, tpts, tw, prof[sel], wp, tg, obstacles, Timers(), dtimer)
     pr.w = stage_weights(st, 1.0, 0.0)
+    pr.pose_index = np.concatenate(lay.POSE).astype(int)
     if st.workpiece_grid > 0:
         from .distance import mesh_grid
 
@@ -659,9 +665,12 @@ def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
           & (swp_arm >= st.margin - 1e-3) & (swp_tool >= tool_lam - 1e-3)
           & (tob >= st.margin - 1e-3) & (jl >= 0))
     pos_err = np.linalg.norm(info["tool_pos"] - pr.match_pos, axis=1)
-    return {"ok": ok, "self": self_min, "spheres_obstacles": sob, "arm_workpiece": swp_arm,
-            "tool_workpiece": swp_tool, "tool_obstacles": tob, "joint_margin": jl,
-            "pos_err": pos_err, "energy": {b.name: float(b.r @ b.r) for b in blocks}}
+    far = (lab == CUT) & (np.nan_to_num(pos_err) > st.max_deviation)
+    ok &= ~far
+    return {"ok": ok, "deviates": far, "self": self_min, "spheres_obstacles": sob,
+            "arm_workpiece": swp_arm, "tool_workpiece": swp_tool, "tool_obstacles": tob,
+            "joint_margin": jl, "pos_err": pos_err,
+            "energy": {b.name: float(b.r @ b.r) for b in blocks}}
 
 
 @dataclasses.dataclass
@@ -684,7 +693,15 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     if obstacles is None:
         obstacles = obstacle_grid(robot, extra=extra_obstacles)
     paths = poses.paths()
-    for attempt in range(2):
+    totals = Timers()
+    queries = 0
+    pr = None
+    for attempt in range(3):
+        if pr is not None:
+            for f in ("distance", "kinematics", "solve", "assemble", "evaluations",
+                      "iterations"):
+                setattr(totals, f, getattr(totals, f) + getattr(pr.timers, f))
+            queries += pr.dtimer.queries
         pr = build_problem(robot, poses, target, workpiece, st, obstacles=obstacles,
                            paths=paths, report=report)
         X = pr.q0.copy()
@@ -702,15 +719,22 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         fin = check_trajectory(pr, X)
         bad_paths = sorted({int(p) for p in pr.path_id[~fin["ok"]] if p >= 0})
         bad_free = np.flatnonzero(~fin["ok"] & (pr.path_id < 0))
-        if bad_paths and st.replan and attempt == 0:
+        if bad_paths and st.replan and attempt < 2:
             for p in bad_paths:
-                report["excluded"][p] = {"samples": np.flatnonzero(
-                    (~fin["ok"]) & (pr.path_id == p)).tolist(), "reason": "collision/limits"}
+                bad = np.flatnonzero((~fin["ok"]) & (pr.path_id == p))
+                report["excluded"][p] = {
+                    "samples": sorted({int(i) for i in pr.pose_index[bad] if i >= 0}),
+                    "trajectory_samples": bad.tolist(),
+                    "reason": "collision/limits" if not fin["deviates"][bad].any() else
+                    "collision/limits, or cut moved more than max_deviation from the input"}
             paths = [ix for ix in paths if int(poses.path_id[ix[0]]) not in bad_paths]
             if paths:
                 continue
         break
     safe = fin["ok"].copy()
+    for f in ("distance", "kinematics", "solve", "assemble", "evaluations", "iterations"):
+        setattr(pr.timers, f, getattr(totals, f) + getattr(pr.timers, f))
+    pr.dtimer.queries += queries
     report.update({
         "samples": int(len(X)), "cut_samples": int((pr.labels == CUT).sum()),
         "iterations": pr.timers.iterations, "evaluations": pr.timers.evaluations,

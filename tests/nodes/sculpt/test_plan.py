@@ -158,3 +158,23 @@ def test_eye_concavity_initial_collides_planned_does_not():
     cut = res.problem.labels == 2
     err = res.final_check["pos_err"][cut]
     assert np.median(err) < 0.01  # away from the pit walls the path is kept
+
+
+@pytest.mark.slow
+def test_unresolvable_path_is_excluded_and_reported(rb):
+    import trimesh
+
+    target = slab()
+    # a low block on the workpiece covering all of path 1 (far from path 0): the loop cannot
+    # cut path 1 without entering it or leaving the path by more than max_deviation
+    post = trimesh.creation.box(extents=[0.16, 0.14, 0.03])
+    c = rb.turntable_center
+    post.apply_translation([c[0], c[1] - 0.12, c[2] + 0.04 + 0.015])
+    tp = concat(line_poses(target, y=0.06, n=8, path=0),
+                line_poses(target, y=-0.12, n=8, path=1))
+    res = P.plan(rb, tp, target, settings=P.PlanSettings(iters_stage2=4),
+                 extra_obstacles=[post])
+    assert 1 in res.report["excluded"] and res.report["excluded"][1]["samples"]
+    assert set(res.report["excluded"][1]["samples"]) <= set(range(8, 16))
+    assert set(np.unique(res.trajectory.path_id)) == {-1, 0}
+    assert res.trajectory.safe.all()
