@@ -5,14 +5,16 @@ description: >
   decomposed from strokes into patches, every patch gets Laplace-field toolpaths and loop-tool
   frames (ToolPoses, one per patch, in the object frame of `target`). Three styles on the same
   shape: (a) parallel: one patch, paths along its long axis; (b) crossing: five strokes make
-  five patches whose paths cross between neighbours; (c) dense: two patches, fine constant-
-  direction paths packed towards one side. The planner (sculpt.plan and on) consumes the
-  *_poses outputs (list[ToolPoses], one item per patch).
+  five patches whose paths cross between neighbours (long axis on even, short axis on odd
+  patches); (c) dense: two patches, a 10 mm tool at 50% overlap, constant cut direction.
+  Frames re-align along the nose crest and the eye rims (curvature_threshold). The planner
+  (sculpt.plan and on) consumes the *_poses outputs (list[ToolPoses], one item per patch).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: relief}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
   tool_width: {type: float, default: 0.02, description: "loop tool width, metres"}
   max_tilt: {type: float, default: 60.0, description: "faces leaning more than this from +z are not carved"}
+  curvature_threshold: {type: float, default: 45.0, description: "1/m; frames re-align above it (nose crest, eye rims)"}
   rings: {type: int, default: 6, description: "patch overlap in triangle rings"}
 nodes:
   # --- style (a): one patch, parallel paths ------------------------------------------------
@@ -28,7 +30,7 @@ nodes:
     type: sculpt.tool_frames
     in: {patch: parallel_patches.patches, paths: parallel_paths.paths,
          target: parallel_patches.target}
-    params: {tool_width: $tool_width}
+    params: {tool_width: $tool_width, curvature_threshold: $curvature_threshold}
   # --- style (b): strokes -> five patches, crossing directions -----------------------------
   crossing_patches:
     type: sculpt.decompose
@@ -50,7 +52,7 @@ nodes:
     type: sculpt.tool_frames
     in: {patch: crossing_patches.patches, paths: crossing_paths.paths,
          target: crossing_patches.target}
-    params: {tool_width: $tool_width}
+    params: {tool_width: $tool_width, curvature_threshold: $curvature_threshold}
   # --- style (c): two patches, dense constant-direction paths ------------------------------
   dense_patches:
     type: sculpt.decompose
@@ -64,12 +66,11 @@ nodes:
   dense_paths:
     type: sculpt.toolpaths
     in: {patch: dense_patches.patches}
-    params: {tool_width: 0.01, overlap: 0.5, axis: short, direction: constant,
-             distribution: 1.6, step: 0.0015}
+    params: {tool_width: 0.01, overlap: 0.5, axis: short, direction: constant, step: 0.0015}
   dense_poses:
     type: sculpt.tool_frames
     in: {patch: dense_patches.patches, paths: dense_paths.paths, target: dense_patches.target}
-    params: {tool_width: 0.01}
+    params: {tool_width: 0.01, curvature_threshold: $curvature_threshold}
   # --- one picture per style ---------------------------------------------------------------
   parallel_preview:
     type: sculpt.preview

@@ -8,13 +8,13 @@ Per sample (convention of :class:`fabflow.nodes.sculpt.types.ToolPoses`, columns
 * facing ``f``: the path tangent (central differences) projected into the tangent plane;
 * aligning ``a = n × f``.
 
-Curvature re-alignment: the principal curvatures of the surface are smoothed over a ball of
-radius ``r_near`` around each sample: ``k̄`` = mean of ``max(|κ1|, |κ2|)`` of the vertices in
-the ball, and the dominant direction ``d`` = main eigenvector of the structure tensor
-``Σ |κ_max| d_max d_maxᵀ`` (principal directions are line fields, so they are averaged as
-tensors). Where ``k̄`` exceeds ``threshold`` the facing turns towards ``±n × d`` (the cut runs
-along the direction of least bending, so the loop's width spans the strongly bent direction and
-a crest or a groove is followed instead of being cut across), with the weight
+Curvature re-alignment: the shape operators ``κ1 d1 d1ᵀ + κ2 d2 d2ᵀ`` of the surface vertices
+within a ball of radius ``r_near`` around each sample are averaged (signed, so scan noise of
+alternating sign cancels while the shape at the tool's scale remains) and projected into the
+sample's tangent plane; its strongest principal curvature gives ``k̄`` and the direction ``d``.
+Where ``k̄`` exceeds ``threshold`` the facing turns towards ``±n × d`` (the cut runs along the
+direction of least bending, so the loop's width spans the strongly bent direction and a crest
+or a groove is followed instead of being cut across), with the weight
 ``w = clip((k̄ − threshold) / threshold, 0, 1)`` (full re-alignment at twice the threshold).
 Samples with ``k̄ ≤ threshold`` keep their frames exactly.
 """
@@ -53,27 +53,32 @@ def tangents(P: np.ndarray, closed: bool) -> np.ndarray:
     return np.gradient(P, axis=0)
 
 
-def smoothed_curvature(Vs, curv, points, r_near: float):
-    """(k̄ (s,), d (s, 3)) at the points: ball means of the vertex curvature magnitude and the
-    dominant principal direction (tensor average), see the module docstring."""
-    k1, k2, d1, d2 = curv
-    a1, a2 = np.abs(k1), np.abs(k2)
-    kmax = np.maximum(a1, a2)
-    dmax = np.where((a1 >= a2)[:, None], d1, d2)
+def smoothed_curvature(Vs, curv, points, r_near: float, normals=None):
+    """(k̄ (s,), d (s, 3)) at the points: the shape operators of the vertices within
+    ``r_near`` averaged (see the module docstring), its strongest principal curvature
+    magnitude and direction in the tangent plane of ``normals`` (s, 3) (default: the plane the
+    averaged operator spans)."""
+    k1, k2, d1, d2 = (np.asarray(a, float) for a in curv)
+    S_v = k1[:, None, None] * d1[:, :, None] * d1[:, None, :] + \
+        k2[:, None, None] * d2[:, :, None] * d2[:, None, :]
     tree = cKDTree(Vs)
     balls = tree.query_ball_point(points, r=r_near)
     nearest = tree.query(points)[1]
     s = len(points)
-    kbar = np.zeros(s)
-    dom = np.zeros((s, 3))
-    T_v = kmax[:, None, None] * dmax[:, :, None] * dmax[:, None, :]
+    S = np.zeros((s, 3, 3))
     for i, b in enumerate(balls):
         if not b:
             b = [int(nearest[i])]
-        kbar[i] = kmax[b].mean()
-        T = T_v[b].sum(axis=0)
-        w, U = np.linalg.eigh(T)
-        dom[i] = U[:, 2]
+        S[i] = S_v[b].mean(axis=0)
+    if normals is not None:
+        n = np.asarray(normals, float)
+        P = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+        S = P @ S @ P
+    w, U = np.linalg.eigh(S)  # ascending; the normal direction has eigenvalue ~0
+    # strongest magnitude: the most negative or the most positive eigenvalue
+    pick = np.where(np.abs(w[:, 0]) > np.abs(w[:, 2]), 0, 2)
+    kbar = np.abs(w[np.arange(s), pick])
+    dom = U[np.arange(s), :, pick]
     return kbar, dom
 
 
@@ -109,7 +114,8 @@ def path_frames(Vs, Fs, lines, faces, bary, closed=None, *, vertex_normals=None,
 
     lines/faces/bary: per path (k, 3) points, (k,) faces, (k, 3) barycentric coordinates.
     vertex_normals: (n, 3) outward unit normals per vertex (default: angle-weighted).
-    curvature: (k1, k2, d1, d2) per vertex, or None for no re-alignment.
+    curvature: (k1, k2, d1, d2, X) per vertex of a mesh with vertices X (the patch, or the
+        whole target), or None for no re-alignment.
     """
     Vs, Fs = op.as_arrays(Vs, Fs)
     N = op.vertex_normals(Vs, Fs) if vertex_normals is None else np.asarray(vertex_normals,
@@ -152,6 +158,7 @@ def path_frames(Vs, Fs, lines, faces, bary, closed=None, *, vertex_normals=None,
     if curvature is None:
         z = np.zeros(len(P))
         return FrameSet(P, Fr, idx, z, z)
-    kbar, dom = smoothed_curvature(Vs, curvature, P, r_near)
+    kbar, dom = smoothed_curvature(curvature[4], curvature[:4], P, r_near,
+                                   normals=Fr[:, :, 0])
     Fr2, w = realign(Fr, kbar, dom, threshold)
     return FrameSet(P, Fr2, idx, w, kbar)

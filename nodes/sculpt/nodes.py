@@ -250,9 +250,10 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
     paths: its toolpaths (sculpt.toolpaths.paths; values = path ids)
     target: the whole target surface (sculpt.decompose.target): its vertex normals are used and
         it becomes the ToolPoses' target; default the patch mesh
-    r_near: radius over which principal curvature directions are averaged, metres
-    curvature_threshold: smoothed curvature magnitude (1/m) above which the facing turns
-        perpendicular to the strongest principal direction (fully at twice the threshold)
+    r_near: radius over which the surface's shape operator (principal curvatures and
+        directions) is averaged, metres
+    curvature_threshold: strongest averaged principal curvature (1/m) above which the facing
+        turns perpendicular to its direction (fully at twice the threshold)
     realign: off: no curvature re-alignment
     tool_width: loop width, metres (recorded in attrs for the planner and the pictures)
     """
@@ -284,8 +285,15 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
         N = op.vertex_normals(Vs, Fs)
     curv = None
     if realign and n_lines:
-        r = principal_curvatures(Vs, Fs)
-        curv = (np.nan_to_num(r.k1), np.nan_to_num(r.k2), r.d1, r.d2)
+        # on the whole target when given (cached on it: every patch of a model shares it),
+        # so that samples at a patch border see the surface on both sides
+        src = target if target is not None else patch.mesh
+        curv = src.__dict__.get("_sculpt_curvature")
+        if curv is None:
+            r = principal_curvatures(src.vertices, src.faces)
+            curv = (np.nan_to_num(r.k1), np.nan_to_num(r.k2), r.d1, r.d2,
+                    np.asarray(src.vertices))
+            object.__setattr__(src, "_sculpt_curvature", curv)
     try:
         fs = fk.path_frames(Vs, Fs, paths.lines, paths.faces, paths.bary, paths.closed,
                             vertex_normals=N, curvature=curv, r_near=r_near,

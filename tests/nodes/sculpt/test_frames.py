@@ -96,7 +96,7 @@ def test_flat_patch_frames_are_exact():
 def test_curvature_realignment_only_near_high_curvature(ridge_paths):
     patch, tp = ridge_paths
     plain = tool_frames(patch, tp.paths, realign=False)
-    re = tool_frames(patch, tp.paths, r_near=0.003, curvature_threshold=100.0)
+    re = tool_frames(patch, tp.paths, r_near=0.002, curvature_threshold=100.0)
     _check_frames(re)
     w = np.asarray(re.attrs["realign_weight"])
     kbar = np.asarray(re.attrs["curvature"])
@@ -126,7 +126,7 @@ def test_smoothed_curvature_tensor_average():
     F = grid_faces(79, 39)
     r = principal_curvatures(V, F)
     P = np.array([[0.0, R, 0.05]])
-    kbar, d = fk.smoothed_curvature(V, (r.k1, r.k2, r.d1, r.d2), P, 0.01)
+    kbar, d = fk.smoothed_curvature(V, (r.k1, r.k2, r.d1, r.d2), P, 0.01, normals=[[0, 1, 0]])
     assert abs(kbar[0] - 1 / R) < 0.05 / R
     assert abs(d[0, 0]) > 0.98  # circumferential at the top of the arc
 
@@ -211,3 +211,21 @@ def test_bust_graph_on_the_scanned_nefertiti():
         _check_frames(tp)
         n_paths += len(tp.paths())
     assert n_paths >= 20
+
+
+def test_scan_noise_does_not_trigger_realignment():
+    """Vertex noise gives large per-vertex curvatures of both signs; the averaged shape
+    operator stays small, so frames on a noisy plane keep their path-tangent facing."""
+    rng = np.random.default_rng(0)
+    patch = _height_patch(lambda x, y: 0 * x, n=60)
+    V = patch.mesh.vertices.copy()
+    V[:, 2] += rng.normal(0, 4e-4, len(V))  # 0.4 mm noise on 1.7 mm edges
+    noisy = Mesh(V, patch.mesh.faces)
+    patch = Patch(noisy, patch.parent_faces, patch.parent_vertices, 0, {})
+    from fabflow.nodes.field.curvature import principal_curvatures
+    r = principal_curvatures(V, noisy.faces)
+    assert np.median(np.maximum(np.abs(r.k1), np.abs(r.k2))) > 60  # noisy per vertex
+    tp = toolpaths(patch, count=4, corners=CORNERS)
+    poses = tool_frames(patch, tp.paths, noisy, r_near=0.01, curvature_threshold=60.0)
+    assert poses.attrs["n_realigned"] == 0
+    _check_frames(poses)
