@@ -231,6 +231,7 @@ def _trace_streamline(V, F, face_dirs, f0, p0, seed, boundary, taken, cut_owner,
                              "or on an earlier cut: move it into the surface")
 
     around = np.flatnonzero((F == vs).any(1))
+    hmean = op.mean_edge_length(V, F)
 
     def start(sign):
         """A face and a point just inside it from which the ray leaves properly."""
@@ -249,11 +250,10 @@ def _trace_streamline(V, F, face_dirs, f0, p0, seed, boundary, taken, cut_owner,
         f, p, w = start(sign)
         path, pts = [vs], [p0]
         skip = -1
-        visits: dict[int, int] = {}
+        travelled = 0.0
         for _ in range(4 * m):
-            visits[f] = visits.get(f, 0) + 1
-            if visits[f] > 2:  # back in a face it crossed twice: a closed streamline
-                break
+            if travelled > 20 * hmean and np.linalg.norm(p - p0) < 2 * hmean:
+                break  # back at the seed: a closed streamline
             d = face_dirs[f]
             if not np.any(d):
                 raise DecomposeError(
@@ -276,6 +276,7 @@ def _trace_streamline(V, F, face_dirs, f0, p0, seed, boundary, taken, cut_owner,
                                      f"{np.round(p, 4).tolist()}: move the seed")
             a, b = F[f, k], F[f, (k + 1) % 3]
             v = int(a if np.linalg.norm(pt - V[a]) <= np.linalg.norm(pt - V[b]) else b)
+            travelled += float(np.linalg.norm(pt - p))
             path.append(v)
             pts.append(pt)
             if taken[v] or taken[a] and taken[b]:
