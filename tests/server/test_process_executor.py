@@ -7,6 +7,7 @@ import asyncio
 import time
 
 import numpy as np
+import pytest
 
 from fabflow.engine.types import Report
 from fabflow.nodes.types import Mesh
@@ -79,5 +80,39 @@ def test_repository_graphs_over_the_bridge():
             assert_schema_clean(c)
             await c.close()
         arun(main(), timeout=120)
+    finally:
+        s.stop()
+
+
+@pytest.mark.slow
+def test_frameform_stool_over_the_bridge(tmp_path):
+    """The issue's "done when": graphs/frameform_stool.yaml with the client's own mesh, over
+    the bridge on the process executor, with progress; a re-run in the session is cached."""
+    from pathlib import Path
+
+    from fabflow.engine.registry import default_registry
+    from fabflow.nodes.mesh.nodes import primitive
+
+    root = Path(__file__).resolve().parents[2] / "graphs"
+    if not (root / "frameform_stool.yaml").is_file():
+        pytest.skip("graphs/frameform_stool.yaml not present")
+    s = ServerThread(config(graphs=[str(root)], allow_inline=False, executor="process"),
+                     registry=default_registry())
+    try:
+        async def main():
+            c = await connect(s)
+            surface = primitive(shape="stool", resolution=40)
+            events = []
+            res = await c.run_and_wait("frameform_stool", inputs={"surface": surface},
+                                       on_event=events.append, timeout=600)
+            assert res.ok, res.error or res.nodes
+            assert any(e["type"] == "node_progress" for e in events)
+            assert res.outputs and not res.missing
+            again = await c.run_and_wait("frameform_stool", inputs={"surface": surface},
+                                         timeout=600)
+            assert again.ok and again.computed == []
+            assert_schema_clean(c)
+            await c.close()
+        arun(main(), timeout=900)
     finally:
         s.stop()
