@@ -38,6 +38,7 @@ from .types import (
     TYPE_REGISTRY,
     is_list_type,
     list_item_type,
+    plain_json,
     type_accepts,
     type_name_of,
 )
@@ -189,9 +190,9 @@ class Graph:
         for gi in self.inputs.values():
             d: dict = {"name": gi.name, "type": gi.type, "required": gi.default is None}
             if isinstance(gi.default, Lit):
-                d["default"] = _jsonish(gi.default.value)
+                d["default"] = plain_json(gi.default.value)
             elif isinstance(gi.default, NodeInst):
-                d["default"] = {"node": gi.default.type, "params": _jsonish(gi.default.params)}
+                d["default"] = {"node": gi.default.type, "params": plain_json(gi.default.params)}
             inputs.append(d)
         params = []
         for n in self.nodes.values():
@@ -199,7 +200,7 @@ class Graph:
                 continue
             for p in n.spec.params:
                 d = {"node": n.id, "name": p.name, "type": p.type,
-                     "default": _jsonish(n.params.get(p.name, p.default)), "doc": p.doc}
+                     "default": plain_json(n.params.get(p.name, p.default)), "doc": p.doc}
                 if p.lo is not None or p.hi is not None:
                     d["range"] = [p.lo, p.hi]
                 if p.choices is not None:
@@ -208,16 +209,6 @@ class Graph:
         outputs = [{"name": k, "type": self.output_type(k)} for k in self.outputs]
         return {"name": self.name, "description": self.description, "inputs": inputs,
                 "params": params, "outputs": outputs}
-
-
-def _jsonish(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonish(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonish(x) for x in v]
-    if v is None or isinstance(v, (bool, int, float, str)):
-        return v
-    return repr(v)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ import typing
 from collections.abc import Callable
 from typing import Any
 
-from .types import PortType, type_name_of
+from .types import PortType, plain_json, type_name_of
 
 __all__ = ["node", "Range", "NodeSpec", "PortSpec", "ParamSpec", "Context", "Cancelled",
            "NodeError"]
@@ -148,11 +148,11 @@ class NodeSpec:
         def port(p: PortSpec) -> dict:
             d = {"name": p.name, "type": p.type, "required": p.required, "doc": p.doc}
             if not p.required:
-                d["default"] = _json_default(p.default)
+                d["default"] = plain_json(p.default)
             return d
 
         def param(p: ParamSpec) -> dict:
-            d = {"name": p.name, "type": p.type, "default": _json_default(p.default),
+            d = {"name": p.name, "type": p.type, "default": plain_json(p.default),
                  "doc": p.doc}
             if p.lo is not None or p.hi is not None:
                 d["range"] = [p.lo, p.hi]
@@ -169,16 +169,6 @@ class NodeSpec:
             "params": [param(p) for p in self.params],
             "outputs": [{"name": p.name, "type": p.type, "doc": p.doc} for p in self.outputs],
         }
-
-
-def _json_default(v: Any) -> Any:
-    if v is None or isinstance(v, (bool, int, float, str)):
-        return v
-    if isinstance(v, (list, tuple)):
-        return [_json_default(x) for x in v]
-    if isinstance(v, dict):
-        return {str(k): _json_default(x) for k, x in v.items()}
-    return repr(v)
 
 
 class Context:

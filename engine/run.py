@@ -29,7 +29,7 @@ from .executors import Executor, Task, TaskFailed, TaskResult, make_executor
 from .graph import FlatNode, Graph, Source, flatten
 from .node import Cancelled
 from .registry import Registry, default_registry
-from .types import fingerprint, freeze
+from .types import fingerprint, freeze, plain_json
 
 __all__ = ["Engine", "Event", "CancelToken", "NodeStatus", "RunResult"]
 
@@ -231,8 +231,8 @@ class Engine:
             reasons.append(f"version changed: {rec['version']} -> {fn.spec.version}")
         for k, v in fn.params.items():
             old = rec["params"].get(k, "<unset>")
-            if fingerprint(old) != fingerprint(_jsonish(v)):
-                reasons.append(f"param {k} changed: {old!r} -> {_jsonish(v)!r}")
+            if fingerprint(old) != fingerprint(plain_json(v)):
+                reasons.append(f"param {k} changed: {old!r} -> {plain_json(v)!r}")
         for port in sorted(fn.inputs):
             s = fn.inputs[port]
             now = ("v" + self._fp(s.value)) if s.is_value else ("n" + skeys[s.node])
@@ -267,16 +267,6 @@ class Engine:
             if own_executor:
                 ex.shutdown()
             self._fp_memo.clear()
-
-
-def _jsonish(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonish(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonish(x) for x in v]
-    if v is None or isinstance(v, (bool, int, float, str)):
-        return v
-    return repr(v)
 
 
 class _Run:
@@ -592,7 +582,7 @@ class _Run:
                 skeys[port] = "n" + self._skeys[s.node]
         self.e.cache.put_record(f"{self.graph.name}::{fn.id}", {
             "type": fn.spec.name, "version": fn.spec.version,
-            "params": _jsonish(fn.params), "inputs": skeys})
+            "params": plain_json(fn.params), "inputs": skeys})
 
     def _fail(self, fid: str, msg: str, tb: str | None) -> None:
         st = self.status[fid]

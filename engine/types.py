@@ -40,6 +40,7 @@ __all__ = [
     "from_wire",
     "write_value",
     "read_value",
+    "plain_json",
 ]
 
 TYPE_REGISTRY: dict[str, type] = {}
@@ -381,6 +382,17 @@ def read_value(path: Path, type_name: str | None = None) -> Any:
     if path.suffix == ".json":
         return json.loads(path.read_text())
     raise ValueError(f"{path}: no reader for this file (port type {type_name or 'unknown'})")
+
+
+def plain_json(v: Any) -> Any:
+    """Params and defaults as plain JSON values (anything else as its repr)."""
+    if isinstance(v, dict):
+        return {str(k): plain_json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [plain_json(x) for x in v]
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    return repr(v)
 
 
 def _jsonable(v: Any) -> Any:

@@ -90,8 +90,23 @@ def _write_field_pictures(field, path: Path) -> list[Path]:
     return render.field_pictures(field, path.with_suffix(""))
 
 
+class _FieldCodec:
+    """File codec shared by the fields: the values as .npy, pictures next to them."""
+
+    file_ext: ClassVar[str] = ".npy"
+
+    def write(self, path: Path) -> list[Path]:
+        path = Path(path)
+        np.save(path, np.asarray(self.values))
+        return [path, *_write_field_pictures(self, path)]
+
+    @classmethod
+    def read(cls, path: Path):
+        return cls(np.load(path, allow_pickle=False))
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
-class ScalarField(PortType):
+class ScalarField(_FieldCodec, PortType):
     """One value per vertex, face or corner of ``mesh`` (units as the producing node says)."""
 
     values: np.ndarray
@@ -99,20 +114,10 @@ class ScalarField(PortType):
     mesh: Mesh | None = None
     name: str = ""
 
-    file_ext: ClassVar[str] = ".npy"
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        np.save(path, np.asarray(self.values))
-        return [path, *_write_field_pictures(self, path)]
-
-    @classmethod
-    def read(cls, path: Path) -> ScalarField:
-        return cls(np.load(path, allow_pickle=False))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class VectorField(PortType):
+class VectorField(_FieldCodec, PortType):
     """One 3D vector per vertex or face of ``mesh``: ``values`` (n, 3)."""
 
     values: np.ndarray
@@ -120,16 +125,6 @@ class VectorField(PortType):
     mesh: Mesh | None = None
     name: str = ""
 
-    file_ext: ClassVar[str] = ".npy"
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        np.save(path, np.asarray(self.values))
-        return [path, *_write_field_pictures(self, path)]
-
-    @classmethod
-    def read(cls, path: Path) -> VectorField:
-        return cls(np.load(path, allow_pickle=False))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
