@@ -31,6 +31,11 @@
 6. Supports: nodes within ``support_tol`` of the unit's lowest node (z). Optional loads: a total
    force spread equally over the nodes within support_tol of the highest node.
 
+7. Feed direction and welds: every continuous bar is oriented (its feed direction) so that
+   the asymmetric insertion rules (lean back ≤ 15°, forward ≤ 8°) are violated least; where a
+   straight bar still violates them, its ends slide along their bars by up to ``slide``
+   (12 mm) to the best position (node_gap kept).
+
 Continuous bars are isolines of one function, so they never cross; straight bars of one gap
 are ordered along v, so they never cross either. The result is checked with the shared
 fabrication rules (:mod:`.fabrication`); the violating bars are stored in
@@ -65,9 +70,10 @@ class InitParams:
     branch_factor: float = 1.3  # branch where the gap exceeds this many target spacings
     min_branch: float | None = None  # default straight_max
     max_segment: float = 0.06
-    bend_target: float = 10.0
+    bend_target: float = 10.0  # degrees of turning per segment before a bend node is added
     alpha_back: float = 98.0
-    alpha_forw: float = 105.0  # degrees of turning per segment before a bend node is added
+    alpha_forw: float = 105.0
+    slide: float = 0.012  # how far weld points may slide along their bars (insertion angles)
     support_tol: float = 0.03
     diameter: float = 4.5e-3
     straight_diameter: float | None = None
@@ -255,6 +261,81 @@ def orient_chains(P, chains, pairs, alpha_back: float = 98.0, alpha_forw: float 
     return out
 
 
+def _insertion_cost(P, i, j, prev, nxt, cb, cf):
+    """Violation (cosine units, ≥ 0) of the two insertion rows of straight bar i→j at i."""
+    e = P[j] - P[i]
+    e = e / max(np.linalg.norm(e), 1e-300)
+    c = 0.0
+    for nb, bound in ((prev[i], cb), (nxt[i], cf)):
+        if nb >= 0:
+            f = P[nb] - P[i]
+            c += max(0.0, bound - float(e @ f) / max(np.linalg.norm(f), 1e-300))
+    return c
+
+
+def slide_welds(P, chains, pairs, bars, node_bar, node_s, prm: InitParams, node_gap: float):
+    """Slide the two ends of every straight bar along their continuous bars (by up to
+    ``prm.slide`` metres, keeping node_gap to the neighbouring nodes) where that reduces the
+    violation of the insertion-angle rules; two greedy sweeps."""
+    P = P.copy()
+    k = len(P)
+    prev = np.full(k, -1, np.int64)
+    nxt = np.full(k, -1, np.int64)
+    for c in chains:
+        prev[c[1:]] = c[:-1]
+        nxt[c[:-1]] = c[1:]
+    cb, cf = np.cos(np.radians(prm.alpha_back)), np.cos(np.radians(prm.alpha_forw))
+    steps = np.linspace(-prm.slide, prm.slide, 7)
+
+    def limits(n):
+        lo, hi = 0.0, bars[node_bar[n]].s[-1]
+        for nb in (prev[n], nxt[n]):
+            if nb >= 0:
+                if node_s[nb] < node_s[n]:
+                    lo = max(lo, node_s[nb] + node_gap)
+                else:
+                    hi = min(hi, node_s[nb] - node_gap)
+        return lo, hi
+
+    for _sweep in range(2):
+        for a, b in pairs:
+            def cost(pa, pb, a=a, b=b):
+                Q = P
+                oa, ob = Q[a].copy(), Q[b].copy()
+                Q[a], Q[b] = pa, pb
+                c = (_insertion_cost(Q, a, b, prev, nxt, cb, cf)
+                     + _insertion_cost(Q, b, a, prev, nxt, cb, cf))
+                L = float(np.linalg.norm(pb - pa))
+                if not prm.straight_min <= L <= prm.straight_max:
+                    c += 10.0
+                Q[a], Q[b] = oa, ob
+                return c
+
+            c0 = cost(P[a], P[b])
+            if c0 <= 0:
+                continue
+            la, ha = limits(a)
+            lb, hb = limits(b)
+            best = (c0, node_s[a], node_s[b])
+            for da in steps:
+                ta = node_s[a] + da
+                if not la <= ta <= ha:
+                    continue
+                pa = bars[node_bar[a]].point(ta)
+                for db in steps:
+                    tb = node_s[b] + db
+                    if not lb <= tb <= hb:
+                        continue
+                    c = cost(pa, bars[node_bar[b]].point(tb)) + 1e-3 * (abs(da) + abs(db))
+                    if c < best[0] - 1e-9:
+                        best = (c, ta, tb)
+            if best[1] != node_s[a] or best[2] != node_s[b]:
+                node_s[a], node_s[b] = best[1], best[2]
+                P[a] = bars[node_bar[a]].point(best[1])
+                P[b] = bars[node_bar[b]].point(best[2])
+    return P
+
+
 def _clearance(cands, existing) -> float:
     """Smallest distance (along the lower bar) of candidate ends to its existing nodes."""
     if not cands or not existing:
@@ -340,6 +421,15 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
     k = len(P)
     if pairs:
         chains = orient_chains(P, chains, np.asarray(pairs), prm.alpha_back, prm.alpha_forw)
+        if prm.slide > 0:
+            node_bar = np.zeros(k, np.int64)
+            node_s = np.zeros(k)
+            for (bi, t), nid in key_to_id.items():
+                node_bar[nid], node_s[nid] = bi, t
+            P = slide_welds(P, chains, np.asarray(pairs), bars, node_bar, node_s, prm,
+                            node_gap)
+            chains = orient_chains(P, chains, np.asarray(pairs), prm.alpha_back,
+                                   prm.alpha_forw)
     if k == 0 or not pairs:
         raise ValueError(f"{par.name or 'unit'}: no straight bar fits between the continuous "
                          "bars at the process bounds; the unit is too small or too narrow")
