@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Regenerate the README's pictures (docs/img/) from the example graphs.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+F=.venv/bin/fabflow
+out=out/pictures
+img=docs/img
+mkdir -p "$img"
+run() { "$F" run "graphs/$1.yaml" --out "$out/$1" "${@:2}" >/dev/null; }
+pick() { cp "$out/$1" "$img/$2"; }
+
+run field_stripes_wall
+pick field_stripes_wall/lines.png stripes_wall.png
+pick field_stripes_wall/directions.png directions_wall.png
+run field_geodesic_bust
+pick field_geodesic_bust/patches.png geodesic_patches_bust.png
+pick field_geodesic_bust/distance_lines.png geodesic_lines_bust.png
+run field_tour
+pick field_tour/cross.png cross_field_bust.png
+pick field_tour/poisson_lines.png poisson_lines_bust.png
+pick field_tour/laplace_lines.png laplace_lines_grid.png
+pick field_tour/letter.png texture_letter_wall.png
+pick field_tour/mean_curvature.png mean_curvature_bust.png
+run fem_shell
+pick fem_shell/result.png fem_stool.png
+run frameform_stool
+pick frameform_stool/stripes_stripes.png frameform_stool_stripes.png
+pick frameform_stool/cuts.png frameform_stool_cuts.png
+pick frameform_stool/parameterizations_0_u.png frameform_stool_param_u.png
+pick frameform_stool/frames_0.png frameform_stool_frame.png
+ls -l "$img"
