@@ -6,8 +6,9 @@ description: >
   divide the head into eight patches (the flat base stays uncarved); every patch gets
   Laplace-field toolpaths along its long axis and loop-tool frames (ToolPoses, one per patch,
   in the object frame of `target`). The same graph runs on a scanned bust: set `surface`
-  (mesh.load), `unit_scale` (0.001 for mm, smaller to shrink it), `recenter: true` and
-  `snap: radial` so that these strokes project onto it. The planner (sculpt.plan and on)
+  (mesh.load or --input), `unit_scale` (0.001 for mm; 0.0007 puts the Nefertiti scan's face at
+  the demo bust's face height), `recenter: true` and `snap: radial` so that these strokes
+  project onto it. The planner (sculpt.plan and on)
   consumes `poses` (list[ToolPoses], one item per patch).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: bust}}}
@@ -19,7 +20,7 @@ inputs:
   rings: {type: int, default: 4, description: "patch overlap in triangle rings"}
   strokes:
     type: list
-    description: "strokes on the surface, [[x, y, z], ...] each, in metres after unit_scale"
+    description: "strokes on the surface, [[x, y, z], ...] each, metres in the target frame (after unit_scale/recenter)"
     default:
       value:
         - [[0.0, -0.069, 0.1891], [0.0, -0.0783, 0.1728], [0.0, -0.0889, 0.1472]]
@@ -35,7 +36,7 @@ nodes:
     type: sculpt.decompose
     in: {mesh: $surface, strokes: $strokes}
     params: {unit_scale: $unit_scale, recenter: $recenter, snap_tolerance: $snap_tolerance,
-             snap: $snap, max_tilt: 150.0, rings: $rings}
+             snap: $snap, stroke_units: target, max_tilt: 150.0, rings: $rings}
   paths:
     type: sculpt.toolpaths
     in: {patch: patches.patches}

@@ -170,9 +170,9 @@ def snap_strokes(V, F, strokes: list[np.ndarray], tolerance: float,
                 i = int(np.argmax(d_raw))
                 raise StrokeError(
                     f"stroke {k} is off the mesh: point {i} {np.round(s[i], 5).tolist()} lies "
-                    f"{d_raw[i]:.4g} m from the surface (tolerance {tolerance:.4g} m; strokes "
-                    f"are in the input mesh's units and frame, before unit_scale) - draw it "
-                    f"on the surface, raise snap_tolerance or use snap: radial")
+                    f"{d_raw[i]:.4g} m from the target surface (tolerance {tolerance:.4g} m, "
+                    f"coordinates in metres after unit_scale; see stroke_units) - draw it on "
+                    f"the surface, raise snap_tolerance or use snap: radial")
             S = _resample(s, 0.5 * h)
         P, fid, _ = closest_points(V, F, S)
         corners = F[fid]

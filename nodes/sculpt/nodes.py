@@ -47,13 +47,14 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
               touch: Annotated[float, Range(0.0, None)] = 0.0,
               snap_tolerance: Annotated[float, Range(0.0, None)] = 0.0,
               snap: Literal["closest", "radial"] = "closest",
+              stroke_units: Literal["mesh", "target"] = "mesh",
               t_factor: Annotated[float, Range(0.01, 100.0)] = 1.0,
               ctx: Context = None) -> DecomposeOutput:
     """Patches of a sculpting target from the designer's strokes.
 
     mesh: the target surface (any units; see unit_scale)
     strokes: polylines drawn on the surface (Polylines, or a list of [[x, y, z], ...] point
-        lists), in the input mesh's units and frame; none: the whole carved surface is one patch
+        lists), see stroke_units; none: the whole carved surface is one patch
     rings: overlap, in triangle rings (faces sharing a vertex) each patch grows across its
         borders (the thesis used 15)
     unit_scale: factor from the mesh's units to metres (0.001 for a mesh in mm)
@@ -68,6 +69,9 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
     snap: closest (closest surface point, within snap_tolerance) or radial (along the ray from
         the bounding-box centre through each stroke point to the surface: strokes drawn for a
         similar shape, e.g. the demo bust's, land on a scanned one)
+    stroke_units: mesh (strokes in the input mesh's units and frame, e.g. drawn on it in CAD:
+        scaled and moved with it) or target (metres, in the target's frame after unit_scale and
+        recenter, e.g. strokes written for the demo shapes)
     t_factor: heat-method time factor of the geodesic distances (field.geodesic)
     """
     from . import decompose as dk
@@ -90,16 +94,14 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
         lines = dk.parse_strokes(strokes)
     except dk.StrokeError as e:
         raise NodeError(f"sculpt.decompose: {e}") from None
-    lines = [s * unit_scale + shift for s in lines]
+    if stroke_units == "mesh":
+        lines = [s * unit_scale + shift for s in lines]
     try:
         res = dk.decompose(V, F, lines, rings=rings, max_tilt=np.radians(max_tilt),
                            touch=touch or None, snap_tolerance=snap_tolerance or None,
                            t_factor=t_factor, snap=snap, progress=ctx.progress)
     except dk.StrokeError as e:
-        msg = str(e)
-        if "off the mesh" in msg and snap_tolerance:
-            msg = msg.replace("before unit_scale", "snap_tolerance after unit_scale")
-        raise NodeError(f"sculpt.decompose: {msg}") from None
+        raise NodeError(f"sculpt.decompose: {e}") from None
     for nt in res.notes:
         ctx.warn(f"sculpt.decompose: {nt}")
     snapped = res.strokes.points if res.strokes is not None else []
@@ -212,6 +214,9 @@ def toolpaths(patch: Patch, *,
     if not res.lines:
         ctx.warn(f"sculpt.toolpaths (patch {idx}): no toolpath (patch narrower than the "
                  f"spacing, or every path shorter than min_length)")
+    if len(res.lines) >= PATH_ID_STRIDE:
+        raise NodeError(f"sculpt.toolpaths (patch {idx}): {len(res.lines)} paths; at most "
+                        f"{PATH_ID_STRIDE - 1} per patch (raise tool_width or lower overlap)")
     ids = [idx * PATH_ID_STRIDE + k for k in range(len(res.lines))]
     paths = Polylines(lines=res.lines, closed=res.closed, faces=res.faces, bary=res.bary,
                       values=[float(i) for i in ids], mesh=patch.mesh,

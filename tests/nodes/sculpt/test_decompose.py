@@ -141,6 +141,10 @@ def test_polylines_input_and_unit_scale_recenter(relief):
     assert np.allclose(out.target.vertices, relief.vertices, atol=1e-9)
     assert np.array_equal(out.layout.labels, ref.layout.labels)
     assert len(out.strokes.lines) == 3
+    # strokes already in the target frame (metres)
+    tgt = decompose(mm, strokes, rings=2, max_tilt=60.0, unit_scale=0.001, recenter=True,
+                    stroke_units="target")
+    assert np.array_equal(tgt.layout.labels, ref.layout.labels)
     # snapped strokes lie on the surface
     _, _, d = dk.closest_points(relief.vertices, relief.faces, np.vstack(out.strokes.lines))
     assert d.max() < 1e-6

@@ -199,12 +199,16 @@ def test_bust_graph_on_the_scanned_nefertiti():
                                    o3d.utility.Vector3iVector(full.faces))
     om = om.simplify_quadric_decimation(12000)  # keeps the test short
     mesh = Mesh(np.asarray(om.vertices), np.asarray(om.triangles), name="nefertiti")
-    # mm -> m and shrunk to half size (0.25 m tall, like the demo bust), base on z = 0;
-    # the demo bust's strokes land on the scan by radial projection
-    out = _run("sculpt_bust.yaml", inputs={"surface": mesh, "unit_scale": 0.0005,
+    # mm -> m at 0.7 scale (0.35 m tall: the face at the demo bust's face height), base on
+    # z = 0; the demo bust's strokes land on the scan by radial projection
+    out = _run("sculpt_bust.yaml", inputs={"surface": mesh, "unit_scale": 0.0007,
                                            "recenter": True, "snap": "radial"})
     tgt = out["target"]
-    assert abs(tgt.vertices[:, 2].min()) < 1e-12 and 0.2 < tgt.vertices[:, 2].max() < 0.3
+    assert abs(tgt.vertices[:, 2].min()) < 1e-12 and 0.3 < tgt.vertices[:, 2].max() < 0.4
+    # the nose stroke's patch is on the face (front, -y) at face height
+    lab = out["layout"].labels
+    c = tgt.vertices[tgt.faces[lab == 0]].mean(axis=(0, 1))
+    assert c[1] < -0.03 and 0.1 < c[2] < 0.25
     assert len(out["poses"]) >= 5
     n_paths = 0
     for tp in out["poses"]:
