@@ -127,8 +127,13 @@ def select_branches(Q: np.ndarray, ok: np.ndarray, q_start=None, lo=None, hi=Non
     big = 1e9
     soft = 1e6
     U = np.zeros((n, 8)) if unary is None else np.asarray(unary, float)
-    lo6 = None if lo is None else np.asarray(lo, float)[:6]
-    hi6 = None if hi is None else np.asarray(hi, float)[:6]
+    lo6 = None if lo is None else np.asarray(lo, float)[:6].copy()
+    hi6 = None if hi is None else np.asarray(hi, float)[:6].copy()
+    if lo6 is not None:
+        # joints with a range of 3 pi or more are shifted by 2 pi as a whole afterwards: only
+        # the narrow ones (the elbow, +-pi) constrain the unwrapped values here
+        wide = (hi6 - lo6) >= 3 * np.pi
+        lo6[wide], hi6[wide] = -np.inf, np.inf
     cost = np.full((n, 8), big)
     back = np.zeros((n, 8), int)
     Qu = Q.copy()
@@ -161,10 +166,11 @@ def select_branches(Q: np.ndarray, ok: np.ndarray, q_start=None, lo=None, hi=Non
     feas = ok[np.arange(n), idx]
     if lo is not None and hi is not None:
         # shift the whole trajectory per joint by 2 pi k to sit inside the limits if possible
+        ref = q[0] if q_start is None else np.asarray(q_start, float)[:6]
         for k in range(6):
-            for shift in (0.0, -2 * np.pi, 2 * np.pi):
-                if np.all(q[:, k] + shift >= lo[k]) and np.all(q[:, k] + shift <= hi[k]):
-                    q[:, k] += shift
-                    break
+            fits = [sh for sh in 2 * np.pi * np.arange(-2, 3)
+                    if np.all(q[:, k] + sh >= lo[k]) and np.all(q[:, k] + sh <= hi[k])]
+            if fits:
+                q[:, k] += min(fits, key=lambda sh: abs(q[0, k] + sh - ref[k]))
         feas &= np.all((q >= np.asarray(lo)[:6]) & (q <= np.asarray(hi)[:6]), axis=1)
     return q, feas
