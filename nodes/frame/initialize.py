@@ -273,7 +273,31 @@ def _insertion_cost(P, i, j, prev, nxt, cb, cf):
     return c
 
 
-def slide_welds(P, chains, pairs, bars, node_bar, node_s, prm: InitParams, node_gap: float):
+class _Clearance:
+    """Is a straight bar from bar a to bar b clear of every other continuous bar?"""
+
+    def __init__(self, bars, radius: float, h: float = 0.002) -> None:
+        pts, ids = [], []
+        for bi, b in enumerate(bars):
+            Q = _resample(b, h)
+            pts.append(Q)
+            ids.append(np.full(len(Q), bi))
+        self.ids = np.concatenate(ids)
+        self.tree = cKDTree(np.vstack(pts))
+        self.r = radius
+
+    def ok(self, pa, pb, a, b) -> bool:
+        n = max(int(np.linalg.norm(pb - pa) / 0.002), 2)
+        S = pa + np.linspace(0, 1, n + 1)[:, None] * (pb - pa)
+        hits = self.tree.query_ball_point(S, self.r)
+        for h in hits:
+            if h and np.any((self.ids[h] != a) & (self.ids[h] != b)):
+                return False
+        return True
+
+
+def slide_welds(P, chains, pairs, bars, node_bar, node_s, prm: InitParams, node_gap: float,
+                clear: _Clearance | None = None):
     """Slide the two ends of every straight bar along their continuous bars (by up to
     ``prm.slide`` metres, keeping node_gap to the neighbouring nodes) where that reduces the
     violation of the insertion-angle rules; two greedy sweeps."""
@@ -307,6 +331,8 @@ def slide_welds(P, chains, pairs, bars, node_bar, node_s, prm: InitParams, node_
                      + _insertion_cost(Q, b, a, prev, nxt, cb, cf))
                 L = float(np.linalg.norm(pb - pa))
                 if not prm.straight_min <= L <= prm.straight_max:
+                    c += 10.0
+                if clear is not None and not clear.ok(pa, pb, node_bar[a], node_bar[b]):
                     c += 10.0
                 Q[a], Q[b] = oa, ob
                 return c
@@ -360,7 +386,8 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
     cands = straight_candidates(bars, par.n_v, prm)
     nodes_s: list[list[float]] = [[] for _ in bars]  # weld positions per bar
     straight: list[tuple[int, float, int, float]] = []
-    skipped = {"too_short": 0, "too_long": 0, "too_close": 0}
+    skipped = {"too_short": 0, "too_long": 0, "too_close": 0, "crossing": 0}
+    clear = _Clearance(bars, 2.0 * prm.diameter + 0.003)
     order = sorted(cands, key=lambda k: (bars[k[0]].level, bars[k[1]].level))
     for a, b in order:
         ph = cands[(a, b)]
@@ -379,6 +406,9 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
                min(sa, bars[a].s[-1] - sa, sb, bars[b].s[-1] - sb) < node_gap:
                 # the bar ends are kept as nodes (they meet the neighbouring unit's bars)
                 skipped["too_close"] += 1
+                continue
+            if not clear.ok(pa, pb, a, b):
+                skipped["crossing"] += 1  # it would pass over another continuous bar
                 continue
             nodes_s[a].append(sa)
             nodes_s[b].append(sb)
@@ -427,7 +457,7 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
             for (bi, t), nid in key_to_id.items():
                 node_bar[nid], node_s[nid] = bi, t
             P = slide_welds(P, chains, np.asarray(pairs), bars, node_bar, node_s, prm,
-                            node_gap)
+                            node_gap, clear)
             chains = orient_chains(P, chains, np.asarray(pairs), prm.alpha_back,
                                    prm.alpha_forw)
     if k == 0 or not pairs:

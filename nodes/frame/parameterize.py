@@ -107,10 +107,14 @@ class UnitParameterization(PortType):
             return files
         V, F = self.mesh.vertices, self.mesh.faces
         seg_lines = [V[self.segment_vertices(s)] for s in range(4)]
-        seg_cols = ["black" if s in (self.u0, self.u1) else "grey" for s in range(4)]
-        for name, f, nlev, key in (("u", self.u, self.n_u, "continuous"),
-                                   ("v", self.v, self.n_v, "straight")):
+        for name, f, nlev, key, pair in (("u", self.u, self.n_u, "continuous",
+                                          (self.u0, self.u1)),
+                                         ("v", self.v, self.n_v, "straight",
+                                          (self.v0, self.v1))):
             lv = np.clip(np.arange(nlev + 1) / max(nlev, 1), 1e-6, 1 - 1e-6)
+            if name == "v":  # the straight bars' levels (staggered: quarter offsets)
+                lv = (np.arange(2 * nlev) + 0.5) / (2 * nlev)
+            seg_cols = ["black" if s in pair else "grey" for s in range(4)]
             try:
                 iso = ik.scalar_isolines(V, F, f, lv)
                 lines = [ln.points for ln in iso] + seg_lines
@@ -118,9 +122,8 @@ class UnitParameterization(PortType):
                 files.append(render.mesh_png(
                     path.with_name(path.stem + f"_{name}.png"), V, F, vertex_values=f,
                     lines=lines, line_colors=cols, clim=(0.0, 1.0),
-                    title=f"{self.name or 'unit'}: {name} ({key} bars along the isolines, "
-                          f"{nlev} gaps); Dirichlet segments black ({name == 'u' and 'u' or 'v'}"
-                          f" pair: {self.u0, self.u1} for u)"))
+                    title=f"{self.name or 'unit'}: {name} = 0/1 on the black segments; "
+                          f"{key} bars along the white isolines ({nlev} gaps)"))
             except Exception:  # pictures never fail a run
                 pass
         return files
