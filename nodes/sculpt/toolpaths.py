@@ -198,14 +198,19 @@ def hausdorff(A: np.ndarray, B: np.ndarray, ta=None, tb=None) -> float:
     return float(max(tb.query(A)[0].max(), ta.query(B)[0].max()))
 
 
-def select_levels(V, F, u, q: QuadSetup, spacing: float, n_fine: int = 240,
+def select_levels(V, F, u, q: QuadSetup, spacing: float, n_fine: int | None = None,
                   min_length: float = 0.0):
     """Levels (sorted) of the metric spacing rule and the fine isolines used.
 
-    Returns (levels, lines_by_level: dict level -> list[Isoline], warnings).
+    n_fine: size of the fine isoline stack (default: about 20 per expected path, at least
+    240, at most 3000). Returns (levels, lines_by_level: dict level -> list[Isoline],
+    warnings).
     """
     h = op.mean_edge_length(V, F)
     dens = max(h / 3, 1e-9)
+    if n_fine is None:
+        width = cKDTree(V[q.segments[0]]).query(V[q.segments[2]])[0].max()
+        n_fine = int(np.clip(20 * width / spacing, 240, 3000))
     fine = (np.arange(n_fine) + 0.5) / n_fine
     ends = 0.5 ** np.arange(2, 10) / n_fine  # refined near 0 and 1 (first and last path)
     fine = np.unique(np.concatenate([fine, ends, 1.0 - ends]))
@@ -339,7 +344,7 @@ class ToolpathSet:
 def plan_toolpaths(V, F, *, corners=None, direction=None, distribution: float = 1.0,
                    count: int = 0, tool_width: float = 0.02, overlap: float = 0.3,
                    alternate: bool = True, step: float = 0.002, min_length: float | None = None,
-                   n_fine: int = 240) -> ToolpathSet:
+                   n_fine: int | None = None) -> ToolpathSet:
     """Toolpaths of one patch (see the module docstring). count > 0: that many levels evenly
     spaced in u; count = 0: metric spacing tool_width * (1 - overlap)."""
     V, F = op.as_arrays(V, F)
