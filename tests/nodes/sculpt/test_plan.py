@@ -178,3 +178,21 @@ def test_unresolvable_path_is_excluded_and_reported(rb):
     assert set(res.report["excluded"][1]["samples"]) <= set(range(8, 16))
     assert set(np.unique(res.trajectory.path_id)) == {-1, 0}
     assert res.trajectory.safe.all()
+
+
+def test_ik_initialisation_of_alternating_paths_is_clean(rb):
+    """Several parallel paths in alternating directions: every path initialises in a
+    collision-free configuration without reconfiguring inside a path."""
+    target = slab()
+    tps = []
+    for k, y in enumerate(np.linspace(-0.05, 0.05, 6)):
+        x0, x1 = (-0.05, 0.05) if k % 2 == 0 else (0.05, -0.05)
+        tps.append(line_poses(target, y=y, x0=x0, x1=x1, n=10, path=k))
+    pr = P.build_problem(rb, concat(*tps), target)
+    assert pr.labels.max() == 2 and len(np.unique(pr.path_id)) == 7
+    init = P.check_trajectory(pr, pr.q0)
+    assert init["ok"].all()
+    for k in range(6):
+        q = pr.q0[pr.path_id == k]
+        assert np.abs(np.diff(q, axis=0)).max() < 0.3
+        assert np.all(np.abs(q[:, 2]) < np.pi)
