@@ -99,15 +99,22 @@ def _resample(P: np.ndarray, step: float) -> np.ndarray:
     return np.concatenate(out)
 
 
-def closest_points(V, F, Q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _scene(V, F):
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)),
+                        o3d.core.Tensor(np.asarray(F, np.uint32)))
+    return scene
+
+
+def closest_points(V, F, Q, scene=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest surface points of queries Q (k, 3): (points, face ids, distances)."""
     Q = np.asarray(Q, float).reshape(-1, 3)
     try:
         import open3d as o3d
 
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)),
-                            o3d.core.Tensor(np.asarray(F, np.uint32)))
+        scene = scene or _scene(V, F)
         r = scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
         pts = r["points"].numpy().astype(np.float64)
         fid = r["primitive_ids"].numpy().astype(np.int64)
@@ -126,7 +133,7 @@ class SnappedStrokes:
     vertices: list  # per stroke unique source vertex ids
 
 
-def radial_points(V, F, Q, centre) -> tuple[np.ndarray, np.ndarray]:
+def radial_points(V, F, Q, centre, scene=None) -> tuple[np.ndarray, np.ndarray]:
     """First hits of rays from ``centre`` through the points Q: (points, hit mask)."""
     import open3d as o3d
 
@@ -135,9 +142,7 @@ def radial_points(V, F, Q, centre) -> tuple[np.ndarray, np.ndarray]:
     nrm = np.linalg.norm(d, axis=1)
     ok = nrm > 0
     d[ok] /= nrm[ok, None]
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)),
-                        o3d.core.Tensor(np.asarray(F, np.uint32)))
+    scene = scene or _scene(V, F)
     rays = np.hstack([np.broadcast_to(centre, d.shape), d]).astype(np.float32)
     t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
     hit = ok & np.isfinite(t)
@@ -156,16 +161,17 @@ def snap_strokes(V, F, strokes: list[np.ndarray], tolerance: float,
     """
     h = op.mean_edge_length(V, F) or 1.0
     centre = 0.5 * (V.min(0) + V.max(0))
+    scene = _scene(V, F) if strokes else None
     pts_l, f_l, v_l = [], [], []
     for k, s in enumerate(strokes):
         if mode == "radial":
             S = _resample(s, 0.5 * h)
-            S, hit = radial_points(V, F, S, centre)
+            S, hit = radial_points(V, F, S, centre, scene)
             if not hit.all():
                 raise StrokeError(f"stroke {k}: the ray from the mesh centre through its point "
                                   f"{np.round(S[~hit][0], 5).tolist()} misses the surface")
         else:
-            d_raw = closest_points(V, F, s)[2]
+            d_raw = closest_points(V, F, s, scene)[2]
             if d_raw.max() > tolerance:
                 i = int(np.argmax(d_raw))
                 raise StrokeError(
@@ -174,7 +180,7 @@ def snap_strokes(V, F, strokes: list[np.ndarray], tolerance: float,
                     f"coordinates in metres after unit_scale; see stroke_units) - draw it on "
                     f"the surface, raise snap_tolerance or use snap: radial")
             S = _resample(s, 0.5 * h)
-        P, fid, _ = closest_points(V, F, S)
+        P, fid, _ = closest_points(V, F, S, scene)
         corners = F[fid]
         dv = np.linalg.norm(V[corners] - P[:, None, :], axis=2)
         vid = corners[np.arange(len(P)), np.argmin(dv, axis=1)]
