@@ -148,9 +148,16 @@ class Engine:
                  cache_dir: str | None = None, cache: Cache | None = None) -> None:
         self.registry = registry or default_registry()
         self.cache = cache or Cache(cache_bytes, cache_dir)
-        self._fp_memo: dict[int, tuple[Any, str]] = {}
+        self._local = threading.local()  # per-thread fingerprint memo: concurrent runs are safe
 
     # -- fingerprints --------------------------------------------------------------------------
+    @property
+    def _fp_memo(self) -> dict[int, tuple[Any, str]]:
+        memo = getattr(self._local, "memo", None)
+        if memo is None:
+            memo = self._local.memo = {}
+        return memo
+
     def _fp(self, value: Any, memo: bool = True) -> str:
         """Fingerprint; lists hash their items' fingerprints (as mapped outputs do).
 

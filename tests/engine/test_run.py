@@ -312,3 +312,19 @@ def test_dask_existing_scheduler_address(reg):
         r = Engine(registry=reg).run(G(MAP, reg), executor="dask",
                                      scheduler=cluster.scheduler_address)
         assert r.ok and r.outputs["s"] == 14850.0
+
+
+def test_concurrent_runs_on_one_engine(reg):
+    e = Engine(registry=reg)
+    g = G(MAP, reg)
+    results = []
+
+    def go(k):
+        results.append(e.run(g, overrides={"m.k": float(k)}).outputs["s"])
+
+    threads = [threading.Thread(target=go, args=(k,)) for k in range(1, 6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(results) == [k * 4950.0 for k in range(1, 6)]
