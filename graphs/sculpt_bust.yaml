@@ -49,7 +49,7 @@ nodes:
     type: sculpt.preview
     in: {poses: poses, layout: patches.layout}
     params: {title: "bust: eight stroke patches, paths along each patch's long axis",
-             elevation: 15.0, azimuth: -60.0}
+             elevation: 10.0, azimuth: -80.0}
 outputs:
   target: patches.target
   layout: patches.layout
