@@ -24,10 +24,12 @@ Automatic mode (simplification of the thesis's criterion, documented here)
     normals all lie within ``head_angle`` of the unit's mean normal (the head approaches along
     it), and a ray from every (sampled) vertex along that direction, offset by ``head_clearance``
     from the surface, hits no other part of the unit within ``head_length`` (the already built
-    part is approximated by the whole unit: conservative). Candidates: ``k`` cuts of the
-    straight family seeded evenly along the lowest boundary loop (k = 0, 1, 2, ...), and, when a
-    unit is too tall for the reach box, cuts of the continuous family seeded evenly along the
-    first straight cut (or the lowest loop's side), both sides of it.
+    part is approximated by the whole unit: conservative). Candidates on a band (two or more
+    boundary loops, e.g. the stool): ``k`` cuts of the straight family seeded evenly along the
+    lowest boundary loop (k = 1, 2, ...; with the default 75° the stool needs three), and rows
+    of continuous-family cuts when a unit is too tall. On a disk (one loop, e.g. the wall):
+    grids of ``k_c`` continuous-family by ``k_s`` straight-family cuts, fewest units first
+    (the 1.5 m wall needs 2 x 2 for the 1 m reach box).
 """
 
 from __future__ import annotations
@@ -432,7 +434,7 @@ def _boundary_mask(F, n):
     return b, loops
 
 
-def unit_criteria(V, F, *, reach_box=(1.0, 1.0, 1.0), head_angle: float = 70.0,
+def unit_criteria(V, F, *, reach_box=(1.0, 1.0, 1.0), head_angle: float = 75.0,
                   head_length: float = 0.15, head_clearance: float = 0.005,
                   samples: int = 400) -> dict:
     """The automatic mode's tests on one unit mesh: extents vs the reach box and the
@@ -683,7 +685,7 @@ def _even_points(V, loop, k, offset=0.5):
 
 
 def auto_decompose(stripes: FrameStripes, *, reach_box=(1.0, 1.0, 1.0),
-                   head_angle: float = 70.0, head_length: float = 0.15,
+                   head_angle: float = 75.0, head_length: float = 0.15,
                    head_clearance: float = 0.005, max_cuts: int = 8, inset: float = 0.03):
     """Automatic mode (see the module docstring): returns decompose()'s result plus the seeds,
     families and per-unit criteria of the chosen decomposition."""
@@ -698,6 +700,10 @@ def auto_decompose(stripes: FrameStripes, *, reach_box=(1.0, 1.0, 1.0),
     nrm = op.vertex_normals(V, F)
     band = len(loops) >= 2
     last_err = None
+    if not band:
+        return _auto_disk(stripes, reach_box=reach_box, head_angle=head_angle,
+                          head_length=head_length, head_clearance=head_clearance,
+                          max_cuts=max_cuts)
     for kc in range(0, 4):
         for ks in range(0, max_cuts + 1):
             if band and ks == 0:
@@ -749,6 +755,63 @@ def auto_decompose(stripes: FrameStripes, *, reach_box=(1.0, 1.0, 1.0),
     raise DecomposeError("automatic decomposition found no cut layout within max_cuts = "
                          f"{max_cuts} whose units fit the reach box and the head-collision test "
                          f"(last problem: {last_err}); give seed points")
+
+
+def _check(units, reach_box, head_angle, head_length, head_clearance):
+    crit = [unit_criteria(p.mesh.vertices, p.mesh.faces, reach_box=reach_box,
+                          head_angle=head_angle, head_length=head_length,
+                          head_clearance=head_clearance) for p in units]
+    return crit, all(c["fits_box"] and c["collision_free"] for c in crit)
+
+
+def _auto_disk(stripes: FrameStripes, *, reach_box, head_angle, head_length, head_clearance,
+               max_cuts):
+    """Automatic mode on a disk-like surface: grids of k_c cuts of the continuous family and
+    k_s cuts of the straight family (fewest cuts first). The continuous-family cuts are seeded
+    evenly (by vertex quantiles) along the surface's mean straight-bar direction, each through
+    the middle of the surface; the straight-family cuts evenly along the mean continuous-bar
+    direction, one seed in every strip between consecutive continuous-family cuts."""
+    V = np.asarray(stripes.mesh.vertices, float)
+    d = stripes.direction_vectors()
+    nrm = np.asarray(stripes.field.normal, float)
+    dp = np.cross(nrm, d)
+
+    def axis(x):
+        w, U = np.linalg.eigh(x.T @ x)
+        return U[:, -1]
+
+    ec, es = axis(d), axis(dp)
+    tc, ts = V @ es, V @ ec  # across the continuous-family cuts, across the straight ones
+    last = None
+    layouts = sorted(((kc, ks) for kc in range(max_cuts + 1) for ks in range(max_cuts + 1)
+                      if kc + ks <= max_cuts), key=lambda k: (k[0] + 1) * (k[1] + 1))
+    for kc, ks in layouts:
+        a = np.quantile(tc, (np.arange(kc) + 1) / (kc + 1)) if kc else np.zeros(0)
+        b = np.quantile(ts, (np.arange(ks) + 1) / (ks + 1)) if ks else np.zeros(0)
+        seeds, fams = [], []
+        mid_s = np.median(ts)
+        for ai in a:
+            seeds.append(V[np.argmin(np.abs(tc - ai) + np.abs(ts - mid_s))])
+            fams.append("continuous")
+        edges = np.r_[tc.min(), a, tc.max()]
+        for bj in b:
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                c = 0.5 * (lo + hi)
+                seeds.append(V[np.argmin(np.abs(ts - bj) + np.abs(tc - c))])
+                fams.append("straight")
+        try:
+            units, cuts, dec = decompose(stripes, np.asarray(seeds).reshape(-1, 3), fams)
+        except DecomposeError as e:
+            last = e
+            continue
+        crit, ok = _check(units, reach_box, head_angle, head_length, head_clearance)
+        if ok:
+            dec.figures["criteria"] = crit
+            dec.figures["auto"] = {"continuous_cuts": kc, "straight_cuts": ks}
+            return units, cuts, dec, crit
+    raise DecomposeError("automatic decomposition found no cut layout within max_cuts = "
+                         f"{max_cuts} whose units fit the reach box and the head-collision test "
+                         f"(last problem: {last}); give seed points")
 
 
 def _inward(V, F, j, dist):

@@ -101,7 +101,7 @@ def decompose(stripes: stk.FrameStripes, *, seeds: list = None, families: list =
               mode: Literal["seeds", "auto"] = "seeds",
               seed_tol: Annotated[float, Range(0.0, None)] = 0.02,
               reach_box: list = (1.0, 1.0, 1.0),
-              head_angle: Annotated[float, Range(1.0, 90.0)] = 70.0,
+              head_angle: Annotated[float, Range(1.0, 90.0)] = 75.0,
               head_length: Annotated[float, Range(0.0, None)] = 0.15,
               head_clearance: Annotated[float, Range(0.0, None)] = 0.005,
               max_cuts: Annotated[int, Range(1, 32)] = 8,

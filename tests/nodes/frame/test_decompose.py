@@ -90,3 +90,13 @@ def test_node_outputs(tmp_path):
     assert any(f.suffix == ".png" for f in files)
     one = decompose_node(fs)  # no seeds: the whole surface is one unit
     assert len(one.units) == 1
+
+
+def test_automatic_mode_on_a_disk_cuts_for_the_reach_box():
+    fs = plate_stripes(grad=False)  # 0.4 m x 0.3 m, continuous bars horizontal
+    units, cuts, dec, crit = dk.auto_decompose(fs, reach_box=(0.35, 0.35, 0.35))
+    assert len(units) == 2 and [c.family for c in cuts] == ["straight"]
+    assert all(c["fits_box"] for c in crit)
+    assert dec.figures["auto"] == {"continuous_cuts": 0, "straight_cuts": 1}
+    one, _, _, _ = dk.auto_decompose(fs, reach_box=(1.0, 1.0, 1.0))
+    assert len(one) == 1
