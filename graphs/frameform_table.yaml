@@ -11,6 +11,7 @@ inputs:
   seeds:
     type: list
     default: [[0.05, 0.0, 0.375], [-0.025, 0.0433, 0.375], [-0.025, -0.0433, 0.375]]
+  unit_load: {type: list, default: [0.0, 0.0, -500.0]}  # per unit (1500 N / 3 units), on its highest nodes
 nodes:
   supports:
     type: fem.supports
@@ -38,7 +39,7 @@ nodes:
   initialize:
     type: frame.initialize
     in: {param: parameterize}
-    params: {diameter: 0.0045, grade: B500A}
+    params: {load: $unit_load, diameter: 0.0045, grade: B500A}
   check:
     type: frame.check
     in: {frame: initialize}

@@ -10,6 +10,7 @@ inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 90}}}
   seeds: {type: list, default: []}
   families: {type: list, default: []}
+  unit_load: {type: list, default: [0.0, 0.0, -300.0]}  # per unit (300 N), on its highest nodes
 nodes:
   supports:
     type: fem.supports
@@ -37,7 +38,7 @@ nodes:
   initialize:
     type: frame.initialize
     in: {param: parameterize}
-    params: {diameter: 0.006, grade: B500B}
+    params: {load: $unit_load, diameter: 0.006, grade: B500B}
   check:
     type: frame.check
     in: {frame: initialize}

@@ -13,6 +13,7 @@ nodes:
     params:
       seeds: [[0.0, -0.15, 0.75], [-0.375, 0.006, 0.75], [0.375, 0.006, 0.75]]
       families: [continuous, straight, straight]
+      unit_load: [0.0, 0.0, -150.0]  # 300 N over the two columns of units
 outputs:
   stripes: wall.stripes
   cuts: wall.cuts
