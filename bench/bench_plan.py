@@ -29,11 +29,12 @@ def height(x, y):
         -((x - 0.02) ** 2 + (y + 0.01) ** 2) / 0.0008)
 
 
-def relief(size=0.16, n=80):
-    """Watertight relief block: height-field top over a square, flat bottom at z = 0."""
+def relief(size=0.16, n=80, offset=0.0):
+    """Watertight relief block: height-field top (raised by ``offset``) over a square, flat
+    bottom at z = 0."""
     g = np.linspace(-size / 2, size / 2, n)
     X, Y = np.meshgrid(g, g, indexing="ij")
-    top = np.stack([X.ravel(), Y.ravel(), height(X, Y).ravel()], 1)
+    top = np.stack([X.ravel(), Y.ravel(), height(X, Y).ravel() + offset], 1)
     bot = top.copy()
     bot[:, 2] = 0.0
     V = np.vstack([top, bot])
@@ -84,6 +85,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, default=400)
     ap.add_argument("--paths", type=int, default=8)
+    ap.add_argument("--no-simulate", action="store_true", help="skip the carving preview")
     args = ap.parse_args()
     rb = make_robot(make_loop_tool("semicircular", 0.02, 0.01))
     target = relief()
@@ -110,6 +112,24 @@ def main() -> None:
     print(f"min clearances   self {fc['self'].min():.4f} m, obstacles "
           f"{fc['spheres_obstacles'].min():.4f} m, arm-workpiece {fc['arm_workpiece'].min():.4f}"
           f" m, joint margin {fc['joint_margin'].min():.3f} rad")
+    if not args.no_simulate:
+        from fabflow.nodes.sculpt.simulate import boundary_mesh, carve, deviation, voxelize
+
+        stock = relief(offset=0.004)
+        t1 = time.perf_counter()
+        vs = voxelize(stock.vertices, stock.faces, 0.001)
+        v0 = vs.volume
+        carve(vs, rb, res.trajectory)
+        V, F = boundary_mesh(vs)
+        lo = np.array([-0.06, -0.05, 0.0])
+        m = deviation(V, F, target.vertices, target.faces, coverage_tol=0.0015,
+                      region=(lo, np.array([0.06, 0.05, 0.2])))
+        print(f"preview (1 mm voxels, stock 4 mm above the relief, {time.perf_counter() - t1:.1f}"
+              f" s): removed {(v0 - vs.volume) * 1e6:.1f} cm^3; over the paths' region: RMS "
+              f"carved->target {m['rms_carved_to_target'] * 1e3:.2f} mm, target->carved "
+              f"{m['rms_target_to_carved'] * 1e3:.2f} mm, Hausdorff {m['hausdorff'] * 1e3:.2f} mm,"
+              f" max over-cut {m['max_overcut'] * 1e3:.2f} mm, coverage (1.5 mm) "
+              f"{m['coverage']:.2f}")
 
 
 if __name__ == "__main__":

@@ -85,11 +85,13 @@ class MeshDistance:
         return d.reshape(shape), g.reshape(shape + (3,))
 
     def inside(self, x: np.ndarray) -> np.ndarray:
-        """Occupancy (bool) of query points (watertight mesh)."""
+        """Occupancy (bool) of query points (watertight mesh; majority of 3 ray directions, so
+        rays grazing an edge do not flip single points)."""
         import open3d as o3d
 
         xf = np.asarray(x, float).reshape(-1, 3)
-        occ = self._get_scene().compute_occupancy(o3d.core.Tensor(xf.astype(np.float32)))
+        occ = self._get_scene().compute_occupancy(o3d.core.Tensor(xf.astype(np.float32)),
+                                                 nsamples=3)
         return occ.numpy().reshape(np.shape(x)[:-1]) > 0.5
 
     def _exact(self, xf):
@@ -104,7 +106,7 @@ class MeshDistance:
         nrm = res["primitive_normals"].numpy().astype(float)
         g = np.where(dist[:, None] > 1e-9, diff / np.maximum(dist, 1e-300)[:, None], nrm)
         if self.signed:
-            occ = sc.compute_occupancy(xt).numpy() > 0.5
+            occ = sc.compute_occupancy(xt, nsamples=3).numpy() > 0.5
             sgn = np.where(occ, -1.0, 1.0)
             d = sgn * dist
             g = g * sgn[:, None]
