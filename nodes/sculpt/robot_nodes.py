@@ -184,6 +184,7 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
     if not stock.trimesh.is_watertight:
         raise NodeError("sculpt.simulate: the stock mesh must be watertight")
     vs = voxelize(stock.vertices, stock.faces, voxel)
+    full = vs.copy()
     v0 = vs.volume
     carve(vs, robot.model(), trajectory)
     V, F = boundary_mesh(vs)
@@ -198,7 +199,6 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
         figs.update({k: v for k, v in m.items() if not isinstance(v, np.ndarray)})
         inside_t = MeshDistance(target.vertices, target.faces).inside(vs.centres())
         figs["undercut_volume"] = float((~inside_t).sum()) * voxel ** 3
-        full = voxelize(stock.vertices, stock.faces, voxel)
         removed = full.occ & ~vs.occ
         rem_c = full.centres(np.argwhere(removed))
         figs["overcut_volume"] = float(MeshDistance(target.vertices, target.faces)

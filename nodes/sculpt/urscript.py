@@ -7,7 +7,9 @@ leading joint at or below ``free_speed`` (1 rad/s). Blend radii stay below half 
 to the neighbouring waypoints and are 0 where the robot must stop (around turntable turns and
 at the ends). Turntable rotations between toolpaths are calls to a configurable function or a
 step/direction digital-output protocol (one pulse per 1.8 degree step). Long trajectories are
-chunked into several programs (at most ``max_targets`` movej each).
+chunked into several programs (at most ``max_targets`` movej each); a new ``def`` sent to the
+controller replaces the running one, so chunks are sent one after another, each once the
+previous has finished (each chunk starts with a plain movej to its first target).
 """
 
 from __future__ import annotations
