@@ -59,11 +59,14 @@ def trajectory_programs(traj, name: str = "fabflow_sculpt", *, tool_xyz=None,
                         cut_speed: float = 0.05, free_speed: float = 1.0, acc: float = 1.4,
                         max_targets: int = 1000, turntable: TurntableProtocol | None = None,
                         blend_fraction: float = 0.4, blend_max: float = 0.005,
+                        joint_speed_limit: float = 3.0,
                         allow_unsafe: bool = False) -> list[str]:
     """URScript program texts for a Trajectory (several when longer than ``max_targets``).
 
     tool_xyz (T, 3): tool positions (world) for cutting times and blend radii; without it the
-    trajectory's own time stamps are used and blends are 0.
+    trajectory's own time stamps are used and blends are 0. A cutting move that would need a
+    joint faster than ``joint_speed_limit`` (rad/s; the UR5's limit is about 3.15) is slowed
+    down (the cut is then slower than ``cut_speed`` there, never faster).
     """
     if not name.isidentifier():
         raise ValueError(f"program name {name!r} must be a URScript identifier")
@@ -98,6 +101,7 @@ def trajectory_programs(traj, name: str = "fabflow_sculpt", *, tool_xyz=None,
                 dt[i] = np.linalg.norm(xyz[i] - xyz[i - 1]) / cut_speed
             else:
                 dt[i] = times[i] - times[i - 1]
+            dt[i] = max(dt[i], dq.max() / joint_speed_limit)
         else:
             dt[i] = dq.max() / free_speed
         dt[i] = max(dt[i], dq.max() / free_speed if not cutting else 0.0, 0.008)

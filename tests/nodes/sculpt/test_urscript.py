@@ -122,3 +122,14 @@ def test_send_to_loopback_listener():
     srv.close()
     assert reply == b"ok\n"
     assert got and got[0].decode() == prog
+
+
+def test_cut_moves_respect_joint_speed_limit():
+    tr, xyz = _traj()
+    q = tr.q.copy()
+    q[10, 0] += 0.5  # a cut step that needs a fast joint motion
+    tr2 = Trajectory(q, tr.labels, tr.path_id, tr.times, tr.safe)
+    (prog,) = trajectory_programs(tr2, tool_xyz=xyz, joint_speed_limit=3.0)
+    moves = _movej(prog)
+    t = float(moves[10][3])
+    assert np.abs(q[10, :6] - q[9, :6]).max() / t <= 3.0 + 1e-3
