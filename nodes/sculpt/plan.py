@@ -15,6 +15,31 @@ axes); stage 2 fades that term out over a few rounds while the surface-matching 
 (smooth step, quadratic near zero, constant beyond tau) fades in. The result is checked, not
 trusted: every sample's clearances and joint margins are recomputed, offending toolpaths are
 reported and left out (the remaining ones are planned again).
+
+Terms (residual blocks, names as in the reports):
+  match_pos, match_axis0/1   stage-1 pose matching (tool origin; inclining and facing axes),
+                             1 % kept at the end so the style stays anchored
+  prime                      target samples (every ~2 mm within half a tool width of the
+                             paths) vs the closest segment of the swept profile (the toolsurface
+                             is the cutting profile at ~2 mm resolution swept linearly between
+                             consecutive cut samples), smooth step of width tau
+  self                       link-sphere pairs not adjacent (SRDF) closer than self_margin
+  spheres_obstacles          spheres of links >= 2 and the tool handle vs table + turntable
+                             (+ extra obstacles): trilinear distance grid
+  spheres_workpiece          the same spheres vs the workpiece (object frame): SDF grid during
+                             the solve, exact open3d queries in the final check
+  tool_obstacles             toolsurface (profile points) vs obstacles
+  free_workpiece             profile points of S_free samples vs the workpiece
+  penetration                profile points of S_cut/S_inter inside the target
+  joint_lo/hi                joint limits minus joint_margin
+  facing                     l (1 - cos^2) = sqrt(l) sin^2 of facing vs motion direction
+  smooth                     l |v_hat_{i+1} - v_hat_i|^2 ~ l alpha^2 along cuts
+  jsmooth                    second differences in joint space (all samples)
+  interp                     one-sided r_k (1 - cos(dq_k / 2)) above the interpolation tolerance
+  step                       tool step above delta (cut: 2x the input spacing; free: 0.15 m)
+  reg                        weak quadratic regulariser on joint steps
+Weights, sample counts and the smooth step are design choices (the thesis does not publish
+them); constraint weights (1e6) dominate, and the check decides.
 """
 
 from __future__ import annotations
@@ -74,7 +99,7 @@ class PlanSettings:
     replan: bool = True
     max_deviation: float = 0.05   # cut samples farther than this from their input pose fail
     workpiece_grid: float = 0.004  # spacing of the workpiece SDF grid for arm spheres (0: exact)
-    debug: bool = False
+    debug: bool = False           # also check the trajectory after stage 1 (report key)
 
 
 @dataclasses.dataclass
@@ -129,8 +154,7 @@ def _lifted(positions, frames, lift, n):
     return positions[None, :] + (lift * s)[:, None] * frames[:, 0][None, :], s
 
 
-def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None,
-                     penalty=None):
+def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None):
     """Turntable angle (a multiple of the 1.8 degree step) for one toolpath.
 
     'fixed' mode only tries ``settings.turntable_angle``; 'search' tries multiples of 9 degrees
