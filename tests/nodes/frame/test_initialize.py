@@ -172,5 +172,17 @@ def test_example_graphs(name, units):
         assert fr.supports.any()
     if name == "frameform_table.yaml":
         assert all(fr.attrs["figures"]["branching_bars"] > 0 for fr in out["frames"])
+    for par in out["parameterizations"]:
+        assert np.all(par.u[par.segment_vertices(par.u0)] == 0)
+        assert np.all(par.u[par.segment_vertices(par.u1)] == 1)
+        assert np.all(par.v[par.segment_vertices(par.v0)] == 0)
+        assert np.all(par.v[par.segment_vertices(par.v1)] == 1)
     if name == "frameform_stool.yaml":
         assert all(rep.figures["fabricable"] for rep in out["checks"])
+        # neighbouring units meet: their bar ends on the shared cuts coincide
+        ends = [np.array([fr.nodes[c[k]] for c in fr.chains for k in (0, -1)])
+                for fr in out["frames"]]
+        for i in range(3):
+            a, b = ends[i], ends[(i + 1) % 3]
+            d = np.min(np.linalg.norm(a[:, None] - b[None], axis=2), axis=1)
+            assert int(np.sum(d < 1e-9)) >= 6
