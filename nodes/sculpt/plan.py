@@ -32,8 +32,10 @@ Terms (residual blocks, names as in the reports):
   free_workpiece             profile points of S_free samples vs the workpiece
   penetration                profile points of S_cut/S_inter inside the target
   joint_lo/hi                joint limits minus joint_margin
-  facing                     l (1 - cos^2) = sqrt(l) sin^2 of facing vs motion direction
-  smooth                     l |v_hat_{i+1} - v_hat_i|^2 ~ l alpha^2 along cuts
+  facing                     energy l sin^4 of the angle between facing and the cut's motion
+                             (l = input spacing of the pair)
+  smooth                     energy l |v_hat_{i+1} - v_hat_i|^2 ~ l alpha^2 along cuts
+                             (l = median input spacing)
   jsmooth                    second differences in joint space (all samples)
   interp                     one-sided r_k (1 - cos(dq_k / 2)) above the interpolation tolerance
   step                       tool step above delta (cut: 2x the input spacing; free: 0.15 m)
