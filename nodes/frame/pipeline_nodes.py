@@ -105,6 +105,7 @@ def decompose(stripes: stk.FrameStripes, *, seeds: list = None, families: list =
               head_length: Annotated[float, Range(0.0, None)] = 0.15,
               head_clearance: Annotated[float, Range(0.0, None)] = 0.005,
               max_cuts: Annotated[int, Range(1, 32)] = 8,
+              trace: Literal["streamline", "isoline"] = "streamline",
               ctx: Context = None) -> DecomposeOut:
     """Cut the surface into fabricable units along stripe isolines.
 
@@ -120,7 +121,9 @@ def decompose(stripes: stk.FrameStripes, *, seeds: list = None, families: list =
     head_angle: largest angle between a unit's normals and its approach direction (auto)
     head_length: length of the head along the approach direction (auto, ray test)
     head_clearance: ray start offset from the surface (auto)
-    max_cuts: most straight-family cuts the auto mode tries
+    max_cuts: most cuts the auto mode tries
+    trace: streamline (follow the stripes' direction face by face; never stops at a fork) or
+        isoline (the stripe isoline nearest the seed, at phase 0 or 180°; a fork is an error)
     """
     ctx = ctx or Context()
     try:
@@ -135,7 +138,7 @@ def decompose(stripes: stk.FrameStripes, *, seeds: list = None, families: list =
                 raise NodeError("frame.decompose: seeds must be a list of [x, y, z] points "
                                 f"(metres), got shape {S.shape}")
             units, cuts, dec = dk.decompose(stripes, S.reshape(-1, 3), families or None,
-                                            seed_tol=seed_tol)
+                                            seed_tol=seed_tol, method=trace)
     except dk.DecomposeError as e:
         raise NodeError(f"frame.decompose: {e}") from None
     for u in units:

@@ -100,3 +100,9 @@ def test_automatic_mode_on_a_disk_cuts_for_the_reach_box():
     assert dec.figures["auto"] == {"continuous_cuts": 0, "straight_cuts": 1}
     one, _, _, _ = dk.auto_decompose(fs, reach_box=(1.0, 1.0, 1.0))
     assert len(one) == 1
+
+
+def test_isoline_tracing_follows_the_stripe_itself():
+    fs = plate_stripes(grad=False)
+    out = decompose_node(fs, seeds=[[0.2, 0.0, 0.15]], trace="isoline")
+    assert len(out.units) == 2 and out.layout.cut_ends == [["boundary", "boundary"]]
