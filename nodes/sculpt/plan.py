@@ -156,30 +156,36 @@ def _lifted(positions, frames, lift, n):
     return positions[None, :] + (lift * s)[:, None] * frames[:, 0][None, :], s
 
 
-def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None):
+def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None,
+                     penalty_at=None):
     """Turntable angle (a multiple of the 1.8 degree step) for one toolpath.
 
     'fixed' mode only tries ``settings.turntable_angle``; 'search' tries multiples of 9 degrees
     around the whole circle, nearest to the previous path's angle (or the given angle) first,
-    and takes the first at which IK reaches every pose. Returns (theta, feasible mask) — the
-    best-covering angle when none reaches all poses."""
+    and takes the first at which IK reaches every pose without any collision of the
+    IK-initialised arm (``penalty_at(theta)`` gives the per-configuration shortfall function);
+    failing that, the reachable angle with the smallest total shortfall. Returns (theta,
+    feasible mask) — the best-covering angle when none reaches all poses."""
     ref = robot.quantize_turntable(settings.turntable_angle if prev is None else prev)
     if settings.turntable == "fixed":
         cands = [robot.quantize_turntable(settings.turntable_angle)]
     else:
         k = np.arange(-20, 20)
         cands = sorted((ref + k * 5 * robot.turntable_step).tolist(), key=lambda t: abs(t - ref))
-    best = None
+    best = None  # (key, theta, feas)
     for th in cands:
         P = robot.to_world(pos_o, th)
         F = np.einsum("ab,nbc->nac", _R(robot, th), frames_o)
-        _, feas = robot.ik_path(P, F)
-        score = feas.mean()
-        if best is None or score > best[1] + 1e-12:
-            best = (float(th), score, feas)
-        if score == 1.0:
+        pen = None if penalty_at is None else penalty_at(th)
+        q, feas = robot.ik_path(P, F, penalty=pen)
+        cover = feas.mean()
+        viol = float(pen(q).sum()) if (pen is not None and cover == 1.0) else np.inf
+        key = (-cover, viol, abs(th - ref))
+        if best is None or key < best[0]:
+            best = (key, float(th), feas)
+        if cover == 1.0 and (pen is None or viol == 0.0):
             break
-    return best[0], best[2]
+    return best[1], best[2]
 
 
 def _R(robot, th):
@@ -239,7 +245,12 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         pos_o = poses.positions[ix]
         fr_o = poses.frames[ix]
         pid = int(poses.path_id[ix[0]])
-        th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th)
+        def pen_at(th):
+            def pen(QQ):
+                return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
+            return pen
+
+        th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th, pen_at)
         if not feas.all():
             unreachable[pid] = {"samples": ix[~feas].tolist(), "turntable": float(th)}
             continue

@@ -81,3 +81,24 @@ def eye_scene(n=31):
     t /= np.linalg.norm(t, axis=1, keepdims=True)
     F = np.stack([nrm, t, np.cross(nrm, t)], 2)
     return target, ToolPoses(pos, F, np.zeros(n, int), np.zeros(n, int), target)
+
+
+def ball_scene(R=0.06, n=12, azimuths=(0, 90, 180, 270)):
+    """A ball (centre 2 cm above the turntable top) with meridian toolpaths all around it."""
+    s = trimesh.creation.icosphere(4, radius=R)
+    s.apply_translation([0, 0, 0.02])
+    target = Mesh(s.vertices, s.faces, name="ball")
+    pos, F, pid = [], [], []
+    for k, az in enumerate(np.radians(azimuths)):
+        el = np.radians(np.linspace(10, 70, n))
+        nrm = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1)
+        p = nrm * R + [0, 0, 0.02]
+        t = np.gradient(p, axis=0)
+        t -= (t * nrm).sum(1, keepdims=True) * nrm
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        pos.append(p)
+        F.append(np.stack([nrm, t, np.cross(nrm, t)], 2))
+        pid.append(np.full(n, k))
+    m = len(azimuths) * n
+    return target, ToolPoses(np.vstack(pos), np.concatenate(F), np.concatenate(pid),
+                             np.zeros(m, int), target)

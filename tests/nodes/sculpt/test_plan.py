@@ -172,7 +172,8 @@ def test_unresolvable_path_is_excluded_and_reported(rb):
     post.apply_translation([c[0], c[1] - 0.12, c[2] + 0.04 + 0.015])
     tp = concat(line_poses(target, y=0.06, n=8, path=0),
                 line_poses(target, y=-0.12, n=8, path=1))
-    res = P.plan(rb, tp, target, settings=P.PlanSettings(iters_stage2=4),
+    # fixed turntable: rotating it would carry path 1 out from under the (static) block
+    res = P.plan(rb, tp, target, settings=P.PlanSettings(iters_stage2=4, turntable="fixed"),
                  extra_obstacles=[post])
     assert 1 in res.report["excluded"] and res.report["excluded"][1]["samples"]
     assert set(res.report["excluded"][1]["samples"]) <= set(range(8, 16))
@@ -196,3 +197,22 @@ def test_ik_initialisation_of_alternating_paths_is_clean(rb):
         q = pr.q0[pr.path_id == k]
         assert np.abs(np.diff(q, axis=0)).max() < 0.3
         assert np.all(np.abs(q[:, 2]) < np.pi)
+
+
+@pytest.mark.slow
+def test_paths_all_around_a_ball_rotate_the_turntable(rb):
+    from ._sculpt_scenes import ball_scene
+
+    target, tp = ball_scene()
+    res = P.plan(rb, tp, target, settings=P.PlanSettings())
+    tr = res.trajectory
+    assert not res.report["excluded"] and not res.report["unreachable"]
+    assert tr.safe.all()
+    th = tr.q[:, 6]
+    for p in range(4):  # turntable fixed during each toolpath
+        assert np.ptp(th[tr.path_id == p]) == 0.0
+    turns = np.diff(th)[np.abs(np.diff(th)) > 1e-12]
+    assert len(turns) >= 1
+    steps = turns / rb.turntable_step
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
+    assert np.all(tr.labels[1:][np.abs(np.diff(th)) > 1e-12] == 0)  # only in free transitions
