@@ -19,8 +19,7 @@ from matplotlib.path import Path as MplPath
 
 from .distance import MeshDistance
 
-__all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation",
-           "SimResult"]
+__all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation"]
 
 
 @dataclasses.dataclass
@@ -202,12 +201,3 @@ def deviation(carved_v, carved_f, target_v, target_f, n_samples: int = 20000,
         "coverage": float(np.mean(d_tc <= coverage_tol)),
         "signed_carved_to_target": d_ct, "carved_samples": cs,
     }
-
-
-@dataclasses.dataclass
-class SimResult:
-    stock: VoxelStock
-    vertices: np.ndarray
-    faces: np.ndarray
-    metrics: dict
-    removed_volume: float
