@@ -5,9 +5,12 @@ yield or its Euler buckling limit, scaling the design load linearly.
 ``min(σ_yield, σ_cr)`` in compression, ``σ_cr = π² E I_ref / (a_ref (K l)²)`` (the optimizer's
 buckling limit: ``a_ref = a_max`` for straight bars, the bar's area for continuous segments).
 The collapse load is ``λ · |F|`` with ``|F|`` the magnitude of the resultant applied force (the
-sum of nodal force magnitudes when the loads are self-balanced). Only axial stresses count, as
-in the optimizer's constraints (bending stress is reported by ``frame.analyze`` as an extra);
-a frame without any axial stress gets an infinite collapse load and mode "none".
+sum of nodal force magnitudes when the loads are self-balanced); a unit from ``frame.unit_loads``
+carries ``attrs['design_load_N']``, the magnitude of the user's load on the whole structure, and
+its collapse load is ``λ`` times that (the structure's load at which this unit's first bar
+fails). Only axial stresses count, as in the optimizer's constraints (bending stress is
+reported by ``frame.analyze`` as an extra); a frame without any axial stress gets an infinite
+collapse load and mode "none".
 """
 
 from __future__ import annotations
@@ -56,6 +59,9 @@ def collapse_load(frame: Frame, a_max: float | None = None, K: float = 1.2) -> C
     mag = float(np.linalg.norm(F.sum(axis=0)))
     if mag < 1e-9 * max(np.abs(F).sum(), 1e-300):
         mag = float(np.linalg.norm(F, axis=1).sum())
+    ref = frame.attrs.get("design_load_N")
+    if ref is not None and float(ref) > 0:  # frame.unit_loads: the whole structure's load
+        mag = float(ref)
     lam = float(fac[b])
     if not np.isfinite(lam):  # no axial stress anywhere (e.g. pure bending of one bar)
         return Collapse(float("inf"), lam, -1, "none", fac)

@@ -236,6 +236,7 @@ def collapse_load(frame: Frame, *, a_max: Annotated[float, Range(0.0, None)] = 0
 @node("frame.report", version=1)
 def report(initial: Frame, optimized: Frame = None, optimization: Report = None, *,
            a_max: Annotated[float, Range(0.0, None)] = 0.0,
+           reach_box: list = (1.0, 1.0, 1.0),
            ctx: Context = None) -> Report:
     """Weight, bar counts, max stress ratio, compliance and collapse load before/after,
     constraint violations by kind, IPOPT iterations and time.
@@ -244,10 +245,12 @@ def report(initial: Frame, optimized: Frame = None, optimization: Report = None,
     optimized: the frame after optimization
     optimization: frame.optimize's report (IPOPT figures)
     a_max: straight-bar area of the buckling limit; 0: from the optimization or the frames
+    reach_box: robot reach box size per axis (m), as frame.check; [] disables the rule
     """
     from .report import frame_report
 
-    return frame_report(initial, optimized, optimization, FabParams(), a_max or None)
+    return frame_report(initial, optimized, optimization, fab_params(reach_box=reach_box),
+                        a_max or None)
 
 
 @node("frame.example", version=1)
@@ -280,3 +283,109 @@ def example(*, shape: Literal["stool_unit", "grid", "cantilever", "l_frame", "po
     if shape == "l_frame":
         return T.l_frame(P=load)
     return T.portal(H=load)
+
+
+# ---------------------------------------------------------------------------------------------
+# global to local: frame.unit_loads, frame.assemble
+@_dc.dataclass
+class UnitLoads:
+    """units: one frame per unit with its handed-over loads (user-load share plus the forces and
+    moments of its neighbours at the cut nodes) and supports, ready for frame.optimize (lists
+    map over units); whole: the assembled structure under the user's load, coloured by stress
+    ratio; report: merged nodes, connectors, interface forces and the per-unit check that a unit
+    alone reproduces the whole structure's bar forces."""
+
+    units: list[Frame]
+    whole: Frame
+    report: Report
+
+
+_Side = Literal["highest", "lowest"]
+_Axis = Literal["x", "y", "z"]
+
+
+@node("frame.unit_loads", version=1)
+def unit_loads(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
+               load_at: _Side = "highest", load_axis: _Axis = "z",
+               load_tol: Annotated[float, Range(0.0, None)] = 0.01,
+               support: Literal["frame", "lowest", "highest"] = "frame",
+               support_axis: _Axis = "z",
+               support_tol: Annotated[float, Range(0.0, None)] = 0.03,
+               merge_tol: Annotated[float, Range(0.0, None)] = 1e-3,
+               zip_tol: Annotated[float, Range(0.0, None)] = 0.02,
+               max_error: Annotated[float, Range(0.0, None)] = 1e-6,
+               ctx: Context = None) -> UnitLoads:
+    """Global to local: analyse the whole structure assembled from its units under the user's
+    load and hand each unit the forces and moments its neighbours exert along the cuts
+    (see fabflow.nodes.frame.unit_loads).
+
+    units: the unit frames (frame.initialize mapped over units)
+    force: total force [fx, fy, fz] (N), spread equally over the loaded nodes
+    load_at: the loaded nodes are the highest or lowest along load_axis (within load_tol)
+    load_axis: axis of the loaded side (z: the top ring; x: a wall's side)
+    load_tol: loaded nodes lie within this distance of the extreme coordinate (m)
+    support: frame (nodes supported in every unit containing them, within support_tol of the
+        whole's lowest side along support_axis) or the lowest/highest nodes along support_axis
+        within support_tol (e.g. a cantilever wall's side)
+    support_axis: axis of the supported side (support lowest/highest)
+    support_tol: supported nodes lie within this distance of the extreme coordinate (m)
+    merge_tol: nodes of different units closer than this are one node (m)
+    zip_tol: unmatched chain ends on a cut are joined by a connector bar to the nearest chain
+        end of another unit within this distance (m)
+    max_error: largest relative bar-force difference between a unit alone and the whole
+        structure before the node fails
+    """
+    from . import unit_loads as _ul
+
+    ctx = ctx or Context()
+    units = list(units or [])
+    if not units:
+        raise NodeError("frame.unit_loads: no unit frames given (connect frame.initialize)")
+    ctx.progress(0.0, "analysing the whole structure")
+    res = _ul.unit_loads(units, force, load_at=load_at, load_axis=load_axis, load_tol=load_tol,
+                         support=support, support_axis=support_axis, support_tol=support_tol,
+                         merge_tol=merge_tol, zip_tol=zip_tol)
+    fig = res.report.figures
+    if fig["connectors"]:
+        ctx.warn(f"frame.unit_loads: {fig['connectors']} chain ends on cuts had no partner "
+                 f"within merge_tol; joined by connector bars (zip_tol {zip_tol} m)")
+    if len(units) > 1 and fig["merged_nodes"] == 0 and fig["connectors"] == 0:
+        ctx.warn("frame.unit_loads: the units share no nodes: every unit is analysed on its own "
+                 "supports (raise merge_tol/zip_tol if they should touch)")
+    if fig["max_bar_force_rel_error"] > max_error:
+        raise NodeError(f"frame.unit_loads: a unit analysed alone differs from the whole "
+                        f"structure by {fig['max_bar_force_rel_error']:.3g} (relative bar force,"
+                        f" above max_error {max_error:g}); check the units' supports")
+    ctx.progress(1.0)
+    return UnitLoads(res.units, res.whole, res.report)
+
+
+@node("frame.assemble", version=1)
+def assemble(units: list[Frame], *,
+             merge_tol: Annotated[float, Range(0.0, None)] = 1e-3,
+             zip_tol: Annotated[float, Range(0.0, None)] = 0.02,
+             support: Literal["frame", "lowest", "highest"] = "frame",
+             support_axis: _Axis = "z",
+             support_tol: Annotated[float, Range(0.0, None)] = 0.03,
+             ctx: Context = None) -> Frame:
+    """The whole structure from (optimized) unit frames with the user's load of
+    frame.unit_loads (attrs user_loads), e.g. for its collapse load after optimization.
+
+    units: unit frames from frame.unit_loads or frame.optimize
+    merge_tol: nodes of different units closer than this are one node (m)
+    zip_tol: connector bars join unmatched chain ends within this distance (m)
+    support: frame (supported in every unit containing the node) or lowest/highest nodes
+    support_axis: axis of the supported side (support lowest/highest)
+    support_tol: supported nodes within this distance of the extreme coordinate (m)
+    """
+    from . import unit_loads as _ul
+
+    units = list(units or [])
+    if not units:
+        raise NodeError("frame.assemble: no unit frames given")
+    W = _ul.reassemble(units, merge_tol=merge_tol, zip_tol=zip_tol, support=support,
+                       support_axis=support_axis, support_tol=support_tol)
+    try:
+        return _analysis.analyze(W).frame
+    except NodeError:
+        return W

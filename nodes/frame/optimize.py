@@ -269,6 +269,10 @@ class FrameProblem:
             self.art = artistic_directions(target, art_field, self.P0, self.h)
         # bounds
         fixed = frame.support_mask.any(axis=1)
+        # nodes kept in place besides the supports (frame.unit_loads: the cut nodes, where the
+        # neighbouring units' bars end and the interface forces act)
+        fx = np.asarray(frame.attrs.get("fixed_nodes", []), np.int64).reshape(-1)
+        fixed[fx[(fx >= 0) & (fx < self.k)]] = True
         with np.errstate(invalid="ignore"):
             lo = np.clip((reach_lo - self.P0) / self.s_p, -1.0, 1.0)
             hi = np.clip((reach_hi - self.P0) / self.s_p, -1.0, 1.0)
@@ -315,6 +319,21 @@ class FrameProblem:
         if prm.stress:
             cl = np.r_[cl, -np.ones(nc), np.full(nc + 1, -2e19)]
             cu = np.r_[cu, np.ones(nc), np.zeros(nc + 1)]
+        self.ks_shift = 0.0
+        if prm.stress and prm.keep_collapse:
+            # the KS row over-estimates the max row by up to log(3b)/rho; at the initial design
+            # (where the critical bar sits at the collapse bound) that alone would make the start
+            # infeasible. Allow the KS row its initial excess over the max row: the screened
+            # critical bars keep their exact rows, the KS row guards the others.
+            from .analysis import axial_stress
+
+            sig0s, _ = axial_stress(self.P0, frame.bars, sol0.u, self.E)
+            scr0s = buckling_stress(frame, self.P0, self.a_ref, prm.fab.K_buckling)
+            g0 = np.r_[sig0s * lf / self.sy - 1, -sig0s * lf / self.sy - 1,
+                       (-sig0s * lf - scr0s) / self.sy]
+            ks0, _ = self._ks(sig0s * lf, scr0s)
+            self.ks_shift = float(max(0.0, ks0 - g0.max()))
+            cu[-1] = self.ks_shift
         self.cl, self.cu = cl, cu
         n = self.n = 3 * self.k + self.ns
         fr, fcol = self.fab.structure
@@ -615,7 +634,7 @@ def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Fra
     dia[problem.s_idx] = np.sqrt(4 * problem.a_max / np.pi)
     removed = f.bars[~keep]
     attrs = {**{k: v for k, v in f.attrs.items() if k not in ("bar_values", "violations")},
-             "removed_bars": removed}
+             "removed_bars": removed.tolist()}  # lists: the wire codec rejects empty arrays
     out = f.replace(nodes=P, bars=f.bars[keep], bar_kind=f.bar_kind[keep], area=area[keep],
                     diameter=dia[keep], attrs=attrs)
     return out, removed.tolist()

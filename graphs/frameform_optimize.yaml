@@ -1,0 +1,82 @@
+fabflow: 1
+name: frameform-optimize
+description: >
+  FrameForm II on initialized unit frames: frame.unit_loads assembles the whole structure
+  (coincident bar ends on the cuts merged), analyses it under the user's load and hands every
+  unit its neighbours' forces and moments along the cuts; frame.optimize then runs IPOPT on the
+  units independently (list mapping: in parallel on the process/Dask executors), keeping the cut
+  nodes in place so the units still meet; collapse loads before/after per unit and of the
+  reassembled whole, frame.report per unit and frame.check of every optimized unit.
+  Defaults: keep_collapse (the stress bounds hold at the initial collapse factor + 2 %, so the
+  collapse load cannot fall) with stress_screen 0.97 (per-bar stress rows only for the near-
+  critical bars, one KS row for the rest: about 5-15 s per stool unit), fixed_topology (shape
+  optimization with every straight bar kept: with free areas and keep_collapse IPOPT did not
+  get feasible within 150 iterations on the table units and the weight barely moved on the
+  stool; without keep_collapse bars are removed but the collapse load falls), max_iter 150.
+inputs:
+  frames: {type: list, description: "initialized unit frames (frame.initialize mapped over units)"}
+  target: {type: Mesh, description: "the target surface (target matching and the artistic field's mesh)"}
+  art_field: {type: ScalarField, default: null, description: "per-vertex artistic field s on target (with w_art > 0)"}
+  force: {type: list, default: [0.0, 0.0, -1500.0]}
+  load_at: {type: str, default: highest}
+  load_axis: {type: str, default: z}
+  support: {type: str, default: frame}
+  support_axis: {type: str, default: z}
+  w_art: {type: float, default: 0.0}
+  w_sparse: {type: float, default: 0.1}
+  fixed_topology: {type: bool, default: true}
+  keep_collapse: {type: bool, default: true}
+  stress_screen: {type: float, default: 0.97}
+  max_iter: {type: int, default: 150}
+  reach_box: {type: list, default: [1.0, 1.0, 1.0]}
+nodes:
+  loads:
+    type: frame.unit_loads
+    in: {units: $frames}
+    params: {force: $force, load_at: $load_at, load_axis: $load_axis, support: $support,
+             support_axis: $support_axis}
+  optimize:
+    type: frame.optimize
+    in: {frame: loads.units, target: $target, art_field: $art_field}
+    params: {w_art: $w_art, w_sparse: $w_sparse, fixed_topology: $fixed_topology,
+             keep_collapse: $keep_collapse, stress_screen: $stress_screen,
+             max_iter: $max_iter, reach_box: $reach_box}
+  collapse_before:
+    type: frame.collapse_load
+    in: {frame: loads.units}
+  collapse_after:
+    type: frame.collapse_load
+    in: {frame: optimize.frame}
+  whole_after:
+    type: frame.assemble
+    in: {units: optimize.frame}
+    params: {support: $support, support_axis: $support_axis}
+  collapse_whole_before:
+    type: frame.collapse_load
+    in: {frame: loads.whole}
+  collapse_whole_after:
+    type: frame.collapse_load
+    in: {frame: whole_after}
+  report:
+    type: frame.report
+    in: {initial: loads.units, optimized: optimize.frame, optimization: optimize.report}
+    params: {reach_box: $reach_box}
+  check:
+    type: frame.check
+    in: {frame: optimize.frame}
+    params: {reach_box: $reach_box}
+outputs:
+  unit_frames: loads.units
+  whole: loads.whole
+  unit_loads_report: loads.report
+  initial: optimize.initial
+  optimized: optimize.frame
+  history: optimize.history
+  optimization: optimize.report
+  collapse_before: collapse_before.load
+  collapse_after: collapse_after.load
+  whole_optimized: whole_after
+  collapse_whole_before: collapse_whole_before.load
+  collapse_whole_after: collapse_whole_after.load
+  report: report
+  check: check

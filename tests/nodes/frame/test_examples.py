@@ -1,0 +1,109 @@
+"""FrameForm II example graphs: unit loads -> optimize (mapped over units) -> collapse loads and
+reports. The small real pipeline (coarse 0.45 m wall, shell FEM, FrameForm I, two units) is a
+regular test; the full example graphs are @pytest.mark.slow."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fabflow.engine.graph import load_graph
+from fabflow.engine.registry import Registry
+from fabflow.engine.run import Engine
+from fabflow.nodes.frame.fabrication import FabParams, check_report
+
+GRAPHS = Path(__file__).resolve().parents[3] / "graphs"
+MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
+           "fabflow.nodes.frame.pipeline_nodes", "fabflow.nodes.field.stripe_nodes",
+           "fabflow.nodes.field.texture_nodes")
+
+
+def _registry():
+    reg = Registry()
+    for mod in MODULES:
+        reg.add_module(mod)
+    return reg
+
+
+def _run(path, **inputs):
+    reg = _registry()
+    g = load_graph(path, reg)
+    res = Engine(reg).run(g, inputs=inputs)
+    assert res.ok, {k: s.error for k, s in res.status.items() if s.error}
+    return res.outputs
+
+
+def _assert_improved(out, *, reach_box=(1.0, 1.0, 1.0), strict=True):
+    """Every optimized unit passes frame.check and the stress bounds; the collapse load rises
+    and the weight falls against the initial unit frames."""
+    prm = FabParams(reach_box=tuple(reach_box) if reach_box else None)
+    for rep, fr, init in zip(out["report"], out["optimized"], out["initial"], strict=True):
+        chk = check_report(fr, prm, stress=True, a_max=rep.figures.get("a_max_after"))
+        bad = [n for n, c in chk.checks.items() if not c["passed"]]
+        assert chk.figures["fabricable"], bad
+        f = rep.figures
+        assert all(v == 0 for v in f["violations_after"].values()), f["violations_after"]
+        assert f["max_stress_ratio_after"] < 1.0
+        assert f["weight_kg_after"] < f["weight_kg_before"]
+        if strict:
+            assert f["collapse_load_N_after"] > f["collapse_load_N_before"]
+        assert fr.n_nodes == init.n_nodes
+    for c0, c1 in zip(out["collapse_before"], out["collapse_after"], strict=True):
+        assert c1 > c0
+
+
+def _small_two_unit_graph(tmp_path):
+    """A 2-unit FrameForm I + II pipeline on a coarse 0.45 m wall (one vertical cut)."""
+    g = {"fabflow": 1, "name": "small-ff2",
+         "inputs": {"surface": {"type": "Mesh"}},
+         "nodes": {
+             "ff1": {"type": str(GRAPHS / "frameform_wall.yaml"), "in": {"surface": "$surface"},
+                     "params": {"seeds": [[0.0, -0.045, 0.225]], "families": ["continuous"]}},
+             "ff2": {"type": str(GRAPHS / "frameform_optimize.yaml"),
+                     "in": {"frames": "ff1.frames", "target": "$surface"},
+                     "params": {"force": [0.0, 0.0, -300.0], "max_iter": 60}}},
+         "outputs": {k: f"ff2.{k}" for k in (
+             "initial", "optimized", "report", "check", "collapse_before", "collapse_after",
+             "unit_loads_report", "history", "collapse_whole_before", "collapse_whole_after")}}
+    p = tmp_path / "small_ff2.yaml"
+    p.write_text(yaml.safe_dump(g))
+    return p
+
+
+def test_small_real_pipeline_collapse_rises_weight_falls(tmp_path):
+    from fabflow.nodes.mesh.primitives import make_primitive
+
+    wall = make_primitive("wall", resolution=40, scale=0.3)
+    out = _run(_small_two_unit_graph(tmp_path), surface=wall)
+    assert len(out["optimized"]) == 2
+    ul = out["unit_loads_report"].figures
+    assert ul["merged_nodes"] > 0 and ul["max_bar_force_rel_error"] < 1e-7
+    _assert_improved(out)
+    for h in out["history"]:
+        assert len(h.iteration) > 0 and np.isfinite(h.objective).all()
+
+
+def test_example_graphs_validate():
+    reg = _registry()
+    for name in ("frameform_optimize.yaml", "frameform_wall_letter.yaml",
+                 "frameform_wall_loadcases.yaml", "frameform_wall_2x2_opt.yaml",
+                 "frameform_stool.yaml", "frameform_table.yaml"):
+        load_graph(GRAPHS / name, reg)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["frameform_stool.yaml", "frameform_table.yaml"])
+def test_stool_and_table_end_to_end(name):
+    out = _run(GRAPHS / name)
+    if "report" not in out:
+        pytest.skip(f"{name} has no FrameForm II stage yet")
+    assert len(out["report"]) == 3
+    _assert_improved(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("letter", ["S", "I", "G"])
+def test_letter_wall(letter):
+    out = _run(GRAPHS / "frameform_wall_letter.yaml", letter=letter)
+    _assert_improved(out, reach_box=(2.0, 2.0, 2.0), strict=False)
