@@ -45,6 +45,9 @@ nodes:
   sequence:
     type: frame.sequence
     in: {frame: initialize}
+  ff2:  # FrameForm II: unit loads, IPOPT per unit (mapped), collapse loads, reports
+    type: frameform_optimize.yaml
+    in: {frames: initialize, target: $surface}
 outputs:
   stripes: stripes.stripes
   continuous_stripes: stripes.continuous
@@ -55,3 +58,10 @@ outputs:
   frames: initialize
   checks: check
   sequences: sequence
+  initial: ff2.initial
+  optimized: ff2.optimized
+  history: ff2.history
+  report: ff2.report
+  optimized_checks: ff2.check
+  collapse_before: ff2.collapse_before
+  collapse_after: ff2.collapse_after

@@ -640,9 +640,69 @@ def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Fra
     return out, removed.tolist()
 
 
+_BLAS_SYMBOLS = (("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
+                 ("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
+                 ("openblas_set_num_threads", "openblas_get_num_threads"),
+                 ("openblas_set_num_threads64_", "openblas_get_num_threads64_"))
+
+
+class blas_threads:
+    """Context manager: limit the loaded OpenBLAS libraries (numpy's and scipy's) to ``n``
+    threads and restore them afterwards (threadpoolctl is not installed).
+
+    The optimizer's dense solves are small (a few thousand unknowns): threaded OpenBLAS gains
+    nothing there and on a loaded 2-core machine, or with several units optimizing in parallel
+    worker processes, its spinning threads made a stool unit 5x slower (28 s against 6 s).
+    """
+
+    def __init__(self, n: int = 1) -> None:
+        self.n = int(n)
+        self._restore: list = []
+
+    def __enter__(self):
+        import ctypes
+
+        try:
+            paths = {ln.split()[-1] for ln in open("/proc/self/maps")
+                     if "openblas" in ln.lower() and ln.rstrip().endswith(".so")}
+        except OSError:
+            paths = set()
+        for path in sorted(paths):
+            try:
+                lib = ctypes.CDLL(path)
+            except OSError:
+                continue
+            for set_name, get_name in _BLAS_SYMBOLS:
+                if hasattr(lib, set_name) and hasattr(lib, get_name):
+                    try:
+                        old = int(getattr(lib, get_name)())
+                        getattr(lib, set_name)(self.n)
+                        self._restore.append((getattr(lib, set_name), old))
+                    except Exception:  # pragma: no cover - an unexpected ABI
+                        pass
+                    break
+        return self
+
+    def __exit__(self, *exc):
+        for fn, old in self._restore:
+            try:
+                fn(old)
+            except Exception:  # pragma: no cover
+                pass
+        self._restore = []
+        return False
+
+
 def optimize_frame(frame: Frame, params: OptParams | None = None, target=None, art_field=None,
                    cancel=None, progress=None) -> OptResult:
-    """Run IPOPT (``outer_iterations`` times, refreshing the target planes) and finalize."""
+    """Run IPOPT (``outer_iterations`` times, refreshing the target planes) and finalize
+    (with OpenBLAS limited to one thread, see :class:`blas_threads`)."""
+    with blas_threads(1):
+        return _optimize_frame(frame, params, target, art_field, cancel, progress)
+
+
+def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, art_field=None,
+                    cancel=None, progress=None) -> OptResult:
     from .analysis import analyze
 
     prm = params or OptParams()

@@ -106,4 +106,4 @@ def test_stool_and_table_end_to_end(name):
 @pytest.mark.parametrize("letter", ["S", "I", "G"])
 def test_letter_wall(letter):
     out = _run(GRAPHS / "frameform_wall_letter.yaml", letter=letter)
-    _assert_improved(out, reach_box=(2.0, 2.0, 2.0), strict=False)
+    _assert_improved(out, reach_box=(2.0, 2.0, 2.0))
