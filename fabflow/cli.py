@@ -176,6 +176,9 @@ def cmd_run(a: argparse.Namespace) -> int:
     for name, v in res.outputs.items():
         if isinstance(v, Report):
             _print_report(name, v)
+        elif isinstance(v, list) and v and all(isinstance(x, Report) for x in v):
+            for i, rep in enumerate(v):  # a mapped node: one report per item (unit, patch)
+                _print_report(f"{name}[{i}]", rep)
     state = "cancelled" if res.cancelled else ("ok" if res.ok else "failed")
     print(f"{g.name}: {state} in {time.time() - t0:.2f} s: {res.count('computed')} computed, "
           f"{res.count('cached')} cached, {res.count('failed')} failed, "
