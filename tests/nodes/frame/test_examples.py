@@ -107,3 +107,29 @@ def test_stool_and_table_end_to_end(name):
 def test_letter_wall(letter):
     out = _run(GRAPHS / "frameform_wall_letter.yaml", letter=letter)
     _assert_improved(out, reach_box=(2.0, 2.0, 2.0))
+
+
+@pytest.mark.slow
+def test_wall_loadcases():
+    out = _run(GRAPHS / "frameform_wall_loadcases.yaml")
+    collapse = {}
+    for case in ("top", "shear", "cantilever"):
+        (rep,) = out[f"{case}_report"]
+        f = rep.figures
+        assert f["fabricable"] and all(v == 0 for v in f["violations_after"].values())
+        assert f["weight_kg_after"] < f["weight_kg_before"]
+        assert f["collapse_load_N_after"] > f["collapse_load_N_before"]
+        collapse[case] = f["collapse_load_N_after"]
+    # the load case changes the result: the cantilever is the weakest, the top load the least
+    assert collapse["top"] > collapse["shear"] > collapse["cantilever"]
+
+
+@pytest.mark.slow
+def test_wall_2x2_against_global():
+    out = _run(GRAPHS / "frameform_wall_2x2_opt.yaml")
+    assert len(out["decomposed_report"]) == 4
+    for rep in [*out["decomposed_report"], *out["global_report"]]:
+        f = rep.figures
+        assert f["fabricable"] and f["weight_kg_after"] < f["weight_kg_before"]
+        assert f["collapse_load_N_after"] > f["collapse_load_N_before"]
+    assert out["decomposed_whole_optimized"].n_nodes > 0
