@@ -8,8 +8,16 @@ description: >
   in the object frame of `target`). The same graph runs on a scanned bust: set `surface`
   (mesh.load or --input), `unit_scale` (0.001 for mm; 0.0007 puts the Nefertiti scan's face at
   the demo bust's face height), `recenter: true` and `snap: radial` so that these strokes
-  project onto it. The planner (sculpt.plan and on)
-  consumes `poses` (list[ToolPoses], one item per patch).
+  project onto it. RobotSculptor II: sculpt.select picks `plan_patches` (default the crown,
+  patch 3) thinned by `plan_stride` (default every third sample); sculpt.plan_sequence plans
+  them against a clay blank (sculpt.stock: the bust grown by `stock_margin` along its normals,
+  a roughed blank), carving it after each patch; sculpt.join chains the trajectories into one URScript
+  program and one carved preview (sculpt.simulate: deviation heat map); sculpt.report gives
+  one report per planned patch. Unreachable or unresolved toolpaths are listed there
+  (no_unreachable_paths / no_excluded_paths) and left out of the program. first_check: the
+  first planned patch's toolpaths as drawn (IK-initialised) vs planned, clearance per pair.
+  Other patches: e.g. --set plan_patches=[3,0,1,2] (minutes per patch; in this cell most
+  toolpaths on the steep face, back and sides are still excluded by the planner: reported).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: bust}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -18,6 +26,15 @@ inputs:
   snap: {type: str, default: closest, description: "closest | radial (strokes of the demo bust onto a scan)"}
   tool_width: {type: float, default: 0.02, description: "loop tool width, metres"}
   rings: {type: int, default: 4, description: "patch overlap in triangle rings"}
+  plan_patches:
+    type: list
+    default: {value: [3]}
+    description: "patches to plan, in planning order (0 nose, 1/2 eyes, 3 crown, 4 back, 5/6 sides, 7 neck)"
+  plan_stride: {type: int, default: 3, description: "plan every n-th sample of each toolpath"}
+  plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
+  stock_shape: {type: str, default: offset, description: "offset (target grown by stock_margin) | box"}
+  stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
+  sim_voxel: {type: float, default: 0.0015, description: "voxel of the carved preview, metres"}
   strokes:
     type: list
     description: "strokes on the surface, [[x, y, z], ...] each, metres in the target frame (after unit_scale/recenter)"
@@ -50,6 +67,47 @@ nodes:
     in: {poses: poses, layout: patches.layout}
     params: {title: "bust: eight stroke patches, paths along each patch's long axis",
              elevation: 10.0, azimuth: -80.0}
+  # --- RobotSculptor II: plan, program, carved preview, reports ----------------------------
+  tool:
+    type: sculpt.tool
+    params: {profile: semicircular, width: $tool_width, depth: 0.01}
+  robot:
+    type: sculpt.robot
+    in: {tool: tool}
+  stock:
+    type: sculpt.stock
+    in: {target: patches.target}
+    params: {shape: $stock_shape, margin: $stock_margin}
+  plan_poses:
+    type: sculpt.select
+    in: {poses: poses}
+    params: {patches: $plan_patches, stride: $plan_stride}
+  plan:
+    type: sculpt.plan_sequence
+    in: {robot: robot, patches: plan_poses, target: patches.target, stock: stock}
+    params: {margin: 0.01, voxel: 0.002, iters_stage1: $plan_iters, iters_stage2: 10}
+  trajectory:
+    type: sculpt.join
+    in: {trajectories: plan.trajectories}
+    params: {name: sculpt_bust}
+  program:
+    type: sculpt.urscript
+    in: {trajectory: trajectory, robot: robot}
+    params: {name: sculpt_bust, cut_speed: 0.05}
+  carved:
+    type: sculpt.simulate
+    in: {robot: robot, trajectory: trajectory, stock: stock, target: patches.target}
+    params: {voxel: $sim_voxel}
+  report:
+    type: sculpt.report
+    in: {robot: robot, trajectory: plan.trajectories, plan_report: plan.reports,
+         sim_report: carved.report, workpiece: stock}
+    params: {margin: 0.01}
+  first_check:
+    type: sculpt.initial_check
+    in: {robot: robot, poses: plan_poses, trajectories: plan.trajectories,
+         target: patches.target, workpiece: stock}
+    params: {patch: 0, margin: 0.01}
 outputs:
   target: patches.target
   layout: patches.layout
@@ -59,3 +117,15 @@ outputs:
   paths_report: paths.report
   poses: poses
   preview: preview
+  tool: tool
+  stock: stock
+  plan_trajectories: plan.trajectories
+  plan_reports: plan.reports
+  carved_workpiece: plan.workpiece
+  trajectory: trajectory
+  program: program
+  carved: carved.carved
+  deviation: carved.deviation
+  simulate_report: carved.report
+  report: report
+  first_check: first_check

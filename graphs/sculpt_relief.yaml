@@ -7,8 +7,20 @@ description: >
   shape: (a) parallel: one patch, paths along its long axis; (b) crossing: five strokes make
   five patches whose paths cross between neighbours (long axis on even, short axis on odd
   patches); (c) dense: two patches, a 10 mm tool at 50% overlap, constant cut direction.
-  Frames re-align along the nose crest and the eye rims (curvature_threshold). The planner
-  (sculpt.plan and on) consumes the *_poses outputs (list[ToolPoses], one item per patch).
+  Frames re-align along the nose crest and the eye rims (curvature_threshold). Style (d) eye:
+  the five strokes of (b) plus one in the right eye hollow, which becomes a patch of its own.
+  RobotSculptor II runs on style (d): sculpt.select picks `plan_patches` (default the eye,
+  then the nose) and thins them by `plan_stride`; sculpt.plan_sequence plans them in that
+  order against a clay blank (sculpt.stock: the relief's bounding box + `stock_margin`),
+  carving the blank after each patch; sculpt.join chains the trajectories into one program
+  (sculpt.urscript) and one carved preview (sculpt.simulate: deviation heat map); sculpt.report
+  gives one report per planned patch (clearance per link pair, joint margins, time,
+  iterations, the model's coverage and deviation). Unreachable or unresolved toolpaths are
+  listed in those reports (checks no_unreachable_paths / no_excluded_paths) and left out of
+  the program. eye_check: the eye patch's toolpaths as drawn (IK-initialised) collide - the
+  tool handle, tilted along the normals of the hollow's walls, enters the blank - and the
+  planned ones do not (initial vs planned clearance per collision pair). Any other style can be
+  planned by connecting its *_poses to `plan_poses` (or `plan_patches` indices into (d)).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: relief}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -16,6 +28,15 @@ inputs:
   max_tilt: {type: float, default: 60.0, description: "faces leaning more than this from +z are not carved"}
   curvature_threshold: {type: float, default: 45.0, description: "1/m; frames re-align above it (nose crest, eye rims)"}
   rings: {type: int, default: 6, description: "patch overlap in triangle rings"}
+  plan_patches:
+    type: list
+    default: {value: [5, 0]}
+    description: "style (d) patches to plan, in planning order (5 = right eye, 0 = nose; 0..5)"
+  plan_stride: {type: int, default: 1, description: "plan every n-th sample of each toolpath"}
+  plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
+  stock_shape: {type: str, default: box, description: "box (bounding-box blank) | offset (target grown by stock_margin)"}
+  stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
+  sim_voxel: {type: float, default: 0.001, description: "voxel of the carved preview, metres"}
 nodes:
   # --- style (a): one patch, parallel paths ------------------------------------------------
   parallel_patches:
@@ -71,6 +92,69 @@ nodes:
     type: sculpt.tool_frames
     in: {patch: dense_patches.patches, paths: dense_paths.paths, target: dense_patches.target}
     params: {tool_width: 0.01, curvature_threshold: $curvature_threshold}
+  # --- style (d): (b) plus the right eye hollow as a patch of its own (planned below) -------
+  eye_patches:
+    type: sculpt.decompose
+    in:
+      mesh: $surface
+      strokes:
+        value:
+          - [[0.0, -0.03, 0.0398], [0.0, -0.01, 0.0492], [0.0, 0.01, 0.0476], [0.0, 0.03, 0.0357]]
+          - [[-0.07, 0.055, 0.0242], [-0.0233, 0.055, 0.0279], [0.0233, 0.055, 0.0279], [0.07, 0.055, 0.0242]]
+          - [[-0.07, -0.045, 0.0259], [-0.0233, -0.045, 0.0309], [0.0233, -0.045, 0.0309], [0.07, -0.045, 0.0259]]
+          - [[-0.065, -0.025, 0.0292], [-0.065, 0.0025, 0.0304], [-0.065, 0.03, 0.0285]]
+          - [[0.065, -0.025, 0.0292], [0.065, 0.0025, 0.0304], [0.065, 0.03, 0.0285]]
+          - [[0.030, 0.021, 0.0280], [0.046, 0.021, 0.0280]]
+    params: {unit_scale: $unit_scale, max_tilt: $max_tilt, rings: $rings}
+  eye_paths:
+    type: sculpt.toolpaths
+    in: {patch: eye_patches.patches}
+    params: {tool_width: $tool_width, overlap: 0.3, axis: long, direction: alternating}
+  eye_poses:
+    type: sculpt.tool_frames
+    in: {patch: eye_patches.patches, paths: eye_paths.paths, target: eye_patches.target}
+    params: {tool_width: $tool_width, curvature_threshold: $curvature_threshold}
+  # --- RobotSculptor II: plan, program, carved preview, reports ----------------------------
+  tool:
+    type: sculpt.tool
+    params: {profile: semicircular, width: $tool_width, depth: 0.01}
+  robot:
+    type: sculpt.robot
+    in: {tool: tool}
+  stock:
+    type: sculpt.stock
+    in: {target: eye_patches.target}
+    params: {shape: $stock_shape, margin: $stock_margin}
+  plan_poses:
+    type: sculpt.select
+    in: {poses: eye_poses}
+    params: {patches: $plan_patches, stride: $plan_stride}
+  plan:
+    type: sculpt.plan_sequence
+    in: {robot: robot, patches: plan_poses, target: eye_patches.target, stock: stock}
+    params: {margin: 0.01, voxel: 0.002, iters_stage1: $plan_iters, iters_stage2: 10}
+  trajectory:
+    type: sculpt.join
+    in: {trajectories: plan.trajectories}
+    params: {name: sculpt_relief}
+  program:
+    type: sculpt.urscript
+    in: {trajectory: trajectory, robot: robot}
+    params: {name: sculpt_relief, cut_speed: 0.05}
+  carved:
+    type: sculpt.simulate
+    in: {robot: robot, trajectory: trajectory, stock: stock, target: eye_patches.target}
+    params: {voxel: $sim_voxel}
+  report:
+    type: sculpt.report
+    in: {robot: robot, trajectory: plan.trajectories, plan_report: plan.reports,
+         sim_report: carved.report, workpiece: stock}
+    params: {margin: 0.01}
+  eye_check:
+    type: sculpt.initial_check
+    in: {robot: robot, poses: plan_poses, trajectories: plan.trajectories,
+         target: eye_patches.target, workpiece: stock}
+    params: {patch: 0, margin: 0.01}
   # --- one picture per style ---------------------------------------------------------------
   parallel_preview:
     type: sculpt.preview
@@ -85,6 +169,10 @@ nodes:
     in: {poses: dense_poses, layout: dense_patches.layout}
     params: {title: "style (c) dense: two patches, 10 mm tool, 50% overlap", every: 40,
              axis_length: 0.004}
+  eye_preview:
+    type: sculpt.preview
+    in: {poses: eye_poses, layout: eye_patches.layout}
+    params: {title: "style (d) eye: (b) plus the right eye hollow as its own patch"}
 outputs:
   target: parallel_patches.target
   parallel_layout: parallel_patches.layout
@@ -104,3 +192,18 @@ outputs:
   parallel_preview: parallel_preview
   crossing_preview: crossing_preview
   dense_preview: dense_preview
+  eye_layout: eye_patches.layout
+  eye_poses: eye_poses
+  eye_preview: eye_preview
+  tool: tool
+  stock: stock
+  plan_trajectories: plan.trajectories
+  plan_reports: plan.reports
+  carved_workpiece: plan.workpiece
+  trajectory: trajectory
+  program: program
+  carved: carved.carved
+  deviation: carved.deviation
+  simulate_report: carved.report
+  report: report
+  eye_check: eye_check

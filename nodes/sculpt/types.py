@@ -131,20 +131,48 @@ class ToolPoses(PortType):
             files += self.target.write(path.with_suffix(".target.ply"))
         render = _render()
         if render is not None and len(self) > 0:
-            step = max(1, len(self) // 60)
-            L = float(self.attrs.get("arrow_length", 0.01))
-            idx = np.arange(0, len(self), step)
-            org = np.repeat(self.positions[idx], 3, axis=0)
-            vec = L * np.transpose(self.frames[idx], (0, 2, 1)).reshape(-1, 3)
-            v = np.zeros((0, 3)) if self.target is None else self.target.vertices
-            f = np.zeros((0, 3), int) if self.target is None else self.target.faces
             try:
-                lines = [self.positions[ix] for ix in self.paths()]
-                files.append(render.mesh_png(path.with_suffix(".png"), v, f, lines=lines,
-                                             arrows=(org, vec), title="tool poses"))
+                files.append(self._picture(render, path.with_suffix(".png")))
             except Exception:  # pictures never break the data file
                 pass
         return files
+
+    def _picture(self, render, png: Path) -> Path:
+        """The target cropped around the poses (pale), the toolpaths in colours, and the frames
+        as three short axes every few samples: inclining red, facing green, aligning blue."""
+        P = self.positions
+        lo, hi = P.min(0), P.max(0)
+        ext = float(np.max(hi - lo)) if len(P) > 1 else 0.02
+        pad = 0.1 * ext + 0.005
+        V = np.zeros((0, 3))
+        F = np.zeros((0, 3), int)
+        if self.target is not None and self.target.n_faces:
+            V, F0 = self.target.vertices, self.target.faces
+            c = V[F0].mean(1)
+            F = F0[np.all((c >= lo - pad) & (c <= hi + pad), axis=1)]
+        paths = self.paths()
+        lines, colors = [], []
+        pal = ("#444444", "#8c564b", "#9467bd", "#e377c2", "#7f7f7f", "#17becf")
+        for k, ix in enumerate(paths):
+            lines.append(P[ix])
+            colors.append(pal[k % len(pal)])
+        # about 100 frames over the whole set, at least the ends of every path
+        step = max(1, len(self) // 100)
+        sel = np.unique(np.concatenate([np.concatenate([ix[::step], ix[-1:]]) for ix in paths]))
+        L = float(self.attrs.get("arrow_length", 0.0)) or 0.25 * float(
+            self.attrs.get("tool_width", 0.02))
+        L = min(L, 0.06 * ext) if ext > 0 else L
+        for j, col in enumerate(("#d62728", "#2ca02c", "#1f77b4")):
+            for i in sel:
+                lines.append(np.stack([P[i], P[i] + L * self.frames[i, :, j]]))
+                colors.append(col)
+        rgba = np.tile([0.85, 0.85, 0.88, 1.0], (len(F), 1))
+        n_p = len(np.unique(self.patch_id))
+        title = ((f"patch {int(self.patch_id[0])}: " if n_p == 1 else f"{n_p} patches: ")
+                 + f"{len(self)} tool poses, {len(paths)} paths; "
+                 + "inclining red, facing green, aligning blue")
+        return render.mesh_png(png, V, F, face_colors=rgba if len(F) else None, lines=lines,
+                               line_colors=colors, title=title)
 
     @classmethod
     def read(cls, path: Path) -> ToolPoses:

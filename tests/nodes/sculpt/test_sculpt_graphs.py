@@ -1,0 +1,131 @@
+"""The RobotSculptor example graphs end to end: toolpaths -> plan (sequence) -> URScript program,
+carved preview and per-patch reports. A small real version of the relief graph (the eye patch
+only, every second sample, coarse voxels) is a regular test; the full-size runs (relief
+default, bust, the scanned Nefertiti) are @pytest.mark.slow."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fabflow.engine.graph import load_graph
+from fabflow.engine.registry import Registry
+from fabflow.engine.run import Engine
+
+REPO = Path(__file__).resolve().parents[3]
+NEFERTITI = REPO.parent / "shared" / "data" / "meshes" / "nefertiti.obj"
+MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.field.nodes", "fabflow.nodes.sculpt.nodes",
+           "fabflow.nodes.sculpt.robot_nodes", "fabflow.nodes.sculpt.stock_nodes")
+COLLISION_CHECKS = ("self_clearance", "obstacle_clearance", "arm_workpiece_clearance",
+                    "joint_limits", "all_samples_safe")
+
+
+def _run(graph, inputs=None):
+    reg = Registry()
+    for m in MODULES:
+        reg.add_module(m)
+    res = Engine(reg).run(load_graph(str(REPO / "graphs" / graph), reg), inputs=inputs,
+                          executor="serial")
+    bad = {k: s.error for k, s in res.status.items() if s.state == "failed"}
+    assert res.ok, bad
+    return res.outputs
+
+
+def _check_program(progs):
+    assert progs.programs
+    for text in progs.programs:
+        lines = text.splitlines()
+        assert lines[0].startswith("def ") and lines[0].endswith("():")
+        assert lines[-1] == "end"
+        body = lines[1:-1]
+        assert body and all(ln.startswith((" ", "\t")) or not ln.strip() for ln in body)
+        assert any("movej(" in ln for ln in body)
+
+
+def _check_reports(reports, sim, planned):
+    assert len(reports) == planned
+    for rep in reports:
+        f = rep.figures
+        for c in COLLISION_CHECKS:
+            assert rep.checks[c]["passed"], (c, rep.checks[c])
+        assert f["min_joint_limit_margin"] > 0
+        assert f["min_obstacle_clearance"] >= 0.01 - 1e-3
+        assert min(f["min_clearance_per_pair"].values()) >= 0.005 - 1e-3
+        assert f["trajectory_points"] > 0 and f["cut_points"] > 0
+        assert f["time_total"] > 0 and f["iterations"] > 0
+        for k in ("coverage", "rms_carved_to_target", "rms_target_to_carved",
+                  "hausdorff_carved_to_target", "hausdorff_target_to_carved"):
+            assert np.isfinite(f[k]), k
+        assert 0 < f["coverage"] <= 1
+    s = sim.figures
+    assert s["removed_volume"] > 0
+
+
+def _check_eye(eye):
+    f = eye.figures
+    # the toolpaths as drawn: the tool handle, tilted along the normals of the eye hollow's
+    # walls, enters the clay blank; the planned trajectory keeps the planner's margins
+    assert eye.checks["initial_collides"]["passed"], f
+    assert f["initial_colliding_samples"] > 0
+    assert f["initial_min_tool_workpiece_clearance"] < f["tool_margin"] - 1e-3
+    assert eye.checks["planned_collision_free"]["passed"], f
+    assert f["planned_colliding_samples"] == 0
+    assert f["planned_min_tool_workpiece_clearance"] >= f["tool_margin"] - 1e-3
+    assert f["planned_min_joint_limit_margin"] > 0
+
+
+def test_relief_graph_small_plan_program_preview_report(tmp_path):
+    out = _run("sculpt_relief.yaml", inputs={"plan_patches": [5], "plan_stride": 2,
+                                             "sim_voxel": 0.002})
+    tr = out["trajectory"]
+    assert len(tr) > 0 and tr.safe.all()
+    assert set(np.unique(tr.labels)) == {0, 1, 2}
+    _check_program(out["program"])
+    _check_reports(out["report"], out["simulate_report"], 1)
+    assert out["report"][0].figures["patch"] == 5
+    _check_eye(out["eye_check"])
+    # the carved preview and the program files are written
+    files = out["deviation"].write(tmp_path / "deviation.npy")
+    files += out["program"].write(tmp_path / "program.script")
+    assert any(p.suffix == ".png" for p in files) and any(p.suffix == ".script" for p in files)
+    # the stock is a closed blank around the target
+    st, tg = out["stock"], out["target"]
+    assert st.trimesh.is_watertight
+    assert np.all(st.vertices.max(0) >= tg.vertices.max(0) - 1e-9)
+
+
+@pytest.mark.slow
+def test_relief_graph_default():
+    out = _run("sculpt_relief.yaml")
+    assert out["trajectory"].safe.all()
+    _check_program(out["program"])
+    _check_reports(out["report"], out["simulate_report"], 2)
+    _check_eye(out["eye_check"])
+
+
+@pytest.mark.slow
+def test_bust_graph_default():
+    out = _run("sculpt_bust.yaml")
+    assert out["trajectory"].safe.all()
+    _check_program(out["program"])
+    _check_reports(out["report"], out["simulate_report"], len(out["plan_trajectories"]))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not NEFERTITI.exists(), reason="../shared/data/meshes is absent")
+def test_bust_graph_on_the_scanned_nefertiti():
+    import open3d as o3d
+
+    from fabflow.nodes.mesh.nodes import load
+    from fabflow.nodes.types import Mesh
+
+    full = load(path=str(NEFERTITI))
+    om = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(full.vertices),
+                                   o3d.utility.Vector3iVector(full.faces))
+    om = om.simplify_quadric_decimation(12000)
+    mesh = Mesh(np.asarray(om.vertices), np.asarray(om.triangles), name="nefertiti")
+    out = _run("sculpt_bust.yaml", inputs={"surface": mesh, "unit_scale": 0.0007,
+                                           "recenter": True, "snap": "radial"})
+    assert out["trajectory"].safe.all()
+    _check_program(out["program"])
+    _check_reports(out["report"], out["simulate_report"], len(out["plan_trajectories"]))

@@ -1,0 +1,79 @@
+"""sculpt.stock, sculpt.select, sculpt.join (small, no planning)."""
+
+import numpy as np
+import pytest
+
+from fabflow.engine import NodeError
+from fabflow.nodes.mesh.primitives import make_primitive
+from fabflow.nodes.sculpt import stock_nodes as K
+from fabflow.nodes.sculpt.types import ToolPoses, Trajectory
+from fabflow.nodes.types import Mesh
+
+
+@pytest.mark.parametrize("shape", ["box", "offset"])
+def test_stock_is_a_closed_blank_around_the_target(shape):
+    t = make_primitive("relief", resolution=30)
+    s = K.stock(t, shape=shape, margin=0.004)
+    assert s.trimesh.is_watertight
+    assert s.trimesh.volume > t.trimesh.volume
+    assert s.vertices[:, 2].max() == pytest.approx(t.vertices[:, 2].max() + 0.004, abs=1e-3)
+    assert s.vertices[:, 2].min() >= t.vertices[:, 2].min() - 1e-12  # floor kept
+    from fabflow.nodes.sculpt.distance import MeshDistance
+
+    inside = MeshDistance(s.vertices, s.faces).inside(t.vertices[t.vertices[:, 2] > 1e-3])
+    assert inside.mean() > 0.99
+
+
+def test_stock_rejects_open_target():
+    g = make_primitive("grid")
+    with pytest.raises(NodeError, match="watertight"):
+        K.stock(g)
+
+
+def _poses(n_paths=3, n=10, patch=0):
+    P, pid = [], []
+    for k in range(n_paths):
+        P.append(np.stack([np.linspace(0, 0.1, n), np.full(n, 0.01 * k), np.zeros(n)], 1))
+        pid.append(np.full(n, 1000 * patch + k))
+    F = np.tile(np.eye(3), (n_paths * n, 1, 1))
+    return ToolPoses(np.vstack(P), F, np.concatenate(pid), np.full(n_paths * n, patch),
+                     attrs={"per_sample": list(range(n_paths * n)), "tool_width": 0.02})
+
+
+def test_select_orders_and_thins_keeping_path_ends():
+    a, b = _poses(patch=0), _poses(patch=1)
+    out = K.select([a, b], patches=[1, 0], stride=4)
+    assert [int(t.patch_id[0]) for t in out] == [1, 0]
+    for t, src in zip(out, (b, a), strict=True):
+        for ix, ix0 in zip(t.paths(), src.paths(), strict=True):
+            np.testing.assert_allclose(t.positions[ix[[0, -1]]], src.positions[ix0[[0, -1]]])
+            assert len(ix) == 4  # 0, 4, 8 and the last (9)
+        assert len(t.attrs["per_sample"]) == len(t)
+    with pytest.raises(NodeError, match="out of range"):
+        K.select([a], patches=[3])
+
+
+def _traj(n, patch, excluded=()):
+    q = np.zeros((n, 7))
+    q[:, 0] = np.arange(n)
+    lab = np.array([0] + [2] * (n - 2) + [0])
+    return Trajectory(q, lab, np.where(lab == 2, patch * 1000, -1), np.arange(n, dtype=float),
+                      None, {"patch": patch, "tool_xyz": np.zeros((n, 3)),
+                             "excluded_paths": list(excluded)})
+
+
+def test_join_chains_trajectories_sharing_the_rest_pose():
+    a, b = _traj(5, 0), _traj(4, 3, excluded=[3002])
+    j = K.join([a, b], name="prog")
+    assert len(j) == 5 + 4 - 1
+    assert np.all(np.diff(j.times) > 0)
+    assert j.attrs["patches"] == [0, 3] and j.attrs["excluded_paths"] == [3002]
+    assert j.attrs["tool_xyz"].shape == (8, 3) and j.attrs["program"] == "prog"
+    with pytest.raises(NodeError):
+        K.join([])
+
+
+def test_initial_check_bad_index():
+    t = make_primitive("relief", resolution=20)
+    with pytest.raises(NodeError, match="out of range"):
+        K.initial_check(None, [_poses()], [_traj(4, 0)], Mesh(t.vertices, t.faces), patch=2)
