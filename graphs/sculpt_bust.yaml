@@ -1,23 +1,24 @@
 fabflow: 1
 name: sculpt-bust
 description: >
-  RobotSculptor style on the bust (closed head on a neck, base on z = 0, face towards -y):
-  eight strokes (nose, both eyes, crown, back of the head, both sides, front of the neck)
-  divide the head into eight patches (the flat base stays uncarved); every patch gets
-  Laplace-field toolpaths along its long axis and loop-tool frames (ToolPoses, one per patch,
-  in the object frame of `target`). The same graph runs on a scanned bust: set `surface`
-  (mesh.load or --input), `unit_scale` (0.001 for mm; 0.0007 puts the Nefertiti scan's face at
-  the demo bust's face height), `recenter: true` and `snap: radial` so that these strokes
-  project onto it. RobotSculptor II: sculpt.select picks `plan_patches` (default the crown,
-  patch 3) thinned by `plan_stride` (default every third sample); sculpt.plan_sequence plans
-  them against a clay blank (sculpt.stock: the bust grown by `stock_margin` along its normals,
-  a roughed blank), carving it after each patch; sculpt.join chains the trajectories into one URScript
-  program and one carved preview (sculpt.simulate: deviation heat map); sculpt.report gives
-  one report per planned patch. Unreachable or unresolved toolpaths are listed there
-  (no_unreachable_paths / no_excluded_paths) and left out of the program. first_check: the
-  first planned patch's toolpaths as drawn (IK-initialised) vs planned, clearance per pair.
-  Other patches: e.g. --set plan_patches=[3,0,1,2] (minutes per patch; in this cell most
-  toolpaths on the steep face, back and sides are still excluded by the planner: reported).
+  RobotSculptor style on the bust (closed head on a neck, base on z = 0, face towards -y): eight
+  strokes (nose, both eyes, crown, back of the head, both sides, front of the neck) divide the
+  head into eight patches (the flat base stays uncarved); every patch gets Laplace-field
+  toolpaths along its long axis and loop-tool frames (ToolPoses, one per patch, in the object
+  frame of `target`). The same graph runs on a scanned bust: set `surface` (mesh.load or
+  --input), `unit_scale` (0.001 for mm; 0.0007 puts the Nefertiti scan's face at the demo bust's
+  face height), `recenter: true` and `snap: radial` so that these strokes project onto it.
+  RobotSculptor II: sculpt.select picks `plan_patches` (default the crown, patch 3) thinned by
+  `plan_stride` (default every third sample); sculpt.plan_sequence plans them against a clay
+  blank (sculpt.stock: the bust grown by `stock_margin` along its normals, a roughed blank),
+  carving it after each patch; sculpt.join chains the trajectories into one URScript program and
+  one carved preview (sculpt.simulate: deviation heat map); sculpt.report gives one report per
+  planned patch (coverage and deviation within the patch's cut region: sculpt.patch_deviation;
+  the whole model's prefixed model_). Unreachable or unresolved toolpaths are listed there
+  (no_unreachable_paths / no_excluded_paths) and left out of the program. first_check: the first
+  planned patch's toolpaths as drawn (IK-initialised) vs planned, clearance per pair. Other
+  patches: e.g. --set plan_patches=[3,0,1,2] (minutes per patch; in this cell most toolpaths on
+  the steep face, back and sides are still excluded by the planner: reported).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: bust}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -98,10 +99,15 @@ nodes:
     type: sculpt.simulate
     in: {robot: robot, trajectory: trajectory, stock: stock, target: patches.target}
     params: {voxel: $sim_voxel}
+  patch_deviation:
+    type: sculpt.patch_deviation
+    in: {carved: carved.carved, target: patches.target, poses: plan_poses,
+         sim_report: carved.report}
+    params: {coverage_tol: 0.001}
   report:
     type: sculpt.report
     in: {robot: robot, trajectory: plan.trajectories, plan_report: plan.reports,
-         sim_report: carved.report, workpiece: stock}
+         sim_report: patch_deviation, workpiece: stock}
     params: {margin: 0.01}
   first_check:
     type: sculpt.initial_check
@@ -127,5 +133,6 @@ outputs:
   carved: carved.carved
   deviation: carved.deviation
   simulate_report: carved.report
+  patch_deviation: patch_deviation
   report: report
   first_check: first_check

@@ -6,21 +6,22 @@ description: >
   frames (ToolPoses, one per patch, in the object frame of `target`). Three styles on the same
   shape: (a) parallel: one patch, paths along its long axis; (b) crossing: five strokes make
   five patches whose paths cross between neighbours (long axis on even, short axis on odd
-  patches); (c) dense: two patches, a 10 mm tool at 50% overlap, constant cut direction.
-  Frames re-align along the nose crest and the eye rims (curvature_threshold). Style (d) eye:
-  the five strokes of (b) plus one in the right eye hollow, which becomes a patch of its own.
-  RobotSculptor II runs on style (d): sculpt.select picks `plan_patches` (default the eye,
-  then the nose) and thins them by `plan_stride`; sculpt.plan_sequence plans them in that
-  order against a clay blank (sculpt.stock: the relief's bounding box + `stock_margin`),
-  carving the blank after each patch; sculpt.join chains the trajectories into one program
-  (sculpt.urscript) and one carved preview (sculpt.simulate: deviation heat map); sculpt.report
-  gives one report per planned patch (clearance per link pair, joint margins, time,
-  iterations, the model's coverage and deviation). Unreachable or unresolved toolpaths are
-  listed in those reports (checks no_unreachable_paths / no_excluded_paths) and left out of
-  the program. eye_check: the eye patch's toolpaths as drawn (IK-initialised) collide - the
-  tool handle, tilted along the normals of the hollow's walls, enters the blank - and the
-  planned ones do not (initial vs planned clearance per collision pair). Any other style can be
-  planned by connecting its *_poses to `plan_poses` (or `plan_patches` indices into (d)).
+  patches); (c) dense: two patches, a 10 mm tool at 50% overlap, constant cut direction. Frames
+  re-align along the nose crest and the eye rims (curvature_threshold). Style (d) eye: the five
+  strokes of (b) plus one in the right eye hollow, which becomes a patch of its own.
+  RobotSculptor II runs on style (d): sculpt.select picks `plan_patches` (default the eye, then
+  the nose) and thins them by `plan_stride`; sculpt.plan_sequence plans them in that order
+  against a clay blank (sculpt.stock: the relief's bounding box + `stock_margin`), carving the
+  blank after each patch; sculpt.join chains the trajectories into one program (sculpt.urscript)
+  and one carved preview (sculpt.simulate: deviation heat map); sculpt.report gives one report
+  per planned patch (clearance per link pair, joint margins, time, iterations, coverage and
+  deviation within the patch's cut region from sculpt.patch_deviation, the whole model's
+  prefixed model_). Unreachable or unresolved toolpaths are listed in those reports (checks
+  no_unreachable_paths / no_excluded_paths) and left out of the program. eye_check: the eye
+  patch's toolpaths as drawn (IK-initialised) collide - the tool handle, tilted along the
+  normals of the hollow's walls, enters the blank - and the planned ones do not (initial vs
+  planned clearance per collision pair). Any other style can be planned by connecting its
+  *_poses to `plan_poses` (or `plan_patches` indices into (d)).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: relief}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -145,10 +146,15 @@ nodes:
     type: sculpt.simulate
     in: {robot: robot, trajectory: trajectory, stock: stock, target: eye_patches.target}
     params: {voxel: $sim_voxel}
+  patch_deviation:
+    type: sculpt.patch_deviation
+    in: {carved: carved.carved, target: eye_patches.target, poses: plan_poses,
+         sim_report: carved.report}
+    params: {coverage_tol: 0.001}
   report:
     type: sculpt.report
     in: {robot: robot, trajectory: plan.trajectories, plan_report: plan.reports,
-         sim_report: carved.report, workpiece: stock}
+         sim_report: patch_deviation, workpiece: stock}
     params: {margin: 0.01}
   eye_check:
     type: sculpt.initial_check
@@ -205,5 +211,6 @@ outputs:
   carved: carved.carved
   deviation: carved.deviation
   simulate_report: carved.report
+  patch_deviation: patch_deviation
   report: report
   eye_check: eye_check

@@ -263,3 +263,64 @@ def join(trajectories: list[Trajectory], *, name: str = "fabflow_sculpt",
         attrs["tool_xyz"] = np.vstack(xyz)
     return Trajectory(np.vstack(q), np.concatenate(lab), np.concatenate(pid),
                       np.concatenate(t), np.concatenate(safe), attrs)
+
+
+@node("sculpt.patch_deviation", version=1)
+def patch_deviation(carved: Mesh, target: Mesh, poses: list[ToolPoses],
+                    sim_report: Report = None, *,
+                    radius: Annotated[float, Range(0.0, 0.1)] = 0.0,
+                    coverage_tol: Annotated[float, Range(0.0, 0.02)] = 0.001,
+                    n_samples: Annotated[int, Range(1000, 500000)] = 40000,
+                    ctx: Context = None) -> list[Report]:
+    """Deviation of the carved surface from the target per planned patch: only surface
+    samples within `radius` of the patch's tool poses count (its cut region). One Report per
+    patch (same order as `poses`, ready to pair with sculpt.report's other inputs), with the
+    whole model's figures of `sim_report` (sculpt.simulate) prefixed ``model_``.
+
+    radius: metres; 0 = half the tool width recorded in the poses (else 1 cm)
+    coverage_tol: a target sample is covered when the carved surface is this close
+    """
+    from scipy.spatial import cKDTree
+
+    from .distance import MeshDistance
+    from .simulate import _surface_samples
+
+    items = list(poses)
+    if carved.n_faces == 0:
+        raise NodeError("sculpt.patch_deviation: the carved mesh is empty")
+    cs = np.vstack([_surface_samples(carved.vertices, carved.faces, n_samples, 1),
+                    carved.vertices])
+    ts = np.vstack([_surface_samples(target.vertices, target.faces, n_samples, 2),
+                    target.vertices])
+    d_ct, _ = MeshDistance(target.vertices, target.faces).query(cs)
+    d_tc, _ = MeshDistance(carved.vertices, carved.faces, signed=False).query(ts)
+    model = {} if sim_report is None else {
+        f"model_{k}": v for k, v in sim_report.figures.items() if np.isscalar(v)}
+    out = []
+    for tp in items:
+        r = radius or 0.5 * float(tp.attrs.get("tool_width", 0.02))
+        tree = cKDTree(tp.positions)
+        mc = tree.query(cs, k=1)[0] <= r
+        mt = tree.query(ts, k=1)[0] <= r
+        a = np.abs(d_ct[mc])
+        b = d_tc[mt]
+        figs = {"deviation_region_radius": r, "carved_samples_in_patch": int(mc.sum()),
+                "target_samples_in_patch": int(mt.sum())}
+        if mc.any() and mt.any():
+            figs.update({
+                "rms_carved_to_target": float(np.sqrt(np.mean(a ** 2))),
+                "rms_target_to_carved": float(np.sqrt(np.mean(b ** 2))),
+                "hausdorff_carved_to_target": float(a.max()),
+                "hausdorff_target_to_carved": float(b.max()),
+                "hausdorff": float(max(a.max(), b.max())),
+                "max_undercut": float(max(d_ct[mc].max(), 0.0)),
+                "max_overcut": float(max(-d_ct[mc].min(), 0.0)),
+                "coverage": float(np.mean(b <= coverage_tol)),
+                "coverage_tol": coverage_tol})
+        else:
+            ctx = ctx or Context()
+            ctx.warn(f"sculpt.patch_deviation: patch {int(tp.patch_id[0])}: no surface "
+                     "samples near its poses")
+        figs.update(model)
+        out.append(Report(f"deviation, patch {int(tp.patch_id[0])}", figs, {}))
+    return out

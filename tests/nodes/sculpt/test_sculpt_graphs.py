@@ -54,9 +54,11 @@ def _check_reports(reports, sim, planned):
         assert f["trajectory_points"] > 0 and f["cut_points"] > 0
         assert f["time_total"] > 0 and f["iterations"] > 0
         for k in ("coverage", "rms_carved_to_target", "rms_target_to_carved",
-                  "hausdorff_carved_to_target", "hausdorff_target_to_carved"):
+                  "hausdorff_carved_to_target", "hausdorff_target_to_carved",
+                  "model_coverage", "model_rms_carved_to_target", "model_hausdorff"):
             assert np.isfinite(f[k]), k
-        assert 0 < f["coverage"] <= 1
+        assert 0.5 < f["coverage"] <= 1  # within the patch's cut region
+        assert f["rms_carved_to_target"] < 0.005 and f["rms_target_to_carved"] < 0.005
     s = sim.figures
     assert s["removed_volume"] > 0
 

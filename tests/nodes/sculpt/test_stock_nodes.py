@@ -77,3 +77,25 @@ def test_initial_check_bad_index():
     t = make_primitive("relief", resolution=20)
     with pytest.raises(NodeError, match="out of range"):
         K.initial_check(None, [_poses()], [_traj(4, 0)], Mesh(t.vertices, t.faces), patch=2)
+
+
+def test_patch_deviation_counts_only_the_patch_region():
+    from fabflow.engine import Report
+
+    t = make_primitive("relief", resolution=30)
+    # carved = the target lowered by 2 mm where x > 0 (over-cut there), exact elsewhere
+    V = t.vertices.copy()
+    V[(V[:, 0] > 0) & (V[:, 2] > 0.015), 2] -= 0.002
+    carved = Mesh(V, t.faces)
+    n = 12
+    left = ToolPoses(np.stack([np.linspace(-0.08, -0.03, n), np.zeros(n), np.full(n, 0.03)], 1),
+                     np.tile(np.eye(3), (n, 1, 1)), np.zeros(n, int), np.zeros(n, int),
+                     attrs={"tool_width": 0.02})
+    right = ToolPoses(left.positions * [-1, 1, 1], left.frames, np.ones(n, int) * 1000,
+                      np.ones(n, int), attrs={"tool_width": 0.02})
+    reps = K.patch_deviation(carved, t, [left, right], Report("sim", {"coverage": 0.5}, {}),
+                             n_samples=20000)
+    a, b = (r.figures for r in reps)
+    assert a["rms_carved_to_target"] < 2e-4 and a["coverage"] > 0.95
+    assert b["max_overcut"] == pytest.approx(0.002, rel=0.2) and b["coverage"] < 0.2
+    assert a["model_coverage"] == 0.5 and a["deviation_region_radius"] == 0.01
