@@ -57,6 +57,11 @@ def frame_report(initial: Frame, optimized: Frame | None = None,
         for key in ("weight_kg", "bars", "straight_bars", "max_stress_ratio", "compliance",
                     "collapse_load_N"):
             table.append([key, _fmt(before.get(key)), _fmt(after.get(key))])
+        vb, va = before["violations"], after["violations"]
+        table.append(["violations (all kinds)", str(sum(vb.values())), str(sum(va.values()))])
+        for kind in vb:
+            if vb.get(kind) or va.get(kind):
+                table.append([f"  {kind}", str(vb.get(kind, 0)), str(va.get(kind, 0))])
         # goals, not fabrication requirements: reported as figures
         if "collapse_load_N" in before and "collapse_load_N" in after:
             figures["collapse_load_ratio"] = after["collapse_load_N"] / before["collapse_load_N"]
@@ -70,6 +75,9 @@ def frame_report(initial: Frame, optimized: Frame | None = None,
                     "removed_bars", "objective"):
             if key in optimization.figures:
                 figures[key] = optimization.figures[key]
+        if len(table) > 1 and "ipopt_iterations" in figures:
+            table.append(["IPOPT iterations", "", str(figures["ipopt_iterations"])])
+            table.append(["IPOPT time (s)", "", _fmt(float(figures.get("time_s", 0.0)))])
     fab = figures.get("fabricable_after", figures.get("fabricable_before"))
     figures["fabricable"] = bool(fab)
     if len(table) == 1:
