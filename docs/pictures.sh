@@ -28,4 +28,13 @@ pick frameform_stool/stripes_stripes.png frameform_stool_stripes.png
 pick frameform_stool/cuts.png frameform_stool_cuts.png
 pick frameform_stool/parameterizations_0_u.png frameform_stool_param_u.png
 pick frameform_stool/frames_0.png frameform_stool_frame.png
+pick frameform_stool/optimized_0.png frameform_stool_optimized.png
+pick frameform_stool/history_0.png frameform_stool_history.png
+run sculpt_relief
+pick sculpt_relief/crossing_preview.png sculpt_relief_crossing.png
+pick sculpt_relief/parallel_preview.png sculpt_relief_parallel.png
+pick sculpt_relief/dense_preview.png sculpt_relief_dense.png
+pick sculpt_relief/trajectory.png sculpt_relief_trajectory.png
+pick sculpt_relief/deviation.png sculpt_relief_deviation.png
+pick sculpt_relief/tool.png sculpt_tool.png
 ls -l "$img"
