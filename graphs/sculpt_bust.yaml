@@ -32,6 +32,7 @@ inputs:
     default: {value: [3]}
     description: "patches to plan, in planning order (0 nose, 1/2 eyes, 3 crown, 4 back, 5/6 sides, 7 neck)"
   plan_stride: {type: int, default: 3, description: "plan every n-th sample of each toolpath"}
+  plan_max_samples: {type: int, default: 350, description: "per patch, thin further to about this many samples (0: off)"}
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
   stock_shape: {type: str, default: offset, description: "offset (target grown by stock_margin) | box"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
@@ -82,7 +83,7 @@ nodes:
   plan_poses:
     type: sculpt.select
     in: {poses: poses}
-    params: {patches: $plan_patches, stride: $plan_stride}
+    params: {patches: $plan_patches, stride: $plan_stride, max_samples: $plan_max_samples}
   plan:
     type: sculpt.plan_sequence
     in: {robot: robot, patches: plan_poses, target: patches.target, stock: stock}

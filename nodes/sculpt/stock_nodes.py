@@ -183,12 +183,16 @@ def initial_check(robot: RobotCell, poses: list[ToolPoses], trajectories: list[T
 
 @node("sculpt.select", version=1)
 def select(poses: list[ToolPoses], *, patches: list = None,
-           stride: Annotated[int, Range(1, 20)] = 1, ctx: Context = None) -> list[ToolPoses]:
+           stride: Annotated[int, Range(1, 20)] = 1,
+           max_samples: Annotated[int, Range(0, 100000)] = 0,
+           ctx: Context = None) -> list[ToolPoses]:
     """Pick the patches to plan (in the given order: the planning sequence) and thin their
     samples, to bound the planning time.
 
     patches: indices into `poses` (default all, in order); negative indices count from the end
     stride: keep every stride-th sample of each toolpath (its first and last always)
+    max_samples: 0 = no cap; else a larger stride per patch where needed so that about this
+        many samples remain (bounds the time on large scans)
     """
     items = list(poses)
     if not items:
@@ -201,10 +205,13 @@ def select(poses: list[ToolPoses], *, patches: list = None,
     out = []
     for i in idx:
         tp = items[i]
-        if stride > 1:
+        step = stride
+        if max_samples and len(tp) > max_samples * stride:
+            step = int(np.ceil(len(tp) / max_samples))
+        if step > 1:
             keep = []
             for ix in tp.paths():
-                k = ix[::stride]
+                k = ix[::step]
                 if k[-1] != ix[-1]:
                     k = np.append(k, ix[-1])
                 keep.append(k)
@@ -213,7 +220,7 @@ def select(poses: list[ToolPoses], *, patches: list = None,
             tp = tp.subset(keep)
             attrs = {k: (np.asarray(v)[keep].tolist() if isinstance(v, (list, np.ndarray))
                          and len(v) == n else v) for k, v in tp.attrs.items()}
-            attrs["stride"] = stride
+            attrs["stride"] = step
             tp = ToolPoses(tp.positions, tp.frames, tp.path_id, tp.patch_id, tp.target, attrs)
         out.append(tp)
     return out

@@ -99,3 +99,11 @@ def test_patch_deviation_counts_only_the_patch_region():
     assert a["rms_carved_to_target"] < 2e-4 and a["coverage"] > 0.95
     assert b["max_overcut"] == pytest.approx(0.002, rel=0.2) and b["coverage"] < 0.2
     assert a["model_coverage"] == 0.5 and a["deviation_region_radius"] == 0.01
+
+
+def test_select_max_samples_caps_large_patches():
+    big = _poses(n_paths=4, n=100)
+    (t,) = K.select([big], max_samples=80)
+    assert 60 <= len(t) <= 100 and len(t.paths()) == 4
+    (t,) = K.select([big], stride=2, max_samples=1000)  # cap not reached: the stride holds
+    assert len(t) == 4 * 51  # every second sample and each path's last
