@@ -26,7 +26,7 @@ import networkx as nx
 
 from .cache import Cache
 from .executors import Executor, Task, TaskFailed, TaskResult, make_executor
-from .graph import FlatNode, Graph, Source, flatten
+from .graph import FlatNode, Graph, GraphError, Problem, Source, flatten
 from .node import Cancelled
 from .registry import Registry, default_registry
 from .types import fingerprint, freeze, plain_json
@@ -204,10 +204,32 @@ class Engine:
         return list(nx.topological_sort(dg))
 
     # -- explain ---------------------------------------------------------------------------------
+    @staticmethod
+    def _prune(graph: Graph, flat: dict[str, FlatNode], outs: dict[str, Source],
+               outputs: list[str] | None) -> tuple[dict[str, FlatNode], dict[str, Source]]:
+        """Keep only the requested graph outputs and the nodes they depend on."""
+        if outputs is None:
+            return flat, outs
+        unknown = [o for o in outputs if o not in outs]
+        if unknown:
+            raise GraphError([Problem(graph.source, 1, 1, f"no graph output {o!r}; the graph "
+                                      f"has: {', '.join(outs) or 'none'}", o) for o in unknown])
+        outs = {k: outs[k] for k in outputs}
+        need: set[str] = set()
+        todo = [s.node for s in outs.values() if not s.is_value]
+        while todo:
+            fid = todo.pop()
+            if fid in need:
+                continue
+            need.add(fid)
+            todo += [s.node for s in flat[fid].inputs.values() if not s.is_value]
+        return {k: v for k, v in flat.items() if k in need}, outs
+
     def explain(self, graph: Graph, inputs: dict | None = None,
-                overrides: dict | None = None) -> list[dict]:
+                overrides: dict | None = None, outputs: list[str] | None = None) -> list[dict]:
         """What a run would recompute, and why, without running anything."""
-        flat, _ = flatten(graph, inputs, overrides)
+        flat, outs = flatten(graph, inputs, overrides)
+        flat, _ = self._prune(graph, flat, outs, outputs)
         order = self._order(flat)
         skeys = self._structural_keys(flat, order)
         recompute: set[str] = set()
@@ -262,9 +284,13 @@ class Engine:
             executor: Executor | str = "serial", on_event: Callable[[Event], None] | None = None,
             cancel: CancelToken | None = None, allowed_roots: tuple[str, ...] | None = None,
             run_id: str | None = None, workers: int | None = None,
-            scheduler: str | None = None) -> RunResult:
-        """Run a graph (blocking). Raises GraphError for bad inputs/overrides, nothing else."""
+            scheduler: str | None = None, outputs: list[str] | None = None) -> RunResult:
+        """Run a graph (blocking). Raises GraphError for bad inputs/overrides, nothing else.
+
+        ``outputs`` names the graph outputs wanted (default: all); only the nodes they need run.
+        """
         flat, outs = flatten(graph, inputs, overrides)
+        flat, outs = self._prune(graph, flat, outs, outputs)
         own_executor = isinstance(executor, str)
         ex = make_executor(executor, workers, scheduler) if own_executor else executor
         try:

@@ -137,7 +137,7 @@ def cmd_run(a: argparse.Namespace) -> int:
     engine = Engine(cache_dir=a.cache)
     if a.explain:
         try:
-            rows = engine.explain(g, inputs, overrides)
+            rows = engine.explain(g, inputs, overrides, a.output or None)
         except GraphError as exc:
             for p in exc.problems:
                 print(str(p), file=sys.stderr)
@@ -150,7 +150,8 @@ def cmd_run(a: argparse.Namespace) -> int:
     from fabflow.engine.graph import flatten
 
     try:
-        flat, _ = flatten(g, inputs, overrides)
+        flat, outs = flatten(g, inputs, overrides)
+        flat, _ = Engine._prune(g, flat, outs, a.output or None)
     except GraphError as exc:
         for p in exc.problems:
             print(str(p), file=sys.stderr)
@@ -160,7 +161,13 @@ def cmd_run(a: argparse.Namespace) -> int:
     t0 = time.time()
     try:
         res = engine.run(g, inputs, overrides, executor=a.executor, on_event=progress,
-                         cancel=token, workers=a.workers, scheduler=a.scheduler)
+                         cancel=token, workers=a.workers, scheduler=a.scheduler,
+                         outputs=a.output or None)
+    except GraphError as exc:
+        progress.close()
+        for p in exc.problems:
+            print(str(p), file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         token.cancel()
         progress.close()
@@ -256,6 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, default=None)
     r.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster)")
     r.add_argument("--cache", help="on-disk cache folder (kept between runs)")
+    r.add_argument("--output", action="append", default=[], metavar="NAME",
+                   help="compute only this graph output and what it needs (repeatable)")
     r.add_argument("--explain", action="store_true",
                    help="dry run: list what would recompute and why")
     r.add_argument("--no-progress", action="store_true")

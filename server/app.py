@@ -701,7 +701,8 @@ class BridgeServer:
         try:
             res = engine.run(run.graph, inputs=run.inputs, overrides=run.overrides,
                              executor=self.executor, on_event=on_event, cancel=run.cancel,
-                             allowed_roots=self.allowed_roots, run_id=run.run_id)
+                             allowed_roots=self.allowed_roots, run_id=run.run_id,
+                             outputs=run.outputs or None)
         except GraphError as exc:
             return ("graph_error", exc)
         except Exception as exc:  # noqa: BLE001

@@ -129,3 +129,13 @@ def test_ctrl_c_stops_cleanly_and_keeps_finished_results(tmp_path):
     run = json.loads((out / "run.json").read_text())
     assert run["cancelled"] and run["nodes"]["info"]["status"] == "computed"
     assert (out / "info.json").is_file()
+
+
+def test_run_selected_output(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["run", str(ROOT / "graphs/mesh_info.yaml"), "--executor", "serial",
+                 "--output", "surface", "--out", str(out)]) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert list(run["nodes"]) == ["$surface"] and not (out / "info.json").exists()
+    assert main(["run", str(ROOT / "graphs/mesh_info.yaml"), "--output", "nope"]) == 2
+    assert "no graph output 'nope'" in capsys.readouterr().err

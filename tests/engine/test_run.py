@@ -328,3 +328,20 @@ def test_concurrent_runs_on_one_engine(reg):
     for t in threads:
         t.join()
     assert sorted(results) == [k * 4950.0 for k in range(1, 6)]
+
+
+def test_requested_outputs_run_only_what_they_need(reg):
+    g = G(CHAIN, reg)
+    r = Engine(registry=reg).run(g, outputs=[])
+    assert r.ok and r.status == {} and r.outputs == {}
+    g2 = G("""
+        nodes:
+          a: {type: t.const, params: {value: 2}}
+          b: {type: t.mul, in: {a: a}}
+          c: {type: t.stuck, in: {a: a}}
+        outputs: {b: b, c: c}
+    """, reg)
+    r = Engine(registry=reg).run(g2, outputs=["b"])
+    assert r.outputs == {"b": 4.0} and set(r.status) == {"a", "b"}
+    with pytest.raises(GraphError, match="no graph output 'zz'"):
+        Engine(registry=reg).run(g2, outputs=["zz"])
