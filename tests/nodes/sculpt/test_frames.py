@@ -154,20 +154,24 @@ def test_target_normals_and_errors():
 
 # ------------------------------------------------------------------------------------------
 # the example graphs
-def _run(graph, inputs=None, overrides=None):
+def _run(graph, inputs=None, overrides=None, outputs=None):
+    """Run an example graph up to the style outputs (the planner stages are tested elsewhere)."""
     from fabflow.engine.graph import load_graph
     from fabflow.engine.run import Engine
 
     res = Engine().run(load_graph(str(REPO / "graphs" / graph)), inputs=inputs,
-                       overrides=overrides, executor="serial")
+                       overrides=overrides, executor="serial", outputs=outputs)
     bad = {k: s.error for k, s in res.status.items() if s.state == "failed"}
     assert res.ok, bad
     return res.outputs
 
 
 def test_relief_graph_three_styles():
+    styles = ("parallel", "crossing", "dense")
     out = _run("sculpt_relief.yaml",
-               inputs={"surface": make_primitive("relief", resolution=40)})
+               inputs={"surface": make_primitive("relief", resolution=40)},
+               outputs=[f"{s}_{k}" for s in styles for k in ("poses", "report")]
+               + ["crossing_preview"])
     n_patches = {s: len(out[f"{s}_poses"]) for s in ("parallel", "crossing", "dense")}
     assert n_patches == {"parallel": 1, "crossing": 5, "dense": 2}
     for s in ("parallel", "crossing", "dense"):
@@ -181,7 +185,7 @@ def test_relief_graph_three_styles():
 
 
 def test_bust_graph_five_or_more_patches():
-    out = _run("sculpt_bust.yaml")
+    out = _run("sculpt_bust.yaml", outputs=["poses"])
     assert len(out["poses"]) >= 5
     assert all(len(tp) > 0 for tp in out["poses"])
     ids = np.concatenate([tp.path_id for tp in out["poses"]])
@@ -202,7 +206,8 @@ def test_bust_graph_on_the_scanned_nefertiti():
     # mm -> m at 0.7 scale (0.35 m tall: the face at the demo bust's face height), base on
     # z = 0; the demo bust's strokes land on the scan by radial projection
     out = _run("sculpt_bust.yaml", inputs={"surface": mesh, "unit_scale": 0.0007,
-                                           "recenter": True, "snap": "radial"})
+                                           "recenter": True, "snap": "radial"},
+               outputs=["target", "layout", "poses"])
     tgt = out["target"]
     assert abs(tgt.vertices[:, 2].min()) < 1e-12 and 0.3 < tgt.vertices[:, 2].max() < 0.4
     # the nose stroke's patch is on the face (front, -y) at face height
