@@ -204,10 +204,7 @@ def vertex_frames(V: np.ndarray, F: np.ndarray) -> VertexFrames:
     nrm = np.linalg.norm(e1, axis=1)
     weak = nrm < 1e-300
     if weak.any():
-        Nw = N[weak]
-        axis = np.zeros_like(Nw)
-        axis[np.arange(Nw.shape[0]), np.argmin(np.abs(Nw), axis=1)] = 1.0
-        e1[weak] = np.cross(Nw, axis)
+        e1[weak] = op.any_perpendicular(N[weak])
         nrm[weak] = np.linalg.norm(e1[weak], axis=1)
     e1 /= nrm[:, None]
     e2 = np.cross(N, e1)

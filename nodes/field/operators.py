@@ -315,6 +315,13 @@ def mean_edge_length(V, F) -> float:
     return float(np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1).mean())
 
 
+def any_perpendicular(N: np.ndarray) -> np.ndarray:
+    """Vectors perpendicular to the rows of N: each crossed with its least-aligned axis."""
+    axis = np.zeros_like(N)
+    axis[np.arange(N.shape[0]), np.argmin(np.abs(N), axis=1)] = 1.0
+    return np.cross(N, axis)
+
+
 def vertex_tangent_frames(V, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Orthonormal per-vertex frames ``(e1, e2, n)``, each (n, 3), right-handed (e1 × e2 = n).
 
@@ -342,11 +349,7 @@ def vertex_tangent_frames(V, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     scale = np.linalg.norm(ref, axis=1)
     weak = nrm <= 1e-8 * np.maximum(scale, _TINY)
     if weak.any():
-        # any vector perpendicular to n: cross with the least-aligned coordinate axis
-        Nw = N[weak]
-        axis = np.zeros_like(Nw)
-        axis[np.arange(Nw.shape[0]), np.argmin(np.abs(Nw), axis=1)] = 1.0
-        e1[weak] = np.cross(Nw, axis)
+        e1[weak] = any_perpendicular(N[weak])
         nrm[weak] = np.linalg.norm(e1[weak], axis=1)
     e1 /= nrm[:, None]
     e2 = np.cross(N, e1)

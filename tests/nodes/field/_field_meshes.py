@@ -97,3 +97,20 @@ def open_cylinder(n_t: int = 64, n_z: int = 40, r: float = 0.5, length: float = 
     F = np.concatenate([np.stack([a.ravel(), b.ravel(), c.ravel()], 1),
                         np.stack([a.ravel(), c.ravel(), d.ravel()], 1)])
     return V, F
+
+
+def flat_grid(nx=14, ny=11, W=1.3, H=1.0, jitter=0.25, seed=4):
+    """Rectangle [0, W] x [0, H], interior vertices jittered in the plane (boundary straight)."""
+    x, y = np.meshgrid(np.linspace(0, W, nx), np.linspace(0, H, ny), indexing="ij")
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    if jitter:
+        rng = np.random.default_rng(seed)
+        inner = np.zeros((nx, ny), bool)
+        inner[1:-1, 1:-1] = True
+        h = min(W / (nx - 1), H / (ny - 1))
+        V[inner.ravel(), :2] += rng.uniform(-jitter * h, jitter * h, (inner.sum(), 2))
+    return V, F

@@ -14,6 +14,7 @@ from fabflow.nodes.field import halfedge as he
 from fabflow.nodes.field.stripe_nodes import direction
 from fabflow.nodes.field.stripe_types import DirectionField
 from fabflow.nodes.types import Mesh, VectorField
+from tests.nodes.field._field_meshes import flat_grid as _flat_grid
 
 
 def icosphere(level=3):
@@ -25,19 +26,7 @@ def icosphere(level=3):
 
 def flat_grid(nx=15, ny=12, jitter=0.25, seed=1):
     """Planar rectangle [0, 1.3] x [0, 1] in z = 0, interior vertices jittered in the plane."""
-    x, y = np.meshgrid(np.linspace(0, 1.3, nx), np.linspace(0, 1.0, ny), indexing="ij")
-    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    if jitter:
-        rng = np.random.default_rng(seed)
-        inner = np.zeros((nx, ny), bool)
-        inner[1:-1, 1:-1] = True
-        h = 1.0 / (ny - 1)
-        V[inner.ravel(), :2] += rng.uniform(-jitter * h, jitter * h, (inner.sum(), 2))
-    return V, F
+    return _flat_grid(nx, ny, 1.3, 1.0, jitter, seed)
 
 
 # REFERENCES.md: level-3 icosphere, prototype values printed to 3 decimals. The tolerance 2e-3

@@ -13,22 +13,11 @@ from fabflow.nodes.field import stripes as sk
 from fabflow.nodes.field.stripe_nodes import direction, isolines, stripes
 from fabflow.nodes.field.stripe_types import StripePattern
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
+from tests.nodes.field._field_meshes import flat_grid as _flat_grid
 
 
 def flat_grid(nx=40, ny=31, W=1.3, H=1.0, jitter=0.25, seed=2):
-    x, y = np.meshgrid(np.linspace(0, W, nx), np.linspace(0, H, ny), indexing="ij")
-    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    F = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    if jitter:
-        rng = np.random.default_rng(seed)
-        inner = np.zeros((nx, ny), bool)
-        inner[1:-1, 1:-1] = True
-        h = min(W / (nx - 1), H / (ny - 1))
-        V[inner.ravel(), :2] += rng.uniform(-jitter * h, jitter * h, (inner.sum(), 2))
-    return V, F
+    return _flat_grid(nx, ny, W, H, jitter, seed)
 
 
 def open_cylinder(r=0.3, H=1.0, sections=48, rings=41):
