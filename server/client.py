@@ -228,13 +228,7 @@ class AsyncClient:
 
     async def reconnect(self) -> dict:
         """Open a new connection resuming this session; missed events are replayed."""
-        if self.ws is not None:
-            await self.ws.close()
-        if self._reader is not None:
-            try:
-                await self._reader
-            except Exception:  # noqa: BLE001
-                pass
+        await self.close()
         await self._open()
         return self.server_hello
 

@@ -25,9 +25,11 @@ from . import operators as op
 __all__ = ["laplace", "poisson", "geodesic", "curvature", "GeodesicResult", "CurvatureFields"]
 
 
-def _mesh_arrays(mesh: Mesh | None, what: str) -> tuple[np.ndarray, np.ndarray]:
+def mesh_arrays(mesh: Mesh | None, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """A node's mesh as (V, F) float64/int64 arrays, or a NodeError saying what is wrong."""
     if mesh is None:
-        raise NodeError(f"{what}: no mesh connected (connect a Mesh to the 'mesh' input)")
+        raise NodeError(f"{what}: no mesh connected (connect a Mesh to the 'mesh' input, or a "
+                        "field that carries its mesh)")
     V = np.asarray(mesh.vertices, dtype=np.float64)
     F = np.asarray(mesh.faces, dtype=np.int64)
     if F.shape[0] == 0:
@@ -77,7 +79,7 @@ def laplace(mesh: Mesh, constraints: list, *, ctx: Context = None) -> ScalarFiel
     unconstrained boundary.
     """
     ctx = ctx or Context()
-    V, F = _mesh_arrays(mesh, "field.laplace")
+    V, F = mesh_arrays(mesh, "field.laplace")
     idx, vals = _constraints(V, F, constraints, "field.laplace", ctx)
     _warn_clamped(V, F, ctx, "field.laplace")
     ctx.progress(0.1, "factoring the Laplacian")
@@ -124,7 +126,7 @@ def poisson(mesh: Mesh, guidance: VectorField, constraints: list = None, *,
     """
     ctx = ctx or Context()
     what = "field.poisson"
-    V, F = _mesh_arrays(mesh, what)
+    V, F = mesh_arrays(mesh, what)
     if guidance is None:
         raise NodeError(f"{what}: no guidance field connected")
     g = _face_guidance(guidance, V, F, what)
@@ -193,7 +195,7 @@ def geodesic(mesh: Mesh, sources: list, *,
     """
     ctx = ctx or Context()
     what = "field.geodesic"
-    V, F = _mesh_arrays(mesh, what)
+    V, F = mesh_arrays(mesh, what)
     sets = _source_sets(V, F, sources, what, ctx)
     ctx.progress(0.05, "factoring heat and Poisson systems")
     solver = gk.HeatGeodesic(V, F, t_factor=t_factor, boundary=boundary)
@@ -248,7 +250,7 @@ def curvature(mesh: Mesh, *, ctx: Context = None) -> CurvatureFields:
     """
     ctx = ctx or Context()
     what = "field.curvature"
-    V, F = _mesh_arrays(mesh, what)
+    V, F = mesh_arrays(mesh, what)
     _warn_clamped(V, F, ctx, what)
     r = ck.principal_curvatures(V, F)
     bad = ~(np.isfinite(r.k1) & np.isfinite(r.k2))

@@ -18,23 +18,10 @@ from . import direction as dk
 from . import halfedge as he
 from . import isolines as ik
 from . import stripes as sk
+from .nodes import mesh_arrays
 from .stripe_types import DirectionField, StripePattern
 
 __all__ = ["direction", "stripes", "isolines"]
-
-
-def _check_mesh(mesh: Mesh | None, what: str) -> tuple[np.ndarray, np.ndarray]:
-    if mesh is None:
-        raise NodeError(f"{what}: no mesh (connect a Mesh, or a field that carries its mesh)")
-    V = np.asarray(mesh.vertices, dtype=np.float64)
-    F = np.asarray(mesh.faces, dtype=np.int64)
-    if F.shape[0] == 0:
-        raise NodeError(f"{what}: the mesh has no faces; these kernels need a triangle mesh")
-    if not np.all(np.isfinite(V)):
-        raise NodeError(f"{what}: the mesh has non-finite vertex coordinates")
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise NodeError(f"{what}: faces index vertices outside 0..{V.shape[0] - 1}")
-    return V, F
 
 
 def _frames(V, F, what: str) -> he.VertexFrames:
@@ -85,7 +72,7 @@ def direction(mesh: Mesh, vectors: VectorField = None, guidance: Any = None,
     tensor_direction: first (σ1) or max_abs (principal stress of largest magnitude)
     """
     ctx = ctx or Context()
-    V, F = _check_mesh(mesh, "field.direction")
+    V, F = mesh_arrays(mesh, "field.direction")
     if n not in (1, 2, 4):
         raise NodeError(f"field.direction: n must be 1, 2 or 4, got {n}")
     given = [x is not None for x in (vectors, guidance, tensors)]
@@ -195,7 +182,7 @@ def stripes(field: DirectionField, frequency_field: ScalarField = None, mesh: Me
     if field is None:
         raise NodeError("field.stripes: connect a DirectionField")
     mesh = mesh if mesh is not None else field.mesh
-    V, F = _check_mesh(mesh, "field.stripes")
+    V, F = mesh_arrays(mesh, "field.stripes")
     nv = V.shape[0]
     if frequency_field is not None:
         freq = _values(frequency_field, "frequency_field").astype(np.float64).reshape(-1)
@@ -266,7 +253,7 @@ def isolines(field: ScalarField = None, stripes: StripePattern = None, mesh: Mes
                         "stripes (StripePattern)")
     src = field if field is not None else stripes
     mesh = mesh if mesh is not None else getattr(src, "mesh", None)
-    V, F = _check_mesh(mesh, "field.isolines")
+    V, F = mesh_arrays(mesh, "field.isolines")
     try:
         conn = he.connectivity(F, V.shape[0])
     except he.MeshTopologyError as exc:
