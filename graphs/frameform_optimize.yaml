@@ -12,7 +12,11 @@ description: >
   critical bars, one KS row for the rest: about 5-15 s per stool unit), fixed_topology (shape
   optimization with every straight bar kept: with free areas and keep_collapse IPOPT did not
   get feasible within 150 iterations on the table units and the weight barely moved on the
-  stool; without keep_collapse bars are removed but the collapse load falls), max_iter 150.
+  stool; without keep_collapse bars are removed but the collapse load falls), max_iter 150,
+  interface_tol 0.01 (the force the neighbours would answer a change of a unit's cut-node
+  displacements with stays below 1 % of the largest interface force: with the frozen forces
+  alone the reassembled stool's collapse load fell from 29.6 to 28.9 kN, with the bound it
+  rises to about 36.8 kN).
 inputs:
   frames: {type: list, description: "initialized unit frames (frame.initialize mapped over units)"}
   target: {type: Mesh, description: "the target surface (target matching and the artistic field's mesh)"}
@@ -27,6 +31,7 @@ inputs:
   fixed_topology: {type: bool, default: true}
   keep_collapse: {type: bool, default: true}
   stress_screen: {type: float, default: 0.97}
+  interface_tol: {type: float, default: 0.01}
   max_iter: {type: int, default: 150}
   reach_box: {type: list, default: [1.0, 1.0, 1.0]}
 nodes:
@@ -40,6 +45,7 @@ nodes:
     in: {frame: loads.units, target: $target, art_field: $art_field}
     params: {w_art: $w_art, w_sparse: $w_sparse, fixed_topology: $fixed_topology,
              keep_collapse: $keep_collapse, stress_screen: $stress_screen,
+             interface_tol: $interface_tol,
              max_iter: $max_iter, reach_box: $reach_box}
   collapse_before:
     type: frame.collapse_load

@@ -65,3 +65,6 @@ outputs:
   optimized_checks: ff2.check
   collapse_before: ff2.collapse_before
   collapse_after: ff2.collapse_after
+  whole_optimized: ff2.whole_optimized
+  collapse_whole_before: ff2.collapse_whole_before
+  collapse_whole_after: ff2.collapse_whole_after

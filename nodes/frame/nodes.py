@@ -113,7 +113,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=1)
+@node("frame.optimize", version=2)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
@@ -133,6 +133,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              stress_screen: Annotated[float, Range(0.0, None)] = 0.5,
              load_factor: Annotated[float, Range(0.0, None)] = 1.0,
              keep_collapse: bool = False,
+             interface_tol: Annotated[float, Range(0.0, None)] = 0.01,
              max_iter: Annotated[int, Range(1, None)] = 150,
              tol: Annotated[float, Range(0.0, None)] = 1e-6,
              outer_iterations: Annotated[int, Range(1, 20)] = 1,
@@ -171,6 +172,10 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
         covered by one KS aggregate row)
     load_factor: the stress bounds hold at this multiple of the design load
     keep_collapse: also keep the collapse load at least at the initial frame's (+2%)
+    interface_tol: units from frame.unit_loads: the force the neighbours answer a change of
+        the cut nodes' displacements with stays below this fraction of the largest interface
+        force (0: off; frozen interface forces alone let the reassembled structure's collapse
+        load fall)
     max_iter: IPOPT iteration limit
     tol: IPOPT convergence tolerance
     outer_iterations: IPOPT runs, recomputing the target tangent planes in between
@@ -196,8 +201,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                    move_limit=move_limit, area_threshold=area_threshold,
                    fixed_topology=fixed_topology, stress=stress, stress_screen=stress_screen,
                    load_factor=load_factor, keep_collapse=keep_collapse,
-                   max_iter=int(max_iter), tol=tol, outer_iterations=int(outer_iterations),
-                   fab=prm)
+                   interface_tol=interface_tol, max_iter=int(max_iter), tol=tol,
+                   outer_iterations=int(outer_iterations), fab=prm)
     field = None if art_field is None else _np.asarray(art_field.values, float)
     if field is not None and art_field.location != "vertex":
         raise NodeError("art_field must be a per-vertex scalar field on the target mesh")
@@ -304,7 +309,7 @@ _Side = Literal["highest", "lowest"]
 _Axis = Literal["x", "y", "z"]
 
 
-@node("frame.unit_loads", version=1)
+@node("frame.unit_loads", version=2)
 def unit_loads(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                load_at: _Side = "highest", load_axis: _Axis = "z",
                load_tol: Annotated[float, Range(0.0, None)] = 0.01,

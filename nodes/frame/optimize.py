@@ -99,6 +99,7 @@ class OptParams:
     load_factor: float = 1.0  # stress rows hold at load_factor × the design load
     keep_collapse: bool = False  # ... and at least at the initial collapse factor (+ margin)
     collapse_margin: float = 0.02
+    interface_tol: float = 0.01  # cut-node displacements within this fraction of the initial
     max_iter: int = 150
     tol: float = 1e-6
     outer_iterations: int = 1
@@ -334,12 +335,43 @@ class FrameProblem:
             ks0, _ = self._ks(sig0s * lf, scr0s)
             self.ks_shift = float(max(0.0, ks0 - g0.max()))
             cu[-1] = self.ks_shift
+        # interface rows (frame.unit_loads' units): the force S Δ the neighbours answer a
+        # mismatch Δ = u_B − u⁰_B of the cut DOFs with stays within interface_tol of the largest
+        # interface force (moment rows: of the largest interface moment)
+        self.iface = np.zeros(0, np.int64)
+        D = np.asarray(frame.attrs.get("interface_dofs", []), np.int64).reshape(-1)
+        if prm.interface_tol and prm.interface_tol > 0 and D.size:
+            S = np.asarray(frame.attrs["interface_stiffness"], float)
+            if S.shape != (D.size, D.size) or D.min() < 0 or D.max() >= 6 * self.k:
+                raise NodeError(f"frame.optimize: attrs['interface_stiffness'] is "
+                                f"{S.shape} for {D.size} interface DOFs (0..{6 * self.k - 1}):"
+                                " take the units from frame.unit_loads")
+            keep = ~frame.support_mask.reshape(-1)[D]  # a unit's clamp: Δ = 0 there
+            D, S = D[keep], S[np.ix_(keep, keep)]
+            rot = (D % 6) >= 3
+            il = np.asarray(frame.attrs.get("interface_loads", np.zeros((self.k, 6))), float)
+            il = il.reshape(-1)[D] if il.size == 6 * self.k else np.zeros(len(D))
+            s = np.ones(len(D))
+            for m in (rot, ~rot):
+                if m.any():
+                    ref = np.abs(il[m]).max()
+                    if not ref > 0:
+                        ref = np.abs(S[m] @ sol0.u[D]).max()
+                    s[m] = max(float(ref), 1e-300)
+            self.iface, self.iface_u0 = D, sol0.u[D].copy()
+            self.iface_M = S / s[:, None]
+            t = float(prm.interface_tol)
+            cl = np.r_[cl, np.full(len(D), -t)]
+            cu = np.r_[cu, np.full(len(D), t)]
+        self.m_iface = len(self.iface)
+        self.m = self.m_fab + self.m_stress + self.m_iface
         self.cl, self.cu = cl, cu
         n = self.n = 3 * self.k + self.ns
         fr, fcol = self.fab.structure
-        if prm.stress:
+        md = self.m_stress + self.m_iface
+        if md:
             sr = np.repeat(np.arange(self.m_fab, self.m), n)
-            sc = np.tile(np.arange(n), self.m_stress)
+            sc = np.tile(np.arange(n), md)
             self.rows = np.r_[fr, sr]
             self.cols = np.r_[fcol, sc]
         else:
@@ -550,11 +582,25 @@ class FrameProblem:
         Wc[:, -1] = -w[2] / self.sy
         return self._combo_grad(st, Ws * self.lf, Wc)
 
+    def _iface_rows(self, st):
+        return self.iface_M @ (st["sol"].u[self.iface] - self.iface_u0)
+
+    def iface_jacobian(self, z) -> np.ndarray:
+        """(m_iface, n): M du_D/dz with du_D/dz = −e_Dᵀ K⁻¹ (dK/dz) u (adjoints with the
+        rows of M as right-hand sides: one per cut DOF)."""
+        st = self._solve(z)
+        R = np.zeros((6 * self.k, self.m_iface))
+        R[self.iface] = self.iface_M.T
+        lam = st["sol"].solve(R)
+        return self._adjoint_grad(st, lam)
+
     def constraints(self, z):
         st = self._solve(z)
         g = self.fab.evaluate(st["P"])
         if self.prm.stress:
             g = np.r_[g, self._stress_rows(z)]
+        if self.m_iface:
+            g = np.r_[g, self._iface_rows(st)]
         viol = float(max(0.0, np.max(np.r_[g - self.cu, self.cl - g, 0.0])))
         self._last_eval = (np.array(z, float), viol)
         return g
@@ -565,9 +611,12 @@ class FrameProblem:
     def jacobian(self, z):
         st = self._solve(z)
         jf = self.fab.jacobian(st["P"]) * self.s_p
-        if not self.prm.stress:
-            return jf
-        return np.r_[jf, self.stress_jacobian(z).reshape(-1)]
+        parts = [jf]
+        if self.prm.stress:
+            parts.append(self.stress_jacobian(z).reshape(-1))
+        if self.m_iface:
+            parts.append(self.iface_jacobian(z).reshape(-1))
+        return np.concatenate(parts)
 
     def violation(self, z) -> float:
         g = self.constraints(z)

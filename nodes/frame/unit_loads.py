@@ -44,6 +44,20 @@ used: they would perturb the forces by their stiffness.
 Cut nodes are listed in ``attrs['cut_nodes']`` and also in ``attrs['fixed_nodes']``, which
 ``frame.optimize`` keeps in place, so the optimized units still meet along the cuts (their
 interface forces were computed for those points).
+
+Interface stiffness. Frozen interface forces stay right only while the cut nodes move as they
+did: when every unit, under its frozen loads, keeps the displacements and rotations of its cut
+nodes, the units' fields fit together and are the whole structure's solution (equilibrium and
+compatibility hold, and the solution is unique). What a mismatch ``Δ = u_B − u⁰_B`` costs is
+the force the neighbours answer it with, ``S Δ``, with ``S`` the neighbours' stiffness condensed
+on the unit's (free) cut DOFs B (Schur complement, the rest R of the structure eliminated):
+``S = K_N,BB − K_N,BR K_RR⁻¹ K_N,RB`` (``K_N`` the stiffness of the other units' bars). Each
+unit carries ``attrs['interface_dofs']`` (local DOF indices 6·node + component) and
+``attrs['interface_stiffness']`` (S, N/m, N, N·m/rad); ``frame.optimize`` bounds ``S Δ``
+relative to the largest interface force (its ``interface_tol``), which keeps the reassembled
+structure's bar forces close to the ones each unit was optimized for (a measured example in
+the tests: the stool's whole-structure collapse load falls with frozen forces alone and rises
+with the bound).
 """
 
 from __future__ import annotations
@@ -59,7 +73,8 @@ from fabflow.engine.types import Report
 from .analysis import analyze, bar_dofs, solve_frame
 from .types import CONTINUOUS, Frame
 
-__all__ = ["Assembly", "assemble_units", "unit_loads", "UnitLoadsResult", "reassemble"]
+__all__ = ["Assembly", "assemble_units", "unit_loads", "UnitLoadsResult", "reassemble",
+           "interface_stiffness"]
 
 _AX = {"x": 0, "y": 1, "z": 2}
 
@@ -241,6 +256,7 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
     fg = np.einsum("bij,bj->bi", Ke, sol.u[dofs])
     mult = asm.frame.attrs["multiplicity"]
     gsup = W.support_mask
+    gfree = ~gsup.reshape(-1)
     out = []
     max_clamp = 0.0
     figs = {"units": len(units), "nodes_whole": W.n_nodes, "bars_whole": W.n_bars,
@@ -296,13 +312,17 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
             # the clamp carries exactly the neighbour's force at that node, nothing more
             rc = float(np.abs(ra.reactions[clamp] - interface[clamp]).max())
             max_clamp = max(max_clamp, rc)
+        iface_dofs, S = interface_stiffness(sol.K, sol.K1, sol.K2, ae, W.bars, bm, nm, cut,
+                                            gfree)
         col = dict(u.attrs)
-        for key in ("bar_values", "bar_values_name", "violations"):
+        for key in ("bar_values", "bar_values_name", "violations", "interface_dofs",
+                    "interface_stiffness"):
             col.pop(key, None)
         # plain lists: the process executor's wire codec rejects empty arrays
         col.update({"cut_nodes": np.flatnonzero(cut).tolist(),
                     "fixed_nodes": np.flatnonzero(cut).tolist(),
                     "interface_loads": interface, "user_loads": share,
+                    "interface_dofs": iface_dofs.tolist(), "interface_stiffness": S,
                     "clamp_node": clamp, "global_nodes": nm,
                     "bar_force_error": err,
                     "design_load_N": float(np.linalg.norm(np.asarray(force, float)))})
@@ -326,6 +346,41 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
                       f"{p['bar_force_rel_error']:.2e}"])
     rep = Report(title="frame.unit_loads", figures=figs, checks={}, table=table)
     return UnitLoadsResult(out, W, rep)
+
+
+def interface_stiffness(K, K1, K2, area, bars, unit_bars, unit_nodes, cut, free):
+    """Local DOFs (6·node + component) of a unit's cut nodes that are free in the whole
+    structure, and the other units' stiffness condensed on them (dense, SI units).
+
+    K: whole stiffness (6k, 6k); K1, K2, area, bars: the whole structure's element data;
+    unit_bars/unit_nodes: the unit's global bar and node ids; cut: (k_u,) bool cut nodes;
+    free: (6k,) bool free DOFs of the whole structure."""
+    import scipy.sparse.linalg as spla
+
+    from .analysis import assemble
+
+    k = K.shape[0] // 6
+    gc = unit_nodes[cut]
+    lc = np.flatnonzero(cut)
+    B = (6 * gc[:, None] + np.arange(6)).reshape(-1)
+    Bl = (6 * lc[:, None] + np.arange(6)).reshape(-1)
+    keep = free[B]
+    B, Bl = B[keep], Bl[keep]
+    if B.size == 0:
+        return Bl, np.zeros((0, 0))
+    inside = np.zeros(k, bool)
+    inside[unit_nodes] = True
+    R = (6 * np.flatnonzero(~inside)[:, None] + np.arange(6)).reshape(-1)
+    R = R[free[R]]
+    others = np.setdiff1d(np.arange(len(bars)), unit_bars)
+    Ke = area[others, None, None] * K1[others] + (area[others] ** 2)[:, None, None] * K2[others]
+    KN = assemble(Ke, bars[others], k).tocsr()
+    S = KN[B][:, B].toarray()
+    if R.size:
+        KBR = KN[B][:, R].toarray()
+        X = spla.splu(K[R][:, R].tocsc()).solve(np.ascontiguousarray(KBR.T))
+        S = S - KBR @ X
+    return Bl, 0.5 * (S + S.T)
 
 
 def reassemble(units: list[Frame], whole_loads_from: Frame | None = None, *,

@@ -51,6 +51,10 @@ def _assert_improved(out, *, reach_box=(1.0, 1.0, 1.0), strict=True):
         assert fr.n_nodes == init.n_nodes
     for c0, c1 in zip(out["collapse_before"], out["collapse_after"], strict=True):
         assert c1 > c0
+    if "collapse_whole_after" in out:
+        # the reassembled structure too (the units optimized apart, against frozen interface
+        # forces plus the interface-stiffness bound of frame.optimize)
+        assert out["collapse_whole_after"] > out["collapse_whole_before"]
 
 
 def _small_two_unit_graph(tmp_path):

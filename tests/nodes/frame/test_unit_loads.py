@@ -119,6 +119,55 @@ def test_side_by_side_units_and_moments_at_the_cut():
     assert len(res.units[0].attrs["fixed_nodes"]) == 6
 
 
+def test_interface_stiffness_predicts_the_whole_after_a_unit_changes():
+    """S is the neighbours' stiffness condensed on the cut DOFs: when one unit changes (nodes
+    moved, areas scaled), that unit with S attached and the loads F_frozen + S u0_B carries
+    exactly the whole structure's new displacements (neighbours unchanged)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from fabflow.nodes.frame.analysis import solve_frame
+    from fabflow.nodes.frame.unit_loads import user_loads
+
+    g = _grid()
+    idx = np.arange(g.n_nodes).reshape(6, 7)
+    sets = [set(idx[:, :3].ravel()), set(idx[:, 2:5].ravel()), set(idx[:, 4:].ravel())]
+    res = unit_loads(_split(g, sets), [0.0, 0.0, -100.0], load_at="highest", load_axis="y",
+                     support_axis="y")
+    u1 = res.units[1]
+    D = np.asarray(u1.attrs["interface_dofs"])
+    S = u1.attrs["interface_stiffness"]
+    assert len(u1.attrs["cut_nodes"]) == 12 and S.shape == (len(D), len(D))
+    assert np.allclose(S, S.T) and np.linalg.eigvalsh(S).min() > -1e-9 * np.abs(S).max()
+    u0 = solve_frame(u1).u
+    # change the middle unit: interior nodes move by up to 2 mm, straight bars 1.5x thicker
+    rng = np.random.default_rng(4)
+    inner = np.setdiff1d(np.arange(u1.n_nodes), np.r_[u1.attrs["cut_nodes"],
+                                                      np.flatnonzero(u1.support_mask.any(1))])
+    P = u1.nodes.copy()
+    P[inner] += rng.uniform(-0.002, 0.002, (len(inner), 3))
+    u1m = u1.replace(nodes=P, area=np.where(u1.straight, 1.5 * u1.area, u1.area))
+    # the whole structure with the changed unit
+    asm = assemble_units([res.units[0], u1m, res.units[2]], support="frame", support_axis="y")
+    W = asm.frame
+    W = W.replace(loads=user_loads(W.nodes, [0.0, 0.0, -100.0], load_at="highest",
+                                   load_axis="y"))
+    uw = solve_frame(W).u.reshape(-1, 6)[asm.node_map[1]].reshape(-1)
+    # the unit alone with the condensed neighbours
+    sol = solve_frame(u1m)
+    n = 6 * u1m.n_nodes
+    K = sol.K + sp.coo_matrix((S.ravel(), (np.repeat(D, len(D)), np.tile(D, len(D)))),
+                              shape=(n, n)).tocsr()
+    f = u1m.load_vector.reshape(-1).copy()
+    f[D] += S @ u0[D]
+    free = ~u1m.support_mask.reshape(-1)
+    uu = np.zeros(n)
+    uu[free] = spla.spsolve(K[free][:, free].tocsc(), f[free])
+    assert np.abs(uu - uw).max() < 1e-8 * np.abs(uw).max()
+    # ... while the frozen interface forces alone miss the redistribution
+    assert np.abs(sol.u - uw).max() > 1e-3 * np.abs(uw).max()
+
+
 def test_unmatched_bar_ends_are_zipped_by_connectors():
     g = _grid()
     idx = np.arange(g.n_nodes).reshape(6, 7)
@@ -168,3 +217,37 @@ def test_optimize_keeps_cut_nodes_in_place():
     assert np.all(lb[cut] == 0) and np.all(ub[cut] == 0)
     free = np.setdiff1d(np.arange(u.n_nodes), np.r_[cut, np.flatnonzero(u.support_mask.any(1))])
     assert np.all(ub[free] > 0)
+
+
+def test_interface_rows_jacobian_matches_finite_differences():
+    from fabflow.nodes.frame.optimize import FrameProblem, OptParams
+
+    g = _grid()
+    idx = np.arange(g.n_nodes).reshape(6, 7)
+    units = _split(g, [set(idx[:, :4].ravel()), set(idx[:, 3:].ravel())])
+    res = unit_loads(units, [0.0, 0.0, -100.0], load_at="highest", load_axis="y", support_axis="y")
+    u = res.units[0]
+    pr = FrameProblem(u, OptParams(stress_screen=0.9, interface_tol=0.01))
+    assert pr.m_iface == len(u.attrs["interface_dofs"]) > 0
+    blk = slice(pr.m - pr.m_iface, pr.m)
+    # the initial design meets them exactly (Δ = 0), bounds ±interface_tol
+    assert np.abs(pr.constraints(pr.z0)[blk]).max() < 1e-9
+    assert np.all(pr.cl[blk] == -0.01) and np.all(pr.cu[blk] == 0.01)
+    rng = np.random.default_rng(2)
+    z = pr.z0.copy()
+    movable = pr.ub[:3 * pr.k] > pr.lb[:3 * pr.k]
+    z[:3 * pr.k] += rng.uniform(-0.5, 0.5, 3 * pr.k) * movable
+    z[3 * pr.k:] = rng.uniform(0.3, 1.0, pr.ns)
+    r, c = pr.jacobianstructure()
+    J = np.zeros((pr.m, pr.n))
+    J[r, c] = pr.jacobian(z)
+    # h = 1e-4 (in units of the 1 cm move limit): the rows are S·Δu with S ~ EA/l, so their
+    # round-off grows like 1/h below that (measured: 6e-8 at 1e-4, 5e-6 at 1e-6), while the
+    # O(h²) truncation stays far below the tolerance
+    h = 1e-4
+    fd = np.array([(pr.constraints(z + h * e)[blk] - pr.constraints(z - h * e)[blk]) / (2 * h)
+                   for e in np.eye(pr.n)]).T
+    assert np.abs(fd).max() > 1e-3  # the rows do depend on the design
+    assert np.abs(J[blk] - fd).max() < 1e-6 * np.abs(fd).max()
+    # off: no rows
+    assert FrameProblem(u, OptParams(interface_tol=0.0)).m_iface == 0
