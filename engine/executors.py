@@ -227,7 +227,13 @@ class ProcessExecutor(Executor):
             while self._queue:
                 if not self._idle:
                     if self._n_started < self.workers:
-                        self._idle.append(_Worker(self._ctx))
+                        try:
+                            self._idle.append(_Worker(self._ctx))
+                        except Exception as exc:  # noqa: BLE001 - e.g. no __main__ guard
+                            if self._busy or self._idle:
+                                return  # the running workers go on; retry later
+                            self._fail_queued(exc)
+                            return
                         self._n_started += 1
                     else:
                         return
@@ -246,6 +252,18 @@ class ProcessExecutor(Executor):
                     continue
                 w.task_id = tid
                 self._busy[tid] = w
+
+    def _fail_queued(self, exc: BaseException) -> None:
+        """No worker process could be started: fail every queued task with the reason."""
+        why = f"{type(exc).__name__}: {exc}".strip()
+        hint = (" (a script that starts process runs needs `if __name__ == \"__main__\":`"
+                " around them)" if "bootstrapping phase" in why else "")
+        while self._queue:
+            tid, _ = self._queue.popleft()
+            fut = self._jobs.pop(tid)[0]
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(TaskFailed("could not start a worker process: "
+                                             + why.splitlines()[0] + hint))
 
     def _loop(self) -> None:
         while True:

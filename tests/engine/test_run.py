@@ -345,3 +345,20 @@ def test_requested_outputs_run_only_what_they_need(reg):
     assert r.outputs == {"b": 4.0} and set(r.status) == {"a", "b"}
     with pytest.raises(GraphError, match="no graph output 'zz'"):
         Engine(registry=reg).run(g2, outputs=["zz"])
+
+
+def test_worker_that_cannot_start_fails_the_run_with_the_reason(reg, monkeypatch):
+    from fabflow.engine import executors
+
+    def no_start(ctx):
+        raise RuntimeError("An attempt has been made to start a new process before the\n"
+                           "current process has finished its bootstrapping phase.")
+
+    monkeypatch.setattr(executors, "_Worker", no_start)
+    with executors.ProcessExecutor(2) as ex:
+        t0 = time.time()
+        r = Engine(registry=reg).run(G(MAP, reg), executor=ex)
+    assert not r.ok and time.time() - t0 < 30  # fails, does not hang
+    errors = [s.error for s in r.status.values() if s.error]
+    assert errors and "could not start a worker process" in str(errors[0])
+    assert "__main__" in str(errors[0])
