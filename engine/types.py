@@ -157,7 +157,7 @@ def _feed(h: Any, v: Any) -> None:
             for x in a.ravel():
                 _feed(h, x)
         else:
-            h.update(memoryview(a).cast("B"))
+            h.update(memoryview(a.reshape(-1)).cast("B"))  # 1-D: empty arrays too
     elif isinstance(v, bool) or v is None:
         h.update(b"B" + repr(v).encode())
     elif isinstance(v, int):

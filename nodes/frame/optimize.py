@@ -683,7 +683,7 @@ def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Fra
     dia[problem.s_idx] = np.sqrt(4 * problem.a_max / np.pi)
     removed = f.bars[~keep]
     attrs = {**{k: v for k, v in f.attrs.items() if k not in ("bar_values", "violations")},
-             "removed_bars": removed.tolist()}  # lists: the wire codec rejects empty arrays
+             "removed_bars": removed.tolist()}  # a list: JSON-friendly in the files
     out = f.replace(nodes=P, bars=f.bars[keep], bar_kind=f.bar_kind[keep], area=area[keep],
                     diameter=dia[keep], attrs=attrs)
     return out, removed.tolist()

@@ -318,7 +318,7 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
         for key in ("bar_values", "bar_values_name", "violations", "interface_dofs",
                     "interface_stiffness"):
             col.pop(key, None)
-        # plain lists: the process executor's wire codec rejects empty arrays
+        # node lists as plain lists (JSON-friendly in the written files)
         col.update({"cut_nodes": np.flatnonzero(cut).tolist(),
                     "fixed_nodes": np.flatnonzero(cut).tolist(),
                     "interface_loads": interface, "user_loads": share,

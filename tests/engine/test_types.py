@@ -27,6 +27,12 @@ def test_fingerprints_include_dtype_and_shape():
     assert fingerprint({"a": 1, "b": 2}) == fingerprint({"b": 2, "a": 1})
     assert fingerprint([1, 2]) != fingerprint((1, 2))
     assert fingerprint("ab") != fingerprint(["a", "b"])
+    # empty arrays of any shape (a unit without cut nodes has a (0, 0) interface stiffness)
+    empties = [np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((3, 0)), np.zeros(0)]
+    assert len({fingerprint(e) for e in empties}) == 4
+    # a non-contiguous view hashes like its contiguous copy
+    b = np.arange(12.0).reshape(3, 4)
+    assert fingerprint(b[:, ::2]) == fingerprint(np.ascontiguousarray(b[:, ::2]))
 
 
 def test_fingerprint_is_content_based():
