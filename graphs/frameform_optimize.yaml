@@ -32,6 +32,7 @@ inputs:
   keep_collapse: {type: bool, default: true}
   stress_screen: {type: float, default: 0.97}
   interface_tol: {type: float, default: 0.01}
+  move_limit: {type: float, default: 0.01}
   max_iter: {type: int, default: 150}
   reach_box: {type: list, default: [1.0, 1.0, 1.0]}
 nodes:
@@ -45,7 +46,7 @@ nodes:
     in: {frame: loads.units, target: $target, art_field: $art_field}
     params: {w_art: $w_art, w_sparse: $w_sparse, fixed_topology: $fixed_topology,
              keep_collapse: $keep_collapse, stress_screen: $stress_screen,
-             interface_tol: $interface_tol,
+             interface_tol: $interface_tol, move_limit: $move_limit,
              max_iter: $max_iter, reach_box: $reach_box}
   collapse_before:
     type: frame.collapse_load

@@ -12,6 +12,7 @@ inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 90}}}
   letter: {type: str, default: S}
   w_art: {type: float, default: 1.0}
+  move_limit: {type: float, default: 0.01}
   max_iter: {type: int, default: 150}
 nodes:
   wall:
@@ -24,7 +25,8 @@ nodes:
   ff2:
     type: frameform_optimize.yaml
     in: {frames: wall.frames, target: $surface, art_field: letter_field}
-    params: {force: [0.0, 0.0, -300.0], w_art: $w_art, fixed_topology: true,
+    params: {force: [0.0, 0.0, -300.0], w_art: $w_art, move_limit: $move_limit,
+             fixed_topology: true,
              reach_box: [2.0, 2.0, 2.0], max_iter: $max_iter}
 outputs:
   letter_field: letter_field
