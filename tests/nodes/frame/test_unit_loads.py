@@ -202,14 +202,19 @@ def test_frameform_units_on_a_plate_and_node_wrappers():
         unit_loads_node(frames, force=[1.0, 2.0])
 
 
-def test_optimize_keeps_cut_nodes_in_place():
-    from fabflow.nodes.frame.optimize import FrameProblem, OptParams
-
+def _left_unit() -> Frame:
+    """The left one of two side-by-side grid units (sharing column 3) from unit_loads."""
     g = _grid()
     idx = np.arange(g.n_nodes).reshape(6, 7)
     units = _split(g, [set(idx[:, :4].ravel()), set(idx[:, 3:].ravel())])
     res = unit_loads(units, [0.0, 0.0, -100.0], load_at="highest", load_axis="y", support_axis="y")
-    u = res.units[0]
+    return res.units[0]
+
+
+def test_optimize_keeps_cut_nodes_in_place():
+    from fabflow.nodes.frame.optimize import FrameProblem, OptParams
+
+    u = _left_unit()
     prob = FrameProblem(u, OptParams(max_iter=5))
     lb = prob.lb[:3 * u.n_nodes].reshape(-1, 3)
     ub = prob.ub[:3 * u.n_nodes].reshape(-1, 3)
@@ -222,11 +227,7 @@ def test_optimize_keeps_cut_nodes_in_place():
 def test_interface_rows_jacobian_matches_finite_differences():
     from fabflow.nodes.frame.optimize import FrameProblem, OptParams
 
-    g = _grid()
-    idx = np.arange(g.n_nodes).reshape(6, 7)
-    units = _split(g, [set(idx[:, :4].ravel()), set(idx[:, 3:].ravel())])
-    res = unit_loads(units, [0.0, 0.0, -100.0], load_at="highest", load_axis="y", support_axis="y")
-    u = res.units[0]
+    u = _left_unit()
     pr = FrameProblem(u, OptParams(stress_screen=0.9, interface_tol=0.01))
     assert pr.m_iface == len(u.attrs["interface_dofs"]) > 0
     blk = slice(pr.m - pr.m_iface, pr.m)
