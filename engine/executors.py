@@ -127,10 +127,27 @@ class SerialExecutor(Executor):
 
 # ---------------------------------------------------------------------------------------------
 # process pool with killable workers
-def _worker_main(conn: Connection) -> None:
+def _watch_owner(owner: int, interval: float = 1.0) -> None:
+    """Exit this worker when the process that owns the pool is gone (killed by SIGTERM or
+    SIGKILL, its atexit handlers never ran): a solver call in the main thread would otherwise
+    keep computing, orphaned, for as long as it takes."""
+    while True:
+        time.sleep(interval)
+        try:
+            os.kill(owner, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # pragma: no cover - the pid was reused by another user
+            os._exit(1)
+
+
+def _worker_main(conn: Connection, owner: int | None = None) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    if owner is not None:
+        threading.Thread(target=_watch_owner, args=(owner,), name="fabflow-owner-watch",
+                         daemon=True).start()
     while True:
         try:
             msg = conn.recv()
@@ -162,7 +179,7 @@ def _worker_main(conn: Connection) -> None:
 class _Worker:
     def __init__(self, ctx: Any) -> None:
         self.conn, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child,), daemon=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True)
         self.proc.start()
         child.close()
         self.task_id: int | None = None

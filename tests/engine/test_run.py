@@ -362,3 +362,61 @@ def test_worker_that_cannot_start_fails_the_run_with_the_reason(reg, monkeypatch
     errors = [s.error for s in r.status.values() if s.error]
     assert errors and "could not start a worker process" in str(errors[0])
     assert "__main__" in str(errors[0])
+
+
+def test_workers_exit_when_the_owner_is_killed(tmp_path):
+    """SIGKILL of the process that owns a pool (no atexit, no cleanup) leaves no worker
+    computing on: each worker watches its owner."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = tmp_path / "owner.py"
+    script.write_text(textwrap.dedent("""
+        import sys, time
+        from fabflow.engine.executors import ProcessExecutor
+        from fabflow.engine.graph import parse_graph
+        from fabflow.engine.registry import Registry
+        from fabflow.engine.run import Engine
+        import threading
+
+        if __name__ == "__main__":
+            reg = Registry()
+            reg.add_module("tests.engine.testnodes")
+            g = parse_graph("nodes:\\n  a: {type: t.const}\\n  s: {type: t.stuck, in: {a: a}, "
+                            "params: {seconds: 120}}\\noutputs: {s: s}\\n", registry=reg)
+            ex = ProcessExecutor(1)
+            threading.Thread(target=Engine(registry=reg).run, args=(g,),
+                             kwargs={"executor": ex}, daemon=True).start()
+            while ex._next < 2 or not ex._busy:  # the stuck node (the 2nd task) is running
+                time.sleep(0.05)
+            time.sleep(0.3)
+            print(next(iter(ex._busy.values())).proc.pid, flush=True)
+            time.sleep(120)
+    """))
+    root = Path(__file__).resolve().parents[2]
+    p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                         cwd=root, env={**os.environ, "PYTHONPATH": str(root)})
+    try:
+        worker = int(p.stdout.readline())
+        os.kill(worker, 0)  # the worker is running the stuck node
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+        t0 = time.time()
+        while time.time() - t0 < 10:
+            try:
+                os.kill(worker, 0)
+                with open(f"/proc/{worker}/stat") as f:  # a zombie has exited already
+                    if f.read().split(") ")[1].startswith("Z"):
+                        break
+            except (ProcessLookupError, FileNotFoundError):
+                break
+            time.sleep(0.2)
+        else:
+            os.kill(worker, signal.SIGKILL)
+            raise AssertionError("the worker outlived its owner by 10 s")
+    finally:
+        if p.poll() is None:
+            p.kill()
