@@ -2,7 +2,7 @@
 
 1. The three stool units (FrameForm I pipeline of graphs/frameform_stool.yaml, 1500 N on the
    top ring) optimized one after the other (serial executor) and in parallel (process executor,
-   2 workers), in the same run; target speed-up >= 1.7x.
+   one worker per unit), in the same run; target speed-up >= 1.7x.
 2. The letter wall (graphs/frameform_wall.yaml's single unit, 300 N, letter S as the artistic
    target, topology fixed): time against the thesis's 67-119 min (target <= 5 min), peak RSS
    (target < 2 GiB).
@@ -130,7 +130,10 @@ def main() -> int:
     # the faster of each pair counts (the machine is shared)
     from fabflow.engine.executors import make_executor
 
-    pool = make_executor("process", 2)
+    # one worker per unit: three CPU-bound workers share the 2 cores (makespan about the total
+    # CPU time / 2), where 2 workers leave the third unit for a second round (at best 1.5x for
+    # three equal units)
+    pool = make_executor("process", len(ul.units))
     run_graph(g, pool, frames=ul.units[:2], target=stool)  # warm-up (also fills no cache:
     # every run below uses a fresh Engine)
     best_s = best_p = None
@@ -138,7 +141,8 @@ def main() -> int:
         o_s, t_s, c_s = run_graph(g, "serial", frames=ul.units, target=stool)
         print(f"  one after the other (serial): {t_s:.1f} s wall, {c_s:.1f} s CPU, {load()}")
         o_p, t_p, _ = run_graph(g, pool, frames=ul.units, target=stool)
-        print(f"  in parallel (process executor, 2 workers): {t_p:.1f} s wall, {load()}")
+        print(f"  in parallel (process executor, {len(ul.units)} workers): {t_p:.1f} s wall, "
+              f"{load()}")
         if best_s is None or t_s < best_s[1]:
             best_s = (o_s, t_s)
         if best_p is None or t_p < best_p[1]:
@@ -152,10 +156,10 @@ def main() -> int:
     sp = t_s / t_p
     times = [r.figures["time_s"] for r in o_s["report"]]
     per_unit = sum(times)
-    ideal = per_unit / max(per_unit / 2, max(times))
+    ideal = per_unit / max(per_unit / (os.cpu_count() or 1), max(times))
     print(f"  speed-up (best of 2 each) {sp:.2f}x (target >= 1.7x: "
-          f"{'met' if sp >= 1.7 else 'MISSED'}); best possible on 2 free cores with unit "
-          f"times {', '.join(f'{t:.1f}' for t in times)} s: {ideal:.2f}x")
+          f"{'met' if sp >= 1.7 else 'MISSED'}); best possible on {os.cpu_count()} free cores "
+          f"with unit times {', '.join(f'{t:.1f}' for t in times)} s: {ideal:.2f}x")
     ok &= sp >= 1.7
     # 2. letter wall
     wall = make_primitive("wall", resolution=90)
@@ -182,7 +186,7 @@ def main() -> int:
     print(f"2x2 wall: FrameForm I {dt4:.1f} s, {len(u4.units)} units "
           f"({', '.join(str(u.n_bars) for u in u4.units)} bars)")
     g4 = opt_graph(tmp)
-    o4, t4, c4 = run_graph(g4, "process", 2, frames=u4.units, target=wall)
+    o4, t4, c4 = run_graph(g4, "process", len(u4.units), frames=u4.units, target=wall)
     print(f"  2x2 units in parallel: {t4:.1f} s wall, {c4:.1f} s CPU, {load()}")
     print("\n".join(summary(u4.units, o4["frame"], o4["report"])))
     w4 = reassemble(o4["frame"])
