@@ -31,6 +31,8 @@ pick frameform_stool/frames_0.png frameform_stool_frame.png
 pick frameform_stool/optimized_0.png frameform_stool_optimized.png
 pick frameform_stool/history_0.png frameform_stool_history.png
 pick frameform_stool/whole_optimized.png frameform_stool_whole.png
+run frameform_wall_topology
+pick frameform_wall_topology/optimized_0.png frameform_wall_topology.png
 run sculpt_relief
 pick sculpt_relief/crossing_preview.png sculpt_relief_crossing.png
 pick sculpt_relief/parallel_preview.png sculpt_relief_parallel.png

@@ -10,9 +10,10 @@ description: >
   Defaults: keep_collapse (the stress bounds hold at the initial collapse factor + 2 %, so the
   collapse load cannot fall) with stress_screen 0.97 (per-bar stress rows only for the near-
   critical bars, one KS row for the rest: about 5-15 s per stool unit), fixed_topology (shape
-  optimization with every straight bar kept: with free areas and keep_collapse IPOPT did not
-  get feasible within 150 iterations on the table units and the weight barely moved on the
-  stool; without keep_collapse bars are removed but the collapse load falls), max_iter 150,
+  optimization with every straight bar kept: on the stool the straight bars carry the load
+  down, and with free areas and keep_collapse IPOPT thins them to 0.5-0.97 a_max, none below
+  the removal threshold, so rounding them back to a_max made the units heavier; set it false
+  where straight bars carry little, as frameform_wall_topology.yaml does), max_iter 150,
   interface_tol 0.01 (the force the neighbours would answer a change of a unit's cut-node
   displacements with stays below 1 % of the largest interface force: with the frozen forces
   alone the reassembled stool's collapse load fell from 29.6 to 28.9 kN, with the bound it

@@ -52,6 +52,7 @@ import dataclasses
 import time
 
 import numpy as np
+import scipy.sparse as sp
 
 from fabflow.engine import NodeError
 
@@ -670,6 +671,32 @@ class OptResult:
     message: str
 
 
+def keep_connected(frame: Frame, keep: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Put removed bars back, thickest first, until every connected part of the kept bars
+    holds a support: removing thin straight bars must not cut a piece of the frame loose (a
+    short continuous bar held only by straight bars became a free 6-node part on the wall)."""
+    from scipy.sparse.csgraph import connected_components
+
+    keep = keep.copy()
+    sup = frame.support_mask.any(axis=1)
+    k = frame.n_nodes
+    on_bars = np.zeros(k, bool)
+    on_bars[frame.bars.ravel()] = True
+    for b in np.flatnonzero(~keep)[np.argsort(-a[~keep], kind="stable")]:
+        e = frame.bars[keep]
+        g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k))
+        _, lab = connected_components(g, directed=False)
+        held = np.zeros(lab.max() + 1, bool)
+        held[lab[sup]] = True
+        loose = on_bars & ~held[lab]
+        if not loose.any():
+            break
+        i, j = frame.bars[b]
+        if (loose[i] or loose[j]) and lab[i] != lab[j]:
+            keep[b] = True
+    return keep
+
+
 def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Frame, list]:
     """Remove straight bars below the area threshold, set the rest to a_max."""
     f = problem.frame
@@ -677,6 +704,7 @@ def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Fra
     keep = np.ones(f.n_bars, bool)
     if not prm.fixed_topology:
         keep[problem.s_idx] = a[problem.s_idx] >= prm.area_threshold * problem.a_max
+        keep = keep_connected(f, keep, a)
     area = f.area.copy()
     area[problem.s_idx] = problem.a_max
     dia = f.diameter.copy()

@@ -92,7 +92,8 @@ def test_example_graphs_validate():
     reg = _registry()
     for name in ("frameform_optimize.yaml", "frameform_wall_letter.yaml",
                  "frameform_wall_loadcases.yaml", "frameform_wall_2x2_opt.yaml",
-                 "frameform_stool.yaml", "frameform_table.yaml"):
+                 "frameform_stool.yaml", "frameform_table.yaml",
+                 "frameform_wall_topology.yaml"):
         load_graph(GRAPHS / name, reg)
 
 
@@ -111,6 +112,17 @@ def test_stool_and_table_end_to_end(name):
 def test_letter_wall(letter):
     out = _run(GRAPHS / "frameform_wall_letter.yaml", letter=letter)
     _assert_improved(out, reach_box=(2.0, 2.0, 2.0))
+
+
+@pytest.mark.slow
+def test_wall_topology_removes_bars():
+    out = _run(GRAPHS / "frameform_wall_topology.yaml")
+    _assert_improved(out, reach_box=(2.0, 2.0, 2.0))
+    (rep,) = out["report"]
+    f = rep.figures
+    # most horizontal straight bars go under the top load (measured 645 -> 239)
+    assert f["straight_bars_after"] < 0.6 * f["straight_bars_before"]
+    assert f["weight_kg_after"] < 0.85 * f["weight_kg_before"]
 
 
 @pytest.mark.slow

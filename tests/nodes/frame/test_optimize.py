@@ -149,6 +149,25 @@ def test_fixed_topology_keeps_bars():
     assert res.report.figures["fabricable"]
 
 
+def test_bar_removal_never_cuts_a_part_loose():
+    from fabflow.nodes.frame.analysis import check_mechanism
+    from fabflow.nodes.frame.optimize import keep_connected
+    from fabflow.nodes.frame.types import grid_frame
+
+    g = grid_frame(5, 4)  # row 0 clamped; rows joined only by straight bars
+    a = np.random.default_rng(0).uniform(0.1, 1.0, g.n_bars)
+    keep = g.continuous.copy()  # every straight bar "removed": rows 1-3 would float
+    out = keep_connected(g, keep, a)
+    restored = np.flatnonzero(out & ~keep)
+    assert len(restored) == 3  # one bar per loose row, no more
+    s = np.flatnonzero(g.straight)
+    assert s[np.argmax(a[s])] in restored  # thickest first
+    kept = g.replace(bars=g.bars[out], bar_kind=g.bar_kind[out], area=g.area[out],
+                     diameter=g.diameter[out])
+    check_mechanism(kept)  # no free part left
+    assert np.array_equal(keep_connected(g, np.ones(g.n_bars, bool), a), np.ones(g.n_bars, bool))
+
+
 @pytest.mark.slow
 def test_stool_unit_optimization():
     f = stool_unit()
