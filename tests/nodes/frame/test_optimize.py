@@ -133,13 +133,22 @@ def test_iteration_limit_keeps_a_feasible_design():
 
 
 def test_unfabricable_result_is_reported():
-    # removing every straight bar leaves the upper continuous bars unconnected
+    from fabflow.nodes.frame.fabrication import FabParams, check_report
+
+    # straight bars of at least 20 cm: no move within 1 cm makes the stool unit's bars that long
     f = stool_unit(3, 4)
-    res = optimize_frame(f, OptParams(max_iter=3, area_threshold=1.0 + 1e-9))
+    res = optimize_frame(f, OptParams(max_iter=3, fab=FabParams(straight_min=0.2)))
     assert not res.report.figures["fabricable"]
-    assert not res.report.checks["stable"]["passed"]
-    assert "not supported" in res.report.checks["stable"]["description"] or \
-        "no supports" in res.report.checks["stable"]["description"]
+    assert not res.report.checks["straight_min"]["passed"]
+    assert res.report.checks["straight_min"]["count"] == int(res.frame.straight.sum())
+    # a frame cut into a loose part is reported as not stable (frame.optimize itself never
+    # removes bars that way, see test_bar_removal_never_cuts_a_part_loose)
+    keep = f.continuous
+    loose = f.replace(bars=f.bars[keep], bar_kind=f.bar_kind[keep], area=f.area[keep],
+                      diameter=f.diameter[keep])
+    rep = check_report(loose, FabParams(), stress=True)
+    assert not rep.figures["fabricable"] and not rep.checks["stable"]["passed"]
+    assert "no supports" in rep.checks["stable"]["description"]
 
 
 def test_fixed_topology_keeps_bars():
