@@ -387,8 +387,26 @@ class ProcessExecutor(Executor):
 
 
 # ---------------------------------------------------------------------------------------------
+_DASK_TOPIC = "fabflow-progress"
+
+
+def _run_task_dask(task: Task, key: str) -> TaskResult:
+    """run_task inside a Dask worker: progress goes to the client as worker events on
+    ``_DASK_TOPIC`` (``(key, fraction, message)``); warnings come back with the result."""
+    from distributed import get_worker
+
+    worker = get_worker()
+
+    def progress(f: float, m: str | None) -> None:
+        worker.log_event(_DASK_TOPIC, (key, float(f), m))
+
+    return run_task(task, progress, None, None)
+
+
 class DaskExecutor(Executor):
-    """Runs tasks on a Dask ``distributed`` cluster; task keys are the engine's cache keys."""
+    """Runs tasks on a Dask ``distributed`` cluster; task keys are the engine's cache keys.
+    Progress reaches the engine as worker events (``Client.subscribe_topic``); events that
+    arrive after their task finished are dropped."""
 
     name = "dask"
     max_inflight = 256
@@ -404,14 +422,38 @@ class DaskExecutor(Executor):
                 n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                 host="127.0.0.1", dashboard_address=None, silence_logs=40)
             self.client = Client(self._cluster)
+        self._progress: dict[str, list[Callable]] = {}
+        self._plock = threading.Lock()
+        self.client.subscribe_topic(_DASK_TOPIC, self._on_event)
+
+    def _on_event(self, event: Any) -> None:
+        try:
+            key, f, m = event[1]
+        except (TypeError, ValueError, IndexError):
+            return
+        with self._plock:
+            cbs = list(self._progress.get(key, ()))
+        for cb in cbs:
+            cb(f, m)
 
     def submit(self, task, on_progress=None, on_warning=None, cancelled=None) -> Future:
         fut: Future = Future()
         fut.set_running_or_notify_cancel()
-        dfut = self.client.submit(run_task, task, key=f"{task.node_id}-{task.key}", pure=False)
+        key = f"{task.node_id}-{task.key}"
+        if on_progress is not None:
+            with self._plock:
+                self._progress.setdefault(key, []).append(on_progress)
+        dfut = self.client.submit(_run_task_dask, task, key, key=key, pure=False)
         fut._fabflow_dask = dfut  # type: ignore[attr-defined]
 
         def done(df: Any) -> None:
+            if on_progress is not None:
+                with self._plock:
+                    cbs = self._progress.get(key, [])
+                    if on_progress in cbs:
+                        cbs.remove(on_progress)
+                    if not cbs:
+                        self._progress.pop(key, None)
             if fut.done():
                 return
             try:

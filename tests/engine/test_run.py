@@ -162,14 +162,20 @@ def test_events_and_warnings(reg):
           w: {type: t.warn, in: {a: s}}
         outputs: {w: w}
     """, reg)
-    for ex in ("serial", "process"):
+    for ex in ("serial", "process", "dask"):
         evs = []
-        r = Engine(registry=reg).run(g, executor=ex, on_event=evs.append)
+        r = Engine(registry=reg).run(g, executor=ex, on_event=evs.append, workers=1)
         kinds = [e.kind for e in evs]
         assert kinds[0] == "run_started" and kinds[-1] == "run_finished"
         assert [e.seq for e in evs] == list(range(1, len(evs) + 1))
         prog = [e.data["fraction"] for e in evs if e.kind == "node_progress"]
-        assert prog == sorted(prog) and prog[-1] == 1.0 and len(prog) == 5
+        assert prog == sorted(prog)
+        if ex == "dask":
+            # worker events travel through the scheduler: they may trail the result, and the
+            # ones that arrive after the node finished are dropped
+            assert 1 <= len(prog) <= 5, prog
+        else:
+            assert prog[-1] == 1.0 and len(prog) == 5
         assert any(e.kind == "warning" and e.data["message"] == "this is a warning"
                    for e in evs)
         fin = [e for e in evs if e.kind == "node_finished"]
