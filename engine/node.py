@@ -123,6 +123,7 @@ class NodeSpec:
     multi_output: bool
     takes_ctx: bool
     category: str = ""
+    reads: tuple[str, ...] = ()  # params naming input files: their stamps join the cache keys
 
     @property
     def module(self) -> str:
@@ -270,8 +271,13 @@ def _output_fields(ret: Any) -> list[tuple[str, Any]] | None:
     return None
 
 
-def node(name: str, *, version: int = 1, output: str = "out", category: str = "") -> Callable:
-    """Register a plain function as node type ``name`` (see the module docstring)."""
+def node(name: str, *, version: int = 1, output: str = "out", category: str = "",
+         reads: tuple[str, ...] = ()) -> Callable:
+    """Register a plain function as node type ``name`` (see the module docstring).
+
+    ``reads`` names the params that are input files (e.g. ``("path",)``): the engine adds each
+    file's size and modification time to the node's cache keys, so an edited file is read
+    again (a cached result for the same path string would otherwise be reused)."""
 
     def wrap(func: Callable) -> Callable:
         sig = inspect.signature(func)
@@ -310,7 +316,10 @@ def node(name: str, *, version: int = 1, output: str = "out", category: str = ""
         func.__fabflow_node__ = NodeSpec(
             name=name, version=int(version), func=func, inputs=tuple(inputs),
             params=tuple(params), outputs=outputs, doc=doc, multi_output=multi,
-            takes_ctx=takes_ctx, category=category)
+            takes_ctx=takes_ctx, category=category, reads=tuple(reads))
+        unknown = [r for r in reads if r not in {q.name for q in params}]
+        if unknown:
+            raise TypeError(f"node {name}: reads={unknown} are not keyword-only params")
         return func
 
     return wrap

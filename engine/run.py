@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import itertools
+import os
 import queue
 import threading
 import time
@@ -116,6 +117,19 @@ class RunResult:
                 "nodes": {k: s.to_dict() for k, s in self.status.items()}}
 
 
+def _file_stamp(path: Any) -> list:
+    """(real path, size, mtime in ns) of an input file named by a param; the bare value when it
+    is not a readable file (the node then reports the problem)."""
+    if not isinstance(path, str) or not path:
+        return [path]
+    real = os.path.realpath(os.path.expanduser(path))
+    try:
+        st = os.stat(real)
+    except OSError:
+        return [real, None]
+    return [real, st.st_size, st.st_mtime_ns]
+
+
 def _h(*parts: Any) -> str:
     h = hashlib.blake2b(digest_size=20)
     for p in parts:
@@ -177,7 +191,9 @@ class Engine:
 
     @staticmethod
     def _params_fp(fn: FlatNode) -> str:
-        return fingerprint(fn.params)
+        if not fn.spec.reads:
+            return fingerprint(fn.params)
+        return fingerprint([fn.params, [_file_stamp(fn.params.get(r)) for r in fn.spec.reads]])
 
     # -- keys ------------------------------------------------------------------------------------
     def _structural_keys(self, flat: dict[str, FlatNode], order: list[str]) -> dict[str, str]:

@@ -11,7 +11,7 @@ from fabflow.nodes.types import Mesh, ScalarField
 __all__ = ["texture"]
 
 
-@node("field.texture", version=1)
+@node("field.texture", version=1, reads=("image",))
 def texture(mesh: Mesh, *, letter: str = "S", image: str = "",
             axis: Literal["fit", "x", "y", "z"] = "fit",
             fit: Literal["contain", "stretch"] = "contain",

@@ -16,7 +16,7 @@ from fabflow.nodes.types import Mesh
 __all__ = ["load", "save", "info", "primitive"]
 
 
-@node("mesh.load", version=1)
+@node("mesh.load", version=1, reads=("path",))
 def load(*, path: str, repair: bool = True, ctx: Context = None) -> Mesh:
     """Read a triangle mesh from OBJ, PLY (polygons, triangle strips), STL, OFF or GLB.
 

@@ -86,6 +86,33 @@ def test_disk_cache_survives_engines(reg, tmp_path):
     assert [r["node"] for r in rows if r["action"] == "recompute"] == ["m", "s"]
 
 
+def test_an_edited_input_file_is_read_again(reg, tmp_path):
+    import os
+
+    f = tmp_path / "n.txt"
+    f.write_text("1.5")
+    g = G(f"""
+        nodes:
+          r: {{type: t.readnum, params: {{path: "{f}"}}}}
+          m: {{type: t.mul, in: {{a: r}}, params: {{k: 2}}}}
+        outputs: {{m: m}}
+    """, reg)
+    e = Engine(registry=reg, cache_dir=str(tmp_path / "cache"))
+    assert e.run(g).outputs["m"] == 3.0
+    assert e.run(g).computed == []  # unchanged file: all cached
+    f.write_text("2.25")
+    st = f.stat()
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # a distinct stamp
+    r = e.run(g)
+    assert r.outputs["m"] == 4.5 and "r" in r.computed
+    # ... also for a fresh engine on the same disk cache
+    assert Engine(registry=reg, cache_dir=str(tmp_path / "cache")).run(g).outputs["m"] == 4.5
+    with pytest.raises(TypeError, match="reads"):
+        from fabflow.engine import node
+
+        node("t.badreads", reads=("nope",))(lambda *, path="": 0.0)
+
+
 MAP = """
     nodes:
       r: {type: t.range, params: {n: 100}}

@@ -17,6 +17,13 @@ def const(*, value: float = 1.0) -> float:
     return float(value)
 
 
+@node("t.readnum", version=1, reads=("path",))
+def readnum(*, path: str) -> float:
+    """The number written in a text file."""
+    with open(path) as f:
+        return float(f.read())
+
+
 @node("t.add", version=1)
 def add(a: float, b: float = 0.0, *, offset: float = 0.0) -> float:
     return a + b + offset
