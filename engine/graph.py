@@ -743,6 +743,7 @@ def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, 
     params: dict[str, Any] = {}
     for ps in spec.params:
         v = n.params.get(ps.name, ps.default)
+        literal = not isinstance(v, Ref)  # written in this graph file (not bound or --set)
         if isinstance(v, Ref):
             s = (inputs or {}).get(v.input)
             if s is None or not s.is_value:
@@ -755,12 +756,15 @@ def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, 
             if key in overrides:  # an input's default node answers to "surface.shape" too
                 v = overrides[key]
                 used.add(key)
+                literal = False
                 break
         problem = ps.check(v) if (v is not None or ps.required) else None
         if problem:
             problems.append(Problem(g.source, n.pos[0], n.pos[1],
                                     f"node {fid!r} param {ps.name!r} {problem}", ps.name))
         params[ps.name] = ps.coerce(v)
+        if literal and ps.name in spec.reads:
+            params[ps.name] = _beside_graph(params[ps.name], g.base_dir)
     mapped = []
     for p in spec.inputs:
         s = wired.get(p.name)
@@ -770,6 +774,19 @@ def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, 
         if _is_mapped(p.type, st):
             mapped.append(p.name)
     flat[fid] = FlatNode(fid, spec, wired, params, tuple(mapped))
+
+
+def _beside_graph(path: Any, base_dir: Path | None) -> Any:
+    """An input file written as a relative path in a graph file is looked up next to that
+    file first (as a project file would be), then, if it is not there, in the working
+    directory (the path is left as written)."""
+    if not isinstance(path, str) or not path or base_dir is None:
+        return path
+    p = Path(path).expanduser()
+    if p.is_absolute():
+        return path
+    cand = Path(base_dir) / p
+    return str(cand) if cand.exists() else path
 
 
 def _source_type(s: Source, flat: dict[str, FlatNode]) -> str:

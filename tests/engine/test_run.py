@@ -453,3 +453,32 @@ def test_workers_exit_when_the_owner_is_killed(tmp_path):
     finally:
         if p.poll() is None:
             p.kill()
+
+
+def test_relative_input_files_are_found_beside_their_graph_file(reg, tmp_path, monkeypatch):
+    from fabflow.engine.graph import load_graph
+
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "n.txt").write_text("7")
+    (tmp_path / "sub" / "m.txt").write_text("5")
+    (tmp_path / "sub" / "inner.yaml").write_text(textwrap.dedent("""
+        nodes:
+          r: {type: t.readnum, params: {path: m.txt}}
+        outputs: {r: r}
+    """))
+    (tmp_path / "main.yaml").write_text(textwrap.dedent("""
+        nodes:
+          a: {type: t.readnum, params: {path: n.txt}}
+          b: {type: sub/inner.yaml}
+          c: {type: t.add, in: {a: a, b: b}}
+        outputs: {c: c}
+    """))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    g = load_graph(tmp_path / "main.yaml", reg)
+    assert Engine(registry=reg).run(g).outputs["c"] == 12.0  # each file beside its graph
+    # a path given on the command line (--set) stays relative to the working directory
+    (elsewhere / "n.txt").write_text("1")
+    r = Engine(registry=reg).run(g, overrides={"a.path": "n.txt"})
+    assert r.outputs["c"] == 6.0
