@@ -42,7 +42,15 @@ so the Jacobian stays cheap; per-bar rows cost one adjoint each. Stresses are ev
 ``load_factor`` × the design load (``keep_collapse``: at least the initial collapse factor
 + ``collapse_margin``, so the collapse load cannot fall).
 
-The final frame (small straight bars removed, the rest at a_max) is re-analysed and re-checked
+Interface rows (units from ``frame.unit_loads``, which carry ``interface_dofs`` and the other
+units' condensed stiffness ``interface_stiffness`` S): ``−tol ≤ (S (u_B − u⁰_B))_i / F_ref ≤
+tol`` per free cut DOF, F_ref the largest interface force (moment rows: moment), tol =
+``interface_tol``. Frozen interface forces are right only while the cut nodes move as before;
+these rows bound the force the neighbours would answer a different motion with, so the
+reassembled structure keeps the bar forces each unit was optimized for (one adjoint per row).
+
+The final frame (small straight bars removed, never cutting a part loose: the thickest removed
+bars go back until every part holds a support; the rest at a_max) is re-analysed and re-checked
 with the exact per-bar rules of ``frame.check``; anything still violated is reported.
 """
 
@@ -100,7 +108,7 @@ class OptParams:
     load_factor: float = 1.0  # stress rows hold at load_factor × the design load
     keep_collapse: bool = False  # ... and at least at the initial collapse factor (+ margin)
     collapse_margin: float = 0.02
-    interface_tol: float = 0.01  # cut-node displacements within this fraction of the initial
+    interface_tol: float = 0.01  # |S Δu_cut| ≤ this × the largest interface force
     max_iter: int = 150
     tol: float = 1e-6
     outer_iterations: int = 1
@@ -315,7 +323,6 @@ class FrameProblem:
             self.crit = np.flatnonzero(ratio0 >= prm.stress_screen)
         nc = len(self.crit)
         self.m_stress = 2 * nc + 1 if prm.stress else 0
-        self.m = self.m_fab + self.m_stress
         cl = np.r_[np.full(self.m_fab, -2e19)]
         cu = np.r_[np.zeros(self.m_fab)]
         if prm.stress:
