@@ -55,9 +55,9 @@ on the unit's (free) cut DOFs B (Schur complement, the rest R of the structure e
 unit carries ``attrs['interface_dofs']`` (local DOF indices 6·node + component) and
 ``attrs['interface_stiffness']`` (S, N/m, N, N·m/rad); ``frame.optimize`` bounds ``S Δ``
 relative to the largest interface force (its ``interface_tol``), which keeps the reassembled
-structure's bar forces close to the ones each unit was optimized for (a measured example in
-the tests: the stool's whole-structure collapse load falls with frozen forces alone and rises
-with the bound).
+structure's bar forces close to the ones each unit was optimized for (measured on the stool:
+the reassembled collapse load fell 29.6 → 28.9 kN with frozen forces alone and rises to
+36.8 kN with the bound; the example tests assert the rise).
 """
 
 from __future__ import annotations
@@ -65,6 +65,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from fabflow.engine import NodeError
@@ -348,7 +349,9 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
     return UnitLoadsResult(out, W, rep)
 
 
-def interface_stiffness(K, K1, K2, area, bars, unit_bars, unit_nodes, cut, free):
+def interface_stiffness(K: sp.spmatrix, K1: np.ndarray, K2: np.ndarray, area: np.ndarray,
+                        bars: np.ndarray, unit_bars: np.ndarray, unit_nodes: np.ndarray,
+                        cut: np.ndarray, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Local DOFs (6·node + component) of a unit's cut nodes that are free in the whole
     structure, and the other units' stiffness condensed on them (dense, SI units).
 
