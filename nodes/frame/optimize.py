@@ -689,18 +689,23 @@ def keep_connected(frame: Frame, keep: np.ndarray, a: np.ndarray) -> np.ndarray:
     k = frame.n_nodes
     on_bars = np.zeros(k, bool)
     on_bars[frame.bars.ravel()] = True
-    for b in np.flatnonzero(~keep)[np.argsort(-a[~keep], kind="stable")]:
+
+    def parts():
         e = frame.bars[keep]
         g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(k, k))
         _, lab = connected_components(g, directed=False)
         held = np.zeros(lab.max() + 1, bool)
         held[lab[sup]] = True
-        loose = on_bars & ~held[lab]
+        return lab, on_bars & ~held[lab]
+
+    lab, loose = parts()
+    for b in np.flatnonzero(~keep)[np.argsort(-a[~keep], kind="stable")]:
         if not loose.any():
             break
         i, j = frame.bars[b]
         if (loose[i] or loose[j]) and lab[i] != lab[j]:
             keep[b] = True
+            lab, loose = parts()  # the parts change only when a bar goes back
     return keep
 
 
