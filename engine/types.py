@@ -9,6 +9,11 @@ the fields, and the subclass only says how it is written to files.
 Every subclass registers itself by its ``type_name`` (default: the class name) so that graphs,
 the CLI and the bridge can name it. The engine never looks inside a type beyond this protocol,
 so it stays free of geometry.
+
+File codecs and pictures live beside the types, not inside them: a domain registers a
+:class:`Codec` per type name (:func:`register_codec`), picture writers (:func:`register_picture`)
+and, for the round-trip test, an example value (:func:`register_example`). The engine knows only
+"type name -> codec"; a type without a codec of its own (or of a base class) is pickled.
 """
 
 from __future__ import annotations
@@ -16,9 +21,11 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import pickle
 import struct
 import types as _pytypes
 import typing
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -41,6 +48,15 @@ __all__ = [
     "write_value",
     "read_value",
     "plain_json",
+    "Codec",
+    "register_codec",
+    "register_picture",
+    "register_example",
+    "codec_for",
+    "pictures_for",
+    "CODECS",
+    "PICTURES",
+    "EXAMPLES",
 ]
 
 TYPE_REGISTRY: dict[str, type] = {}
@@ -49,13 +65,11 @@ TYPE_REGISTRY: dict[str, type] = {}
 class PortType:
     """Base of structured port values.
 
-    Subclasses are normally ``@dataclasses.dataclass(frozen=True, eq=False)``. Override
-    :meth:`write` / :meth:`read` for the file codec and :attr:`file_ext` for the main file's
-    extension. ``write`` may also write pictures (PNG) or CAD files next to the data file.
+    Subclasses are normally ``@dataclasses.dataclass(frozen=True, eq=False)``. Their file codec
+    and pictures are registered beside them (:func:`register_codec`, :func:`register_picture`).
     """
 
     type_name: ClassVar[str] = ""
-    file_ext: ClassVar[str] = ".pkl"
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -97,23 +111,6 @@ class PortType:
         fields = _from_wire(header["fields"], arrays)
         return cls(**fields)
 
-    # -- files -------------------------------------------------------------------------------
-    def write(self, path: Path) -> list[Path]:
-        """Write to ``path`` (its suffix is :attr:`file_ext`); return every file written."""
-        import pickle
-
-        path.write_bytes(pickle.dumps(self))
-        return [path]
-
-    @classmethod
-    def read(cls, path: Path) -> PortType:
-        import pickle
-
-        obj = pickle.loads(Path(path).read_bytes())
-        if not isinstance(obj, cls):
-            raise TypeError(f"{path}: holds a {type(obj).__name__}, expected {cls.__name__}")
-        return obj
-
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Report(PortType):
@@ -128,19 +125,9 @@ class Report(PortType):
     checks: dict = dataclasses.field(default_factory=dict)
     table: list = dataclasses.field(default_factory=list)
 
-    file_ext: ClassVar[str] = ".json"
-
     @property
     def passed(self) -> bool:
         return all(bool(c.get("passed", True)) for c in self.checks.values())
-
-    def write(self, path: Path) -> list[Path]:
-        path.write_text(json.dumps(_jsonable(self._fields()), indent=2))
-        return [path]
-
-    @classmethod
-    def read(cls, path: Path) -> Report:
-        return cls(**json.loads(Path(path).read_text()))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -348,13 +335,124 @@ def from_wire(header: dict, arrays: list[np.ndarray]) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------
+# file codecs, pictures and example values, registered beside the types by type name
+@dataclasses.dataclass(frozen=True)
+class Codec:
+    """How a port type is written to and read from files.
+
+    ``write(value, path)`` writes the main file ``path`` (whose suffix is ``ext``) and any files
+    beside it, and returns every file written; ``read(path)`` rebuilds an equal value.
+    """
+
+    ext: str
+    write: Callable[[Any, Path], list[Path]]
+    read: Callable[[Path], Any]
+
+
+CODECS: dict[str, Codec] = {}
+PICTURES: dict[str, list[Callable[[Any, Path], list[Path]]]] = {}
+EXAMPLES: dict[str, Callable[[], Any]] = {}
+
+
+def _key(tp: str | type) -> str:
+    return tp if isinstance(tp, str) else tp.type_name
+
+
+def register_codec(tp: str | type, ext: str, write: Callable[[Any, Path], list[Path]],
+                   read: Callable[[Path], Any]) -> Codec:
+    """Register the file codec of port type ``tp`` (a class or its type name); also for subclasses
+    that register none of their own."""
+    codec = Codec(ext, write, read)
+    CODECS[_key(tp)] = codec
+    return codec
+
+
+def register_picture(tp: str | type,
+                     draw: Callable[[Any, Path], list[Path]]) -> Callable[[Any, Path], list[Path]]:
+    """Register ``draw(value, stem) -> files``, run after the codec by :func:`write_value`
+    (``stem`` is the main file's path without its suffix); returns ``draw``."""
+    fns = PICTURES.setdefault(_key(tp), [])
+    if draw not in fns:
+        fns.append(draw)
+    return draw
+
+
+def register_example(tp: str | type, factory: Callable[[], Any]) -> Callable[[], Any]:
+    """Register a factory of a small, typical value of port type ``tp`` (the round-trip test
+    writes, reads, sends and receives one of each registered type)."""
+    EXAMPLES[_key(tp)] = factory
+    return factory
+
+
+def _mro_names(tp: str | type) -> list[str]:
+    cls = TYPE_REGISTRY.get(tp) if isinstance(tp, str) else tp
+    if cls is None:
+        return [tp] if isinstance(tp, str) else []
+    return [c.type_name for c in cls.__mro__ if isinstance(c, type) and issubclass(c, PortType)
+            and c is not PortType]
+
+
+def _pickle_write(value: Any, path: Path) -> list[Path]:
+    path.write_bytes(pickle.dumps(value))
+    return [path]
+
+
+def _pickle_reader(tp: str | type) -> Callable[[Path], Any]:
+    cls = TYPE_REGISTRY.get(tp) if isinstance(tp, str) else tp
+
+    def read(path: Path) -> Any:
+        obj = pickle.loads(Path(path).read_bytes())
+        if cls is not None and not isinstance(obj, cls):
+            raise TypeError(f"{path}: holds a {type(obj).__name__}, expected {cls.__name__}")
+        return obj
+
+    return read
+
+
+def codec_for(tp: str | type) -> Codec:
+    """The codec of a port type or of its nearest base with one; pickle if none has one."""
+    for name in _mro_names(tp):
+        if name in CODECS:
+            return CODECS[name]
+    return Codec(".pkl", _pickle_write, _pickle_reader(tp))
+
+
+def pictures_for(tp: str | type) -> list[Callable[[Any, Path], list[Path]]]:
+    """Picture writers of a port type (those of its own type name, else of its nearest base)."""
+    for name in _mro_names(tp):
+        if name in PICTURES:
+            return list(PICTURES[name])
+    return []
+
+
+def _write_report(r: Report, path: Path) -> list[Path]:
+    path.write_text(json.dumps(_jsonable(r._fields()), indent=2))
+    return [path]
+
+
+def _read_report(path: Path) -> Report:
+    return Report(**json.loads(Path(path).read_text()))
+
+
+register_codec(Report, ".json", _write_report, _read_report)
+register_example(Report, lambda: Report("checks", {"n": 3, "span": 1.5},
+                                          {"fits": {"passed": True, "margin": 0.25}},
+                                          [["unit", "ok"], [0, True]]))
+
+
 # file codec for any value
 def write_value(value: Any, directory: Path, name: str) -> list[Path]:
-    """Write a port value into ``directory`` as ``name.<ext>``; lists as ``name_<i>.<ext>``."""
+    """Write a port value into ``directory`` as ``name.<ext>``; lists as ``name_<i>.<ext>``.
+
+    A port value goes through its type's codec, then its picture writers."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     if isinstance(value, PortType):
-        return value.write(directory / f"{name}{value.file_ext}")
+        codec = codec_for(type(value))
+        files = list(codec.write(value, directory / f"{name}{codec.ext}"))
+        for draw in pictures_for(type(value)):
+            files += draw(value, directory / name)
+        return files
     if isinstance(value, np.ndarray):
         p = directory / f"{name}.npy"
         np.save(p, value)
@@ -363,7 +461,7 @@ def write_value(value: Any, directory: Path, name: str) -> list[Path]:
         isinstance(x, (PortType, np.ndarray)) for x in value
     ):
         width = len(str(len(value) - 1))
-        files: list[Path] = []
+        files = []
         for i, x in enumerate(value):
             files += write_value(x, directory, f"{name}_{i:0{width}d}")
         return files
@@ -373,10 +471,10 @@ def write_value(value: Any, directory: Path, name: str) -> list[Path]:
 
 
 def read_value(path: Path, type_name: str | None = None) -> Any:
-    """Read a value from a file, through the named port type's reader when given."""
+    """Read a value from a file, through the named port type's codec when given."""
     path = Path(path)
     if type_name and type_name in TYPE_REGISTRY:
-        return TYPE_REGISTRY[type_name].read(path)
+        return codec_for(type_name).read(path)
     if path.suffix == ".npy":
         return np.load(path, allow_pickle=False)
     if path.suffix == ".json":

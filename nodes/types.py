@@ -1,16 +1,15 @@
 """Geometric port types: meshes, fields on meshes, polylines, patches.
 
 They are frozen dataclasses of numpy arrays (see :class:`fabflow.engine.types.PortType`), so
-hashing, byte sizes, freezing and the wire codec come for free. Their file codecs write the data
-(PLY/NPY/JSON) and, where a picture helps, a PNG and a vertex-coloured PLY next to it.
+hashing, byte sizes, freezing and the wire codec come for free. This module holds data only: the
+file codecs (PLY/NPZ/JSON) and pictures (PNG, vertex-coloured PLY) are registered beside it in
+:mod:`fabflow.nodes.codecs`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-from pathlib import Path
-from typing import ClassVar, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -26,8 +25,6 @@ class Mesh(PortType):
     vertices: np.ndarray
     faces: np.ndarray
     name: str = ""
-
-    file_ext: ClassVar[str] = ".ply"
 
     def __post_init__(self) -> None:
         v = np.asarray(self.vertices, dtype=np.float64)
@@ -67,46 +64,9 @@ class Mesh(PortType):
         for k, v in state.items():
             object.__setattr__(self, k, v)
 
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        self.trimesh.export(path)
-        return [path]
-
-    @classmethod
-    def read(cls, path: Path) -> Mesh:
-        from fabflow.nodes.mesh.io import load_mesh
-
-        return load_mesh(str(path)).mesh
-
-
-def _write_field_pictures(field, path: Path) -> list[Path]:
-    """PNG (and vertex-coloured PLY) of a field that knows its mesh; nothing otherwise."""
-    if field.mesh is None:
-        return []
-    try:
-        from fabflow.nodes.viz import render
-    except ImportError:  # the picture module is optional for the codec
-        return []
-    return render.field_pictures(field, path.with_suffix(""))
-
-
-class _FieldCodec:
-    """File codec shared by the fields: the values as .npy, pictures next to them."""
-
-    file_ext: ClassVar[str] = ".npy"
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        np.save(path, np.asarray(self.values))
-        return [path, *_write_field_pictures(self, path)]
-
-    @classmethod
-    def read(cls, path: Path):
-        return cls(np.load(path, allow_pickle=False))
-
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class ScalarField(_FieldCodec, PortType):
+class ScalarField(PortType):
     """One value per vertex, face or corner of ``mesh`` (units as the producing node says)."""
 
     values: np.ndarray
@@ -115,16 +75,14 @@ class ScalarField(_FieldCodec, PortType):
     name: str = ""
 
 
-
 @dataclasses.dataclass(frozen=True, eq=False)
-class VectorField(_FieldCodec, PortType):
+class VectorField(PortType):
     """One 3D vector per vertex or face of ``mesh``: ``values`` (n, 3)."""
 
     values: np.ndarray
     location: str = "vertex"
     mesh: Mesh | None = None
     name: str = ""
-
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -144,37 +102,8 @@ class Polylines(PortType):
     mesh: Mesh | None = None
     name: str = ""
 
-    file_ext: ClassVar[str] = ".json"
-
     def __len__(self) -> int:
         return len(self.lines)
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        data = {
-            "lines": [np.asarray(p).tolist() for p in self.lines],
-            "closed": [bool(c) for c in self.closed],
-            "values": None if self.values is None else [float(v) for v in self.values],
-            "faces": None if self.faces is None else [np.asarray(f).tolist() for f in self.faces],
-            "bary": None if self.bary is None else [np.asarray(b).tolist() for b in self.bary],
-        }
-        path.write_text(json.dumps(data))
-        files = [path]
-        try:
-            from fabflow.nodes.viz import render
-
-            files += render.polyline_files(self, path.with_suffix(""))
-        except ImportError:
-            pass
-        return files
-
-    @classmethod
-    def read(cls, path: Path) -> Polylines:
-        d = json.loads(Path(path).read_text())
-        lines = [np.asarray(p, dtype=float).reshape(-1, 3) for p in d["lines"]]
-        faces = None if d.get("faces") is None else [np.asarray(f, int) for f in d["faces"]]
-        bary = None if d.get("bary") is None else [np.asarray(b, float) for b in d["bary"]]
-        return cls(lines, d.get("closed", [False] * len(lines)), faces, bary, d.get("values"))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -191,18 +120,3 @@ class Patch(PortType):
     parent_vertices: np.ndarray
     index: int = 0
     attrs: dict = dataclasses.field(default_factory=dict)
-
-    file_ext: ClassVar[str] = ".ply"
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        files = self.mesh.write(path)
-        meta = path.with_suffix(".json")
-        meta.write_text(json.dumps({
-            "index": self.index,
-            "parent_faces": np.asarray(self.parent_faces).tolist(),
-            "parent_vertices": np.asarray(self.parent_vertices).tolist(),
-            "attrs": {k: (np.asarray(v).tolist() if isinstance(v, np.ndarray) else v)
-                      for k, v in self.attrs.items()},
-        }))
-        return files + [meta]

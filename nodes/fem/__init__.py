@@ -13,4 +13,7 @@ Kernels (plain numpy/scipy, vectorized over faces):
 * :mod:`.types`     ``Supports`` (ShellSupports), ``Loads`` (ShellLoads), ``ShellResult``
 
 Nodes (:mod:`.nodes`): ``fem.supports``, ``fem.loads``, ``fem.shell``. See ``README.md``.
+File codecs and pictures: :mod:`.codecs` (registered when the package is imported).
 """
+
+from . import codecs as codecs

@@ -4,16 +4,13 @@ Registered type names: ``ShellSupports``, ``ShellLoads``, ``ShellResult`` (prefi
 not clash with the frame domain's types).
 
 ``ShellResult`` arrays carry a leading load-case axis ``C`` and, for stresses, a layer axis
-(``LAYERS = ("mid", "top", "bottom")``, top = the side of the face normal). Its file codec
-writes ``<name>.npz`` with every array, plus ``<name>.png`` (deformed shape coloured by von
-Mises with σ1 directions) and ``<name>.ply`` (vertex colours) for the primary case.
+(``LAYERS = ("mid", "top", "bottom")``, top = the side of the face normal). The file codecs
+and pictures are registered beside the types in :mod:`.codecs`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -38,26 +35,10 @@ class Supports(PortType):
     sets: list = dataclasses.field(default_factory=list)
 
     type_name: ClassVar[str] = "ShellSupports"
-    file_ext: ClassVar[str] = ".json"
 
     @property
     def n_vertices(self) -> int:
         return int(np.asarray(self.fixed).shape[0])
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps({
-            "fixed": np.asarray(self.fixed).astype(int).tolist(),
-            "specs": self.specs,
-            "sets": [np.asarray(s).tolist() for s in self.sets],
-        }))
-        return [path]
-
-    @classmethod
-    def read(cls, path: Path) -> Supports:
-        d = json.loads(Path(path).read_text())
-        return cls(np.asarray(d["fixed"], bool), d.get("specs", []),
-                   [np.asarray(s, np.int64) for s in d.get("sets", [])])
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -74,25 +55,10 @@ class Loads(PortType):
     specs: list = dataclasses.field(default_factory=list)
 
     type_name: ClassVar[str] = "ShellLoads"
-    file_ext: ClassVar[str] = ".npz"
 
     @property
     def n_cases(self) -> int:
         return len(self.names)
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        np.savez_compressed(path, nodal=np.asarray(self.nodal),
-                            gravity=np.asarray(self.gravity),
-                            names=np.asarray(self.names, dtype=str),
-                            specs=np.asarray(json.dumps(self.specs)))
-        return [path]
-
-    @classmethod
-    def read(cls, path: Path) -> Loads:
-        d = np.load(path, allow_pickle=False)
-        return cls([str(x) for x in d["names"]], d["nodal"], d["gravity"],
-                   json.loads(str(d["specs"])))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -143,7 +109,6 @@ class ShellResult(PortType):
     material: dict = dataclasses.field(default_factory=dict)
     figures: dict = dataclasses.field(default_factory=dict)
 
-    file_ext: ClassVar[str] = ".npz"
 
     def case_index(self, case: int | str = 0) -> int:
         if isinstance(case, str):
@@ -156,73 +121,3 @@ class ShellResult(PortType):
         """Per-vertex max of top and bottom von Mises for one case (n,)."""
         c = self.case_index(case)
         return np.maximum(self.vertex_von_mises[c, 1], self.vertex_von_mises[c, 2])
-
-    def _arrays(self) -> dict:
-        out = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, np.ndarray):
-                out[f.name] = v
-        out["vertices"] = self.mesh.vertices
-        out["faces"] = self.mesh.faces
-        out["case_names"] = np.asarray(self.case_names, dtype=str)
-        out["meta"] = np.asarray(json.dumps({"material": self.material,
-                                             "figures": _jsonable(self.figures),
-                                             "envelope_p": self.envelope_p,
-                                             "mesh_name": self.mesh.name}))
-        return out
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        np.savez_compressed(path, **self._arrays())
-        return [path, *self.pictures(path.with_suffix(""))]
-
-    def pictures(self, stem: Path, case: int | str = 0) -> list[Path]:
-        """PNG of the deformed shape (von Mises colours, σ1 directions) and a coloured PLY."""
-        try:
-            from fabflow.nodes.viz import render
-        except ImportError:  # the picture module is optional for the codec
-            return []
-        stem = Path(stem)
-        c = self.case_index(case)
-        V = self.mesh.vertices
-        F = self.mesh.faces
-        u = self.displacements[c]
-        umax = float(np.linalg.norm(u, axis=1).max()) if len(u) else 0.0
-        diag = float(np.linalg.norm(V.max(0) - V.min(0))) if len(V) else 1.0
-        scale = 0.1 * diag / umax if umax > 0 else 0.0
-        Vd = V + scale * u
-        vm = self.governing_von_mises(c)
-        d = self.vertex_principal_dir[c, 0]          # mid-surface σ1 direction
-        s = self.vertex_principal[c, 0, :, 0]
-        arrows = (Vd, d * (np.abs(s) / max(float(np.abs(s).max()), 1e-300))[:, None])
-        title = (f"{self.mesh.name or 'shell'}, case {self.case_names[c]}: von Mises "
-                 f"(max {vm.max():.3g} Pa)\nmid-surface σ1 directions, deformation ×{scale:.3g}")
-        files = []
-        files.append(render.mesh_png(stem.with_suffix(".png"), Vd, F, vertex_values=vm,
-                                     arrows=arrows, title=title, cmap="inferno"))
-        files.append(render.colored_ply(stem.with_suffix(".ply"), Vd, F, vm, cmap="inferno"))
-        return files
-
-    @classmethod
-    def read(cls, path: Path) -> ShellResult:
-        d = np.load(path, allow_pickle=False)
-        meta = json.loads(str(d["meta"]))
-        mesh = Mesh(d["vertices"], d["faces"], meta.get("mesh_name", ""))
-        kw = {f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d.files
-              and f.name not in ("case_names",)}
-        return cls(mesh=mesh, case_names=[str(x) for x in d["case_names"]],
-                   envelope_p=float(meta.get("envelope_p", 8.0)),
-                   material=meta.get("material", {}), figures=meta.get("figures", {}), **kw)
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v

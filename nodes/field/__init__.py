@@ -1,1 +1,3 @@
 
+
+from . import codecs as codecs

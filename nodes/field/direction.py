@@ -34,7 +34,7 @@ from . import operators as op
 __all__ = ["connection_laplacian", "lumped_mass", "smallest_eigenpair", "smoothest_field",
            "real_embedding", "solve_hpd", "sparse_backend",
            "guided_field", "guidance_from_vectors", "guidance_from_tensors", "direction_field",
-           "DirectionResult", "lambda_from_alignment", "field_vectors"]
+           "DirectionResult", "lambda_from_alignment"]
 
 
 def lumped_mass(V, F) -> np.ndarray:
@@ -418,19 +418,3 @@ def direction_field(V, F, n: int = 2, guidance=None, *, alignment: float = 0.5,
     idx = he.face_indices(z, frames, n)
     sf = np.flatnonzero(idx)
     return DirectionResult(z, magnitude, n, lam1, lt, sf, idx[sf], frames)
-
-
-def field_vectors(z: np.ndarray, n: int, e1: np.ndarray, e2: np.ndarray,
-                  all_directions: bool = False) -> np.ndarray:
-    """3D unit vectors of an n-direction field ``z = Xⁿ``: (nv, 3) representative
-    ``X = e^{i arg(z)/n}``, or (nv, n, 3) all n directions ``X e^{2πik/n}``."""
-    z = np.asarray(z, dtype=np.complex128)
-    phi = np.angle(z) / n
-    valid = (np.abs(z) > 0)[:, None]
-    if not all_directions:
-        x = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
-        return np.where(valid, x, 0.0)
-    k = np.arange(n) * (2 * np.pi / n)
-    ph = phi[:, None] + k[None, :]
-    x = np.cos(ph)[:, :, None] * e1[:, None, :] + np.sin(ph)[:, :, None] * e2[:, None, :]
-    return np.where(valid[:, :, None], x, 0.0)

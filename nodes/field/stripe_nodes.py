@@ -19,7 +19,7 @@ from . import halfedge as he
 from . import isolines as ik
 from . import stripes as sk
 from .nodes import mesh_arrays
-from .stripe_types import DirectionField, StripePattern
+from .types import DirectionField, StripePattern
 
 __all__ = ["direction", "stripes", "isolines"]
 

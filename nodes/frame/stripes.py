@@ -35,7 +35,7 @@ import numpy as np
 
 from fabflow.engine.types import PortType
 from fabflow.nodes.field import halfedge as he
-from fabflow.nodes.field.stripe_types import DirectionField, StripePattern
+from fabflow.nodes.field.types import DirectionField, StripePattern
 from fabflow.nodes.types import Mesh
 
 __all__ = ["FrameStripes", "SpacingBounds", "spacing_bounds", "principal_guidance",

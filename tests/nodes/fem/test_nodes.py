@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 from fabflow.engine.registry import Registry
-from fabflow.engine.types import fingerprint, from_wire, to_wire, write_value
+from fabflow.engine.types import fingerprint, from_wire, read_value, to_wire, write_value
 from fabflow.nodes.fem import benchmarks as B
 from fabflow.nodes.fem.nodes import loads, shell, supports
-from fabflow.nodes.fem.types import ShellResult
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
 
 
@@ -120,13 +119,8 @@ def test_codec_pickle_and_fingerprint(stool_run, tmp_path):
     m, o = stool_run
     files = write_value(o.result, tmp_path, "shell")
     names = {f.name for f in files}
-    assert "shell.npz" in names
-    try:
-        import fabflow.nodes.viz.render  # noqa: F401
-        assert {"shell.png", "shell.ply"} <= names
-    except ImportError:
-        pass
-    back = ShellResult.read(tmp_path / "shell.npz")
+    assert {"shell.npz", "shell.png", "shell.ply"} <= names
+    back = read_value(tmp_path / "shell.npz", "ShellResult")
     assert back.case_names == o.result.case_names
     assert np.allclose(back.vertex_stress, o.result.vertex_stress)
     assert np.allclose(back.guidance, o.result.guidance)

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from fabflow.engine import NodeError
-from fabflow.engine.types import from_wire
+from fabflow.engine.types import from_wire, read_value, write_value
 from fabflow.nodes.field import direction as dk
 from fabflow.nodes.field import halfedge as he
 from fabflow.nodes.field.stripe_nodes import direction
-from fabflow.nodes.field.stripe_types import DirectionField
+from fabflow.nodes.field.types import DirectionField
+from fabflow.nodes.geometry.frames import field_vectors
 from fabflow.nodes.types import Mesh, VectorField
 from tests.nodes.field._field_meshes import flat_grid as _flat_grid
 
@@ -68,7 +69,7 @@ def test_flat_constant_guidance_is_reproduced(n):
     q = dk.guidance_from_vectors(V, F, vec, n=n)
     for alignment in (0.2, 0.5, 0.9):
         res = dk.direction_field(V, F, n, q, alignment=alignment)
-        X = dk.field_vectors(res.z, n, res.frames.e1, res.frames.e2, all_directions=True)
+        X = field_vectors(res.z, n, res.frames.e1, res.frames.e2, all_directions=True)
         err = np.min(np.linalg.norm(X - vec[:, None, :], axis=2), axis=1).max()
         # constant fields are in the kernel of the flat connection Laplacian: exact up to
         # round-off of the factorisation (1e-8 is the brief's bound)
@@ -83,7 +84,7 @@ def test_face_vectors_and_opposite_signs_do_not_cancel():
     vec = sgn[:, None] * np.array([0.0, 1.0, 0.0])
     q = dk.guidance_from_vectors(V, F, vec, n=2, location="face")
     res = dk.direction_field(V, F, 2, q, alignment=0.7)
-    X = dk.field_vectors(res.z, 2, res.frames.e1, res.frames.e2)
+    X = field_vectors(res.z, 2, res.frames.e1, res.frames.e2)
     assert np.abs(np.abs(X[:, 1]) - 1).max() < 1e-8
 
 
@@ -119,13 +120,13 @@ def test_tensor_guidance_principal_directions():
     for direction_kind, axis in (("first", 0), ("max_abs", 1)):
         q = dk.guidance_from_tensors(V, F, T, n=2, direction=direction_kind, frames=fr)
         assert np.allclose(np.abs(q), 7.0)  # anisotropy σ1 − σ2
-        X = dk.field_vectors(q, 2, fr.e1, fr.e2)
+        X = field_vectors(q, 2, fr.e1, fr.e2)
         assert np.allclose(np.abs(X[:, axis]), 1.0, atol=1e-12)
     q = dk.guidance_from_tensors(V, F, T, n=2, weight="squared", direction="max_abs",
                                  frames=fr)
     assert np.allclose(np.abs(q), 25.0)
     q4 = dk.guidance_from_tensors(V, F, T, n=4, frames=fr)
-    X4 = dk.field_vectors(q4, 4, fr.e1, fr.e2, all_directions=True)
+    X4 = field_vectors(q4, 4, fr.e1, fr.e2, all_directions=True)
     assert np.allclose(np.sort(np.abs(X4[:, :, 0]), axis=1)[:, 2:], 1.0)
 
 
@@ -140,8 +141,8 @@ def test_node_outputs_vectors_codec_and_wire(tmp_path):
     assert np.allclose(np.linalg.norm(X, axis=2), 1.0)
     assert np.abs(np.einsum("nkc,nc->nk", X, df.normal)).max() < 1e-12  # tangent
     assert np.allclose(np.einsum("nc,nc->n", X[:, 0], X[:, 1]), 0.0, atol=1e-12)
-    files = df.write(tmp_path / "df.npz")
-    back = DirectionField.read(files[0])
+    files = write_value(df, tmp_path, "df")
+    back = read_value(files[0], "DirectionField")
     assert back.fingerprint() == df.fingerprint()
     assert pickle.loads(pickle.dumps(df)).fingerprint() == df.fingerprint()
     header, arrays = df.to_wire()

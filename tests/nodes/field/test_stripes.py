@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 
 from fabflow.engine import NodeError
+from fabflow.engine.types import read_value, write_value
 from fabflow.nodes.field import direction as dk
 from fabflow.nodes.field import halfedge as he
 from fabflow.nodes.field import isolines as ik
 from fabflow.nodes.field import stripes as sk
 from fabflow.nodes.field.stripe_nodes import direction, isolines, stripes
-from fabflow.nodes.field.stripe_types import StripePattern
+from fabflow.nodes.field.types import StripePattern
+from fabflow.nodes.geometry.frames import field_vectors
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
 from tests.nodes.field._field_meshes import flat_grid as _flat_grid
 
@@ -62,7 +64,7 @@ def test_flat_plane_wave_is_exact(rotate):
     phase = 2 * np.pi * nu * (V @ d)  # stripes per metre -> 2πν radians per metre
     ref = np.exp(1j * phase)
     # ψ is relative to the representative X = e^{i arg(Z)/2}: conjugate where X points along -d
-    X = dk.field_vectors(res.z2, 2, fr.e1, fr.e2)
+    X = field_vectors(res.z2, 2, fr.e1, fr.e2)
     psi = np.where(X @ d > 0, res.psi, np.conj(res.psi))
     c = np.vdot(ref, psi)
     # the plane wave has zero energy: an exact eigenvector. 1e-10 leaves room for the
@@ -175,8 +177,8 @@ def test_codec_roundtrip(tmp_path):
     mesh = Mesh(V, F)
     df = direction(mesh, VectorField(np.tile([1.0, 0, 0], (len(V), 1)), "vertex", mesh))
     sp = stripes(df, frequency=3.0, rotate=90)
-    files = sp.write(tmp_path / "s.npz")
-    back = StripePattern.read(files[0])
+    files = write_value(sp, tmp_path, "s")
+    back = read_value(files[0], "StripePattern")
     assert back.fingerprint() == sp.fingerprint()
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from fabflow.engine.types import write_value
 from fabflow.nodes.types import Mesh, Polylines, ScalarField, VectorField
 from fabflow.nodes.viz import render
 
@@ -137,9 +138,9 @@ def test_polyline_files(tmp_path, sphere):
 
 def test_codecs_write_pictures(tmp_path, sphere):
     mesh = Mesh(sphere.vertices, sphere.faces)
-    files = ScalarField(mesh.vertices[:, 0], "vertex", mesh, "x").write(tmp_path / "f.npy")
-    assert {f.suffix for f in files} == {".npy", ".png", ".ply"}
-    files = Polylines([sphere.vertices[:10]], [False]).write(tmp_path / "p.json")
+    files = write_value(ScalarField(mesh.vertices[:, 0], "vertex", mesh, "x"), tmp_path, "f")
+    assert {f.suffix for f in files} == {".npz", ".png", ".ply"}
+    files = write_value(Polylines([sphere.vertices[:10]], [False]), tmp_path, "p")
     assert {f.suffix for f in files} == {".json", ".ply", ".png"}
 
 
