@@ -24,7 +24,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 
 from .types import Frame
 
@@ -127,7 +127,7 @@ def _fmt(v) -> str:
 
 def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
                     area: np.ndarray | None = None) -> None:
-    """Raise NodeError naming the first mechanism found (before any solve).
+    """Raise KernelError naming the first mechanism found (before any solve).
 
     Detects: bars of zero length or without cross-section, nodes not connected to any bar (and
     not fully supported), and connected parts whose supports leave a rigid-body motion free
@@ -138,18 +138,18 @@ def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
     bars = frame.bars
     k = len(P)
     if frame.n_bars == 0:
-        raise NodeError("the frame has no bars: add bars between its nodes")
+        raise KernelError("the frame has no bars: add bars between its nodes")
     L = frame.lengths(P)
     scale = max(float(np.ptp(P, axis=0).max()), 1e-12)
     bad = np.flatnonzero(L <= 1e-9 * scale)
     if bad.size:
         i = int(bad[0])
-        raise NodeError(f"bar {i} (nodes {bars[i, 0]}-{bars[i, 1]}) has zero length: merge "
+        raise KernelError(f"bar {i} (nodes {bars[i, 0]}-{bars[i, 1]}) has zero length: merge "
                         f"its nodes or move them apart")
     bad = np.flatnonzero(~(np.asarray(a) > 0))
     if bad.size:
         i = int(bad[0])
-        raise NodeError(f"bar {i} (nodes {bars[i, 0]}-{bars[i, 1]}) has no cross-section "
+        raise KernelError(f"bar {i} (nodes {bars[i, 0]}-{bars[i, 1]}) has no cross-section "
                         f"(area {a[i]:g}): give it a positive area or remove it")
     S = frame.support_mask
     deg = np.bincount(bars.ravel(), minlength=k)
@@ -157,7 +157,7 @@ def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
     if lonely.size:
         n = int(lonely[0])
         more = f" (and {lonely.size - 1} more)" if lonely.size > 1 else ""
-        raise NodeError(f"node {n} is not connected to any bar{more}: remove it or connect it")
+        raise KernelError(f"node {n} is not connected to any bar{more}: remove it or connect it")
     g = sp.coo_matrix((np.ones(len(bars)), (bars[:, 0], bars[:, 1])), shape=(k, k))
     ncomp, lab = connected_components(g, directed=False)
     for comp in range(ncomp):
@@ -180,7 +180,7 @@ def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
         where = (f"the part with nodes {ids[0]}..{ids[-1]} ({len(ids)} nodes)" if ncomp > 1
                  else "the frame")
         if not rows:
-            raise NodeError(f"{where} has no supports: it can still translate and rotate "
+            raise KernelError(f"{where} has no supports: it can still translate and rotate "
                             f"freely; fix some nodes (supports)")
         A = np.vstack(rows)
         _, s, Vt = np.linalg.svd(A)
@@ -190,11 +190,11 @@ def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
             v = free[0]
             t, w = v[:3], v[3:] / size
             if np.linalg.norm(w) * size < 1e-9:
-                raise NodeError(f"{where} can still translate along {_fmt(t / np.linalg.norm(t))}"
+                raise KernelError(f"{where} can still translate along {_fmt(t / np.linalg.norm(t))}"
                                 f": add supports that fix that direction")
             wn = np.linalg.norm(w)
             q = c + np.cross(w, t) / wn**2
-            raise NodeError(f"{where} can still rotate about the axis through {_fmt(q)} "
+            raise KernelError(f"{where} can still rotate about the axis through {_fmt(q)} "
                             f"along {_fmt(w / wn)}: its supports are collinear or pinned; "
                             f"fix rotations or add supports off that axis")
 
@@ -256,12 +256,12 @@ def solve_frame(frame: Frame, nodes: np.ndarray | None = None, area: np.ndarray 
     try:
         lu = spla.splu(Kff)
     except RuntimeError as e:  # pragma: no cover - check_mechanism catches the known cases
-        raise NodeError(f"the frame's stiffness matrix is singular ({e}); check supports and "
+        raise KernelError(f"the frame's stiffness matrix is singular ({e}); check supports and "
                         f"connectivity") from None
     u = np.zeros(6 * k)
     u[free] = lu.solve(f[free])
     if not np.all(np.isfinite(u)):
-        raise NodeError("the frame analysis produced non-finite displacements: the frame is "
+        raise KernelError("the frame analysis produced non-finite displacements: the frame is "
                         "(nearly) a mechanism; check supports and connectivity")
     return FrameSolution(u, f, free, K, lu, K1, K2, T, L, a)
 

@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 
 from .analysis import analyze
 from .fabrication import buckling_stress
@@ -42,7 +42,7 @@ class Collapse:
 
 def collapse_load(frame: Frame, a_max: float | None = None, K: float = 1.2) -> Collapse:
     if frame.loads is None or not np.any(frame.loads):
-        raise NodeError("the collapse load needs a design load: give the frame nodal loads")
+        raise KernelError("the collapse load needs a design load: give the frame nodal loads")
     res = analyze(frame)
     sig = res.axial_stress
     sy = frame.material["sigma_yield"]

@@ -53,6 +53,9 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from fabflow.nodes.errors import KernelError
+
+from .analysis import analyze
 from .types import STRAIGHT, Frame
 
 __all__ = [
@@ -64,6 +67,7 @@ __all__ = [
     "stress_rows",
     "buckling_stress",
     "complex_step_jacobian",
+    "CheckResult",
     "check_report",
     "reach_bounds",
 ]
@@ -86,6 +90,21 @@ class FabParams:
     reach_box: tuple | None = (1.0, 1.0, 1.0)  # full box size per axis (m); None: no rule
     K_buckling: float = 1.2
     tol: float = 1e-6  # a row passes when g ≤ tol
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckResult:
+    """A kernel's summary: named figures, pass/fail checks and table rows (the node layer turns
+    it into the engine's ``Report`` with the same fields)."""
+
+    title: str
+    figures: dict
+    checks: dict
+    table: list
+
+    @property
+    def passed(self) -> bool:
+        return all(bool(c.get("passed", True)) for c in self.checks.values())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -503,14 +522,12 @@ def stress_rows(frame: Frame, sigma: np.ndarray, P: np.ndarray | None = None,
 
 
 def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool = True,
-                 a_max: float | None = None, title: str = "frame.check"):
-    """Evaluate every rule (and, with loads, the stress bounds) and build a Report.
+                 a_max: float | None = None, title: str = "frame.check") -> CheckResult:
+    """Evaluate every rule (and, with loads, the stress bounds) into a :class:`CheckResult`.
 
     checks: {rule: {passed, count, worst, bound, unit, bars | nodes}}; figures: totals;
     table: one row per rule. Stress rows are skipped when the frame has no loads.
     """
-    from fabflow.engine.types import Report
-
     prm = params or FabParams()
     fc = FabConstraints(frame, prm)
     checks = fc.summary()
@@ -523,13 +540,9 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
                "straight_bars": int(frame.straight.sum()), "chains": len(frame.chains),
                "weight_kg": frame.weight()}
     if stress and frame.loads is not None and np.any(frame.loads):
-        from fabflow.engine import NodeError
-
-        from .analysis import analyze
-
         try:
             res = analyze(frame)
-        except NodeError as e:
+        except KernelError as e:
             checks["stable"] = {"passed": False, "count": 1, "worst": None, "bars": [],
                                 "description": str(e)}
         else:
@@ -557,4 +570,4 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
                       c.get("unit", "")])
     figures["violations"] = int(sum(c["count"] for c in checks.values()))
     figures["fabricable"] = all(c["passed"] for c in checks.values())
-    return Report(title=title, figures=figures, checks=checks, table=table)
+    return CheckResult(title=title, figures=figures, checks=checks, table=table)

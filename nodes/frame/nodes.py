@@ -1,27 +1,66 @@
-"""Node wrappers of the frame domain (registered through the fabflow.nodes entry point).
+"""Node wrappers of the frame domain (registered through the fabflow.nodes entry point
+``frame = "fabflow.nodes.frame.nodes"``).
 
-Analysis, fabrication checks, optimization, collapse load and report of FrameForm frames
-(FrameForm II). The FrameForm I pipeline nodes live in their own module.
+FrameForm I pipeline (frame.stripes, frame.decompose, frame.parameterize, frame.initialize,
+frame.sequence) and FrameForm II analysis, fabrication checks, optimization, collapse load,
+global-to-local unit loads and report. The kernels are plain functions in the sibling modules;
+these wrappers convert port types and turn kernel failures into NodeErrors (same messages).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Annotated, Literal
 
-from fabflow.engine import Context, NodeError, Range, node
-from fabflow.engine.types import Report
-from fabflow.nodes.types import Mesh, ScalarField
+import numpy as np
+
+from fabflow.engine import Context, NodeError, Range, Report, node
+from fabflow.nodes.errors import KernelError
+from fabflow.nodes.field.types import StripePattern
+from fabflow.nodes.nodekit import kernel_errors
+from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField
 
 from . import analysis as _analysis
-from .fabrication import FabParams, check_report
-from .types import Frame
+from . import decompose as dk
+from . import initialize as ik
+from . import parameterize as pk
+from . import sequence as sk
+from . import stripes as stk
+from . import types as T
+from . import unit_loads as _ul
+from .collapse import Collapse
+from .collapse import collapse_load as _collapse
+from .fabrication import CheckResult, FabParams, check_report
+from .optimize import OptParams, optimize_frame
+from .report import frame_report
+from .types import Frame, OptHistory, default_material
 
-__all__ = ["analyze", "check", "fab_params"]
+__all__ = ["analyze", "check", "fab_params", "optimize", "collapse_load", "report", "example",
+           "unit_loads", "assemble", "stripes", "decompose", "parameterize", "initialize",
+           "sequence"]
+
+#: rebar grades (diameter in metres; the graphs pick B500B 6 mm for the walls)
+GRADES = {"B500A": {"sigma_yield": 500e6}, "B500B": {"sigma_yield": 500e6}}
+
+#: the fabrication bounds' defaults, one definition (FabParams) for frame.check and
+#: frame.optimize; the node params below take their defaults from it
+FAB = FabParams()
+_Degrees = Annotated[float, Range(0.0, 180.0)]
+_PlaneDegrees = Annotated[float, Range(0.0, 90.0)]
+_NonNegative = Annotated[float, Range(0.0, None)]
+_KBuckling = Annotated[float, Range(0.1, None)]
 
 
-def fab_params(alpha_bend=60.0, eps_plane=20.0, straight_min=0.028, straight_max=0.105,
-               cont_min=0.015, alpha_back=98.0, alpha_forw=105.0, crossing_factor=1.0,
-               reach_box=(1.0, 1.0, 1.0), K_buckling=1.2, tol=1e-6) -> FabParams:
+def _report(r: CheckResult) -> Report:
+    """A kernel's CheckResult as the engine's Report (same fields)."""
+    return Report(title=r.title, figures=r.figures, checks=r.checks, table=r.table)
+
+
+def fab_params(alpha_bend=FAB.alpha_bend, eps_plane=FAB.eps_plane,
+               straight_min=FAB.straight_min, straight_max=FAB.straight_max,
+               cont_min=FAB.cont_min, alpha_back=FAB.alpha_back, alpha_forw=FAB.alpha_forw,
+               crossing_factor=FAB.crossing_factor, reach_box=FAB.reach_box,
+               K_buckling=FAB.K_buckling, tol=FAB.tol) -> FabParams:
     """FabParams from node params (degrees, metres); ``reach_box`` empty/None disables it."""
     rb = None if reach_box is None or len(reach_box) == 0 else tuple(float(x) for x in reach_box)
     if rb is not None and (len(rb) != 3 or min(rb) <= 0):
@@ -35,7 +74,7 @@ def fab_params(alpha_bend=60.0, eps_plane=20.0, straight_min=0.028, straight_max
 
 
 @node("frame.analyze", version=1)
-def analyze(frame: Frame, *, ctx: Context = None) -> _analysis.FrameAnalysis:
+def analyze(frame: Frame, *, ctx: Context | None = None) -> _analysis.FrameAnalysis:
     """Linear 3D frame analysis (Euler-Bernoulli, 6 DOF per node, welded joints).
 
     frame: the frame with its supports and loads (N, N·m at nodes)
@@ -43,24 +82,25 @@ def analyze(frame: Frame, *, ctx: Context = None) -> _analysis.FrameAnalysis:
     ctx = ctx or Context()
     if frame.loads is None:
         ctx.warn("frame.analyze: the frame has no loads; every result is zero")
-    return _analysis.analyze(frame)
+    with kernel_errors():
+        return _analysis.analyze(frame)
 
 
 @node("frame.check", version=1)
 def check(frame: Frame, *,
-          alpha_bend: Annotated[float, Range(0.0, 180.0)] = 60.0,
-          eps_plane: Annotated[float, Range(0.0, 90.0)] = 20.0,
-          straight_min: Annotated[float, Range(0.0, None)] = 0.028,
-          straight_max: Annotated[float, Range(0.0, None)] = 0.105,
-          cont_min: Annotated[float, Range(0.0, None)] = 0.015,
-          alpha_back: Annotated[float, Range(0.0, 180.0)] = 98.0,
-          alpha_forw: Annotated[float, Range(0.0, 180.0)] = 105.0,
-          crossing_factor: Annotated[float, Range(0.0, None)] = 1.0,
-          reach_box: list = (1.0, 1.0, 1.0),
+          alpha_bend: _Degrees = FAB.alpha_bend,
+          eps_plane: _PlaneDegrees = FAB.eps_plane,
+          straight_min: _NonNegative = FAB.straight_min,
+          straight_max: _NonNegative = FAB.straight_max,
+          cont_min: _NonNegative = FAB.cont_min,
+          alpha_back: _Degrees = FAB.alpha_back,
+          alpha_forw: _Degrees = FAB.alpha_forw,
+          crossing_factor: _NonNegative = FAB.crossing_factor,
+          reach_box: list = FAB.reach_box,
           stress: bool = True,
           a_max: Annotated[float, Range(0.0, None)] = 0.0,
-          K_buckling: Annotated[float, Range(0.1, None)] = 1.2,
-          ctx: Context = None) -> Report:
+          K_buckling: _KBuckling = FAB.K_buckling,
+          ctx: Context | None = None) -> Report:
     """FrameForm fabrication rules (the optimizer's constraints, same implementation).
 
     alpha_bend: max bending angle between consecutive continuous-bar segments (deg)
@@ -76,31 +116,20 @@ def check(frame: Frame, *,
     a_max: straight-bar area the buckling limit uses (m²); 0: the largest bar area
     K_buckling: effective-length factor of the buckling limit
     """
+    ctx = ctx or Context()
     prm = fab_params(alpha_bend, eps_plane, straight_min, straight_max, cont_min, alpha_back,
                      alpha_forw, crossing_factor, reach_box, K_buckling)
-    rep = check_report(frame, prm, stress=stress, a_max=a_max or None)
-    ctx = ctx or Context()
+    with kernel_errors():
+        rep = check_report(frame, prm, stress=stress, a_max=a_max or None)
     if not rep.figures["fabricable"]:
         bad = [f"{n} ({c['count']})" for n, c in rep.checks.items() if not c["passed"]]
         ctx.warn("frame.check: not fabricable: " + ", ".join(bad))
-    return rep
+    return _report(rep)
 
 
-# Mesh and ScalarField are used by the optimization nodes defined below.
-_ = (Mesh, ScalarField)
 
 
-# ---------------------------------------------------------------------------------------------
-import dataclasses as _dc  # noqa: E402
-
-import numpy as _np  # noqa: E402
-
-from .collapse import Collapse  # noqa: E402
-from .collapse import collapse_load as _collapse  # noqa: E402
-from .types import OptHistory  # noqa: E402
-
-
-@_dc.dataclass
+@dataclasses.dataclass
 class Optimized:
     """frame: the optimized, cleaned-up frame (small straight bars removed, the rest at a_max,
     coloured by stress ratio, removed bars in ``attrs['removed_bars']``); initial: the input
@@ -137,17 +166,17 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              max_iter: Annotated[int, Range(1, None)] = 150,
              tol: Annotated[float, Range(0.0, None)] = 1e-6,
              outer_iterations: Annotated[int, Range(1, 20)] = 1,
-             alpha_bend: Annotated[float, Range(0.0, 180.0)] = 60.0,
-             eps_plane: Annotated[float, Range(0.0, 90.0)] = 20.0,
-             straight_min: Annotated[float, Range(0.0, None)] = 0.028,
-             straight_max: Annotated[float, Range(0.0, None)] = 0.105,
-             cont_min: Annotated[float, Range(0.0, None)] = 0.015,
-             alpha_back: Annotated[float, Range(0.0, 180.0)] = 98.0,
-             alpha_forw: Annotated[float, Range(0.0, 180.0)] = 105.0,
-             crossing_factor: Annotated[float, Range(0.0, None)] = 1.0,
-             reach_box: list = (1.0, 1.0, 1.0),
-             K_buckling: Annotated[float, Range(0.1, None)] = 1.2,
-             ctx: Context = None) -> Optimized:
+             alpha_bend: _Degrees = FAB.alpha_bend,
+             eps_plane: _PlaneDegrees = FAB.eps_plane,
+             straight_min: _NonNegative = FAB.straight_min,
+             straight_max: _NonNegative = FAB.straight_max,
+             cont_min: _NonNegative = FAB.cont_min,
+             alpha_back: _Degrees = FAB.alpha_back,
+             alpha_forw: _Degrees = FAB.alpha_forw,
+             crossing_factor: _NonNegative = FAB.crossing_factor,
+             reach_box: list = FAB.reach_box,
+             K_buckling: _KBuckling = FAB.K_buckling,
+             ctx: Context | None = None) -> Optimized:
     """Fabrication-aware shape and topology optimization with IPOPT (FrameForm II).
 
     frame: initial frame with supports and loads
@@ -190,8 +219,6 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     reach_box: robot reach box size per axis (m), as frame.check
     K_buckling: effective-length factor of the buckling limit
     """
-    from .optimize import OptParams, optimize_frame
-
     ctx = ctx or Context()
     prm = fab_params(alpha_bend, eps_plane, straight_min, straight_max, cont_min, alpha_back,
                      alpha_forw, crossing_factor, reach_box, K_buckling)
@@ -203,12 +230,13 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                    load_factor=load_factor, keep_collapse=keep_collapse,
                    interface_tol=interface_tol, max_iter=int(max_iter), tol=tol,
                    outer_iterations=int(outer_iterations), fab=prm)
-    field = None if art_field is None else _np.asarray(art_field.values, float)
+    field = None if art_field is None else np.asarray(art_field.values, float)
     if field is not None and art_field.location != "vertex":
         raise NodeError("art_field must be a per-vertex scalar field on the target mesh")
     ctx.progress(0.0, "optimizing")
-    res = optimize_frame(frame, op, target, field, cancel=ctx.cancelled,
-                         progress=lambda t: ctx.progress(t, "optimizing"))
+    with kernel_errors():
+        res = optimize_frame(frame, op, target, field, cancel=ctx.cancelled,
+                             progress=lambda t: ctx.progress(t, "optimizing"))
     ctx.check_cancelled()  # IPOPT stops at the next iteration when the run is cancelled
     rep = res.report
     if res.status not in (0, 1):
@@ -221,28 +249,30 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                  + ", ".join(bad))
     try:
         init = _analysis.analyze(frame).frame
-    except NodeError:
+    except KernelError:
         init = frame
-    return Optimized(res.frame, init, rep, OptHistory.from_records(res.history, frame.name))
+    return Optimized(res.frame, init, _report(rep),
+                     OptHistory.from_records(res.history, frame.name))
 
 
 @node("frame.collapse_load", version=1)
 def collapse_load(frame: Frame, *, a_max: Annotated[float, Range(0.0, None)] = 0.0,
-                  K_buckling: Annotated[float, Range(0.1, None)] = 1.2,
-                  ctx: Context = None) -> Collapse:
+                  K_buckling: _KBuckling = FAB.K_buckling,
+                  ctx: Context | None = None) -> Collapse:
     """Load at which the first bar reaches yield or its Euler buckling limit (linear scaling).
 
     a_max: straight-bar area of the buckling limit (m²); 0: the largest bar area
     K_buckling: effective-length factor
     """
-    return _collapse(frame, a_max or None, K_buckling)
+    with kernel_errors():
+        return _collapse(frame, a_max or None, K_buckling)
 
 
 @node("frame.report", version=1)
 def report(initial: Frame, optimized: Frame = None, optimization: Report = None, *,
            a_max: Annotated[float, Range(0.0, None)] = 0.0,
-           reach_box: list = (1.0, 1.0, 1.0),
-           ctx: Context = None) -> Report:
+           reach_box: list = FAB.reach_box,
+           ctx: Context | None = None) -> Report:
     """Weight, bar counts, max stress ratio, compliance and collapse load before/after,
     constraint violations by kind, IPOPT iterations and time.
 
@@ -252,10 +282,11 @@ def report(initial: Frame, optimized: Frame = None, optimization: Report = None,
     a_max: straight-bar area of the buckling limit; 0: from the optimization or the frames
     reach_box: robot reach box size per axis (m), as frame.check; [] disables the rule
     """
-    from .report import frame_report
-
-    return frame_report(initial, optimized, optimization, fab_params(reach_box=reach_box),
-                        a_max or None)
+    prm = fab_params(reach_box=reach_box)
+    with kernel_errors():
+        return _report(frame_report(initial, optimized,
+                                    None if optimization is None else optimization.figures,
+                                    prm, a_max or None))
 
 
 @node("frame.example", version=1)
@@ -266,7 +297,7 @@ def example(*, shape: Literal["stool_unit", "grid", "cantilever", "l_frame", "po
             load: Annotated[float, Range(0.0, None)] = 500.0,
             jitter: Annotated[float, Range(0.0, 0.01)] = 0.0,
             seed: int = 0,
-            ctx: Context = None) -> Frame:
+            ctx: Context | None = None) -> Frame:
     """Generated test frames: a stool-like unit on a cylinder patch (n_cont continuous bars,
     n_straight straight bars per gap, staggered), a small grid, a cantilever, an L-frame, a
     fixed-base portal.
@@ -277,8 +308,6 @@ def example(*, shape: Literal["stool_unit", "grid", "cantilever", "l_frame", "po
     load: total load (N)
     jitter: random node perturbation (m) to make the unit irregular
     """
-    from . import types as T
-
     if shape == "stool_unit":
         return T.stool_unit(n_cont, n_straight, load=load, jitter=jitter, seed=seed)
     if shape == "grid":
@@ -292,7 +321,7 @@ def example(*, shape: Literal["stool_unit", "grid", "cantilever", "l_frame", "po
 
 # ---------------------------------------------------------------------------------------------
 # global to local: frame.unit_loads, frame.assemble
-@_dc.dataclass
+@dataclasses.dataclass
 class UnitLoads:
     """units: one frame per unit with its handed-over loads (user-load share plus the forces and
     moments of its neighbours at the cut nodes) and supports, ready for frame.optimize (lists
@@ -319,7 +348,7 @@ def unit_loads(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                merge_tol: Annotated[float, Range(0.0, None)] = 1e-3,
                zip_tol: Annotated[float, Range(0.0, None)] = 0.02,
                max_error: Annotated[float, Range(0.0, None)] = 1e-6,
-               ctx: Context = None) -> UnitLoads:
+               ctx: Context | None = None) -> UnitLoads:
     """Global to local: analyse the whole structure assembled from its units under the user's
     load and hand each unit the forces and moments its neighbours exert along the cuts
     (see fabflow.nodes.frame.unit_loads).
@@ -340,16 +369,15 @@ def unit_loads(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
     max_error: largest relative bar-force difference between a unit alone and the whole
         structure before the node fails
     """
-    from . import unit_loads as _ul
-
     ctx = ctx or Context()
     units = list(units or [])
     if not units:
         raise NodeError("frame.unit_loads: no unit frames given (connect frame.initialize)")
     ctx.progress(0.0, "analysing the whole structure")
-    res = _ul.unit_loads(units, force, load_at=load_at, load_axis=load_axis, load_tol=load_tol,
-                         support=support, support_axis=support_axis, support_tol=support_tol,
-                         merge_tol=merge_tol, zip_tol=zip_tol)
+    with kernel_errors():
+        res = _ul.unit_loads(units, force, load_at=load_at, load_axis=load_axis,
+                             load_tol=load_tol, support=support, support_axis=support_axis,
+                             support_tol=support_tol, merge_tol=merge_tol, zip_tol=zip_tol)
     fig = res.report.figures
     if fig["connectors"]:
         ctx.warn(f"frame.unit_loads: {fig['connectors']} chain ends on cuts had no partner "
@@ -362,7 +390,7 @@ def unit_loads(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                         f"structure by {fig['max_bar_force_rel_error']:.3g} (relative bar force,"
                         f" above max_error {max_error:g}); check the units' supports")
     ctx.progress(1.0)
-    return UnitLoads(res.units, res.whole, res.report)
+    return UnitLoads(res.units, res.whole, _report(res.report))
 
 
 @node("frame.assemble", version=1)
@@ -372,7 +400,7 @@ def assemble(units: list[Frame], *,
              support: Literal["frame", "lowest", "highest"] = "frame",
              support_axis: _Axis = "z",
              support_tol: Annotated[float, Range(0.0, None)] = 0.03,
-             ctx: Context = None) -> Frame:
+             ctx: Context | None = None) -> Frame:
     """The whole structure from (optimized) unit frames with the user's load of
     frame.unit_loads (attrs user_loads), e.g. for its collapse load after optimization.
 
@@ -383,14 +411,236 @@ def assemble(units: list[Frame], *,
     support_axis: axis of the supported side (support lowest/highest)
     support_tol: supported nodes within this distance of the extreme coordinate (m)
     """
-    from . import unit_loads as _ul
-
     units = list(units or [])
     if not units:
         raise NodeError("frame.assemble: no unit frames given")
-    W = _ul.reassemble(units, merge_tol=merge_tol, zip_tol=zip_tol, support=support,
-                       support_axis=support_axis, support_tol=support_tol)
+    with kernel_errors():
+        W = _ul.reassemble(units, merge_tol=merge_tol, zip_tol=zip_tol, support=support,
+                           support_axis=support_axis, support_tol=support_tol)
     try:
         return _analysis.analyze(W).frame
-    except NodeError:
+    except KernelError:
         return W
+
+
+# ---------------------------------------------------------------------------------------------
+# FrameForm I pipeline: frame.stripes, frame.decompose, frame.parameterize, frame.initialize,
+# frame.sequence
+@dataclasses.dataclass
+class StripesOut:
+    """stripes: everything the later steps need (picture: both stripe families); continuous /
+    straight: the two stripe patterns; density: continuous-bar stripes per metre."""
+
+    stripes: stk.FrameStripes
+    continuous: StripePattern
+    straight: StripePattern
+    density: ScalarField
+
+
+@node("frame.stripes", version=1)
+def stripes(mesh: Mesh, tensors: np.ndarray, stress: ScalarField = None, *,
+            principal: Literal["first", "second", "max_abs"] = "first",
+            alignment: Annotated[float, Range(0.0, 1.0)] = 0.5,
+            straight_min: Annotated[float, Range(1e-4, None)] = 0.028,
+            straight_max: Annotated[float, Range(1e-4, None)] = 0.105,
+            cont_min: Annotated[float, Range(1e-4, None)] = 0.015,
+            margin: Annotated[float, Range(0.0, 0.45)] = 0.15,
+            stress_quantile: Annotated[float, Range(0.5, 1.0)] = 0.98,
+            ctx: Context | None = None) -> StripesOut:
+    """Stress-aligned continuous-bar direction field and two stripe patterns (FrameForm I).
+
+    mesh: the loaded surface
+    tensors: per-vertex stress tensors (n, 3, 3) world (fem.shell's stress_tensors)
+    stress: per-vertex stress magnitude for the density (default: von Mises of the tensors);
+        e.g. fem.shell's von_mises or envelope
+    principal: the principal stress the continuous bars follow: first (σ1), second (σ2) or
+        max_abs (the larger in magnitude)
+    alignment: field.direction's trade-off, 0 smoothest ... 1 the guidance itself
+    straight_min: shortest straight bar (m): the densest continuous-bar spacing
+    straight_max: longest straight bar (m): the sparsest continuous-bar spacing
+    cont_min: shortest continuous-bar segment (m): straight bars at least twice this apart
+    margin: fraction kept inside the bounds for the spacing targets
+    stress_quantile: stress quantile that counts as the peak (robust to singular points)
+    """
+    ctx = ctx or Context()
+    T = np.asarray(getattr(tensors, "values", tensors), float)
+    s = None if stress is None else np.asarray(stress.values, float).reshape(-1)
+    if s is not None and s.size != mesh.n_vertices:
+        raise NodeError(f"frame.stripes: stress has {s.size} values for {mesh.n_vertices} "
+                        "vertices (connect a per-vertex field such as fem.shell.von_mises)")
+    if straight_min >= straight_max:
+        raise NodeError("frame.stripes: straight_min must be below straight_max")
+    try:
+        b = stk.spacing_bounds(straight_min, straight_max, cont_min, margin)
+        ctx.progress(0.1, "direction field and stripes")
+        out = stk.frame_stripes(mesh, T, s, principal=principal, alignment=alignment,
+                                bounds=b, quantile=stress_quantile)
+    except ValueError as e:
+        raise NodeError(f"frame.stripes: {e}") from None
+    ctx.progress(1.0)
+    dens = ScalarField(out.density_cont, "vertex", mesh, "continuous-bar density (1/m)")
+    return StripesOut(out, out.continuous, out.straight, dens)
+
+
+@dataclasses.dataclass
+class DecomposeOut:
+    """units: one Patch per fabricable unit (attrs: stripe data, cut vertices, corners);
+    cuts: the cut polylines; layout: the whole surface coloured by unit (picture)."""
+
+    units: list[Patch]
+    cuts: Polylines
+    layout: dk.Decomposition
+
+
+@node("frame.decompose", version=1)
+def decompose(stripes: stk.FrameStripes, *, seeds: list = None, families: list = None,
+              mode: Literal["seeds", "auto"] = "seeds",
+              seed_tol: Annotated[float, Range(0.0, None)] = 0.02,
+              reach_box: list = FAB.reach_box,
+              head_angle: Annotated[float, Range(1.0, 90.0)] = 75.0,
+              head_length: Annotated[float, Range(0.0, None)] = 0.15,
+              head_clearance: Annotated[float, Range(0.0, None)] = 0.005,
+              max_cuts: Annotated[int, Range(1, 32)] = 8,
+              trace: Literal["streamline", "isoline"] = "streamline",
+              ctx: Context | None = None) -> DecomposeOut:
+    """Cut the surface into fabricable units along stripe isolines.
+
+    stripes: frame.stripes' bundle
+    seeds: 3D points [[x, y, z], ...]; from each a cut runs along the stripes both ways until
+        the boundary or an earlier cut (in the order given); none: one unit (mode seeds)
+    families: per seed, straight (cut along the straight bars, across the continuous ones;
+        default) or continuous (along the continuous bars)
+    mode: seeds (the given seeds) or auto (cuts until every unit fits reach_box and passes the
+        simplified head-collision test; see fabflow.nodes.frame.decompose)
+    seed_tol: largest distance of a seed from the surface (m)
+    reach_box: robot reach box per unit, metres per axis (auto mode)
+    head_angle: largest angle between a unit's normals and its approach direction (auto)
+    head_length: length of the head along the approach direction (auto, ray test)
+    head_clearance: ray start offset from the surface (auto)
+    max_cuts: most cuts the auto mode tries
+    trace: streamline (follow the stripes' direction face by face; never stops at a fork) or
+        isoline (the stripe isoline nearest the seed, at phase 0 or 180°; a fork is an error)
+    """
+    ctx = ctx or Context()
+    with kernel_errors():
+        try:
+            if mode == "auto":
+                rb = None if not reach_box else [float(x) for x in reach_box]
+                units, cuts, dec, _ = dk.auto_decompose(
+                    stripes, reach_box=rb, head_angle=head_angle, head_length=head_length,
+                    head_clearance=head_clearance, max_cuts=max_cuts)
+            else:
+                S = np.asarray(seeds if seeds else [], float)
+                if S.size and (S.ndim != 2 or S.shape[1] != 3):
+                    raise NodeError("frame.decompose: seeds must be a list of [x, y, z] points "
+                                    f"(metres), got shape {S.shape}")
+                units, cuts, dec = dk.decompose(stripes, S.reshape(-1, 3), families or None,
+                                                seed_tol=seed_tol, method=trace)
+        except dk.DecomposeError as e:
+            raise NodeError(f"frame.decompose: {e}") from None
+    for u in units:
+        ext = np.ptp(u.mesh.vertices, axis=0)
+        if reach_box and np.any(ext > np.asarray(reach_box, float)):
+            ctx.warn(f"frame.decompose: unit {u.index} measures "
+                     f"{np.round(ext, 3).tolist()} m, beyond the reach box {list(reach_box)}")
+    ctx.progress(1.0)
+    return DecomposeOut(units, dk.cuts_polylines(cuts, stripes.mesh), dec)
+
+
+@node("frame.parameterize", version=1)
+def parameterize(unit: Patch, *, corners: list = None, zipper: bool = True,
+                 straight_min: Annotated[float, Range(1e-4, None)] = 0.028,
+                 cont_min: Annotated[float, Range(1e-4, None)] = 0.015,
+                 n_u: Annotated[int, Range(0, 1000)] = 0,
+                 n_v: Annotated[int, Range(0, 1000)] = 0,
+                 ctx: Context | None = None) -> pk.UnitParameterization:
+    """Two Poisson parameterizations of one unit (u: continuous bars, v: straight bars).
+
+    unit: a unit from frame.decompose (lists map over units)
+    corners: four boundary points [[x, y, z] x4] splitting the boundary into segments
+        (default: cut ends and sharp corners, else the four sharpest turns)
+    zipper: Dirichlet values along cut segments shared with neighbouring units so that bars
+        meet at the same points of the cut
+    straight_min: process minimum spacing of continuous bars (m)
+    cont_min: process minimum node distance along a bar (m); straight bars at least twice
+    n_u: number of gaps between continuous bars (0: from the stripe density)
+    n_v: number of straight-bar spacings along the bars (0: from the stripe density)
+    """
+    with kernel_errors():
+        try:
+            return pk.parameterize(unit, corners=corners or None, zipper=zipper,
+                                   straight_min=straight_min, cont_min=cont_min, n_u=n_u, n_v=n_v,
+                                   name=f"{unit.mesh.name or 'unit'}")
+        except pk.ParameterizeError as e:
+            raise NodeError(f"frame.parameterize: {e}") from None
+
+
+@node("frame.initialize", version=1)
+def initialize(param: pk.UnitParameterization, *,
+               straight_min: Annotated[float, Range(1e-4, None)] = 0.028,
+               straight_max: Annotated[float, Range(1e-4, None)] = 0.105,
+               cont_min: Annotated[float, Range(1e-4, None)] = 0.015,
+               branching: bool = True,
+               branch_depth: Annotated[int, Range(0, 6)] = 3,
+               max_segment: Annotated[float, Range(0.0, None)] = 0.06,
+               support_tol: Annotated[float, Range(0.0, None)] = 0.03,
+               grade: Literal["B500A", "B500B"] = "B500A",
+               diameter: Annotated[float, Range(1e-4, 0.05)] = 4.5e-3,
+               E: Annotated[float, Range(1.0, None)] = 210e9,
+               nu: Annotated[float, Range(-0.99, 0.4999)] = 0.3,
+               G: Annotated[float, Range(0.0, None)] = 0.0,
+               sigma_yield: Annotated[float, Range(0.0, None)] = 500e6,
+               density: Annotated[float, Range(0.0, None)] = 7850.0,
+               load: list = None,
+               ctx: Context | None = None) -> Frame:
+    """Initial frame of one unit: continuous bars (with branches) and staggered straight bars.
+
+    param: frame.parameterize's result (lists map over units)
+    straight_min: shortest straight bar (m)
+    straight_max: longest straight bar (m)
+    cont_min: shortest continuous-bar segment (m)
+    branching: add branching continuous bars where neighbouring bars drift apart
+    branch_depth: how many times gaps may be halved by branches
+    max_segment: longest continuous-bar segment before a bend node is added (m)
+    support_tol: nodes within this height of the unit's lowest node are supports (m)
+    grade: rebar grade (B500A default; the wall graphs use B500B, 6 mm)
+    diameter: bar diameter (m)
+    E: Young's modulus (Pa)
+    nu: Poisson's ratio
+    G: shear modulus (Pa); 0: E / (2 (1 + nu)) ≈ 81 GPa (the thesis's 150 GPa is inconsistent)
+    sigma_yield: yield stress (Pa)
+    density: steel density (kg/m³)
+    load: optional total force [fx, fy, fz] (N) spread over the unit's highest nodes
+    """
+    ctx = ctx or Context()
+    if straight_min >= straight_max:
+        raise NodeError("frame.initialize: straight_min must be below straight_max")
+    mat = default_material(E, nu, G or None, sigma_yield, density)
+    mat["grade"] = grade
+    prm = ik.InitParams(straight_min=straight_min, straight_max=straight_max,
+                        cont_min=cont_min, branching=branching, branch_depth=branch_depth,
+                        max_segment=max_segment or 1e9, support_tol=support_tol,
+                        diameter=diameter)
+    try:
+        fr = ik.initialize(param, prm, material=mat, load=load or None)
+    except ValueError as e:
+        raise NodeError(f"frame.initialize: {e}") from None
+    figs = fr.attrs.get("figures", {})
+    if not figs.get("fabricable", True):
+        ctx.warn(f"frame.initialize: {param.name}: {figs.get('violations')} fabrication-rule "
+                 "violations in the initial frame (highlighted red in its picture)")
+    return fr
+
+
+@node("frame.sequence", version=1)
+def sequence(frame: Frame, *, ctx: Context | None = None) -> sk.FabSequence:
+    """Fabrication order of one unit as JSON: the first continuous bar pre-bent by hand, then
+    each next bar attached through straight bars, bottom-most first, with the operations per
+    node (move, align, bend, align_insertion, insert, clamp, cross_weld, cut, move_on).
+
+    frame: an initialized (or optimized) frame of one unit (lists map over units)
+    """
+    try:
+        return sk.fabrication_sequence(frame)
+    except ValueError as e:
+        raise NodeError(f"frame.sequence: {e}") from None

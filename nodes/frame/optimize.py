@@ -62,10 +62,19 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 
-from .analysis import AREA_FLOOR, bar_dofs, check_mechanism, element_matrices, solve_frame
+from .analysis import (
+    AREA_FLOOR,
+    analyze,
+    axial_stress,
+    bar_dofs,
+    check_mechanism,
+    element_matrices,
+    solve_frame,
+)
 from .fabrication import (
+    CheckResult,
     FabConstraints,
     FabParams,
     buckling_stress,
@@ -156,7 +165,7 @@ def artistic_directions(mesh, s: np.ndarray, P0: np.ndarray, h: float) -> np.nda
     X = np.asarray(mesh.vertices, float)
     s = np.asarray(s, float).reshape(-1)
     if s.shape[0] != X.shape[0]:
-        raise NodeError(f"the artistic field has {s.shape[0]} values but the target mesh has "
+        raise KernelError(f"the artistic field has {s.shape[0]} values but the target mesh has "
                         f"{X.shape[0]} vertices: give one value per vertex")
     D = np.zeros_like(P0)
     for lo in range(0, len(P0), 256):
@@ -228,7 +237,7 @@ class FrameProblem:
         self.prm = prm = params
         check_mechanism(frame)
         if frame.loads is None or not np.any(frame.loads):
-            raise NodeError("frame.optimize needs loads on the frame (strength-to-weight and "
+            raise KernelError("frame.optimize needs loads on the frame (strength-to-weight and "
                             "stress constraints): give the frame nodal loads")
         self.k = frame.n_nodes
         self.s_idx = np.flatnonzero(frame.bar_kind == STRAIGHT)
@@ -275,7 +284,7 @@ class FrameProblem:
         self.art = None
         if art_field is not None and prm.w_art > 0:
             if target is None:
-                raise NodeError("the artistic field needs the target mesh it lives on")
+                raise KernelError("the artistic field needs the target mesh it lives on")
             self.art = artistic_directions(target, art_field, self.P0, self.h)
         # bounds
         fixed = frame.support_mask.any(axis=1)
@@ -309,8 +318,6 @@ class FrameProblem:
         self.lf = 1.0
         self.collapse0 = None
         if prm.stress:
-            from .analysis import axial_stress
-
             sig0, _ = axial_stress(self.P0, frame.bars, sol0.u, self.E)
             scr0 = buckling_stress(frame, self.P0, self.a_ref, prm.fab.K_buckling)
             ratio0 = np.maximum(np.abs(sig0) / self.sy, -sig0 / scr0)
@@ -334,8 +341,6 @@ class FrameProblem:
             # (where the critical bar sits at the collapse bound) that alone would make the start
             # infeasible. Allow the KS row its initial excess over the max row: the screened
             # critical bars keep their exact rows, the KS row guards the others.
-            from .analysis import axial_stress
-
             sig0s, _ = axial_stress(self.P0, frame.bars, sol0.u, self.E)
             scr0s = buckling_stress(frame, self.P0, self.a_ref, prm.fab.K_buckling)
             g0 = np.r_[sig0s * lf / self.sy - 1, -sig0s * lf / self.sy - 1,
@@ -351,7 +356,7 @@ class FrameProblem:
         if prm.interface_tol and prm.interface_tol > 0 and D.size:
             S = np.asarray(frame.attrs["interface_stiffness"], float)
             if S.shape != (D.size, D.size) or D.min() < 0 or D.max() >= 6 * self.k:
-                raise NodeError(f"frame.optimize: attrs['interface_stiffness'] is "
+                raise KernelError(f"frame.optimize: attrs['interface_stiffness'] is "
                                 f"{S.shape} for {D.size} interface DOFs (0..{6 * self.k - 1}):"
                                 " take the units from frame.unit_loads")
             keep = ~frame.support_mask.reshape(-1)[D]  # a unit's clamp: Δ = 0 there
@@ -522,8 +527,6 @@ class FrameProblem:
     # -- constraints -------------------------------------------------------------------------
     def _stress_values(self, st):
         """σ (b,) linear axial stress and σ_cr (b,) at the cached design."""
-        from .analysis import axial_stress
-
         sig, _ = axial_stress(st["P"], self.frame.bars, st["sol"].u, self.E)
         scr = buckling_stress(self.frame, st["P"], self.a_ref, self.prm.fab.K_buckling)
         return sig, scr
@@ -671,7 +674,7 @@ class FrameProblem:
 class OptResult:
     frame: Frame
     initial: Frame
-    report: object  # Report
+    report: CheckResult
     history: list
     z: np.ndarray
     status: int
@@ -792,8 +795,6 @@ def optimize_frame(frame: Frame, params: OptParams | None = None, target=None, a
 
 def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, art_field=None,
                     cancel=None, progress=None) -> OptResult:
-    from .analysis import analyze
-
     prm = params or OptParams()
     t0 = time.perf_counter()
     prob = FrameProblem(frame, prm, target, art_field)
@@ -836,7 +837,7 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
                                  "bar_values_name": "axial stress ratio",
                                  "violations": sorted({b for c in rep.checks.values()
                                                        for b in c.get("bars", [])})})
-    except NodeError:
+    except KernelError:
         pass
     init_rep = check_report(frame, prm.fab, stress=prm.stress, a_max=prob.a_max)
     fig = dict(rep.figures)
@@ -851,7 +852,5 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
         "objective_terms": terms, "objective": float(sum(terms.values())),
         "last_feasible_used": used_last,
     })
-    from fabflow.engine.types import Report
-
-    report = Report(title="frame.optimize", figures=fig, checks=rep.checks, table=rep.table)
+    report = CheckResult(title="frame.optimize", figures=fig, checks=rep.checks, table=rep.table)
     return OptResult(out, frame, report, history, z, status, msg)

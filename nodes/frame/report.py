@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from fabflow.engine import NodeError
-from fabflow.engine.types import Report
+from fabflow.nodes.errors import KernelError
 
 from .analysis import analyze
 from .collapse import collapse_load
-from .fabrication import FabParams, check_report
+from .fabrication import CheckResult, FabParams, check_report
 from .types import Frame
 
 __all__ = ["frame_report"]
@@ -28,7 +27,7 @@ def _figures(frame: Frame, a_max, prm: FabParams) -> tuple[dict, dict]:
                     "compliance": res.compliance, "collapse_load_N": c.load,
                     "collapse_factor": c.factor, "collapse_mode": c.mode,
                     "collapse_bar": c.critical_bar})
-    except NodeError as e:
+    except KernelError as e:
         fig["analysis_error"] = str(e)
     fig["violations"] = {n: ch["count"] for n, ch in rep.checks.items()}
     fig["fabricable"] = rep.figures["fabricable"]
@@ -42,11 +41,13 @@ def _fmt(v) -> str:
 
 
 def frame_report(initial: Frame, optimized: Frame | None = None,
-                 optimization: Report | None = None, prm: FabParams | None = None,
-                 a_max: float | None = None) -> Report:
+                 optimization: dict | None = None, prm: FabParams | None = None,
+                 a_max: float | None = None) -> CheckResult:
+    """The summary of `initial` (and `optimized`) frames; `optimization`: the figures of
+    frame.optimize's report."""
     prm = prm or FabParams()
     if a_max is None and optimization is not None:
-        a_max = optimization.figures.get("a_max")
+        a_max = optimization.get("a_max")
     before, _ = _figures(initial, a_max, prm)
     figures = {f"{k}_before": v for k, v in before.items()}
     checks = {}
@@ -73,8 +74,8 @@ def frame_report(initial: Frame, optimized: Frame | None = None,
     if optimization is not None:
         for key in ("ipopt_iterations", "ipopt_status", "ipopt_message", "time_s", "fe_solves",
                     "removed_bars", "objective"):
-            if key in optimization.figures:
-                figures[key] = optimization.figures[key]
+            if key in optimization:
+                figures[key] = optimization[key]
         if len(table) > 1 and "ipopt_iterations" in figures:
             table.append(["IPOPT iterations", "", str(figures["ipopt_iterations"])])
             table.append(["IPOPT time (s)", "", _fmt(float(figures.get("time_s", 0.0)))])
@@ -82,4 +83,4 @@ def frame_report(initial: Frame, optimized: Frame | None = None,
     figures["fabricable"] = bool(fab)
     if len(table) == 1:
         table = []
-    return Report(title="frame.report", figures=figures, checks=checks, table=table)
+    return CheckResult(title="frame.report", figures=figures, checks=checks, table=table)

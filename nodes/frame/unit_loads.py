@@ -68,10 +68,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from fabflow.engine import NodeError
-from fabflow.engine.types import Report
+from fabflow.nodes.errors import KernelError
 
-from .analysis import analyze, bar_dofs, solve_frame
+from .analysis import analyze, assemble, bar_dofs, solve_frame
+from .fabrication import CheckResult
 from .types import CONTINUOUS, Frame
 
 __all__ = ["Assembly", "assemble_units", "unit_loads", "UnitLoadsResult", "reassemble",
@@ -103,7 +103,7 @@ def assemble_units(units: list[Frame], *, merge_tol: float = 1e-3, zip_tol: floa
                    support_tol: float = 0.03) -> Assembly:
     """One frame of the whole structure from unit frames (see the module docstring)."""
     if not units:
-        raise NodeError("frame.unit_loads: no unit frames given")
+        raise KernelError("frame.unit_loads: no unit frames given")
     P_all = np.concatenate([u.nodes for u in units])
     owner = np.concatenate([np.full(u.n_nodes, i) for i, u in enumerate(units)])
     offs = np.cumsum([0] + [u.n_nodes for u in units])
@@ -219,7 +219,7 @@ def user_loads(P: np.ndarray, force, *, load_at: str = "highest", load_axis: str
                load_tol: float = 0.01) -> np.ndarray:
     f = np.asarray(force, float).reshape(-1)
     if f.shape != (3,):
-        raise NodeError(f"frame.unit_loads: force must be [fx, fy, fz] in newtons, got {force!r}")
+        raise KernelError(f"frame.unit_loads: force must be [fx, fy, fz] in newtons, got {force!r}")
     sel = _extreme(P, load_axis, load_at, load_tol)
     L = np.zeros((len(P), 6))
     L[sel, :3] = f / sel.sum()
@@ -230,7 +230,7 @@ def user_loads(P: np.ndarray, force, *, load_at: str = "highest", load_axis: str
 class UnitLoadsResult:
     units: list
     whole: Frame
-    report: Report
+    report: CheckResult
 
 
 def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = "highest",
@@ -243,10 +243,10 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
     F = user_loads(W.nodes, force, load_at=load_at, load_axis=load_axis, load_tol=load_tol)
     W = W.replace(loads=F)
     if not W.support_mask.any():
-        raise NodeError("frame.unit_loads: the whole structure has no supports (no node is "
+        raise KernelError("frame.unit_loads: the whole structure has no supports (no node is "
                         "supported in every unit containing it); set support to lowest/highest "
                         "with support_axis, or give the units supports")
-    sol = solve_frame(W)  # raises a NodeError naming a mechanism
+    sol = solve_frame(W)  # raises a KernelError naming a mechanism
     res = analyze(W)
     W = res.frame.replace(attrs={**res.frame.attrs,
                                  "multiplicity": asm.frame.attrs["multiplicity"]})
@@ -292,7 +292,7 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
         if not sup.any():
             cand = np.flatnonzero(cut)
             if cand.size == 0:
-                raise NodeError(f"frame.unit_loads: unit {ui} has no supports and no cut nodes: "
+                raise KernelError(f"frame.unit_loads: unit {ui} has no supports and no cut nodes: "
                                 "it is not connected to the rest of the structure")
             ax = _AX[support_axis]
             c = u.nodes[cand, ax]
@@ -345,7 +345,7 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
                       "(" + ", ".join(f"{x:.1f}" for x in p["user_force_N"]) + ")",
                       "(" + ", ".join(f"{x:.1f}" for x in p["interface_force_N"]) + ")",
                       f"{p['bar_force_rel_error']:.2e}"])
-    rep = Report(title="frame.unit_loads", figures=figs, checks={}, table=table)
+    rep = CheckResult(title="frame.unit_loads", figures=figs, checks={}, table=table)
     return UnitLoadsResult(out, W, rep)
 
 
@@ -359,8 +359,6 @@ def interface_stiffness(K: sp.spmatrix, K1: np.ndarray, K2: np.ndarray, area: np
     unit_bars/unit_nodes: the unit's global bar and node ids; cut: (k_u,) bool cut nodes;
     free: (6k,) bool free DOFs of the whole structure."""
     import scipy.sparse.linalg as spla
-
-    from .analysis import assemble
 
     k = K.shape[0] // 6
     gc = unit_nodes[cut]
@@ -401,5 +399,5 @@ def reassemble(units: list[Frame], whole_loads_from: Frame | None = None, *,
             np.add.at(L, nm, np.asarray(ul, float))
     sup = W.support_mask
     if not sup.any():
-        raise NodeError("the reassembled structure has no supports")
+        raise KernelError("the reassembled structure has no supports")
     return W.replace(loads=L)

@@ -1,12 +1,22 @@
-"""Node wrappers of the sculpt domain, style side (RobotSculptor I): ``sculpt.decompose``,
-``sculpt.toolpaths``, ``sculpt.tool_frames``. Kernels: :mod:`.decompose`, :mod:`.toolpaths`,
-:mod:`.frames`. The robot side (tool, robot, plan, simulate, urscript, report) lives in
-:mod:`.robot_nodes`.
+"""Node wrappers of the sculpt domain (entry point ``sculpt = "fabflow.nodes.sculpt.nodes"``).
+
+Style side (RobotSculptor I): ``sculpt.decompose``, ``sculpt.toolpaths``,
+``sculpt.tool_frames``, ``sculpt.preview`` (kernels :mod:`.decompose`, :mod:`.toolpaths`,
+:mod:`.frames`, :mod:`.preview`). Robot side (RobotSculptor II): ``sculpt.tool``,
+``sculpt.robot``, ``sculpt.plan``, ``sculpt.simulate``, ``sculpt.urscript``, ``sculpt.report``,
+``sculpt.plan_sequence`` (kernels :mod:`.tool`, :mod:`.robot`, :mod:`.plan`, :mod:`.simulate`,
+:mod:`.urscript`, :mod:`.collision`). Stock and evidence: ``sculpt.stock``,
+``sculpt.initial_check``, ``sculpt.select``, ``sculpt.join``, ``sculpt.patch_deviation``
+(:mod:`.stock`, :mod:`.collision`, :mod:`.simulate`): the clay blank, the IK-initialised
+trajectory of a patch (the toolpaths as drawn, before optimisation) checked with the planner's
+own check beside the planned one (the evidence that the planner resolved a collision).
 
 Data flow: ``sculpt.decompose`` gives ``list[Patch]``, so ``sculpt.toolpaths`` and
 ``sculpt.tool_frames`` map over the patches (one ToolPoses per patch, ready for the planner).
 All geometry is in the workpiece's object frame (the decomposition's ``target`` mesh): metres,
-z up, the base on z = 0 when ``recenter`` is on.
+z up, the base on z = 0 when ``recenter`` is on. Heavy kernels (the planner, pinocchio, the
+voxel carver) are imported inside the nodes that use them, so that loading the node catalogue
+stays fast.
 """
 
 from __future__ import annotations
@@ -17,14 +27,19 @@ from typing import Annotated, Literal
 import numpy as np
 
 from fabflow.engine import Context, NodeError, Range, Report, node
+from fabflow.nodes.nodekit import kernel_errors
 from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField
 
+from .collision import clearance_summary, trajectory_clearances
 from .decompose import PatchLayout
 from .preview import StylePreview
-from .types import ToolPoses
+from .stock import stock_mesh
+from .types import LoopTool, RobotCell, ToolPoses, Trajectory, URScriptPrograms
 
 __all__ = ["decompose", "toolpaths", "tool_frames", "DecomposeOutput", "ToolpathsOutput",
-           "PatchLayout", "StylePreview", "preview", "PATH_ID_STRIDE"]
+           "PatchLayout", "StylePreview", "preview", "PATH_ID_STRIDE", "tool", "robot", "plan",
+           "simulate", "urscript", "report", "plan_sequence", "stock", "initial_check",
+           "select", "join", "patch_deviation"]
 
 #: path ids are ``patch index * PATH_ID_STRIDE + k`` (unique over all patches of a model)
 PATH_ID_STRIDE = 1000
@@ -49,7 +64,7 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
               snap: Literal["closest", "radial"] = "closest",
               stroke_units: Literal["mesh", "target"] = "mesh",
               t_factor: Annotated[float, Range(0.01, 100.0)] = 1.0,
-              ctx: Context = None) -> DecomposeOutput:
+              ctx: Context | None = None) -> DecomposeOutput:
     """Patches of a sculpting target from the designer's strokes.
 
     mesh: the target surface (any units; see unit_scale)
@@ -97,9 +112,10 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
     if stroke_units == "mesh":
         lines = [s * unit_scale + shift for s in lines]
     try:
-        res = dk.decompose(V, F, lines, rings=rings, max_tilt=np.radians(max_tilt),
-                           touch=touch or None, snap_tolerance=snap_tolerance or None,
-                           t_factor=t_factor, snap=snap, progress=ctx.progress)
+        with kernel_errors():
+            res = dk.decompose(V, F, lines, rings=rings, max_tilt=np.radians(max_tilt),
+                               touch=touch or None, snap_tolerance=snap_tolerance or None,
+                               t_factor=t_factor, snap=snap, progress=ctx.progress)
     except dk.StrokeError as e:
         raise NodeError(f"sculpt.decompose: {e}") from None
     for nt in res.notes:
@@ -148,7 +164,7 @@ def toolpaths(patch: Patch, *,
               direction: Literal["alternating", "constant"] = "alternating",
               step: Annotated[float, Range(1e-4, 0.05)] = 0.002,
               min_length: Annotated[float, Range(-1.0, 10.0)] = -1.0,
-              ctx: Context = None) -> ToolpathsOutput:
+              ctx: Context | None = None) -> ToolpathsOutput:
     """Toolpaths of one patch: isolines of a Laplace field on the patch seen as a quad.
 
     patch: one patch (a list of patches maps the node)
@@ -193,12 +209,14 @@ def toolpaths(patch: Patch, *,
             raise NodeError(f"sculpt.toolpaths: path_direction must be [x, y, z], got "
                             f"{pdir!r}") from None
     elif ax == "short":
-        dvec = tk.patch_axes(np.asarray(V), np.asarray(F))[1]
+        with kernel_errors():
+            dvec = tk.patch_axes(np.asarray(V), np.asarray(F))[1]
     try:
-        res = tk.plan_toolpaths(V, F, corners=cr, direction=dvec, distribution=distribution,
-                                count=count, tool_width=tool_width, overlap=overlap,
-                                alternate=direction == "alternating", step=step,
-                                min_length=None if min_length < 0 else min_length)
+        with kernel_errors():
+            res = tk.plan_toolpaths(V, F, corners=cr, direction=dvec, distribution=distribution,
+                                    count=count, tool_width=tool_width, overlap=overlap,
+                                    alternate=direction == "alternating", step=step,
+                                    min_length=None if min_length < 0 else min_length)
     except tk.TinyPatch as e:
         ctx.warn(f"sculpt.toolpaths (patch {idx}): {e}; no toolpaths")
         empty = Polylines(lines=[], closed=[], faces=[], bary=[], values=[], mesh=patch.mesh,
@@ -246,7 +264,7 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
                 curvature_threshold: Annotated[float, Range(0.0, None)] = 100.0,
                 realign: bool = True,
                 tool_width: Annotated[float, Range(0.001, 0.2)] = 0.02,
-                ctx: Context = None) -> ToolPoses:
+                ctx: Context | None = None) -> ToolPoses:
     """Loop-tool frames along the toolpaths of one patch (ToolPoses convention: columns
     [inclining = outward normal, facing = path tangent in the tangent plane, aligning =
     inclining x facing]).
@@ -285,9 +303,11 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
         if pv.size and pv.max() >= target.n_vertices:
             raise NodeError("sculpt.tool_frames: the patch does not belong to the target "
                             "mesh (parent vertex ids out of range)")
-        N = op.vertex_normals(target.vertices, target.faces)[pv]
+        with kernel_errors():
+            N = op.vertex_normals(target.vertices, target.faces)[pv]
     else:
-        N = op.vertex_normals(Vs, Fs)
+        with kernel_errors():
+            N = op.vertex_normals(Vs, Fs)
     curv = None
     if realign and n_lines:
         # on the whole target when given (cached on it: every patch of a model shares it),
@@ -295,14 +315,16 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
         src = target if target is not None else patch.mesh
         curv = src.__dict__.get("_sculpt_curvature")
         if curv is None:
-            r = principal_curvatures(src.vertices, src.faces)
+            with kernel_errors():
+                r = principal_curvatures(src.vertices, src.faces)
             curv = (np.nan_to_num(r.k1), np.nan_to_num(r.k2), r.d1, r.d2,
                     np.asarray(src.vertices))
             object.__setattr__(src, "_sculpt_curvature", curv)
     try:
-        fs = fk.path_frames(Vs, Fs, paths.lines, paths.faces, paths.bary, paths.closed,
-                            vertex_normals=N, curvature=curv, r_near=r_near,
-                            threshold=curvature_threshold)
+        with kernel_errors():
+            fs = fk.path_frames(Vs, Fs, paths.lines, paths.faces, paths.bary, paths.closed,
+                                vertex_normals=N, curvature=curv, r_near=r_near,
+                                threshold=curvature_threshold)
     except ValueError as e:
         raise NodeError(f"sculpt.tool_frames (patch {patch.index}): {e}") from None
     ids = np.asarray(paths.values if paths.values is not None else range(n_lines), float)
@@ -326,7 +348,7 @@ def preview(poses: list[ToolPoses], layout: PatchLayout = None, *,
             title: str = "",
             elevation: Annotated[float, Range(-90.0, 90.0)] = 50.0,
             azimuth: Annotated[float, Range(-360.0, 360.0)] = -70.0,
-            ctx: Context = None) -> StylePreview:
+            ctx: Context | None = None) -> StylePreview:
     """One picture of a style: patches in colours (from the layout), all toolpaths coloured by
     patch, tool frames as small axes every few samples (inclining red, facing green, aligning
     blue); the JSON lists patch, path and sample counts.
@@ -348,5 +370,539 @@ def preview(poses: list[ToolPoses], layout: PatchLayout = None, *,
         mesh, labels = poses[0].target, None
         if mesh is None:
             raise NodeError("sculpt.preview: connect the layout (the poses have no target)")
-    return make_preview(poses, mesh, labels, every=every, axis_length=axis_length, title=title,
-                        view=(elevation, azimuth))
+    with kernel_errors():
+        return make_preview(poses, mesh, labels, every=every, axis_length=axis_length, title=title,
+                            view=(elevation, azimuth))
+
+# ---------------------------------------------------------------------------------------------
+# robot side: tool, robot cell, planner, simulation, URScript, report
+LINK_NAMES = ("base", "shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3", "tool")
+
+
+@node("sculpt.tool", version=1)
+def tool(*, profile: Literal["rectangular", "triangular", "semicircular"] = "semicircular",
+         width: Annotated[float, Range(0.002, 0.2)] = 0.02,
+         depth: Annotated[float, Range(0.001, 0.1)] = 0.01,
+         wire_diameter: Annotated[float, Range(0.0002, 0.005)] = 0.001,
+         handle_size: Annotated[float, Range(0.002, 0.05)] = 0.010,
+         handle_length: Annotated[float, Range(0.02, 0.5)] = 0.12,
+         mount_angle: Annotated[float, Range(-180.0, 180.0)] = 0.0,
+         ctx: Context | None = None) -> LoopTool:
+    """The wire loop tool: planar loop (profile, width, depth; 1 mm steel wire) on a square
+    handle, as sample points (loop polygon, cutting profile, handle) and a picture mesh.
+
+    mount_angle: rotation of the tool about the flange axis, degrees
+    """
+    from .tool import make_loop_tool
+
+    with kernel_errors():
+        return make_loop_tool(profile, width, depth, wire_diameter, handle_size, handle_length,
+                              mount_angle=np.deg2rad(mount_angle))
+
+
+@node("sculpt.robot", version=1)
+def robot(tool: LoopTool = None, *, turntable_center: list = None,
+          turntable_axis: list = None,
+          turntable_radius: Annotated[float, Range(0.02, 1.0)] = 0.2,
+          turntable_height: Annotated[float, Range(0.0, 1.0)] = 0.11,
+          table_z: float = -0.05, ctx: Context | None = None) -> RobotCell:
+    """UR5 (example-robot-data URDF via pinocchio) with the loop tool on its flange and a
+    turntable as 7th joint carrying the workpiece.
+
+    turntable_center: top centre of the turntable in the robot base frame, metres
+        (default [0.45, 0, 0.06]); the workpiece's object frame sits there
+    turntable_axis: rotation axis (default [0, 0, 1])
+    table_z: height of the table surface in the base frame
+    """
+    from .robot import make_cell
+    from .tool import make_loop_tool
+
+    c = [0.45, 0.0, 0.06] if turntable_center is None else turntable_center
+    a = [0.0, 0.0, 1.0] if turntable_axis is None else turntable_axis
+    if len(c) != 3 or len(a) != 3 or np.linalg.norm(a) < 1e-9:
+        raise NodeError("sculpt.robot: turntable_center and turntable_axis need 3 numbers, "
+                        "the axis non-zero")
+    try:
+        with kernel_errors():
+            return make_cell(tool or make_loop_tool(), turntable_center=c, turntable_axis=a,
+                             turntable_radius=turntable_radius, turntable_height=turntable_height,
+                             table_z=table_z)
+    except FileNotFoundError as e:
+        raise NodeError(f"sculpt.robot: {e}") from None
+
+
+@dataclasses.dataclass
+class PlanOutput:
+    trajectory: Trajectory
+    report: Report
+
+
+def _plan_report(res, title="plan") -> Report:
+    r = res.report
+    fc = res.final_check
+    figs = {k: r[k] for k in ("samples", "cut_samples", "iterations", "evaluations",
+                              "time_total", "time_distance", "time_kinematics", "time_solve",
+                              "time_assemble", "distance_queries", "initial_collisions")}
+    figs.update({"min_self_clearance": float(fc["self"].min()),
+                 "min_obstacle_clearance": float(fc["spheres_obstacles"].min()),
+                 "min_arm_workpiece_clearance": float(fc["arm_workpiece"].min()),
+                 "min_joint_limit_margin": float(fc["joint_margin"].min()),
+                 "max_cut_position_error": float(np.nanmax(
+                     np.where(res.problem.labels == 2, fc["pos_err"], np.nan)))
+                 if (res.problem.labels == 2).any() else 0.0})
+    checks = {
+        "all_samples_safe": {"passed": bool(res.trajectory.safe.all()),
+                             "unsafe": r["unsafe_samples"][:50]},
+        "no_unreachable_paths": {"passed": not r.get("unreachable"),
+                                 "paths": {str(k): v for k, v in r.get("unreachable",
+                                                                        {}).items()}},
+        "no_excluded_paths": {"passed": not r.get("excluded"),
+                              "paths": {str(k): v for k, v in r.get("excluded", {}).items()}},
+    }
+    return Report(title, figs, checks)
+
+
+@node("sculpt.plan", version=1)
+def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mesh = None,
+         obstacles: Mesh = None, *,
+         margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
+         tau: Annotated[float, Range(1e-4, 0.05)] = 0.004,
+         turntable: Literal["fixed", "search"] = "search",
+         turntable_angle: Annotated[float, Range(-360.0, 360.0)] = 0.0,
+         iters_stage1: Annotated[int, Range(1, 500)] = 25,
+         iters_stage2: Annotated[int, Range(0, 500)] = 10,
+         fade_rounds: Annotated[int, Range(1, 20)] = 3,
+         n_free: Annotated[int, Range(2, 200)] = 8,
+         lift: Annotated[float, Range(0.0, 0.3)] = 0.03,
+         ctx: Context | None = None) -> PlanOutput:
+    """Joint-space trajectory optimisation of one patch (all its toolpaths together).
+
+    poses: tool poses in the workpiece's object frame; target: the target surface (default
+    poses.target); workpiece: the current stock for clearance (default the target);
+    obstacles: extra static obstacles in the robot base frame (watertight mesh).
+    turntable_angle: degrees; 'fixed' uses only it, 'search' (default) starts there and picks,
+        per toolpath, the nearest multiple of 9 degrees (1.8-degree steps) at which every pose
+        is reachable.
+    Unreachable or unresolved toolpaths are reported and left out of the trajectory.
+    """
+    from .plan import PlanSettings
+    from .plan import plan as run_plan
+
+    ctx = ctx or Context()
+    target = target if target is not None else poses.target
+    if target is None:
+        raise NodeError("sculpt.plan: no target surface (connect `target` or give ToolPoses "
+                        "with a target mesh)")
+    if len(poses) < 2:
+        raise NodeError("sculpt.plan: need at least two tool poses")
+    fr = poses.frames
+    if not np.allclose(np.einsum("nab,nac->nbc", fr, fr), np.eye(3), atol=1e-4) or \
+            np.any(np.linalg.det(fr) < 0):
+        raise NodeError("sculpt.plan: tool frames must be orthonormal and right-handed "
+                        "(columns inclining, facing, aligning = inclining x facing)")
+    st = PlanSettings(margin=margin, tau=tau, turntable=turntable,
+                      turntable_angle=np.deg2rad(turntable_angle), iters_stage1=iters_stage1,
+                      iters_stage2=iters_stage2, fade_rounds=fade_rounds, n_free=n_free,
+                      lift=lift)
+    extra = None
+    if obstacles is not None:
+        extra = [obstacles.trimesh]
+    with kernel_errors():
+        res = run_plan(robot.model(), poses, target, workpiece, st, extra_obstacles=extra, ctx=ctx)
+    rep = _plan_report(res)
+    for k, v in res.report.get("unreachable", {}).items():
+        ctx.warn(f"sculpt.plan: toolpath {k} unreachable (samples {v['samples'][:10]})")
+    for k, v in res.report.get("excluded", {}).items():
+        ctx.warn(f"sculpt.plan: toolpath {k} left out: collisions unresolved at samples "
+                 f"{v['samples'][:10]}")
+    traj = res.trajectory
+    attrs = dict(traj.attrs)
+    attrs["report"] = {k: v for k, v in rep.figures.items()}
+    attrs["tool_xyz"] = robot.model().kin(traj.q[:, :6]).tool[:, :3, 3]
+    traj = Trajectory(traj.q, traj.labels, traj.path_id, traj.times, traj.safe, attrs)
+    return PlanOutput(traj, rep)
+
+
+@dataclasses.dataclass
+class SimulateOutput:
+    carved: Mesh
+    deviation: ScalarField
+    report: Report
+
+
+@node("sculpt.simulate", version=1)
+def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh = None, *,
+             voxel: Annotated[float, Range(1e-4, 0.02)] = 0.001,
+             coverage_tol: Annotated[float, Range(0.0, 0.02)] = 0.001,
+             ctx: Context | None = None) -> SimulateOutput:
+    """Material removal by the swept loop on a voxel model of the stock (object frame), the
+    carved surface, and its deviation from the target (RMS, Hausdorff both ways, over-/under-
+    cut, coverage); the deviation field's PNG is the heat map.
+
+    voxel: voxel size, metres
+    """
+    from .simulate import boundary_mesh, carve, deviation, voxelize
+
+    n_cells = np.prod((stock.vertices.max(0) - stock.vertices.min(0)) / voxel)
+    if n_cells > 6e7:
+        raise NodeError(f"sculpt.simulate: {n_cells:.3g} voxels; increase `voxel`")
+    if not stock.trimesh.is_watertight:
+        raise NodeError("sculpt.simulate: the stock mesh must be watertight")
+    with kernel_errors():
+        vs = voxelize(stock.vertices, stock.faces, voxel)
+        full = vs.copy()
+        v0 = vs.volume
+        carve(vs, robot.model(), trajectory)
+        V, F = boundary_mesh(vs)
+        carved = Mesh(V, F, name="carved")
+        figs = {"stock_volume": v0, "removed_volume": v0 - vs.volume, "voxel": voxel}
+        values = np.zeros(len(V))
+        if target is not None and len(F):
+            m = deviation(V, F, target.vertices, target.faces, coverage_tol=coverage_tol)
+            from .distance import MeshDistance
+
+            values, _ = MeshDistance(target.vertices, target.faces).query(V)
+            figs.update({k: v for k, v in m.items() if not isinstance(v, np.ndarray)})
+            inside_t = MeshDistance(target.vertices, target.faces).inside(vs.centres())
+            figs["undercut_volume"] = float((~inside_t).sum()) * voxel ** 3
+            removed = full.occ & ~vs.occ
+            rem_c = full.centres(np.argwhere(removed))
+            figs["overcut_volume"] = float(MeshDistance(target.vertices, target.faces)
+                                           .inside(rem_c).sum()) * voxel ** 3 \
+                if len(rem_c) else 0.0
+    dev = ScalarField(values, "vertex", carved, name="signed deviation (m)")
+    return SimulateOutput(carved, dev, Report("simulate", figs, {}))
+
+
+@node("sculpt.urscript", version=1)
+def urscript(trajectory: Trajectory, robot: RobotCell = None, *,
+             name: str = "fabflow_sculpt",
+             cut_speed: Annotated[float, Range(0.03, 0.08)] = 0.05,
+             free_speed: Annotated[float, Range(0.01, 1.0)] = 1.0,
+             max_targets: Annotated[int, Range(10, 2500)] = 1000,
+             turntable_mode: Literal["function", "digital_output"] = "function",
+             turntable_function: str = "rotate_turntable",
+             step_pin: int = 0, dir_pin: int = 1,
+             ctx: Context | None = None) -> URScriptPrograms:
+    """URScript programs: movej targets, cutting speed held by per-segment times, at most
+    free_speed rad/s on the leading axis in transitions, blends below half the spacing,
+    turntable turns between toolpaths, chunked beyond max_targets.
+
+    cut_speed: m/s (3-8 cm/s)
+    """
+    from .urscript import TurntableProtocol, trajectory_programs
+
+    try:
+        tt = TurntableProtocol(turntable_mode, turntable_function, step_pin, dir_pin)
+        xyz = None
+        if robot is not None:
+            xyz = robot.model().kin(trajectory.q[:, :6]).tool[:, :3, 3]
+        progs = trajectory_programs(trajectory, name, tool_xyz=xyz, cut_speed=cut_speed,
+                                    free_speed=free_speed, max_targets=max_targets,
+                                    turntable=tt)
+    except ValueError as e:
+        raise NodeError(f"sculpt.urscript: {e}") from None
+    names = [p.splitlines()[0][4:].split("(")[0] for p in progs]
+    return URScriptPrograms(progs, names)
+
+
+@node("sculpt.report", version=1)
+def report(robot: RobotCell, trajectory: Trajectory, plan_report: Report = None,
+           sim_report: Report = None, workpiece: Mesh = None, obstacles: Mesh = None, *,
+           margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
+           self_margin: Annotated[float, Range(0.0, 0.1)] = 0.005,
+           ctx: Context | None = None) -> Report:
+    """Per-patch report: trajectory points, minimum clearance per collision pair (>= margin),
+    joint-limit margin, coverage, deviation, optimisation time and iterations.
+
+    workpiece: the clay (object frame) for the arm clearance; obstacles: the extra obstacles
+    given to the planner (base frame)."""
+    from .collision import clearances
+    from .distance import MeshDistance, obstacle_grid
+
+    with kernel_errors():
+        m = robot.model()
+        q = trajectory.q
+        grid = obstacle_grid(m, extra=None if obstacles is None else [obstacles.trimesh])
+        wp = None if workpiece is None else MeshDistance(workpiece.vertices, workpiece.faces)
+        c = clearances(m, q[:, :6], q[:, 6], grid, wp)
+    jl = np.minimum(q[:, :6] - m.q_lo[:6], m.q_hi[:6] - q[:, :6])
+    figs = {"patch": trajectory.attrs.get("patch", 0), "trajectory_points": len(trajectory),
+            "cut_points": int((trajectory.labels == 2).sum()),
+            "duration_s": float(trajectory.times[-1]) if len(trajectory) else 0.0,
+            "min_joint_limit_margin": float(jl.min()),
+            "min_obstacle_clearance": float(c["obstacles"].min()),
+            "min_arm_workpiece_clearance": float(c["workpiece"].min())}
+    pairs = {f"{LINK_NAMES[a]}-{LINK_NAMES[b]}": v for (a, b), v in c["pairs"].items()}
+    figs["min_clearance_per_pair"] = {k: round(v, 5) for k, v in sorted(pairs.items())}
+    for src in (plan_report, sim_report):
+        if src is not None:
+            figs.update({k: v for k, v in src.figures.items() if k not in figs})
+    checks = {
+        "self_clearance": {"passed": bool(min(pairs.values()) >= self_margin - 1e-3),
+                           "min": float(min(pairs.values())), "planner_margin": self_margin},
+        "obstacle_clearance": {"passed": bool(c["obstacles"].min() >= margin - 1e-3),
+                               "min": float(c["obstacles"].min()), "margin": margin},
+        "joint_limits": {"passed": bool(jl.min() >= 0), "min_margin": float(jl.min())},
+        "arm_workpiece_clearance": {"passed": bool(c["workpiece"].min() >= margin - 1e-3),
+                                    "min": float(c["workpiece"].min())},
+        "all_samples_safe": {"passed": bool(trajectory.safe.all())},
+    }
+    if plan_report is not None:
+        checks.update({k: v for k, v in plan_report.checks.items() if k not in checks})
+    return Report(f"sculpt patch {figs['patch']}", figs, checks)
+
+
+@dataclasses.dataclass
+class PlanSequenceOutput:
+    trajectories: list[Trajectory]
+    reports: list[Report]
+    workpiece: Mesh
+
+
+@node("sculpt.plan_sequence", version=1)
+def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
+                  obstacles: Mesh = None, *,
+                  margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
+                  voxel: Annotated[float, Range(5e-4, 0.02)] = 0.002,
+                  iters_stage1: Annotated[int, Range(1, 500)] = 25,
+                  iters_stage2: Annotated[int, Range(0, 500)] = 10,
+                  ctx: Context | None = None) -> PlanSequenceOutput:
+    """Plan the patches of one model in order, updating the workpiece after each patch by the
+    material it removed (voxel carving), so later patches see the carved clay.
+
+    voxel: voxel size of the stock model, metres
+    """
+    from .plan import PlanSettings
+    from .plan import plan_sequence as run
+
+    ctx = ctx or Context()
+    if not stock.trimesh.is_watertight:
+        raise NodeError("sculpt.plan_sequence: the stock mesh must be watertight")
+    st = PlanSettings(margin=margin, iters_stage1=iters_stage1, iters_stage2=iters_stage2)
+    extra = None if obstacles is None else [obstacles.trimesh]
+    with kernel_errors():
+        results, vs = run(robot.model(), list(patches), target, stock, st, voxel, extra, ctx)
+        from .simulate import boundary_mesh
+
+        V, F = boundary_mesh(vs)
+    trajs, reps = [], []
+    for res in results:
+        tr = res.trajectory
+        attrs = dict(tr.attrs)
+        attrs["tool_xyz"] = robot.model().kin(tr.q[:, :6]).tool[:, :3, 3]
+        trajs.append(Trajectory(tr.q, tr.labels, tr.path_id, tr.times, tr.safe, attrs))
+        reps.append(_plan_report(res, f"plan patch {attrs.get('patch', 0)}"))
+    return PlanSequenceOutput(trajs, reps, Mesh(V, F, name="carved stock"))
+
+# ---------------------------------------------------------------------------------------------
+# stock and initial-vs-planned evidence
+@node("sculpt.stock", version=1)
+def stock(target: Mesh, *, shape: Literal["offset", "box"] = "offset",
+          margin: Annotated[float, Range(0.0, 0.1)] = 0.004,
+          floor: bool = True, ctx: Context | None = None) -> Mesh:
+    """The clay blank around the target (object frame), for sculpt.plan_sequence /
+    sculpt.simulate / sculpt.report.
+
+    shape: offset (the target grown by `margin` along its vertex normals: a roughed blank from
+        which one pass of the loop removes about `margin`) or box (bounding-box slab grown by
+        `margin`: a loop tool cannot remove a thick slab in one pass, expect under-cut and
+        excluded paths where the handle would enter it)
+    margin: metres
+    floor: keep the stock's bottom on the target's lowest point (the turntable top)
+    """
+    if target.n_faces == 0:
+        raise NodeError("sculpt.stock: the target mesh has no faces")
+    if not target.trimesh.is_watertight:
+        raise NodeError("sculpt.stock: the target must be a closed (watertight) mesh so that "
+                        "its stock is; repair it (e.g. mesh.remesh) or close its base")
+    with kernel_errors():
+        V, F = stock_mesh(target.vertices, target.faces, shape, margin, floor)
+    return Mesh(V, F, name=f"stock ({shape}, {margin * 1000:.1f} mm)")
+
+
+@node("sculpt.initial_check", version=1)
+def initial_check(robot: RobotCell, poses: list[ToolPoses], trajectories: list[Trajectory],
+                  target: Mesh = None, workpiece: Mesh = None, *,
+                  patch: Annotated[int, Range(0, 1000)] = 0,
+                  margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
+                  ctx: Context | None = None) -> Report:
+    """The toolpaths as drawn (IK-initialised, not optimised: the planner's starting point)
+    beside the planned `trajectory` of the same patch, both checked against the same
+    workpiece with the planner's margins: initial and planned minimum clearance per collision
+    pair (self, table/turntable, arm vs clay, tool handle vs clay), the loop's gouge into the
+    target, joint-limit margin, and the number of colliding samples.
+
+    poses, trajectories: the planned patches' ToolPoses (sculpt.select) and trajectories
+        (sculpt.plan_sequence), in the same order
+    patch: which item of the lists to compare
+    workpiece: the clay that patch was planned against (default the target): the stock for the
+        first patch of a sequence
+    margin: arm/tool clearance of the planner (its `margin`)
+    """
+    from .distance import MeshDistance, obstacle_grid
+    from .plan import PlanSettings, build_problem
+
+    poses, trajectories = list(poses), list(trajectories)
+    if not (patch < len(poses) and patch < len(trajectories)):
+        raise NodeError(f"sculpt.initial_check: patch {patch} out of range ({len(poses)} "
+                        f"ToolPoses, {len(trajectories)} trajectories)")
+    poses, trajectory = poses[patch], trajectories[patch]
+    target = target if target is not None else poses.target
+    if target is None:
+        raise NodeError("sculpt.initial_check: no target (connect `target`)")
+    st = PlanSettings(margin=margin)
+    rb = robot.model()
+    rep: dict = {}
+    with kernel_errors():
+        obst = obstacle_grid(rb)
+        pr = build_problem(rb, poses, target, workpiece, st, obstacles=obst, report=rep)
+        wp = workpiece if workpiece is not None else target
+        wpd = MeshDistance(wp.vertices, wp.faces)
+        tgd = MeshDistance(target.vertices, target.faces)
+        args = (obst, wpd, tgd, pr.prof_local, st.tool_margin, st.margin, st.self_margin)
+        ini = trajectory_clearances(rb, pr.q0, pr.theta, pr.labels, *args)
+        q = trajectory.q
+        fin = trajectory_clearances(rb, q[:, :6], q[:, 6], trajectory.labels, *args)
+    si, sf = clearance_summary(ini), clearance_summary(fin)
+    figs = {f"initial_{k}": v for k, v in si.items()}
+    figs.update({f"planned_{k}": v for k, v in sf.items()})
+    figs["initial_colliding_pose_indices"] = sorted(
+        {int(i) for i in pr.pose_index[~ini["ok"]] if i >= 0})[:50]
+    figs.update({"margin": st.margin, "tool_margin": st.tool_margin,
+                 "self_margin": st.self_margin,
+                 "unreachable_paths": sorted(int(p) for p in rep.get("unreachable", {}))})
+    checks = {"initial_collides": {"passed": bool((~ini["ok"]).any()),
+                                   "samples": si["colliding_samples"]},
+              "planned_collision_free": {"passed": bool(fin["ok"].all()),
+                                         "samples": sf["colliding_samples"]}}
+    return Report(f"initial vs planned, patch {int(poses.patch_id[0])}", figs, checks)
+
+
+@node("sculpt.select", version=1)
+def select(poses: list[ToolPoses], *, patches: list = None,
+           stride: Annotated[int, Range(1, 20)] = 1,
+           max_samples: Annotated[int, Range(0, 100000)] = 0,
+           ctx: Context | None = None) -> list[ToolPoses]:
+    """Pick the patches to plan (in the given order: the planning sequence) and thin their
+    samples, to bound the planning time.
+
+    patches: indices into `poses` (default all, in order); negative indices count from the end
+    stride: keep every stride-th sample of each toolpath (its first and last always)
+    max_samples: 0 = no cap; else a larger stride per patch where needed so that about this
+        many samples remain (bounds the time on large scans)
+    """
+    items = list(poses)
+    if not items:
+        raise NodeError("sculpt.select: no ToolPoses given")
+    idx = list(range(len(items))) if patches is None else [int(i) for i in patches]
+    bad = [i for i in idx if not -len(items) <= i < len(items)]
+    if bad or not idx:
+        raise NodeError(f"sculpt.select: patch indices {bad or idx} out of range for "
+                        f"{len(items)} patches (0..{len(items) - 1})")
+    out = []
+    for i in idx:
+        tp = items[i]
+        step = stride
+        if max_samples and len(tp) > max_samples * stride:
+            step = int(np.ceil(len(tp) / max_samples))
+        if step > 1:
+            keep = []
+            for ix in tp.paths():
+                k = ix[::step]
+                if k[-1] != ix[-1]:
+                    k = np.append(k, ix[-1])
+                keep.append(k)
+            keep = np.concatenate(keep)
+            n = len(tp)
+            tp = tp.subset(keep)
+            attrs = {k: (np.asarray(v)[keep].tolist() if isinstance(v, (list, np.ndarray))
+                         and len(v) == n else v) for k, v in tp.attrs.items()}
+            attrs["stride"] = step
+            tp = ToolPoses(tp.positions, tp.frames, tp.path_id, tp.patch_id, tp.target, attrs)
+        out.append(tp)
+    return out
+
+
+@node("sculpt.join", version=1)
+def join(trajectories: list[Trajectory], *, name: str = "fabflow_sculpt",
+         ctx: Context | None = None) -> Trajectory:
+    """The trajectories of a model's patches (sculpt.plan_sequence) one after another (each
+    starts and ends at the rest pose): one trajectory for the carved preview and one program.
+
+    name: program name (attrs)
+    """
+    ctx = ctx or Context()
+    trs = list(trajectories)
+    if not trs:
+        raise NodeError("sculpt.join: no trajectories")
+    for k, tr in enumerate(trs):
+        left = tr.attrs.get("excluded_paths", [])
+        if left:
+            ctx.warn(f"sculpt.join: patch {tr.attrs.get('patch', k)}: toolpaths "
+                     f"{sorted(int(p) for p in left)} are not in the program (unreachable or "
+                     "collisions unresolved; see the patch's report)")
+        if len(tr) and not tr.safe.all():
+            ctx.warn(f"sculpt.join: patch {tr.attrs.get('patch', k)} has "
+                     f"{int((~tr.safe).sum())} unsafe samples; the URScript export refuses them")
+    q, lab, pid, t, safe, xyz, patch = [], [], [], [], [], [], []
+    t0 = 0.0
+    for k, tr in enumerate(trs):
+        s = slice(1, None) if k else slice(None)  # the shared rest pose once
+        q.append(tr.q[s])
+        lab.append(tr.labels[s])
+        pid.append(tr.path_id[s])
+        tt = tr.times + t0
+        t.append(tt[s])
+        t0 = float(tt[-1]) if len(tt) else t0
+        safe.append(tr.safe[s])
+        patch.append(np.full(len(tr.q[s]), int(tr.attrs.get("patch", k))))
+        x = tr.attrs.get("tool_xyz")
+        xyz.append(None if x is None else np.asarray(x, float).reshape(-1, 3)[s])
+    attrs = {"program": name, "patches": [int(tr.attrs.get("patch", k))
+                                          for k, tr in enumerate(trs)],
+             "patch_of_sample": np.concatenate(patch),
+             "excluded_paths": sorted(int(p) for tr in trs
+                                      for p in tr.attrs.get("excluded_paths", []))}
+    if all(x is not None for x in xyz):
+        attrs["tool_xyz"] = np.vstack(xyz)
+    return Trajectory(np.vstack(q), np.concatenate(lab), np.concatenate(pid),
+                      np.concatenate(t), np.concatenate(safe), attrs)
+
+
+@node("sculpt.patch_deviation", version=1)
+def patch_deviation(carved: Mesh, target: Mesh, poses: list[ToolPoses],
+                    sim_report: Report = None, *,
+                    radius: Annotated[float, Range(0.0, 0.1)] = 0.0,
+                    coverage_tol: Annotated[float, Range(0.0, 0.02)] = 0.001,
+                    n_samples: Annotated[int, Range(1000, 500000)] = 40000,
+                    ctx: Context | None = None) -> list[Report]:
+    """Deviation of the carved surface from the target per planned patch: only surface
+    samples within `radius` of the patch's tool poses count (its cut region). One Report per
+    patch (same order as `poses`, ready to pair with sculpt.report's other inputs), with the
+    whole model's figures of `sim_report` (sculpt.simulate) prefixed ``model_``.
+
+    radius: metres; 0 = half the tool width recorded in the poses (else 1 cm)
+    coverage_tol: a target sample is covered when the carved surface is this close
+    """
+    from .simulate import patch_deviations
+
+    ctx = ctx or Context()
+    items = list(poses)
+    if carved.n_faces == 0:
+        raise NodeError("sculpt.patch_deviation: the carved mesh is empty")
+    radii = [radius or 0.5 * float(tp.attrs.get("tool_width", 0.02)) for tp in items]
+    with kernel_errors():
+        per_patch = patch_deviations(carved.vertices, carved.faces, target.vertices,
+                                     target.faces, [tp.positions for tp in items], radii,
+                                     coverage_tol=coverage_tol, n_samples=n_samples)
+    model = {} if sim_report is None else {
+        f"model_{k}": v for k, v in sim_report.figures.items() if np.isscalar(v)}
+    out = []
+    for tp, figs in zip(items, per_patch, strict=True):
+        if "hausdorff" not in figs:
+            ctx.warn(f"sculpt.patch_deviation: patch {int(tp.patch_id[0])}: no surface "
+                     "samples near its poses")
+        figs.update(model)
+        out.append(Report(f"deviation, patch {int(tp.patch_id[0])}", figs, {}))
+    return out

@@ -19,7 +19,8 @@ from matplotlib.path import Path as MplPath
 
 from .distance import MeshDistance
 
-__all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation"]
+__all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation",
+           "patch_deviations"]
 
 
 @dataclasses.dataclass
@@ -201,3 +202,40 @@ def deviation(carved_v, carved_f, target_v, target_f, n_samples: int = 20000,
         "coverage": float(np.mean(d_tc <= coverage_tol)),
         "signed_carved_to_target": d_ct, "carved_samples": cs,
     }
+
+
+def patch_deviations(carved_v, carved_f, target_v, target_f, patch_positions: list,
+                     radii: list, coverage_tol: float = 0.001,
+                     n_samples: int = 40000) -> list[dict]:
+    """Deviation figures of a carved surface C from the target T per patch: only the surface
+    samples within ``radii[i]`` (metres) of the patch's tool positions ``patch_positions[i]``
+    (m, 3) count. A patch without samples near its poses gets only its sample counts (no
+    ``hausdorff``)."""
+    from scipy.spatial import cKDTree
+
+    cs = np.vstack([_surface_samples(carved_v, carved_f, n_samples, 1), carved_v])
+    ts = np.vstack([_surface_samples(target_v, target_f, n_samples, 2), target_v])
+    d_ct, _ = MeshDistance(target_v, target_f).query(cs)
+    d_tc, _ = MeshDistance(carved_v, carved_f, signed=False).query(ts)
+    out = []
+    for positions, r in zip(patch_positions, radii, strict=True):
+        tree = cKDTree(positions)
+        mc = tree.query(cs, k=1)[0] <= r
+        mt = tree.query(ts, k=1)[0] <= r
+        a = np.abs(d_ct[mc])
+        b = d_tc[mt]
+        figs = {"deviation_region_radius": r, "carved_samples_in_patch": int(mc.sum()),
+                "target_samples_in_patch": int(mt.sum())}
+        if mc.any() and mt.any():
+            figs.update({
+                "rms_carved_to_target": float(np.sqrt(np.mean(a ** 2))),
+                "rms_target_to_carved": float(np.sqrt(np.mean(b ** 2))),
+                "hausdorff_carved_to_target": float(a.max()),
+                "hausdorff_target_to_carved": float(b.max()),
+                "hausdorff": float(max(a.max(), b.max())),
+                "max_undercut": float(max(d_ct[mc].max(), 0.0)),
+                "max_overcut": float(max(-d_ct[mc].min(), 0.0)),
+                "coverage": float(np.mean(b <= coverage_tol)),
+                "coverage_tol": coverage_tol})
+        out.append(figs)
+    return out

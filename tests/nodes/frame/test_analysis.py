@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.frame.analysis import analyze, element_matrices
 from fabflow.nodes.frame.types import Frame, cantilever, grid_frame, l_frame, portal
 
@@ -74,26 +74,26 @@ def test_mechanisms_named():
     f = cantilever(1.0, 2)
     lone = Frame(np.r_[f.nodes, [[5.0, 5, 5]]], f.bars, f.bar_kind, [], f.diameter, f.area,
                  np.r_[f.supports, False], np.zeros(4, int), None, f.material)
-    with pytest.raises(NodeError, match="node 3 is not connected to any bar"):
+    with pytest.raises(KernelError, match="node 3 is not connected to any bar"):
         analyze(lone)
     free = f.replace(supports=np.zeros(3, bool))
-    with pytest.raises(NodeError, match="no supports"):
+    with pytest.raises(KernelError, match="no supports"):
         analyze(free)
     # pinned (translations only) at two points: free to rotate about the line through them
     g = grid_frame(3, 2)
     S = np.zeros((g.n_nodes, 6), bool)
     S[[0, 2], :3] = True
-    with pytest.raises(NodeError, match="rotate about the axis through .* along \\(1, 0, 0\\)"
+    with pytest.raises(KernelError, match="rotate about the axis through .* along \\(1, 0, 0\\)"
                        "|rotate about the axis through .* along \\(-1, -?0, -?0\\)"):
         analyze(g.replace(supports=S))
     # a roller: z fixed only -> can translate in the plane
     S = np.zeros((g.n_nodes, 6), bool)
     S[:, 2] = True
-    with pytest.raises(NodeError, match="translate"):
+    with pytest.raises(KernelError, match="translate"):
         analyze(g.replace(supports=S))
-    with pytest.raises(NodeError, match="zero length"):
+    with pytest.raises(KernelError, match="zero length"):
         analyze(f.replace(nodes=np.zeros((3, 3))))
-    with pytest.raises(NodeError, match="no cross-section"):
+    with pytest.raises(KernelError, match="no cross-section"):
         analyze(f.replace(area=np.array([1e-4, 0.0])))
 
 
@@ -156,7 +156,7 @@ def test_pinned_portal_rotates_about_base_line():
     p = portal()
     S = np.zeros((p.n_nodes, 6), bool)
     S[[0, p.n_nodes - 1], :3] = True
-    with pytest.raises(NodeError, match=r"rotate about the axis through \(0.5, 0, 0\) "
+    with pytest.raises(KernelError, match=r"rotate about the axis through \(0.5, 0, 0\) "
                                         r"along \(-?1, 0, 0\)"):
         analyze(p.replace(supports=S))
     # three non-collinear pins hold a grid

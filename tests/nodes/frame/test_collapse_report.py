@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.frame import nodes as N
 from fabflow.nodes.frame.collapse import collapse_load
 from fabflow.nodes.frame.types import cantilever, stool_unit
@@ -30,7 +30,7 @@ def test_compression_collapse_is_min_of_yield_and_buckling(L):
 
 
 def test_collapse_needs_loads():
-    with pytest.raises(NodeError, match="design load"):
+    with pytest.raises(KernelError, match="design load"):
         collapse_load(cantilever().replace(loads=None))
 
 

@@ -6,7 +6,7 @@ import pytest
 from fabflow.engine import NodeError
 from fabflow.nodes.field import operators as op
 from fabflow.nodes.frame import decompose as dk
-from fabflow.nodes.frame.pipeline_nodes import decompose as decompose_node
+from fabflow.nodes.frame.nodes import decompose as decompose_node
 from tests.nodes.frame.frameform_fixtures import band_stripes, plate_stripes
 
 

@@ -13,7 +13,7 @@ from fabflow.nodes.frame import decompose as dk
 from fabflow.nodes.frame import initialize as ik
 from fabflow.nodes.frame import parameterize as pk
 from fabflow.nodes.frame.fabrication import FabParams, check_report
-from fabflow.nodes.frame.pipeline_nodes import initialize as initialize_node
+from fabflow.nodes.frame.nodes import initialize as initialize_node
 from fabflow.nodes.frame.types import STRAIGHT
 from tests.nodes.frame.frameform_fixtures import fan_stripes, plate_stripes
 
@@ -137,8 +137,7 @@ def test_frame_pictures_highlight_violations(tmp_path):
 def _run_graph(path, **inputs):
     reg = Registry()
     for mod in ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes",
-                "fabflow.nodes.frame.nodes", "fabflow.nodes.frame.pipeline_nodes",
-                "fabflow.nodes.field.stripe_nodes"):
+                "fabflow.nodes.frame.nodes", "fabflow.nodes.field.stripe_nodes"):
         reg.add_module(mod)
     g = load_graph(path, reg)
     res = Engine(reg).run(g, inputs=inputs)

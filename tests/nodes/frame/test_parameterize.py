@@ -8,7 +8,7 @@ from fabflow.engine import NodeError
 from fabflow.nodes.field import operators as op
 from fabflow.nodes.frame import decompose as dk
 from fabflow.nodes.frame import parameterize as pk
-from fabflow.nodes.frame.pipeline_nodes import parameterize as parameterize_node
+from fabflow.nodes.frame.nodes import parameterize as parameterize_node
 from fabflow.nodes.frame.stripes import frame_stripes
 from fabflow.nodes.types import Patch
 from tests.nodes.frame.frameform_fixtures import band_stripes, plate_stripes, uniaxial, wall_plate

@@ -9,7 +9,7 @@ from fabflow.engine import NodeError
 from fabflow.nodes.frame import decompose as dk
 from fabflow.nodes.frame import initialize as ik
 from fabflow.nodes.frame import parameterize as pk
-from fabflow.nodes.frame.pipeline_nodes import sequence as sequence_node
+from fabflow.nodes.frame.nodes import sequence as sequence_node
 from fabflow.nodes.frame.sequence import FabSequence, fabrication_sequence
 from fabflow.nodes.frame.types import STRAIGHT, Frame, grid_frame
 from tests.nodes.frame.frameform_fixtures import plate_stripes

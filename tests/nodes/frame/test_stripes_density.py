@@ -6,7 +6,7 @@ import pytest
 from fabflow.engine import NodeError
 from fabflow.nodes.field import isolines as ik
 from fabflow.nodes.frame import stripes as stk
-from fabflow.nodes.frame.pipeline_nodes import stripes as stripes_node
+from fabflow.nodes.frame.nodes import stripes as stripes_node
 from fabflow.nodes.types import ScalarField
 from tests.nodes.frame.frameform_fixtures import plate_stripes, uniaxial, wall_plate
 

@@ -7,7 +7,7 @@ import trimesh
 
 from fabflow.engine import NodeError
 from fabflow.engine.registry import Registry
-from fabflow.nodes.sculpt import robot_nodes as RN
+from fabflow.nodes.sculpt import nodes as RN
 from fabflow.nodes.types import Mesh
 
 from ._sculpt_scenes import line_poses, slab
@@ -18,7 +18,7 @@ NAMES = {"sculpt.tool", "sculpt.robot", "sculpt.plan", "sculpt.simulate", "sculp
 
 def test_nodes_register_with_ports():
     reg = Registry()
-    reg.add_module("fabflow.nodes.sculpt.robot_nodes")
+    reg.add_module("fabflow.nodes.sculpt.nodes")
     assert NAMES <= set(reg.names())
     plan = reg.get("sculpt.plan")
     assert [p.name for p in plan.inputs] == ["robot", "poses", "target", "workpiece", "obstacles"]

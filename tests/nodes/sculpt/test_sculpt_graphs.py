@@ -14,8 +14,7 @@ from fabflow.engine.run import Engine
 
 REPO = Path(__file__).resolve().parents[3]
 NEFERTITI = REPO.parent / "shared" / "data" / "meshes" / "nefertiti.obj"
-MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.field.nodes", "fabflow.nodes.sculpt.nodes",
-           "fabflow.nodes.sculpt.robot_nodes", "fabflow.nodes.sculpt.stock_nodes")
+MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.field.nodes", "fabflow.nodes.sculpt.nodes")
 COLLISION_CHECKS = ("self_clearance", "obstacle_clearance", "arm_workpiece_clearance",
                     "joint_limits", "all_samples_safe")
 

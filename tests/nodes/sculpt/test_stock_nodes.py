@@ -5,7 +5,7 @@ import pytest
 
 from fabflow.engine import NodeError
 from fabflow.nodes.mesh.primitives import make_primitive
-from fabflow.nodes.sculpt import stock_nodes as K
+from fabflow.nodes.sculpt import nodes as K
 from fabflow.nodes.sculpt.types import ToolPoses, Trajectory
 from fabflow.nodes.types import Mesh
 
