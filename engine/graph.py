@@ -33,12 +33,14 @@ import networkx as nx
 import yaml
 
 from .node import NodeSpec
+from .paths import UNRESTRICTED, PathPolicy
 from .registry import Registry, default_registry
 from .types import (
+    BUILTIN_TYPE_NAMES,
     TYPE_REGISTRY,
     is_list_type,
+    jsonable,
     list_item_type,
-    plain_json,
     type_accepts,
     type_name_of,
 )
@@ -52,7 +54,6 @@ GRAPH_VERSION = 1
 _ID = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _TOP_KEYS = ("fabflow", "name", "description", "inputs", "nodes", "outputs")
 _NODE_KEYS = ("type", "in", "params", "description")
-_BUILTIN_TYPES = ("int", "float", "str", "bool", "dict", "list", "Any", "ndarray")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -180,6 +181,7 @@ class Graph:
     base_dir: Path | None
     output_pos: dict[str, tuple[int, int]] = dataclasses.field(default_factory=dict)
     warnings: list[Problem] = dataclasses.field(default_factory=list)
+    paths: PathPolicy = UNRESTRICTED  # what this graph may include and read
 
     def output_type(self, name: str) -> str:
         return _ref_type(self, self.outputs[name]) or "Any"
@@ -190,9 +192,10 @@ class Graph:
         for gi in self.inputs.values():
             d: dict = {"name": gi.name, "type": gi.type, "required": gi.default is None}
             if isinstance(gi.default, Lit):
-                d["default"] = plain_json(gi.default.value)
+                d["default"] = jsonable(gi.default.value, "keep")
             elif isinstance(gi.default, NodeInst):
-                d["default"] = {"node": gi.default.type, "params": plain_json(gi.default.params)}
+                d["default"] = {"node": gi.default.type,
+                                "params": jsonable(gi.default.params, "keep")}
             inputs.append(d)
         params = []
         for n in self.nodes.values():
@@ -200,7 +203,7 @@ class Graph:
                 continue
             for p in n.spec.params:
                 d = {"node": n.id, "name": p.name, "type": p.type,
-                     "default": plain_json(n.params.get(p.name, p.default)), "doc": p.doc}
+                     "default": jsonable(n.params.get(p.name, p.default), "keep"), "doc": p.doc}
                 if p.lo is not None or p.hi is not None:
                     d["range"] = [p.lo, p.hi]
                 if p.choices is not None:
@@ -215,11 +218,12 @@ class Graph:
 # parsing
 class _Parser:
     def __init__(self, source: str, registry: Registry, base_dir: Path | None,
-                 stack: tuple[str, ...]) -> None:
+                 stack: tuple[str, ...], paths: PathPolicy) -> None:
         self.source = source
         self.registry = registry
         self.base_dir = base_dir
         self.stack = stack
+        self.paths = paths
         self.problems: list[Problem] = []
         self.warnings: list[Problem] = []
 
@@ -262,7 +266,7 @@ class _Parser:
         nodes = self._nodes(doc.get("nodes"), doc)
         outputs, out_pos = self._outputs(doc.get("outputs") or _Map())
         g = Graph(name, str(doc.get("description") or ""), inputs, nodes, outputs, self.source,
-                  self.base_dir, out_pos)
+                  self.base_dir, out_pos, paths=self.paths)
         self._check(g)
         g.warnings = self.warnings
         return g
@@ -282,7 +286,7 @@ class _Parser:
             tname = str(spec.get("type", "Any"))
             if not _known_type(tname):
                 self.err(pos, f"graph input {name!r}: unknown type {tname!r}"
-                         f"{_suggest(tname, list(TYPE_REGISTRY) + list(_BUILTIN_TYPES))}", name)
+                         f"{_suggest(tname, list(TYPE_REGISTRY) + list(BUILTIN_TYPE_NAMES))}", name)
             default: Any = None
             if "default" in spec:
                 d = spec["default"]
@@ -365,7 +369,11 @@ class _Parser:
         return inst
 
     def _subgraph(self, tname: str, pos: tuple[int, int], nid: str) -> Graph | None:
-        path = (self.base_dir / tname) if self.base_dir else Path(tname)
+        path = Path(self.paths.locate(tname, self.base_dir, cwd_fallback=False))
+        if not self.paths.allows(path):  # decided before the file is looked at
+            self.err(pos, f"node {nid!r}: subgraph {tname!r} lies outside the folders this "
+                     "server allows", tname)
+            return None
         key = str(path.resolve())
         if key in self.stack:
             self.err(pos, f"subgraph {tname!r} includes itself: "
@@ -374,7 +382,7 @@ class _Parser:
         if not path.is_file():
             self.err(pos, f"subgraph file {tname!r} not found (looked at {path})", tname)
             return None
-        sub = _Parser(str(path), self.registry, path.parent, (*self.stack, key))
+        sub = _Parser(str(path), self.registry, path.parent, (*self.stack, key), self.paths)
         g = sub.parse(path.read_text())
         self.problems += sub.problems
         return g
@@ -509,7 +517,7 @@ class _Parser:
 
 
 def _known_type(t: str) -> bool:
-    if t in _BUILTIN_TYPES or t in TYPE_REGISTRY:
+    if t in BUILTIN_TYPE_NAMES or t in TYPE_REGISTRY:
         return True
     return t.startswith("list[") and t.endswith("]") and _known_type(t[5:-1])
 
@@ -604,22 +612,28 @@ def _is_mapped(want: str, got: str) -> bool:
 
 
 def parse_graph(text: str, source: str = "<inline>", base_dir: str | Path | None = None,
-                registry: Registry | None = None) -> Graph:
-    """Parse and validate graph YAML text; raise :class:`GraphError` with every problem."""
+                registry: Registry | None = None, paths: PathPolicy = UNRESTRICTED) -> Graph:
+    """Parse and validate graph YAML text; raise :class:`GraphError` with every problem.
+
+    ``paths`` decides which subgraph files may be included (and, kept on the graph, which
+    input files its nodes may read); relative ones are found beside ``base_dir``."""
     reg = registry or default_registry()
-    p = _Parser(source, reg, Path(base_dir) if base_dir else None, ())
+    p = _Parser(source, reg, Path(base_dir) if base_dir else None, (), paths)
     g = p.parse(text)
     if p.problems or g is None:
         raise GraphError(sorted(p.problems, key=lambda q: (q.file, q.line, q.col)))
     return g
 
 
-def load_graph(path: str | Path, registry: Registry | None = None) -> Graph:
-    """Load and validate a graph file."""
+def load_graph(path: str | Path, registry: Registry | None = None,
+               paths: PathPolicy = UNRESTRICTED) -> Graph:
+    """Load and validate a graph file (``paths``: see :func:`parse_graph`)."""
     path = Path(path)
+    if not paths.allows(path):
+        raise GraphError([Problem(str(path), 1, 1, str(paths.refusal(path, "graph file")))])
     if not path.is_file():
         raise GraphError([Problem(str(path), 1, 1, f"graph file {str(path)!r} not found")])
-    return parse_graph(path.read_text(), str(path), path.parent, registry)
+    return parse_graph(path.read_text(), str(path), path.parent, registry, paths)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -763,8 +777,9 @@ def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, 
             problems.append(Problem(g.source, n.pos[0], n.pos[1],
                                     f"node {fid!r} param {ps.name!r} {problem}", ps.name))
         params[ps.name] = ps.coerce(v)
-        if literal and ps.name in spec.reads:
-            params[ps.name] = _beside_graph(params[ps.name], g.base_dir)
+        if literal and ps.name in spec.reads and isinstance(params[ps.name], str) \
+                and params[ps.name]:
+            params[ps.name] = g.paths.locate(params[ps.name], g.base_dir)
     mapped = []
     for p in spec.inputs:
         s = wired.get(p.name)
@@ -774,19 +789,6 @@ def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, 
         if _is_mapped(p.type, st):
             mapped.append(p.name)
     flat[fid] = FlatNode(fid, spec, wired, params, tuple(mapped))
-
-
-def _beside_graph(path: Any, base_dir: Path | None) -> Any:
-    """An input file written as a relative path in a graph file is looked up next to that
-    file first (as a project file would be), then, if it is not there, in the working
-    directory (the path is left as written)."""
-    if not isinstance(path, str) or not path or base_dir is None:
-        return path
-    p = Path(path).expanduser()
-    if p.is_absolute():
-        return path
-    cand = Path(base_dir) / p
-    return str(cand) if cand.exists() else path
 
 
 def _source_type(s: Source, flat: dict[str, FlatNode]) -> str:

@@ -22,7 +22,8 @@ import typing
 from collections.abc import Callable
 from typing import Any
 
-from .types import PortType, plain_json, type_name_of
+from .paths import PathPolicy
+from .types import PortType, jsonable, type_name_of
 
 __all__ = ["node", "Range", "NodeSpec", "PortSpec", "ParamSpec", "Context", "Cancelled",
            "NodeError"]
@@ -149,11 +150,11 @@ class NodeSpec:
         def port(p: PortSpec) -> dict:
             d = {"name": p.name, "type": p.type, "required": p.required, "doc": p.doc}
             if not p.required:
-                d["default"] = plain_json(p.default)
+                d["default"] = jsonable(p.default, "keep")
             return d
 
         def param(p: ParamSpec) -> dict:
-            d = {"name": p.name, "type": p.type, "default": plain_json(p.default),
+            d = {"name": p.name, "type": p.type, "default": jsonable(p.default, "keep"),
                  "doc": p.doc}
             if p.lo is not None or p.hi is not None:
                 d["range"] = [p.lo, p.hi]
@@ -217,24 +218,14 @@ class Context:
             raise Cancelled(f"node {self.node_id or '?'} cancelled")
 
     def resolve_path(self, path: str) -> str:
-        """Resolve a file path a node wants to read or write, enforcing the allowed folders.
+        """The real path of a file a node wants to read or write, within the allowed folders.
 
         The CLI allows everything; the bridge restricts reads to its configured folders, so a
-        client's inline graph cannot read ``/etc/passwd`` through ``mesh.load``.
+        client's inline graph cannot read ``/etc/passwd`` through ``mesh.load``. Raises
+        :class:`~fabflow.engine.paths.PathRefused` (a PermissionError) before anything is
+        opened.
         """
-        import os
-
-        real = os.path.realpath(os.path.expanduser(str(path)))
-        if self.allowed_roots is None:
-            return real
-        for root in self.allowed_roots:
-            root_real = os.path.realpath(root)
-            if real == root_real or real.startswith(root_real.rstrip(os.sep) + os.sep):
-                return real
-        raise PermissionError(
-            f"path {path!r} lies outside the folders this server allows "
-            f"({', '.join(self.allowed_roots) or 'none'}); send the data as an input instead"
-        )
+        return PathPolicy(self.allowed_roots).check(path)
 
 
 def _param_doc(doc: str, name: str) -> str:

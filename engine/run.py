@@ -12,6 +12,7 @@ and why without running anything.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import hashlib
 import itertools
 import os
@@ -30,16 +31,45 @@ from .executors import Executor, Task, TaskFailed, TaskResult, make_executor
 from .graph import FlatNode, Graph, GraphError, Problem, Source, flatten
 from .node import Cancelled
 from .registry import Registry, default_registry
-from .types import fingerprint, freeze, plain_json
+from .types import fingerprint, freeze, jsonable
 
-__all__ = ["Engine", "Event", "CancelToken", "NodeStatus", "RunResult"]
+__all__ = ["Engine", "Event", "EventKind", "CancelToken", "NodeState", "NodeStatus", "RunResult"]
+
+
+class EventKind(enum.StrEnum):
+    """What an :class:`Event` reports (the values are the bridge's event types)."""
+
+    RUN_STARTED = "run_started"
+    NODE_STARTED = "node_started"
+    NODE_PROGRESS = "node_progress"
+    NODE_FINISHED = "node_finished"
+    NODE_FAILED = "node_failed"
+    NODE_SKIPPED = "node_skipped"
+    WARNING = "warning"
+    RUN_CANCELLED = "run_cancelled"
+    RUN_FINISHED = "run_finished"
+
+
+class NodeState(enum.StrEnum):
+    """Where a node of a run stands (``NodeStatus.state``, ``status`` in run.json)."""
+
+    PENDING = "pending"
+    RUNNING = "running"
+    CACHED = "cached"
+    COMPUTED = "computed"
+    FAILED = "failed"
+    SKIPPED = "skipped"
+    CANCELLED = "cancelled"
+
+
+_DONE = (NodeState.CACHED, NodeState.COMPUTED)
 
 
 @dataclasses.dataclass
 class Event:
     """Something that happened during a run (see DESIGN.md, Execution)."""
 
-    kind: str
+    kind: EventKind
     run_id: str
     node: str | None = None
     data: dict = dataclasses.field(default_factory=dict)
@@ -69,7 +99,7 @@ class CancelToken:
 
 @dataclasses.dataclass
 class NodeStatus:
-    state: str = "pending"  # pending, running, cached, computed, failed, skipped, cancelled
+    state: NodeState = NodeState.PENDING
     cached: bool = False
     seconds: float = 0.0
     error: str | None = None
@@ -100,16 +130,16 @@ class RunResult:
     cancelled: bool
     seconds: float
 
-    def count(self, state: str) -> int:
+    def count(self, state: NodeState | str) -> int:
         return sum(1 for s in self.status.values() if s.state == state)
 
     @property
     def computed(self) -> list[str]:
-        return [k for k, s in self.status.items() if s.state == "computed"]
+        return [k for k, s in self.status.items() if s.state == NodeState.COMPUTED]
 
     @property
     def cached(self) -> list[str]:
-        return [k for k, s in self.status.items() if s.state == "cached"]
+        return [k for k, s in self.status.items() if s.state == NodeState.CACHED]
 
     def to_json(self) -> dict:
         return {"run_id": self.run_id, "ok": self.ok, "cancelled": self.cancelled,
@@ -231,14 +261,12 @@ class Engine:
             raise GraphError([Problem(graph.source, 1, 1, f"no graph output {o!r}; the graph "
                                       f"has: {', '.join(outs) or 'none'}", o) for o in unknown])
         outs = {k: outs[k] for k in outputs}
-        need: set[str] = set()
-        todo = [s.node for s in outs.values() if not s.is_value]
-        while todo:
-            fid = todo.pop()
-            if fid in need:
-                continue
-            need.add(fid)
-            todo += [s.node for s in flat[fid].inputs.values() if not s.is_value]
+        dg = nx.DiGraph((s.node, fid) for fid, fn in flat.items()
+                        for s in fn.inputs.values() if not s.is_value)
+        need = {s.node for s in outs.values() if not s.is_value}
+        for fid in list(need):
+            if fid in dg:
+                need |= nx.ancestors(dg, fid)
         return {k: v for k, v in flat.items() if k in need}, outs
 
     def explain(self, graph: Graph, inputs: dict | None = None,
@@ -276,8 +304,9 @@ class Engine:
             reasons.append(f"version changed: {rec['version']} -> {fn.spec.version}")
         for k, v in fn.params.items():
             old = rec["params"].get(k, "<unset>")
-            if fingerprint(old) != fingerprint(plain_json(v)):
-                reasons.append(f"param {k} changed: {old!r} -> {plain_json(v)!r}")
+            new = jsonable(v, "keep")
+            if fingerprint(old) != fingerprint(new):
+                reasons.append(f"param {k} changed: {old!r} -> {new!r}")
         for port in sorted(fn.inputs):
             s = fn.inputs[port]
             now = ("v" + self._fp(s.value)) if s.is_value else ("n" + skeys[s.node])
@@ -304,7 +333,11 @@ class Engine:
         """Run a graph (blocking). Raises GraphError for bad inputs/overrides, nothing else.
 
         ``outputs`` names the graph outputs wanted (default: all); only the nodes they need run.
+        ``allowed_roots`` limits the files nodes may read (default: the graph's own
+        :class:`~fabflow.engine.paths.PathPolicy`).
         """
+        if allowed_roots is None:
+            allowed_roots = graph.paths.roots
         flat, outs = flatten(graph, inputs, overrides)
         flat, outs = self._prune(graph, flat, outs, outputs)
         own_executor = isinstance(executor, str)
@@ -351,7 +384,7 @@ class _Run:
             if not s.is_value:
                 self.consumers[s.node] += 1_000_000  # graph outputs are kept
 
-    def emit(self, kind: str, node: str | None = None, **data: Any) -> None:
+    def emit(self, kind: EventKind, node: str | None = None, **data: Any) -> None:
         if self.on_event is None:
             return
         with self.lock:
@@ -379,7 +412,7 @@ class _Run:
     # -- main loop -------------------------------------------------------------------------------
     def execute(self) -> RunResult:
         t0 = time.perf_counter()
-        self.emit("run_started", graph=self.graph.name, nodes=len(self.order))
+        self.emit(EventKind.RUN_STARTED, graph=self.graph.name, nodes=len(self.order))
         skeys = self._skeys = self.e._structural_keys(self.flat, self.order)
         down: dict[str, list[str]] = {fid: [] for fid in self.order}
         for fid in self.order:
@@ -407,12 +440,12 @@ class _Run:
                 while ready and len(self.running) < limit and not self.cancel.cancelled:
                     fid = ready.pop()
                     bad = next((u for u in self.upstream[fid]
-                                if self.status[u].state not in ("cached", "computed")), None)
+                                if self.status[u].state not in _DONE), None)
                     if bad is not None:
                         st = self.status[fid]
-                        st.state = "skipped"
+                        st.state = NodeState.SKIPPED
                         st.error = f"skipped: upstream node {bad!r} did not finish"
-                        self.emit("node_skipped", fid, reason=st.error)
+                        self.emit(EventKind.NODE_SKIPPED, fid, reason=st.error)
                         self._release_inputs(fid)
                         self._settled.append(fid)
                     else:
@@ -442,34 +475,34 @@ class _Run:
                 for f in nr.futures.values():
                     if not f.done():
                         self.ex.cancel(f)
-                self.status[nr.fn.id].state = "cancelled"
-                self.emit("node_failed", nr.fn.id, error="cancelled", cancelled=True)
+                self.status[nr.fn.id].state = NodeState.CANCELLED
+                self.emit(EventKind.NODE_FAILED, nr.fn.id, error="cancelled", cancelled=True)
             self.running.clear()
             for st in self.status.values():
-                if st.state == "pending":
-                    st.state = "cancelled"
+                if st.state == NodeState.PENDING:
+                    st.state = NodeState.CANCELLED
         outputs = {}
         for name, s in self.outs.items():
             if s.is_value:
                 outputs[name] = s.value
             elif (s.node, s.port) in self.values:
                 outputs[name] = self.values[(s.node, s.port)]
-        ok = not cancelled and all(st.state in ("cached", "computed")
+        ok = not cancelled and all(st.state in _DONE
                                    for st in self.status.values())
         seconds = time.perf_counter() - t0
         if cancelled:
-            self.emit("run_cancelled")
-        self.emit("run_finished", ok=ok, cancelled=cancelled, seconds=seconds,
-                  computed=sum(s.state == "computed" for s in self.status.values()),
-                  cached=sum(s.state == "cached" for s in self.status.values()),
-                  failed=sum(s.state == "failed" for s in self.status.values()))
+            self.emit(EventKind.RUN_CANCELLED)
+        self.emit(EventKind.RUN_FINISHED, ok=ok, cancelled=cancelled, seconds=seconds,
+                  computed=sum(s.state == NodeState.COMPUTED for s in self.status.values()),
+                  cached=sum(s.state == NodeState.CACHED for s in self.status.values()),
+                  failed=sum(s.state == NodeState.FAILED for s in self.status.values()))
         return RunResult(self.run_id, outputs, self.status, ok, cancelled, seconds)
 
     def _start(self, fid: str, skey: str) -> None:
         fn = self.flat[fid]
         st = self.status[fid]
-        st.state = "running"
-        self.emit("node_started", fid, type=fn.spec.name)
+        st.state = NodeState.RUNNING
+        self.emit(EventKind.NODE_STARTED, fid, type=fn.spec.name)
         t0 = time.perf_counter()
         # fast path: structurally identical to a cached run
         meta = self.e.cache.get_meta(skey)
@@ -548,13 +581,13 @@ class _Run:
             nr.progress[i] = fraction
             n = nr.n_items or 1
             total = (len(nr.results) + sum(nr.progress.values())) / n
-            self.emit("node_progress", fid, fraction=min(total, 1.0), message=message)
+            self.emit(EventKind.NODE_PROGRESS, fid, fraction=min(total, 1.0), message=message)
         return cb
 
     def _warn_cb(self, fid: str) -> Callable:
         def cb(message: str) -> None:
             self.status[fid].warnings.append(message)
-            self.emit("warning", fid, message=message)
+            self.emit(EventKind.WARNING, fid, message=message)
         return cb
 
     def _complete(self, fid: str, i: int, fut: Future) -> None:
@@ -611,13 +644,13 @@ class _Run:
                 self.values[(fid, p.name)] = vals
                 self.item_fps[(fid, p.name)] = fps
                 self.fps[(fid, p.name)] = list_fingerprint(fps)
-        st.state = "cached" if all_cached else "computed"
+        st.state = NodeState.CACHED if all_cached else NodeState.COMPUTED
         st.cached = all_cached
         if all_cached:
             st.seconds = time.perf_counter() - nr.t0
         self.e.cache.put_meta(nr.skey, {"items": nr.item_keys, "n_items": nr.n_items})
         self._record(fn)
-        self.emit("node_finished", fid, cached=all_cached, seconds=st.seconds,
+        self.emit(EventKind.NODE_FINISHED, fid, cached=all_cached, seconds=st.seconds,
                   items=nr.n_items, items_cached=st.items_cached)
         self._release_inputs(fid)
         self._settled.append(fid)
@@ -631,14 +664,14 @@ class _Run:
                 skeys[port] = "n" + self._skeys[s.node]
         self.e.cache.put_record(f"{self.graph.name}::{fn.id}", {
             "type": fn.spec.name, "version": fn.spec.version,
-            "params": plain_json(fn.params), "inputs": skeys})
+            "params": jsonable(fn.params, "keep"), "inputs": skeys})
 
     def _fail(self, fid: str, msg: str, tb: str | None) -> None:
         st = self.status[fid]
-        st.state = "failed"
+        st.state = NodeState.FAILED
         st.error = msg
         st.traceback = tb
-        self.emit("node_failed", fid, error=msg)
+        self.emit(EventKind.NODE_FAILED, fid, error=msg)
         self._release_inputs(fid)
         self._settled.append(fid)
 

@@ -21,7 +21,6 @@ import dataclasses
 import hmac
 import json
 import logging
-import os
 import threading
 import time
 import traceback
@@ -33,6 +32,9 @@ from typing import Any
 import websockets
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
+
+from fabflow.engine.paths import PathPolicy
+from fabflow.engine.types import jsonable, remap_array_refs
 
 from . import protocol as P
 from .session import RunState, Session, payload_size
@@ -99,9 +101,10 @@ def check_config(cfg: ServerConfig) -> list[str]:
 class GraphLibrary:
     """The graph files a server offers, by name (file stem, relative path or declared name)."""
 
-    def __init__(self, roots: list[str], registry: Any) -> None:
+    def __init__(self, roots: list[str], registry: Any, paths: PathPolicy) -> None:
         self.roots = [Path(r).resolve() for r in roots]
         self.registry = registry
+        self.paths = paths
         self._cache: dict[Path, tuple[int, Any]] = {}
 
     def files(self) -> dict[str, Path]:
@@ -127,7 +130,7 @@ class GraphLibrary:
                 raise hit[1]
             return hit[1]
         try:
-            g = load_graph(path, registry=self.registry)
+            g = load_graph(path, registry=self.registry, paths=self.paths)
         except Exception as exc:
             self._cache[path] = (mtime, exc)
             raise
@@ -253,9 +256,8 @@ class BridgeServer:
         self._engine_factory = engine_factory
         self._executor = executor
         self._own_executor = executor is None
-        self.graphs = GraphLibrary(self.config.graphs, registry)
-        roots = [*self.config.graphs, *self.config.allow_read]
-        self.allowed_roots = tuple(str(Path(r).resolve()) for r in roots)
+        self.paths = PathPolicy.within([*self.config.graphs, *self.config.allow_read])
+        self.graphs = GraphLibrary(self.config.graphs, registry, self.paths)
         self.sessions: dict[str, Session] = {}
         self.connections: set[Connection] = set()
         self.run_slots: asyncio.Semaphore | None = None
@@ -486,11 +488,11 @@ class BridgeServer:
     async def _describe_graph(self, conn: Connection, msg: P.Message) -> None:
         name = msg.data["graph"]
         g = await asyncio.to_thread(self._load_named, name, msg.id, "/graph")
-        desc = _jsonable(g.describe())
+        desc = jsonable(g.describe(), "null")
         conn.reply(self._re(msg, {"type": "graph", "name": name, "graph": desc}))
 
     async def _list_nodes(self, conn: Connection, msg: P.Message) -> None:
-        cat = _jsonable(self.registry.catalogue())
+        cat = jsonable(self.registry.catalogue(), "null")
         conn.reply(self._re(msg, {"type": "nodes", "nodes": cat}))
 
     async def _ping(self, conn: Connection, msg: P.Message) -> None:
@@ -575,7 +577,7 @@ class BridgeServer:
             try:
                 graph = parse_graph(text, source="<inline>",
                                     base_dir=self.graphs.roots[0] if self.graphs.roots else None,
-                                    registry=self.registry)
+                                    registry=self.registry, paths=self.paths)
             except GraphError as exc:
                 raise _graph_error(exc, msg.id, "/yaml") from None
             except RecursionError:
@@ -617,7 +619,8 @@ class BridgeServer:
         return graph, inputs, name
 
     def _check_inline(self, text: str, re_id: Any) -> None:
-        """Inline graphs may use subgraph files only from the allowed folders."""
+        """Inline graphs: bounded nesting, no YAML aliases (which files they may include and
+        read is the engine's :class:`PathPolicy`, given to ``parse_graph``)."""
         import yaml
 
         depth = deepest = 0
@@ -632,27 +635,13 @@ class BridgeServer:
             raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID,
                                   "inline graph nested too deeply", "/yaml", re_id)
         try:
-            doc = yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader
+            yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader
         except _AliasFound as exc:  # "billion laughs": refuse aliases
             raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID,
                                   f"inline graphs may not use YAML aliases ({exc}); write the "
                                   "values out", "/yaml", re_id) from None
         except (yaml.YAMLError, RecursionError):
             return  # the engine's parser reports it with line and column
-        nodes = doc.get("nodes") if isinstance(doc, dict) else None
-        if not isinstance(nodes, dict):
-            return
-        base = self.graphs.roots[0] if self.graphs.roots else Path.cwd()
-        for nid, body in nodes.items():
-            t = body.get("type") if isinstance(body, dict) else None
-            if isinstance(t, str) and t.endswith((".yaml", ".yml")):
-                real = os.path.realpath(base / t)
-                if not any(real == r or real.startswith(r.rstrip(os.sep) + os.sep)
-                           for r in self.allowed_roots):
-                    raise P.ProtocolError(
-                        P.ErrorCode.GRAPH_INVALID,
-                        f"node {nid!r}: subgraph {t!r} lies outside the folders this server "
-                        "allows", f"/yaml/nodes/{nid}/type", re_id)
 
     async def _execute(self, sess: Session, run: RunState, re_id: Any) -> None:
         loop = asyncio.get_running_loop()
@@ -701,7 +690,7 @@ class BridgeServer:
         try:
             res = engine.run(run.graph, inputs=run.inputs, overrides=run.overrides,
                              executor=self.executor, on_event=on_event, cancel=run.cancel,
-                             allowed_roots=self.allowed_roots, run_id=run.run_id,
+                             run_id=run.run_id,
                              outputs=run.outputs or None)
         except GraphError as exc:
             return ("graph_error", exc)
@@ -736,7 +725,7 @@ class BridgeServer:
                 continue
             if a:
                 base = len(arrays)
-                w = P._walk_refs(w, lambda r, base=base: {**r, "$array": r["$array"] + base})
+                w = remap_array_refs(w, lambda r, base=base: {**r, "$array": r["$array"] + base})
                 arrays.extend(a)
             wire.update(w)
         msg = {"type": "result", "run_id": run.run_id, "outputs": wire, "missing": missing,
@@ -847,19 +836,7 @@ def _graph_error(exc: Any, re_id: Any, path: str) -> P.ProtocolError:
     if path == "/overrides" and name:
         p = f"/overrides/{name}"
     return P.ProtocolError(P.ErrorCode.GRAPH_INVALID, str(exc)[:4000], p, re_id,
-                           {"problems": _jsonable(problems)})
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, float) and v != v:
-        return None
-    if v is None or isinstance(v, (bool, int, float, str)):
-        return v
-    return repr(v)
+                           {"problems": jsonable(problems, "null")})
 
 
 def _server_name() -> str:

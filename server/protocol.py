@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from fabflow.engine.types import remap_array_refs
+
 __all__ = [
     "PROTOCOL_VERSION", "PROTOCOL_MAJOR", "PROTOCOL_MINOR", "MAGIC", "ALLOWED_DTYPES",
     "ProtocolError", "Message", "ErrorCode", "CloseCode",
@@ -562,16 +564,6 @@ def _parse_message(data: str | bytes, max_size: int | None) -> Message:
 
 # ---------------------------------------------------------------------------------------------
 # values <-> wire values with message-wide array indices
-def _walk_refs(x: Any, fn) -> Any:
-    if isinstance(x, dict):
-        if "$array" in x and isinstance(x["$array"], int) and not isinstance(x["$array"], bool):
-            return fn(x)
-        return {k: _walk_refs(y, fn) for k, y in x.items()}
-    if isinstance(x, list):
-        return [_walk_refs(y, fn) for y in x]
-    return x
-
-
 def pack_values(values: dict[str, Any], array_encoding: str = "binary",
                 to_wire: Any = None) -> tuple[dict[str, dict], list[np.ndarray]]:
     """Encode ``{name: value}`` with the engine's wire codec into one array list.
@@ -588,10 +580,10 @@ def pack_values(values: dict[str, Any], array_encoding: str = "binary",
         header, sub = to_wire(value)
         base = len(arrays)
         if array_encoding == "json":
-            out[name] = _walk_refs(header, lambda r, sub=sub: _json_array(r, sub))
+            out[name] = remap_array_refs(header, lambda r, sub=sub: _json_array(r, sub))
         else:
             arrays.extend(sub)
-            out[name] = _walk_refs(header, lambda r, base=base: {**r, "$array": r["$array"]
+            out[name] = remap_array_refs(header, lambda r, base=base: {**r, "$array": r["$array"]
                                                                  + base}) if base else header
     return out, arrays
 

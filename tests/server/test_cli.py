@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fabflow.engine.types import codec_for, read_value
 from fabflow.nodes.types import Mesh
 from fabflow.server.app import ConfigError, ServerConfig, check_config
 from fabflow.server.cli import add_send_arguments, add_serve_arguments, send_main, serve_main
@@ -84,7 +85,7 @@ def send(url, *argv, token="env-token"):
 def test_send_reads_inputs_and_writes_outputs(served, tmp_path):
     m = Mesh(np.random.rand(6, 3), np.array([[0, 1, 2], [2, 3, 4], [3, 4, 5]]))
     ply = tmp_path / "in.ply"
-    m.write(ply)
+    codec_for("Mesh").write(m, ply)
     out = tmp_path / "out"
     # a local graph path names the server's graph by its file stem
     rc = send(served, str(GRAPHS / "pipeline.yaml"), "--input", f"mesh={ply}",
@@ -92,7 +93,7 @@ def test_send_reads_inputs_and_writes_outputs(served, tmp_path):
     assert rc == 0
     run = json.loads((out / "run.json").read_text())
     assert run["ok"] and run["counts"] == {"computed": 3}
-    back = Mesh.read(out / "scaled.ply")
+    back = read_value(out / "scaled.ply", "Mesh")
     np.testing.assert_allclose(back.vertices, 2 * m.vertices, rtol=1e-6)
     assert json.loads((out / "total.json").read_text()) == 3.5
     # inline: the local file is sent as YAML
