@@ -47,7 +47,9 @@ __all__ = [
     "from_wire",
     "write_value",
     "read_value",
-    "plain_json",
+    "jsonable",
+    "remap_array_refs",
+    "BUILTIN_TYPE_NAMES",
     "Codec",
     "register_codec",
     "register_picture",
@@ -232,7 +234,9 @@ def freeze(v: Any) -> Any:
 def _to_wire(v: Any, arrays: list[np.ndarray]) -> Any:
     if isinstance(v, PortType):
         header, sub = v.to_wire()
-        return {"$port": _shift(header, len(arrays), arrays, sub)}
+        base = len(arrays)
+        arrays.extend(sub)
+        return {"$port": remap_array_refs(header, lambda r: {**r, "$array": r["$array"] + base})}
     if isinstance(v, np.ndarray):
         a = np.ascontiguousarray(v)
         if a.dtype.hasobject:
@@ -263,20 +267,16 @@ def _to_wire(v: Any, arrays: list[np.ndarray]) -> Any:
     raise TypeError(f"cannot send a value of type {type(v).__name__} over the wire")
 
 
-def _shift(header: dict, offset: int, arrays: list, sub: list) -> dict:
-    """Re-number a nested value's array references after appending its arrays."""
-    arrays.extend(sub)
-
-    def walk(x: Any) -> Any:
-        if isinstance(x, dict):
-            if "$array" in x and isinstance(x["$array"], int):
-                return {**x, "$array": x["$array"] + offset}
-            return {k: walk(y) for k, y in x.items()}
-        if isinstance(x, list):
-            return [walk(y) for y in x]
-        return x
-
-    return walk(header)
+def remap_array_refs(x: Any, fn: Callable[[dict], Any]) -> Any:
+    """``x`` with every array reference ``{"$array": i, ...}`` replaced by ``fn(ref)`` (used
+    to renumber a nested value's references into a message-wide array list)."""
+    if isinstance(x, dict):
+        if "$array" in x and isinstance(x["$array"], int) and not isinstance(x["$array"], bool):
+            return fn(x)
+        return {k: remap_array_refs(y, fn) for k, y in x.items()}
+    if isinstance(x, list):
+        return [remap_array_refs(y, fn) for y in x]
+    return x
 
 
 def _from_wire(x: Any, arrays: list[np.ndarray]) -> Any:
@@ -426,7 +426,7 @@ def pictures_for(tp: str | type) -> list[Callable[[Any, Path], list[Path]]]:
 
 
 def _write_report(r: Report, path: Path) -> list[Path]:
-    path.write_text(json.dumps(_jsonable(r._fields()), indent=2))
+    path.write_text(json.dumps(jsonable(r._fields()), indent=2))
     return [path]
 
 
@@ -466,7 +466,7 @@ def write_value(value: Any, directory: Path, name: str) -> list[Path]:
             files += write_value(x, directory, f"{name}_{i:0{width}d}")
         return files
     p = directory / f"{name}.json"
-    p.write_text(json.dumps(_jsonable(value), indent=2))
+    p.write_text(json.dumps(jsonable(value), indent=2))
     return [p]
 
 
@@ -482,33 +482,31 @@ def read_value(path: Path, type_name: str | None = None) -> Any:
     raise ValueError(f"{path}: no reader for this file (port type {type_name or 'unknown'})")
 
 
-def plain_json(v: Any) -> Any:
-    """Params and defaults as plain JSON values (anything else as its repr)."""
+def jsonable(v: Any, nonfinite: str = "repr") -> Any:
+    """Any value as plain JSON data: the one normaliser of the engine and the bridge.
+
+    Mappings (keys as strings), lists and tuples recursively; numpy arrays and scalars as lists
+    and numbers; port values as ``{"type": name, **fields}``; complex as ``[re, im]``; anything
+    else as its ``repr``. Non-finite floats by ``nonfinite``: ``"repr"`` (``"nan"``, ``"inf"``:
+    files), ``"null"`` (the wire's standard JSON) or ``"keep"``.
+    """
     if isinstance(v, dict):
-        return {str(k): plain_json(x) for k, x in v.items()}
+        return {str(k): jsonable(x, nonfinite) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [plain_json(x) for x in v]
+        return [jsonable(x, nonfinite) for x in v]
+    if isinstance(v, np.ndarray):
+        return jsonable(v.tolist(), nonfinite)
+    if isinstance(v, np.generic):
+        return jsonable(v.item(), nonfinite)
+    if isinstance(v, float) and not np.isfinite(v):
+        return {"repr": repr(v), "null": None, "keep": v}[nonfinite]
     if v is None or isinstance(v, (bool, int, float, str)):
         return v
-    return repr(v)
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, PortType):
-        return {"type": v.type_name, **_jsonable(v._fields())}
-    if isinstance(v, float) and not np.isfinite(v):
-        return repr(v)
     if isinstance(v, complex):
-        return [v.real, v.imag]
-    return v
+        return [jsonable(v.real, nonfinite), jsonable(v.imag, nonfinite)]
+    if isinstance(v, PortType):
+        return {"type": v.type_name, **jsonable(v._fields(), nonfinite)}
+    return repr(v)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,6 +516,7 @@ _BUILTIN_NAMES = {
     type(None): "None", np.ndarray: "ndarray", complex: "complex", tuple: "tuple",
 }
 _NAME_TO_BUILTIN = {v: k for k, v in _BUILTIN_NAMES.items()}
+BUILTIN_TYPE_NAMES: tuple[str, ...] = ("Any", *_BUILTIN_NAMES.values())  # besides port types
 
 
 def type_name_of(tp: Any) -> str:
