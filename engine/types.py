@@ -62,6 +62,7 @@ __all__ = [
 ]
 
 TYPE_REGISTRY: dict[str, type] = {}
+_MEMO_KEYS = frozenset({"_frozen", "_fingerprint"})  # per-instance memo, not content
 
 
 class PortType:
@@ -83,14 +84,28 @@ class PortType:
     def _fields(self) -> dict[str, Any]:
         if dataclasses.is_dataclass(self):
             return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        return dict(vars(self))
+        return {k: v for k, v in vars(self).items() if k not in _MEMO_KEYS}
 
     def fingerprint(self) -> str:
-        """Stable hex digest of the content (type name included)."""
+        """Stable hex digest of the content (type name included).
+
+        Computed once per frozen value (:meth:`freeze`; the engine freezes every value it
+        caches): a mesh shared by nine fields is hashed once, not nine times.
+        """
+        fp = self.__dict__.get("_fingerprint")
+        if fp is not None:
+            return fp
         h = hashlib.blake2b(digest_size=20)
         h.update(self.type_name.encode())
         _feed(h, self._fields())
-        return h.hexdigest()
+        fp = h.hexdigest()
+        if self.__dict__.get("_frozen"):
+            object.__setattr__(self, "_fingerprint", fp)
+        return fp
+
+    def __getstate__(self) -> dict[str, Any]:
+        # a copy's arrays are writeable again: it must not inherit the frozen flag or the hash
+        return {k: v for k, v in self.__dict__.items() if k not in _MEMO_KEYS}
 
     def nbytes(self) -> int:
         """Approximate memory size in bytes, used by the cache's byte budget."""
@@ -99,6 +114,7 @@ class PortType:
     def freeze(self) -> PortType:
         """Make the arrays inside read-only (in place) and return self."""
         freeze(self._fields())
+        object.__setattr__(self, "_frozen", True)
         return self
 
     # -- wire --------------------------------------------------------------------------------

@@ -23,11 +23,21 @@ import numpy as np
 from fabflow.engine.types import register_codec, register_example, register_picture
 from fabflow.nodes.mesh.io import load_mesh
 from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField, VectorField
-from fabflow.nodes.viz import render
 
-__all__ = ["write_mesh", "read_mesh", "mesh_arrays", "mesh_from_arrays"]
+__all__ = ["write_mesh", "read_mesh", "mesh_arrays", "mesh_from_arrays", "text_array",
+           "array_text"]
 
 _NAME_TAG = "comment fabflow-name "
+
+
+def text_array(s: str) -> np.ndarray:
+    """A string as UTF-8 bytes for an ``.npz`` (numpy's own strings drop trailing NULs)."""
+    return np.frombuffer(s.encode(), dtype=np.uint8)
+
+
+def array_text(a: Any) -> str:
+    """Inverse of :func:`text_array`."""
+    return np.asarray(a, dtype=np.uint8).tobytes().decode()
 
 
 # -- Mesh ---------------------------------------------------------------------------------------
@@ -76,7 +86,7 @@ def mesh_arrays(mesh: Mesh | None, prefix: str = "mesh_") -> dict[str, np.ndarra
     if mesh is None:
         return {}
     return {prefix + "vertices": np.asarray(mesh.vertices),
-            prefix + "faces": np.asarray(mesh.faces), prefix + "name": np.asarray(mesh.name)}
+            prefix + "faces": np.asarray(mesh.faces), prefix + "name": text_array(mesh.name)}
 
 
 def mesh_from_arrays(d: Any, prefix: str = "mesh_") -> Mesh | None:
@@ -84,28 +94,32 @@ def mesh_from_arrays(d: Any, prefix: str = "mesh_") -> Mesh | None:
     if prefix + "vertices" not in d:
         return None
     return Mesh(np.asarray(d[prefix + "vertices"]), np.asarray(d[prefix + "faces"]),
-                str(d[prefix + "name"]))
+                array_text(d[prefix + "name"]))
 
 
 # -- fields -------------------------------------------------------------------------------------
 def _write_field(field: ScalarField | VectorField, path: Path) -> list[Path]:
-    np.savez(path, values=np.asarray(field.values), location=np.asarray(field.location),
-             name=np.asarray(field.name), **mesh_arrays(field.mesh))
+    np.savez(path, values=np.asarray(field.values), location=text_array(field.location),
+             name=text_array(field.name), **mesh_arrays(field.mesh))
     return [Path(path)]
 
 
 def _field_reader(cls: type) -> Any:
     def read(path: Path) -> ScalarField | VectorField:
         with np.load(path, allow_pickle=False) as d:
-            return cls(np.array(d["values"]), str(d["location"]), mesh_from_arrays(d),
-                       str(d["name"]))
+            return cls(np.array(d["values"]), array_text(d["location"]), mesh_from_arrays(d),
+                       array_text(d["name"]))
 
     return read
 
 
 def _field_pictures(field: ScalarField | VectorField, stem: Path) -> list[Path]:
     """PNG (and vertex-coloured PLY) of a field that knows its mesh; nothing otherwise."""
-    return [] if field.mesh is None else render.field_pictures(field, stem)
+    if field.mesh is None:
+        return []
+    from fabflow.nodes.viz import render  # matplotlib only when drawing: mesh.io stays light
+
+    return render.field_pictures(field, stem)
 
 
 # -- polylines ----------------------------------------------------------------------------------
@@ -139,6 +153,8 @@ def _read_polylines(path: Path) -> Polylines:
 
 
 def _polyline_pictures(pl: Polylines, stem: Path) -> list[Path]:
+    from fabflow.nodes.viz import render
+
     return render.polyline_files(pl, stem)
 
 
