@@ -108,20 +108,29 @@ class _Progress:
             self.bar.close()
 
 
-def _print_report(name: str, rep: Report) -> None:
+def _print_report(name: str, rep: Report, verbose: bool = False) -> None:
+    """A report's table when it has one (its figures and checks otherwise).
+
+    ``verbose`` adds every check with its details (``ok name key=value ...``) below the table.
+    Without it, a failed check the table has no row for is still named.
+    """
     print(f"\n{name}: {rep.title or 'report'}  [{'PASS' if rep.passed else 'FAIL'}]")
-    if not rep.table:
-        for k, v in rep.figures.items():
-            print(f"  {k:<32} {v}")
-    for k, c in rep.checks.items():
-        detail = ", ".join(f"{a}={b}" for a, b in c.items() if a != "passed" and
-                           not isinstance(b, (list, dict)))
-        print(f"  {'ok  ' if c.get('passed', True) else 'FAIL'} {k:<28} {detail}")
     if rep.table:
         rows = [[str(x) for x in r] for r in rep.table]
         widths = [max(len(r[i]) for r in rows if i < len(r)) for i in range(len(rows[0]))]
         for r in rows:
             print("  " + "  ".join(x.ljust(w) for x, w in zip(r, widths, strict=False)))
+    else:
+        for k, v in rep.figures.items():
+            print(f"  {k:<32} {v}")
+    in_table = {r[0].strip() for r in rep.table if r}
+    for k, c in rep.checks.items():
+        passed = c.get("passed", True)
+        if rep.table and not verbose and (passed or k in in_table):
+            continue
+        detail = ", ".join(f"{a}={b}" for a, b in c.items() if a != "passed" and
+                           not isinstance(b, (list, dict)))
+        print(f"  {'ok  ' if passed else 'FAIL'} {k:<28} {detail}")
 
 
 def cmd_run(a: argparse.Namespace) -> int:
@@ -182,10 +191,10 @@ def cmd_run(a: argparse.Namespace) -> int:
         _write_outputs(g, res, Path(a.out))
     for name, v in res.outputs.items():
         if isinstance(v, Report):
-            _print_report(name, v)
+            _print_report(name, v, a.verbose)
         elif isinstance(v, list) and v and all(isinstance(x, Report) for x in v):
             for i, rep in enumerate(v):  # a mapped node: one report per item (unit, patch)
-                _print_report(f"{name}[{i}]", rep)
+                _print_report(f"{name}[{i}]", rep, a.verbose)
     state = "cancelled" if res.cancelled else ("ok" if res.ok else "failed")
     print(f"{g.name}: {state} in {time.time() - t0:.2f} s: {res.count('computed')} computed, "
           f"{res.count('cached')} cached, {res.count('failed')} failed, "
@@ -269,6 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dry run: list what would recompute and why")
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--progress", action="store_true", help="show the bar even without a tty")
+    r.add_argument("-v", "--verbose", action="store_true",
+                   help="print every check of a report with its details, not only its table")
     r.set_defaults(func=cmd_run)
     plugin_help = "also load the nodes of this Python module (repeatable)"
     r.add_argument("--plugin", action="append", default=[], help=plugin_help)
@@ -284,17 +295,14 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("graph")
     gr.add_argument("--format", choices=["mermaid", "dot"], default="mermaid")
     gr.set_defaults(func=cmd_graph)
-    try:
-        from fabflow.server import cli as server_cli
-    except ImportError:
-        server_cli = None
-    if server_cli is not None and hasattr(server_cli, "add_serve_arguments"):
-        s = sub.add_parser("serve", help="start the WebSocket bridge")
-        server_cli.add_serve_arguments(s)
-        s.set_defaults(func=server_cli.serve_main)
-        c = sub.add_parser("send", help="run a graph on a fabflow server")
-        server_cli.add_send_arguments(c)
-        c.set_defaults(func=server_cli.send_main)
+    from fabflow.server import cli as server_cli
+
+    s = sub.add_parser("serve", help="start the WebSocket bridge")
+    server_cli.add_serve_arguments(s)
+    s.set_defaults(func=server_cli.serve_main)
+    c = sub.add_parser("send", help="run a graph on a fabflow server")
+    server_cli.add_send_arguments(c)
+    c.set_defaults(func=server_cli.send_main)
     return p
 
 

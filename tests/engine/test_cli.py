@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from fabflow.cli import main
+from fabflow.cli import _print_report, build_parser, main
+from fabflow.engine.types import Report
 
 ROOT = Path(__file__).resolve().parents[2]
 FABFLOW = str(Path(sys.executable).with_name("fabflow"))
@@ -109,10 +110,14 @@ def test_ctrl_c_stops_cleanly_and_keeps_finished_results(tmp_path):
         outputs: {info: info, stuck: stuck}
     """))
     # t.stuck sleeps without checking ctx: only killing its worker stops it
+    # SIGINT back to its default in the child: a suite started with SIGINT ignored (in the
+    # background of a shell, some CI runners) would pass the ignore on, and Python then
+    # installs no KeyboardInterrupt handler (subprocess's restore_signals does not cover SIGINT)
     proc = subprocess.Popen([FABFLOW, "run", str(p), "--out", str(tmp_path / "o"),
                              "--executor", "process", "--workers", "2",
                              "--plugin", "tests.engine.testnodes"],
                             stdin=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
                             env={**os.environ, "PYTHONUNBUFFERED": "1",
                                  "PYTHONPATH": str(ROOT)})
     out = tmp_path / "o"
@@ -139,3 +144,32 @@ def test_run_selected_output(tmp_path, capsys):
     assert list(run["nodes"]) == ["$surface"] and not (out / "info.json").exists()
     assert main(["run", str(ROOT / "graphs/mesh_info.yaml"), "--output", "nope"]) == 2
     assert "no graph output 'nope'" in capsys.readouterr().err
+
+
+def _report(passed_b: bool) -> Report:
+    checks = {"a": {"passed": True, "count": 0, "worst": 0.5},
+              "b": {"passed": passed_b, "count": 2, "worst": 1.5},
+              "c": {"passed": False, "count": 1}}
+    table = [["rule", "passed", "count"], ["a", "yes", "0"],
+             ["b", "yes" if passed_b else "NO", "2"]]
+    return Report(title="frame.check", figures={"bars": 3}, checks=checks, table=table)
+
+
+def test_report_table_once_and_details_with_verbose(capsys):
+    rep = _report(passed_b=False)
+    _print_report("check", rep)
+    out = capsys.readouterr().out
+    assert out.count("frame.check") == 1 and "[FAIL]" in out
+    assert out.count(" a ") == 1 and out.count(" b ") == 1  # one table row each, no list line
+    assert "count=2" not in out and "worst=" not in out
+    assert "FAIL c" in out  # a failed check without a table row is still named
+    _print_report("check", rep, verbose=True)
+    out = capsys.readouterr().out
+    assert "ok   a" in out and "FAIL b" in out and "count=2" in out and "worst=1.5" in out
+    assert out.count("rule  passed  count") == 1
+    # no table: figures and every check, as before
+    _print_report("r", Report(title="t", figures={"bars": 3}, checks=_report(True).checks))
+    out = capsys.readouterr().out
+    assert "bars" in out and "ok   a" in out and "FAIL c" in out
+    assert build_parser().parse_args(["run", "g.yaml", "--verbose"]).verbose
+    assert not build_parser().parse_args(["run", "g.yaml"]).verbose
