@@ -1,14 +1,14 @@
-"""Malformed messages, broken frames, oversized messages, tokens, disconnects, slow clients,
-inline-YAML security, and a 50-client load test. Every case: a structured error (or a clean
-close) for the offender, and the server keeps serving everyone else."""
+"""End to end over sockets: a malformed message, oversized messages, a disconnect mid-run,
+inline-YAML security with real nodes, and a 50-client load test. Every case: a structured error
+(or a clean close) for the offender, and the server keeps serving everyone else. The session
+logic itself (every malformed message and frame, hello phase, tokens, resume, slow clients) is
+tested without sockets in test_machine.py."""
 
 from __future__ import annotations
 
 import asyncio
 import gc
 import json
-import os
-import struct
 import time
 import weakref
 
@@ -19,7 +19,7 @@ import websockets
 from websockets.asyncio.client import connect as ws_connect
 
 from fabflow.server import protocol as P
-from fabflow.server.client import AsyncClient, BridgeError
+from fabflow.server.client import BridgeError
 
 from .conftest import GRAPHS, ServerThread, arun, assert_schema_clean, config, connect
 
@@ -62,104 +62,15 @@ async def still_serving(server, ws=None):
     await c.close()
 
 
-def frame(header: dict, *bufs: bytes, magic=P.MAGIC, hlen=None) -> bytes:
-    h = json.dumps(header).encode()
-    out = struct.pack("<4sI", magic, len(h) if hlen is None else hlen) + h
-    out += b"\0" * ((-len(out)) % 8)
-    for b in bufs:
-        out += b + b"\0" * ((-len(b)) % 8)
-    return out
-
-
 def test_malformed_messages_get_structured_errors(server):
+    """End to end over a socket (every case is in test_machine.py)."""
     async def main():
         ws = await raw(server)
         await expect_error(ws, "{not json", "bad_json")
-        await expect_error(ws, "", "bad_json")
-        await expect_error(ws, "[1, 2, 3]", "bad_message")
-        await expect_error(ws, '"hello"', "bad_message")
-        await expect_error(ws, "{}", "bad_message", "/type")
-        await expect_error(ws, '{"type": 7}', "bad_message", "/type")
         await expect_error(ws, '{"type": "explode", "id": 3}', "unknown_type", "/type")
-        m = await expect_error(ws, '{"type": "describe_graph", "id": "q"}', "invalid_field",
-                               "/graph")
-        assert m["re"] == "q"
-        await expect_error(ws, '{"type": "describe_graph", "graph": 5}', "invalid_field",
-                           "/graph")
-        await expect_error(ws, '{"type": "run", "graph": "identity", "grpah": 1}',
-                           "invalid_field", "/grpah")
-        await expect_error(ws, '{"type": "run"}', "invalid_field", "/graph")
-        await expect_error(ws, '{"type": "run", "graph": "a", "yaml": "b"}', "invalid_field",
-                           "/yaml")
-        await expect_error(ws, '{"type": "run", "graph": "identity", "run_id": "a b/c"}',
-                           "invalid_field", "/run_id")
         await expect_error(ws, '{"type": "run", "graph": "identity", "inputs": {"x": 3}}',
                            "invalid_field", "/inputs/x")
-        await expect_error(ws, '{"type": "run", "graph": "identity", "inputs": '
-                               '{"x": {"value": {"$array": 0}}}}', "bad_input",
-                           "/inputs/x/value/$array")
-        await expect_error(ws, '{"type": "cancel", "run_id": 5}', "invalid_field", "/run_id")
-        await expect_error(ws, '{"type": "ping", "id": [1]}', "invalid_field", "/id")
-        await expect_error(ws, '{"type": "hello", "version": "1.0"}', "bad_message", "/type")
-        await expect_error(ws, "[" * 100000 + "]" * 100000, "bad_json")
-        await expect_error(ws, '{"type": "run", "graph": "identity", "buffers": []}',
-                           "bad_frame", "/buffers")
-        await still_serving(server, ws)
-        await ws.close()
-    arun(main())
-    assert server.server.stats["internal"] == 0
-
-
-def test_broken_binary_frames(server):
-    v = np.arange(12, dtype="<f8").tobytes()
-    run = {"type": "run", "graph": "identity",
-           "inputs": {"x": {"value": {"$array": 0, "dtype": "<f8", "shape": [4, 3]}}}}
-
-    async def main():
-        ws = await raw(server)
-        await expect_error(ws, b"", "bad_frame")
         await expect_error(ws, b"\x00\x01\x02", "bad_frame")
-        await expect_error(ws, os.urandom(64), "bad_frame")
-        await expect_error(ws, b'{"type": "ping"}', "bad_frame")  # JSON sent as binary
-        await expect_error(ws, frame({"type": "ping"}, magic=b"XXXX"), "bad_frame")
-        await expect_error(ws, frame({"type": "ping"}, hlen=10**6), "bad_frame")
-        await expect_error(ws, struct.pack("<4sI", P.MAGIC, 4) + b"{{{{", "bad_json")
-        await expect_error(ws, frame([1, 2]), "bad_message")
-        # buffer declared but too short / too long / extra bytes
-        spec = {**run, "buffers": [{"dtype": "<f8", "shape": [4, 3]}]}
-        await expect_error(ws, frame(spec, v[:40]), "bad_frame", "/buffers/0")
-        await expect_error(ws, frame(spec, v + b"\0" * 16), "bad_frame")
-        await expect_error(ws, frame({**run, "buffers": [{"dtype": "|O", "shape": [1]}]}, v),
-                           "bad_frame", "/buffers/0/dtype")
-        await expect_error(ws, frame({**run, "buffers": [{"dtype": "<f8", "shape": [-1]}]}, v),
-                           "bad_frame", "/buffers/0/shape")
-        await expect_error(ws, frame({**run, "buffers": [{"dtype": "<f8"}]}, v), "bad_frame",
-                           "/buffers/0")
-        await expect_error(ws, frame({**run, "buffers": "x"}, v), "bad_frame", "/buffers")
-        # array reference beyond the buffers
-        bad_ref = {**run, "inputs": {"x": {"value": {"$array": 1}}},
-                   "buffers": [{"dtype": "<f8", "shape": [4, 3]}]}
-        await expect_error(ws, frame(bad_ref, v), "bad_input", "/inputs/x/value/$array")
-        # wrong declared shape in the value vs the buffer
-        bad_shape = {**run, "inputs": {"x": {"value": {"$array": 0, "dtype": "<f8",
-                                                        "shape": [5, 3]}}},
-                     "buffers": [{"dtype": "<f8", "shape": [4, 3]}]}
-        await expect_error(ws, frame(bad_shape, v), "bad_input", "/inputs/x")
-        # a correct frame works on the same connection
-        await ws.send(frame({**run, "id": "ok", "buffers": [{"dtype": "<f8", "shape": [4, 3]}]},
-                            v))
-        acc = await recv_json(ws)
-        assert acc["type"] == "accepted" and acc["re"] == "ok"
-        while True:
-            payload = await asyncio.wait_for(ws.recv(), 10)
-            msg, arrays = P.decode_frame(payload)
-            assert P.check_server_message(msg) == []
-            if msg["type"] == "result":
-                out = P.unpack_values(msg["outputs"], arrays)["out"]
-                np.testing.assert_array_equal(out, np.arange(12.0).reshape(4, 3))
-            if msg["type"] == "run_finished":
-                assert msg["ok"]
-                break
         await still_serving(server, ws)
         await ws.close()
     arun(main())
@@ -188,71 +99,6 @@ def test_oversized_message():
             await still_serving(s)
             await c.close()
         arun(main())
-    finally:
-        s.stop()
-
-
-def test_hello_phase():
-    s = ServerThread(config(hello_timeout=0.5))
-    try:
-        async def main():
-            ws = await raw(s, hello=False)
-            await expect_error(ws, '{"type": "ping"}', "hello_required", "/type")
-            await expect_error(ws, "garbage", "bad_json")
-            # another major version: told, then closed cleanly
-            await ws.send(json.dumps({"type": "hello", "version": "2.0"}))
-            m = await recv_json(ws)
-            assert m["code"] == "version_mismatch" and m["details"]["server_version"] == "1.0"
-            with pytest.raises(websockets.ConnectionClosed) as ei:
-                await ws.recv()
-            assert ws.close_code == P.CloseCode.VERSION_MISMATCH
-            assert ei.value.rcvd is not None and ei.value.sent is not None  # a clean handshake
-            # a v2 hello with fields this server does not know: still told and closed
-            ws = await raw(s, hello=False)
-            await ws.send(json.dumps({"type": "hello", "version": "2.1", "id": 1,
-                                      "features": ["x"], "auth": {"k": 1}}))
-            m = await recv_json(ws)
-            assert m["code"] == "version_mismatch" and m["re"] == 1
-            with pytest.raises(websockets.ConnectionClosed):
-                await ws.recv()
-            assert ws.close_code == P.CloseCode.VERSION_MISMATCH
-            # another minor version is fine
-            ws = await raw(s, hello=False)
-            await ws.send(json.dumps({"type": "hello", "version": "1.7"}))
-            assert (await recv_json(ws))["type"] == "hello"
-            await ws.close()
-            # silence: closed after the hello timeout
-            ws = await raw(s, hello=False)
-            with pytest.raises(websockets.ConnectionClosed):
-                await asyncio.wait_for(ws.recv(), 5)
-            assert ws.close_code == P.CloseCode.HELLO_TIMEOUT
-            await still_serving(s)
-        arun(main())
-    finally:
-        s.stop()
-
-
-def test_token():
-    s = ServerThread(config(token="s3cret-token"))
-    try:
-        async def main():
-            for tok, what in ((None, "missing token"), ("wrong", "wrong token"),
-                              ("s3cret-token-but-longer", "wrong token")):
-                with pytest.raises(BridgeError) as ei:
-                    await AsyncClient.connect(s.url, tok)
-                assert ei.value.code == "unauthorized" and ei.value.message == what
-                assert ei.value.path == "/token"
-            ws = await raw(s, hello=False)
-            await ws.send(json.dumps({"type": "hello", "version": "1.0", "token": "nope"}))
-            assert (await recv_json(ws))["code"] == "unauthorized"
-            with pytest.raises(websockets.ConnectionClosed):
-                await ws.recv()
-            assert ws.close_code == P.CloseCode.UNAUTHORIZED
-            c = await AsyncClient.connect(s.url, "s3cret-token", validate=True)
-            assert (await c.run_and_wait("trivial", inputs={"x": 2.0}, timeout=10)).ok
-            await c.close()
-        arun(main())
-        assert s.server.stats["unauthorized"] == 4
     finally:
         s.stop()
 
@@ -293,68 +139,6 @@ def test_disconnect_mid_run_cancels_and_releases():
         n0 = T.CALLS.get("sleep", 0)
         arun(main())
         assert T.CALLS["sleep"] == n0 + 1
-    finally:
-        s.stop()
-
-
-def test_slow_client_is_bounded():
-    s = ServerThread(config(send_queue_items=500, send_queue_bytes=4 * 2**20,
-                            event_log_items=1000, event_log_bytes=8 * 2**20, grace=5.0))
-    try:
-        async def main():
-            # a client that sends a run and then never reads (tiny read buffers)
-            ws = await ws_connect(s.url, max_size=None, max_queue=1)
-            ws.transport.set_write_buffer_limits(0)
-            sock = ws.transport.get_extra_info("socket")
-            import socket
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-            await ws.send(json.dumps({"type": "hello", "version": "1.0"}))
-            hello = json.loads(await ws.recv())
-            sid = hello["session"]
-            await ws.send(json.dumps({"type": "run", "graph": "chatty", "overrides": {
-                "talk.n": 200000, "talk.payload": 300}}))
-            big = "fabflow: 1\nnodes:\n  b: {type: bt.big, params: {n: 20000}}\n" \
-                  "outputs:\n  out: b\n"
-            for i in range(14):  # 3.2 MB results: more than socket buffers and the send queue
-                await ws.send(json.dumps({"type": "run", "yaml": big,
-                                          "overrides": {"b.n": 400000 + i}}))
-            # ... and the server stays responsive and bounded meanwhile
-            peak_log = peak_out = 0
-            t0 = time.monotonic()
-            closed = False
-            while time.monotonic() - t0 < 20:
-                c = await connect(s)
-                assert await c.ping() < 1.0
-                await c.close()
-
-                def probe():
-                    sess = s.server.sessions.get(sid)
-                    if sess is None:
-                        return None
-                    out = sess.conn.live_bytes if sess.conn is not None else -1
-                    return sess.log.bytes, out, sess.conn is None, len(sess.runs)
-                p = s.run_sync(probe)
-                if p is None:
-                    break
-                peak_log = max(peak_log, p[0])
-                peak_out = max(peak_out, p[1])
-                if p[2]:
-                    closed = True
-                    if p[3] == 0:
-                        break
-                await asyncio.sleep(0.05)
-            assert closed, "the slow client was never disconnected"
-            assert peak_log <= 8 * 2**20 + 4 * 2**20  # the bound plus at most one message
-            assert peak_out <= 4 * 2**20 + 4 * 2**20
-            # (the server closed it with 4004 slow_client; a client that does not read never
-            # sees that close frame, and the server aborts the socket after its close timeout)
-            ws.transport.abort()
-            # it can resume its session: what is still in the log is replayed, the rest lost
-            c = await AsyncClient.connect(s.url, session=sid, last_seq=1, validate=True)
-            assert c.server_hello["resumed"] and c.server_hello["lost"] > 0
-            await c.close()
-            await still_serving(s)
-        arun(main(), timeout=60)
     finally:
         s.stop()
 
@@ -440,21 +224,6 @@ nodes:
         assert_schema_clean(c)
         await c.close()
     arun(main())
-
-
-def test_inline_refused_unless_allowed():
-    s = ServerThread(config(allow_inline=False))
-    try:
-        async def main():
-            c = await connect(s)
-            assert "inline_yaml" not in c.server_hello["capabilities"]
-            with pytest.raises(BridgeError) as ei:
-                await c.run(yaml="fabflow: 1\nnodes: {}\n")
-            assert ei.value.code == "inline_not_allowed" and ei.value.path == "/yaml"
-            await c.close()
-        arun(main())
-    finally:
-        s.stop()
 
 
 def test_load_50_clients():
