@@ -22,8 +22,9 @@ import concurrent.futures
 import logging
 import threading
 import traceback
-from collections.abc import Callable, Hashable
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import websockets
 from websockets.asyncio.server import Server, ServerConnection, serve
@@ -105,7 +106,7 @@ class BridgeServer:
         self.pool = concurrent.futures.ThreadPoolExecutor(
             max_workers=max(1, self.config.max_concurrent_runs), thread_name_prefix="fabflow-run")
         self._links: dict[Conn, _Link] = {}
-        self._timers: dict[Hashable, asyncio.TimerHandle] = {}
+        self._timers: dict[tuple[str, Any], asyncio.TimerHandle] = {}
         self._runs: set[asyncio.Future] = set()
         self._server: Server | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -288,7 +289,7 @@ class BridgeServer:
                 raise TypeError("offload outside a message")
             self._act(a)
 
-    def _fire(self, key: Hashable) -> None:
+    def _fire(self, key: tuple[str, Any]) -> None:
         self._timers.pop(key, None)
         self._act_all(self.machine.timer(key))
 

@@ -21,12 +21,13 @@ from __future__ import annotations
 import collections
 import dataclasses
 import hmac
+import itertools
 import json
 import logging
 import time
 import traceback
 import uuid
-from collections.abc import Callable, Hashable
+from collections.abc import Callable
 from typing import Any
 
 from fabflow.engine.graph import Graph, GraphError, parse_graph
@@ -112,13 +113,13 @@ class CancelRun(Action):
 class SetTimer(Action):
     """Call :meth:`Bridge.timer` with ``key`` after ``delay`` seconds (replacing any timer of
     that key)."""
-    key: Hashable
+    key: tuple[str, Any]
     delay: float
 
 
 @dataclasses.dataclass(eq=False)
 class CancelTimer(Action):
-    key: Hashable
+    key: tuple[str, Any]
 
 
 @dataclasses.dataclass(eq=False)
@@ -135,7 +136,7 @@ class Offload(Action):
 class Conn:
     """One client connection: handshake phase, its session, an ordered, bounded send queue."""
 
-    _ids = iter(range(1, 1 << 62))
+    _ids = itertools.count(1)
 
     def __init__(self) -> None:
         self.id = next(self._ids)
@@ -227,8 +228,9 @@ class Bridge:
             self._detach(conn.session, conn)
         return self._take()
 
-    def timer(self, key: Hashable) -> list[Action]:
-        kind, what = key  # type: ignore[misc]
+    def timer(self, key: tuple[str, Any]) -> list[Action]:
+        """A timer set by :class:`SetTimer` fired: ``("hello", conn)`` or ``("grace", id)``."""
+        kind, what = key
         if kind == "hello" and what in self.conns and not what.hello_done:
             what.closing = True
             self._do(Close(what, P.CloseCode.HELLO_TIMEOUT, "no hello received in time",
@@ -368,9 +370,7 @@ class Bridge:
     def _guard(self, conn: Conn, re_id: Any, fn: Callable, *args: Any) -> None:
         try:
             fn(*args)
-        except BaseException as exc:  # noqa: BLE001 - reported to the client, server goes on
-            if not isinstance(exc, Exception):
-                raise
+        except Exception as exc:  # noqa: BLE001 - reported to the client, the server goes on
             self._failed(conn, re_id, exc)
 
     def _failed(self, conn: Conn, re_id: Any, exc: BaseException) -> None:
