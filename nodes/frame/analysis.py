@@ -145,12 +145,12 @@ def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
     if bad.size:
         i = int(bad[0])
         raise KernelError(f"bar {i} (nodes {bars[i, 0]}-{bars[i, 1]}) has zero length: merge "
-                        f"its nodes or move them apart")
+                          f"its nodes or move them apart")
     bad = np.flatnonzero(~(np.asarray(a) > 0))
     if bad.size:
         i = int(bad[0])
         raise KernelError(f"bar {i} (nodes {bars[i, 0]}-{bars[i, 1]}) has no cross-section "
-                        f"(area {a[i]:g}): give it a positive area or remove it")
+                          f"(area {a[i]:g}): give it a positive area or remove it")
     S = frame.support_mask
     deg = np.bincount(bars.ravel(), minlength=k)
     lonely = np.flatnonzero((deg == 0) & ~S.all(axis=1))
@@ -181,7 +181,7 @@ def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
                  else "the frame")
         if not rows:
             raise KernelError(f"{where} has no supports: it can still translate and rotate "
-                            f"freely; fix some nodes (supports)")
+                              f"freely; fix some nodes (supports)")
         A = np.vstack(rows)
         _, s, Vt = np.linalg.svd(A)
         s = np.r_[s, np.zeros(6 - len(s))]
@@ -191,12 +191,12 @@ def check_mechanism(frame: Frame, nodes: np.ndarray | None = None,
             t, w = v[:3], v[3:] / size
             if np.linalg.norm(w) * size < 1e-9:
                 raise KernelError(f"{where} can still translate along {_fmt(t / np.linalg.norm(t))}"
-                                f": add supports that fix that direction")
+                                  f": add supports that fix that direction")
             wn = np.linalg.norm(w)
             q = c + np.cross(w, t) / wn**2
             raise KernelError(f"{where} can still rotate about the axis through {_fmt(q)} "
-                            f"along {_fmt(w / wn)}: its supports are collinear or pinned; "
-                            f"fix rotations or add supports off that axis")
+                              f"along {_fmt(w / wn)}: its supports are collinear or pinned; "
+                              f"fix rotations or add supports off that axis")
 
 
 def _skew(r):
@@ -257,12 +257,12 @@ def solve_frame(frame: Frame, nodes: np.ndarray | None = None, area: np.ndarray 
         lu = spla.splu(Kff)
     except RuntimeError as e:  # pragma: no cover - check_mechanism catches the known cases
         raise KernelError(f"the frame's stiffness matrix is singular ({e}); check supports and "
-                        f"connectivity") from None
+                          f"connectivity") from None
     u = np.zeros(6 * k)
     u[free] = lu.solve(f[free])
     if not np.all(np.isfinite(u)):
         raise KernelError("the frame analysis produced non-finite displacements: the frame is "
-                        "(nearly) a mechanism; check supports and connectivity")
+                          "(nearly) a mechanism; check supports and connectivity")
     return FrameSolution(u, f, free, K, lu, K1, K2, T, L, a)
 
 

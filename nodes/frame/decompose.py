@@ -35,19 +35,16 @@ Automatic mode (simplification of the thesis's criterion, documented here)
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
-from fabflow.engine.types import PortType
 from fabflow.nodes.field import isolines as ik
-from fabflow.nodes.field import operators as op
+from fabflow.nodes.geometry import operators as op
 from fabflow.nodes.types import Mesh, Patch, Polylines
 
-from .stripes import FrameStripes
+from .types import Decomposition, FrameStripes
 
 __all__ = ["DecomposeError", "Cut", "Decomposition", "trace_cut", "cut_open", "decompose",
            "auto_decompose", "unit_criteria"]
@@ -222,7 +219,7 @@ def _exit(V, F, f, p, w, skip_edge=-1):
 
 def _trace_streamline(V, F, face_dirs, f0, p0, seed, boundary, taken, cut_owner, index,
                       family):
-    from fabflow.nodes.field import halfedge as he
+    from fabflow.nodes.geometry import halfedge as he
 
     conn = he.connectivity(F, V.shape[0])
     twin = conn.twin
@@ -454,70 +451,19 @@ def unit_criteria(V, F, *, reach_box=(1.0, 1.0, 1.0), head_angle: float = 75.0,
     big = area > 1e-3 * area.mean()
     cosmin = float((nrm[big] @ a).min()) if big.any() else 1.0
     cone_ok = cosmin >= np.cos(np.radians(head_angle))
-    hits = 0
-    try:
-        import open3d as o3d
+    import open3d as o3d  # slow to import: only when the head test runs
 
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)),
-                            o3d.core.Tensor(F.astype(np.uint32)))
-        rng = np.random.default_rng(0)
-        ids = rng.choice(len(V), size=min(samples, len(V)), replace=False)
-        O = V[ids] + head_clearance * a
-        rays = np.hstack([O, np.tile(a, (len(O), 1))]).astype(np.float32)
-        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        hits = int(np.sum(t < head_length))
-    except Exception:  # open3d missing: the cone test alone decides
-        hits = 0
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)),
+                        o3d.core.Tensor(F.astype(np.uint32)))
+    rng = np.random.default_rng(0)
+    ids = rng.choice(len(V), size=min(samples, len(V)), replace=False)
+    O = V[ids] + head_clearance * a
+    rays = np.hstack([O, np.tile(a, (len(O), 1))]).astype(np.float32)
+    t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    hits = int(np.sum(t < head_length))
     return {"fits_box": fits, "extent": ext.tolist(), "cone_ok": bool(cone_ok),
             "min_cos": cosmin, "collision_free": bool(cone_ok and hits == 0), "hits": hits}
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Decomposition(PortType):
-    """The whole surface with its units and cuts (for pictures and the CLI report).
-
-    mesh; face_unit: (m,) unit of every face; cuts: list of (k, 3) cut polylines (on mesh
-    edges); cut_ends: per cut the two ends' targets; seeds: (s, 3); figures: counts and the
-    automatic mode's per-unit criteria.
-    """
-
-    mesh: Mesh
-    face_unit: np.ndarray
-    cuts: list
-    cut_ends: list
-    seeds: list
-    figures: dict = dataclasses.field(default_factory=dict)
-    name: str = "decomposition"
-
-    file_ext: ClassVar[str] = ".json"
-
-    def write(self, path: Path) -> list[Path]:
-        import json
-
-        path = Path(path)
-        path.write_text(json.dumps({
-            "face_unit": np.asarray(self.face_unit).tolist(),
-            "cuts": [np.asarray(c).tolist() for c in self.cuts],
-            "cut_ends": [list(e) for e in self.cut_ends],
-            "seeds": np.asarray(self.seeds).tolist(), "figures": self.figures}, default=float))
-        files = [path]
-        try:
-            import matplotlib
-
-            from fabflow.nodes.viz import render
-
-            cm = matplotlib.colormaps["tab10"]
-            fc = np.asarray([cm(int(u) % 10) for u in self.face_unit])
-            files.append(render.mesh_png(
-                path.with_suffix(".png"), self.mesh.vertices, self.mesh.faces, face_colors=fc,
-                lines=[np.asarray(c) for c in self.cuts], line_colors="red",
-                points=np.asarray(self.seeds).reshape(-1, 3) if len(self.seeds) else None,
-                title=f"{self.name}: {int(np.max(self.face_unit)) + 1} units, "
-                      f"{len(self.cuts)} cuts (red), seeds (points)"))
-        except Exception:
-            pass
-        return files
 
 
 def _straighten(V, F, cut: Cut, movable: np.ndarray, iterations: int = 3):

@@ -53,7 +53,7 @@ from fabflow.nodes.field import isolines as ik
 
 from .fabrication import FabParams, check_report
 from .parameterize import UnitParameterization
-from .types import Frame, circle_area, default_material
+from .types import Frame, default_material
 
 __all__ = ["InitParams", "initialize", "Bar"]
 
@@ -370,20 +370,12 @@ def _clearance(cands, existing) -> float:
     return min(float(np.min(np.abs(ex - c[1]))) for c in cands)
 
 
-def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
-               material: dict | None = None, load=None, cont_max: float | None = None,
-               fab: FabParams | None = None, name: str = "") -> Frame:
-    """The ``frame.initialize`` kernel (see the module docstring)."""
-    prm = prm or InitParams()
-    node_gap = prm.node_gap if prm.node_gap is not None else 1.1 * prm.cont_min
-    if cont_max is None:
-        b = par.unit.attrs.get("bounds") or {}
-        cont_max = float(b.get("cont_max", 0.85 * prm.straight_max))
-    bars, n_branch = continuous_bars(par, prm, cont_max)
-    if len(bars) < 2:
-        raise ValueError(f"{par.name or 'unit'}: fewer than two continuous bars fit the unit; "
-                         "it is too small or too narrow at the process spacing")
-    cands = straight_candidates(bars, par.n_v, prm)
+def _place_straight_bars(bars, cands, prm: InitParams, node_gap: float):
+    """Straight bars between neighbouring continuous bars, lowest pairs first, each candidate
+    kept when its length is within the bounds, its ends keep ``node_gap`` from other welds and
+    the bar ends, and it passes over no other continuous bar. Returns the weld positions per
+    bar, the straight bars (bar a, s on a, bar b, s on b), the skip counts and the clearance
+    test."""
     nodes_s: list[list[float]] = [[] for _ in bars]  # weld positions per bar
     straight: list[tuple[int, float, int, float]] = []
     skipped = {"too_short": 0, "too_long": 0, "too_close": 0, "crossing": 0}
@@ -413,7 +405,13 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
             nodes_s[a].append(sa)
             nodes_s[b].append(sb)
             straight.append((a, sa, b, sb))
-    # chains
+    return nodes_s, straight, skipped, clear
+
+
+def _chain_nodes(bars, nodes_s, prm: InitParams, node_gap: float):
+    """Node chains of the continuous bars that carry welds: their ends, the welds and bend
+    nodes on long or strongly curved segments. Returns the node points, the map (bar, s) ->
+    node id and the chains."""
     pts: list[np.ndarray] = []
     key_to_id: dict = {}
     chains = []
@@ -442,6 +440,57 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
                 pts.append(bar.point(t))
             ids.append(key_to_id[key])
         chains.append(np.asarray(ids, np.int64))
+    return pts, key_to_id, chains
+
+
+def _supports_and_loads(P: np.ndarray, load, prm: InitParams):
+    """Supports: nodes within support_tol of the lowest; the total force ``load`` spread over
+    the nodes within support_tol of the highest."""
+    k = len(P)
+    zmin, zmax = P[:, 2].min(), P[:, 2].max()
+    sup = P[:, 2] <= zmin + prm.support_tol
+    loads = None
+    if load is not None and len(load):
+        f = np.asarray(load, float).reshape(-1)
+        if f.size != 3:
+            raise ValueError(f"load must be a total force [fx, fy, fz] in newtons, got {load!r}")
+        top = np.flatnonzero(P[:, 2] >= zmax - prm.support_tol)
+        loads = np.zeros((k, 6))
+        loads[top, :3] = f / len(top)
+    return sup, loads
+
+
+def _violating_bars(frame: Frame, checks: dict) -> list[int]:
+    """Bars of every failed rule (a node's rule marks the bars at that node)."""
+    viol = set()
+    nb = {}
+    for i, (x, y) in enumerate(frame.bars):
+        nb.setdefault(int(x), []).append(i)
+        nb.setdefault(int(y), []).append(i)
+    for c in checks.values():
+        if not c.get("passed", True):
+            viol.update(int(b) for b in c.get("bars", []))
+            for nd in c.get("nodes", []):
+                viol.update(nb.get(int(nd), []))
+    return sorted(viol)
+
+
+def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
+               material: dict | None = None, load=None, cont_max: float | None = None,
+               fab: FabParams | None = None, name: str = "") -> Frame:
+    """The ``frame.initialize`` kernel (see the module docstring)."""
+    prm = prm or InitParams()
+    node_gap = prm.node_gap if prm.node_gap is not None else 1.1 * prm.cont_min
+    if cont_max is None:
+        b = par.unit.attrs.get("bounds") or {}
+        cont_max = float(b.get("cont_max", 0.85 * prm.straight_max))
+    bars, n_branch = continuous_bars(par, prm, cont_max)
+    if len(bars) < 2:
+        raise ValueError(f"{par.name or 'unit'}: fewer than two continuous bars fit the unit; "
+                         "it is too small or too narrow at the process spacing")
+    cands = straight_candidates(bars, par.n_v, prm)
+    nodes_s, straight, skipped, clear = _place_straight_bars(bars, cands, prm, node_gap)
+    pts, key_to_id, chains = _chain_nodes(bars, nodes_s, prm, node_gap)
     pairs = []
     for a, sa, b, sb in straight:
         ka, kb = (a, round(float(sa), 12)), (b, round(float(sb), 12))
@@ -463,16 +512,7 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
     if k == 0 or not pairs:
         raise ValueError(f"{par.name or 'unit'}: no straight bar fits between the continuous "
                          "bars at the process bounds; the unit is too small or too narrow")
-    zmin, zmax = P[:, 2].min(), P[:, 2].max()
-    sup = P[:, 2] <= zmin + prm.support_tol
-    loads = None
-    if load is not None and len(load):
-        f = np.asarray(load, float).reshape(-1)
-        if f.size != 3:
-            raise ValueError(f"load must be a total force [fx, fy, fz] in newtons, got {load!r}")
-        top = np.flatnonzero(P[:, 2] >= zmax - prm.support_tol)
-        loads = np.zeros((k, 6))
-        loads[top, :3] = f / len(top)
+    sup, loads = _supports_and_loads(P, load, prm)
     uid = int(par.unit.attrs.get("unit", par.unit.index))
     mat = dict(material or default_material())
     sd = prm.straight_diameter or prm.diameter
@@ -482,19 +522,9 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
     rep = check_report(frame, fab or FabParams(straight_min=prm.straight_min,
                                               straight_max=prm.straight_max,
                                               cont_min=prm.cont_min), stress=False)
-    viol = set()
-    nb = {}
-    for i, (x, y) in enumerate(frame.bars):
-        nb.setdefault(int(x), []).append(i)
-        nb.setdefault(int(y), []).append(i)
-    for c in rep.checks.values():
-        if not c.get("passed", True):
-            viol.update(int(b) for b in c.get("bars", []))
-            for nd in c.get("nodes", []):
-                viol.update(nb.get(int(nd), []))
     attrs = dict(frame.attrs)
     attrs.update({
-        "violations": sorted(viol),
+        "violations": _violating_bars(frame, rep.checks),
         "figures": {"unit": uid, "continuous_bars": len(chains),
                     "branching_bars": int(sum(1 for bi, b in enumerate(bars)
                                               if b.branch and nodes_s[bi])),
@@ -503,8 +533,5 @@ def initialize(par: UnitParameterization, prm: InitParams | None = None, *,
                     "violations": int(rep.figures["violations"])},
         "chain_levels": [float(bars[bi].level) for bi in range(len(bars)) if nodes_s[bi]],
         "chain_branch": [bool(bars[bi].branch) for bi in range(len(bars)) if nodes_s[bi]],
-        "parent_vertices": None,
     })
-    attrs.pop("parent_vertices")
-    _ = circle_area
     return frame.replace(attrs=attrs)

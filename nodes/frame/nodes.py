@@ -33,7 +33,15 @@ from .collapse import collapse_load as _collapse
 from .fabrication import CheckResult, FabParams, check_report
 from .optimize import OptParams, optimize_frame
 from .report import frame_report
-from .types import Frame, OptHistory, default_material
+from .types import (
+    Decomposition,
+    FabSequence,
+    Frame,
+    FrameStripes,
+    OptHistory,
+    UnitParameterization,
+    default_material,
+)
 
 __all__ = ["analyze", "check", "fab_params", "optimize", "collapse_load", "report", "example",
            "unit_loads", "assemble", "stripes", "decompose", "parameterize", "initialize",
@@ -431,7 +439,7 @@ class StripesOut:
     """stripes: everything the later steps need (picture: both stripe families); continuous /
     straight: the two stripe patterns; density: continuous-bar stripes per metre."""
 
-    stripes: stk.FrameStripes
+    stripes: FrameStripes
     continuous: StripePattern
     straight: StripePattern
     density: ScalarField
@@ -489,11 +497,11 @@ class DecomposeOut:
 
     units: list[Patch]
     cuts: Polylines
-    layout: dk.Decomposition
+    layout: Decomposition
 
 
 @node("frame.decompose", version=1)
-def decompose(stripes: stk.FrameStripes, *, seeds: list = None, families: list = None,
+def decompose(stripes: FrameStripes, *, seeds: list = None, families: list = None,
               mode: Literal["seeds", "auto"] = "seeds",
               seed_tol: Annotated[float, Range(0.0, None)] = 0.02,
               reach_box: list = FAB.reach_box,
@@ -553,7 +561,7 @@ def parameterize(unit: Patch, *, corners: list = None, zipper: bool = True,
                  cont_min: Annotated[float, Range(1e-4, None)] = 0.015,
                  n_u: Annotated[int, Range(0, 1000)] = 0,
                  n_v: Annotated[int, Range(0, 1000)] = 0,
-                 ctx: Context | None = None) -> pk.UnitParameterization:
+                 ctx: Context | None = None) -> UnitParameterization:
     """Two Poisson parameterizations of one unit (u: continuous bars, v: straight bars).
 
     unit: a unit from frame.decompose (lists map over units)
@@ -576,7 +584,7 @@ def parameterize(unit: Patch, *, corners: list = None, zipper: bool = True,
 
 
 @node("frame.initialize", version=1)
-def initialize(param: pk.UnitParameterization, *,
+def initialize(param: UnitParameterization, *,
                straight_min: Annotated[float, Range(1e-4, None)] = 0.028,
                straight_max: Annotated[float, Range(1e-4, None)] = 0.105,
                cont_min: Annotated[float, Range(1e-4, None)] = 0.015,
@@ -633,7 +641,7 @@ def initialize(param: pk.UnitParameterization, *,
 
 
 @node("frame.sequence", version=1)
-def sequence(frame: Frame, *, ctx: Context | None = None) -> sk.FabSequence:
+def sequence(frame: Frame, *, ctx: Context | None = None) -> FabSequence:
     """Fabrication order of one unit as JSON: the first continuous bar pre-bent by hand, then
     each next bar attached through straight bars, bottom-most first, with the operations per
     node (move, align, bend, align_insertion, insert, clamp, cross_weld, cut, move_on).

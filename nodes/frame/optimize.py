@@ -166,7 +166,7 @@ def artistic_directions(mesh, s: np.ndarray, P0: np.ndarray, h: float) -> np.nda
     s = np.asarray(s, float).reshape(-1)
     if s.shape[0] != X.shape[0]:
         raise KernelError(f"the artistic field has {s.shape[0]} values but the target mesh has "
-                        f"{X.shape[0]} vertices: give one value per vertex")
+                          f"{X.shape[0]} vertices: give one value per vertex")
     D = np.zeros_like(P0)
     for lo in range(0, len(P0), 256):
         R = P0[lo:lo + 256, None, :] - X[None]
@@ -234,11 +234,35 @@ class FrameProblem:
 
     def __init__(self, frame: Frame, params: OptParams, target=None, art_field=None) -> None:
         self.frame = frame
-        self.prm = prm = params
+        self.prm = params
         check_mechanism(frame)
         if frame.loads is None or not np.any(frame.loads):
             raise KernelError("frame.optimize needs loads on the frame (strength-to-weight and "
-                            "stress constraints): give the frame nodal loads")
+                              "stress constraints): give the frame nodal loads")
+        self._init_design()
+        reach_lo, reach_hi = self._init_fabrication_rows()
+        sol0 = self._init_objective(target, art_field)
+        self._init_bounds(reach_lo, reach_hi)
+        self.m_fab = self.fab.m
+        self.nb = frame.n_bars
+        cl, cu = self._init_stress_rows(sol0)
+        cl, cu = self._init_interface_rows(sol0, cl, cu)
+        self.m_iface = len(self.iface)
+        self.m = self.m_fab + self.m_stress + self.m_iface
+        self.cl, self.cu = cl, cu
+        self._init_jacobian_structure()
+        self._cache_key = None
+        self._state = None
+        self.history: list[dict] = []
+        self.last_feasible: np.ndarray | None = None
+        self.n_solves = 0
+        self._last_eval = None
+        self.extra_options: dict = {}
+
+    def _init_design(self) -> None:
+        """Design variables: node moves (3k, scaled by the move limit) and the straight bars'
+        areas (scaled by a_max); material and reference data."""
+        frame, prm = self.frame, self.prm
         self.k = frame.n_nodes
         self.s_idx = np.flatnonzero(frame.bar_kind == STRAIGHT)
         self.ns = len(self.s_idx)
@@ -251,15 +275,22 @@ class FrameProblem:
         self.a_fixed = frame.area.copy()
         self.a_ref = np.where(frame.bar_kind == STRAIGHT, amax, frame.area)
         self.h = float(np.mean(frame.lengths()))
-        # fabrication rows (shared implementation)
+
+    def _init_fabrication_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The fabrication rows (shared implementation); returns the reach box as node bounds."""
+        frame, prm = self.frame, self.prm
         margin = 2 * np.sqrt(3) * self.s_p
         pairs = crossing_pairs(frame, self.P0, margin=margin, factor=prm.fab.crossing_factor)
         # the reach rows are linear in p: the optimizer imposes them as the equivalent variable
         # bounds (reach_bounds, same centres and box) instead of 6k constraint rows
         self.fab = FabConstraints(frame, prm.fab, pairs=pairs,
                                   include=tuple(n for n in FAB_BLOCKS if n != "reach"))
-        reach_lo, reach_hi = reach_bounds(frame, prm.fab)
-        # objective data
+        return reach_bounds(frame, prm.fab)
+
+    def _init_objective(self, target, art_field):
+        """Start point, reference volume and compliance, regularity terms, target planes and
+        the artistic directions; returns the initial solution."""
+        frame, prm, amax = self.frame, self.prm, self.a_max
         a0 = np.clip(frame.area[self.s_idx], 0, amax)
         self.z0 = np.r_[np.zeros(3 * self.k), a0 / amax]
         self.V0 = float(np.sum(frame.lengths() * frame.area))
@@ -286,7 +317,12 @@ class FrameProblem:
             if target is None:
                 raise KernelError("the artistic field needs the target mesh it lives on")
             self.art = artistic_directions(target, art_field, self.P0, self.h)
-        # bounds
+        return sol0
+
+    def _init_bounds(self, reach_lo: np.ndarray, reach_hi: np.ndarray) -> None:
+        """Variable bounds: move limit and reach box per node coordinate (supports and fixed
+        nodes stay), straight-bar areas in [0, 1] (1 with fixed topology)."""
+        frame, prm = self.frame, self.prm
         fixed = frame.support_mask.any(axis=1)
         # nodes kept in place besides the supports (frame.unit_loads: the cut nodes, where the
         # neighbouring units' bars end and the interface forces act)
@@ -309,14 +345,16 @@ class FrameProblem:
         self.z0 = np.clip(self.z0, self.lb, self.ub)
         if prm.fixed_topology:
             self.z0[3 * self.k:] = 1.0
-        # constraint layout
-        self.m_fab = self.fab.m
-        self.nb = frame.n_bars
-        # stress rows: per bar for the critical bars (initial yield or buckling ratio above
-        # stress_screen), plus one KS aggregate over every bar's three stress rows
+
+    def _init_stress_rows(self, sol0) -> tuple[np.ndarray, np.ndarray]:
+        """Stress rows: per bar for the critical bars (initial yield or buckling ratio above
+        stress_screen), plus one KS aggregate over every bar's three stress rows; returns the
+        constraint bounds so far (fabrication and stress rows)."""
+        frame, prm = self.frame, self.prm
         self.crit = np.zeros(0, np.int64)
         self.lf = 1.0
         self.collapse0 = None
+        lf = 1.0
         if prm.stress:
             sig0, _ = axial_stress(self.P0, frame.bars, sol0.u, self.E)
             scr0 = buckling_stress(frame, self.P0, self.a_ref, prm.fab.K_buckling)
@@ -348,17 +386,23 @@ class FrameProblem:
             ks0, _ = self._ks(sig0s * lf, scr0s)
             self.ks_shift = float(max(0.0, ks0 - g0.max()))
             cu[-1] = self.ks_shift
-        # interface rows (frame.unit_loads' units): the force S Δ the neighbours answer a
-        # mismatch Δ = u_B − u⁰_B of the cut DOFs with stays within interface_tol of the largest
-        # interface force (moment rows: of the largest interface moment)
+        return cl, cu
+
+    def _init_interface_rows(self, sol0, cl: np.ndarray,
+                             cu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Interface rows (frame.unit_loads' units): the force S Δ the neighbours answer a
+        mismatch Δ = u_B − u⁰_B of the cut DOFs with stays within interface_tol of the largest
+        interface force (moment rows: of the largest interface moment); returns the bounds
+        with these rows appended."""
+        frame, prm = self.frame, self.prm
         self.iface = np.zeros(0, np.int64)
         D = np.asarray(frame.attrs.get("interface_dofs", []), np.int64).reshape(-1)
         if prm.interface_tol and prm.interface_tol > 0 and D.size:
             S = np.asarray(frame.attrs["interface_stiffness"], float)
             if S.shape != (D.size, D.size) or D.min() < 0 or D.max() >= 6 * self.k:
                 raise KernelError(f"frame.optimize: attrs['interface_stiffness'] is "
-                                f"{S.shape} for {D.size} interface DOFs (0..{6 * self.k - 1}):"
-                                " take the units from frame.unit_loads")
+                                  f"{S.shape} for {D.size} interface DOFs (0..{6 * self.k - 1}):"
+                                  " take the units from frame.unit_loads")
             keep = ~frame.support_mask.reshape(-1)[D]  # a unit's clamp: Δ = 0 there
             D, S = D[keep], S[np.ix_(keep, keep)]
             rot = (D % 6) >= 3
@@ -376,9 +420,10 @@ class FrameProblem:
             t = float(prm.interface_tol)
             cl = np.r_[cl, np.full(len(D), -t)]
             cu = np.r_[cu, np.full(len(D), t)]
-        self.m_iface = len(self.iface)
-        self.m = self.m_fab + self.m_stress + self.m_iface
-        self.cl, self.cu = cl, cu
+        return cl, cu
+
+    def _init_jacobian_structure(self) -> None:
+        """Sparse fabrication rows, dense stress and interface rows."""
         n = self.n = 3 * self.k + self.ns
         fr, fcol = self.fab.structure
         md = self.m_stress + self.m_iface
@@ -389,13 +434,6 @@ class FrameProblem:
             self.cols = np.r_[fcol, sc]
         else:
             self.rows, self.cols = fr, fcol
-        self._cache_key = None
-        self._state = None
-        self.history: list[dict] = []
-        self.last_feasible: np.ndarray | None = None
-        self.n_solves = 0
-        self._last_eval = None
-        self.extra_options: dict = {}
 
     # -- design ------------------------------------------------------------------------------
     def design(self, z) -> tuple[np.ndarray, np.ndarray]:

@@ -32,16 +32,13 @@ Per unit (a disk-like Patch from ``frame.decompose``):
 
 from __future__ import annotations
 
-import dataclasses
-from pathlib import Path
-from typing import ClassVar
-
 import numpy as np
 
-from fabflow.engine.types import PortType
-from fabflow.nodes.field import operators as op
 from fabflow.nodes.field.laplace import PoissonSolver
-from fabflow.nodes.types import Mesh, Patch
+from fabflow.nodes.geometry import operators as op
+from fabflow.nodes.types import Patch
+
+from .types import UnitParameterization, segment_vertices
 
 __all__ = ["ParameterizeError", "UnitParameterization", "parameterize", "choose_corners",
            "face_directions"]
@@ -49,99 +46,6 @@ __all__ = ["ParameterizeError", "UnitParameterization", "parameterize", "choose_
 
 class ParameterizeError(ValueError):
     """A unit that cannot be parameterized; the message says what to change."""
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class UnitParameterization(PortType):
-    """The two parameterizations of one unit.
-
-    unit: the Patch; u, v: (n,) per-vertex values in [0, 1] (continuous bars are isolines of
-    u at ``k/n_u``, straight bars follow isolines of v at multiples of ``1/n_v``); loop: the
-    boundary loop (unit vertex ids); segment: (len(loop),) segment id 0..3 per loop vertex
-    (corners belong to the segment they start); corners: 4 unit vertex ids; u0, u1, v0, v1:
-    the segment ids with the Dirichlet values; zipped: segment ids with zipper values;
-    direction: (n, 3) continuous-bar direction; density_cont, density_straight: (n,) 1/m;
-    figures: level counts and spacing statistics.
-    """
-
-    unit: Patch
-    u: np.ndarray
-    v: np.ndarray
-    n_u: int
-    n_v: int
-    loop: np.ndarray
-    segment: np.ndarray
-    corners: np.ndarray
-    u0: int
-    u1: int
-    v0: int
-    v1: int
-    zipped: list
-    direction: np.ndarray
-    density_cont: np.ndarray
-    density_straight: np.ndarray
-    figures: dict = dataclasses.field(default_factory=dict)
-    name: str = ""
-
-    file_ext: ClassVar[str] = ".npz"
-
-    @property
-    def mesh(self) -> Mesh:
-        return self.unit.mesh
-
-    def segment_vertices(self, s: int) -> np.ndarray:
-        """Unit vertex ids of segment s, in loop order, both corners included."""
-        return _segment_vertices(self.loop, self.segment, s)
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        np.savez_compressed(path, u=self.u, v=self.v, n_u=self.n_u, n_v=self.n_v,
-                            loop=self.loop, segment=self.segment, corners=self.corners,
-                            vertices=self.mesh.vertices, faces=self.mesh.faces,
-                            parent_vertices=self.unit.parent_vertices)
-        files = [path]
-        try:
-            from fabflow.nodes.field import isolines as ik
-            from fabflow.nodes.viz import render
-        except ImportError:
-            return files
-        V, F = self.mesh.vertices, self.mesh.faces
-        seg_lines = [V[self.segment_vertices(s)] for s in range(4)]
-        for name, f, nlev, key, pair in (("u", self.u, self.n_u, "continuous",
-                                          (self.u0, self.u1)),
-                                         ("v", self.v, self.n_v, "straight",
-                                          (self.v0, self.v1))):
-            lv = np.clip(np.arange(nlev + 1) / max(nlev, 1), 1e-6, 1 - 1e-6)
-            if name == "v":  # the straight bars' levels (staggered: quarter offsets)
-                lv = (np.arange(2 * nlev) + 0.5) / (2 * nlev)
-            seg_cols = ["black" if s in pair else "grey" for s in range(4)]
-            try:
-                iso = ik.scalar_isolines(V, F, f, lv)
-                lines = [ln.points for ln in iso] + seg_lines
-                cols = ["white"] * len(iso) + seg_cols
-                files.append(render.mesh_png(
-                    path.with_name(path.stem + f"_{name}.png"), V, F, vertex_values=f,
-                    lines=lines, line_colors=cols, clim=(0.0, 1.0),
-                    title=f"{self.name or 'unit'}: {name} = 0/1 on the black segments; "
-                          f"{key} bars along the white isolines ({nlev} gaps)"))
-            except Exception:  # pictures never fail a run
-                pass
-        return files
-
-
-def _segment_vertices(loop, segment, s):
-    idx = np.flatnonzero(segment == s)
-    if not len(idx):
-        return np.zeros(0, np.int64)
-    n = len(loop)
-    # segments are contiguous in the cyclic loop; start where the previous vertex is not s
-    start = idx[0]
-    if len(idx) < n:
-        while segment[(start - 1) % n] == s:
-            start = (start - 1) % n
-    k = len(idx)
-    ids = [(start + j) % n for j in range(k + 1)]  # include the next corner
-    return loop[ids]
 
 
 def _turning(V, loop):
@@ -284,7 +188,7 @@ def parameterize(unit: Patch, *, corners=None, zipper: bool = True,
         else:
             segment[i0:] = 3
             segment[:ci[0]] = 3
-    segs = [_segment_vertices(loop, segment, s_) for s_ in range(4)]
+    segs = [segment_vertices(loop, segment, s_) for s_ in range(4)]
 
     def align(ids):
         P = V[ids]

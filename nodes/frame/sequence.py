@@ -21,43 +21,11 @@ metres, angles in degrees), which a robot program generator can read.
 
 from __future__ import annotations
 
-import dataclasses
-import json
-from pathlib import Path
-from typing import ClassVar
-
 import numpy as np
 
-from fabflow.engine.types import PortType
-
-from .types import STRAIGHT, Frame
+from .types import STRAIGHT, FabSequence, Frame
 
 __all__ = ["FabSequence", "fabrication_sequence"]
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class FabSequence(PortType):
-    """steps: list of dicts (see :func:`fabrication_sequence`); figures: counts."""
-
-    steps: list
-    figures: dict = dataclasses.field(default_factory=dict)
-    name: str = ""
-
-    file_ext: ClassVar[str] = ".json"
-
-    def to_json(self) -> dict:
-        return {"type": "FabSequence", "version": 1, "name": self.name,
-                "units": "m, deg", "figures": self.figures, "steps": self.steps}
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps(self.to_json(), indent=1))
-        return [path]
-
-    @classmethod
-    def read(cls, path: Path) -> FabSequence:
-        d = json.loads(Path(path).read_text())
-        return cls(d["steps"], d.get("figures", {}), d.get("name", ""))
 
 
 def _r(x):

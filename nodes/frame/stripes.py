@@ -28,15 +28,13 @@ bars of one gap), so straight bars are at least ``2 · 15 mm`` apart along a bar
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 
-from fabflow.engine.types import PortType
-from fabflow.nodes.field import halfedge as he
-from fabflow.nodes.field.types import DirectionField, StripePattern
+from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.types import Mesh
+
+from .types import FrameStripes
 
 __all__ = ["FrameStripes", "SpacingBounds", "spacing_bounds", "principal_guidance",
            "density_from_stress", "stress_magnitude"]
@@ -115,76 +113,6 @@ def density_from_stress(s: np.ndarray, h_min: float, h_max: float,
     t = np.clip(s / ref, 0.0, 1.0) if ref > 0 else np.zeros_like(s)
     h = h_max + t * (h_min - h_max)
     return 1.0 / h, ref
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class FrameStripes(PortType):
-    """Everything later FrameForm steps need from ``frame.stripes``.
-
-    mesh; field: the continuous-bar line field d (DirectionField, n = 2); continuous and
-    straight: the two stripe patterns; density_cont / density_straight: (n,) stripes per metre;
-    stress: (n,) governing stress magnitude (Pa); bounds: the spacing targets (m) as a dict;
-    principal: which principal stress d follows.
-    """
-
-    mesh: Mesh
-    field: DirectionField
-    continuous: StripePattern
-    straight: StripePattern
-    density_cont: np.ndarray
-    density_straight: np.ndarray
-    stress: np.ndarray
-    bounds: dict = dataclasses.field(default_factory=dict)
-    principal: str = "first"
-    name: str = "frame_stripes"
-
-    file_ext: ClassVar[str] = ".npz"
-
-    def direction_vectors(self) -> np.ndarray:
-        """(n, 3) unit continuous-bar direction per vertex (sign arbitrary)."""
-        z = np.asarray(self.field.z, complex)
-        e1 = np.asarray(self.field.e1)
-        nrm = np.asarray(self.field.normal)
-        e2 = np.cross(nrm, e1)
-        phi = 0.5 * np.angle(z)
-        return np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        np.savez_compressed(path, vertices=self.mesh.vertices, faces=self.mesh.faces,
-                            z=self.field.z, density_cont=self.density_cont,
-                            density_straight=self.density_straight, stress=self.stress)
-        return [path, *self.pictures(path.with_suffix(""))]
-
-    def pictures(self, stem: Path) -> list[Path]:
-        try:
-            from fabflow.nodes.field import isolines as ik
-            from fabflow.nodes.viz import render
-        except ImportError:
-            return []
-        V, F = self.mesh.vertices, self.mesh.faces
-        files = []
-        lines, cols = [], []
-        for pat, col in ((self.continuous, (0.1, 0.2, 0.9, 1.0)),
-                         (self.straight, (0.9, 0.4, 0.0, 1.0))):
-            try:
-                iso = ik.stripe_isolines(V, F, pat.alpha, pat.fork, pat.alpha_end)
-            except Exception:  # pictures never fail a run
-                continue
-            for ln in iso:
-                lines.append(ln.points)
-                cols.append(col)
-        stem = Path(stem)
-        try:
-            files.append(render.mesh_png(
-                stem.with_name(stem.name + "_stripes.png"), V, F,
-                vertex_values=1e3 / self.density_cont, cmap="viridis_r", lines=lines,
-                line_colors=cols,
-                title=f"{self.name}: continuous (blue) and straight (orange) stripes; colour = "
-                      "continuous-bar spacing (mm)"))
-        except Exception:
-            pass
-        return files
 
 
 def frame_stripes(mesh: Mesh, tensors: np.ndarray, stress: np.ndarray | None = None, *,

@@ -1,4 +1,7 @@
-"""The ``Frame`` port type: a welded steel-bar frame (FrameForm) and small test frames.
+"""Port types of the frame domain (pure data): ``Frame``, a welded steel-bar frame (FrameForm),
+with small test frames; ``OptHistory``; the FrameForm I pipeline values ``FrameStripes``,
+``Decomposition``, ``UnitParameterization`` and ``FabSequence``. Their file codecs and
+pictures are in :mod:`.codecs`.
 
 A frame is a set of nodes joined by bars. Bars are of two kinds:
 
@@ -14,13 +17,12 @@ Units are SI: metres, m², newtons, pascals, kg/m³.
 from __future__ import annotations
 
 import dataclasses
-import json
-from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 
 from fabflow.engine.types import PortType
+from fabflow.nodes.field.types import DirectionField, StripePattern
+from fabflow.nodes.types import Mesh, Patch
 
 __all__ = [
     "Frame",
@@ -35,6 +37,11 @@ __all__ = [
     "grid_frame",
     "stool_unit",
     "OptHistory",
+    "FrameStripes",
+    "Decomposition",
+    "UnitParameterization",
+    "segment_vertices",
+    "FabSequence",
 ]
 
 CONTINUOUS = 0
@@ -90,7 +97,6 @@ class Frame(PortType):
     attrs: dict = dataclasses.field(default_factory=dict)
     name: str = ""
 
-    file_ext: ClassVar[str] = ".json"
 
     def __post_init__(self) -> None:
         P = np.asarray(self.nodes, dtype=np.float64)
@@ -298,56 +304,8 @@ class Frame(PortType):
         """Cylinders per bar: vertices, faces, and the bar index of every face."""
         return tube_mesh(self.nodes, self.bars, self.diameter * scale / 2.0, sides)
 
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps(self.to_json()))
-        files = [path]
-        base = path.with_suffix("")
-        V, F, fb = self.tube_mesh()
-        vals, vname = self.bar_values()
-        colors = _colormap(vals)[fb]
-        files.append(_write_obj(base.with_name(base.name + "_tubes.obj"), V, F))
-        files.append(_write_ply(base.with_name(base.name + "_tubes.ply"), V, F, colors))
-        png = self.picture(base.with_name(base.name + ".png"))
-        if png is not None:
-            files.append(png)
-        return files
-
-    def picture(self, path: Path, title: str | None = None) -> Path | None:
-        """PNG: bars as lines coloured by kind or ``attrs['bar_values']``, violations red."""
-        try:
-            from fabflow.nodes.viz import render
-        except ImportError:
-            return None
-        if not hasattr(render, "mesh_png"):
-            return None
-        vals, vname = self.bar_values()
-        cols = _colormap(vals)
-        viol = np.asarray(self.attrs.get("violations", []), dtype=np.int64).reshape(-1)
-        viol = viol[(viol >= 0) & (viol < self.n_bars)]
-        cols[viol] = (1.0, 0.0, 0.0, 1.0)
-        lines = [self.nodes[[a, b]] for a, b in self.bars]
-        colors = [tuple(c) for c in cols]
-        removed = np.asarray(self.attrs.get("removed_bars", []), dtype=np.int64).reshape(-1, 2)
-        for a, b in removed:
-            if 0 <= a < self.n_nodes and 0 <= b < self.n_nodes:
-                lines.append(self.nodes[[a, b]])
-                colors.append((0.7, 0.7, 0.7, 0.5))
-        try:
-            return render.mesh_png(Path(path), np.zeros((0, 3)), np.zeros((0, 3), np.int64),
-                                   lines=lines, line_colors=colors,
-                                   points=self.nodes[self.support_mask.any(axis=1)],
-                                   title=title or f"{self.name or 'frame'} ({vname})")
-        except Exception:  # pictures are a convenience, never a failure of the codec
-            return None
-
-    @classmethod
-    def read(cls, path: Path) -> Frame:
-        return cls.from_json(json.loads(Path(path).read_text()))
-
-
 # ---------------------------------------------------------------------------------------------
-# tubes and small writers
+# tubes
 def tube_mesh(P, bars, radius, sides=8):
     P = np.asarray(P, float)
     bars = np.asarray(bars, np.int64).reshape(-1, 2)
@@ -375,37 +333,7 @@ def tube_mesh(P, bars, radius, sides=8):
     return V, F, fb
 
 
-def _colormap(vals: np.ndarray) -> np.ndarray:
-    vals = np.asarray(vals, float)
-    if vals.size == 0:
-        return np.zeros((0, 4))
-    lo, hi = np.nanmin(vals), np.nanmax(vals)
-    t = np.zeros_like(vals) if hi - lo < 1e-300 else (vals - lo) / (hi - lo)
-    try:
-        import matplotlib
 
-        return np.asarray(matplotlib.colormaps["viridis"](np.nan_to_num(t)), float)
-    except Exception:
-        return np.stack([t, 0.3 + 0 * t, 1 - t, 1 + 0 * t], axis=1)
-
-
-def _write_obj(path: Path, V, F) -> Path:
-    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in V]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F]
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
-def _write_ply(path: Path, V, F, face_rgba) -> Path:
-    rgb = np.clip(np.asarray(face_rgba)[:, :3] * 255, 0, 255).astype(int)
-    head = ["ply", "format ascii 1.0", f"element vertex {len(V)}", "property float x",
-            "property float y", "property float z", f"element face {len(F)}",
-            "property list uchar int vertex_indices", "property uchar red",
-            "property uchar green", "property uchar blue", "end_header"]
-    body = [f"{x:.9g} {y:.9g} {z:.9g}" for x, y, z in V]
-    body += [f"3 {a} {b} {c} {r} {g} {bl}" for (a, b, c), (r, g, bl) in zip(F, rgb, strict=True)]
-    path.write_text("\n".join(head + body) + "\n")
-    return path
 
 
 # ---------------------------------------------------------------------------------------------
@@ -568,7 +496,6 @@ class OptHistory(PortType):
     time: np.ndarray
     name: str = ""
 
-    file_ext: ClassVar[str] = ".json"
 
     @classmethod
     def from_records(cls, records: list, name: str = "") -> OptHistory:
@@ -578,35 +505,123 @@ class OptHistory(PortType):
         return cls(np.arange(len(records)), col("objective"), col("violation"), col("inf_pr"),
                    col("inf_du"), col("time"), name)
 
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                                    for k, v in self._fields().items()}))
-        files = [path]
-        try:
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-            from matplotlib.figure import Figure
 
-            fig = Figure(figsize=(6, 3.5), dpi=100)
-            FigureCanvasAgg(fig)
-            ax = fig.add_subplot(1, 1, 1)
-            ax.plot(self.iteration, self.objective, "b-", label="objective")
-            ax.set_xlabel("IPOPT iteration")
-            ax.set_ylabel("objective", color="b")
-            ax2 = ax.twinx()
-            v = np.where(np.isfinite(self.violation), self.violation, np.nan)
-            ax2.semilogy(self.iteration, np.maximum(v, 1e-12), "r-", label="violation")
-            ax2.set_ylabel("max constraint violation", color="r")
-            ax.set_title(self.name or "optimization")
-            fig.tight_layout()
-            png = path.with_suffix(".png")
-            fig.savefig(png)
-            files.append(png)
-        except Exception:
-            pass
-        return files
+# ---------------------------------------------------------------------------------------------
+# FrameForm I pipeline values
+def segment_vertices(loop, segment, s) -> np.ndarray:
+    """Vertex ids of boundary segment ``s`` in loop order, both corners included."""
+    idx = np.flatnonzero(segment == s)
+    if not len(idx):
+        return np.zeros(0, np.int64)
+    n = len(loop)
+    # segments are contiguous in the cyclic loop; start where the previous vertex is not s
+    start = idx[0]
+    if len(idx) < n:
+        while segment[(start - 1) % n] == s:
+            start = (start - 1) % n
+    k = len(idx)
+    ids = [(start + j) % n for j in range(k + 1)]  # include the next corner
+    return loop[ids]
 
-    @classmethod
-    def read(cls, path: Path) -> OptHistory:
-        d = json.loads(Path(path).read_text())
-        return cls(**{k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d.items()})
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FrameStripes(PortType):
+    """Everything later FrameForm steps need from ``frame.stripes``.
+
+    mesh; field: the continuous-bar line field d (DirectionField, n = 2); continuous and
+    straight: the two stripe patterns; density_cont / density_straight: (n,) stripes per metre;
+    stress: (n,) governing stress magnitude (Pa); bounds: the spacing targets (m) as a dict;
+    principal: which principal stress d follows.
+    """
+
+    mesh: Mesh
+    field: DirectionField
+    continuous: StripePattern
+    straight: StripePattern
+    density_cont: np.ndarray
+    density_straight: np.ndarray
+    stress: np.ndarray
+    bounds: dict = dataclasses.field(default_factory=dict)
+    principal: str = "first"
+    name: str = "frame_stripes"
+
+    def direction_vectors(self) -> np.ndarray:
+        """(n, 3) unit continuous-bar direction per vertex (sign arbitrary)."""
+        z = np.asarray(self.field.z, complex)
+        e1 = np.asarray(self.field.e1)
+        nrm = np.asarray(self.field.normal)
+        e2 = np.cross(nrm, e1)
+        phi = 0.5 * np.angle(z)
+        return np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Decomposition(PortType):
+    """The whole surface with its units and cuts (for pictures and the CLI report).
+
+    mesh; face_unit: (m,) unit of every face; cuts: list of (k, 3) cut polylines (on mesh
+    edges); cut_ends: per cut the two ends' targets; seeds: (s, 3); figures: counts and the
+    automatic mode's per-unit criteria.
+    """
+
+    mesh: Mesh
+    face_unit: np.ndarray
+    cuts: list
+    cut_ends: list
+    seeds: list
+    figures: dict = dataclasses.field(default_factory=dict)
+    name: str = "decomposition"
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class UnitParameterization(PortType):
+    """The two parameterizations of one unit.
+
+    unit: the Patch; u, v: (n,) per-vertex values in [0, 1] (continuous bars are isolines of
+    u at ``k/n_u``, straight bars follow isolines of v at multiples of ``1/n_v``); loop: the
+    boundary loop (unit vertex ids); segment: (len(loop),) segment id 0..3 per loop vertex
+    (corners belong to the segment they start); corners: 4 unit vertex ids; u0, u1, v0, v1:
+    the segment ids with the Dirichlet values; zipped: segment ids with zipper values;
+    direction: (n, 3) continuous-bar direction; density_cont, density_straight: (n,) 1/m;
+    figures: level counts and spacing statistics.
+    """
+
+    unit: Patch
+    u: np.ndarray
+    v: np.ndarray
+    n_u: int
+    n_v: int
+    loop: np.ndarray
+    segment: np.ndarray
+    corners: np.ndarray
+    u0: int
+    u1: int
+    v0: int
+    v1: int
+    zipped: list
+    direction: np.ndarray
+    density_cont: np.ndarray
+    density_straight: np.ndarray
+    figures: dict = dataclasses.field(default_factory=dict)
+    name: str = ""
+
+    @property
+    def mesh(self) -> Mesh:
+        return self.unit.mesh
+
+    def segment_vertices(self, s: int) -> np.ndarray:
+        """Unit vertex ids of segment s, in loop order, both corners included."""
+        return segment_vertices(self.loop, self.segment, s)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FabSequence(PortType):
+    """steps: list of dicts (see :func:`fabrication_sequence`); figures: counts."""
+
+    steps: list
+    figures: dict = dataclasses.field(default_factory=dict)
+    name: str = ""
+
+    def to_json(self) -> dict:
+        return {"type": "FabSequence", "version": 1, "name": self.name,
+                "units": "m, deg", "figures": self.figures, "steps": self.steps}

@@ -244,8 +244,8 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
     W = W.replace(loads=F)
     if not W.support_mask.any():
         raise KernelError("frame.unit_loads: the whole structure has no supports (no node is "
-                        "supported in every unit containing it); set support to lowest/highest "
-                        "with support_axis, or give the units supports")
+                          "supported in every unit containing it); set support to lowest/highest "
+                          "with support_axis, or give the units supports")
     sol = solve_frame(W)  # raises a KernelError naming a mechanism
     res = analyze(W)
     W = res.frame.replace(attrs={**res.frame.attrs,
@@ -293,7 +293,7 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
             cand = np.flatnonzero(cut)
             if cand.size == 0:
                 raise KernelError(f"frame.unit_loads: unit {ui} has no supports and no cut nodes: "
-                                "it is not connected to the rest of the structure")
+                                  "it is not connected to the rest of the structure")
             ax = _AX[support_axis]
             c = u.nodes[cand, ax]
             clamp = int(cand[np.argmax(c)] if support == "highest" else cand[np.argmin(c)])

@@ -23,18 +23,16 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
-import json
-from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 from scipy.spatial import cKDTree
 
-from fabflow.engine.types import PortType
-from fabflow.nodes.field import operators as op
+from fabflow.nodes.geometry import operators as op
 from fabflow.nodes.types import Mesh, Patch
+
+from .types import PatchLayout
 
 __all__ = ["StrokeError", "SnappedStrokes", "snap_strokes", "group_strokes", "grow_patches",
            "grow_rings", "decompose", "Decomposition", "PatchLayout", "submesh",
@@ -111,18 +109,12 @@ def _scene(V, F):
 def closest_points(V, F, Q, scene=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest surface points of queries Q (k, 3): (points, face ids, distances)."""
     Q = np.asarray(Q, float).reshape(-1, 3)
-    try:
-        import open3d as o3d
+    import open3d as o3d
 
-        scene = scene or _scene(V, F)
-        r = scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
-        pts = r["points"].numpy().astype(np.float64)
-        fid = r["primitive_ids"].numpy().astype(np.int64)
-    except ImportError:  # pragma: no cover - open3d is a dependency of the venv
-        import trimesh
-
-        tm = trimesh.Trimesh(V, F, process=False)
-        pts, _, fid = trimesh.proximity.closest_point(tm, Q)
+    scene = scene or _scene(V, F)
+    r = scene.compute_closest_points(o3d.core.Tensor(Q.astype(np.float32)))
+    pts = r["points"].numpy().astype(np.float64)
+    fid = r["primitive_ids"].numpy().astype(np.int64)
     return pts, fid, np.linalg.norm(pts - Q, axis=1)
 
 
@@ -329,53 +321,6 @@ def patch_colors(labels: np.ndarray) -> np.ndarray:
     ok = labels >= 0
     rgba[ok, :3] = _PALETTE[labels[ok] % len(_PALETTE)]
     return rgba
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class PatchLayout(PortType):
-    """The decomposition at a glance: the target mesh, one patch label per face (-1: not
-    carved), the overlap count per face, and the snapped strokes. Written as JSON plus a PNG
-    (patches in colours, strokes in black) and a face-coloured PLY."""
-
-    mesh: Mesh
-    labels: np.ndarray  # (m,) patch index of each face before the overlap (-1 not carved)
-    cover: np.ndarray  # (m,) number of patches (with overlap) containing each face
-    strokes: list = dataclasses.field(default_factory=list)  # snapped (k, 3) per stroke
-    groups: list = dataclasses.field(default_factory=list)  # stroke ids per patch
-
-    file_ext: ClassVar[str] = ".json"
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps({
-            "labels": np.asarray(self.labels).tolist(), "cover": np.asarray(self.cover).tolist(),
-            "strokes": [np.asarray(s).tolist() for s in self.strokes],
-            "groups": [list(map(int, g)) for g in self.groups]}))
-        files = [path]
-        try:
-            from fabflow.nodes.viz import render
-        except ImportError:
-            return files
-        V, F = self.mesh.vertices, self.mesh.faces
-        lab = np.asarray(self.labels)
-        rgba = patch_colors(lab)
-        rgba[np.asarray(self.cover) > 1, :3] *= 0.8  # overlap zones slightly darker
-        n = int(lab.max()) + 1 if lab.size else 0
-        try:
-            files.append(render.mesh_png(
-                path.with_suffix(".png"), V, F, face_colors=rgba,
-                lines=[np.asarray(s) for s in self.strokes] or None, line_colors="black",
-                title=f"{n} patches (overlap darker), {len(self.strokes)} strokes"))
-            files.append(render._face_colored_ply(path.with_suffix(".ply"), V, F, rgba))
-        except Exception:  # pictures never break the data file
-            pass
-        return files
-
-    @classmethod
-    def read(cls, path: Path) -> PatchLayout:
-        d = json.loads(Path(path).read_text())
-        return cls(Mesh(np.zeros((0, 3)), np.zeros((0, 3), int)), np.asarray(d["labels"]),
-                   np.asarray(d["cover"]), [np.asarray(s) for s in d["strokes"]], d["groups"])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -26,7 +26,7 @@ import dataclasses
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fabflow.nodes.field import operators as op
+from fabflow.nodes.geometry import operators as op
 
 __all__ = ["FrameSet", "path_frames", "smoothed_curvature", "realign"]
 

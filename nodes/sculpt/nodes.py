@@ -33,6 +33,7 @@ from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField
 from .collision import clearance_summary, trajectory_clearances
 from .decompose import PatchLayout
 from .preview import StylePreview
+from .robot import cell_model
 from .stock import stock_mesh
 from .types import LoopTool, RobotCell, ToolPoses, Trajectory, URScriptPrograms
 
@@ -280,8 +281,8 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
     realign: off: no curvature re-alignment
     tool_width: loop width, metres (recorded in attrs for the planner and the pictures)
     """
-    from fabflow.nodes.field import operators as op
     from fabflow.nodes.field.curvature import principal_curvatures
+    from fabflow.nodes.geometry import operators as op
 
     from . import frames as fk
 
@@ -508,7 +509,8 @@ def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mes
     if obstacles is not None:
         extra = [obstacles.trimesh]
     with kernel_errors():
-        res = run_plan(robot.model(), poses, target, workpiece, st, extra_obstacles=extra, ctx=ctx)
+        res = run_plan(cell_model(robot), poses, target, workpiece, st, extra_obstacles=extra,
+                       ctx=ctx)
     rep = _plan_report(res)
     for k, v in res.report.get("unreachable", {}).items():
         ctx.warn(f"sculpt.plan: toolpath {k} unreachable (samples {v['samples'][:10]})")
@@ -518,7 +520,7 @@ def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mes
     traj = res.trajectory
     attrs = dict(traj.attrs)
     attrs["report"] = {k: v for k, v in rep.figures.items()}
-    attrs["tool_xyz"] = robot.model().kin(traj.q[:, :6]).tool[:, :3, 3]
+    attrs["tool_xyz"] = cell_model(robot).kin(traj.q[:, :6]).tool[:, :3, 3]
     traj = Trajectory(traj.q, traj.labels, traj.path_id, traj.times, traj.safe, attrs)
     return PlanOutput(traj, rep)
 
@@ -552,7 +554,7 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
         vs = voxelize(stock.vertices, stock.faces, voxel)
         full = vs.copy()
         v0 = vs.volume
-        carve(vs, robot.model(), trajectory)
+        carve(vs, cell_model(robot), trajectory)
         V, F = boundary_mesh(vs)
         carved = Mesh(V, F, name="carved")
         figs = {"stock_volume": v0, "removed_volume": v0 - vs.volume, "voxel": voxel}
@@ -596,7 +598,7 @@ def urscript(trajectory: Trajectory, robot: RobotCell = None, *,
         tt = TurntableProtocol(turntable_mode, turntable_function, step_pin, dir_pin)
         xyz = None
         if robot is not None:
-            xyz = robot.model().kin(trajectory.q[:, :6]).tool[:, :3, 3]
+            xyz = cell_model(robot).kin(trajectory.q[:, :6]).tool[:, :3, 3]
         progs = trajectory_programs(trajectory, name, tool_xyz=xyz, cut_speed=cut_speed,
                                     free_speed=free_speed, max_targets=max_targets,
                                     turntable=tt)
@@ -621,7 +623,7 @@ def report(robot: RobotCell, trajectory: Trajectory, plan_report: Report = None,
     from .distance import MeshDistance, obstacle_grid
 
     with kernel_errors():
-        m = robot.model()
+        m = cell_model(robot)
         q = trajectory.q
         grid = obstacle_grid(m, extra=None if obstacles is None else [obstacles.trimesh])
         wp = None if workpiece is None else MeshDistance(workpiece.vertices, workpiece.faces)
@@ -682,7 +684,7 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
     st = PlanSettings(margin=margin, iters_stage1=iters_stage1, iters_stage2=iters_stage2)
     extra = None if obstacles is None else [obstacles.trimesh]
     with kernel_errors():
-        results, vs = run(robot.model(), list(patches), target, stock, st, voxel, extra, ctx)
+        results, vs = run(cell_model(robot), list(patches), target, stock, st, voxel, extra, ctx)
         from .simulate import boundary_mesh
 
         V, F = boundary_mesh(vs)
@@ -690,7 +692,7 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
     for res in results:
         tr = res.trajectory
         attrs = dict(tr.attrs)
-        attrs["tool_xyz"] = robot.model().kin(tr.q[:, :6]).tool[:, :3, 3]
+        attrs["tool_xyz"] = cell_model(robot).kin(tr.q[:, :6]).tool[:, :3, 3]
         trajs.append(Trajectory(tr.q, tr.labels, tr.path_id, tr.times, tr.safe, attrs))
         reps.append(_plan_report(res, f"plan patch {attrs.get('patch', 0)}"))
     return PlanSequenceOutput(trajs, reps, Mesh(V, F, name="carved stock"))
@@ -752,7 +754,7 @@ def initial_check(robot: RobotCell, poses: list[ToolPoses], trajectories: list[T
     if target is None:
         raise NodeError("sculpt.initial_check: no target (connect `target`)")
     st = PlanSettings(margin=margin)
-    rb = robot.model()
+    rb = cell_model(robot)
     rep: dict = {}
     with kernel_errors():
         obst = obstacle_grid(rb)

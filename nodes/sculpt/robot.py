@@ -23,10 +23,10 @@ import sys
 import numpy as np
 
 from .kinematics import ik_ur, rot_axis, select_branches
-from .types import LoopTool
+from .types import LoopTool, RobotCell
 
 __all__ = ["ur5_paths", "load_ur5", "RobotModel", "Kin", "make_robot", "link_spheres",
-           "LINK_NAMES"]
+           "LINK_NAMES", "cell_model"]
 
 LINK_NAMES = ("base_link", "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
               "wrist_2_link", "wrist_3_link", "tool")
@@ -402,13 +402,28 @@ def make_robot(tool: LoopTool, *, turntable_center=(0.45, 0.0, 0.06), turntable_
                       table_z)
 
 
-def make_cell(tool: LoopTool, **kw):
+def make_cell(tool: LoopTool, **kw) -> RobotCell:
     """A :class:`~fabflow.nodes.sculpt.types.RobotCell` port value (see :func:`make_robot`)."""
-    from .types import RobotCell
-
     m = make_robot(tool, **kw)
     cell = RobotCell(tool, m.turntable_center, m.turntable_axis, m.turntable_radius,
                      m.turntable_height, m.table_z, m.q_rest, m.spheres_c, m.spheres_r,
                      m.spheres_link, m.q_lo, m.q_hi, m.v_max)
     object.__setattr__(cell, "_model", m)
     return cell
+
+
+def cell_model(cell: RobotCell) -> RobotModel:
+    """The kinematic model of a robot cell port value, cached on the (frozen) value."""
+    m = cell.__dict__.get("_model")
+    if m is None:
+        m = RobotModel(cell.tool, np.asarray(cell.turntable_center, float),
+                       np.asarray(cell.turntable_axis, float), float(cell.turntable_radius),
+                       float(cell.turntable_height), float(cell.table_z),
+                       q_rest=np.asarray(cell.q_rest, float),
+                       spheres_c=np.asarray(cell.spheres_c, float),
+                       spheres_r=np.asarray(cell.spheres_r, float),
+                       spheres_link=np.asarray(cell.spheres_link, int),
+                       q_lo=np.asarray(cell.q_lo, float), q_hi=np.asarray(cell.q_hi, float),
+                       v_max=np.asarray(cell.v_max, float))
+        object.__setattr__(cell, "_model", m)
+    return m

@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from fabflow.nodes.field import isolines as isl
 from fabflow.nodes.field import laplace as lk
-from fabflow.nodes.field import operators as op
+from fabflow.nodes.geometry import operators as op
 
 __all__ = ["ToolpathError", "QuadSetup", "quad_setup", "quad_field", "select_levels",
            "resample_on_mesh", "plan_toolpaths", "ToolpathSet", "hausdorff", "patch_axes"]

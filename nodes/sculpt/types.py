@@ -22,39 +22,17 @@ Conventions (shared by ``sculpt.tool_frames`` which produces :class:`ToolPoses` 
 from __future__ import annotations
 
 import dataclasses
-import json
-from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 
 from fabflow.engine.types import PortType
 from fabflow.nodes.types import Mesh
 
-__all__ = ["ToolPoses", "LoopTool", "Trajectory", "SEGMENT_LABELS"]
+__all__ = ["ToolPoses", "LoopTool", "Trajectory", "RobotCell", "URScriptPrograms", "PatchLayout",
+           "StylePreview", "SEGMENT_LABELS"]
 
 #: segment labels of trajectory samples (Trajectory.labels holds their indices)
 SEGMENT_LABELS = ("free", "inter", "cut")
-
-
-def _render():
-    try:
-        from fabflow.nodes.viz import render
-    except ImportError:  # picture module is optional for the codecs
-        return None
-    return render
-
-
-def _tolist(v):
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, dict):
-        return {k: _tolist(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_tolist(x) for x in v]
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    return v
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -77,8 +55,6 @@ class ToolPoses(PortType):
     patch_id: np.ndarray
     target: Mesh | None = None
     attrs: dict = dataclasses.field(default_factory=dict)
-
-    file_ext: ClassVar[str] = ".json"
 
     def __post_init__(self) -> None:
         p = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -119,70 +95,6 @@ class ToolPoses(PortType):
         return ToolPoses(self.positions[idx], self.frames[idx], self.path_id[idx],
                          self.patch_id[idx], self.target, dict(self.attrs))
 
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps({
-            "positions": self.positions.tolist(), "frames": self.frames.tolist(),
-            "path_id": self.path_id.tolist(), "patch_id": self.patch_id.tolist(),
-            "attrs": _tolist(self.attrs),
-        }))
-        files = [path]
-        if self.target is not None:
-            files += self.target.write(path.with_suffix(".target.ply"))
-        render = _render()
-        if render is not None and len(self) > 0:
-            try:
-                files.append(self._picture(render, path.with_suffix(".png")))
-            except Exception:  # pictures never break the data file
-                pass
-        return files
-
-    def _picture(self, render, png: Path) -> Path:
-        """The target cropped around the poses (pale), the toolpaths in colours, and the frames
-        as three short axes every few samples: inclining red, facing green, aligning blue."""
-        P = self.positions
-        lo, hi = P.min(0), P.max(0)
-        ext = float(np.max(hi - lo)) if len(P) > 1 else 0.02
-        pad = 0.1 * ext + 0.005
-        V = np.zeros((0, 3))
-        F = np.zeros((0, 3), int)
-        if self.target is not None and self.target.n_faces:
-            V, F0 = self.target.vertices, self.target.faces
-            c = V[F0].mean(1)
-            F = F0[np.all((c >= lo - pad) & (c <= hi + pad), axis=1)]
-        paths = self.paths()
-        lines, colors = [], []
-        pal = ("#444444", "#8c564b", "#9467bd", "#e377c2", "#7f7f7f", "#17becf")
-        for k, ix in enumerate(paths):
-            lines.append(P[ix])
-            colors.append(pal[k % len(pal)])
-        # about 100 frames over the whole set, at least the ends of every path
-        step = max(1, len(self) // 100)
-        sel = np.unique(np.concatenate([np.concatenate([ix[::step], ix[-1:]]) for ix in paths]))
-        L = float(self.attrs.get("arrow_length", 0.0)) or 0.25 * float(
-            self.attrs.get("tool_width", 0.02))
-        L = min(L, 0.06 * ext) if ext > 0 else L
-        for j, col in enumerate(("#d62728", "#2ca02c", "#1f77b4")):
-            for i in sel:
-                lines.append(np.stack([P[i], P[i] + L * self.frames[i, :, j]]))
-                colors.append(col)
-        rgba = np.tile([0.85, 0.85, 0.88, 1.0], (len(F), 1))
-        n_p = len(np.unique(self.patch_id))
-        title = ((f"patch {int(self.patch_id[0])}: " if n_p == 1 else f"{n_p} patches: ")
-                 + f"{len(self)} tool poses, {len(paths)} paths; "
-                 + "inclining red, facing green, aligning blue")
-        return render.mesh_png(png, V, F, face_colors=rgba if len(F) else None, lines=lines,
-                               line_colors=colors, title=title)
-
-    @classmethod
-    def read(cls, path: Path) -> ToolPoses:
-        d = json.loads(Path(path).read_text())
-        tgt = Path(path).with_suffix(".target.ply")
-        target = Mesh.read(tgt) if tgt.exists() else None
-        return cls(np.asarray(d["positions"], float), np.asarray(d["frames"], float),
-                   np.asarray(d["path_id"], int), np.asarray(d["patch_id"], int), target,
-                   d.get("attrs", {}))
-
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class LoopTool(PortType):
@@ -218,41 +130,11 @@ class LoopTool(PortType):
     mesh: Mesh | None = None
     offset: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
 
-    file_ext: ClassVar[str] = ".json"
-
     def __post_init__(self) -> None:
         object.__setattr__(self, "loop", np.asarray(self.loop, float).reshape(-1, 3))
         object.__setattr__(self, "handle", np.asarray(self.handle, float).reshape(-1, 3))
         object.__setattr__(self, "centerline", np.asarray(self.centerline, float).reshape(-1, 3))
         object.__setattr__(self, "offset", np.asarray(self.offset, float).reshape(4, 4))
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps({
-            "loop": self.loop.tolist(), "handle": self.handle.tolist(),
-            "centerline": self.centerline.tolist(), "profile": self.profile,
-            "width": self.width, "depth": self.depth, "wire_diameter": self.wire_diameter,
-            "handle_size": self.handle_size, "handle_length": self.handle_length,
-            "offset": self.offset.tolist()}))
-        files = [path]
-        if self.mesh is not None:
-            files += self.mesh.write(path.with_suffix(".ply"))
-            render = _render()
-            if render is not None:
-                try:
-                    files.append(render.mesh_png(path.with_suffix(".png"), self.mesh.vertices,
-                                                 self.mesh.faces, title=f"loop tool "
-                                                 f"({self.profile})"))
-                except Exception:
-                    pass
-        return files
-
-    @classmethod
-    def read(cls, path: Path) -> LoopTool:
-        d = json.loads(Path(path).read_text())
-        ply = Path(path).with_suffix(".ply")
-        mesh = Mesh.read(ply) if ply.exists() else None
-        return cls(mesh=mesh, **d)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -276,8 +158,6 @@ class Trajectory(PortType):
     safe: np.ndarray | None = None
     attrs: dict = dataclasses.field(default_factory=dict)
 
-    file_ext: ClassVar[str] = ".json"
-
     def __post_init__(self) -> None:
         q = np.asarray(self.q, float).reshape(-1, 7)
         n = q.shape[0]
@@ -296,55 +176,6 @@ class Trajectory(PortType):
     def label_names(self) -> list[str]:
         return [SEGMENT_LABELS[i] for i in self.labels]
 
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        path.write_text(json.dumps({
-            "q": self.q.tolist(), "labels": self.label_names(), "path_id": self.path_id.tolist(),
-            "times": self.times.tolist(), "safe": self.safe.tolist(),
-            "attrs": _tolist(self.attrs)}))
-        files = [path]
-        xyz = self.attrs.get("tool_xyz")
-        xyz = None if xyz is None else np.asarray(xyz, float).reshape(-1, 3)
-        if xyz is not None and len(xyz) == len(self):
-            render = _render()
-            if render is not None:
-                try:
-                    lines, colors = [], []
-                    cuts = np.flatnonzero(np.diff(self.labels) != 0) + 1
-                    for seg in np.split(np.arange(len(self)), cuts):
-                        lo = max(seg[0] - 1, 0)
-                        lines.append(xyz[lo:seg[-1] + 1])
-                        colors.append(float(self.labels[seg[0]]))
-                    files.append(render.mesh_png(path.with_suffix(".png"), np.zeros((0, 3)),
-                                                 np.zeros((0, 3), int), lines=lines,
-                                                 line_colors=colors, cmap="viridis",
-                                                 title="tool path (free/inter/cut)"))
-                except Exception:  # pictures never break the data file
-                    pass
-        else:
-            xyz = None
-        try:
-            from fabflow.nodes.sculpt.urscript import trajectory_programs
-        except ImportError:
-            return files
-        if len(self) and self.safe.all():
-            progs = trajectory_programs(self, name=str(self.attrs.get("program", "fabflow_sculpt")),
-                                        tool_xyz=xyz)
-            for i, text in enumerate(progs):
-                p = path.with_suffix(".script") if len(progs) == 1 else \
-                    path.with_name(f"{path.stem}_{i:02d}.script")
-                p.write_text(text)
-                files.append(p)
-        return files
-
-    @classmethod
-    def read(cls, path: Path) -> Trajectory:
-        d = json.loads(Path(path).read_text())
-        labels = [SEGMENT_LABELS.index(x) if isinstance(x, str) else int(x) for x in d["labels"]]
-        return cls(np.asarray(d["q"], float), np.asarray(labels, int),
-                   np.asarray(d["path_id"], int), np.asarray(d["times"], float),
-                   np.asarray(d.get("safe", [True] * len(labels)), bool), d.get("attrs", {}))
-
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class RobotCell(PortType):
@@ -355,7 +186,8 @@ class RobotCell(PortType):
     turntable_axis (3,): unit rotation axis; turntable_radius/height: drum size (m); table_z:
     table surface height; q_rest (7,): rest pose; spheres_c (s,3) / spheres_r (s,) /
     spheres_link (s,): collision spheres in joint frames (link 7 = tool); q_lo, q_hi, v_max
-    (7,): joint limits (rad) and speed limits (rad/s), turntable last.
+    (7,): joint limits (rad) and speed limits (rad/s), turntable last. The kinematic model:
+    :func:`fabflow.nodes.sculpt.robot.cell_model`.
     """
 
     tool: LoopTool
@@ -372,47 +204,12 @@ class RobotCell(PortType):
     q_hi: np.ndarray
     v_max: np.ndarray
 
-    file_ext: ClassVar[str] = ".json"
-
-    def model(self):
-        """The kinematic model (fabflow.nodes.sculpt.robot.RobotModel), cached per object."""
-        m = self.__dict__.get("_model")
-        if m is None:
-            from fabflow.nodes.sculpt.robot import RobotModel
-
-            m = RobotModel(self.tool, np.asarray(self.turntable_center, float),
-                           np.asarray(self.turntable_axis, float), float(self.turntable_radius),
-                           float(self.turntable_height), float(self.table_z),
-                           q_rest=np.asarray(self.q_rest, float),
-                           spheres_c=np.asarray(self.spheres_c, float),
-                           spheres_r=np.asarray(self.spheres_r, float),
-                           spheres_link=np.asarray(self.spheres_link, int),
-                           q_lo=np.asarray(self.q_lo, float), q_hi=np.asarray(self.q_hi, float),
-                           v_max=np.asarray(self.v_max, float))
-            object.__setattr__(self, "_model", m)
-        return m
-
     def __getstate__(self) -> dict:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     def __setstate__(self, state: dict) -> None:
         for k, v in state.items():
             object.__setattr__(self, k, v)
-
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        d = {f.name: _tolist(getattr(self, f.name)) for f in dataclasses.fields(self)
-             if f.name != "tool"}
-        path.write_text(json.dumps(d))
-        return [path, *self.tool.write(path.with_name(path.stem + ".tool.json"))]
-
-    @classmethod
-    def read(cls, path: Path) -> RobotCell:
-        path = Path(path)
-        d = json.loads(path.read_text())
-        tool = LoopTool.read(path.with_name(path.stem + ".tool.json"))
-        return cls(tool=tool, **{k: (np.asarray(v) if isinstance(v, list) else v)
-                                 for k, v in d.items()})
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -422,22 +219,31 @@ class URScriptPrograms(PortType):
     programs: list
     names: list
 
-    file_ext: ClassVar[str] = ".script"
 
-    def write(self, path: Path) -> list[Path]:
-        path = Path(path)
-        if len(self.programs) == 1:
-            path.write_text(self.programs[0])
-            return [path]
-        out = []
-        for n, text in zip(self.names, self.programs, strict=True):
-            p = path.with_name(f"{path.stem}_{n}.script")
-            p.write_text(text)
-            out.append(p)
-        return out
+@dataclasses.dataclass(frozen=True, eq=False)
+class PatchLayout(PortType):
+    """The decomposition at a glance: the target mesh, one patch label per face (-1: not
+    carved), the overlap count per face, and the snapped strokes. Written as JSON plus a PNG
+    (patches in colours, strokes in black) and a face-coloured PLY."""
 
-    @classmethod
-    def read(cls, path: Path) -> URScriptPrograms:
-        text = Path(path).read_text()
-        first = text.splitlines()[0]
-        return cls([text], [first[4:].split("(")[0]])
+    mesh: Mesh
+    labels: np.ndarray  # (m,) patch index of each face before the overlap (-1 not carved)
+    cover: np.ndarray  # (m,) number of patches (with overlap) containing each face
+    strokes: list = dataclasses.field(default_factory=list)  # snapped (k, 3) per stroke
+    groups: list = dataclasses.field(default_factory=list)  # stroke ids per patch
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class StylePreview(PortType):
+    """Paths and frame axes of all patches over the target (PNG + JSON summary)."""
+
+    mesh: Mesh
+    labels: np.ndarray  # (m,) patch per face or empty
+    paths: list  # (k, 3) per path
+    path_patch: list  # patch index per path
+    origins: np.ndarray  # (a, 3) frame origins drawn
+    frames: np.ndarray  # (a, 3, 3) their frames (columns n, f, a)
+    axis_length: float = 0.006
+    title: str = ""
+    view: tuple = (50.0, -70.0)
+    summary: dict = dataclasses.field(default_factory=dict)

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from fabflow.engine import NodeError
-from fabflow.nodes.field import operators as op
+from fabflow.engine.types import write_value
 from fabflow.nodes.frame import decompose as dk
 from fabflow.nodes.frame.nodes import decompose as decompose_node
+from fabflow.nodes.geometry import operators as op
 from tests.nodes.frame.frameform_fixtures import band_stripes, plate_stripes
 
 
@@ -86,7 +87,7 @@ def test_node_outputs(tmp_path):
     fs = plate_stripes(grad=False)
     out = decompose_node(fs, seeds=[[0.2, 0.0, 0.15]])
     assert len(out.units) == 2 and len(out.cuts) == 1
-    files = out.layout.write(tmp_path / "layout.json")
+    files = write_value(out.layout, tmp_path, "layout")
     assert any(f.suffix == ".png" for f in files)
     one = decompose_node(fs)  # no seeds: the whole surface is one unit
     assert len(one.units) == 1

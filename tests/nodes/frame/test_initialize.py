@@ -9,6 +9,7 @@ from fabflow.engine import NodeError
 from fabflow.engine.graph import load_graph
 from fabflow.engine.registry import Registry
 from fabflow.engine.run import Engine
+from fabflow.engine.types import write_value
 from fabflow.nodes.frame import decompose as dk
 from fabflow.nodes.frame import initialize as ik
 from fabflow.nodes.frame import parameterize as pk
@@ -130,7 +131,7 @@ def test_frame_pictures_highlight_violations(tmp_path):
     units, _, _ = dk.decompose(plate_stripes(grad=False), [])
     fr = ik.initialize(pk.parameterize(units[0]))
     bad = fr.replace(attrs={**fr.attrs, "violations": [0, 1]})
-    files = bad.write(tmp_path / "f.json")
+    files = write_value(bad, tmp_path, "f")
     assert {f.suffix for f in files} >= {".json", ".obj", ".ply", ".png"}
 
 

@@ -3,6 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from fabflow.engine.types import write_value
 from fabflow.nodes.frame.analysis import element_matrices
 from fabflow.nodes.frame.optimize import FrameProblem, OptParams, optimize_frame
 from fabflow.nodes.frame.types import stool_unit
@@ -239,9 +240,9 @@ def test_results_pickle_and_write(tmp_path):
 
     out = N.optimize(stool_unit(3, 4), max_iter=5)
     pickle.loads(pickle.dumps(out))
-    files = out.history.write(tmp_path / "h.json")
+    files = write_value(out.history, tmp_path, "h")
     assert any(p.suffix == ".png" for p in files)
-    files = out.frame.write(tmp_path / "f.json")
+    files = write_value(out.frame, tmp_path, "f")
     assert (tmp_path / "f_tubes.obj").exists()
     header, arrays = out.frame.to_wire()
     back = type(out.frame).from_wire(header, arrays)

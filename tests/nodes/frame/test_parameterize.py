@@ -5,11 +5,12 @@ import pytest
 import scipy.sparse as sp
 
 from fabflow.engine import NodeError
-from fabflow.nodes.field import operators as op
+from fabflow.engine.types import write_value
 from fabflow.nodes.frame import decompose as dk
 from fabflow.nodes.frame import parameterize as pk
 from fabflow.nodes.frame.nodes import parameterize as parameterize_node
 from fabflow.nodes.frame.stripes import frame_stripes
+from fabflow.nodes.geometry import operators as op
 from fabflow.nodes.types import Patch
 from tests.nodes.frame.frameform_fixtures import band_stripes, plate_stripes, uniaxial, wall_plate
 
@@ -114,5 +115,5 @@ def test_patch_without_stripe_data():
 def test_pictures(tmp_path):
     fs = plate_stripes(grad=False)
     units, _, _ = dk.decompose(fs, [])
-    files = pk.parameterize(units[0]).write(tmp_path / "p.npz")
+    files = write_value(pk.parameterize(units[0]), tmp_path, "p")
     assert sum(f.suffix == ".png" for f in files) == 2

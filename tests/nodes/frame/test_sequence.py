@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from fabflow.engine import NodeError
+from fabflow.engine.types import read_value, write_value
 from fabflow.nodes.frame import decompose as dk
 from fabflow.nodes.frame import initialize as ik
 from fabflow.nodes.frame import parameterize as pk
 from fabflow.nodes.frame.nodes import sequence as sequence_node
-from fabflow.nodes.frame.sequence import FabSequence, fabrication_sequence
+from fabflow.nodes.frame.sequence import fabrication_sequence
 from fabflow.nodes.frame.types import STRAIGHT, Frame, grid_frame
 from tests.nodes.frame.frameform_fixtures import plate_stripes
 
@@ -68,10 +69,10 @@ def test_bends_are_reported_in_degrees():
 
 def test_json_codec(tmp_path, frame):
     seq = sequence_node(frame)
-    (p,) = seq.write(tmp_path / "s.json")
+    (p,) = write_value(seq, tmp_path, "s")
     d = json.loads(p.read_text())
     assert d["type"] == "FabSequence" and len(d["steps"]) == len(frame.chains)
-    back = FabSequence.read(p)
+    back = read_value(p, "FabSequence")
     assert back.figures == seq.figures
 
 

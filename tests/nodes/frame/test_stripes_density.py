@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from fabflow.engine import NodeError
+from fabflow.engine.types import write_value
 from fabflow.nodes.field import isolines as ik
 from fabflow.nodes.frame import stripes as stk
 from fabflow.nodes.frame.nodes import stripes as stripes_node
@@ -98,5 +99,5 @@ def test_node_outputs_and_pictures(tmp_path):
     m = wall_plate(0.12, 0.1, 0.008)
     out = stripes_node(m, uniaxial(m, [1, 0, 0], 1e5))
     assert out.density.values.shape == (m.n_vertices,)
-    files = out.stripes.write(tmp_path / "s.npz")
+    files = write_value(out.stripes, tmp_path, "s")
     assert any(f.suffix == ".png" for f in files)

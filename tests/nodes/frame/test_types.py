@@ -3,6 +3,7 @@ import pickle
 import numpy as np
 import pytest
 
+from fabflow.engine.types import read_value, write_value
 from fabflow.nodes.frame.types import (
     Frame,
     cantilever,
@@ -44,8 +45,8 @@ def test_stool_unit_shape():
 def test_json_roundtrip_and_files(tmp_path):
     f = stool_unit()
     f.attrs["bar_values"] = np.linspace(0, 1, f.n_bars)
-    files = f.write(tmp_path / "unit.json")
-    g = Frame.read(tmp_path / "unit.json")
+    files = write_value(f, tmp_path, "unit")
+    g = read_value(tmp_path / "unit.json", "Frame")
     assert np.allclose(g.nodes, f.nodes) and (g.bars == f.bars).all()
     assert [list(c) for c in g.chains] == [list(c) for c in f.chains]
     assert np.allclose(g.loads, f.loads)

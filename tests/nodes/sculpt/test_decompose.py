@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from fabflow.engine import NodeError
+from fabflow.engine.types import write_value
 from fabflow.nodes.mesh.primitives import make_primitive
 from fabflow.nodes.sculpt import decompose as dk
 from fabflow.nodes.sculpt.nodes import decompose
@@ -60,7 +61,7 @@ def test_patches_cover_mesh_once_and_grow_by_rings(relief):
     counts = np.bincount(cores, minlength=m)
     assert np.all(counts[allowed] == 1) and np.all(counts[~allowed] == 0)
     # left-out faces lean more than max_tilt from +z (base and walls)
-    from fabflow.nodes.field import operators as op
+    from fabflow.nodes.geometry import operators as op
     nz = op.face_normals(relief.vertices, relief.faces)[:, 2]
     assert np.all(nz[allowed] >= np.cos(np.radians(60)) - 1e-12)
     assert np.all(nz[~allowed] < np.cos(np.radians(60)))
@@ -182,7 +183,7 @@ def test_stroke_only_on_uncarved_faces(relief):
 
 def test_layout_pictures(relief, tmp_path):
     out = decompose(relief, _strokes(relief), rings=2, max_tilt=60.0)
-    files = out.layout.write(tmp_path / "layout.json")
+    files = write_value(out.layout, tmp_path, "layout")
     names = {f.name for f in files}
     assert {"layout.json", "layout.png", "layout.ply"} <= names
     assert (tmp_path / "layout.png").stat().st_size > 10_000

@@ -7,6 +7,7 @@ import trimesh
 
 from fabflow.engine import NodeError
 from fabflow.engine.registry import Registry
+from fabflow.engine.types import write_value
 from fabflow.nodes.sculpt import nodes as RN
 from fabflow.nodes.types import Mesh
 
@@ -65,7 +66,7 @@ def test_pipeline_poses_to_program_preview_report(tmp_path):
         assert k in rep.figures
     files = []
     for v, n in ((out.trajectory, "traj"), (sim.deviation, "dev"), (prog, "prog"), (rep, "rep")):
-        files += v.write(tmp_path / (n + v.file_ext))
+        files += write_value(v, tmp_path, n)
     assert any(p.suffix == ".png" for p in files) and any(p.suffix == ".script" for p in files)
 
 

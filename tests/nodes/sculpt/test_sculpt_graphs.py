@@ -11,6 +11,7 @@ import pytest
 from fabflow.engine.graph import load_graph
 from fabflow.engine.registry import Registry
 from fabflow.engine.run import Engine
+from fabflow.engine.types import write_value
 
 REPO = Path(__file__).resolve().parents[3]
 NEFERTITI = REPO.parent / "shared" / "data" / "meshes" / "nefertiti.obj"
@@ -86,8 +87,8 @@ def test_relief_graph_small_plan_program_preview_report(tmp_path):
     assert out["report"][0].figures["patch"] == 5
     _check_eye(out["eye_check"])
     # the carved preview and the program files are written
-    files = out["deviation"].write(tmp_path / "deviation.npy")
-    files += out["program"].write(tmp_path / "program.script")
+    files = write_value(out["deviation"], tmp_path, "deviation")
+    files += write_value(out["program"], tmp_path, "program")
     assert any(p.suffix == ".png" for p in files) and any(p.suffix == ".script" for p in files)
     # the stock is a closed blank around the target
     st, tg = out["stock"], out["target"]

@@ -5,8 +5,9 @@ import pickle
 import numpy as np
 import pytest
 
+from fabflow.engine.types import read_value, write_value
 from fabflow.nodes.sculpt.tool import make_loop_tool, profile_curve
-from fabflow.nodes.sculpt.types import LoopTool, ToolPoses, Trajectory
+from fabflow.nodes.sculpt.types import ToolPoses, Trajectory
 
 
 @pytest.mark.parametrize("profile", ["rectangular", "triangular", "semicircular"])
@@ -49,9 +50,9 @@ def test_bad_profile():
 
 def test_codecs_roundtrip(tmp_path):
     t = make_loop_tool("triangular", 0.02, 0.01)
-    files = t.write(tmp_path / "tool.json")
+    files = write_value(t, tmp_path, "tool")
     assert any(f.suffix == ".png" for f in files)
-    t2 = LoopTool.read(tmp_path / "tool.json")
+    t2 = read_value(tmp_path / "tool.json", "LoopTool")
     np.testing.assert_allclose(t2.loop, t.loop)
     np.testing.assert_allclose(t2.offset, t.offset)
     assert t2.fingerprint() != "" and pickle.loads(pickle.dumps(t)).profile == "triangular"
@@ -60,17 +61,17 @@ def test_codecs_roundtrip(tmp_path):
     F = np.tile(np.eye(3), (n, 1, 1))
     tp = ToolPoses(np.random.default_rng(0).random((n, 3)), F, [0] * 5 + [1] * 5, [3] * n,
                    attrs={"tool_width": 0.02})
-    tp.write(tmp_path / "poses.json")
-    tp2 = ToolPoses.read(tmp_path / "poses.json")
+    write_value(tp, tmp_path, "poses")
+    tp2 = read_value(tmp_path / "poses.json", "ToolPoses")
     np.testing.assert_allclose(tp2.positions, tp.positions)
     assert [len(p) for p in tp2.paths()] == [5, 5] and tp2.attrs["tool_width"] == 0.02
     h, arrs = tp.to_wire()
     assert ToolPoses.from_wire(h, arrs).fingerprint() == tp.fingerprint()
 
     tr = Trajectory(np.zeros((4, 7)), [0, 1, 2, 0], [-1, 0, 0, -1], np.arange(4.0))
-    files = tr.write(tmp_path / "traj.json")
+    files = write_value(tr, tmp_path, "traj")
     assert any(f.suffix == ".script" for f in files)
-    tr2 = Trajectory.read(tmp_path / "traj.json")
+    tr2 = read_value(tmp_path / "traj.json", "Trajectory")
     assert tr2.label_names() == ["free", "inter", "cut", "free"]
     with pytest.raises(ValueError):
         Trajectory(np.zeros((4, 7)), [0, 1], [0] * 4, np.arange(4.0))

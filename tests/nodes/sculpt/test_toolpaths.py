@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from fabflow.engine import NodeError
+from fabflow.engine.types import write_value
 from fabflow.nodes.mesh.primitives import make_primitive
 from fabflow.nodes.sculpt import toolpaths as tk
 from fabflow.nodes.sculpt.nodes import PATH_ID_STRIDE, decompose, toolpaths
@@ -189,6 +190,5 @@ def test_paths_on_relief_patches():
     from fabflow.nodes.sculpt.decompose import closest_points
     _, _, dist = closest_points(r.vertices, r.faces, np.vstack(out.paths.lines))
     assert dist.max() < 1e-6
-    files = out.paths.write(__import__("pathlib").Path(
-        __import__("tempfile").mkdtemp()) / "paths.json")
+    files = write_value(out.paths, __import__("tempfile").mkdtemp(), "paths")
     assert {f.suffix for f in files} >= {".json", ".ply", ".png"}
