@@ -24,9 +24,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from fabflow.nodes.field import operators as op
 from fabflow.nodes.field.geodesic import HeatGeodesic
 from fabflow.nodes.field.laplace import PoissonSolver, factorize_spd
+from fabflow.nodes.geometry import operators as op
 
 
 def torus(n_target: int, R: float = 1.0, r: float = 0.4):

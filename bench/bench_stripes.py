@@ -44,10 +44,10 @@ def main() -> None:
     import scipy.sparse.linalg as spla
 
     from fabflow.nodes.field import direction as dk
-    from fabflow.nodes.field import halfedge as he
     from fabflow.nodes.field import isolines as ik
-    from fabflow.nodes.field import operators as op
     from fabflow.nodes.field import stripes as sk
+    from fabflow.nodes.geometry import halfedge as he
+    from fabflow.nodes.geometry import operators as op
 
     V, F = wavy_sheet(args.n)
     print(f"mesh: {len(V)} vertices, {len(F)} faces; frequency {args.freq} stripes/m; "

@@ -10,7 +10,7 @@ from fabflow.engine import NodeError
 from .element import element_stiffness_global
 
 __all__ = ["check_mesh", "orientation_conflicts", "element_dofs", "assemble_stiffness",
-           "corner_angles", "vertex_normals", "connected_components"]
+           "connected_components"]
 
 
 def _fmt_ids(ids, limit: int = 12) -> str:
@@ -110,29 +110,6 @@ def assemble_stiffness(V: np.ndarray, F: np.ndarray, E: float, nu: float, t,
     indptr = np.searchsorted(brow, np.arange(n + 1))
     K = sp.bsr_matrix((data, bcol, indptr), shape=(6 * n, 6 * n)).tocsr()
     return K, Ke, R, area
-
-
-def corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Interior angle (m, 3) at each corner."""
-    P = V[F]
-    a = P[:, [1, 2, 0]] - P
-    b = P[:, [2, 0, 1]] - P
-    cos = np.einsum("mki,mki->mk", a, b)
-    sin = np.linalg.norm(np.cross(a, b), axis=2)
-    return np.arctan2(sin, cos)
-
-
-def vertex_normals(V: np.ndarray, F: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
-    """Angle-weighted vertex normals (n, 3); (0, 0, 1) where undefined."""
-    w = corner_angles(V, F)
-    N = np.zeros((V.shape[0], 3))
-    for k in range(3):
-        np.add.at(N, F[:, k], w[:, k, None] * face_normals)
-    nrm = np.linalg.norm(N, axis=1)
-    bad = nrm < 1e-12
-    N[~bad] /= nrm[~bad, None]
-    N[bad] = (0.0, 0.0, 1.0)
-    return N
 
 
 def connected_components(n: int, F: np.ndarray) -> tuple[int, np.ndarray]:

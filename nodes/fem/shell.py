@@ -6,6 +6,8 @@ import time
 
 import numpy as np
 
+from fabflow.nodes.geometry.halfedge import frame_matrices
+from fabflow.nodes.geometry.operators import face_areas, face_normals
 from fabflow.nodes.types import Mesh
 
 from .assemble import orientation_conflicts
@@ -19,7 +21,6 @@ from .stress import (
     smooth_max,
     tangent_components,
     vertex_average,
-    vertex_frames,
     von_mises,
 )
 from .supports import support_mask
@@ -38,11 +39,7 @@ def build_loads(V, F, cases: list[dict]) -> Loads:
     """Loads from a list of load cases ``{"name", "loads": [items]}`` (see :mod:`.loads`)."""
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
-    P = V[F]
-    c = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    dbl = np.linalg.norm(c, axis=1)
-    area = 0.5 * dbl
-    normals = c / np.maximum(dbl, 1e-300)[:, None]
+    area, normals = face_areas(V, F), face_normals(V, F)
     names, nodal, grav = [], [], []
     for i, case in enumerate(cases):
         Pn, g = resolve_case(V, F, case, area, normals)
@@ -84,7 +81,7 @@ def analyze(mesh: Mesh, supports: Supports, loads: Loads, *, E: float, nu: float
     fvm = von_mises(s1, s2)
     # vertices: average global tensors, project onto the vertex tangent planes
     Sv = vertex_average(V, F, S_glob, axis=2)                               # (C, 3, n, 3, 3)
-    fr = vertex_frames(V, F)
+    fr = frame_matrices(V, F)
     tv = tangent_components(Sv, fr)                                         # (C, 3, n, 3)
     v1, v2, vphi = principal_2d(tv[..., 0], tv[..., 1], tv[..., 2])
     vdir = np.cos(vphi)[..., None] * fr[:, 0] + np.sin(vphi)[..., None] * fr[:, 1]

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from fabflow.nodes.geometry.operators import corner_angles
+
 from .element import (
     LOCAL_BENDING,
     LOCAL_MEMBRANE,
@@ -27,7 +29,7 @@ from .element import (
 )
 
 __all__ = ["LAYERS", "face_forces", "layer_stresses", "local_to_global", "principal_2d",
-           "von_mises", "vertex_average", "vertex_frames", "tangent_components",
+           "von_mises", "vertex_average", "tangent_components",
            "smooth_max"]
 
 LAYERS = ("mid", "top", "bottom")
@@ -87,16 +89,9 @@ def von_mises(s1, s2) -> np.ndarray:
     return np.sqrt(np.maximum(s1 * s1 - s1 * s2 + s2 * s2, 0.0))
 
 
-def _corner_angles(V, F):
-    P = V[F]
-    a = P[:, [1, 2, 0]] - P
-    b = P[:, [2, 0, 1]] - P
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=2), np.einsum("mki,mki->mk", a, b))
-
-
 def vertex_average(V, F, face_values: np.ndarray, axis: int = 0) -> np.ndarray:
     """Corner-angle weighted average to vertices of per-face values; ``axis`` is the face axis."""
-    w = _corner_angles(V, F)  # (m, 3)
+    w = corner_angles(V, F)  # (m, 3)
     n = V.shape[0]
     fv = np.moveaxis(np.asarray(face_values), axis, 0)
     shape = (-1,) + (1,) * (fv.ndim - 1)
@@ -107,47 +102,6 @@ def vertex_average(V, F, face_values: np.ndarray, axis: int = 0) -> np.ndarray:
         np.add.at(wsum, F[:, k], w[:, k])
     out /= np.maximum(wsum, 1e-300).reshape(shape)
     return np.moveaxis(out, 0, axis)
-
-
-def vertex_frames(V, F) -> np.ndarray:
-    """Per-vertex frames (n, 3, 3), rows ``(e1, e2, n)``: the frames ``field.direction`` uses.
-
-    First choice: the intrinsic halfedge frames of ``fabflow.nodes.field.halfedge.vertex_frames``
-    (so ``guidance`` can be fed to field.direction as is); else the tangent frames of
-    ``fabflow.nodes.field.operators.vertex_tangent_frames`` (angle-weighted normal, first
-    incident edge projected); else the same definition computed here.
-    """
-    try:
-        from fabflow.nodes.field.halfedge import vertex_frames as he_frames
-
-        fr = he_frames(V, F)
-        out = np.stack([fr.e1, fr.e2, fr.normal], axis=1)
-        if np.isfinite(out).all():
-            return out
-    except Exception:  # noqa: BLE001 - optional module; any failure falls back
-        pass
-    try:
-        from fabflow.nodes.field.operators import vertex_tangent_frames
-
-        e1, e2, nn = vertex_tangent_frames(V, F)
-        return np.stack([e1, e2, nn], axis=1)
-    except ImportError:  # pragma: no cover - fallback with the same definition
-        P = V[F]
-        fn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
-        w = _corner_angles(V, F)
-        nn = np.zeros_like(V)
-        for k in range(3):
-            np.add.at(nn, F[:, k], w[:, k, None] * fn)
-        nn /= np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-300)
-        first = np.full(V.shape[0], -1)
-        src = F.reshape(-1)
-        first[src[::-1]] = np.arange(src.size)[::-1]
-        dst = F[:, [1, 2, 0]].reshape(-1)
-        ref = np.where(first[:, None] >= 0, V[dst[np.maximum(first, 0)]] - V, [1.0, 0, 0])
-        e1 = ref - np.einsum("ij,ij->i", ref, nn)[:, None] * nn
-        e1 /= np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
-        return np.stack([e1, np.cross(nn, e1), nn], axis=1)
 
 
 def tangent_components(S: np.ndarray, frames: np.ndarray) -> np.ndarray:

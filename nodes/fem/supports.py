@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from fabflow.engine import NodeError
+from fabflow.nodes.geometry.operators import boundary_loops
 
 __all__ = ["select_vertices", "support_mask", "rigid_body_problems", "DOF_NAMES",
            "SUPPORT_PRESETS"]
@@ -54,15 +55,6 @@ def _axis(spec: dict, default: str = "z") -> int:
     return _AXES[a]
 
 
-def _boundary_loops(F: np.ndarray) -> list[np.ndarray]:
-    try:
-        from fabflow.nodes.field.operators import boundary_loops
-
-        return boundary_loops(F)
-    except ImportError:  # pragma: no cover - the field domain ships with fabflow
-        raise NodeError("boundary selection needs fabflow.nodes.field.operators") from None
-
-
 def select_vertices(V: np.ndarray, F: np.ndarray, spec: dict) -> np.ndarray:
     """Vertex ids (sorted, unique) chosen by a selector dict (see the module docstring)."""
     if not isinstance(spec, dict):
@@ -86,7 +78,7 @@ def select_vertices(V: np.ndarray, F: np.ndarray, spec: dict) -> np.ndarray:
         else:
             ids = np.nonzero(c >= np.nanmax(c) - tol)[0]
     elif kind == "boundary":
-        loops = _boundary_loops(F)
+        loops = boundary_loops(F)
         if not loops:
             raise NodeError("selector 'boundary': the mesh is closed (no boundary loop)")
         which = spec.get("loop", 0)

@@ -22,9 +22,10 @@ import dataclasses
 
 import numpy as np
 
-from . import operators as op
+from fabflow.nodes.geometry import operators as op
+from fabflow.nodes.geometry.frames import vertex_tangent_frames
 
-__all__ = ["CurvatureResult", "principal_curvatures", "max_vertex_normals", "angle_defect_gaussian",
+__all__ = ["CurvatureResult", "principal_curvatures", "angle_defect_gaussian",
            "mean_curvature_normal"]
 
 
@@ -54,32 +55,6 @@ def _corner_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return corner
 
 
-def max_vertex_normals(V, F) -> np.ndarray:
-    """Vertex normals with Max's (1999) weights ``(e1 × e2) / (|e1|² |e2|²)`` per corner.
-
-    Exact for vertices whose one-ring lies on a sphere, hence the choice for curvature
-    (angle-weighted normals bias the normal variation by O(h) on irregular meshes).
-    Falls back to the angle-weighted normal where the sum vanishes.
-    """
-    V, F = op.as_arrays(V, F)
-    n = V.shape[0]
-    P = V[F]
-    e1 = P[:, [1, 2, 0]] - P
-    e2 = P[:, [2, 0, 1]] - P
-    c = np.cross(e1, e2)
-    den = np.einsum("fkc,fkc->fk", e1, e1) * np.einsum("fkc,fkc->fk", e2, e2)
-    w = np.where(den > 0, 1.0 / np.where(den > 0, den, 1.0), 0.0)
-    contrib = (c * w[..., None]).reshape(-1, 3)
-    idx = F.reshape(-1)
-    N = np.stack([np.bincount(idx, weights=contrib[:, j], minlength=n) for j in range(3)], 1)
-    nrm = np.linalg.norm(N, axis=1)
-    ok = nrm > 0
-    N[ok] /= nrm[ok, None]
-    if not ok.all():
-        N[~ok] = op.vertex_normals(V, F)[~ok]
-    return N
-
-
 def _rotate_frames(u: np.ndarray, v: np.ndarray, new_n: np.ndarray):
     """Rotate frames (u, v) (normal u×v) about the axis taking their normal onto ``new_n``."""
     old_n = np.cross(u, v)
@@ -99,14 +74,14 @@ def principal_curvatures(V, F, normals: np.ndarray | None = None) -> CurvatureRe
     """Principal curvatures and directions per vertex (see the module docstring).
 
     normals: optional (n, 3) unit vertex normals (default: Max's weights, see
-    :func:`max_vertex_normals`). Vertices without a
+    :func:`~fabflow.nodes.geometry.operators.max_vertex_normals`). Vertices without a
     non-degenerate incident face get zero curvature and an arbitrary tangent frame.
     """
     V, F = op.as_arrays(V, F)
     n, m = V.shape[0], F.shape[0]
-    e1v, e2v, N = op.vertex_tangent_frames(V, F)
+    e1v, e2v, N = vertex_tangent_frames(V, F)
     if normals is None:
-        normals = max_vertex_normals(V, F)
+        normals = op.max_vertex_normals(V, F)
     N = np.asarray(normals, dtype=np.float64)
     N = N / np.maximum(np.linalg.norm(N, axis=1), 1e-300)[:, None]
     N[np.linalg.norm(N, axis=1) < 0.5] = (0.0, 0.0, 1.0)  # unreferenced vertices

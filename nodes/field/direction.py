@@ -28,8 +28,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import halfedge as he
-from . import operators as op
+from fabflow.nodes.geometry import halfedge as he
+from fabflow.nodes.geometry import operators as op
 
 __all__ = ["connection_laplacian", "lumped_mass", "smallest_eigenpair", "smoothest_field",
            "real_embedding", "solve_hpd", "sparse_backend",

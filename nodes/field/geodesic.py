@@ -22,7 +22,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from . import operators as op
+from fabflow.nodes.geometry import operators as op
+
 from .laplace import DirichletSolver, factorize_spd
 
 __all__ = ["HeatGeodesic", "heat_geodesic"]
@@ -46,7 +47,7 @@ class HeatGeodesic:
         cot, self.n_clamped = op.cotangents_with_count(self.V, self.F)
         self.G = op.face_gradient(self.V, self.F)
         self.D = op.divergence(self.V, self.F)
-        self.L = op._laplacian_from_cot(cot, self.F, n)
+        self.L = op.laplacian_from_cotangents(cot, self.F, n)
         self.M = op.mass_matrix(self.V, self.F, mass).tocsr()
         self.h = op.mean_edge_length(self.V, self.F)
         self.t = float(t_factor) * self.h ** 2

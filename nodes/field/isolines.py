@@ -31,8 +31,8 @@ import dataclasses
 
 import numpy as np
 
-from . import halfedge as he
-from . import operators as op
+from fabflow.nodes.geometry import halfedge as he
+from fabflow.nodes.geometry import operators as op
 
 __all__ = ["Isoline", "scalar_isolines", "stripe_isolines", "isolines_from_halfedge_values",
            "levels_for", "to_polylines"]

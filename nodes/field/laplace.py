@@ -20,7 +20,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from . import operators as op
+from fabflow.nodes.geometry import operators as op
 
 __all__ = ["DirichletSolver", "factorize_spd", "laplace_field", "poisson_field",
            "poisson_rhs", "PoissonSolver", "select_vertices", "resolve_constraints"]

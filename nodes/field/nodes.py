@@ -15,12 +15,12 @@ import numpy as np
 import scipy.sparse.csgraph as csgraph
 
 from fabflow.engine import Context, NodeError, Range, node
+from fabflow.nodes.geometry import operators as op
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
 
 from . import curvature as ck
 from . import geodesic as gk
 from . import laplace as lk
-from . import operators as op
 
 __all__ = ["laplace", "poisson", "geodesic", "curvature", "GeodesicResult", "CurvatureFields"]
 

@@ -12,10 +12,10 @@ from typing import Annotated, Any, Literal
 import numpy as np
 
 from fabflow.engine import Context, NodeError, Range, node
+from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.types import Mesh, Polylines, ScalarField, VectorField
 
 from . import direction as dk
-from . import halfedge as he
 from . import isolines as ik
 from . import stripes as sk
 from .nodes import mesh_arrays

@@ -34,8 +34,9 @@ import dataclasses
 import numpy as np
 import scipy.sparse as sp
 
-from . import halfedge as he
-from . import operators as op
+from fabflow.nodes.geometry import halfedge as he
+from fabflow.nodes.geometry import operators as op
+
 from .direction import lumped_mass, smallest_eigenpair
 
 __all__ = ["stripe_energy", "stripe_pattern", "StripeResult", "face_texture",

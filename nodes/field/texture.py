@@ -27,6 +27,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from fabflow.nodes.geometry.operators import area_weighted_vertex_normals
+
 __all__ = ["letter_raster", "image_raster", "projection_frame", "project", "sample_raster",
            "texture_values"]
 
@@ -198,15 +200,6 @@ def sample_raster(raster: np.ndarray, uv: np.ndarray, *, fit: str = "contain",
     return np.where(inside, np.clip(vals, 0.0, 1.0), 0.0)
 
 
-def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    t = V[F]
-    fn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    n = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(n, F[:, k], fn)
-    return n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-
-
 def texture_values(vertices: np.ndarray, faces: np.ndarray, raster: np.ndarray, *,
                    axis: str = "fit", fit: str = "contain", scale: float = 0.8,
                    center: tuple[float, float] = (0.5, 0.5), front_only: bool = False,
@@ -222,5 +215,5 @@ def texture_values(vertices: np.ndarray, faces: np.ndarray, raster: np.ndarray, 
     uv = project(V, frame)
     vals = sample_raster(raster, uv, fit=fit, scale=scale, center=center)
     if front_only and len(F):
-        vals = np.where(_vertex_normals(V, F) @ frame[2] > 0, vals, 0.0)
+        vals = np.where(area_weighted_vertex_normals(V, F) @ frame[2] > 0, vals, 0.0)
     return vals, {"u": frame[0], "v": frame[1], "n": frame[2]}

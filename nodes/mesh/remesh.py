@@ -32,6 +32,7 @@ from typing import Annotated, Literal
 import numpy as np
 
 from fabflow.engine import Context, NodeError, Range, Report, node
+from fabflow.nodes.geometry import operators as op
 from fabflow.nodes.types import Mesh
 
 __all__ = ["isotropic_remesh", "subdivide_decimate", "edge_length_stats", "remesh",
@@ -251,8 +252,6 @@ class _Mesh:
 
 
 def _relax(V, F, fixed, project, iters: int = 1):
-    from fabflow.nodes.field import operators as op
-
     n = V.shape[0]
     for _ in range(iters):
         A = op.face_areas(V, F)

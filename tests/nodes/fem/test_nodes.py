@@ -9,6 +9,9 @@ from fabflow.engine.registry import Registry
 from fabflow.engine.types import fingerprint, from_wire, read_value, to_wire, write_value
 from fabflow.nodes.fem import benchmarks as B
 from fabflow.nodes.fem.nodes import loads, shell, supports
+from fabflow.nodes.field import direction as dk
+from fabflow.nodes.geometry import halfedge as he
+from fabflow.nodes.mesh import primitives as prim
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
 
 
@@ -143,8 +146,6 @@ def test_case_and_layer_selection(stool_run):
 
 
 def test_guidance_matches_field_direction_frames(stool_run):
-    he = pytest.importorskip("fabflow.nodes.field.halfedge")
-    dk = pytest.importorskip("fabflow.nodes.field.direction")
     m, o = stool_run
     fr = he.vertex_frames(m.vertices, m.faces)
     assert np.allclose(o.vertex_frames[:, 0], fr.e1) and np.allclose(o.vertex_frames[:, 1], fr.e2)
@@ -157,7 +158,6 @@ def test_guidance_matches_field_direction_frames(stool_run):
     ("stool", "stool", "stool"), ("table", "table", "table"), ("wall", "wall", "wall_all"),
     ("wall", "wall_cantilever", "wall_cantilever")])
 def test_demo_shapes_with_presets(shape, sup, case):
-    prim = pytest.importorskip("fabflow.nodes.mesh.primitives")
     m = prim.make_primitive(shape)
     o = shell(m, supports(m, preset=sup), loads(m, preset=case), thickness=0.005)
     assert o.report.passed

@@ -25,7 +25,7 @@ def test_sphere(radius):
     assert (c.k1 >= c.k2).all()
     # Gauss–Bonnet exactness of the angle-defect alternative: ∫K = 4π
     K = angle_defect_gaussian(V, F)
-    from fabflow.nodes.field.operators import mass_matrix
+    from fabflow.nodes.geometry.operators import mass_matrix
 
     assert np.isclose(K @ mass_matrix(V, F).diagonal(), 4 * np.pi, rtol=1e-10)
     Hn = mean_curvature_normal(V, F)

@@ -10,9 +10,9 @@ import pytest
 from fabflow.engine import NodeError
 from fabflow.engine.types import from_wire, read_value, write_value
 from fabflow.nodes.field import direction as dk
-from fabflow.nodes.field import halfedge as he
 from fabflow.nodes.field.stripe_nodes import direction
 from fabflow.nodes.field.types import DirectionField
+from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.geometry.frames import field_vectors
 from fabflow.nodes.types import Mesh, VectorField
 from tests.nodes.field._field_meshes import flat_grid as _flat_grid

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fabflow.nodes.field import laplace as lk
-from fabflow.nodes.field import operators as op
+from fabflow.nodes.geometry import operators as op
 from tests.nodes.field._field_meshes import annulus, grid, icosphere
 
 

@@ -8,11 +8,11 @@ import pytest
 from fabflow.engine import NodeError
 from fabflow.engine.types import read_value, write_value
 from fabflow.nodes.field import direction as dk
-from fabflow.nodes.field import halfedge as he
 from fabflow.nodes.field import isolines as ik
 from fabflow.nodes.field import stripes as sk
 from fabflow.nodes.field.stripe_nodes import direction, isolines, stripes
 from fabflow.nodes.field.types import StripePattern
+from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.geometry.frames import field_vectors
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
 from tests.nodes.field._field_meshes import flat_grid as _flat_grid

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fabflow.engine import Context, NodeError
-from fabflow.nodes.field import operators as op
+from fabflow.nodes.geometry import operators as op
 from fabflow.nodes.mesh.remesh import edge_length_stats, isotropic_remesh, remesh
 from fabflow.nodes.types import Mesh
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fabflow.nodes.field import operators as op
+from fabflow.nodes.geometry import operators as op
+from fabflow.nodes.geometry.frames import vertex_tangent_frames
 from tests.nodes.field._field_meshes import grid, icosphere, load_shared
 
 igl = pytest.importorskip("igl")
@@ -106,7 +107,7 @@ def test_areas_normals_angles(mesh):
 
 def test_frames_orthonormal(mesh):
     V, F = mesh
-    e1, e2, n = op.vertex_tangent_frames(V, F)
+    e1, e2, n = vertex_tangent_frames(V, F)
     for a in (e1, e2, n):
         assert np.allclose(np.linalg.norm(a, axis=1), 1, atol=1e-12)
     assert np.abs(np.einsum("ij,ij->i", e1, e2)).max() < 1e-12
@@ -151,4 +152,4 @@ def test_degenerate_triangles_are_clamped():
     for M in (op.cotan_laplacian(V, F), op.face_gradient(V, F), op.mass_matrix(V, F).tocsr()):
         assert np.isfinite(M.data).all()
     assert np.isfinite(op.vertex_normals(V, F)).all()
-    assert np.isfinite(np.concatenate(op.vertex_tangent_frames(V, F))).all()
+    assert np.isfinite(np.concatenate(vertex_tangent_frames(V, F))).all()

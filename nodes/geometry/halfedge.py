@@ -33,9 +33,11 @@ import dataclasses
 import numpy as np
 
 from . import operators as op
+from .frames import any_perpendicular, vertex_tangent_frames
 
-__all__ = ["Connectivity", "VertexFrames", "connectivity", "vertex_frames", "transport_angles",
-           "face_indices", "frame_components", "frame_vectors", "MeshTopologyError"]
+__all__ = ["Connectivity", "VertexFrames", "connectivity", "vertex_frames", "frame_matrices",
+           "transport_angles", "face_indices", "frame_components", "frame_vectors",
+           "MeshTopologyError"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -185,16 +187,9 @@ def vertex_frames(V: np.ndarray, F: np.ndarray) -> VertexFrames:
     theta_tail = scale[vert] * cum
     cb = 3 * f + (k + 1) % 3  # corner at the head inside the same face
     theta_head = scale[conn.head] * (cum[cb] + a[cb])
-    # 3D frame from the reference halfedge
-    # angle-weighted vertex normals (as op.vertex_normals, reusing the corner angles)
-    Nf = op.face_normals(V, F)
-    N = np.zeros((n, 3))
-    for d in range(3):
-        N[:, d] = np.bincount(vert, weights=(ang * Nf[:, d:d + 1]).reshape(-1), minlength=n)
-    nn = np.linalg.norm(N, axis=1)
-    badn = nn < 1e-300
-    N[~badn] /= nn[~badn, None]
-    N[badn] = (0.0, 0.0, 1.0)
+    # 3D frame from the reference halfedge, in the tangent plane of the angle-weighted normal
+    N = op.vertex_normals(V, F)
+    N[np.linalg.norm(N, axis=1) < 0.5] = (0.0, 0.0, 1.0)
     e1 = np.zeros((n, 3))
     used = ref < nc
     r = ref[used]
@@ -204,13 +199,26 @@ def vertex_frames(V: np.ndarray, F: np.ndarray) -> VertexFrames:
     nrm = np.linalg.norm(e1, axis=1)
     weak = nrm < 1e-300
     if weak.any():
-        e1[weak] = op.any_perpendicular(N[weak])
+        e1[weak] = any_perpendicular(N[weak])
         nrm[weak] = np.linalg.norm(e1[weak], axis=1)
     e1 /= nrm[:, None]
     e2 = np.cross(N, e1)
     hol = ((scale[F] - 1.0) * ang).sum(axis=1)
     return VertexFrames(theta_tail, theta_head, scale, boundary, e1, e2, N, hol, ang, cot,
                         nonmanifold, conn)
+
+
+def frame_matrices(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Per-vertex frames (n, 3, 3), rows ``(e1, e2, n)``: the intrinsic frames of
+    :func:`vertex_frames` (the frames of the n-direction field kernels), or, on a mesh without
+    consistent halfedges (:class:`MeshTopologyError`), the extrinsic
+    :func:`~fabflow.nodes.geometry.frames.vertex_tangent_frames` (same normal, first incident
+    edge projected)."""
+    try:
+        fr = vertex_frames(V, F)
+    except MeshTopologyError:
+        return np.stack(vertex_tangent_frames(V, F), axis=1)
+    return np.stack([fr.e1, fr.e2, fr.normal], axis=1)
 
 
 def transport_angles(frames: VertexFrames) -> np.ndarray:

@@ -1,4 +1,7 @@
-"""Discrete differential operators on triangle meshes (vectorized numpy/scipy kernels).
+"""Measures and discrete differential operators on triangle meshes (vectorized numpy/scipy).
+
+Face areas and normals, corner angles, vertex normals, cotangent Laplacian, mass matrix, face
+gradient and divergence, unique edges and boundary loops: the geometry every domain shares.
 
 Conventions (shared by every field kernel in fabflow):
 
@@ -29,8 +32,8 @@ import scipy.sparse as sp
 __all__ = [
     "face_areas", "face_normals", "vertex_normals", "corner_angles", "cotangents",
     "cotangents_with_count", "cotan_laplacian", "mass_matrix", "face_gradient", "divergence",
-    "boundary_loops", "edges_unique", "vertex_tangent_frames", "mean_edge_length",
-    "as_arrays",
+    "laplacian_from_cotangents", "boundary_loops", "edges_unique", "mean_edge_length",
+    "area_weighted_vertex_normals", "max_vertex_normals", "as_arrays",
 ]
 
 _TINY = 1e-300
@@ -105,6 +108,43 @@ def vertex_normals(V, F) -> np.ndarray:
     return N
 
 
+def area_weighted_vertex_normals(V, F) -> np.ndarray:
+    """Area-weighted unit vertex normals (n, 3): the sum of the incident faces' area vectors,
+    normalized (the zero vector where that sum vanishes)."""
+    V, F = as_arrays(V, F)
+    fn = _double_area_vectors(V, F)
+    n = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(n, F[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+
+
+def max_vertex_normals(V, F) -> np.ndarray:
+    """Vertex normals with Max's (1999) weights ``(e1 × e2) / (|e1|² |e2|²)`` per corner.
+
+    Exact for vertices whose one-ring lies on a sphere, hence the choice for curvature
+    (angle-weighted normals bias the normal variation by O(h) on irregular meshes).
+    Falls back to the angle-weighted normal where the sum vanishes.
+    """
+    V, F = as_arrays(V, F)
+    n = V.shape[0]
+    P = V[F]
+    e1 = P[:, [1, 2, 0]] - P
+    e2 = P[:, [2, 0, 1]] - P
+    c = np.cross(e1, e2)
+    den = np.einsum("fkc,fkc->fk", e1, e1) * np.einsum("fkc,fkc->fk", e2, e2)
+    w = np.where(den > 0, 1.0 / np.where(den > 0, den, 1.0), 0.0)
+    contrib = (c * w[..., None]).reshape(-1, 3)
+    idx = F.reshape(-1)
+    N = np.stack([np.bincount(idx, weights=contrib[:, j], minlength=n) for j in range(3)], 1)
+    nrm = np.linalg.norm(N, axis=1)
+    ok = nrm > 0
+    N[ok] /= nrm[ok, None]
+    if not ok.all():
+        N[~ok] = vertex_normals(V, F)[~ok]
+    return N
+
+
 def cotangents_with_count(V, F, clamp: float = 1e6) -> tuple[np.ndarray, int]:
     """Cotangent of the angle at corner k of each face, (m, 3), and the number clipped.
 
@@ -140,7 +180,8 @@ def cotangents(V, F, clamp: float = 1e6) -> np.ndarray:
     return cotangents_with_count(V, F, clamp)[0]
 
 
-def _laplacian_from_cot(cot: np.ndarray, F: np.ndarray, n: int) -> sp.csr_matrix:
+def laplacian_from_cotangents(cot: np.ndarray, F: np.ndarray, n: int) -> sp.csr_matrix:
+    """The (n, n) cotangent Laplacian of :func:`cotan_laplacian` from given corner cotangents."""
     i = F[:, [1, 2, 0]].reshape(-1)
     j = F[:, [2, 0, 1]].reshape(-1)
     w = 0.5 * cot.reshape(-1)
@@ -163,7 +204,7 @@ def cotan_laplacian(V, F, clamp: float = 1e6) -> sp.csr_matrix:
     """
     V, F = as_arrays(V, F)
     cot = cotangents(V, F, clamp)
-    return _laplacian_from_cot(cot, F, V.shape[0])
+    return laplacian_from_cotangents(cot, F, V.shape[0])
 
 
 def mass_matrix(V, F, kind: str = "voronoi") -> sp.dia_matrix:
@@ -313,44 +354,3 @@ def mean_edge_length(V, F) -> float:
     if E.shape[0] == 0:
         return 0.0
     return float(np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1).mean())
-
-
-def any_perpendicular(N: np.ndarray) -> np.ndarray:
-    """Vectors perpendicular to the rows of N: each crossed with its least-aligned axis."""
-    axis = np.zeros_like(N)
-    axis[np.arange(N.shape[0]), np.argmin(np.abs(N), axis=1)] = 1.0
-    return np.cross(N, axis)
-
-
-def vertex_tangent_frames(V, F) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Orthonormal per-vertex frames ``(e1, e2, n)``, each (n, 3), right-handed (e1 × e2 = n).
-
-    ``n`` is the angle-weighted normal (``(0, 0, 1)`` where undefined); ``e1`` is the first
-    incident edge (in face order) projected to the tangent plane, or any unit vector
-    perpendicular to ``n`` when that projection vanishes; ``e2 = n × e1``.
-    """
-    V, F = as_arrays(V, F)
-    nv = V.shape[0]
-    N = vertex_normals(V, F)
-    bad = np.linalg.norm(N, axis=1) < 0.5
-    N[bad] = (0.0, 0.0, 1.0)
-    # reference edge: for every corner, the edge to the next corner; keep the first per vertex
-    ref = np.zeros((nv, 3))
-    if F.shape[0]:
-        src = F.reshape(-1)
-        dst = F[:, [1, 2, 0]].reshape(-1)
-        first = np.full(nv, -1, dtype=np.int64)
-        # reversed assignment so the first occurrence wins
-        first[src[::-1]] = np.arange(src.size)[::-1]
-        has = first >= 0
-        ref[has] = V[dst[first[has]]] - V[has]
-    e1 = ref - np.einsum("ij,ij->i", ref, N)[:, None] * N
-    nrm = np.linalg.norm(e1, axis=1)
-    scale = np.linalg.norm(ref, axis=1)
-    weak = nrm <= 1e-8 * np.maximum(scale, _TINY)
-    if weak.any():
-        e1[weak] = any_perpendicular(N[weak])
-        nrm[weak] = np.linalg.norm(e1[weak], axis=1)
-    e1 /= nrm[:, None]
-    e2 = np.cross(N, e1)
-    return e1, e2, N
