@@ -77,7 +77,7 @@ def crash(a: float) -> float:
 
 
 @node("t.sleep", version=1)
-def sleep(a: float, *, seconds: float = 1.0, steps: int = 10, ctx: Context = None) -> float:
+def sleep(a: float, *, seconds: float = 1.0, steps: int = 10, ctx: Context | None = None) -> float:
     """Sleeps in steps, reporting progress and checking cancellation."""
     ctx = ctx or Context()
     for i in range(steps):
@@ -109,7 +109,7 @@ def blob(*, mb: float = 1.0, seed: int = 0) -> np.ndarray:
 
 
 @node("t.warn", version=1)
-def warn(a: float, *, ctx: Context = None) -> float:
+def warn(a: float, *, ctx: Context | None = None) -> float:
     (ctx or Context()).warn("this is a warning")
     return a
 

@@ -52,7 +52,7 @@ def add(a: float, *, b: float = 1.0) -> float:
 
 @node("bt.sleep", version=1)
 def sleep(x: Any = None, *, seconds: Annotated[float, Range(0, 600)] = 1.0, steps: int = 10,
-          ctx: Context = None) -> Any:
+          ctx: Context | None = None) -> Any:
     """Sleeps in steps, reporting progress (a cancellation point) at every step."""
     ctx = ctx or Context()
     _count("sleep")
@@ -64,7 +64,7 @@ def sleep(x: Any = None, *, seconds: Annotated[float, Range(0, 600)] = 1.0, step
 
 
 @node("bt.chatty", version=1)
-def chatty(x: Any = None, *, n: int = 1000, payload: int = 0, ctx: Context = None) -> Any:
+def chatty(x: Any = None, *, n: int = 1000, payload: int = 0, ctx: Context | None = None) -> Any:
     """Reports progress n times as fast as it can (with an optional padding message)."""
     ctx = ctx or Context()
     pad = "x" * payload
@@ -75,7 +75,7 @@ def chatty(x: Any = None, *, n: int = 1000, payload: int = 0, ctx: Context = Non
 
 @node("bt.timestamp_progress", version=1)
 def timestamp_progress(x: Any = None, *, n: int = 20, gap: float = 0.01,
-                       ctx: Context = None) -> Any:
+                       ctx: Context | None = None) -> Any:
     """Progress messages carry time.time() at the call (latency measurement)."""
     ctx = ctx or Context()
     for i in range(n):
@@ -97,7 +97,7 @@ def crash(x: Any = None) -> Any:
 
 
 @node("bt.read_text", version=1)
-def read_text(*, path: str, ctx: Context = None) -> str:
+def read_text(*, path: str, ctx: Context | None = None) -> str:
     """Reads a text file through ctx.resolve_path (the server's allowed folders)."""
     ctx = ctx or Context()
     try:
