@@ -19,7 +19,7 @@ import websockets
 from websockets.asyncio.client import connect as ws_connect
 
 from fabflow.server import protocol as P
-from fabflow.server.client import BridgeError
+from fabflow.server.client import AsyncClient, BridgeError
 
 from .conftest import GRAPHS, ServerThread, arun, assert_schema_clean, config, connect
 
@@ -269,5 +269,32 @@ def test_load_50_clients():
             assert rss1 - rss0 < 40 * 2**20
             assert s.server.stats["internal"] == 0
         arun(main(), timeout=120)
+    finally:
+        s.stop()
+
+
+def test_refused_hello_gets_its_error_then_the_close():
+    """The adapter sends the machine's last reply before it closes the socket."""
+    s = ServerThread(config(token="s3cret-token", hello_timeout=0.5))
+    try:
+        async def main():
+            for hello, code, close in (
+                    ({"version": "1.0", "token": "nope"}, "unauthorized",
+                     P.CloseCode.UNAUTHORIZED),
+                    ({"version": "2.0"}, "version_mismatch", P.CloseCode.VERSION_MISMATCH)):
+                ws = await raw(s, hello=False)
+                await ws.send(json.dumps({"type": "hello", **hello}))
+                assert (await recv_json(ws))["code"] == code
+                with pytest.raises(websockets.ConnectionClosed):
+                    await ws.recv()
+                assert ws.close_code == close
+            ws = await raw(s, hello=False)  # silence: closed after the hello timeout
+            with pytest.raises(websockets.ConnectionClosed):
+                await asyncio.wait_for(ws.recv(), 5)
+            assert ws.close_code == P.CloseCode.HELLO_TIMEOUT
+            with pytest.raises(BridgeError) as ei:
+                await AsyncClient.connect(s.url, "wrong")
+            assert ei.value.code == "unauthorized"
+        arun(main())
     finally:
         s.stop()
