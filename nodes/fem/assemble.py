@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 
 from .element import element_stiffness_global
 
@@ -23,32 +23,32 @@ def check_mesh(V: np.ndarray, F: np.ndarray, *, allow_nonmanifold: bool = False,
                rel_area_tol: float = 1e-10) -> np.ndarray:
     """Validate a triangle mesh for the shell solver; return the face areas.
 
-    Raises NodeError naming the offending faces for: empty meshes, non-finite coordinates,
+    Raises KernelError naming the offending faces for: empty meshes, non-finite coordinates,
     out-of-range indices, faces that repeat a vertex, zero-area (degenerate) faces and — unless
     ``allow_nonmanifold`` — edges shared by more than two faces.
     """
     V = np.asarray(V, dtype=float)
     F = np.asarray(F, dtype=np.int64)
     if F.shape[0] == 0 or V.shape[0] < 3:
-        raise NodeError("fem.shell: the mesh has no faces; give a triangle mesh of the surface")
+        raise KernelError("fem.shell: the mesh has no faces; give a triangle mesh of the surface")
     if not np.isfinite(V).all():
         bad = np.nonzero(~np.isfinite(V).all(axis=1))[0]
-        raise NodeError(f"fem.shell: vertices {_fmt_ids(bad)} have non-finite coordinates")
+        raise KernelError(f"fem.shell: vertices {_fmt_ids(bad)} have non-finite coordinates")
     if F.min() < 0 or F.max() >= V.shape[0]:
         bad = np.nonzero((F < 0).any(1) | (F >= V.shape[0]).any(1))[0]
-        raise NodeError(f"fem.shell: faces {_fmt_ids(bad)} refer to vertices that do not exist "
-                        f"(the mesh has {V.shape[0]} vertices)")
+        raise KernelError(f"fem.shell: faces {_fmt_ids(bad)} refer to vertices that do not exist "
+                          f"(the mesh has {V.shape[0]} vertices)")
     rep = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
     if rep.any():
-        raise NodeError(f"fem.shell: faces {_fmt_ids(np.nonzero(rep)[0])} repeat a vertex "
-                        "(degenerate); remove them, e.g. with a mesh clean-up node")
+        raise KernelError(f"fem.shell: faces {_fmt_ids(np.nonzero(rep)[0])} repeat a vertex "
+                          "(degenerate); remove them, e.g. with a mesh clean-up node")
     P = V[F]
     area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
     lmax = np.max(np.linalg.norm(P - P[:, [1, 2, 0]], axis=2), axis=1)
     deg = area <= rel_area_tol * np.maximum(lmax, 1e-300) ** 2
     if deg.any():
-        raise NodeError(f"fem.shell: faces {_fmt_ids(np.nonzero(deg)[0])} have (almost) zero "
-                        "area (degenerate slivers); remesh or collapse them")
+        raise KernelError(f"fem.shell: faces {_fmt_ids(np.nonzero(deg)[0])} have (almost) zero "
+                          "area (degenerate slivers); remesh or collapse them")
     if not allow_nonmanifold:
         e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
         key = e[:, 0] * V.shape[0] + e[:, 1]
@@ -56,9 +56,9 @@ def check_mesh(V: np.ndarray, F: np.ndarray, *, allow_nonmanifold: bool = False,
         nm = cnt[inv] > 2
         if nm.any():
             faces = np.unique(np.tile(np.arange(F.shape[0]), 3)[nm])
-            raise NodeError(f"fem.shell: non-manifold edges (shared by more than two faces) "
-                            f"in faces {_fmt_ids(faces)}; split the mesh there or set "
-                            "allow_nonmanifold: true for intended shell junctions")
+            raise KernelError(f"fem.shell: non-manifold edges (shared by more than two faces) "
+                              f"in faces {_fmt_ids(faces)}; split the mesh there or set "
+                              "allow_nonmanifold: true for intended shell junctions")
     return area
 
 

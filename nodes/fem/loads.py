@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 
 from .supports import select_vertices
 
@@ -72,10 +72,10 @@ def vertex_areas(V: np.ndarray, F: np.ndarray, area: np.ndarray) -> np.ndarray:
 def _vec3(item: dict, key: str, default=None) -> np.ndarray:
     v = item.get(key, default)
     if v is None:
-        raise NodeError(f"load {item!r}: missing '{key}' (a 3-vector)")
+        raise KernelError(f"load {item!r}: missing '{key}' (a 3-vector)")
     a = np.asarray(v, float).ravel()
     if a.shape != (3,) or not np.isfinite(a).all():
-        raise NodeError(f"load {item!r}: '{key}' must be 3 finite numbers, got {v!r}")
+        raise KernelError(f"load {item!r}: '{key}' must be 3 finite numbers, got {v!r}")
     return a
 
 
@@ -103,10 +103,10 @@ def resolve_case(V: np.ndarray, F: np.ndarray, case: dict, area: np.ndarray,
     grav = np.zeros(3)
     items = case.get("loads", [])
     if not isinstance(items, (list, tuple)):
-        raise NodeError(f"load case {case.get('name')!r}: 'loads' must be a list of load items")
+        raise KernelError(f"load case {case.get('name')!r}: 'loads' must be a list of load items")
     for item in items:
         if not isinstance(item, dict) or "type" not in item:
-            raise NodeError(f"load item {item!r} needs a 'type' ({', '.join(LOAD_TYPES)})")
+            raise KernelError(f"load item {item!r} needs a 'type' ({', '.join(LOAD_TYPES)})")
         t = item["type"]
         if t == "self_weight":
             g = float(item.get("g", 9.81))
@@ -135,7 +135,7 @@ def resolve_case(V: np.ndarray, F: np.ndarray, case: dict, area: np.ndarray,
                 if w.sum() <= 0:
                     w = np.ones(len(ids))
             else:
-                raise NodeError(f"load {item!r}: weight must be 'area' or 'equal'")
+                raise KernelError(f"load {item!r}: weight must be 'area' or 'equal'")
             w = w / w.sum()
             P[ids, :3] += np.outer(w, force)
             if "moment" in item:
@@ -155,7 +155,7 @@ def resolve_case(V: np.ndarray, F: np.ndarray, case: dict, area: np.ndarray,
             boundary = inside & (cnt == 1)
             use = uniq[boundary] if boundary.any() else uniq[inside]
             if use.shape[0] == 0:
-                raise NodeError(f"line load {item!r}: no mesh edge joins two chosen vertices")
+                raise KernelError(f"line load {item!r}: no mesh edge joins two chosen vertices")
             ell = np.linalg.norm(V[use[:, 1]] - V[use[:, 0]], axis=1)
             for k in range(2):
                 np.add.at(P[:, :3], use[:, k], np.outer(ell / 2.0, q))
@@ -163,11 +163,11 @@ def resolve_case(V: np.ndarray, F: np.ndarray, case: dict, area: np.ndarray,
             ids = np.asarray(item.get("ids", []), np.int64).ravel()
             vals = np.asarray(item.get("values", []), float)
             if vals.ndim != 2 or vals.shape[0] != ids.size or vals.shape[1] not in (3, 6):
-                raise NodeError(f"nodal load: values must be one row of 3 or 6 numbers per id "
-                                f"({ids.size} ids, values shape {vals.shape})")
+                raise KernelError(f"nodal load: values must be one row of 3 or 6 numbers per id "
+                                  f"({ids.size} ids, values shape {vals.shape})")
             if ids.size and (ids.min() < 0 or ids.max() >= n):
-                raise NodeError(f"nodal load: ids must lie in [0, {n})")
+                raise KernelError(f"nodal load: ids must lie in [0, {n})")
             np.add.at(P[:, :vals.shape[1]], ids, vals)
         else:
-            raise NodeError(f"unknown load type {t!r}: use {', '.join(LOAD_TYPES)}")
+            raise KernelError(f"unknown load type {t!r}: use {', '.join(LOAD_TYPES)}")
     return P, grav

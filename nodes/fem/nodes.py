@@ -30,6 +30,7 @@ import numpy as np
 
 from fabflow.engine import Context, NodeError, Range, node
 from fabflow.engine.types import Report
+from fabflow.nodes.nodekit import kernel_errors
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
 
 from .loads import LOAD_PRESETS
@@ -78,7 +79,7 @@ def supports(mesh: Mesh, *,
              points: list = None,
              loop: int | str = None,
              specs: list = None,
-             ctx: Context = None) -> Supports:
+             ctx: Context | None = None) -> Supports:
     """Fixed or pinned vertex sets of a shell, chosen by selectors.
 
     preset: a named support set (stool/table/wall: fixed lowest ring; wall_cantilever: fixed
@@ -101,7 +102,8 @@ def supports(mesh: Mesh, *,
     all_specs = _support_specs(preset, select, axis, tol, kind, dofs, box, ids, points,
                                None if loop is None else (int(loop) if str(loop).isdigit()
                                                           else loop), specs)
-    s = build_supports(mesh.vertices, mesh.faces, all_specs)
+    with kernel_errors():
+        s = build_supports(mesh.vertices, mesh.faces, all_specs)
     ctx.log.info("fem.supports: %d vertices, %d fixed DOFs", int(s.fixed.any(1).sum()),
                  int(s.fixed.sum()))
     return s
@@ -119,7 +121,7 @@ def loads(mesh: Mesh, *,
           tol: float = None,
           pressure: float = 0.0,
           self_weight: bool = False,
-          ctx: Context = None) -> Loads:
+          ctx: Context | None = None) -> Loads:
     """Load cases on a shell mesh; each case gets its own results in fem.shell.
 
     preset: named cases — stool/table: 1500 N down spread over the top ring; wall: 300 N down
@@ -161,7 +163,8 @@ def loads(mesh: Mesh, *,
     names = [str(c.get("name", f"case{i}")) for i, c in enumerate(all_cases)]
     if len(set(names)) != len(names):
         raise NodeError(f"fem.loads: case names must be unique, got {names}")
-    out = build_loads(mesh.vertices, mesh.faces, all_cases)
+    with kernel_errors():
+        out = build_loads(mesh.vertices, mesh.faces, all_cases)
     if not np.any(out.nodal) and not np.any(out.gravity):
         ctx.warn("fem.loads: every load case is zero")
     return out
@@ -201,7 +204,7 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
           supports_preset: SupportPreset = "lowest_ring_fixed",
           loads_preset: LoadPreset = "self_weight",
           allow_nonmanifold: bool = False,
-          ctx: Context = None) -> ShellOutputs:
+          ctx: Context | None = None) -> ShellOutputs:
     """Linear elastic shell analysis of a triangle mesh: displacements, stresses, principal field.
 
     Flat facets: membrane (CST + drilling penalty, or ANDES OPT with drilling rotations) + DKT
@@ -232,11 +235,13 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
         if supports_preset == "none":
             raise NodeError("fem.shell: no supports; connect fem.supports or set "
                             "supports_preset")
-        supports = build_supports(V, F, SUPPORT_PRESETS[supports_preset])
+        with kernel_errors():
+            supports = build_supports(V, F, SUPPORT_PRESETS[supports_preset])
     if loads is None:
         if loads_preset == "none":
             raise NodeError("fem.shell: no loads; connect fem.loads or set loads_preset")
-        loads = build_loads(V, F, LOAD_PRESETS[loads_preset])
+        with kernel_errors():
+            loads = build_loads(V, F, LOAD_PRESETS[loads_preset])
     if supports.n_vertices != mesh.n_vertices:
         raise NodeError(f"fem.shell: the supports were made for {supports.n_vertices} vertices "
                         f"but the mesh has {mesh.n_vertices}; build them from the same mesh")
@@ -246,9 +251,11 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
     if loads.n_cases == 0:
         raise NodeError("fem.shell: the loads hold no load case")
     ctx.progress(0.05, "assembling")
-    res, warns = analyze(mesh, supports, loads, E=E, nu=nu, thickness=thickness,
-                         density=density, drill=drill, membrane=membrane, envelope_p=envelope_p,
-                         allow_nonmanifold=allow_nonmanifold, progress=ctx.progress)
+    with kernel_errors():
+        res, warns = analyze(mesh, supports, loads, E=E, nu=nu, thickness=thickness,
+                             density=density, drill=drill, membrane=membrane,
+                             envelope_p=envelope_p, allow_nonmanifold=allow_nonmanifold,
+                             progress=ctx.progress)
     for w in warns:
         ctx.warn(w)
     try:

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 
 from .assemble import assemble_stiffness, check_mesh, connected_components
 from .supports import rigid_body_problems
@@ -33,7 +33,7 @@ class Solution:
 
 
 def check_supports(V: np.ndarray, F: np.ndarray, fixed: np.ndarray) -> None:
-    """Raise NodeError when some face-connected part can still move as a rigid body."""
+    """Raise KernelError when some face-connected part can still move as a rigid body."""
     k, lab = connected_components(V.shape[0], F)
     msgs = []
     for c in range(k):
@@ -43,8 +43,8 @@ def check_supports(V: np.ndarray, F: np.ndarray, fixed: np.ndarray) -> None:
             where = "" if k == 1 else f" (part {c} of {k}: vertices {ids[0]}…, {len(ids)} in all)"
             msgs.append(f"the structure{where} can still " + ", ".join(probs))
     if msgs:
-        raise NodeError("not enough supports: " + "; ".join(msgs)
-                        + ". Add supports (fem.supports) that stop these motions.")
+        raise KernelError("not enough supports: " + "; ".join(msgs)
+                          + ". Add supports (fem.supports) that stop these motions.")
 
 
 def self_weight_loads(V: np.ndarray, F: np.ndarray, area: np.ndarray, density: float,
@@ -144,17 +144,17 @@ def solve_linear(V: np.ndarray, F: np.ndarray, *, E: float, nu: float, t, densit
             hint = ("drill is 0, so the in-plane rotation of coplanar facets is free: use a "
                     "small drill such as 1e-3" if drill <= 0 and membrane == "cst" else
                     "look for parts held only along a line of pins, or DOFs no element stiffens")
-            raise NodeError("fem.shell: the stiffness matrix is singular although the supports "
-                            f"stop all rigid motions: the model has a mechanism; {hint} "
-                            f"({exc})") from None
+            raise KernelError("fem.shell: the stiffness matrix is singular although the supports "
+                              f"stop all rigid motions: the model has a mechanism; {hint} "
+                              f"({exc})") from None
         tm["factorize"] = time.perf_counter() - t1
         if progress:
             progress(0.7, "factorized")
         rhs = Fext[nonzero][:, free].T[perm]
         sol = lu.solve(np.ascontiguousarray(rhs)).reshape(rhs.shape)
         if not np.isfinite(sol).all():
-            raise NodeError("fem.shell: the solve produced non-finite displacements; the mesh "
-                            "has a mechanism or the material parameters are invalid")
+            raise KernelError("fem.shell: the solve produced non-finite displacements; the mesh "
+                              "has a mechanism or the material parameters are invalid")
         resid = np.abs(Kff @ sol - rhs).max() / max(np.abs(rhs).max(), 1e-300)
         if resid > 1e-6:
             warnings.append(f"linear solve residual {resid:.2e} is large; the model is badly "

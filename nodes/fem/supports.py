@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.geometry.operators import boundary_loops
 
 __all__ = ["select_vertices", "support_mask", "rigid_body_problems", "DOF_NAMES",
@@ -51,15 +51,15 @@ SUPPORT_PRESETS: dict[str, list[dict]] = {
 def _axis(spec: dict, default: str = "z") -> int:
     a = str(spec.get("axis", default)).lower()
     if a not in _AXES:
-        raise NodeError(f"selector {spec!r}: axis must be x, y or z, got {a!r}")
+        raise KernelError(f"selector {spec!r}: axis must be x, y or z, got {a!r}")
     return _AXES[a]
 
 
 def select_vertices(V: np.ndarray, F: np.ndarray, spec: dict) -> np.ndarray:
     """Vertex ids (sorted, unique) chosen by a selector dict (see the module docstring)."""
     if not isinstance(spec, dict):
-        raise NodeError(f"a selector must be a mapping like {{select: lowest, axis: z}}, "
-                        f"got {spec!r}")
+        raise KernelError(f"a selector must be a mapping like {{select: lowest, axis: z}}, "
+                          f"got {spec!r}")
     V = np.asarray(V, float)
     n = V.shape[0]
     default = next((k for k in ("ids", "points", "box") if spec.get(k) is not None), "lowest")
@@ -80,7 +80,7 @@ def select_vertices(V: np.ndarray, F: np.ndarray, spec: dict) -> np.ndarray:
     elif kind == "boundary":
         loops = boundary_loops(F)
         if not loops:
-            raise NodeError("selector 'boundary': the mesh is closed (no boundary loop)")
+            raise KernelError("selector 'boundary': the mesh is closed (no boundary loop)")
         which = spec.get("loop", 0)
         if which == "all":
             ids = np.concatenate(loops)
@@ -92,20 +92,20 @@ def select_vertices(V: np.ndarray, F: np.ndarray, spec: dict) -> np.ndarray:
             try:
                 ids = loops[int(which)]
             except (IndexError, ValueError, TypeError):
-                raise NodeError(f"selector 'boundary': loop {which!r} does not exist "
-                                f"(the mesh has {len(loops)} boundary loops)") from None
+                raise KernelError(f"selector 'boundary': loop {which!r} does not exist "
+                                  f"(the mesh has {len(loops)} boundary loops)") from None
     elif kind == "box":
         box = np.asarray(spec.get("box"), float)
         if box.shape != (2, 3):
-            raise NodeError(f"selector 'box' needs box: [[xmin, ymin, zmin], [xmax, ymax, zmax]], "
-                            f"got {spec.get('box')!r}")
+            raise KernelError("selector 'box' needs box: [[xmin, ymin, zmin], [xmax, ymax, "
+                              f"zmax]], got {spec.get('box')!r}")
         lo, hi = box.min(0), box.max(0)
         ids = np.nonzero(np.all((V >= lo) & (V <= hi), axis=1))[0]
     elif kind == "ids":
         ids = np.asarray(spec.get("ids", []), dtype=np.int64).ravel()
         if ids.size and (ids.min() < 0 or ids.max() >= n):
-            raise NodeError(f"selector 'ids': ids must lie in [0, {n}), got "
-                            f"{ids[(ids < 0) | (ids >= n)][:5].tolist()}")
+            raise KernelError(f"selector 'ids': ids must lie in [0, {n}), got "
+                              f"{ids[(ids < 0) | (ids >= n)][:5].tolist()}")
     elif kind == "points":
         P = np.asarray(spec.get("points", []), float).reshape(-1, 3)
         from scipy.spatial import cKDTree
@@ -113,16 +113,16 @@ def select_vertices(V: np.ndarray, F: np.ndarray, spec: dict) -> np.ndarray:
         d, ids = cKDTree(V).query(P)
         if tol is not None and np.any(d > float(tol)):
             far = P[d > float(tol)][0].tolist()
-            raise NodeError(f"selector 'points': point {far} is {d.max():.3g} m from the mesh, "
-                            f"more than tol {tol}")
+            raise KernelError(f"selector 'points': point {far} is {d.max():.3g} m from the mesh, "
+                              f"more than tol {tol}")
     elif kind == "all":
         ids = np.arange(n)
     else:
-        raise NodeError(f"unknown selector {kind!r}: use lowest, highest, boundary, box, ids, "
-                        "points or all")
+        raise KernelError(f"unknown selector {kind!r}: use lowest, highest, boundary, box, ids, "
+                          "points or all")
     ids = np.unique(np.asarray(ids, dtype=np.int64))
     if ids.size == 0:
-        raise NodeError(f"selector {spec!r} chose no vertex; widen tol or the box")
+        raise KernelError(f"selector {spec!r} chose no vertex; widen tol or the box")
     return ids
 
 
@@ -137,7 +137,7 @@ def _dof_mask(spec: dict) -> np.ndarray:
         m = np.zeros(6, bool)
         for name in d:
             if name not in DOF_NAMES:
-                raise NodeError(f"support dofs: unknown DOF {name!r}; use {', '.join(DOF_NAMES)}")
+                raise KernelError(f"support dofs: unknown DOF {name!r}; use {', '.join(DOF_NAMES)}")
             m[DOF_NAMES.index(name)] = True
         return m
     kind = str(spec.get("kind", "fixed")).lower()
@@ -154,8 +154,8 @@ def _dof_mask(spec: dict) -> np.ndarray:
         m[3 + (ax + 1) % 3] = True
         m[3 + (ax + 2) % 3] = True
     else:
-        raise NodeError(f"unknown support kind {kind!r}: use fixed, pinned, roller, symmetry, "
-                        "or give dofs")
+        raise KernelError(f"unknown support kind {kind!r}: use fixed, pinned, roller, symmetry, "
+                          "or give dofs")
     return m
 
 

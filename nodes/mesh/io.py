@@ -13,11 +13,11 @@ decode strips.
 
 Bad input, decided once for every format:
 
-- empty file, no vertices, or no faces: :class:`NodeError` (what is missing, how to fix it);
-- face indices out of range: :class:`NodeError` naming the offending face ids;
+- empty file, no vertices, or no faces: :class:`KernelError` (what is missing, how to fix it);
+- face indices out of range: :class:`KernelError` naming the offending face ids;
 - NaN/inf coordinates: with ``repair=True`` the faces that use such vertices are dropped (and
   the vertices with them) and a warning names the vertex ids; with ``repair=False`` a
-  NodeError names them;
+  KernelError names them;
 - polygons and triangle strips: triangulated (no warning, this is normal content);
 - degenerate faces (repeated index or zero area), duplicate faces (same vertex set) and
   unreferenced vertices: removed with a warning that gives the counts (``repair=False``:
@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from fabflow.engine import NodeError
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.types import Mesh
 
 __all__ = ["LoadResult", "load_mesh", "read_arrays", "clean_mesh", "mesh_stats",
@@ -212,8 +212,8 @@ def decode_tristrips(strips: np.ndarray | list) -> np.ndarray:
 
 # ---------------------------------------------------------------------------------------------
 # readers
-def _bad(path: str, what: str, fix: str) -> NodeError:
-    return NodeError(f"{path}: {what}. {fix}")
+def _bad(path: str, what: str, fix: str) -> KernelError:
+    return KernelError(f"{path}: {what}. {fix}")
 
 
 def _read_obj(path: str) -> tuple[np.ndarray, np.ndarray, int]:
@@ -271,7 +271,7 @@ def _read_off(path: str) -> tuple[np.ndarray, np.ndarray, int]:
         raise _bad(path, f"not an OFF file (first line {lines[0]!r})", "Check the file type.")
     try:
         V, polys = _read_off_lines(path, lines)
-    except NodeError:
+    except KernelError:
         # token stream: vertices of 3 coordinates (+ normals/colours), faces 'k i1 .. ik'
         # without colours
         tokens = (m.group(6) + " " + " ".join(lines[1:])).split()
@@ -558,10 +558,10 @@ def read_arrays(path: str) -> tuple[np.ndarray, np.ndarray, int]:
     """Raw ``(vertices, triangles, polygon count)`` of a mesh file, before any checking."""
     p = str(path)
     if not os.path.exists(p):
-        raise NodeError(f"{p}: no such file. Check the path (relative paths start from the "
-                        "folder the graph runs in).")
+        raise KernelError(f"{p}: no such file. Check the path (relative paths start from the "
+                          "folder the graph runs in).")
     if os.path.isdir(p):
-        raise NodeError(f"{p}: is a folder, not a mesh file. Name the file itself.")
+        raise KernelError(f"{p}: is a folder, not a mesh file. Name the file itself.")
     if os.path.getsize(p) == 0:
         raise _bad(p, "the file is empty (0 bytes)", "Export the mesh again.")
     ext = Path(p).suffix.lower()
@@ -572,7 +572,7 @@ def read_arrays(path: str) -> tuple[np.ndarray, np.ndarray, int]:
             return _ply_arrays(p)
         if ext == ".off":
             return _read_off(p)
-    except NodeError:
+    except KernelError:
         raise
     except (ValueError, IndexError, KeyError, OverflowError, MemoryError) as e:
         raise _bad(p, f"the {ext[1:].upper()} data is malformed ({type(e).__name__}: {e})",
@@ -687,13 +687,13 @@ def clean_mesh(V: np.ndarray, F: np.ndarray, *, source: str = "mesh", repair: bo
     return V, F, warnings
 
 
-def load_mesh(path: str, *, repair: bool = True, ctx: Any = None) -> LoadResult:
+def load_mesh(path: str, *, repair: bool = True) -> LoadResult:
     """Read a mesh file (OBJ, PLY, STL, OFF, GLB, ...) into a checked triangle :class:`Mesh`.
 
-    ``ctx`` (a Context, optional) resolves the path (``ctx.resolve_path``). Raises NodeError
-    for files that cannot give a mesh; see the module docstring for what is repaired.
+    Raises KernelError for files that cannot give a mesh; see the module docstring for what is
+    repaired. (The ``mesh.load`` node resolves the path through its Context first.)
     """
-    p = ctx.resolve_path(path) if ctx is not None else str(path)
+    p = str(path)
     V, F, _ = read_arrays(p)
     V, F, warnings = clean_mesh(V, F, source=os.path.basename(p) or p, repair=repair)
     return LoadResult(Mesh(V, F, name=Path(p).stem), warnings)
@@ -703,8 +703,8 @@ def save_mesh(mesh: Mesh, path: str) -> str:
     """Write ``mesh`` with the format of ``path``'s extension (:data:`SAVE_FORMATS`)."""
     ext = Path(path).suffix.lower()
     if ext not in SAVE_FORMATS:
-        raise NodeError(f"{path}: cannot write '{ext or 'no extension'}' files. Use one of "
-                        f"{', '.join(SAVE_FORMATS)}.")
+        raise KernelError(f"{path}: cannot write '{ext or 'no extension'}' files. Use one of "
+                          f"{', '.join(SAVE_FORMATS)}.")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     import trimesh
 

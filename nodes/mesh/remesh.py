@@ -25,18 +25,15 @@ midpoint subdivision. The geometric steps are vectorized.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from typing import Annotated, Literal
+from collections.abc import Callable
 
 import numpy as np
+import trimesh
 
-from fabflow.engine import Context, NodeError, Range, Report, node
 from fabflow.nodes.geometry import operators as op
-from fabflow.nodes.types import Mesh
 
-__all__ = ["isotropic_remesh", "subdivide_decimate", "edge_length_stats", "remesh",
-           "RemeshResult"]
+__all__ = ["isotropic_remesh", "subdivide_decimate", "edge_length_stats"]
 
 
 def edge_length_stats(V, F) -> dict:
@@ -270,16 +267,18 @@ def _relax(V, F, fixed, project, iters: int = 1):
     return V
 
 
-def isotropic_remesh(V, F, target: float, iterations: int = 5, ctx: Context | None = None):
-    """Isotropic remeshing of (V, F) to edge length ``target``; returns (V, F)."""
+def isotropic_remesh(V, F, target: float, iterations: int = 5,
+                     progress: Callable[[float, str], None] | None = None):
+    """Isotropic remeshing of (V, F) to edge length ``target``; returns (V, F).
+
+    ``progress(fraction, message)`` is called after the splits and at the end of each round.
+    """
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64).reshape(-1, 3)
     project = _Projector(V, F)
     high, low = 4.0 / 3.0 * target, 4.0 / 5.0 * target
     # much too coarse: vectorized 1-to-4 midpoint subdivision first (midpoints lie on the
     # input faces), so that the edge-by-edge splits below only finish the job
-    import trimesh
-
     while edge_length_stats(V, F)["mean"] > 2.0 * high and F.shape[0] < 4e6:
         V, F = trimesh.remesh.subdivide(V, F)
     M = _Mesh(V, F)
@@ -297,8 +296,8 @@ def isotropic_remesh(V, F, target: float, iterations: int = 5, ctx: Context | No
             p = M.split(a, b)
             if math.dist(M.P[a], M.P[p]) > high:
                 queue += [(a, p), (p, b)]
-        if ctx is not None:
-            ctx.progress((it + 0.3) / iterations, f"remesh iteration {it + 1}: splits")
+        if progress is not None:
+            progress((it + 0.3) / iterations, f"remesh iteration {it + 1}: splits")
         # 2. collapse short edges (shortest first)
         e, _ = M.edges()
         P = np.array(M.P)
@@ -333,16 +332,14 @@ def isotropic_remesh(V, F, target: float, iterations: int = 5, ctx: Context | No
         faces = np.array([f for f in M.F if f is not None], dtype=np.int64)
         Vc = _relax(Vc, faces, np.array(M.fixed) | np.array([not s for s in M.vf]), project)
         M.P = [tuple(p) for p in Vc.tolist()]
-        if ctx is not None:
-            ctx.progress((it + 1) / iterations, f"remesh iteration {it + 1} done")
+        if progress is not None:
+            progress((it + 1) / iterations, f"remesh iteration {it + 1} done")
     return M.arrays()
 
 
 def subdivide_decimate(V, F, target: float):
     """Refine with trimesh.remesh.subdivide_to_size, then coarsen with open3d quadric
     decimation to ``area / (√3/4 · target²)`` faces; returns (V, F)."""
-    import trimesh
-
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64).reshape(-1, 3)
     stats = edge_length_stats(V, F)
@@ -362,75 +359,3 @@ def subdivide_decimate(V, F, target: float):
         om.remove_unreferenced_vertices()
         V, F = np.asarray(om.vertices), np.asarray(om.triangles, dtype=np.int64)
     return V, F
-
-
-@dataclasses.dataclass
-class RemeshResult:
-    mesh: Mesh  # the remeshed surface
-    report: Report  # achieved edge lengths (mean, min, max, std) against the target
-
-
-@node("mesh.remesh", version=1)
-def remesh(mesh: Mesh, *,
-           target_edge_length: Annotated[float, Range(0.0, None)] = 0.0,
-           relative_length: Annotated[float, Range(0.0, None)] = 1.0,
-           method: Literal["isotropic", "subdivide_decimate"] = "isotropic",
-           iterations: Annotated[int, Range(1, 50)] = 5,
-           ctx: Context = None) -> RemeshResult:
-    """Remesh to a target edge length (metres).
-
-    mesh: the triangle mesh
-    target_edge_length: the edge length to reach, metres; 0 means relative_length times the
-        input's mean edge length
-    relative_length: target as a multiple of the input mean edge length (when
-        target_edge_length is 0)
-    method: isotropic (split/collapse/flip/tangential relaxation, uniform triangles) or
-        subdivide_decimate (trimesh subdivision + open3d quadric decimation, faster, less
-        uniform)
-    iterations: isotropic remeshing rounds
-
-    The report gives the achieved mean/min/max/std edge length and a check that the mean is
-    within 15% of the target.
-    """
-    ctx = ctx or Context()
-    if mesh is None:
-        raise NodeError("mesh.remesh: no mesh connected")
-    V = np.asarray(mesh.vertices, float)
-    F = np.asarray(mesh.faces, np.int64)
-    if F.shape[0] == 0:
-        raise NodeError("mesh.remesh: the mesh has no faces")
-    if not np.isfinite(V).all():
-        raise NodeError("mesh.remesh: the mesh has non-finite coordinates (mesh.load with "
-                        "repair: true drops them)")
-    before = edge_length_stats(V, F)
-    L = float(target_edge_length) if target_edge_length > 0 else relative_length * before["mean"]
-    if not L > 0:
-        raise NodeError("mesh.remesh: target edge length must be positive (set "
-                        "target_edge_length or relative_length)")
-    diag = float(np.linalg.norm(V.max(0) - V.min(0)))
-    est_faces = before["faces"] * (before["mean"] / L) ** 2
-    if est_faces > 5e6:
-        raise NodeError(f"mesh.remesh: target {L:.3g} m would give about {est_faces:.2g} faces "
-                        f"(bounding diagonal {diag:.3g} m); choose a longer edge length")
-    if method == "isotropic":
-        V2, F2 = isotropic_remesh(V, F, L, iterations=int(iterations), ctx=ctx)
-    else:
-        V2, F2 = subdivide_decimate(V, F, L)
-    after = edge_length_stats(V2, F2)
-    rel = abs(after["mean"] - L) / L
-    if rel > 0.15:
-        ctx.warn(f"mesh.remesh: achieved mean edge length {after['mean']:.4g} m is "
-                 f"{100 * rel:.0f}% off the target {L:.4g} m")
-    ctx.log.info("mesh.remesh: mean edge %.4g m (target %.4g m), %d faces", after["mean"], L,
-                 after["faces"])
-    report = Report(
-        title="mesh.remesh",
-        figures={"target_edge_length": L, "mean_edge_length": after["mean"],
-                 "min_edge_length": after["min"], "max_edge_length": after["max"],
-                 "std_edge_length": after["std"], "faces": after["faces"],
-                 "vertices": after["vertices"], "input_mean_edge_length": before["mean"],
-                 "method": method},
-        checks={"mean_within_15_percent": {"passed": bool(rel <= 0.15),
-                                           "relative_error": rel}},
-    )
-    return RemeshResult(mesh=Mesh(V2, F2, name=mesh.name), report=report)

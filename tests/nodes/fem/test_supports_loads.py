@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from fabflow.engine import Context, NodeError
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.fem import benchmarks as B
 from fabflow.nodes.fem.loads import vertex_areas
 from fabflow.nodes.fem.nodes import loads, shell, supports
@@ -33,9 +34,9 @@ def test_selectors():
     assert len(box) == 9
     pts = select_vertices(V, F, {"points": [[0.26, 0.49, 0.01]]})
     assert np.allclose(V[pts[0]], [0.25, 0.5, 0.0])
-    with pytest.raises(NodeError, match="more than tol"):
+    with pytest.raises(KernelError, match="more than tol"):
         select_vertices(V, F, {"points": [[3.0, 0, 0]], "tol": 0.1})
-    with pytest.raises(NodeError, match="chose no vertex"):
+    with pytest.raises(KernelError, match="chose no vertex"):
         select_vertices(V, F, {"box": [[5, 5, 5], [6, 6, 6]]})
     m = _stool()
     low = select_vertices(m.vertices, m.faces, {"select": "boundary", "loop": "lowest"})
@@ -54,7 +55,7 @@ def test_support_kinds_and_masks():
     assert s.fixed[2].tolist() == [0, 0, 1, 1, 0, 0]
     assert s.fixed[3].tolist() == [1, 0, 0, 0, 0, 1]
     assert s.fixed[4].tolist() == [0, 1, 0, 0, 0, 0]
-    with pytest.raises(NodeError, match="unknown DOF"):
+    with pytest.raises(KernelError, match="unknown DOF"):
         build_supports(V, F, [{"ids": [0], "dofs": ["uw"]}])
 
 
@@ -74,7 +75,7 @@ def test_rigid_body_detection_stool(specs, phrase):
     if phrase is None:
         analyze(m, s, l, E=1e9, nu=0.3, thickness=0.01)
     else:
-        with pytest.raises(NodeError, match="not enough supports") as ei:
+        with pytest.raises(KernelError, match="not enough supports") as ei:
             analyze(m, s, l, E=1e9, nu=0.3, thickness=0.01)
         assert phrase in str(ei.value)
 
@@ -85,19 +86,19 @@ def test_rigid_body_messages_name_axes():
     l = build_loads(V, F, [{"name": "a", "loads": [{"type": "self_weight"}]}])
     # vertical rollers on the bottom ring: in-plane translations and rotation about z remain
     s = build_supports(V, F, [{"select": "lowest", "dofs": ["uz"]}])
-    with pytest.raises(NodeError) as ei:
+    with pytest.raises(KernelError) as ei:
         analyze(m, s, l, E=1e9, nu=0.3, thickness=0.01, density=1.0)
     msg = str(ei.value)
     assert "translate along x" in msg and "translate along y" in msg and "rotate about z" in msg
     assert "rotate about x" not in msg
     # one pinned vertex: rotations about that point remain
     s = build_supports(V, F, [{"ids": [0], "kind": "pinned"}])
-    with pytest.raises(NodeError, match="rotate about an axis along z through"):
+    with pytest.raises(KernelError, match="rotate about an axis along z through"):
         analyze(m, s, l, E=1e9, nu=0.3, thickness=0.01, density=1.0)
     # flat plate pinned along one straight edge: it can rotate about that edge (x axis)
     V2, F2 = _plate(4)
     s = build_supports(V2, F2, [{"select": "lowest", "axis": "y", "kind": "pinned"}])
-    with pytest.raises(NodeError, match="along x through"):
+    with pytest.raises(KernelError, match="along x through"):
         analyze(Mesh(V2, F2), s, build_loads(V2, F2, [{"name": "a", "loads": [
             {"type": "area_load", "q": [0, 0, -1]}]}]), E=1e9, nu=0.3, thickness=0.01)
 
@@ -108,7 +109,7 @@ def test_disconnected_part_reported():
     F2 = np.concatenate([F, F + len(V)])
     s = build_supports(V2, F2, [{"select": "lowest", "axis": "x", "kind": "fixed"}])
     l = build_loads(V2, F2, [{"name": "a", "loads": [{"type": "area_load", "q": [0, 0, 1]}]}])
-    with pytest.raises(NodeError, match="part 1 of 2"):
+    with pytest.raises(KernelError, match="part 1 of 2"):
         analyze(Mesh(V2, F2), s, l, E=1e9, nu=0.3, thickness=0.01)
 
 
@@ -118,10 +119,10 @@ def test_degenerate_and_nonmanifold_faces_reported():
     Fd = np.concatenate([F, [[0, len(V), 3]]])   # zero-area sliver on the x axis
     s = build_supports(Vd, Fd, [{"select": "lowest", "axis": "x", "kind": "fixed"}])
     l = build_loads(Vd, Fd, [{"name": "a", "loads": [{"type": "area_load", "q": [0, 0, 1]}]}])
-    with pytest.raises(NodeError, match=f"faces {len(F)} have"):
+    with pytest.raises(KernelError, match=f"faces {len(F)} have"):
         analyze(Mesh(Vd, Fd), s, l, E=1e9, nu=0.3, thickness=0.01)
     Fr = np.concatenate([F, [[0, 0, 1]]])
-    with pytest.raises(NodeError, match="repeat a vertex"):
+    with pytest.raises(KernelError, match="repeat a vertex"):
         analyze(Mesh(V, Fr), s.__class__(np.zeros((len(V), 6), bool)), build_loads(
             V, F, [{"name": "a", "loads": []}]), E=1e9, nu=0.3, thickness=0.01)
     # a fin on an interior edge: three faces share it
@@ -130,7 +131,7 @@ def test_degenerate_and_nonmanifold_faces_reported():
     Fn = np.concatenate([F, [[e[0], e[1], len(V)]]])
     s = build_supports(Vn, Fn, [{"select": "lowest", "axis": "x", "kind": "fixed"}])
     l = build_loads(Vn, Fn, [{"name": "a", "loads": [{"type": "area_load", "q": [0, 0, 1]}]}])
-    with pytest.raises(NodeError, match="non-manifold"):
+    with pytest.raises(KernelError, match="non-manifold"):
         analyze(Mesh(Vn, Fn), s, l, E=1e9, nu=0.3, thickness=0.01)
     r, _ = analyze(Mesh(Vn, Fn), s, l, E=1e9, nu=0.3, thickness=0.01, allow_nonmanifold=True)
     assert np.isfinite(r.displacements).all()

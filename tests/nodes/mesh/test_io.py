@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 from fabflow.engine import Context, NodeError, Report
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.mesh import io as mio
 from fabflow.nodes.mesh.nodes import info, load, save
 from fabflow.nodes.types import Mesh
@@ -116,7 +117,7 @@ def test_off_with_face_colours_and_wrapped_records(tmp_path):
     flat = " ".join(" ".join(map(str, q)) for q in QUAD_V)
     p = write(tmp_path, "w.off", f"OFF 6 2 0\n{flat}\n4 0 1 2 3 3 1 4 2\n")
     assert mio.load_mesh(p).mesh.n_faces == 3
-    with pytest.raises(NodeError, match="w2.off.*truncated"):
+    with pytest.raises(KernelError, match="w2.off.*truncated"):
         mio.load_mesh(write(tmp_path, "w2.off", f"OFF\n6 2 0\n{v}\n4 0 1 2\n"))
 
 
@@ -171,26 +172,26 @@ def test_obj_with_texture_and_missing_material(tmp_path):
 
 # --- bad files --------------------------------------------------------------------------------
 def test_empty_and_missing_files(tmp_path):
-    with pytest.raises(NodeError, match="empty"):
+    with pytest.raises(KernelError, match="empty"):
         mio.load_mesh(write(tmp_path, "e.obj", b""))
-    with pytest.raises(NodeError, match="no vertices"):
+    with pytest.raises(KernelError, match="no vertices"):
         mio.load_mesh(write(tmp_path, "c.obj", "# only a comment\n"))
-    with pytest.raises(NodeError, match="no faces"):
+    with pytest.raises(KernelError, match="no faces"):
         mio.load_mesh(write(tmp_path, "p.obj", "v 0 0 0\nv 1 0 0\n"))
-    with pytest.raises(NodeError, match="no such file"):
+    with pytest.raises(KernelError, match="no such file"):
         mio.load_mesh(str(tmp_path / "nothing.ply"))
-    with pytest.raises(NodeError, match="truncated"):
+    with pytest.raises(KernelError, match="truncated"):
         mio.load_mesh(write(tmp_path, "t.ply", ply_binary(QUAD_V, [[0, 1, 2]])[:-5]))
-    with pytest.raises(NodeError, match="t.ply"):
+    with pytest.raises(KernelError, match="t.ply"):
         mio.load_mesh(write(tmp_path, "t.ply", ply_binary(QUAD_V, [[0, 1, 2]])[:-5]))
 
 
 def test_indices_out_of_range_name_the_faces(tmp_path):
     p = write(tmp_path, "o.obj", obj_text(QUAD_V[:4], [[0, 1, 2], [0, 2, 3], [0, 2, 9]]))
-    with pytest.raises(NodeError, match=r"faces 2 use vertex indices outside 0\.\.3"):
+    with pytest.raises(KernelError, match=r"faces 2 use vertex indices outside 0\.\.3"):
         mio.load_mesh(p)
     p = write(tmp_path, "o.ply", ply_ascii(QUAD_V[:4], [[0, 1, 2], [-1, 2, 3]]))
-    with pytest.raises(NodeError, match="faces 1 "):
+    with pytest.raises(KernelError, match="faces 1 "):
         mio.load_mesh(p)
 
 
@@ -202,7 +203,7 @@ def test_nan_coordinates(tmp_path):
     assert r.mesh.n_faces == 3 and r.mesh.n_vertices == 5  # face [1, 4, 5] is gone
     assert np.all(np.isfinite(r.mesh.vertices))
     assert any("vertices 4 have NaN" in w for w in r.warnings)
-    with pytest.raises(NodeError, match="vertices 4 have NaN"):
+    with pytest.raises(KernelError, match="vertices 4 have NaN"):
         mio.load_mesh(p, repair=False)
 
 
@@ -324,5 +325,5 @@ def test_obj_indentation_vertex_colours_negative_indices(tmp_path):
     text = "  v 0 0 0\n\tv 1 0 0\nv 0 1 0 0.5 0.5 0.5\n # c\n  f -3 -2 -1\n\n"
     r = mio.load_mesh(write(tmp_path, "w.obj", text))
     assert r.mesh.faces.tolist() == [[0, 1, 2]] and r.mesh.n_vertices == 3
-    with pytest.raises(NodeError, match="lines \\[2\\]"):
+    with pytest.raises(KernelError, match="lines \\[2\\]"):
         mio.load_mesh(write(tmp_path, "bad.obj", "v 0 0 0\nv 1 x 0\nf 1 2 1\n"))

@@ -7,7 +7,8 @@ import pytest
 
 from fabflow.engine import Context, NodeError
 from fabflow.nodes.geometry import operators as op
-from fabflow.nodes.mesh.remesh import edge_length_stats, isotropic_remesh, remesh
+from fabflow.nodes.mesh.nodes import remesh
+from fabflow.nodes.mesh.remesh import edge_length_stats, isotropic_remesh
 from fabflow.nodes.types import Mesh
 
 
