@@ -41,7 +41,7 @@ from fabflow.nodes.frame.unit_loads import reassemble, unit_loads  # noqa: E402
 
 GRAPHS = Path(__file__).resolve().parents[1] / "graphs"
 MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
-           "fabflow.nodes.field.stripe_nodes", "fabflow.nodes.field.texture_nodes")
+           "fabflow.nodes.field.nodes")
 OPT = {"keep_collapse": True, "stress_screen": 0.97, "fixed_topology": True, "max_iter": 150}
 GIB = 1024**3
 

@@ -122,7 +122,7 @@ def frame_stripes(mesh: Mesh, tensors: np.ndarray, stress: np.ndarray | None = N
     """The ``frame.stripes`` kernel: mesh + per-vertex stress tensors (n, 3, 3) world or
     (n, 3) frame components -> :class:`FrameStripes`. ``stress`` (n,) overrides the von Mises
     magnitude used for the density. Raises ValueError on a stress-free surface."""
-    from fabflow.nodes.field import stripe_nodes as sn
+    from fabflow.nodes.field import nodes as sn
 
     V = np.asarray(mesh.vertices, float)
     F = np.asarray(mesh.faces, np.int64)

@@ -32,6 +32,8 @@ import dataclasses
 
 import numpy as np
 
+from fabflow.nodes.errors import KernelError
+
 from . import operators as op
 from .frames import any_perpendicular, vertex_tangent_frames
 
@@ -42,7 +44,7 @@ __all__ = ["Connectivity", "VertexFrames", "connectivity", "vertex_frames", "fra
 TWO_PI = 2.0 * np.pi
 
 
-class MeshTopologyError(ValueError):
+class MeshTopologyError(KernelError):
     """The mesh is not an oriented 2-manifold (with boundary) where the kernels need one."""
 
 

@@ -10,7 +10,7 @@ import pytest
 from fabflow.engine import NodeError
 from fabflow.engine.types import from_wire, read_value, write_value
 from fabflow.nodes.field import direction as dk
-from fabflow.nodes.field.stripe_nodes import direction
+from fabflow.nodes.field.nodes import direction
 from fabflow.nodes.field.types import DirectionField
 from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.geometry.frames import field_vectors
@@ -220,7 +220,7 @@ def test_cholmod_and_superlu_backends_agree(monkeypatch):
 
 
 def test_tiny_meshes_and_unreferenced_vertices():
-    from fabflow.nodes.field.stripe_nodes import stripes
+    from fabflow.nodes.field.nodes import stripes
 
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [5, 5, 5.0]])
     one = direction(Mesh(V[:3], np.array([[0, 1, 2]])))

@@ -8,7 +8,7 @@ import pytest
 
 from fabflow.engine import NodeError
 from fabflow.nodes.field import isolines as ik
-from fabflow.nodes.field.stripe_nodes import isolines
+from fabflow.nodes.field.nodes import isolines
 from fabflow.nodes.types import Mesh, Polylines, ScalarField
 from tests.nodes.field._field_meshes import flat_grid
 

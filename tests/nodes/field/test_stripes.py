@@ -10,7 +10,7 @@ from fabflow.engine.types import read_value, write_value
 from fabflow.nodes.field import direction as dk
 from fabflow.nodes.field import isolines as ik
 from fabflow.nodes.field import stripes as sk
-from fabflow.nodes.field.stripe_nodes import direction, isolines, stripes
+from fabflow.nodes.field.nodes import direction, isolines, stripes
 from fabflow.nodes.field.types import StripePattern
 from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.geometry.frames import field_vectors

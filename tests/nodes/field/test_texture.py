@@ -8,7 +8,7 @@ from matplotlib.image import imsave
 
 from fabflow.engine import Context, NodeError
 from fabflow.nodes.field import texture as tex
-from fabflow.nodes.field.texture_nodes import texture
+from fabflow.nodes.field.nodes import texture
 from fabflow.nodes.mesh.primitives import bust, grid, relief
 from fabflow.nodes.types import ScalarField
 

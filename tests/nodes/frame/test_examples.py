@@ -15,7 +15,7 @@ from fabflow.nodes.frame.fabrication import FabParams, check_report
 
 GRAPHS = Path(__file__).resolve().parents[3] / "graphs"
 MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
-           "fabflow.nodes.field.stripe_nodes", "fabflow.nodes.field.texture_nodes")
+           "fabflow.nodes.field.nodes")
 
 
 def _registry():

@@ -138,7 +138,7 @@ def test_frame_pictures_highlight_violations(tmp_path):
 def _run_graph(path, **inputs):
     reg = Registry()
     for mod in ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes",
-                "fabflow.nodes.frame.nodes", "fabflow.nodes.field.stripe_nodes"):
+                "fabflow.nodes.frame.nodes", "fabflow.nodes.field.nodes"):
         reg.add_module(mod)
     g = load_graph(path, reg)
     res = Engine(reg).run(g, inputs=inputs)
