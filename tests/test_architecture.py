@@ -320,3 +320,17 @@ def test_checker_finds_every_kind_of_import():
     assert kind("fabflow.nodes.fem.codecs") == "codecs"
     assert kind("fabflow.nodes.geometry.halfedge") == "geometry core"
     assert kind("fabflow.nodes.field.stripe_types") == kind("fabflow.nodes.errors") == "kernel"
+
+
+def test_no_module_loaded_under_a_bare_folder_name():
+    """Loading every node module (and the bridge) imports nothing as ``engine``/``nodes``/``server``
+    (a second copy of a module, with its own TYPE_REGISTRY)."""
+    from fabflow.engine.registry import Registry
+
+    reg = Registry()
+    reg.load_entry_points()
+    import fabflow.server.app  # noqa: F401
+
+    assert not reg.load_errors, reg.load_errors
+    stray = sorted(m for m in sys.modules if m.partition(".")[0] in BARE)
+    assert not stray, f"modules loaded under a bare folder name: {stray}"
