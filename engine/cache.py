@@ -2,7 +2,7 @@
 
 Entries are keyed by a task's content key (node type, version, params, fingerprints of the
 values flowing in). A second small index maps a task's structural key (the same, with the
-inputs' structural keys in place of their fingerprints: the Merkle chain of DESIGN.md) to its
+inputs' structural keys in place of their fingerprints: a Merkle chain over the graph) to its
 content key, so that unchanged graphs are recognised without hashing large inputs, and so that
 ``fabflow run --explain`` can say what would recompute without running anything.
 """

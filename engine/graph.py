@@ -1,6 +1,6 @@
 """Graph files: parsing YAML with source positions, subgraphs, and validation.
 
-A graph file (see DESIGN.md)::
+A graph file::
 
     fabflow: 1
     name: demo

@@ -67,7 +67,7 @@ _DONE = (NodeState.CACHED, NodeState.COMPUTED)
 
 @dataclasses.dataclass
 class Event:
-    """Something that happened during a run (see DESIGN.md, Execution)."""
+    """Something that happened during a run (docs/architecture.md, "From YAML to the wire")."""
 
     kind: EventKind
     run_id: str
