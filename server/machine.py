@@ -73,6 +73,9 @@ class ServerConfig:
     ping_interval: float | None = 20.0
 
 
+# A message as sent: text, one binary frame, or the parts of a fragmented binary message.
+Payload = str | bytes | list
+
 # ---------------------------------------------------------------------------------------------
 # actions
 class Action:
@@ -143,12 +146,12 @@ class Conn:
         self.session: Session | None = None
         self.hello_done = False
         self.closing = False
-        self.out: collections.deque[tuple[Any, int, bool]] = collections.deque()
+        self.out: collections.deque[tuple[Payload, int, bool]] = collections.deque()
         self.out_bytes = 0
         self.live_items = 0
         self.live_bytes = 0
 
-    def next_payload(self) -> str | bytes | list | None:
+    def next_payload(self) -> Payload | None:
         """The next payload to send (it stays queued until reported sent)."""
         if self.closing or not self.out:
             return None
@@ -208,7 +211,7 @@ class Bridge:
                     conn, payload)
         return self._take()
 
-    def sent(self, conn: Conn, payload: Any) -> list[Action]:
+    def sent(self, conn: Conn, payload: Payload) -> list[Action]:
         """The adapter sent ``payload`` (the head of ``conn``'s queue)."""
         if conn.out and conn.out[0][0] is payload:
             _, n, replay = conn.out.popleft()
@@ -310,7 +313,7 @@ class Bridge:
         self._dirty = {}
         return out
 
-    def _push(self, conn: Conn, payload: Any, replay: bool = False) -> None:
+    def _push(self, conn: Conn, payload: Payload, replay: bool = False) -> None:
         """Queue a payload. Replayed events (already bounded by the session log) do not count
         against the slow-client limits; live ones do."""
         if conn.closing:
@@ -361,7 +364,7 @@ class Bridge:
         seq = sess.log.last_seq + 1
         self._log(sess, f'{{"seq":{seq},"time":{self.clock()!r},' + body[1:])
 
-    def _log(self, sess: Session, payload: Any) -> None:
+    def _log(self, sess: Session, payload: Payload) -> None:
         entry = sess.log.append(payload)
         if sess.conn is not None:
             self._push(sess.conn, entry.payload)
