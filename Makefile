@@ -7,6 +7,10 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.fabflow-installed
+# The package's file list. The install is a strict editable one (a tree of links to the source
+# files, which static tools follow): editing a file needs nothing, a new or removed module needs
+# a reinstall. The list is rewritten only when it changes, and the install stamp depends on it.
+PKG_FILES := $(VENV)/.fabflow-files
 SYS_PKGS := coinor-libipopt-dev liblapack-dev libblas-dev pkg-config libusb-1.0-0 libgl1 \
             libgomp1 build-essential
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
@@ -18,7 +22,7 @@ else
   MARKERS := -m "not slow"
 endif
 
-.PHONY: all setup system demo test test-all bench serve lint clean
+.PHONY: all setup system demo test test-all bench serve lint clean FORCE
 
 all: test
 
@@ -32,10 +36,16 @@ system:
 	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
 
-$(STAMP): pyproject.toml setup.py | system
+$(PKG_FILES): FORCE
+	@mkdir -p $(VENV)
+	@find fabflow engine nodes server \( -name '*.py' -o -name '*.json' \) \
+	  -not -path '*/__pycache__/*' | LC_ALL=C sort > $@.new
+	@if cmp -s $@.new $@; then rm -f $@.new; else mv $@.new $@; fi
+
+$(STAMP): pyproject.toml $(PKG_FILES) | system
 	@[ -x $(BIN)/python ] || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
-	$(BIN)/python -m pip install -q -e ".[test]"
+	$(BIN)/python -m pip install -q -e ".[test]" --config-settings editable_mode=strict
 	@touch $(STAMP)
 
 setup: system $(STAMP)
@@ -55,8 +65,11 @@ bench: setup
 serve: setup
 	$(BIN)/fabflow serve --graphs graphs
 
+# ruff, then Pyright on import resolution only ([tool.pyright] in pyproject.toml): every
+# fabflow.* import resolves through the installed package
 lint: setup
 	$(BIN)/ruff check .
+	$(BIN)/python -m pyright --level error
 
 clean:
-	rm -rf out .pytest_cache .ruff_cache build *.egg-info
+	rm -rf out .pytest_cache .ruff_cache build *.egg-info $(STAMP)  # build/ holds the editable install's links

@@ -23,6 +23,7 @@ import logging
 import threading
 import traceback
 from collections.abc import Callable
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,6 @@ import websockets
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
-import fabflow
 from fabflow.engine.executors import Executor, make_executor
 from fabflow.engine.graph import GraphError
 from fabflow.engine.registry import Registry, default_registry
@@ -346,7 +346,7 @@ class BridgeServer:
 
 
 def _server_name() -> str:
-    return f"fabflow/{fabflow.__version__} websockets/{websockets.__version__}"
+    return f"fabflow/{version('fabflow')} websockets/{websockets.__version__}"
 
 
 async def run_server(config: ServerConfig, registry: Registry | None = None,
