@@ -1,4 +1,5 @@
-"""Shell benchmarks with the references' own numbers (REFERENCES.md, section Shells)."""
+"""Shell benchmarks with the published reference numbers (Scordelis-Lo roof, pinched cylinder,
+square plates: the figures in nodes/fem/benchmarks.py)."""
 
 import numpy as np
 import pytest

@@ -30,7 +30,7 @@ def flat_grid(nx=15, ny=12, jitter=0.25, seed=1):
     return _flat_grid(nx, ny, 1.3, 1.0, jitter, seed)
 
 
-# REFERENCES.md: level-3 icosphere, prototype values printed to 3 decimals. The tolerance 2e-3
+# Measured with a prototype on a level-3 icosphere, printed to 3 decimals. The tolerance 2e-3
 # covers the rounding of the quoted figures plus the choice of lumped mass (barycentric here).
 @pytest.mark.parametrize("n,expected", [(1, 1.000), (2, 1.994), (4, 3.964)])
 def test_sphere_smallest_eigenvalue_and_index_sum(n, expected):

@@ -25,7 +25,7 @@ def test_sphere_against_great_circles_and_potpourri3d(sphere10k):
     src = [0, 1234, 7777]
     D = H.distances([[s] for s in src])
     errs = [np.abs(D[:, j] - _great_circle(V, s)).max() for j, s in enumerate(src)]
-    # REFERENCES.md: max error about 0.019 for libigl and potpourri3d on this mesh
+    # libigl's and potpourri3d's heat geodesics have a max error of about 0.019 on this mesh
     assert max(errs) < 0.025, errs
     pp3d = pytest.importorskip("potpourri3d")
     robust = pp3d.MeshHeatMethodDistanceSolver(V, F)  # default: intrinsic Delaunay
