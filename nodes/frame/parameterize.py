@@ -157,6 +157,101 @@ def _solve(V, F, fixed, vals, g_dir, dens_f, area):
     return s, h
 
 
+def _stripe_data(a, label):
+    """The unit's line field and the two stripe densities (from ``frame.decompose``)."""
+    need = ("direction", "density_cont", "density_straight")
+    if any(k not in a for k in need):
+        raise ParameterizeError(f"{label}: the patch carries no stripe data; make the units "
+                                "with frame.decompose")
+    return (np.asarray(a["direction"], float), np.asarray(a["density_cont"], float),
+            np.asarray(a["density_straight"], float))
+
+
+def _single_loop(F, label):
+    loops = op.boundary_loops(F)
+    if len(loops) != 1:
+        raise ParameterizeError(
+            f"{label} has {len(loops)} boundary loops; every unit must be a disk with one "
+            "boundary (a band or a closed surface needs a cut: add a seed point)")
+    return loops[0]
+
+
+def _segment_labels(n, ci):
+    """Per boundary position the segment 0..3 it belongs to, split at the corners ``ci``."""
+    segment = np.zeros(n, np.int64)
+    for s_, (i0, i1) in enumerate(zip(ci, np.roll(ci, -1), strict=True)):
+        if s_ < 3:
+            segment[i0:i1] = s_
+        else:
+            segment[i0:] = 3
+            segment[:ci[0]] = 3
+    return segment
+
+
+def _alignment(V, d, ids):
+    """How nearly a vertex path runs along the line field d (1: along it, 0: across)."""
+    P = V[ids]
+    e = np.diff(P, axis=0)
+    ln = np.linalg.norm(e, axis=1)
+    dm = 0.5 * (d[ids[:-1]] + d[ids[1:]] * np.sign(np.einsum(
+        "ij,ij->i", d[ids[:-1]], d[ids[1:]]))[:, None])
+    dm /= np.maximum(np.linalg.norm(dm, axis=1, keepdims=True), 1e-300)
+    return float(np.sum(np.abs(np.einsum("ij,ij->i", e, dm)))) / max(ln.sum(), 1e-300)
+
+
+def _segment_roles(V, segs, al):
+    """The segments of the 0 and 1 values of u and v: (pair_u, pair_v, u0, u1, v0, v1)."""
+    pair_u = (0, 2) if al[0] + al[2] >= al[1] + al[3] else (1, 3)
+    pair_v = tuple(s_ for s_ in range(4) if s_ not in pair_u)
+    zmean = [V[sg, 2].mean() for sg in segs]
+    u0, u1 = sorted(pair_u, key=lambda s_: zmean[s_])
+    # v = 0 on the segment that follows u0 in loop order (a consistent handedness)
+    v0 = (u0 + 1) % 4 if (u0 + 1) % 4 in pair_v else (u0 - 1) % 4
+    v1 = [s_ for s_ in pair_v if s_ != v0][0]
+    return pair_u, pair_v, u0, u1, v0, v1
+
+
+def _fixed_set(V, segs, s0, s1, others, dens, cut_v, zipper, zipped):
+    """Dirichlet vertices and values: 0 on segment s0, 1 on s1, and the zipper values on
+    those of ``others`` that are cuts (appended to ``zipped``)."""
+    ids = [segs[s0], segs[s1]]
+    vals = [np.zeros(len(segs[s0])), np.ones(len(segs[s1]))]
+    for so in others:
+        sg = segs[so]
+        if not zipper or len(sg) <= 2 or cut_v[sg[1:-1]].mean() < 0.5:
+            continue
+        # orient from the end touching s0 to the end touching s1
+        if sg[0] in set(segs[s1].tolist()):
+            sg = sg[::-1]
+        z, _ = _zipper_values(V, sg, dens)
+        ids.append(sg[1:-1])
+        vals.append(z[1:-1])
+        zipped.append(int(so))
+    ids = np.concatenate(ids)
+    vals = np.concatenate(vals)
+    uq, inv = np.unique(ids, return_inverse=True)
+    vv = np.bincount(inv, weights=vals, minlength=len(uq)) / np.bincount(inv)
+    return uq, vv
+
+
+def _levels(V, F, area, f, dens_f, hmin, what, label):
+    """(area-weighted median of the target gap count, largest count above the minimum
+    spacing ``hmin``, the unit's narrow width across the isolines of f)."""
+    gm = np.linalg.norm(_grad(V, F, f), axis=1)
+    ok = gm > 1e-9
+    if not ok.any():
+        raise ParameterizeError(f"{label}: the {what} parameterization is constant")
+    target = dens_f[ok] / gm[ok]  # gaps for the target spacing, per face
+    w = area[ok]
+    o = np.argsort(target)
+    cw = np.cumsum(w[o])
+    med = float(target[o][np.searchsorted(cw, 0.5 * cw[-1])])
+    g98 = float(np.quantile(gm[ok], 0.98))
+    width = 1.0 / g98  # narrow width of the unit across the bars (98 %)
+    nmax = int(np.floor(width / hmin + 1e-9))
+    return med, nmax, width
+
+
 def parameterize(unit: Patch, *, corners=None, zipper: bool = True,
                  straight_min: float = 0.028, cont_min: float = 0.015,
                  n_u: int = 0, n_v: int = 0, name: str = "") -> UnitParameterization:
@@ -166,47 +261,13 @@ def parameterize(unit: Patch, *, corners=None, zipper: bool = True,
     a = unit.attrs
     uid = int(a.get("unit", unit.index))
     label = name or f"unit {uid}"
-    need = ("direction", "density_cont", "density_straight")
-    if any(k not in a for k in need):
-        raise ParameterizeError(f"{label}: the patch carries no stripe data; make the units "
-                                "with frame.decompose")
-    d = np.asarray(a["direction"], float)
-    nu_c = np.asarray(a["density_cont"], float)
-    nu_s = np.asarray(a["density_straight"], float)
-    loops = op.boundary_loops(F)
-    if len(loops) != 1:
-        raise ParameterizeError(
-            f"{label} has {len(loops)} boundary loops; every unit must be a disk with one "
-            "boundary (a band or a closed surface needs a cut: add a seed point)")
-    loop = loops[0]
+    d, nu_c, nu_s = _stripe_data(a, label)
+    loop = _single_loop(F, label)
     ci = choose_corners(V, loop, a.get("corner"), corners)
-    n = len(loop)
-    segment = np.zeros(n, np.int64)
-    for s_, (i0, i1) in enumerate(zip(ci, np.roll(ci, -1), strict=True)):
-        if s_ < 3:
-            segment[i0:i1] = s_
-        else:
-            segment[i0:] = 3
-            segment[:ci[0]] = 3
+    segment = _segment_labels(len(loop), ci)
     segs = [segment_vertices(loop, segment, s_) for s_ in range(4)]
-
-    def align(ids):
-        P = V[ids]
-        e = np.diff(P, axis=0)
-        ln = np.linalg.norm(e, axis=1)
-        dm = 0.5 * (d[ids[:-1]] + d[ids[1:]] * np.sign(np.einsum(
-            "ij,ij->i", d[ids[:-1]], d[ids[1:]]))[:, None])
-        dm /= np.maximum(np.linalg.norm(dm, axis=1, keepdims=True), 1e-300)
-        return float(np.sum(np.abs(np.einsum("ij,ij->i", e, dm)))) / max(ln.sum(), 1e-300)
-
-    al = [align(sg) for sg in segs]
-    pair_u = (0, 2) if al[0] + al[2] >= al[1] + al[3] else (1, 3)
-    pair_v = tuple(s_ for s_ in range(4) if s_ not in pair_u)
-    zmean = [V[sg, 2].mean() for sg in segs]
-    u0, u1 = sorted(pair_u, key=lambda s_: zmean[s_])
-    # v = 0 on the segment that follows u0 in loop order (a consistent handedness)
-    v0 = (u0 + 1) % 4 if (u0 + 1) % 4 in pair_v else (u0 - 1) % 4
-    v1 = [s_ for s_ in pair_v if s_ != v0][0]
+    al = [_alignment(V, d, sg) for sg in segs]
+    pair_u, pair_v, u0, u1, v0, v1 = _segment_roles(V, segs, al)
     cut_v = np.asarray(a.get("cut_vertex", np.zeros(len(V), bool)), bool)
     dirs_f, N = face_directions(V, F, d)
     perp_f = np.cross(N, dirs_f)
@@ -214,50 +275,13 @@ def parameterize(unit: Patch, *, corners=None, zipper: bool = True,
     nuc_f = nu_c[F].mean(1)
     nus_f = nu_s[F].mean(1)
     zipped = []
-
-    def fixed_set(s0, s1, others, dens):
-        ids = [segs[s0], segs[s1]]
-        vals = [np.zeros(len(segs[s0])), np.ones(len(segs[s1]))]
-        for so in others:
-            sg = segs[so]
-            if not zipper or len(sg) <= 2 or cut_v[sg[1:-1]].mean() < 0.5:
-                continue
-            # orient from the end touching s0 to the end touching s1
-            if sg[0] in set(segs[s1].tolist()):
-                sg = sg[::-1]
-            z, _ = _zipper_values(V, sg, dens)
-            ids.append(sg[1:-1])
-            vals.append(z[1:-1])
-            zipped.append(int(so))
-        ids = np.concatenate(ids)
-        vals = np.concatenate(vals)
-        uq, inv = np.unique(ids, return_inverse=True)
-        vv = np.bincount(inv, weights=vals, minlength=len(uq)) / np.bincount(inv)
-        return uq, vv
-
-    fu, vu = fixed_set(u0, u1, pair_v, nu_c)
+    fu, vu = _fixed_set(V, segs, u0, u1, pair_v, nu_c, cut_v, zipper, zipped)
     u, _ = _solve(V, F, fu, vu, perp_f, nuc_f, area)
-    fv, vv = fixed_set(v0, v1, pair_u, nu_s)
+    fv, vv = _fixed_set(V, segs, v0, v1, pair_u, nu_s, cut_v, zipper, zipped)
     v, _ = _solve(V, F, fv, vv, dirs_f, nus_f, area)
     u = np.clip(u, 0.0, 1.0)
     v = np.clip(v, 0.0, 1.0)
-
-    def levels(f, dens_f, hmin, what):
-        gm = np.linalg.norm(_grad(V, F, f), axis=1)
-        ok = gm > 1e-9
-        if not ok.any():
-            raise ParameterizeError(f"{label}: the {what} parameterization is constant")
-        target = dens_f[ok] / gm[ok]  # gaps for the target spacing, per face
-        w = area[ok]
-        o = np.argsort(target)
-        cw = np.cumsum(w[o])
-        med = float(target[o][np.searchsorted(cw, 0.5 * cw[-1])])
-        g98 = float(np.quantile(gm[ok], 0.98))
-        width = 1.0 / g98  # narrow width of the unit across the bars (98 %)
-        nmax = int(np.floor(width / hmin + 1e-9))
-        return med, nmax, width
-
-    med_u, nmax_u, width_u = levels(u, nuc_f, straight_min, "first")
+    med_u, nmax_u, width_u = _levels(V, F, area, u, nuc_f, straight_min, "first", label)
     if nmax_u < 1:
         raise ParameterizeError(
             f"{label} is too narrow for two continuous bars: it is about {width_u * 1e3:.0f} mm "
@@ -267,7 +291,7 @@ def parameterize(unit: Patch, *, corners=None, zipper: bool = True,
     zip_v = any(z in pair_u for z in zipped)
     nu_auto = a.get("zip_n_cont") if zip_u and a.get("zip_n_cont") else round(med_u)
     nu_ = int(n_u) if n_u else int(np.clip(nu_auto, 1, nmax_u))
-    med_v, nmax_v, width_v = levels(v, nus_f, 2 * cont_min, "second")
+    med_v, nmax_v, width_v = _levels(V, F, area, v, nus_f, 2 * cont_min, "second", label)
     nv_auto = a.get("zip_n_straight") if zip_v and a.get("zip_n_straight") else round(med_v)
     nv_ = int(n_v) if n_v else int(np.clip(nv_auto, 1, max(nmax_v, 1)))
     figs = {"unit": uid, "n_u": nu_, "n_v": nv_, "target_n_u": med_u, "max_n_u": nmax_u,
