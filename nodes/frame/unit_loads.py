@@ -98,16 +98,13 @@ def _extreme(P: np.ndarray, axis: str, side: str, tol: float) -> np.ndarray:
     return c <= c.min() + tol
 
 
-def assemble_units(units: list[Frame], *, merge_tol: float = 1e-3, zip_tol: float = 0.02,
-                   support: str = "frame", support_axis: str = "z",
-                   support_tol: float = 0.03) -> Assembly:
-    """One frame of the whole structure from unit frames (see the module docstring)."""
-    if not units:
-        raise KernelError("frame.unit_loads: no unit frames given")
+def _merge_nodes(units: list[Frame], merge_tol: float):
+    """Nodes of different units within merge_tol become one (union-find): the merged
+    positions (k, 3), per unit its global node ids, the multiplicity of every global node
+    (how many units contain it) and the number of merges."""
     P_all = np.concatenate([u.nodes for u in units])
     owner = np.concatenate([np.full(u.n_nodes, i) for i, u in enumerate(units)])
     offs = np.cumsum([0] + [u.n_nodes for u in units])
-    # union-find merge of nodes of different units within merge_tol
     parent = np.arange(len(P_all))
 
     def find(i):
@@ -133,22 +130,16 @@ def assemble_units(units: list[Frame], *, merge_tol: float = 1e-3, zip_tol: floa
     np.add.at(P, gid, P_all)
     P /= cnt[:, None]
     node_map = [gid[offs[i]:offs[i + 1]] for i in range(len(units))]
-    # multiplicity: how many units contain each global node
     mult = np.zeros(k, np.int64)
     for nm in node_map:
         mult[np.unique(nm)] += 1
-    # bars
-    bars, kind, diam, area, chains, bar_map = [], [], [], [], [], []
-    nb = 0
-    for u, nm in zip(units, node_map, strict=True):
-        bars.append(nm[u.bars])
-        kind.append(u.bar_kind)
-        diam.append(u.diameter)
-        area.append(u.area)
-        chains += [nm[c] for c in u.chains]
-        bar_map.append(np.arange(nb, nb + u.n_bars))
-        nb += u.n_bars
-    # zipper connectors: chain ends on a cut without a partner within merge_tol
+    return P, node_map, mult, merged
+
+
+def _add_connectors(units, node_map, P, mult, zip_tol, bars, kind, diam, area, chains) -> int:
+    """Zipper connectors: chain ends on a cut without a partner within merge_tol joined to the
+    nearest lonely chain end of another unit within zip_tol (appended to the bar lists);
+    returns how many."""
     ends = []
     for ui, (u, nm) in enumerate(zip(units, node_map, strict=True)):
         for c in u.chains:
@@ -157,35 +148,38 @@ def assemble_units(units: list[Frame], *, merge_tol: float = 1e-3, zip_tol: floa
             for e in (c[0], c[-1]):
                 ends.append((ui, int(nm[e]), float(u.diameter[_chain_bar(u, c, e)])))
     n_conn = 0
-    if ends and len(units) > 1:
-        E = np.array([e[1] for e in ends])
-        EU = np.array([e[0] for e in ends])
-        lonely = mult[E] == 1
-        if lonely.any():
-            t = cKDTree(P[E])
-            seen = set()
-            for i in np.flatnonzero(lonely):
-                dist, js = t.query(P[E[i]], k=min(8, len(E)))
-                for d, j in zip(np.atleast_1d(dist), np.atleast_1d(js), strict=True):
-                    if d > zip_tol:
-                        break
-                    if EU[j] == EU[i] or not lonely[j] or E[j] == E[i]:
-                        continue
-                    key = (min(E[i], E[j]), max(E[i], E[j]))
-                    if key not in seen:
-                        seen.add(key)
-                        bars.append(np.array([key]))
-                        kind.append(np.array([CONTINUOUS]))
-                        diam.append(np.array([ends[i][2]]))
-                        area.append(np.array([np.pi * ends[i][2] ** 2 / 4]))
-                        chains.append(np.array(key))
-                        n_conn += 1
-                    break
-    bars = np.concatenate(bars)
-    kind = np.concatenate(kind)
-    diam = np.concatenate(diam)
-    area = np.concatenate(area)
-    # supports
+    if not ends or len(units) <= 1:
+        return n_conn
+    E = np.array([e[1] for e in ends])
+    EU = np.array([e[0] for e in ends])
+    lonely = mult[E] == 1
+    if not lonely.any():
+        return n_conn
+    t = cKDTree(P[E])
+    seen = set()
+    for i in np.flatnonzero(lonely):
+        dist, js = t.query(P[E[i]], k=min(8, len(E)))
+        for d, j in zip(np.atleast_1d(dist), np.atleast_1d(js), strict=True):
+            if d > zip_tol:
+                break
+            if EU[j] == EU[i] or not lonely[j] or E[j] == E[i]:
+                continue
+            key = (min(E[i], E[j]), max(E[i], E[j]))
+            if key not in seen:
+                seen.add(key)
+                bars.append(np.array([key]))
+                kind.append(np.array([CONTINUOUS]))
+                diam.append(np.array([ends[i][2]]))
+                area.append(np.array([np.pi * ends[i][2] ** 2 / 4]))
+                chains.append(np.array(key))
+                n_conn += 1
+            break
+    return n_conn
+
+
+def _whole_supports(units, node_map, P, support, support_axis, support_tol) -> np.ndarray:
+    """(k, 6) support mask of the whole structure (see the module docstring)."""
+    k = len(P)
     if support == "frame":
         sup = np.ones((k, 6), bool)
         for u, nm in zip(units, node_map, strict=True):
@@ -198,6 +192,33 @@ def assemble_units(units: list[Frame], *, merge_tol: float = 1e-3, zip_tol: floa
     else:
         sup = np.zeros((k, 6), bool)
         sup[_extreme(P, support_axis, support, support_tol)] = True
+    return sup
+
+
+def assemble_units(units: list[Frame], *, merge_tol: float = 1e-3, zip_tol: float = 0.02,
+                   support: str = "frame", support_axis: str = "z",
+                   support_tol: float = 0.03) -> Assembly:
+    """One frame of the whole structure from unit frames (see the module docstring)."""
+    if not units:
+        raise KernelError("frame.unit_loads: no unit frames given")
+    P, node_map, mult, merged = _merge_nodes(units, merge_tol)
+    k = len(P)
+    bars, kind, diam, area, chains, bar_map = [], [], [], [], [], []
+    nb = 0
+    for u, nm in zip(units, node_map, strict=True):
+        bars.append(nm[u.bars])
+        kind.append(u.bar_kind)
+        diam.append(u.diameter)
+        area.append(u.area)
+        chains += [nm[c] for c in u.chains]
+        bar_map.append(np.arange(nb, nb + u.n_bars))
+        nb += u.n_bars
+    n_conn = _add_connectors(units, node_map, P, mult, zip_tol, bars, kind, diam, area, chains)
+    bars = np.concatenate(bars)
+    kind = np.concatenate(kind)
+    diam = np.concatenate(diam)
+    area = np.concatenate(area)
+    sup = _whole_supports(units, node_map, P, support, support_axis, support_tol)
     unit = np.full(k, -1, np.int64)
     for ui, nm in enumerate(node_map):
         unit[nm] = np.where(unit[nm] < 0, ui, unit[nm])
@@ -233,6 +254,89 @@ class UnitLoadsResult:
     report: CheckResult
 
 
+def _hand_over(ui, u, nm, bm, asm, W, res, sol, fg, F, force, support, support_axis):
+    """Unit ui's frame with its handed-over loads and supports (see the module docstring),
+    its row of the report and the clamp's reaction residual (0 without a clamp)."""
+    mult = asm.frame.attrs["multiplicity"]
+    gsup = W.support_mask
+    gfree = ~gsup.reshape(-1)
+    ku = u.n_nodes
+    g = np.zeros((ku, 6))
+    # local node index of every global node of this unit
+    loc = {int(n): i for i, n in enumerate(nm)}
+    ub = W.bars[bm]
+    li = np.array([[loc[int(a)], loc[int(b)]] for a, b in ub]).reshape(-1, 2)
+    np.add.at(g, li[:, 0], fg[bm, :6])
+    np.add.at(g, li[:, 1], fg[bm, 6:])
+    share = F[nm] / mult[nm][:, None]
+    cut = mult[nm] > 1
+    # zipper connectors also make an end node a cut node
+    conn = np.zeros(ku, bool)
+    if asm.n_connectors:
+        cb = W.bars[-asm.n_connectors:]
+        conn = np.isin(nm, cb.ravel())
+    cut = cut | conn
+    sup = gsup[nm].copy()
+    clamp = -1
+    if not sup.any():
+        cand = np.flatnonzero(cut)
+        if cand.size == 0:
+            raise KernelError(f"frame.unit_loads: unit {ui} has no supports and no cut nodes: "
+                              "it is not connected to the rest of the structure")
+        ax = _AX[support_axis]
+        c = u.nodes[cand, ax]
+        clamp = int(cand[np.argmax(c)] if support == "highest" else cand[np.argmin(c)])
+        sup[clamp] = True
+    loads = np.where(sup, share, g)
+    interface = np.where(cut[:, None] & (~sup | (np.arange(ku) == clamp)[:, None]),
+                         g - share, 0.0)
+    # check: the unit alone reproduces the whole structure's bar forces
+    # node positions snapped to the merged ones (moves of at most merge_tol)
+    snap = float(np.linalg.norm(W.nodes[nm] - u.nodes, axis=1).max())
+    uf = u.replace(nodes=W.nodes[nm], loads=loads, supports=sup)
+    ra = analyze(uf)
+    fw = res.axial_force[bm]
+    scale = max(float(np.abs(res.axial_force).max()), 1e-300)
+    err = float(np.abs(ra.axial_force - fw).max() / scale)
+    rc = 0.0
+    if clamp >= 0:
+        # the clamp carries exactly the neighbour's force at that node, nothing more
+        rc = float(np.abs(ra.reactions[clamp] - interface[clamp]).max())
+    iface_dofs, S = interface_stiffness(sol.K, sol.K1, sol.K2, W.area, W.bars, bm, nm, cut,
+                                        gfree)
+    col = dict(u.attrs)
+    for key in ("bar_values", "bar_values_name", "violations", "interface_dofs",
+                "interface_stiffness"):
+        col.pop(key, None)
+    # node lists as plain lists (JSON-friendly in the written files)
+    col.update({"cut_nodes": np.flatnonzero(cut).tolist(),
+                "fixed_nodes": np.flatnonzero(cut).tolist(),
+                "interface_loads": interface, "user_loads": share,
+                "interface_dofs": iface_dofs.tolist(), "interface_stiffness": S,
+                "clamp_node": clamp, "global_nodes": nm,
+                "bar_force_error": err,
+                "design_load_N": float(np.linalg.norm(np.asarray(force, float)))})
+    row = {"unit": ui, "name": u.name, "cut_nodes": int(cut.sum()),
+           "supports": int(sup.any(axis=1).sum()), "clamped_cut_node": clamp,
+           "user_force_N": [float(x) for x in share[:, :3].sum(axis=0)],
+           "interface_force_N": [float(x) for x in interface[:, :3].sum(axis=0)],
+           "max_interface_force_N": float(np.linalg.norm(interface[:, :3], axis=1).max()
+                                          if cut.any() else 0.0),
+           "bar_force_rel_error": err, "snap_m": snap}
+    return uf.replace(attrs=col), row, rc
+
+
+def _unit_table(per_unit) -> list:
+    table = [["unit", "cut nodes", "supports", "user force (N)", "interface force (N)",
+              "bar-force error"]]
+    for p in per_unit:
+        table.append([p["unit"], p["cut_nodes"], p["supports"],
+                      "(" + ", ".join(f"{x:.1f}" for x in p["user_force_N"]) + ")",
+                      "(" + ", ".join(f"{x:.1f}" for x in p["interface_force_N"]) + ")",
+                      f"{p['bar_force_rel_error']:.2e}"])
+    return table
+
+
 def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = "highest",
                load_axis: str = "z", load_tol: float = 0.01, support: str = "frame",
                support_axis: str = "z", support_tol: float = 0.03, merge_tol: float = 1e-3,
@@ -255,9 +359,6 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
     ae = W.area
     Ke = ae[:, None, None] * sol.K1 + (ae**2)[:, None, None] * sol.K2
     fg = np.einsum("bij,bj->bi", Ke, sol.u[dofs])
-    mult = asm.frame.attrs["multiplicity"]
-    gsup = W.support_mask
-    gfree = ~gsup.reshape(-1)
     out = []
     max_clamp = 0.0
     figs = {"units": len(units), "nodes_whole": W.n_nodes, "bars_whole": W.n_bars,
@@ -269,83 +370,15 @@ def unit_loads(units: list[Frame], force=(0.0, 0.0, -1500.0), *, load_at: str = 
                                             / W.material["sigma_yield"]),
             "per_unit": []}
     for ui, (u, nm, bm) in enumerate(zip(units, asm.node_map, asm.bar_map, strict=True)):
-        ku = u.n_nodes
-        g = np.zeros((ku, 6))
-        lb = np.searchsorted(nm, nm)  # placeholder to keep shapes clear
-        del lb
-        # local node index of every global node of this unit
-        loc = {int(n): i for i, n in enumerate(nm)}
-        ub = W.bars[bm]
-        li = np.array([[loc[int(a)], loc[int(b)]] for a, b in ub]).reshape(-1, 2)
-        np.add.at(g, li[:, 0], fg[bm, :6])
-        np.add.at(g, li[:, 1], fg[bm, 6:])
-        share = F[nm] / mult[nm][:, None]
-        cut = mult[nm] > 1
-        # zipper connectors also make an end node a cut node
-        conn = np.zeros(ku, bool)
-        if asm.n_connectors:
-            cb = W.bars[-asm.n_connectors:]
-            conn = np.isin(nm, cb.ravel())
-        cut = cut | conn
-        sup = gsup[nm].copy()
-        clamp = -1
-        if not sup.any():
-            cand = np.flatnonzero(cut)
-            if cand.size == 0:
-                raise KernelError(f"frame.unit_loads: unit {ui} has no supports and no cut nodes: "
-                                  "it is not connected to the rest of the structure")
-            ax = _AX[support_axis]
-            c = u.nodes[cand, ax]
-            clamp = int(cand[np.argmax(c)] if support == "highest" else cand[np.argmin(c)])
-            sup[clamp] = True
-        loads = np.where(sup, share, g)
-        interface = np.where(cut[:, None] & (~sup | (np.arange(ku) == clamp)[:, None]),
-                             g - share, 0.0)
-        # check: the unit alone reproduces the whole structure's bar forces
-        # node positions snapped to the merged ones (moves of at most merge_tol)
-        snap = float(np.linalg.norm(W.nodes[nm] - u.nodes, axis=1).max())
-        uf = u.replace(nodes=W.nodes[nm], loads=loads, supports=sup)
-        ra = analyze(uf)
-        fw = res.axial_force[bm]
-        scale = max(float(np.abs(res.axial_force).max()), 1e-300)
-        err = float(np.abs(ra.axial_force - fw).max() / scale)
-        if clamp >= 0:
-            # the clamp carries exactly the neighbour's force at that node, nothing more
-            rc = float(np.abs(ra.reactions[clamp] - interface[clamp]).max())
-            max_clamp = max(max_clamp, rc)
-        iface_dofs, S = interface_stiffness(sol.K, sol.K1, sol.K2, ae, W.bars, bm, nm, cut,
-                                            gfree)
-        col = dict(u.attrs)
-        for key in ("bar_values", "bar_values_name", "violations", "interface_dofs",
-                    "interface_stiffness"):
-            col.pop(key, None)
-        # node lists as plain lists (JSON-friendly in the written files)
-        col.update({"cut_nodes": np.flatnonzero(cut).tolist(),
-                    "fixed_nodes": np.flatnonzero(cut).tolist(),
-                    "interface_loads": interface, "user_loads": share,
-                    "interface_dofs": iface_dofs.tolist(), "interface_stiffness": S,
-                    "clamp_node": clamp, "global_nodes": nm,
-                    "bar_force_error": err,
-                    "design_load_N": float(np.linalg.norm(np.asarray(force, float)))})
-        out.append(uf.replace(attrs=col))
-        figs["per_unit"].append({
-            "unit": ui, "name": u.name, "cut_nodes": int(cut.sum()),
-            "supports": int(sup.any(axis=1).sum()), "clamped_cut_node": clamp,
-            "user_force_N": [float(x) for x in share[:, :3].sum(axis=0)],
-            "interface_force_N": [float(x) for x in interface[:, :3].sum(axis=0)],
-            "max_interface_force_N": float(np.linalg.norm(interface[:, :3], axis=1).max()
-                                           if cut.any() else 0.0),
-            "bar_force_rel_error": err, "snap_m": snap})
+        uf, row, rc = _hand_over(ui, u, nm, bm, asm, W, res, sol, fg, F, force, support,
+                                 support_axis)
+        max_clamp = max(max_clamp, rc)
+        out.append(uf)
+        figs["per_unit"].append(row)
     figs["max_bar_force_rel_error"] = max(p["bar_force_rel_error"] for p in figs["per_unit"])
     figs["max_clamp_reaction_N"] = max_clamp
-    table = [["unit", "cut nodes", "supports", "user force (N)", "interface force (N)",
-              "bar-force error"]]
-    for p in figs["per_unit"]:
-        table.append([p["unit"], p["cut_nodes"], p["supports"],
-                      "(" + ", ".join(f"{x:.1f}" for x in p["user_force_N"]) + ")",
-                      "(" + ", ".join(f"{x:.1f}" for x in p["interface_force_N"]) + ")",
-                      f"{p['bar_force_rel_error']:.2e}"])
-    rep = CheckResult(title="frame.unit_loads", figures=figs, checks={}, table=table)
+    rep = CheckResult(title="frame.unit_loads", figures=figs, checks={},
+                      table=_unit_table(figs["per_unit"]))
     return UnitLoadsResult(out, W, rep)
 
 
