@@ -503,15 +503,7 @@ def _straighten(V, F, cut: Cut, movable: np.ndarray, iterations: int = 3):
     return V
 
 
-def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 0.02,
-              min_faces: int = 20, straighten: bool = True,
-              method: str = "streamline") -> tuple[list[Patch], list[Cut], Decomposition]:
-    """Cut the surface along the cuts of ``seeds`` ((s, 3); ``families`` one family per seed,
-    default straight) and build one :class:`Patch` per unit."""
-    mesh = stripes.mesh
-    V = np.asarray(mesh.vertices, float)
-    F = np.asarray(mesh.faces, np.int64)
-    n = V.shape[0]
+def _seed_families(seeds, families):
     seeds = np.asarray(seeds if seeds is not None else [], float).reshape(-1, 3)
     if families is None or len(families) == 0:
         families = ["straight"] * len(seeds)
@@ -520,7 +512,13 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
     if len(families) != len(seeds):
         raise DecomposeError(f"families has {len(families)} entries for {len(seeds)} seeds: "
                              "give one family (straight or continuous) per seed")
-    boundary, _ = _boundary_mask(F, n)
+    return seeds, families
+
+
+def _trace_cuts(stripes, V, F, boundary, seeds, families, seed_tol, straighten, method):
+    """The cuts of the seeds in order (each avoids the earlier ones); returns the vertex
+    positions (moved when ``straighten``), the cuts and the mask of cut vertices."""
+    n = V.shape[0]
     from .parameterize import face_directions
 
     dcont, nrm = face_directions(V, F, stripes.direction_vectors())
@@ -544,10 +542,11 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
         owner[c.path[new]] = i
         taken[c.path] = True
         cuts.append(c)
-    edges = [np.stack([c.path[:-1], c.path[1:]], 1) for c in cuts if len(c.path) > 1]
-    edges = np.concatenate(edges) if edges else np.zeros((0, 2), np.int64)
-    gv, Fg, flab, nc = cut_open(V, F, edges)
-    # relabel units by the height of their lowest point, then by angle (stable, readable)
+    return V, cuts, taken
+
+
+def _relabel_units(V, F, flab, nc):
+    """Units relabelled by the height of their lowest point, then by angle (stable, readable)."""
     keys = []
     for u in range(nc):
         fc = np.flatnonzero(flab == u)
@@ -557,10 +556,12 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
     order = [k[2] for k in sorted(keys)]
     remap = np.empty(nc, np.int64)
     remap[order] = np.arange(nc)
-    flab = remap[flab]
-    dirs = stripes.direction_vectors()
-    # original sharp boundary corners (turning angle > 45°) and cut ends are unit corners
-    corner_v = np.zeros(n, bool)
+    return remap[flab]
+
+
+def _corner_vertices(V, F, cuts):
+    """Original sharp boundary corners (turning angle > 45°) and cut ends: unit corners."""
+    corner_v = np.zeros(V.shape[0], bool)
     for c in cuts:
         corner_v[c.path[[0, -1]]] = True
     for lp in op.boundary_loops(F):
@@ -570,8 +571,12 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
         cosang = np.einsum("ij,ij->i", a, b) / np.maximum(
             np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
         corner_v[lp[cosang < np.cos(np.radians(45.0))]] = True
-    # bar counts along the cuts, one per cut family (zipper: neighbouring units that share a
-    # cut must place the same number of bars across it; parameterize uses these)
+    return corner_v
+
+
+def _zip_counts(stripes, V, cuts) -> dict:
+    """Bar counts along the cuts, one per cut family (zipper: neighbouring units that share a
+    cut must place the same number of bars across it; parameterize uses these)."""
     zip_counts = {}
     for fam, dens, key in (("straight", stripes.density_cont, "zip_n_cont"),
                            ("continuous", stripes.density_straight, "zip_n_straight")):
@@ -584,6 +589,29 @@ def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 
             ints.append(float(np.sum(w * np.linalg.norm(np.diff(P, axis=0), axis=1))))
         if ints:
             zip_counts[key] = max(1, int(round(float(np.median(ints)))))
+    return zip_counts
+
+
+def decompose(stripes: FrameStripes, seeds, families=None, *, seed_tol: float = 0.02,
+              min_faces: int = 20, straighten: bool = True,
+              method: str = "streamline") -> tuple[list[Patch], list[Cut], Decomposition]:
+    """Cut the surface along the cuts of ``seeds`` ((s, 3); ``families`` one family per seed,
+    default straight) and build one :class:`Patch` per unit."""
+    mesh = stripes.mesh
+    V = np.asarray(mesh.vertices, float)
+    F = np.asarray(mesh.faces, np.int64)
+    n = V.shape[0]
+    seeds, families = _seed_families(seeds, families)
+    boundary, _ = _boundary_mask(F, n)
+    V, cuts, taken = _trace_cuts(stripes, V, F, boundary, seeds, families, seed_tol,
+                                 straighten, method)
+    edges = [np.stack([c.path[:-1], c.path[1:]], 1) for c in cuts if len(c.path) > 1]
+    edges = np.concatenate(edges) if edges else np.zeros((0, 2), np.int64)
+    gv, Fg, flab, nc = cut_open(V, F, edges)
+    flab = _relabel_units(V, F, flab, nc)
+    dirs = stripes.direction_vectors()
+    corner_v = _corner_vertices(V, F, cuts)
+    zip_counts = _zip_counts(stripes, V, cuts)
     units: list[Patch] = []
     for u in range(nc):
         fc = np.flatnonzero(flab == u)
