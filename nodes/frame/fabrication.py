@@ -305,6 +305,97 @@ def crossing_pairs(frame: Frame, P: np.ndarray | None = None, margin: float = 0.
     return np.stack([p[keep], q[keep]], 1).astype(np.int64)
 
 
+def _angle_blocks(frame: Frame, prm: FabParams, prev, nxt, e) -> tuple[Block, Block]:
+    """The bend and plane rows (``e`` the straight-bar ends (bar, i, j) on a chain)."""
+    trip = chain_triples(frame)
+    cb = np.cos(np.radians(prm.alpha_bend))
+    bend = Block("bend", "node", trip[:, 1], trip, _g_bend, {"c": cb},
+                 lambda g, cb=cb: _deg(cb - g), "deg", prm.alpha_bend, "<=",
+                 "bending angle between consecutive continuous-bar segments")
+    inner = (prev[e[:, 1]] >= 0) & (nxt[e[:, 1]] >= 0)
+    ei = e[inner]
+    cp = np.cos(np.radians(prm.eps_plane))
+    plane = Block("plane", "node", ei[:, 1],
+                  np.c_[ei[:, 2], prev[ei[:, 1]], ei[:, 1], nxt[ei[:, 1]]]
+                  if len(ei) else np.zeros((0, 4), np.int64), _g_plane,
+                  {"c": cp}, lambda g, cp=cp: _deg(g + cp), "deg", prm.eps_plane, ">=",
+                  "angle between the planes (e_ij, e_il) and (e_ij, e_ik) at a bend")
+    return bend, plane
+
+
+def _length_blocks(frame: Frame, prm: FabParams) -> list[Block]:
+    sb = np.flatnonzero(frame.bar_kind == STRAIGHT)
+    cs = np.flatnonzero(frame.bar_kind != STRAIGHT)
+    lmin, lmax, lc = prm.straight_min, prm.straight_max, prm.cont_min
+    return [Block("straight_min", "bar", sb, frame.bars[sb], _g_len_min, {"L": lmin},
+                  lambda g, L=lmin: 1e3 * L * (1 - g), "mm", 1e3 * lmin, ">=",
+                  "straight-bar length"),
+            Block("straight_max", "bar", sb, frame.bars[sb], _g_len_max, {"L": lmax},
+                  lambda g, L=lmax: 1e3 * L * (1 + g), "mm", 1e3 * lmax, "<=",
+                  "straight-bar length"),
+            Block("cont_min", "bar", cs, frame.bars[cs], _g_len_min, {"L": lc},
+                  lambda g, L=lc: 1e3 * L * (1 - g), "mm", 1e3 * lc, ">=",
+                  "continuous-bar segment length")]
+
+
+def _insert_blocks(prm: FabParams, prev, nxt, e) -> list[Block]:
+    blocks = []
+    for name, nb, ang in (("insert_back", prev, prm.alpha_back),
+                          ("insert_forw", nxt, prm.alpha_forw)):
+        sel = e[nb[e[:, 1]] >= 0]
+        c = np.cos(np.radians(ang))
+        blocks.append(Block(name, "bar", sel[:, 0],
+                            np.c_[sel[:, 2], sel[:, 1], nb[sel[:, 1]]] if len(sel)
+                            else np.zeros((0, 3), np.int64), _g_insert, {"c": c},
+                            lambda g, c=c: _deg(c - g), "deg", ang, "<=",
+                            "insertion angle of a straight bar against the "
+                            + ("previous" if name.endswith("back") else "next")
+                            + " continuous segment"))
+    return blocks
+
+
+def _crossing_block(frame: Frame, prm: FabParams, P, pairs) -> Block:
+    if pairs is None:
+        pairs = crossing_pairs(frame, P, factor=prm.crossing_factor)
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    clear = prm.crossing_factor * (frame.diameter[pairs[:, 0]] + frame.diameter[pairs[:, 1]])
+    return Block("crossing", "bar", pairs[:, 0],
+                 np.c_[frame.bars[pairs[:, 0]], frame.bars[pairs[:, 1]]],
+                 _g_cross, {"clear": clear, "pairs": pairs},
+                 lambda g, cl=clear: 1e3 * cl * (1 - g), "mm",
+                 1e3 * float(clear.min()) if len(clear) else 0.0, ">=",
+                 "distance between non-adjacent bars (vs the diameter sum)")
+
+
+def _reach_block(frame: Frame, prm: FabParams, P, centres) -> tuple[Block, dict]:
+    """The reach rows (every node within the reach box around its unit's centre, per axis
+    and side) and the centres used (default: each unit's bounding-box centre)."""
+    half = 0.5 * np.asarray(prm.reach_box, float)
+    if centres is None:
+        centres = {}
+        for u in np.unique(frame.unit):
+            X = P[frame.unit == u]
+            centres[int(u)] = 0.5 * (X.min(0) + X.max(0))
+    nodes = np.arange(frame.n_nodes)
+    rows_n, rows_ax, rows_s = [], [], []
+    for ax in range(3):
+        for s in (1.0, -1.0):
+            rows_n.append(nodes)
+            rows_ax.append(np.full(len(nodes), ax))
+            rows_s.append(np.full(len(nodes), s))
+    rn = np.concatenate(rows_n)
+    rax = np.concatenate(rows_ax)
+    rs = np.concatenate(rows_s)
+    cen = np.array([centres[int(u)] for u in frame.unit]).reshape(-1, 3)
+    data = {"axis": np.eye(3)[rax], "sign": rs, "centre": cen[rn, rax],
+            "half": half[rax]}
+    blk = Block("reach", "node", rn, rn[:, None], _g_reach, data,
+                lambda g, h=half[rax]: 1e3 * 2 * h * (1 + g), "mm",
+                float(1e3 * np.asarray(prm.reach_box).min()), "<=",
+                "unit extent against the robot's reach box (per axis)")
+    return blk, centres
+
+
 class FabConstraints:
     """The fabrication rows of a frame's topology (fixed structure).
 
@@ -318,85 +409,23 @@ class FabConstraints:
         self.frame = frame
         self.params = prm = params or FabParams()
         P = frame.nodes
-        blocks: list[Block] = []
-        trip = chain_triples(frame)
-        cb = np.cos(np.radians(prm.alpha_bend))
-        blocks.append(Block("bend", "node", trip[:, 1], trip, _g_bend, {"c": cb},
-                            lambda g, cb=cb: _deg(cb - g), "deg", prm.alpha_bend, "<=",
-                            "bending angle between consecutive continuous-bar segments"))
         prev, nxt, ch = chain_neighbours(frame)
         ends = straight_ends(frame)  # (bar, i, j)
         on_chain = ch[ends[:, 1]] >= 0 if len(ends) else np.zeros(0, bool)
         e = ends[on_chain]
-        inner = (prev[e[:, 1]] >= 0) & (nxt[e[:, 1]] >= 0)
-        ei = e[inner]
-        cp = np.cos(np.radians(prm.eps_plane))
-        blocks.append(Block("plane", "node", ei[:, 1],
-                            np.c_[ei[:, 2], prev[ei[:, 1]], ei[:, 1], nxt[ei[:, 1]]]
-                            if len(ei) else np.zeros((0, 4), np.int64), _g_plane,
-                            {"c": cp}, lambda g, cp=cp: _deg(g + cp), "deg", prm.eps_plane, ">=",
-                            "angle between the planes (e_ij, e_il) and (e_ij, e_ik) at a bend"))
-        sb = np.flatnonzero(frame.bar_kind == STRAIGHT)
-        cs = np.flatnonzero(frame.bar_kind != STRAIGHT)
-        lmin, lmax, lc = prm.straight_min, prm.straight_max, prm.cont_min
-        blocks.append(Block("straight_min", "bar", sb, frame.bars[sb], _g_len_min, {"L": lmin},
-                            lambda g, L=lmin: 1e3 * L * (1 - g), "mm", 1e3 * lmin, ">=",
-                            "straight-bar length"))
-        blocks.append(Block("straight_max", "bar", sb, frame.bars[sb], _g_len_max, {"L": lmax},
-                            lambda g, L=lmax: 1e3 * L * (1 + g), "mm", 1e3 * lmax, "<=",
-                            "straight-bar length"))
-        blocks.append(Block("cont_min", "bar", cs, frame.bars[cs], _g_len_min, {"L": lc},
-                            lambda g, L=lc: 1e3 * L * (1 - g), "mm", 1e3 * lc, ">=",
-                            "continuous-bar segment length"))
-        for name, nb, ang in (("insert_back", prev, prm.alpha_back),
-                              ("insert_forw", nxt, prm.alpha_forw)):
-            sel = e[nb[e[:, 1]] >= 0]
-            c = np.cos(np.radians(ang))
-            blocks.append(Block(name, "bar", sel[:, 0],
-                                np.c_[sel[:, 2], sel[:, 1], nb[sel[:, 1]]] if len(sel)
-                                else np.zeros((0, 3), np.int64), _g_insert, {"c": c},
-                                lambda g, c=c: _deg(c - g), "deg", ang, "<=",
-                                "insertion angle of a straight bar against the "
-                                + ("previous" if name.endswith("back") else "next")
-                                + " continuous segment"))
-        if pairs is None:
-            pairs = crossing_pairs(frame, P, factor=prm.crossing_factor)
-        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
-        clear = prm.crossing_factor * (frame.diameter[pairs[:, 0]] + frame.diameter[pairs[:, 1]])
-        blocks.append(Block("crossing", "bar", pairs[:, 0],
-                            np.c_[frame.bars[pairs[:, 0]], frame.bars[pairs[:, 1]]],
-                            _g_cross, {"clear": clear, "pairs": pairs},
-                            lambda g, cl=clear: 1e3 * cl * (1 - g), "mm",
-                            1e3 * float(clear.min()) if len(clear) else 0.0, ">=",
-                            "distance between non-adjacent bars (vs the diameter sum)"))
+        blocks: list[Block] = [*_angle_blocks(frame, prm, prev, nxt, e),
+                               *_length_blocks(frame, prm), *_insert_blocks(prm, prev, nxt, e),
+                               _crossing_block(frame, prm, P, pairs)]
         if prm.reach_box is not None:
-            half = 0.5 * np.asarray(prm.reach_box, float)
-            if centres is None:
-                centres = {}
-                for u in np.unique(frame.unit):
-                    X = P[frame.unit == u]
-                    centres[int(u)] = 0.5 * (X.min(0) + X.max(0))
-            self.centres = centres
-            nodes = np.arange(frame.n_nodes)
-            rows_n, rows_ax, rows_s = [], [], []
-            for ax in range(3):
-                for s in (1.0, -1.0):
-                    rows_n.append(nodes)
-                    rows_ax.append(np.full(len(nodes), ax))
-                    rows_s.append(np.full(len(nodes), s))
-            rn = np.concatenate(rows_n)
-            rax = np.concatenate(rows_ax)
-            rs = np.concatenate(rows_s)
-            cen = np.array([centres[int(u)] for u in frame.unit]).reshape(-1, 3)
-            data = {"axis": np.eye(3)[rax], "sign": rs, "centre": cen[rn, rax],
-                    "half": half[rax]}
-            blocks.append(Block("reach", "node", rn, rn[:, None], _g_reach, data,
-                                lambda g, h=half[rax]: 1e3 * 2 * h * (1 + g), "mm",
-                                float(1e3 * np.asarray(prm.reach_box).min()), "<=",
-                                "unit extent against the robot's reach box (per axis)"))
+            reach, self.centres = _reach_block(frame, prm, P, centres)
+            blocks.append(reach)
         if include is not None:
             blocks = [b for b in blocks if b.name in include]
         self.blocks = blocks
+        self._index(blocks)
+
+    def _index(self, blocks: list[Block]) -> None:
+        """Row slices per block and the (rows, cols) sparsity structure."""
         off = 0
         self.slices: dict[str, slice] = {}
         rows, cols = [], []
