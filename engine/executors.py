@@ -216,6 +216,8 @@ class ProcessExecutor(Executor):
         self._next = 0
         self._n_started = 0
         self._closed = False
+        self.dispatcher_errors = 0  # rounds of the dispatcher that failed (and were retried)
+        self.dispatcher_restarts = 0
         self._wake_r, self._wake_w = self._ctx.Pipe(duplex=False)
         self._thread = threading.Thread(target=self._loop, name="fabflow-pool", daemon=True)
         self._thread.start()
@@ -231,6 +233,11 @@ class ProcessExecutor(Executor):
         with self._lock:
             if self._closed:
                 raise RuntimeError("executor is shut down")
+            if not self._thread.is_alive():  # the dispatcher died: start a fresh one
+                self._thread = threading.Thread(target=self._loop, name="fabflow-pool",
+                                                daemon=True)
+                self._thread.start()
+                self.dispatcher_restarts += 1
             tid = self._next
             self._next += 1
             fut._fabflow_tid = tid  # type: ignore[attr-defined]
@@ -241,6 +248,10 @@ class ProcessExecutor(Executor):
 
     def _dispatch(self) -> None:
         with self._lock:
+            for w in [w for w in self._idle if not w.proc.is_alive()]:
+                self._idle.remove(w)  # an idle worker killed from outside: replaced below
+                self._n_started -= 1
+                w.kill()
             while self._queue:
                 if not self._idle:
                     if self._n_started < self.workers:
@@ -255,7 +266,10 @@ class ProcessExecutor(Executor):
                     else:
                         return
                 tid, task = self._queue.popleft()
-                fut = self._jobs[tid][0]
+                job = self._jobs.get(tid)
+                if job is None:  # cancelled (and forgotten) while queued
+                    continue
+                fut = job[0]
                 if fut.cancelled() or not fut.set_running_or_notify_cancel():
                     self._jobs.pop(tid, None)
                     continue
@@ -277,28 +291,59 @@ class ProcessExecutor(Executor):
                 " around them)" if "bootstrapping phase" in why else "")
         while self._queue:
             tid, _ = self._queue.popleft()
-            fut = self._jobs.pop(tid)[0]
+            job = self._jobs.pop(tid, None)
+            if job is None:
+                continue
+            fut = job[0]
             if fut.set_running_or_notify_cancel():
                 fut.set_exception(TaskFailed("could not start a worker process: "
                                              + why.splitlines()[0] + hint))
 
     def _loop(self) -> None:
+        """The dispatcher thread: it must outlive any error of one round (a bug here would
+        leave every later run waiting forever), so a failing round is logged and retried."""
         while True:
-            self._dispatch()
-            with self._lock:
-                if self._closed:
+            try:
+                if not self._round():
                     return
-                conns = [w.conn for w in self._busy.values()]
+            except Exception:  # noqa: BLE001 - keep dispatching; the next round starts clean
+                import logging
+
+                logging.getLogger("fabflow.engine").exception("process pool dispatcher error")
+                self.dispatcher_errors += 1
+                time.sleep(0.05)
+
+    def _round(self) -> bool:
+        """One round: hand queued tasks to idle workers, wait for messages. False: closed."""
+        self._dispatch()
+        with self._lock:
+            if self._closed:
+                return False
+            conns = [w.conn for w in self._busy.values()]
+        try:
             ready = wait([self._wake_r, *conns], timeout=1.0)
-            for c in ready:
-                if c is self._wake_r:
-                    try:
-                        while self._wake_r.poll():
-                            self._wake_r.recv_bytes()
-                    except (EOFError, OSError):
-                        return
-                    continue
-                self._receive(c)
+        except (OSError, ValueError):  # a worker's pipe closed by cancel() meanwhile
+            return True
+        for c in ready:
+            if c is self._wake_r:
+                try:
+                    while self._wake_r.poll():
+                        self._wake_r.recv_bytes()
+                except (EOFError, OSError):
+                    return False
+                continue
+            self._receive(c)
+        self._reap()
+        return True
+
+    def _reap(self) -> None:
+        """Busy workers whose process is gone without a word (killed from outside, crashed
+        before it could answer): fail their task and free the slot for a fresh worker."""
+        with self._lock:
+            dead = [w for w in self._busy.values() if not w.proc.is_alive()]
+        for w in dead:
+            if not w.conn.poll():  # a last message is still to be read: _receive handles it
+                self._worker_died(w)
 
     def _receive(self, conn: Connection) -> None:
         with self._lock:
@@ -336,7 +381,9 @@ class ProcessExecutor(Executor):
     def _worker_died(self, w: _Worker) -> None:
         with self._lock:
             tid = w.task_id
-            self._busy.pop(tid, None)
+            if self._busy.get(tid) is not w:  # already handled (cancelled or reaped)
+                return
+            del self._busy[tid]
             job = self._jobs.pop(tid, None)
             self._n_started -= 1
         w.kill()
@@ -349,8 +396,9 @@ class ProcessExecutor(Executor):
     def cancel(self, future: Future) -> None:
         tid = getattr(future, "_fabflow_tid", None)
         with self._lock:
-            if future.cancel():  # still queued
+            if future.cancel():  # still queued: forget it (the dispatcher skips its entry)
                 self._jobs.pop(tid, None)
+                self._queue = deque(q for q in self._queue if q[0] != tid)
                 return
             w = self._busy.pop(tid, None)
             job = self._jobs.pop(tid, None)
