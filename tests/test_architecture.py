@@ -12,6 +12,8 @@ A failure names the file, the line, the import and the rule it breaks. The rules
   every other module (kernels, ``errors.py``, ``__init__.py``) imports no engine at all;
 - ``nodes/geometry/`` imports only the standard library, numpy, scipy, trimesh and
   fabflow.nodes.errors;
+- kernels (and types and codecs) import no node-layer module: a kernel needing another
+  domain's work calls that domain's kernel, never its node wrapper;
 - types modules import no kernel module (only other types modules, the geometry core and
   fabflow.nodes.errors) and no matplotlib;
 - nothing imports the bare folder names ``engine``, ``nodes``, ``server`` (ruff's TID251 bans
@@ -179,6 +181,14 @@ def test_only_the_node_layer_imports_the_engine():
     _fail("in nodes/, only node wrappers (nodes.py / nodes/ package, nodekit.py) import "
           "fabflow.engine; types and codecs may import fabflow.engine.types only; kernels "
           "raise KernelError/ValueError instead of importing NodeError", bad,
+          lambda i: f"{kind(i.module)} module")
+
+
+def test_kernels_import_no_node_layer_module():
+    bad = [i for i in _in("nodes") if not is_node_layer(i.module)
+           and i.target.startswith("fabflow.nodes.") and is_node_layer(i.target)]
+    _fail("only node wrappers import node wrappers: kernels, types and codecs call kernels "
+          "(the logic a node wraps lives in a kernel module)", bad,
           lambda i: f"{kind(i.module)} module")
 
 

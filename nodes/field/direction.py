@@ -22,19 +22,41 @@ positive-semidefinite matrix A; M is the lumped (barycentric) vertex area.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import logging
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.geometry import operators as op
+from fabflow.nodes.types import Mesh
+
+from .types import DirectionField
 
 __all__ = ["connection_laplacian", "lumped_mass", "smallest_eigenpair", "smoothest_field",
            "real_embedding", "solve_hpd", "sparse_backend",
            "guided_field", "guidance_from_vectors", "guidance_from_tensors", "direction_field",
-           "DirectionResult", "lambda_from_alignment"]
+           "DirectionResult", "lambda_from_alignment", "direction_on_mesh", "checked_mesh",
+           "checked_frames", "as_values", "FieldInputError", "named", "Warn", "Progress",
+           "default_warn", "no_progress"]
+
+Warn = Callable[[str], None]
+Progress = Callable[..., None]
+
+
+def default_warn(message: str) -> None:
+    """Where a kernel's warnings go without a node context: the log of an unnamed node."""
+    logging.getLogger("fabflow.node.local").warning(message)
+
+
+def no_progress(*_args) -> None:
+    """The default progress callback of a kernel: nothing to report to."""
 
 
 def lumped_mass(V, F) -> np.ndarray:
@@ -418,3 +440,134 @@ def direction_field(V, F, n: int = 2, guidance=None, *, alignment: float = 0.5,
     idx = he.face_indices(z, frames, n)
     sf = np.flatnonzero(idx)
     return DirectionResult(z, magnitude, n, lam1, lt, sf, idx[sf], frames)
+
+
+# -- the field.direction / field.stripes inputs, checked (KernelError names the node) ------------
+class FieldInputError(KernelError):
+    """An input a field node cannot work with; the message is final (it names the node)."""
+
+
+def checked_mesh(mesh: Mesh | None, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """A node's mesh as (V, F) float64/int64 arrays, or a KernelError saying what is wrong."""
+    if mesh is None:
+        raise FieldInputError(f"{what}: no mesh connected (connect a Mesh to the 'mesh' input, "
+                              "or a field that carries its mesh)")
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    F = np.asarray(mesh.faces, dtype=np.int64)
+    if F.shape[0] == 0:
+        raise FieldInputError(f"{what}: the mesh has no faces; these kernels need a triangle mesh")
+    if not np.all(np.isfinite(V)):
+        raise FieldInputError(f"{what}: the mesh has non-finite vertex coordinates (run mesh.load "
+                              f"with repair: true)")
+    if F.min() < 0 or F.max() >= V.shape[0]:
+        raise FieldInputError(f"{what}: faces index vertices outside 0..{V.shape[0] - 1}")
+    return V, F
+
+
+def checked_frames(V, F, what: str) -> he.VertexFrames:
+    """The vertex frames, a topology error named after ``what``."""
+    try:
+        return he.vertex_frames(V, F)
+    except he.MeshTopologyError as exc:
+        raise FieldInputError(f"{what}: {exc}") from None
+
+
+def as_values(x: Any, what: str) -> np.ndarray:
+    """An array from an ndarray, list or field-like object with ``.values``."""
+    v = getattr(x, "values", x)
+    try:
+        return np.asarray(v)
+    except Exception as exc:  # pragma: no cover - exotic inputs
+        raise FieldInputError(f"{what}: cannot read it as an array ({exc})") from None
+
+
+def _reweighted(q: np.ndarray, w: np.ndarray | None, nv: int) -> np.ndarray:
+    """Unit guidance times the given weights (q unchanged without weights)."""
+    if w is None:
+        return q
+    if w.size != nv:
+        raise FieldInputError(f"field.direction: weights must have {nv} values")
+    mag = np.abs(q)
+    return np.where(mag > 0, q / np.where(mag > 0, mag, 1), 0) * w
+
+
+def _guidance(V, F, frames, vectors, guidance, tensors, w, n, tensor_weight,
+              tensor_direction) -> np.ndarray | None:
+    """The complex guidance q of field.direction from one of vectors, guidance, tensors."""
+    nv, m = V.shape[0], F.shape[0]
+    if vectors is not None:
+        vals = as_values(vectors, "vectors").astype(np.float64)
+        loc = getattr(vectors, "location", None)
+        if vals.ndim != 2 or vals.shape[1] != 3 or vals.shape[0] not in (nv, m):
+            raise FieldInputError(f"field.direction: vectors must be ({nv}, 3) per vertex or "
+                                  f"({m}, 3) per face, got {vals.shape}")
+        return guidance_from_vectors(V, F, vals, w, n, frames,
+                                     loc if loc in ("vertex", "face") else None)
+    if guidance is not None:
+        q = as_values(guidance, "guidance").astype(np.complex128).reshape(-1)
+        if q.size != nv:
+            raise FieldInputError(f"field.direction: guidance must have one complex value per "
+                                  f"vertex ({nv}), got {q.size}")
+        return _reweighted(q, w, nv)
+    if tensors is not None:
+        T = as_values(tensors, "tensors").astype(np.float64)
+        q = guidance_from_tensors(V, F, T, n, tensor_weight, tensor_direction, frames)
+        return _reweighted(q, w, nv)
+    return None
+
+
+@contextlib.contextmanager
+def named(what: str) -> Iterator[None]:
+    """A ValueError of a numeric kernel becomes a FieldInputError named after ``what``; a
+    FieldInputError (already named) passes unchanged."""
+    try:
+        yield
+    except FieldInputError:
+        raise
+    except ValueError as exc:
+        raise FieldInputError(f"{what}: {exc}") from None
+
+
+def direction_on_mesh(mesh: Mesh, vectors: Any = None, guidance: Any = None,
+                      weights: Any = None, tensors: Any = None, *, n: int = 2,
+                      alignment: float = 0.5, lambda_t: float | None = None,
+                      tensor_weight: str = "anisotropy", tensor_direction: str = "first",
+                      warn: Warn = default_warn,
+                      progress: Progress = no_progress) -> DirectionField:
+    """The ``field.direction`` node's work on a Mesh (see that node for the parameters):
+    checks the inputs (KernelError naming the node), builds the guidance, solves."""
+    V, F = checked_mesh(mesh, "field.direction")
+    if n not in (1, 2, 4):
+        raise FieldInputError(f"field.direction: n must be 1, 2 or 4, got {n}")
+    given = [x is not None for x in (vectors, guidance, tensors)]
+    if sum(given) > 1:
+        raise FieldInputError("field.direction: give at most one of vectors, guidance and tensors")
+    frames = checked_frames(V, F, "field.direction")
+    if frames.nonmanifold:
+        warn(f"field.direction: {frames.nonmanifold} non-manifold vertices; the field is "
+             "only consistent within each fan of faces around them")
+    w = None
+    if weights is not None:
+        w = as_values(weights, "weights").astype(np.float64).reshape(-1)
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise FieldInputError("field.direction: weights must be finite and >= 0")
+    progress(0.05, "guidance")
+    with named("field.direction"):
+        q = _guidance(V, F, frames, vectors, guidance, tensors, w, n, tensor_weight,
+                      tensor_direction)
+    if q is not None:
+        if not np.all(np.isfinite(q)):
+            raise FieldInputError("field.direction: the guidance has non-finite values")
+        if not np.any(np.abs(q) > 0):
+            raise FieldInputError("field.direction: the guidance is zero everywhere (zero vectors, "
+                                  "zero weights or isotropic tensors); remove it for the smoothest "
+                                  "field")
+    progress(0.2, "solving")
+    with named("field.direction"):
+        res = direction_field(V, F, n, q, alignment=alignment, lambda_t=lambda_t,
+                              frames=frames)
+    progress(1.0)
+    return DirectionField(z=res.z, n=n, e1=frames.e1, normal=frames.normal,
+                          singular_faces=res.singular_faces, singular_index=res.singular_index,
+                          magnitude=res.magnitude, eigenvalue=res.eigenvalue,
+                          lambda_t=res.lambda_t, mesh=mesh, name="direction")

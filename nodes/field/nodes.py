@@ -20,6 +20,7 @@ import scipy.sparse.csgraph as csgraph
 from fabflow.engine import Context, NodeError, Range, node
 from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.geometry import operators as op
+from fabflow.nodes.nodekit import kernel_errors
 from fabflow.nodes.types import Mesh, Polylines, ScalarField, VectorField
 
 from . import curvature as ck
@@ -37,19 +38,8 @@ __all__ = ["laplace", "poisson", "geodesic", "curvature", "GeodesicResult", "Cur
 
 def mesh_arrays(mesh: Mesh | None, what: str) -> tuple[np.ndarray, np.ndarray]:
     """A node's mesh as (V, F) float64/int64 arrays, or a NodeError saying what is wrong."""
-    if mesh is None:
-        raise NodeError(f"{what}: no mesh connected (connect a Mesh to the 'mesh' input, or a "
-                        "field that carries its mesh)")
-    V = np.asarray(mesh.vertices, dtype=np.float64)
-    F = np.asarray(mesh.faces, dtype=np.int64)
-    if F.shape[0] == 0:
-        raise NodeError(f"{what}: the mesh has no faces; these kernels need a triangle mesh")
-    if not np.all(np.isfinite(V)):
-        raise NodeError(f"{what}: the mesh has non-finite vertex coordinates (run mesh.load "
-                        f"with repair: true)")
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise NodeError(f"{what}: faces index vertices outside 0..{V.shape[0] - 1}")
-    return V, F
+    with kernel_errors():
+        return dk.checked_mesh(mesh, what)
 
 
 def _warn_clamped(V, F, ctx: Context, what: str) -> None:
@@ -279,20 +269,10 @@ def curvature(mesh: Mesh, *, ctx: Context | None = None) -> CurvatureFields:
 
 
 # -- direction fields, stripe patterns, isolines ---------------------------------------------------
-def _frames(V, F, what: str) -> he.VertexFrames:
-    try:
-        return he.vertex_frames(V, F)
-    except he.MeshTopologyError as exc:
-        raise NodeError(f"{what}: {exc}") from None
-
-
 def _values(x: Any, what: str) -> np.ndarray:
     """An array from an ndarray, list or field-like object with ``.values``."""
-    v = getattr(x, "values", x)
-    try:
-        return np.asarray(v)
-    except Exception as exc:  # pragma: no cover - exotic inputs
-        raise NodeError(f"{what}: cannot read it as an array ({exc})") from None
+    with kernel_errors():
+        return dk.as_values(x, what)
 
 
 @node("field.direction", version=1)
@@ -327,94 +307,12 @@ def direction(mesh: Mesh, vectors: VectorField = None, guidance: Any = None,
     tensor_direction: first (σ1) or max_abs (principal stress of largest magnitude)
     """
     ctx = ctx or Context()
-    V, F = mesh_arrays(mesh, "field.direction")
-    if n not in (1, 2, 4):
-        raise NodeError(f"field.direction: n must be 1, 2 or 4, got {n}")
-    given = [x is not None for x in (vectors, guidance, tensors)]
-    if sum(given) > 1:
-        raise NodeError("field.direction: give at most one of vectors, guidance and tensors")
-    frames = _frames(V, F, "field.direction")
-    if frames.nonmanifold:
-        ctx.warn(f"field.direction: {frames.nonmanifold} non-manifold vertices; the field is "
-                 "only consistent within each fan of faces around them")
-    nv, m = V.shape[0], F.shape[0]
-    w = None
-    if weights is not None:
-        w = _values(weights, "weights").astype(np.float64).reshape(-1)
-        if not np.all(np.isfinite(w)) or np.any(w < 0):
-            raise NodeError("field.direction: weights must be finite and >= 0")
-    q = None
-    ctx.progress(0.05, "guidance")
-    try:
-        if vectors is not None:
-            vals = _values(vectors, "vectors").astype(np.float64)
-            loc = getattr(vectors, "location", None)
-            if vals.ndim != 2 or vals.shape[1] != 3 or vals.shape[0] not in (nv, m):
-                raise NodeError(f"field.direction: vectors must be ({nv}, 3) per vertex or "
-                                f"({m}, 3) per face, got {vals.shape}")
-            q = dk.guidance_from_vectors(V, F, vals, w, n, frames,
-                                         loc if loc in ("vertex", "face") else None)
-        elif guidance is not None:
-            q = _values(guidance, "guidance").astype(np.complex128).reshape(-1)
-            if q.size != nv:
-                raise NodeError(f"field.direction: guidance must have one complex value per "
-                                f"vertex ({nv}), got {q.size}")
-            if w is not None:
-                if w.size != nv:
-                    raise NodeError(f"field.direction: weights must have {nv} values")
-                mag = np.abs(q)
-                q = np.where(mag > 0, q / np.where(mag > 0, mag, 1), 0) * w
-        elif tensors is not None:
-            T = _values(tensors, "tensors").astype(np.float64)
-            q = dk.guidance_from_tensors(V, F, T, n, tensor_weight, tensor_direction, frames)
-            if w is not None:
-                if w.size != nv:
-                    raise NodeError(f"field.direction: weights must have {nv} values")
-                mag = np.abs(q)
-                q = np.where(mag > 0, q / np.where(mag > 0, mag, 1), 0) * w
-    except ValueError as exc:
-        raise NodeError(f"field.direction: {exc}") from None
-    if q is not None:
-        if not np.all(np.isfinite(q)):
-            raise NodeError("field.direction: the guidance has non-finite values")
-        if not np.any(np.abs(q) > 0):
-            raise NodeError("field.direction: the guidance is zero everywhere (zero vectors, "
-                            "zero weights or isotropic tensors); remove it for the smoothest "
-                            "field")
-    ctx.progress(0.2, "solving")
-    try:
-        res = dk.direction_field(V, F, n, q, alignment=alignment, lambda_t=lambda_t,
-                                 frames=frames)
-    except ValueError as exc:
-        raise NodeError(f"field.direction: {exc}") from None
-    ctx.progress(1.0)
-    return DirectionField(z=res.z, n=n, e1=frames.e1, normal=frames.normal,
-                          singular_faces=res.singular_faces, singular_index=res.singular_index,
-                          magnitude=res.magnitude, eigenvalue=res.eigenvalue,
-                          lambda_t=res.lambda_t, mesh=mesh, name="direction")
-
-
-def _line_field_in_frames(field: DirectionField, frames: he.VertexFrames,
-                          ctx: Context) -> np.ndarray:
-    """The field as a unit line field X² in ``frames`` (converted through 3D if needed)."""
-    z = np.asarray(field.z, dtype=np.complex128).reshape(-1)
-    nv = frames.e1.shape[0]
-    if z.size != nv:
-        raise NodeError(f"field.stripes: the direction field has {z.size} values for a mesh "
-                        f"of {nv} vertices")
-    if field.n not in (1, 2, 4):
-        raise NodeError(f"field.stripes: unsupported direction field n = {field.n}")
-    if field.n == 4:
-        ctx.warn("field.stripes: a cross field (n = 4) was given; its representative direction "
-                 "family is used as the line field")
-    same = (np.shape(field.e1) == frames.e1.shape
-            and np.allclose(field.e1, frames.e1, atol=1e-9))
-    if same:
-        return sk.line_field_from(z, field.n)
-    X = field.to_vectors()
-    c = he.frame_components(X, frames)
-    mag = np.abs(c)
-    return np.where(mag > 0, (c / np.where(mag > 0, mag, 1)) ** 2, 0)
+    with kernel_errors():
+        return dk.direction_on_mesh(mesh, vectors, guidance, weights, tensors, n=n,
+                                    alignment=alignment, lambda_t=lambda_t,
+                                    tensor_weight=tensor_weight,
+                                    tensor_direction=tensor_direction, warn=ctx.warn,
+                                    progress=ctx.progress)
 
 
 @node("field.stripes", version=1)
@@ -434,52 +332,10 @@ def stripes(field: DirectionField, frequency_field: ScalarField = None, mesh: Me
     rotate: degrees by which the line field is turned before the stripes are computed
     """
     ctx = ctx or Context()
-    if field is None:
-        raise NodeError("field.stripes: connect a DirectionField")
-    mesh = mesh if mesh is not None else field.mesh
-    V, F = mesh_arrays(mesh, "field.stripes")
-    nv = V.shape[0]
-    if frequency_field is not None:
-        freq = _values(frequency_field, "frequency_field").astype(np.float64).reshape(-1)
-        if freq.size != nv:
-            raise NodeError(f"field.stripes: frequency_field has {freq.size} values for {nv} "
-                            "vertices (it must be a per-vertex field)")
-    elif frequency is not None:
-        freq = np.full(nv, float(frequency))
-    elif spacing is not None:
-        if not spacing > 0:
-            raise NodeError(f"field.stripes: spacing must be > 0 metres, got {spacing}")
-        freq = np.full(nv, 1.0 / float(spacing))
-    else:
-        raise NodeError("field.stripes: give a frequency (stripes per metre), a spacing "
-                        "(metres) or a frequency_field")
-    if not np.all(np.isfinite(freq)) or np.any(freq <= 0):
-        raise NodeError("field.stripes: the frequency must be finite and > 0 everywhere "
-                        f"(min {np.nanmin(freq):g} stripes per metre)")
-    frames = _frames(V, F, "field.stripes")
-    z2 = _line_field_in_frames(field, frames, ctx)
-    if not np.any(np.abs(z2) > 0):
-        raise NodeError("field.stripes: the line field is zero everywhere")
-    ctx.progress(0.1, "stripe energy")
-    try:
-        res = sk.stripe_pattern(V, F, z2, freq, rotate_deg=rotate, frames=frames)
-    except ValueError as exc:
-        raise NodeError(f"field.stripes: {exc}") from None
-    if res.max_phase_step > np.pi / 2:
-        ctx.warn(f"field.stripes: the phase advances up to {res.max_phase_step:.2f} rad along "
-                 "one edge (more than π/2, fewer than 4 edges per stripe): refine the mesh or "
-                 "lower the frequency")
-    fd = DirectionField(z=res.z2, n=2, e1=frames.e1, normal=frames.normal,
-                        singular_faces=res.singular_faces,
-                        singular_index=he.face_indices(res.z2, frames, 2)[res.singular_faces],
-                        mesh=mesh, name="line field")
-    fork = np.zeros(F.shape[0], np.int64)
-    fork[res.branch_faces] = res.branch_index
-    ctx.progress(1.0)
-    return StripePattern(alpha=res.alpha, alpha_end=res.alpha_end, psi=res.psi, fork=fork,
-                         branch_faces=res.branch_faces, singular_faces=res.singular_faces,
-                         field=fd, frequency=res.frequency, rotate=float(rotate),
-                         eigenvalue=res.eigenvalue, mesh=mesh, name="stripes")
+    with kernel_errors():
+        return sk.stripes_on_mesh(field, frequency_field, mesh, frequency=frequency,
+                                  spacing=spacing, rotate=rotate, warn=ctx.warn,
+                                  progress=ctx.progress)
 
 
 @node("field.isolines", version=1)

@@ -36,11 +36,25 @@ import scipy.sparse as sp
 
 from fabflow.nodes.geometry import halfedge as he
 from fabflow.nodes.geometry import operators as op
+from fabflow.nodes.types import Mesh
 
-from .direction import lumped_mass, smallest_eigenpair
+from .direction import (
+    FieldInputError,
+    Progress,
+    Warn,
+    as_values,
+    checked_frames,
+    checked_mesh,
+    default_warn,
+    lumped_mass,
+    named,
+    no_progress,
+    smallest_eigenpair,
+)
+from .types import DirectionField, StripePattern
 
 __all__ = ["stripe_energy", "stripe_pattern", "StripeResult", "face_texture",
-           "line_field_from"]
+           "line_field_from", "stripes_on_mesh", "line_field_in_frames"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -208,3 +222,84 @@ def stripe_pattern(V, F, z2, frequency, *, rotate_deg: float = 0.0,
     ell = np.linalg.norm(V[conn.head] - V[conn.tail], axis=1)
     step = float(np.max(0.5 * (nu[conn.tail] + nu[conn.head]) * ell)) if ell.size else 0.0
     return StripeResult(alpha, alpha_end, psi, bf, nf[bf], sing, z2, freq, lam, step, frames)
+
+
+# -- the field.stripes node's work ---------------------------------------------------------------
+def line_field_in_frames(field: DirectionField, frames: he.VertexFrames,
+                         warn: Warn = default_warn) -> np.ndarray:
+    """The field as a unit line field X² in ``frames`` (converted through 3D if needed)."""
+    z = np.asarray(field.z, dtype=np.complex128).reshape(-1)
+    nv = frames.e1.shape[0]
+    if z.size != nv:
+        raise FieldInputError(f"field.stripes: the direction field has {z.size} values for a "
+                              f"mesh of {nv} vertices")
+    if field.n not in (1, 2, 4):
+        raise FieldInputError(f"field.stripes: unsupported direction field n = {field.n}")
+    if field.n == 4:
+        warn("field.stripes: a cross field (n = 4) was given; its representative direction "
+             "family is used as the line field")
+    same = (np.shape(field.e1) == frames.e1.shape
+            and np.allclose(field.e1, frames.e1, atol=1e-9))
+    if same:
+        return line_field_from(z, field.n)
+    X = field.to_vectors()
+    c = he.frame_components(X, frames)
+    mag = np.abs(c)
+    return np.where(mag > 0, (c / np.where(mag > 0, mag, 1)) ** 2, 0)
+
+
+def _frequency(nv: int, frequency_field, frequency, spacing) -> np.ndarray:
+    """Per-vertex frequency (stripes per metre) from a field, a frequency or a spacing."""
+    if frequency_field is not None:
+        freq = as_values(frequency_field, "frequency_field").astype(np.float64).reshape(-1)
+        if freq.size != nv:
+            raise FieldInputError(f"field.stripes: frequency_field has {freq.size} values for "
+                                  f"{nv} vertices (it must be a per-vertex field)")
+    elif frequency is not None:
+        freq = np.full(nv, float(frequency))
+    elif spacing is not None:
+        if not spacing > 0:
+            raise FieldInputError(f"field.stripes: spacing must be > 0 metres, got {spacing}")
+        freq = np.full(nv, 1.0 / float(spacing))
+    else:
+        raise FieldInputError("field.stripes: give a frequency (stripes per metre), a spacing "
+                              "(metres) or a frequency_field")
+    if not np.all(np.isfinite(freq)) or np.any(freq <= 0):
+        raise FieldInputError("field.stripes: the frequency must be finite and > 0 everywhere "
+                              f"(min {np.nanmin(freq):g} stripes per metre)")
+    return freq
+
+
+def stripes_on_mesh(field: DirectionField, frequency_field=None, mesh: Mesh | None = None, *,
+                    frequency: float | None = None, spacing: float | None = None,
+                    rotate: float = 0.0, warn: Warn = default_warn,
+                    progress: Progress = no_progress) -> StripePattern:
+    """The ``field.stripes`` node's work (see that node for the parameters): checks the inputs
+    (FieldInputError naming the node), solves, and warns when the stripes are too dense."""
+    if field is None:
+        raise FieldInputError("field.stripes: connect a DirectionField")
+    mesh = mesh if mesh is not None else field.mesh
+    V, F = checked_mesh(mesh, "field.stripes")
+    freq = _frequency(V.shape[0], frequency_field, frequency, spacing)
+    frames = checked_frames(V, F, "field.stripes")
+    z2 = line_field_in_frames(field, frames, warn)
+    if not np.any(np.abs(z2) > 0):
+        raise FieldInputError("field.stripes: the line field is zero everywhere")
+    progress(0.1, "stripe energy")
+    with named("field.stripes"):
+        res = stripe_pattern(V, F, z2, freq, rotate_deg=rotate, frames=frames)
+    if res.max_phase_step > np.pi / 2:
+        warn(f"field.stripes: the phase advances up to {res.max_phase_step:.2f} rad along "
+             "one edge (more than π/2, fewer than 4 edges per stripe): refine the mesh or "
+             "lower the frequency")
+    fd = DirectionField(z=res.z2, n=2, e1=frames.e1, normal=frames.normal,
+                        singular_faces=res.singular_faces,
+                        singular_index=he.face_indices(res.z2, frames, 2)[res.singular_faces],
+                        mesh=mesh, name="line field")
+    fork = np.zeros(F.shape[0], np.int64)
+    fork[res.branch_faces] = res.branch_index
+    progress(1.0)
+    return StripePattern(alpha=res.alpha, alpha_end=res.alpha_end, psi=res.psi, fork=fork,
+                         branch_faces=res.branch_faces, singular_faces=res.singular_faces,
+                         field=fd, frequency=res.frequency, rotate=float(rotate),
+                         eigenvalue=res.eigenvalue, mesh=mesh, name="stripes")

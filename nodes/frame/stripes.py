@@ -31,8 +31,10 @@ import dataclasses
 
 import numpy as np
 
+from fabflow.nodes.field import direction as dk
+from fabflow.nodes.field import stripes as sk
 from fabflow.nodes.geometry import halfedge as he
-from fabflow.nodes.types import Mesh
+from fabflow.nodes.types import Mesh, ScalarField
 
 from .types import FrameStripes
 
@@ -122,8 +124,6 @@ def frame_stripes(mesh: Mesh, tensors: np.ndarray, stress: np.ndarray | None = N
     """The ``frame.stripes`` kernel: mesh + per-vertex stress tensors (n, 3, 3) world or
     (n, 3) frame components -> :class:`FrameStripes`. ``stress`` (n,) overrides the von Mises
     magnitude used for the density. Raises ValueError on a stress-free surface."""
-    from fabflow.nodes.field import nodes as sn
-
     V = np.asarray(mesh.vertices, float)
     F = np.asarray(mesh.faces, np.int64)
     bounds = bounds or spacing_bounds()
@@ -140,13 +140,13 @@ def frame_stripes(mesh: Mesh, tensors: np.ndarray, stress: np.ndarray | None = N
     if not np.any(np.abs(q) > 0):
         raise ValueError(f"the {principal} principal stress is zero everywhere: no direction "
                          "to follow (choose another principal)")
-    field = sn.direction(mesh, guidance=q, n=2, alignment=alignment)
+    field = dk.direction_on_mesh(mesh, guidance=q, n=2, alignment=alignment)
     nu_c, _ = density_from_stress(mag, bounds.cont_min, bounds.cont_max, quantile)
     nu_s, _ = density_from_stress(mag, bounds.straight_min, bounds.straight_max, quantile)
     fc = _scalar(nu_c, mesh, "continuous-bar density (1/m)")
     fs = _scalar(nu_s, mesh, "straight-bar density (1/m)")
-    cont = sn.stripes(field, fc, rotate=90.0)
-    straight = sn.stripes(field, fs, rotate=0.0)
+    cont = sk.stripes_on_mesh(field, fc, rotate=90.0)
+    straight = sk.stripes_on_mesh(field, fs, rotate=0.0)
     return FrameStripes(mesh=mesh, field=field,
                         continuous=dataclasses.replace(cont, name="continuous stripes"),
                         straight=dataclasses.replace(straight, name="straight stripes"),
@@ -156,6 +156,4 @@ def frame_stripes(mesh: Mesh, tensors: np.ndarray, stress: np.ndarray | None = N
 
 
 def _scalar(values, mesh, name):
-    from fabflow.nodes.types import ScalarField
-
     return ScalarField(np.asarray(values, float), "vertex", mesh, name)
