@@ -106,6 +106,11 @@ class CheckResult:
     def passed(self) -> bool:
         return all(bool(c.get("passed", True)) for c in self.checks.values())
 
+    def violated(self) -> str:
+        """The failed checks with their counts, ``"name (count), ..."``."""
+        return ", ".join(f"{n} ({c['count']})" for n, c in self.checks.items()
+                         if not c["passed"])
+
 
 # ---------------------------------------------------------------------------------------------
 # complex-safe geometry

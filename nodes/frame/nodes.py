@@ -15,7 +15,6 @@ from typing import Annotated, Literal
 import numpy as np
 
 from fabflow.engine import Context, NodeError, Range, Report, node
-from fabflow.nodes.errors import KernelError
 from fabflow.nodes.field.types import StripePattern
 from fabflow.nodes.nodekit import kernel_errors
 from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField
@@ -130,8 +129,7 @@ def check(frame: Frame, *,
     with kernel_errors():
         rep = check_report(frame, prm, stress=stress, a_max=a_max or None)
     if not rep.figures["fabricable"]:
-        bad = [f"{n} ({c['count']})" for n, c in rep.checks.items() if not c["passed"]]
-        ctx.warn("frame.check: not fabricable: " + ", ".join(bad))
+        ctx.warn("frame.check: not fabricable: " + rep.violated())
     return _report(rep)
 
 
@@ -252,13 +250,10 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                  f"{'last feasible' if rep.figures.get('last_feasible_used') else 'final'} "
                  f"design is kept")
     if not rep.figures.get("fabricable", False):
-        bad = [f"{n} ({c['count']})" for n, c in rep.checks.items() if not c["passed"]]
         ctx.warn("frame.optimize: the optimized frame is NOT fabricable; violated: "
-                 + ", ".join(bad))
-    try:
-        init = _analysis.analyze(frame).frame
-    except KernelError:
-        init = frame
+                 + rep.violated())
+    with kernel_errors():
+        init = _analysis.coloured(frame)
     return Optimized(res.frame, init, _report(rep),
                      OptHistory.from_records(res.history, frame.name))
 
@@ -425,10 +420,7 @@ def assemble(units: list[Frame], *,
     with kernel_errors():
         W = _ul.reassemble(units, merge_tol=merge_tol, zip_tol=zip_tol, support=support,
                            support_axis=support_axis, support_tol=support_tol)
-    try:
-        return _analysis.analyze(W).frame
-    except KernelError:
-        return W
+        return _analysis.coloured(W)
 
 
 # ---------------------------------------------------------------------------------------------
