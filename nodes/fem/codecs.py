@@ -12,11 +12,10 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from fabflow.engine.types import register_codec, register_example, register_picture
+from fabflow.engine.types import jsonable, register_codec, register_example, register_picture
 from fabflow.nodes.types import Mesh
 from fabflow.nodes.viz import render
 
@@ -53,18 +52,6 @@ def _read_loads(path: Path) -> Loads:
                      json.loads(str(d["specs"])))
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
 def _result_arrays(r: ShellResult) -> dict:
     out = {}
     for f in dataclasses.fields(r):
@@ -75,7 +62,7 @@ def _result_arrays(r: ShellResult) -> dict:
     out["faces"] = r.mesh.faces
     out["case_names"] = np.asarray(r.case_names, dtype=str)
     out["meta"] = np.asarray(json.dumps({"material": r.material,
-                                         "figures": _jsonable(r.figures),
+                                         "figures": jsonable(r.figures, "keep"),
                                          "envelope_p": r.envelope_p,
                                          "mesh_name": r.mesh.name}))
     return out

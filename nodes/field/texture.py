@@ -44,9 +44,6 @@ def letter_raster(text: str, *, resolution: int = 256, falloff: float = 0.05,
                   font: str = "DejaVu Sans", weight: str = "bold") -> np.ndarray:
     """Raster (rows from top, values in [0, 1]) of ``text`` filling its own bounding box plus a
     margin of 6 % (plus the falloff band), the longer side ``resolution`` pixels."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     from matplotlib.font_manager import FontProperties
     from matplotlib.path import Path as MplPath
     from matplotlib.textpath import TextPath

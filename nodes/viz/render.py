@@ -1,8 +1,8 @@
 """Pictures of meshes, fields and polylines: PNG through matplotlib (Agg) and coloured PLY.
 
-Everything here is headless: the Agg backend is selected at import and figures are built as
-``matplotlib.figure.Figure`` objects (no pyplot state), so rendering is safe in worker
-processes and threads.
+Everything here is headless: figures are built as ``matplotlib.figure.Figure`` objects (no
+pyplot state) and drawn on an explicit ``FigureCanvasAgg``, whatever the process's backend, so
+rendering is safe in worker processes and threads.
 
 - :func:`mesh_png` renders a triangle mesh (shaded, or coloured by vertex/face values) with
   optional polylines, arrows and points; 1000 x 800 px, orthographic 3/4 view. Faces, line
@@ -21,17 +21,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-from matplotlib import colormaps  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.cm import ScalarMappable  # noqa: E402
-from matplotlib.colors import Normalize, to_rgba, to_rgba_array  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize, to_rgba, to_rgba_array
+from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 __all__ = ["mesh_png", "colored_ply", "lines_ply", "field_pictures", "polyline_files",
            "DEFAULT_VIEW", "values_to_rgba"]
