@@ -216,13 +216,8 @@ class _Layout:
         return sum(len(x) for x in self.Q)
 
 
-def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
-                  settings: PlanSettings | None = None, obstacles=None,
-                  extra_obstacles: list | None = None, paths: list | None = None,
-                  report: dict | None = None) -> Problem:
-    """Lay out the samples, initialise them by IK (branch DP) and joint interpolation."""
-    st = settings or PlanSettings()
-    report = report if report is not None else {}
+def _distance_queries(robot, target, workpiece, obstacles, extra_obstacles):
+    """The workpiece, target and obstacle distance queries, sharing one timer."""
     dtimer = QueryTimer()
     tv, tf = (target.vertices, target.faces)
     wv, wf = (workpiece.vertices, workpiece.faces) if workpiece is not None else (tv, tf)
@@ -231,10 +226,98 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     if obstacles is None:
         obstacles = obstacle_grid(robot, extra=extra_obstacles)
     obstacles.timer = dtimer
+    return dtimer, wp, tg, obstacles
+
+
+def _path_by_ik(robot, poses, ix, st, obstacles, wp, prev_th, last_q, unreachable):
+    """One toolpath with its approach and retreat: turntable angle, world poses and arm joints
+    by IK from ``last_q``; None (and an entry in ``unreachable``) when it cannot be reached."""
+    pos_o = poses.positions[ix]
+    fr_o = poses.frames[ix]
+    pid = int(poses.path_id[ix[0]])
+
+    def pen_at(th):
+        def pen(QQ):
+            return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
+        return pen
+
+    th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th, pen_at)
+    if not feas.all():
+        unreachable[pid] = {"samples": ix[~feas].tolist(), "turntable": float(th)}
+        return None
+    R = _R(robot, th)
+    P = robot.to_world(pos_o, th)
+    F = np.einsum("ab,nbc->nac", R, fr_o)
+    up_in, _ = _lifted(P[0], F[0], st.lift, st.n_inter)
+    up_out, _ = _lifted(P[-1], F[-1], st.lift, st.n_inter)
+    up_out = up_out[::-1]
+    allP = np.vstack([up_in, P, up_out])
+    allF = np.concatenate([np.repeat(F[:1], st.n_inter, 0), F,
+                           np.repeat(F[-1:], st.n_inter, 0)])
+
+    def pen(QQ, th=th):
+        return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
+
+    qp, feas2 = robot.ik_path(allP, allF, q_start=last_q, penalty=pen)
+    if not feas2.all():
+        bad = np.flatnonzero(~feas2)
+        unreachable[pid] = {"samples": [int(ix[min(max(b - st.n_inter, 0), len(ix) - 1)])
+                                        for b in bad], "turntable": float(th),
+                            "reason": "approach/retreat unreachable"}
+        return None
+    return pid, th, P, allP, allF, qp
+
+
+def _add_path(lay, st, ix, pid, th, prev_th, last_q, P, allP, allF, qp, cut_pairs, lbar):
+    """Lay out the free transition from ``last_q`` and the path's samples (appending its
+    consecutive cut pairs and their input spacing)."""
+    nf = _n_free(st, last_q, qp[0])
+    s = np.linspace(0, 1, nf + 2)[1:-1]
+    qf = last_q[None] + s[:, None] * (qp[0] - last_q)[None]
+    th_prev = 0.0 if prev_th is None else prev_th
+    lay.add(qf, np.where(s < 0.5, th_prev, th), FREE, -1)
+    base = len(lay)
+    lab = np.array([INTER] * st.n_inter + [CUT] * len(ix) + [INTER] * st.n_inter)
+    pose_idx = np.concatenate([np.full(st.n_inter, -1), ix, np.full(st.n_inter, -1)])
+    lay.add(qp, th, lab, pid, mp=allP, ma=allF, pose=pose_idx)
+    spacing = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    c0 = base + st.n_inter
+    for k in range(len(ix) - 1):
+        cut_pairs.append((c0 + k, c0 + k + 1))
+        lbar.append(spacing[k])
+
+
+def _step_bounds(st, labels, lbar):
+    """Tool step bound per consecutive pair of samples."""
+    dcut = st.delta_cut if st.delta_cut is not None else \
+        (2 * np.median(lbar) if len(lbar) else 0.01)
+    delta = np.full(len(labels) - 1, st.delta_free)
+    both = (labels[:-1] != FREE) & (labels[1:] != FREE)
+    delta[both] = max(dcut, 2 * st.lift / st.n_inter)
+    return delta
+
+
+def _profile_points(robot):
+    """An odd number of the tool's centre-line points, about one per 2 mm of its width."""
+    prof = robot.tool.centerline
+    K = max(5, int(np.ceil(robot.tool.width / 0.002)) | 1)
+    sel = np.unique(np.linspace(0, len(prof) - 1, K).round().astype(int))
+    return prof[sel]
+
+
+def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
+                  settings: PlanSettings | None = None, obstacles=None,
+                  extra_obstacles: list | None = None, paths: list | None = None,
+                  report: dict | None = None) -> Problem:
+    """Lay out the samples, initialise them by IK (branch DP) and joint interpolation."""
+    st = settings or PlanSettings()
+    report = report if report is not None else {}
+    dtimer, wp, tg, obstacles = _distance_queries(robot, target, workpiece, obstacles,
+                                                  extra_obstacles)
     paths = poses.paths() if paths is None else paths
     q_rest = robot.q_rest[:6]
     lay = _Layout()
-    cut_pairs, lbar, delta = [], [], []
+    cut_pairs, lbar = [], []
     unreachable = report.setdefault("unreachable", {})
     prev_th = None
     last_q = q_rest
@@ -242,54 +325,12 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     lay.add(q_rest[None], 0.0, FREE, -1, fixed=True)
     kept_paths = []
     for ix in paths:
-        pos_o = poses.positions[ix]
-        fr_o = poses.frames[ix]
-        pid = int(poses.path_id[ix[0]])
-        def pen_at(th):
-            def pen(QQ):
-                return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
-            return pen
-
-        th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th, pen_at)
-        if not feas.all():
-            unreachable[pid] = {"samples": ix[~feas].tolist(), "turntable": float(th)}
+        got = _path_by_ik(robot, poses, ix, st, obstacles, wp, prev_th, last_q, unreachable)
+        if got is None:
             continue
-        R = _R(robot, th)
-        P = robot.to_world(pos_o, th)
-        F = np.einsum("ab,nbc->nac", R, fr_o)
-        up_in, _ = _lifted(P[0], F[0], st.lift, st.n_inter)
-        up_out, _ = _lifted(P[-1], F[-1], st.lift, st.n_inter)
-        up_out = up_out[::-1]
-        allP = np.vstack([up_in, P, up_out])
-        allF = np.concatenate([np.repeat(F[:1], st.n_inter, 0), F,
-                               np.repeat(F[-1:], st.n_inter, 0)])
-
-        def pen(QQ, th=th):
-            return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
-
-        qp, feas2 = robot.ik_path(allP, allF, q_start=last_q, penalty=pen)
-        if not feas2.all():
-            bad = np.flatnonzero(~feas2)
-            unreachable[pid] = {"samples": [int(ix[min(max(b - st.n_inter, 0), len(ix) - 1)])
-                                            for b in bad], "turntable": float(th),
-                                "reason": "approach/retreat unreachable"}
-            continue
+        pid, th, P, allP, allF, qp = got
         kept_paths.append(pid)
-        # free transition (joint interpolation) from last_q to qp[0]
-        nf = _n_free(st, last_q, qp[0])
-        s = np.linspace(0, 1, nf + 2)[1:-1]
-        qf = last_q[None] + s[:, None] * (qp[0] - last_q)[None]
-        th_prev = 0.0 if prev_th is None else prev_th
-        lay.add(qf, np.where(s < 0.5, th_prev, th), FREE, -1)
-        base = len(lay)
-        lab = np.array([INTER] * st.n_inter + [CUT] * len(ix) + [INTER] * st.n_inter)
-        pose_idx = np.concatenate([np.full(st.n_inter, -1), ix, np.full(st.n_inter, -1)])
-        lay.add(qp, th, lab, pid, mp=allP, ma=allF, pose=pose_idx)
-        spacing = np.linalg.norm(np.diff(P, axis=0), axis=1)
-        c0 = base + st.n_inter
-        for k in range(len(ix) - 1):
-            cut_pairs.append((c0 + k, c0 + k + 1))
-            lbar.append(spacing[k])
+        _add_path(lay, st, ix, pid, th, prev_th, last_q, P, allP, allF, qp, cut_pairs, lbar)
         last_q = qp[-1]
         prev_th = th
     nf = _n_free(st, last_q, q_rest)
@@ -299,28 +340,20 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             FREE, -1)
     lay.add(q_rest[None], 0.0, FREE, -1, fixed=True)
     q0 = np.vstack(lay.Q)
-    N = len(q0)
     labels = np.concatenate(lay.LAB).astype(int)
     cut_pairs = np.array(cut_pairs, int).reshape(-1, 2)
     lbar = np.array(lbar, float)
     trip = [(a, b, c) for (a, b), (b2, c) in zip(cut_pairs[:-1], cut_pairs[1:], strict=True)
             if b == b2]
-    # tool step bounds
-    dcut = st.delta_cut if st.delta_cut is not None else \
-        (2 * np.median(lbar) if len(lbar) else 0.01)
-    delta = np.full(N - 1, st.delta_free)
-    both = (labels[:-1] != FREE) & (labels[1:] != FREE)
-    delta[both] = max(dcut, 2 * st.lift / st.n_inter)
+    delta = _step_bounds(st, labels, lbar)
     # target samples near the kept paths (object frame)
     tpts, tw = _target_samples(target, poses, kept_paths, robot.tool.width, st)
-    prof = robot.tool.centerline
-    K = max(5, int(np.ceil(robot.tool.width / 0.002)) | 1)
-    sel = np.unique(np.linspace(0, len(prof) - 1, K).round().astype(int))
     pr = Problem(robot, st, q0, np.concatenate(lay.TH).astype(float), labels,
                  np.concatenate(lay.PID).astype(int), np.concatenate(lay.FIX).astype(bool),
                  np.vstack(lay.MP), np.concatenate(lay.MA), cut_pairs,
                  np.array(trip, int).reshape(-1, 3),
-                 lbar, delta, tpts, tw, prof[sel], wp, tg, obstacles, Timers(), dtimer)
+                 lbar, delta, tpts, tw, _profile_points(robot), wp, tg, obstacles, Timers(),
+                 dtimer)
     pr.w = stage_weights(st, 1.0, 0.0)
     pr.pose_index = np.concatenate(lay.POSE).astype(int)
     if st.workpiece_grid > 0:
@@ -360,6 +393,107 @@ def stage_weights(st: PlanSettings, match: float, prime: float) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 # energy
+def _match_blocks(pr: Problem, X0, J0, U, dU) -> list:
+    """E_match (stage 1): tool origin and axes at their targets."""
+    w = pr.w
+    mm = ~np.isnan(pr.match_pos[:, 0])
+    if not (w["match"] > 0 and mm.any()):
+        return []
+    idx = np.flatnonzero(mm)
+    s = np.sqrt(w["match"])
+    blocks = [Block("match_pos", (s * (X0[idx] - pr.match_pos[idx])).reshape(-1),
+                    [(np.repeat(idx, 3), (s * J0[idx]).reshape(-1, 6))])]
+    so = np.sqrt(w["orient"])
+    for c in (0, 1):
+        blocks.append(Block(f"match_axis{c}",
+                            (so * (U[idx, :, c] - pr.match_axes[idx, :, c])).reshape(-1),
+                            [(np.repeat(idx, 3), (so * dU[idx, c]).reshape(-1, 6))]))
+    return blocks
+
+
+def _self_block(rb, st, Ps, Js, W):
+    """Self collision of the link spheres: (blocks, clearance per sample and sphere pair)."""
+    a, b = rb.pairs[:, 0], rb.pairs[:, 1]
+    diff = Ps[:, a] - Ps[:, b]
+    dist = np.linalg.norm(diff, axis=2)
+    dd = dist - rb.spheres_r[a] - rb.spheres_r[b]
+    act = dd < st.self_margin
+    if not act.any():
+        return [], dd
+    n_i, p_i = np.nonzero(act)
+    r, dr = one_sided(dd[act], st.self_margin, W)
+    nrm = diff[n_i, p_i] / dist[n_i, p_i, None]
+    Jd = np.einsum("ma,mak->mk", nrm, Js[n_i, a[p_i]] - Js[n_i, b[p_i]])
+    return [Block("self", r, [(n_i, dr[:, None] * Jd)])], dd
+
+
+def _sphere_blocks(pr: Problem, Ps, Js, detail):
+    """Spheres (links >= 2, tool) vs the static obstacles and vs the workpiece (object frame of
+    each sample's turntable angle): (blocks, obstacle and workpiece clearances (N*nS,), the
+    moving spheres' indices)."""
+    st, rb, lab = pr.settings, pr.robot, pr.labels
+    W = st.w_constr
+    N = len(Ps)
+    mov = rb.spheres_link >= 2
+    sidx = np.flatnonzero(mov)
+    nS = len(sidx)
+    samp = np.repeat(np.arange(N), nS)
+    P = Ps[:, sidx].reshape(-1, 3)
+    JP = Js[:, sidx].reshape(-1, 3, 6)
+    rr = np.tile(rb.spheres_r[sidx], N)
+    d_obs, g_obs = pr.obstacles.query(P)
+    blocks = [_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, st.margin, W)]
+    th_rep = np.repeat(pr.theta, nS)
+    if pr.wp_grid is not None and not detail:
+        # the grid's trilinear interpolation is biased by half a cell to stay conservative;
+        # the final check uses exact queries
+        d_wp, g_wp = _obj_query(pr, pr.wp_grid, P, th_rep)
+        d_wp = d_wp - 0.5 * pr.wp_grid.h
+    else:
+        cut = None if detail else st.margin + rb.spheres_r.max() + 0.01
+        d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep, cut)
+    is_tool = np.tile(rb.spheres_link[sidx] == 7, N)
+    lam = np.where(is_tool & (lab[samp] != FREE), st.tool_margin, st.margin)
+    blocks.append(_pre_block("spheres_workpiece", samp, d_wp - rr, g_wp, JP, lam, W))
+    return blocks, d_obs - rr, d_wp - rr, sidx
+
+
+def _tool_blocks(pr: Problem, Pt, Jt, detail):
+    """The toolsurface's profile points vs obstacles (all samples), vs the workpiece (free
+    samples) and into the target (cut and approach samples): (blocks, obstacle clearances)."""
+    st, lab = pr.settings, pr.labels
+    W = st.w_constr
+    nK = Pt.shape[1]
+    sampK = np.repeat(np.arange(len(Pt)), nK)
+    PK = Pt.reshape(-1, 3)
+    JK = Jt.reshape(-1, 3, 6)
+    d_to, g_to = pr.obstacles.query(PK)
+    blocks = [_pre_block("tool_obstacles", sampK, d_to, g_to, JK, st.margin, W)]
+    fr = lab[sampK] == FREE
+    d_fw, g_fw = _obj_query(pr, pr.workpiece, PK[fr], pr.theta[sampK[fr]],
+                            None if detail else st.margin + 0.01)
+    blocks.append(_pre_block("free_workpiece", sampK[fr], d_fw, g_fw, JK[fr], st.margin, W))
+    ci = ~fr
+    d_pt, g_pt = _obj_query(pr, pr.target, PK[ci], pr.theta[sampK[ci]],
+                            None if detail else 0.01)
+    blocks.append(_pre_block("penetration", sampK[ci], d_pt, g_pt, JK[ci], 0.0, W))
+    return blocks, d_to
+
+
+def _joint_blocks(rb, st, X) -> list:
+    blocks = []
+    lo, hi = rb.q_lo[:6], rb.q_hi[:6]
+    for nm, d in (("joint_lo", X - lo), ("joint_hi", hi - X)):
+        act = d < st.joint_margin
+        if act.any():
+            n_i, j_i = np.nonzero(act)
+            r, dr = one_sided(d[act], st.joint_margin, st.w_constr)
+            J = np.zeros((len(r), 6))
+            J[np.arange(len(r)), j_i] = dr * (1 if nm == "joint_lo" else -1)
+            blocks.append(Block(nm, r, [(n_i, J)]))
+    return blocks
+
+
 def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False):
     """Residual blocks of E at arm joints X (N, 6). With detail, also the clearances."""
     st, rb, w, tm = pr.settings, pr.robot, pr.w, pr.timers
@@ -373,95 +507,23 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     U, dU = rb.tool_axes(k)
     tm.kinematics += time.perf_counter() - t0
     td0 = pr.dtimer.seconds
-    blocks = []
-    lab = pr.labels
-    allS = np.arange(N)
-    # -- E_match (stage 1) ----------------------------------------------------------------------
-    mm = ~np.isnan(pr.match_pos[:, 0])
-    if w["match"] > 0 and mm.any():
-        idx = np.flatnonzero(mm)
-        s = np.sqrt(w["match"])
-        blocks.append(Block("match_pos", (s * (X0[idx] - pr.match_pos[idx])).reshape(-1),
-                            [(np.repeat(idx, 3), (s * J0[idx]).reshape(-1, 6))]))
-        so = np.sqrt(w["orient"])
-        for c in (0, 1):
-            blocks.append(Block(f"match_axis{c}",
-                                (so * (U[idx, :, c] - pr.match_axes[idx, :, c])).reshape(-1),
-                                [(np.repeat(idx, 3), (so * dU[idx, c]).reshape(-1, 6))]))
+    blocks = _match_blocks(pr, X0, J0, U, dU)
     # -- E_prime --------------------------------------------------------------------------------
     if w["prime"] > 0 and len(pr.target_pts) and len(pr.cut_pairs):
         blocks.append(_prime_block(pr, Pt, Jt, w["prime"]))
     # -- E_constr -------------------------------------------------------------------------------
-    W = st.w_constr
-    # self collision
-    a, b = rb.pairs[:, 0], rb.pairs[:, 1]
-    diff = Ps[:, a] - Ps[:, b]
-    dist = np.linalg.norm(diff, axis=2)
-    dd = dist - rb.spheres_r[a] - rb.spheres_r[b]
-    act = dd < st.self_margin
-    if act.any():
-        n_i, p_i = np.nonzero(act)
-        r, dr = one_sided(dd[act], st.self_margin, W)
-        nrm = diff[n_i, p_i] / dist[n_i, p_i, None]
-        Jd = np.einsum("ma,mak->mk", nrm, Js[n_i, a[p_i]] - Js[n_i, b[p_i]])
-        blocks.append(Block("self", r, [(n_i, dr[:, None] * Jd)]))
-    # spheres vs static obstacles (links >= 2, tool)
-    mov = rb.spheres_link >= 2
-    sidx = np.flatnonzero(mov)
-    nS = len(sidx)
-    samp = np.repeat(allS, nS)
-    P = Ps[:, sidx].reshape(-1, 3)
-    JP = Js[:, sidx].reshape(-1, 3, 6)
-    rr = np.tile(rb.spheres_r[sidx], N)
-    d_obs, g_obs = pr.obstacles.query(P)
-    blocks.append(_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, st.margin, W))
-    # spheres vs workpiece (object frame of each sample's turntable angle)
-    th_rep = np.repeat(pr.theta, nS)
-    if pr.wp_grid is not None and not detail:
-        # the grid's trilinear interpolation is biased by half a cell to stay conservative;
-        # the final check uses exact queries
-        d_wp, g_wp = _obj_query(pr, pr.wp_grid, P, th_rep)
-        d_wp = d_wp - 0.5 * pr.wp_grid.h
-    else:
-        cut = None if detail else st.margin + rb.spheres_r.max() + 0.01
-        d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep, cut)
-    is_tool = np.tile(rb.spheres_link[sidx] == 7, N)
-    lam = np.where(is_tool & (lab[samp] != FREE), st.tool_margin, st.margin)
-    blocks.append(_pre_block("spheres_workpiece", samp, d_wp - rr, g_wp, JP, lam, W))
-    # toolsurface (profile points) vs obstacles, all samples
-    nK = Pt.shape[1]
-    sampK = np.repeat(allS, nK)
-    PK = Pt.reshape(-1, 3)
-    JK = Jt.reshape(-1, 3, 6)
-    d_to, g_to = pr.obstacles.query(PK)
-    blocks.append(_pre_block("tool_obstacles", sampK, d_to, g_to, JK, st.margin, W))
-    # S_free vs workpiece: profile points of free samples
-    fr = lab[sampK] == FREE
-    d_fw, g_fw = _obj_query(pr, pr.workpiece, PK[fr], pr.theta[sampK[fr]],
-                            None if detail else st.margin + 0.01)
-    blocks.append(_pre_block("free_workpiece", sampK[fr], d_fw, g_fw, JK[fr], st.margin, W))
-    # penetration of S_cut / S_inter into the target
-    ci = ~fr
-    d_pt, g_pt = _obj_query(pr, pr.target, PK[ci], pr.theta[sampK[ci]],
-                            None if detail else 0.01)
-    blocks.append(_pre_block("penetration", sampK[ci], d_pt, g_pt, JK[ci], 0.0, W))
-    # joint limits
-    lo, hi = rb.q_lo[:6], rb.q_hi[:6]
-    for nm, d in (("joint_lo", X - lo), ("joint_hi", hi - X)):
-        act = d < st.joint_margin
-        if act.any():
-            n_i, j_i = np.nonzero(act)
-            r, dr = one_sided(d[act], st.joint_margin, W)
-            J = np.zeros((len(r), 6))
-            J[np.arange(len(r)), j_i] = dr * (1 if nm == "joint_lo" else -1)
-            blocks.append(Block(nm, r, [(n_i, J)]))
+    self_blocks, dd = _self_block(rb, st, Ps, Js, st.w_constr)
+    sphere_blocks, c_obs, c_wp, sidx = _sphere_blocks(pr, Ps, Js, detail)
+    tool_blocks, d_to = _tool_blocks(pr, Pt, Jt, detail)
+    blocks += self_blocks + sphere_blocks + tool_blocks + _joint_blocks(rb, st, X)
     tm.distance += pr.dtimer.seconds - td0
     # -- E_sec ----------------------------------------------------------------------------------
     blocks += _sec_blocks(pr, X, X0, J0, U, dU)
     tm.evaluations += 1
     if detail:
-        info = {"self": dd, "spheres_obstacles": (d_obs - rr).reshape(N, nS),
-                "spheres_workpiece": (d_wp - rr).reshape(N, nS),
+        nS, nK = len(sidx), Pt.shape[1]
+        info = {"self": dd, "spheres_obstacles": c_obs.reshape(N, nS),
+                "spheres_workpiece": c_wp.reshape(N, nS),
                 "tool_obstacles": d_to.reshape(N, nK), "tool_pos": X0, "axes": U,
                 "sphere_is_tool": rb.spheres_link[sidx] == 7}
         return blocks, info
