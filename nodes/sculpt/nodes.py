@@ -240,21 +240,9 @@ def toolpaths(patch: Patch, *,
     paths = Polylines(lines=res.lines, closed=res.closed, faces=res.faces, bary=res.bary,
                       values=[float(i) for i in ids], mesh=patch.mesh,
                       name=f"toolpaths patch {idx}")
-    lengths = [float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for p in res.lines]
-    figs = {"patch": idx, "paths": len(res.lines), "levels": len(set(res.levels)),
-            "path_ids": ids, "isovalues": [round(v, 5) for v in res.levels],
-            "spacing_target": res.spacing, "max_neighbour_gap": res.max_gap,
-            "min_overlap_fraction": 1.0 - res.max_gap / tool_width if len(res.lines) > 1
-            else None,
-            "total_length": float(sum(lengths)),
-            "mean_length": float(np.mean(lengths)) if lengths else 0.0,
-            "samples": int(sum(len(p) for p in res.lines)),
-            "cutting_points": V[res.quad.loop[res.quad.corners]].tolist()}
-    checks = {}
-    if count == 0 and len(res.lines) > 1:
-        checks["overlap"] = {"passed": bool(res.max_gap <= res.spacing * (1 + 1e-6) + 1e-9),
-                             "required": overlap,
-                             "achieved": figs["min_overlap_fraction"]}
+    figs, checks = tk.toolpath_summary(res, V, ids, tool_width=tool_width, overlap=overlap,
+                                       count=count)
+    figs = {"patch": idx, "paths": len(res.lines), "levels": len(set(res.levels)), **figs}
     field = ScalarField(res.field, "vertex", patch.mesh, f"laplace field patch {idx}")
     return ToolpathsOutput(paths, field, Report(f"toolpaths patch {idx}", figs, checks))
 

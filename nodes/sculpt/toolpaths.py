@@ -33,7 +33,8 @@ from fabflow.nodes.field import laplace as lk
 from fabflow.nodes.geometry import operators as op
 
 __all__ = ["ToolpathError", "QuadSetup", "quad_setup", "quad_field", "select_levels",
-           "resample_on_mesh", "plan_toolpaths", "ToolpathSet", "hausdorff", "patch_axes"]
+           "resample_on_mesh", "plan_toolpaths", "ToolpathSet", "hausdorff", "patch_axes",
+           "toolpath_summary"]
 
 
 class ToolpathError(ValueError):
@@ -387,3 +388,24 @@ def plan_toolpaths(V, F, *, corners=None, direction=None, distribution: float = 
         B = np.vstack([_densify(x, step / 4) for x, v in zip(lines, lvl, strict=True) if v == b])
         max_gap = max(max_gap, hausdorff(A, B))
     return ToolpathSet(lines, faces, bary, closed, lvl, u, q, spacing, max_gap, warnings)
+
+
+def toolpath_summary(res: ToolpathSet, V, ids: list, *, tool_width: float, overlap: float,
+                     count: int) -> tuple[dict, dict]:
+    """The figures and checks of one patch's toolpaths (``ids`` the paths' ids; the overlap
+    check only when the spacing came from tool_width and overlap, ``count`` 0)."""
+    lengths = [float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for p in res.lines]
+    figs = {"path_ids": ids, "isovalues": [round(v, 5) for v in res.levels],
+            "spacing_target": res.spacing, "max_neighbour_gap": res.max_gap,
+            "min_overlap_fraction": 1.0 - res.max_gap / tool_width if len(res.lines) > 1
+            else None,
+            "total_length": float(sum(lengths)),
+            "mean_length": float(np.mean(lengths)) if lengths else 0.0,
+            "samples": int(sum(len(p) for p in res.lines)),
+            "cutting_points": V[res.quad.loop[res.quad.corners]].tolist()}
+    checks = {}
+    if count == 0 and len(res.lines) > 1:
+        checks["overlap"] = {"passed": bool(res.max_gap <= res.spacing * (1 + 1e-6) + 1e-9),
+                             "required": overlap,
+                             "achieved": figs["min_overlap_fraction"]}
+    return figs, checks
