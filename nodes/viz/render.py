@@ -207,6 +207,177 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+def _faces(V: np.ndarray, faces: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Faces as (m, 3) int64 and the mask of those whose vertices all exist."""
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3) if np.size(faces) else \
+        np.zeros((0, 3), np.int64)
+    if len(F) and (F.min() < 0 or F.max() >= len(V)):
+        keep = np.all((F >= 0) & (F < len(V)), axis=1)
+        log.warning("mesh_png: %d faces index missing vertices; not drawn", int((~keep).sum()))
+    else:
+        keep = np.ones(len(F), bool)
+    return F, keep
+
+
+def _given_face_rgba(face_colors: Any, n_faces: int) -> np.ndarray | None:
+    """(m, 4) RGBA from ``face_colors`` (one colour, one per face, or RGB(A) rows); None if
+    their number does not match the faces."""
+    fc = np.asarray(face_colors)
+    if fc.ndim == 1 and fc.dtype.kind in "US" and len(fc) == n_faces and n_faces != 1:
+        fc = np.asarray(to_rgba_array(list(fc)))  # one colour name per face
+    if fc.ndim == 1 or (fc.ndim == 0):
+        return np.tile(to_rgba(face_colors if fc.ndim == 0 or fc.dtype.kind in "US"
+                               else tuple(fc)), (n_faces, 1))
+    rgba = np.asarray(to_rgba_array(fc.reshape(len(fc), -1)[:, :4]), dtype=np.float64)
+    if len(rgba) != n_faces:
+        log.warning("mesh_png: %d face colours for %d faces; ignored", len(rgba), n_faces)
+        return None
+    return rgba
+
+
+def _face_values(V: np.ndarray, F: np.ndarray, face_values: Any, vertex_values: Any,
+                 clim: Sequence[float] | None
+                 ) -> tuple[np.ndarray | None, Sequence[float] | None]:
+    """One value per face (vertex values averaged per face) and the colour range to use;
+    (None, clim) if the values do not match the mesh."""
+    if face_values is not None:
+        fv = _real(face_values).ravel()
+        if len(fv) != len(F):
+            log.warning("mesh_png: %d face values for %d faces; ignored", len(fv), len(F))
+            return None, clim
+        return fv, clim
+    vv = _real(vertex_values).ravel()
+    if len(vv) != len(V):
+        log.warning("mesh_png: %d vertex values for %d vertices; ignored", len(vv), len(V))
+        return None, clim
+    fv = vv[np.clip(F, 0, max(len(V) - 1, 0))].mean(axis=1) if len(F) else np.zeros(0)
+    if len(vv):
+        # keep the colour range of the vertex values (averages shrink it)
+        clim = clim if clim is not None else _clim(vv, None)
+    return fv, clim
+
+
+def _face_rgba(V: np.ndarray, F: np.ndarray, face_colors: Any, face_values: Any,
+               vertex_values: Any, cmap: str, clim: Sequence[float] | None
+               ) -> tuple[np.ndarray | None, ScalarMappable | None]:
+    """The faces' colours (None: shaded grey) and the colour bar's mappable (None: no bar)."""
+    if face_colors is not None:
+        return _given_face_rgba(face_colors, len(F)), None
+    if face_values is None and vertex_values is None:
+        return None, None
+    fv, clim = _face_values(V, F, face_values, vertex_values, clim)
+    if fv is None:
+        return None, None
+    rgba, norm = values_to_rgba(fv, cmap, clim)
+    return rgba, ScalarMappable(norm=norm, cmap=cmap)
+
+
+def _surface(tri: np.ndarray, rgba: np.ndarray | None, elev: float, azim: float,
+             ext: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The finite faces' triangles, their shaded colours, and how far lines and arrows are
+    nudged towards the viewer (a few edge lengths, at most 2% of the scene)."""
+    finite = np.all(np.isfinite(tri), axis=(1, 2))
+    shade = _shade(tri, elev, azim)
+    if rgba is None:
+        col = np.clip(_BASE_GREY[None, :] * (0.35 + 0.65 * shade[:, None]), 0, 1)
+        col = np.column_stack([col, np.ones(len(col))])
+    else:
+        col = rgba.copy()
+        col[:, :3] *= (0.72 + 0.28 * shade[:, None])
+    tri, col = tri[finite], col[finite]
+    nudge = 0.0
+    if len(tri):
+        edge = np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1)
+        nudge = min(2.5 * float(np.median(edge)), 0.02 * ext)
+    return tri, col, nudge
+
+
+def _line_ribbons(pls: list[np.ndarray], line_colors: Any, cmap: str, offset: np.ndarray,
+                  ext: float, eye: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The polylines as ribbon triangles (moved by ``offset``) and their colours; lines
+    beyond :data:`_MAX_LINE_POINTS` points in all are subsampled. None if nothing to draw."""
+    lcols = _line_colors(line_colors, len(pls), cmap)
+    total = sum(len(p) for p in pls)
+    stride = max(1, int(np.ceil(total / _MAX_LINE_POINTS)))
+    segs, scol = [], []
+    for p, c in zip(pls, lcols, strict=False):
+        if len(p) < 2:
+            continue
+        if stride > 1:
+            idx = np.unique(np.r_[np.arange(0, len(p), stride), len(p) - 1])
+            p = p[idx]
+        sg = np.stack([p[:-1], p[1:]], axis=1)
+        sg = sg[np.all(np.isfinite(sg), axis=(1, 2))]
+        if len(sg):
+            segs.append(sg)
+            scol.append(np.tile(np.asarray(c, float)[None, :], (len(sg), 1)))
+    if not segs:
+        return None
+    width = (0.0022 if total < 50_000 else 0.0012) * ext
+    t = _ribbons(np.vstack(segs) + offset, width, eye)
+    return t, np.repeat(np.vstack(scol), 2, axis=0)
+
+
+def _arrow_mesh(arrows: tuple[Any, Any], diag: float, ext: float, offset: np.ndarray,
+                eye: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]] | None:
+    """The arrows as triangles, their colours and their end points (for the axes' bounds),
+    scaled to the scene and subsampled to :data:`_MAX_ARROWS`. None if nothing to draw."""
+    O = _as_points(arrows[0])
+    D = _as_points(arrows[1])
+    n = min(len(O), len(D))
+    O, D = O[:n], D[:n]
+    ok = np.all(np.isfinite(O), axis=1) & np.all(np.isfinite(D), axis=1)
+    O, D = O[ok], D[ok]
+    if len(O) > _MAX_ARROWS:
+        idx = np.random.default_rng(0).choice(len(O), _MAX_ARROWS, replace=False)
+        O, D = O[idx], D[idx]
+    if not len(O):
+        return None
+    L = np.linalg.norm(D, axis=1)
+    ref = float(np.percentile(L, 95)) if np.any(L > 0) else 0.0
+    if ref <= 0:
+        return None
+    spacing = diag / max(np.sqrt(len(O)), 1.0)
+    D = D * (min(0.8 * spacing, 0.08 * diag) / ref)
+    t = _arrow_triangles(O + offset, D, 0.0012 * ext, eye)
+    return t, np.tile(to_rgba(_ARROW_COLOR), (len(t), 1)), [O, O + D]
+
+
+def _draw_triangles(ax: Any, tris: list[np.ndarray], cols: list[np.ndarray]) -> None:
+    """All triangles as ONE depth-sorted Poly3DCollection."""
+    allt = np.concatenate(tris)
+    allc = np.concatenate(cols)
+    big = len(allt) >= 20_000
+    coll = Poly3DCollection(allt, facecolors=allc, edgecolors=allc,
+                            linewidths=0.0 if big else 0.15, antialiased=not big)
+    ax.add_collection3d(coll)
+
+
+def _draw_points(ax: Any, P: np.ndarray) -> None:
+    """The finite points on top, subsampled to :data:`_MAX_POINTS`."""
+    Ps = P[np.all(np.isfinite(P), axis=1)]
+    if len(Ps) > _MAX_POINTS:
+        Ps = Ps[np.random.default_rng(0).choice(len(Ps), _MAX_POINTS, replace=False)]
+    if len(Ps):
+        ax.scatter(Ps[:, 0], Ps[:, 1], Ps[:, 2], s=12 if len(Ps) < 2000 else 3,
+                   c="#e74c3c", depthshade=False)
+
+
+def _finish(fig: Figure, ax: Any, lo: np.ndarray, hi: np.ndarray,
+            mappable: ScalarMappable | None, title: str | None) -> None:
+    """Equal axes over [lo, hi], labels, colour bar and title."""
+    _equal_axes(ax, lo, hi)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.tick_params(labelsize=7)
+    if mappable is not None:
+        fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.08)
+    if title:
+        ax.set_title(str(title))
+    fig.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=0.95)
+
+
 # ---------------------------------------------------------------------------------------------
 # PNG
 def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any = None,
@@ -230,58 +401,14 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     """
     elev, azim = view if view is not None else DEFAULT_VIEW
     V = _as_points(vertices)
-    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3) if np.size(faces) else \
-        np.zeros((0, 3), np.int64)
-    if len(F) and (F.min() < 0 or F.max() >= len(V)):
-        keep = np.all((F >= 0) & (F < len(V)), axis=1)
-        log.warning("mesh_png: %d faces index missing vertices; not drawn", int((~keep).sum()))
-    else:
-        keep = np.ones(len(F), bool)
-
+    F, keep = _faces(V, faces)
     fig = Figure(figsize=_SIZE_IN, dpi=_DPI)
     ax = fig.add_subplot(projection="3d")
     ax.view_init(elev=elev, azim=azim)
     ax.set_proj_type("ortho")
-    mappable = None
+    rgba, mappable = _face_rgba(V, F, face_colors, face_values, vertex_values, cmap, clim)
 
-    # --- face colours
-    rgba = None
-    if face_colors is not None:
-        fc = np.asarray(face_colors)
-        if fc.ndim == 1 and fc.dtype.kind in "US" and len(fc) == len(F) and len(F) != 1:
-            fc = np.asarray(to_rgba_array(list(fc)))  # one colour name per face
-        if fc.ndim == 1 or (fc.ndim == 0):
-            rgba = np.tile(to_rgba(face_colors if fc.ndim == 0 or fc.dtype.kind in "US"
-                                   else tuple(fc)), (len(F), 1))
-        else:
-            rgba = np.asarray(to_rgba_array(fc.reshape(len(fc), -1)[:, :4]), dtype=np.float64)
-            if len(rgba) != len(F):
-                log.warning("mesh_png: %d face colours for %d faces; ignored", len(rgba), len(F))
-                rgba = None
-    elif face_values is not None or vertex_values is not None:
-        if face_values is not None:
-            fv = _real(face_values).ravel()
-            if len(fv) != len(F):
-                log.warning("mesh_png: %d face values for %d faces; ignored", len(fv), len(F))
-                fv = None
-        else:
-            vv = _real(vertex_values).ravel()
-            if len(vv) != len(V):
-                log.warning("mesh_png: %d vertex values for %d vertices; ignored",
-                            len(vv), len(V))
-                fv = None
-            else:
-                fv = vv[np.clip(F, 0, max(len(V) - 1, 0))].mean(axis=1) if len(F) else \
-                    np.zeros(0)
-                finite = np.isfinite(vv)
-                if len(finite):
-                    # keep the colour range of the vertex values (averages shrink it)
-                    clim = clim if clim is not None else _clim(vv, None)
-        if fv is not None:
-            rgba, norm = values_to_rgba(fv, cmap, clim)
-            mappable = ScalarMappable(norm=norm, cmap=cmap)
-
-    # --- scene size (mesh, lines, points; arrows are scaled to it)
+    # scene size (mesh, lines, points; arrows are scaled to it)
     Fk = F[keep]
     pls = [_as_points(p) for p in lines] if lines is not None and len(lines) else []
     P = _as_points(points) if points is not None else np.zeros((0, 3))
@@ -297,99 +424,29 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     # orthographic, so the nudge does not move them on screen.
     tris: list[np.ndarray] = []
     cols: list[np.ndarray] = []
-    tri = V[Fk] if len(Fk) else np.zeros((0, 3, 3))
     nudge = 0.0
-    if len(tri):
-        finite = np.all(np.isfinite(tri), axis=(1, 2))
-        shade = _shade(tri, elev, azim)
-        if rgba is None:
-            col = np.clip(_BASE_GREY[None, :] * (0.35 + 0.65 * shade[:, None]), 0, 1)
-            col = np.column_stack([col, np.ones(len(col))])
-        else:
-            col = rgba[keep].copy()
-            col[:, :3] *= (0.72 + 0.28 * shade[:, None])
-        tri, col = tri[finite], col[finite]
+    if len(Fk):
+        tri, col, nudge = _surface(V[Fk], None if rgba is None else rgba[keep], elev, azim, ext)
         tris.append(tri)
         cols.append(col)
-        if len(tri):
-            edge = np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1)
-            nudge = min(2.5 * float(np.median(edge)), 0.02 * ext)
-
-    # --- polylines
-    if pls:
-        lcols = _line_colors(line_colors, len(pls), cmap)
-        total = sum(len(p) for p in pls)
-        stride = max(1, int(np.ceil(total / _MAX_LINE_POINTS)))
-        segs, scol = [], []
-        for p, c in zip(pls, lcols, strict=False):
-            if len(p) < 2:
-                continue
-            if stride > 1:
-                idx = np.unique(np.r_[np.arange(0, len(p), stride), len(p) - 1])
-                p = p[idx]
-            sg = np.stack([p[:-1], p[1:]], axis=1)
-            sg = sg[np.all(np.isfinite(sg), axis=(1, 2))]
-            if len(sg):
-                segs.append(sg)
-                scol.append(np.tile(np.asarray(c, float)[None, :], (len(sg), 1)))
-        if segs:
-            width = (0.0022 if total < 50_000 else 0.0012) * ext
-            t = _ribbons(np.vstack(segs) + nudge * eye, width, eye)
-            tris.append(t)
-            cols.append(np.repeat(np.vstack(scol), 2, axis=0))
-
-    # --- arrows
-    arrow_pts = []
-    if arrows is not None:
-        O = _as_points(arrows[0])
-        D = _as_points(arrows[1])
-        n = min(len(O), len(D))
-        O, D = O[:n], D[:n]
-        ok = np.all(np.isfinite(O), axis=1) & np.all(np.isfinite(D), axis=1)
-        O, D = O[ok], D[ok]
-        if len(O) > _MAX_ARROWS:
-            idx = np.random.default_rng(0).choice(len(O), _MAX_ARROWS, replace=False)
-            O, D = O[idx], D[idx]
-        if len(O):
-            L = np.linalg.norm(D, axis=1)
-            ref = float(np.percentile(L, 95)) if np.any(L > 0) else 0.0
-            if ref > 0:
-                spacing = diag / max(np.sqrt(len(O)), 1.0)
-                D = D * (min(0.8 * spacing, 0.08 * diag) / ref)
-                t = _arrow_triangles(O + nudge * eye, D, 0.0012 * ext, eye)
-                tris.append(t)
-                cols.append(np.tile(to_rgba(_ARROW_COLOR), (len(t), 1)))
-                arrow_pts += [O, O + D]
-
+    ribbons = _line_ribbons(pls, line_colors, cmap, nudge * eye, ext, eye) if pls else None
+    if ribbons is not None:
+        tris.append(ribbons[0])
+        cols.append(ribbons[1])
+    drawn = _arrow_mesh(arrows, diag, ext, nudge * eye, eye) if arrows is not None else None
+    arrow_pts: list[np.ndarray] = []
+    if drawn is not None:
+        tris.append(drawn[0])
+        cols.append(drawn[1])
+        arrow_pts = drawn[2]
     if tris:
-        allt = np.concatenate(tris)
-        allc = np.concatenate(cols)
-        big = len(allt) >= 20_000
-        coll = Poly3DCollection(allt, facecolors=allc, edgecolors=allc,
-                                linewidths=0.0 if big else 0.15, antialiased=not big)
-        ax.add_collection3d(coll)
-
+        _draw_triangles(ax, tris, cols)
     if len(P):
-        Ps = P[np.all(np.isfinite(P), axis=1)]
-        if len(Ps) > _MAX_POINTS:
-            Ps = Ps[np.random.default_rng(0).choice(len(Ps), _MAX_POINTS, replace=False)]
-        if len(Ps):
-            ax.scatter(Ps[:, 0], Ps[:, 1], Ps[:, 2], s=12 if len(Ps) < 2000 else 3,
-                       c="#e74c3c", depthshade=False)
-
+        _draw_points(ax, P)
     if arrow_pts:
         lo2, hi2 = _bounds(*arrow_pts)
         lo, hi = np.minimum(lo, lo2), np.maximum(hi, hi2)
-    _equal_axes(ax, lo, hi)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
-    ax.tick_params(labelsize=7)
-    if mappable is not None:
-        fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.08)
-    if title:
-        ax.set_title(str(title))
-    fig.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=0.95)
+    _finish(fig, ax, lo, hi, mappable, title)
     return _save(fig, Path(path))
 
 
