@@ -34,7 +34,7 @@ from fabflow.nodes.nodekit import kernel_errors
 from fabflow.nodes.types import Mesh, ScalarField, VectorField
 
 from .loads import LOAD_PRESETS
-from .shell import analyze, build_loads, build_supports
+from .shell import analyze, build_loads, build_supports, equilibrium_checks, shell_inputs
 from .supports import SUPPORT_PRESETS
 from .types import LAYERS, Loads, ShellResult, Supports
 
@@ -230,26 +230,9 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
     allow_nonmanifold: accept edges shared by more than two faces (shell junctions)
     """
     ctx = ctx or Context()
-    V, F = mesh.vertices, mesh.faces
-    if supports is None:
-        if supports_preset == "none":
-            raise NodeError("fem.shell: no supports; connect fem.supports or set "
-                            "supports_preset")
-        with kernel_errors():
-            supports = build_supports(V, F, SUPPORT_PRESETS[supports_preset])
-    if loads is None:
-        if loads_preset == "none":
-            raise NodeError("fem.shell: no loads; connect fem.loads or set loads_preset")
-        with kernel_errors():
-            loads = build_loads(V, F, LOAD_PRESETS[loads_preset])
-    if supports.n_vertices != mesh.n_vertices:
-        raise NodeError(f"fem.shell: the supports were made for {supports.n_vertices} vertices "
-                        f"but the mesh has {mesh.n_vertices}; build them from the same mesh")
-    if loads.nodal.shape[1] != mesh.n_vertices:
-        raise NodeError(f"fem.shell: the loads were made for {loads.nodal.shape[1]} vertices "
-                        f"but the mesh has {mesh.n_vertices}; build them from the same mesh")
-    if loads.n_cases == 0:
-        raise NodeError("fem.shell: the loads hold no load case")
+    with kernel_errors():
+        supports, loads = shell_inputs(mesh, supports, loads, supports_preset=supports_preset,
+                                       loads_preset=loads_preset)
     ctx.progress(0.05, "assembling")
     with kernel_errors():
         res, warns = analyze(mesh, supports, loads, E=E, nu=nu, thickness=thickness,
@@ -271,12 +254,8 @@ def shell(mesh: Mesh, supports: Supports = None, loads: Loads = None, *,
     def sf(values, name, loc="vertex"):
         return ScalarField(np.ascontiguousarray(values), loc, mesh, name)
 
-    checks = {}
-    for nm in res.case_names:
-        err = res.figures[nm]["equilibrium_error"]
-        checks[f"equilibrium_{nm}"] = {"passed": bool(err < 1e-6), "relative_error": err}
     report = Report(title=f"fem.shell: {mesh.name or 'mesh'}", figures=res.figures,
-                    checks=checks)
+                    checks=equilibrium_checks(res))
     ctx.progress(1.0, "done")
     return ShellOutputs(
         result=res,

@@ -6,12 +6,13 @@ import time
 
 import numpy as np
 
+from fabflow.nodes.errors import KernelError
 from fabflow.nodes.geometry.halfedge import frame_matrices
 from fabflow.nodes.geometry.operators import face_areas, face_normals
 from fabflow.nodes.types import Mesh
 
 from .assemble import orientation_conflicts
-from .loads import resolve_case
+from .loads import LOAD_PRESETS, resolve_case
 from .solve import resultant, solve_linear
 from .stress import (
     face_forces,
@@ -23,10 +24,10 @@ from .stress import (
     vertex_average,
     von_mises,
 )
-from .supports import support_mask
+from .supports import SUPPORT_PRESETS, support_mask
 from .types import Loads, ShellResult, Supports
 
-__all__ = ["analyze", "build_supports", "build_loads"]
+__all__ = ["analyze", "build_supports", "build_loads", "shell_inputs", "equilibrium_checks"]
 
 
 def build_supports(V, F, specs: list[dict]) -> Supports:
@@ -48,6 +49,41 @@ def build_loads(V, F, cases: list[dict]) -> Loads:
         grav.append(g)
     return Loads(names, np.asarray(nodal).reshape(len(cases), V.shape[0], 6),
                  np.asarray(grav).reshape(len(cases), 3), list(cases))
+
+
+def shell_inputs(mesh: Mesh, supports: Supports | None, loads: Loads | None, *,
+                 supports_preset: str, loads_preset: str) -> tuple[Supports, Loads]:
+    """The supports and loads of ``fem.shell``: the given ones, else the presets, checked
+    against the mesh."""
+    V, F = mesh.vertices, mesh.faces
+    if supports is None:
+        if supports_preset == "none":
+            raise KernelError("fem.shell: no supports; connect fem.supports or set "
+                              "supports_preset")
+        supports = build_supports(V, F, SUPPORT_PRESETS[supports_preset])
+    if loads is None:
+        if loads_preset == "none":
+            raise KernelError("fem.shell: no loads; connect fem.loads or set loads_preset")
+        loads = build_loads(V, F, LOAD_PRESETS[loads_preset])
+    if supports.n_vertices != mesh.n_vertices:
+        raise KernelError(f"fem.shell: the supports were made for {supports.n_vertices} "
+                          f"vertices but the mesh has {mesh.n_vertices}; build them from the "
+                          "same mesh")
+    if loads.nodal.shape[1] != mesh.n_vertices:
+        raise KernelError(f"fem.shell: the loads were made for {loads.nodal.shape[1]} vertices "
+                          f"but the mesh has {mesh.n_vertices}; build them from the same mesh")
+    if loads.n_cases == 0:
+        raise KernelError("fem.shell: the loads hold no load case")
+    return supports, loads
+
+
+def equilibrium_checks(res: ShellResult, tol: float = 1e-6) -> dict:
+    """Per load case: the relative equilibrium error of the solution is below ``tol``."""
+    checks = {}
+    for nm in res.case_names:
+        err = res.figures[nm]["equilibrium_error"]
+        checks[f"equilibrium_{nm}"] = {"passed": bool(err < tol), "relative_error": err}
+    return checks
 
 
 def analyze(mesh: Mesh, supports: Supports, loads: Loads, *, E: float, nu: float,
