@@ -254,29 +254,18 @@ class UnitLoadsResult:
     report: CheckResult
 
 
-def _hand_over(ui, u, nm, bm, asm, W, res, sol, fg, F, force, support, support_axis):
-    """Unit ui's frame with its handed-over loads and supports (see the module docstring),
-    its row of the report and the clamp's reaction residual (0 without a clamp)."""
-    mult = asm.frame.attrs["multiplicity"]
-    gsup = W.support_mask
-    gfree = ~gsup.reshape(-1)
-    ku = u.n_nodes
-    g = np.zeros((ku, 6))
-    # local node index of every global node of this unit
-    loc = {int(n): i for i, n in enumerate(nm)}
-    ub = W.bars[bm]
-    li = np.array([[loc[int(a)], loc[int(b)]] for a, b in ub]).reshape(-1, 2)
-    np.add.at(g, li[:, 0], fg[bm, :6])
-    np.add.at(g, li[:, 1], fg[bm, 6:])
-    share = F[nm] / mult[nm][:, None]
-    cut = mult[nm] > 1
+def _unit_supports(ui, u, nm, asm, W, support, support_axis):
+    """Unit ui's cut nodes (shared with other units or ending at a zipper connector), its
+    supports (those of the whole structure) and its clamp node (-1: none; else the cut node
+    nearest the support side, for a unit without supports)."""
+    cut = asm.frame.attrs["multiplicity"][nm] > 1
     # zipper connectors also make an end node a cut node
-    conn = np.zeros(ku, bool)
+    conn = np.zeros(u.n_nodes, bool)
     if asm.n_connectors:
         cb = W.bars[-asm.n_connectors:]
         conn = np.isin(nm, cb.ravel())
     cut = cut | conn
-    sup = gsup[nm].copy()
+    sup = W.support_mask[nm].copy()
     clamp = -1
     if not sup.any():
         cand = np.flatnonzero(cut)
@@ -287,6 +276,24 @@ def _hand_over(ui, u, nm, bm, asm, W, res, sol, fg, F, force, support, support_a
         c = u.nodes[cand, ax]
         clamp = int(cand[np.argmax(c)] if support == "highest" else cand[np.argmin(c)])
         sup[clamp] = True
+    return cut, sup, clamp
+
+
+def _hand_over(ui, u, nm, bm, asm, W, res, sol, fg, F, force, support, support_axis):
+    """Unit ui's frame with its handed-over loads and supports (see the module docstring),
+    its row of the report and the clamp's reaction residual (0 without a clamp)."""
+    mult = asm.frame.attrs["multiplicity"]
+    gfree = ~W.support_mask.reshape(-1)
+    ku = u.n_nodes
+    g = np.zeros((ku, 6))
+    # local node index of every global node of this unit
+    loc = {int(n): i for i, n in enumerate(nm)}
+    ub = W.bars[bm]
+    li = np.array([[loc[int(a)], loc[int(b)]] for a, b in ub]).reshape(-1, 2)
+    np.add.at(g, li[:, 0], fg[bm, :6])
+    np.add.at(g, li[:, 1], fg[bm, 6:])
+    share = F[nm] / mult[nm][:, None]
+    cut, sup, clamp = _unit_supports(ui, u, nm, asm, W, support, support_axis)
     loads = np.where(sup, share, g)
     interface = np.where(cut[:, None] & (~sup | (np.arange(ku) == clamp)[:, None]),
                          g - share, 0.0)
