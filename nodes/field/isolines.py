@@ -28,6 +28,7 @@ per-corner phase α of the face, the third edge ending at ``α_0 + 2π n_f``.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 
@@ -98,33 +99,28 @@ def _crossings(va, vb, levels, period):
     return i0.astype(np.int64), (i1 - i0).astype(np.int64)
 
 
-def isolines_from_halfedge_values(V, F, va, vb, *, levels=None, period: float | None = None,
-                                  conn: he.Connectivity | None = None,
-                                  orient: bool = False, lone_faces=None) -> list[Isoline]:
-    """Isolines of per-face linear data given on halfedges (see the module docstring).
+class _Crossings(NamedTuple):
+    """The level crossings of the halfedges, one row per (halfedge, level), and the nodes
+    (crossings identified across the two faces of an edge)."""
 
-    va, vb: (m, 3) values at the start and end of halfedge (f, k) = corner k -> k+1.
-    levels: sorted isovalues, or period: every multiple of ``period`` is a level.
-    orient: turn every line so that larger values lie on its left (consistent data only).
-    lone_faces: (m,) bool, faces whose crossings are not paired but all joined to the centroid
-    (faces where the data are not one linear function, e.g. sheet flips of a stripe pattern).
-    """
-    V, F = op.as_arrays(V, F)
-    m = F.shape[0]
-    if m == 0:
-        return []
-    conn = conn or he.connectivity(F, V.shape[0])
-    va = np.asarray(va, dtype=np.float64).reshape(-1)
-    vb = np.asarray(vb, dtype=np.float64).reshape(-1)
-    if levels is not None:
-        levels = np.asarray(levels, dtype=np.float64).reshape(-1)
-        if levels.size == 0:
-            return []
+    h: np.ndarray  # (total,) halfedge
+    lev: np.ndarray  # (total,) level index
+    c: np.ndarray  # (total,) level value
+    t: np.ndarray  # (total,) position along the halfedge, from its tail
+    node: np.ndarray  # (total,) node id
+    na: np.ndarray  # (nodes,) the node's edge: tail vertex
+    nb: np.ndarray  # (nodes,) head vertex
+    nt: np.ndarray  # (nodes,) position from na to nb
+
+
+def _crossing_nodes(conn: he.Connectivity, nh: int, va, vb, levels, period
+                    ) -> _Crossings | None:
+    """Every crossing of a level with one of the ``nh`` halfedges and its node, identified by
+    its undirected edge and its rank along the edge from the lower vertex id; None if none."""
     i0, cnt = _crossings(va, vb, levels, period)
     total = int(cnt.sum())
     if total == 0:
-        return []
-    nh = 3 * m
+        return None
     h = np.repeat(np.arange(nh), cnt)
     starts = np.cumsum(cnt) - cnt
     j = np.arange(total) - np.repeat(starts, cnt)
@@ -138,16 +134,21 @@ def isolines_from_halfedge_values(V, F, va, vb, *, levels=None, period: float | 
     r = np.where(tail < head, ra, ch - 1 - ra)  # rank from the lower vertex id
     kmax = int(cnt.max()) + 1
     key = conn.edge[h] * kmax + r
-    ukey, first, node = np.unique(key, return_index=True, return_inverse=True)
-    node = node.reshape(-1)
-    nn = ukey.size
+    _, first, node = np.unique(key, return_index=True, return_inverse=True)
     # node geometry (from its first halfedge occurrence)
-    na, nb, nt = tail[first], head[first], t[first]
-    face = h // 3
-    # pair crossings of the same level inside each face, in boundary order
-    pos = (h % 3) + t  # boundary order: halfedge, then distance from its tail
-    order = np.lexsort((pos, lev, face))
-    fs, ls = face[order], lev[order]
+    return _Crossings(h, lev, c, t, node.reshape(-1), tail[first], head[first], t[first])
+
+
+def _segments(x: _Crossings, lone_faces):
+    """Segments (node a, node b, face, level value) from pairing the crossings of one level
+    inside each face in boundary order; unpaired crossings (and all crossings of
+    ``lone_faces``) are joined to a centroid node ``nn + i`` of their face ``cen_f[i]``."""
+    total = x.h.size
+    nn = x.na.size
+    face = x.h // 3
+    pos = (x.h % 3) + x.t  # boundary order: halfedge, then distance from its tail
+    order = np.lexsort((pos, x.lev, face))
+    fs, ls = face[order], x.lev[order]
     newgrp = np.ones(total, bool)
     newgrp[1:] = (fs[1:] != fs[:-1]) | (ls[1:] != ls[:-1])
     gid = np.cumsum(newgrp) - 1
@@ -162,34 +163,41 @@ def isolines_from_halfedge_values(V, F, va, vb, *, levels=None, period: float | 
         lone |= isl
     p0 = order[first_of_pair]
     p1 = order[np.flatnonzero(first_of_pair) + 1]
-    seg_a = node[p0]
-    seg_b = node[p1]
-    seg_f = face[p0]
-    seg_v = c[p0]
+    seg_a, seg_b, seg_f, seg_v = x.node[p0], x.node[p1], face[p0], x.c[p0]
     lone_idx = order[lone]
     nl = lone_idx.size
     cen_f = face[lone_idx]
     if nl:
-        seg_a = np.concatenate([seg_a, node[lone_idx]])
+        seg_a = np.concatenate([seg_a, x.node[lone_idx]])
         seg_b = np.concatenate([seg_b, nn + np.arange(nl)])
         seg_f = np.concatenate([seg_f, cen_f])
-        seg_v = np.concatenate([seg_v, c[lone_idx]])
-    N = nn + nl
+        seg_v = np.concatenate([seg_v, x.c[lone_idx]])
+    return seg_a, seg_b, seg_f, seg_v, cen_f
+
+
+def _incidence(seg_a, seg_b, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n_nodes, 2) the segments at each node (at most two, -1: none) and each node's degree."""
     ns = seg_a.size
-    # incidence: at most two segments per node
     ends = np.concatenate([seg_a, seg_b])
     sid = np.concatenate([np.arange(ns), np.arange(ns)])
     o = np.argsort(ends, kind="stable")
     ends, sid = ends[o], sid[o]
-    deg = np.bincount(ends, minlength=N)
-    inc = np.full((N, 2), -1, np.int64)
+    deg = np.bincount(ends, minlength=n_nodes)
+    inc = np.full((n_nodes, 2), -1, np.int64)
     st = np.cumsum(deg) - deg
     slot = np.arange(ends.size) - st[ends]
     ok = slot < 2
     inc[ends[ok], slot[ok]] = sid[ok]
-    # trace (Python loop, O(points))
+    return inc, deg
+
+
+def _chains(seg_a, seg_b, n_nodes: int) -> list[tuple[list[int], list[int], bool]]:
+    """Segments chained into (nodes, segments, closed): open chains from their degree-1 ends
+    first, then the closed loops (Python loop, O(points))."""
+    inc, deg = _incidence(seg_a, seg_b, n_nodes)
     inc_l = inc.tolist()
     sa, sb = seg_a.tolist(), seg_b.tolist()
+    ns = seg_a.size
     used = bytearray(ns)
     chains: list[tuple[list[int], list[int], bool]] = []
 
@@ -219,44 +227,93 @@ def isolines_from_halfedge_values(V, F, va, vb, *, levels=None, period: float | 
             if closed:
                 nodes = nodes[:-1]
             chains.append((nodes, segs, closed))
-    if not chains:
-        return []
-    # node tables incl. centroid nodes
-    node_a = np.concatenate([na, np.full(nl, -1)])
-    node_b = np.concatenate([nb, np.full(nl, -1)])
-    node_t = np.concatenate([nt, np.zeros(nl)])
-    P = np.empty((N, 3))
-    P[:nn] = V[na] * (1.0 - nt)[:, None] + V[nb] * nt[:, None]
+    return chains
+
+
+class _Nodes(NamedTuple):
+    """Every node's point and where it lies: on edge (a, b) at t, or a centroid (a = b = -1)."""
+
+    P: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    t: np.ndarray
+
+
+def _node_table(V, F, x: _Crossings, cen_f) -> _Nodes:
+    nn, nl = x.na.size, cen_f.size
+    P = np.empty((nn + nl, 3))
+    P[:nn] = V[x.na] * (1.0 - x.nt)[:, None] + V[x.nb] * x.nt[:, None]
     if nl:
         P[nn:] = V[F[cen_f]].mean(axis=1)
-    seg_f_l = seg_f
+    return _Nodes(P, np.concatenate([x.na, np.full(nl, -1)]),
+                  np.concatenate([x.nb, np.full(nl, -1)]), np.concatenate([x.nt, np.zeros(nl)]))
+
+
+def _chain_isoline(nodes, segs, closed: bool, seg_f, seg_v, nd: _Nodes, V, F, tol: float,
+                   grad_dir) -> Isoline | None:
+    """One chain as an Isoline (oriented if ``grad_dir``, coincident consecutive points
+    merged); None if it collapses."""
+    nodes = np.asarray(nodes, np.int64)
+    segs = np.asarray(segs, np.int64)
+    if segs.size == 0:
+        return None
+    sf = seg_f[segs]
+    pf = sf if closed else np.append(sf, sf[-1])
+    pts = nd.P[nodes]
+    if grad_dir is not None:
+        nodes, pf, pts = _orient(nodes, pf, pts, closed, grad_dir, V, F)
+    # merge coincident consecutive points (keep the later one and its face)
+    if len(pts) > 1:
+        nxt = np.roll(pts, -1, axis=0)
+        d = np.linalg.norm(nxt - pts, axis=1)
+        keep = d > tol
+        if not closed:
+            keep[-1] = True
+        nodes, pf, pts = nodes[keep], pf[keep], pts[keep]
+    if (closed and len(pts) < 3) or len(pts) < 2:
+        return None
+    bary = _bary(nodes, pf, nd.a, nd.b, nd.t, F)
+    return Isoline(pts, pf.astype(np.int64), bary, bool(closed), float(seg_v[segs[0]]))
+
+
+def isolines_from_halfedge_values(V, F, va, vb, *, levels=None, period: float | None = None,
+                                  conn: he.Connectivity | None = None,
+                                  orient: bool = False, lone_faces=None) -> list[Isoline]:
+    """Isolines of per-face linear data given on halfedges (see the module docstring).
+
+    va, vb: (m, 3) values at the start and end of halfedge (f, k) = corner k -> k+1.
+    levels: sorted isovalues, or period: every multiple of ``period`` is a level.
+    orient: turn every line so that larger values lie on its left (consistent data only).
+    lone_faces: (m,) bool, faces whose crossings are not paired but all joined to the centroid
+    (faces where the data are not one linear function, e.g. sheet flips of a stripe pattern).
+    """
+    V, F = op.as_arrays(V, F)
+    m = F.shape[0]
+    if m == 0:
+        return []
+    conn = conn or he.connectivity(F, V.shape[0])
+    va = np.asarray(va, dtype=np.float64).reshape(-1)
+    vb = np.asarray(vb, dtype=np.float64).reshape(-1)
+    if levels is not None:
+        levels = np.asarray(levels, dtype=np.float64).reshape(-1)
+        if levels.size == 0:
+            return []
+    x = _crossing_nodes(conn, 3 * m, va, vb, levels, period)
+    if x is None:
+        return []
+    seg_a, seg_b, seg_f, seg_v, cen_f = _segments(x, lone_faces)
+    chains = _chains(seg_a, seg_b, x.na.size + cen_f.size)
+    if not chains:
+        return []
+    nd = _node_table(V, F, x, cen_f)
     scale = float(np.abs(V).max()) if V.size else 1.0
     tol = 1e-12 * max(scale, 1e-300)
     grad_dir = _face_value_gradients(V, F, va.reshape(m, 3)) if orient else None
     out: list[Isoline] = []
     for nodes, segs, closed in chains:
-        nodes = np.asarray(nodes, np.int64)
-        segs = np.asarray(segs, np.int64)
-        if segs.size == 0:
-            continue
-        sf = seg_f_l[segs]
-        pf = sf if closed else np.append(sf, sf[-1])
-        pts = P[nodes]
-        if orient:
-            nodes, pf, pts = _orient(nodes, pf, pts, closed, grad_dir, V, F)
-        # merge coincident consecutive points (keep the later one and its face)
-        if len(pts) > 1:
-            nxt = np.roll(pts, -1, axis=0)
-            d = np.linalg.norm(nxt - pts, axis=1)
-            keep = d > tol
-            if not closed:
-                keep[-1] = True
-            nodes, pf, pts = nodes[keep], pf[keep], pts[keep]
-        if (closed and len(pts) < 3) or len(pts) < 2:
-            continue
-        bary = _bary(nodes, pf, node_a, node_b, node_t, F)
-        out.append(Isoline(pts, pf.astype(np.int64), bary, bool(closed),
-                           float(seg_v[segs[0]])))
+        line = _chain_isoline(nodes, segs, closed, seg_f, seg_v, nd, V, F, tol, grad_dir)
+        if line is not None:
+            out.append(line)
     return out
 
 
