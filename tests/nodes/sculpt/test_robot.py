@@ -2,13 +2,12 @@
 differences, closed-form IK round trips, collision spheres, turntable."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
-pin = pytest.importorskip("pinocchio")
-
-from fabflow.nodes.sculpt.kinematics import ik_ur, rot_axis, select_branches  # noqa: E402
-from fabflow.nodes.sculpt.robot import link_spheres, load_ur5, make_robot  # noqa: E402
-from fabflow.nodes.sculpt.tool import make_loop_tool  # noqa: E402
+from fabflow.nodes.sculpt.kinematics import ik_ur, rot_axis, select_branches
+from fabflow.nodes.sculpt.robot import link_spheres, load_ur5, make_robot
+from fabflow.nodes.sculpt.tool import make_loop_tool
 
 # UR5 (CB3) nominal standard DH, written out here independently of the package
 D = [0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823]
