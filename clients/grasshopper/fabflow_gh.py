@@ -29,6 +29,7 @@ The Rhino-free part (message building, array packing, decoding) lives in fabflow
 to this file and is tested against the real server; this adapter is NOT tested outside Rhino.
 """
 
+import importlib.util
 import json
 import os
 import sys
@@ -42,9 +43,22 @@ import scriptcontext as sc
 
 _HERE = os.environ.get("FABFLOW_GH_DIR") or os.path.join(
     os.path.expanduser("~"), "fabflow", "clients", "grasshopper")
-if _HERE not in sys.path:
-    sys.path.insert(0, _HERE)
-import fabflow_bridge as fb  # noqa: E402
+
+
+def _load_bridge():
+    """fabflow_bridge.py from _HERE, executed once per Rhino session as an import would be
+    (kept in sys.modules, so re-solving the component reuses its module and classes)."""
+    mod = sys.modules.get("fabflow_bridge")
+    if mod is None:
+        spec = importlib.util.spec_from_file_location(
+            "fabflow_bridge", os.path.join(_HERE, "fabflow_bridge.py"))
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        sys.modules["fabflow_bridge"] = mod
+    return mod
+
+
+fb = _load_bridge()
 
 KEY = "fabflow_bridge_" + str(ghenv.Component.InstanceGuid)  # noqa: F821 (GhPython global)
 if KEY not in sc.sticky:
