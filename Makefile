@@ -60,7 +60,7 @@ test-all:
 	$(MAKE) test FULL=1
 
 bench: setup
-	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python -m bench.$$(basename $$b .py) || exit 1; done
 
 serve: setup
 	$(BIN)/fabflow serve --graphs graphs

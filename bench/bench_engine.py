@@ -7,7 +7,8 @@ Prints ratios against baselines measured in the same process (these machines are
 - parallelism: two independent CPU-bound branches, process executor vs serial; target >= 1.7x.
 - memory: values totalling 4x the memory cache's budget; peak RSS growth must stay within the
   budget plus the live values, and eviction must be least-recently-used first.
-Run: ``python bench/bench_engine.py``.
+Run from the repository root as a module, ``python -m bench.bench_engine`` (the trivial
+nodes are the test suite's ``tests.engine.testnodes``; worker processes import them too).
 """
 
 from __future__ import annotations
@@ -15,16 +16,13 @@ from __future__ import annotations
 import os
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import psutil
 
-import psutil  # noqa: E402
-
-from fabflow.engine.graph import parse_graph  # noqa: E402
-from fabflow.engine.registry import Registry  # noqa: E402
-from fabflow.engine.run import Engine  # noqa: E402
-from tests.engine import testnodes  # noqa: E402
+from fabflow.engine.graph import parse_graph
+from fabflow.engine.registry import Registry
+from fabflow.engine.run import Engine
+from tests.engine import testnodes
 
 REG = Registry()
 REG.add_module("tests.engine.testnodes")

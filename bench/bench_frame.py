@@ -14,20 +14,16 @@ Peak resident memory is printed at the end. Plain script: ``.venv/bin/python ben
 from __future__ import annotations
 
 import os
+import resource
+import sys
+import time
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # 2-core machines shared with others
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+import numpy as np
 
-import resource  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from fabflow.nodes.frame.analysis import analyze  # noqa: E402
-from fabflow.nodes.frame.collapse import collapse_load  # noqa: E402
-from fabflow.nodes.frame.optimize import OptParams, optimize_frame  # noqa: E402
-from fabflow.nodes.frame.types import grid_frame, stool_unit  # noqa: E402
+from fabflow.nodes.frame.analysis import analyze
+from fabflow.nodes.frame.collapse import collapse_load
+from fabflow.nodes.frame.optimize import OptParams, blas_threads, optimize_frame
+from fabflow.nodes.frame.types import grid_frame, stool_unit
 
 THESIS_STOOL_S = (120.0, 240.0)
 
@@ -99,11 +95,15 @@ def bench_analysis() -> None:
 
 
 def main() -> int:
+    # one BLAS thread (2-core machines shared with others); the optimizer limits itself anyway
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     t0 = time.perf_counter()
-    ok = bench_optimize()
-    bench_analysis()
-    if "--wall" in sys.argv:
-        bench_wall()
+    with blas_threads(int(os.environ["OPENBLAS_NUM_THREADS"])):
+        ok = bench_optimize()
+        bench_analysis()
+        if "--wall" in sys.argv:
+            bench_wall()
     print(f"total {time.perf_counter() - t0:.1f} s, peak RSS {peak_rss_mib():.0f} MiB")
     if not ok:
         print("note: stool target not met or result not fabricable")

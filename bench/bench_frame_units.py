@@ -20,24 +20,21 @@ fixed_topology, max_iter 150).
 from __future__ import annotations
 
 import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+import numpy as np
+import yaml
 
-import resource  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-
-from fabflow.engine.graph import load_graph  # noqa: E402
-from fabflow.engine.registry import Registry  # noqa: E402
-from fabflow.engine.run import Engine  # noqa: E402
-from fabflow.nodes.frame.collapse import collapse_load  # noqa: E402
-from fabflow.nodes.frame.unit_loads import reassemble, unit_loads  # noqa: E402
+from fabflow.engine.graph import load_graph
+from fabflow.engine.registry import Registry
+from fabflow.engine.run import Engine
+from fabflow.nodes.frame.collapse import collapse_load
+from fabflow.nodes.frame.optimize import blas_threads
+from fabflow.nodes.frame.unit_loads import reassemble, unit_loads
 
 GRAPHS = Path(__file__).resolve().parents[1] / "graphs"
 MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
@@ -111,6 +108,15 @@ def summary(units, opt_frames, reports) -> list[str]:
 
 
 def main() -> int:
+    # one BLAS/OpenMP thread here and in the worker processes, which inherit the environment
+    # (2-core machines shared with others)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    with blas_threads(int(os.environ["OPENBLAS_NUM_THREADS"])):
+        return _main()
+
+
+def _main() -> int:
     from fabflow.nodes.mesh.primitives import make_primitive
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_units_"))
