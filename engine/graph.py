@@ -51,6 +51,15 @@ __all__ = [
 ]
 
 GRAPH_VERSION = 1
+MAX_GRAPH_BYTES = 4 * 2**20
+"""Largest graph file (or inline graph) accepted: 4 MiB. Bulk data belongs in input files."""
+MAX_YAML_DEPTH = 64
+"""Deepest nesting of mappings and lists in a graph (aliases expanded)."""
+MAX_YAML_VALUES = 200_000
+"""Most values (scalars, mappings, lists) a graph may hold: parsing stays within ~2 s."""
+MAX_ALIAS_EXPANSION = 10_000
+"""Most values the aliases of one graph file may stand for, all expansions counted: enough for
+shared parameter blocks (``<<: *defaults``), far below a billion-laughs file."""
 _ID = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _TOP_KEYS = ("fabflow", "name", "description", "inputs", "nodes", "outputs")
 _NODE_KEYS = ("type", "in", "params", "description")
@@ -100,7 +109,12 @@ class _Map(dict):
         self.value_marks: dict = {}
 
 
-class _Loader(yaml.SafeLoader):
+# libyaml's parser when PyYAML has it (about 25x faster than the pure-Python one, which needs
+# ~25 s per MiB of dense YAML); the constructors (and so positions and checks) are the same
+_SafeLoader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _Loader(_SafeLoader):
     pass
 
 
@@ -122,10 +136,91 @@ def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = Fal
 
 
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+MAX_INT_DIGITS = 1000
+"""Most digits an integer in a graph may have (as on the bridge)."""
+
+
+def _construct_int(loader: _Loader, node: yaml.ScalarNode) -> int:
+    digits = sum(c.isdigit() for c in str(node.value))
+    if digits > MAX_INT_DIGITS:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"an integer of {digits} digits (at most {MAX_INT_DIGITS})",
+            node.start_mark)
+    return yaml.constructor.SafeConstructor.construct_yaml_int(loader, node)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:int", _construct_int)
 
 
 def _pos(mark: Any) -> tuple[int, int]:
     return (mark.line + 1, mark.column + 1) if mark is not None else (1, 1)
+
+
+# the characters YAML 1.1 accepts (PyYAML's Reader.NON_PRINTABLE, inverted)
+_NON_PRINTABLE = re.compile("[^\x09\x0A\x0D\x20-\x7E\x85\xA0-\uD7FF\uE000-\uFFFD"
+                            "\U00010000-\U0010FFFF]")
+
+
+def _unprintable(text: str) -> int | None:
+    m = _NON_PRINTABLE.search(text)
+    return m.start() if m else None
+
+
+def _line_col(text: str, offset: int) -> tuple[int, int]:
+    line = text.count("\n", 0, offset)
+    return line + 1, offset - (text.rfind("\n", 0, offset) + 1) + 1
+
+
+def _check_structure(text: str) -> tuple[tuple[int, int], str] | None:
+    """Bound the nesting depth and what aliases expand to, on the parser's event stream
+    (iterative, nothing constructed yet), so neither a deeply nested file nor a billion-laughs
+    file reaches the recursive composer. The problem (position, message), or None."""
+    sizes: dict[str, tuple[int, int]] = {}  # anchor -> (values it stands for, its depth)
+    open_: list[list] = []  # [anchor, values so far, deepest level below]
+    expanded = values = 0
+    try:
+        for ev in yaml.parse(text, Loader=_SafeLoader):
+            values += 1
+            if values > MAX_YAML_VALUES:
+                return _pos(ev.start_mark), (
+                    f"the graph holds more than {MAX_YAML_VALUES} values; put bulk data in an "
+                    "input file (a mesh, an array) instead of the graph")
+            if isinstance(ev, yaml.AliasEvent):
+                n, d = sizes.get(ev.anchor, (1, 0))
+                expanded += n
+                if expanded > MAX_ALIAS_EXPANSION:
+                    return _pos(ev.start_mark), (
+                        f"the aliases of this graph expand to more than {MAX_ALIAS_EXPANSION} "
+                        f"values (at *{ev.anchor}); graph files may use anchors and aliases "
+                        "only for small repeated pieces (aliases of aliases multiply)")
+                if len(open_) + d > MAX_YAML_DEPTH:
+                    return _pos(ev.start_mark), (
+                        f"the alias *{ev.anchor} nests the graph deeper than {MAX_YAML_DEPTH} "
+                        "levels")
+                if open_:
+                    open_[-1][1] += n
+                    open_[-1][2] = max(open_[-1][2], d)
+            elif isinstance(ev, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                if len(open_) >= MAX_YAML_DEPTH:
+                    return _pos(ev.start_mark), (
+                        f"mappings and lists nest deeper than {MAX_YAML_DEPTH} levels here; a "
+                        "graph needs a handful")
+                open_.append([ev.anchor, 1, 0])
+            elif isinstance(ev, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                anchor, n, d = open_.pop()
+                if anchor is not None:
+                    sizes[anchor] = (n, d + 1)
+                if open_:
+                    open_[-1][1] += n
+                    open_[-1][2] = max(open_[-1][2], d + 1)
+            elif isinstance(ev, yaml.ScalarEvent):
+                if ev.anchor is not None:
+                    sizes[ev.anchor] = (1, 0)
+                if open_:
+                    open_[-1][1] += 1
+    except yaml.YAMLError:
+        return None  # the loader reports it, with its position
+    return None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -235,6 +330,23 @@ class _Parser:
 
     # -- entry ---------------------------------------------------------------------------------
     def parse(self, text: str) -> Graph | None:
+        size = len(text.encode("utf-8", "surrogatepass"))
+        if size > MAX_GRAPH_BYTES:
+            self.err((1, 1), f"the graph is {size / 2**20:.1f} MiB, more than the "
+                             f"{MAX_GRAPH_BYTES // 2**20} MiB a graph may have; put bulk data "
+                             "in an input file (a mesh, an array) instead of the graph")
+            return None
+        bad = _unprintable(text)
+        if bad is not None:
+            self.err(_line_col(text, bad), f"the character {text[bad]!r} (U+{ord(text[bad]):04X}) "
+                     "is not allowed in a graph (YAML permits no control characters besides tab "
+                     "and newlines); remove it, or write it as an escape in a double-quoted "
+                     "string")
+            return None
+        limit = _check_structure(text)
+        if limit is not None:
+            self.err(*limit)
+            return None
         loader = _Loader(text)
         loader.fabflow_duplicates = []
         try:
@@ -383,7 +495,12 @@ class _Parser:
             self.err(pos, f"subgraph file {tname!r} not found (looked at {path})", tname)
             return None
         sub = _Parser(str(path), self.registry, path.parent, (*self.stack, key), self.paths)
-        g = sub.parse(path.read_text())
+        try:
+            text = read_graph_text(path)
+        except GraphError as exc:
+            self.problems += exc.problems
+            return None
+        g = sub.parse(text)
         self.problems += sub.problems
         return g
 
@@ -633,7 +750,33 @@ def load_graph(path: str | Path, registry: Registry | None = None,
         raise GraphError([Problem(str(path), 1, 1, str(paths.refusal(path, "graph file")))])
     if not path.is_file():
         raise GraphError([Problem(str(path), 1, 1, f"graph file {str(path)!r} not found")])
-    return parse_graph(path.read_text(), str(path), path.parent, registry, paths)
+    return parse_graph(read_graph_text(path), str(path), path.parent, registry, paths)
+
+
+def read_graph_text(path: str | Path) -> str:
+    """A graph file's text: at most MAX_GRAPH_BYTES, UTF-8. Raises :class:`GraphError` with
+    one problem (where and what) otherwise; the size is checked before anything is read."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size > MAX_GRAPH_BYTES:
+            raise GraphError([Problem(str(path), 1, 1, (
+                f"the graph file is {size / 2**20:.1f} MiB, more than the "
+                f"{MAX_GRAPH_BYTES // 2**20} MiB a graph may have; put bulk data in an input "
+                "file (a mesh, an array) instead of the graph"))])
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_GRAPH_BYTES + 1)
+    except OSError as exc:
+        raise GraphError([Problem(str(path), 1, 1, f"cannot read the graph file: "
+                                                   f"{exc.strerror or exc}")]) from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start)
+        col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise GraphError([Problem(str(path), line + 1, col, (
+            f"the graph file is not UTF-8: byte 0x{data[exc.start]:02x} at offset {exc.start} "
+            "cannot be decoded; save the file as UTF-8"))]) from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -766,17 +909,20 @@ def _add_flat(n: NodeInst, fid: str, wired: dict[str, Source], overrides: dict, 
                                         "a plain value", ps.name))
                 continue
             v = s.value
+        via = None  # the override key that set it
         for key in (f"{fid}.{ps.name}", f"{fid.replace('$', '')}.{ps.name}"):
             if key in overrides:  # an input's default node answers to "surface.shape" too
                 v = overrides[key]
                 used.add(key)
                 literal = False
+                via = key
                 break
         problem = ps.check(v) if (v is not None or ps.required) else None
         if problem:
             problems.append(Problem(g.source, n.pos[0], n.pos[1],
-                                    f"node {fid!r} param {ps.name!r} {problem}", ps.name))
-        params[ps.name] = ps.coerce(v)
+                                    f"node {fid!r} param {ps.name!r} {problem}",
+                                    via or ps.name))
+        params[ps.name] = ps.coerce(v) if not problem else v
         if literal and ps.name in spec.reads and isinstance(params[ps.name], str) \
                 and params[ps.name]:
             params[ps.name] = g.paths.locate(params[ps.name], g.base_dir)

@@ -72,32 +72,38 @@ class ParamSpec:
             return None
         if t == "float":
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                return f"expects a number, got {value!r}"
+                return f"expects a number, got {_short_repr(value)}"
+            if isinstance(value, int) and abs(value) > _FLOAT_MAX:
+                return (f"expects a number within the range of a double (about 1.8e308), got "
+                        f"an integer of {_digits(value)} digits")
         elif t == "int":
             if isinstance(value, bool) or not isinstance(value, int):
                 if isinstance(value, float) and value.is_integer():
                     pass
                 else:
-                    return f"expects an integer, got {value!r}"
+                    return f"expects an integer, got {_short_repr(value)}"
+            if abs(value) >= 2**63:
+                return (f"expects a 64-bit integer (magnitude below 2**63), got "
+                        f"{_short_repr(value)}")
         elif t == "bool":
             if not isinstance(value, bool):
-                return f"expects true or false, got {value!r}"
+                return f"expects true or false, got {_short_repr(value)}"
         elif t == "str":
             if not isinstance(value, str):
-                return f"expects a string, got {value!r}"
+                return f"expects a string, got {_short_repr(value)}"
         elif t.startswith("list"):
             if not isinstance(value, (list, tuple)):
-                return f"expects a list, got {value!r}"
+                return f"expects a list, got {_short_repr(value)}"
         elif t == "dict":
             if not isinstance(value, dict):
-                return f"expects a mapping, got {value!r}"
+                return f"expects a mapping, got {_short_repr(value)}"
         if self.choices is not None and value not in self.choices:
-            return f"must be one of {list(self.choices)}, got {value!r}"
+            return f"must be one of {list(self.choices)}, got {_short_repr(value)}"
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             if self.lo is not None and value < self.lo:
-                return f"must be >= {self.lo}, got {value!r}"
+                return f"must be >= {self.lo}, got {_short_repr(value)}"
             if self.hi is not None and value > self.hi:
-                return f"must be <= {self.hi}, got {value!r}"
+                return f"must be <= {self.hi}, got {_short_repr(value)}"
         return None
 
     def coerce(self, value: Any) -> Any:
@@ -108,6 +114,24 @@ class ParamSpec:
         if self.type.startswith("list") and isinstance(value, tuple):
             return list(value)
         return value
+
+
+_FLOAT_MAX = 1.7976931348623157e308
+
+
+def _digits(n: int) -> int:
+    """Decimal digits of ``n`` (no str(): Python refuses that above 4300 digits)."""
+    n = abs(n)
+    d = max(1, int(n.bit_length() * 0.30102999566398))
+    return d + 1 if n >= 10**d else d
+
+
+def _short_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a 400-digit integer is not echoed)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**limit:
+        return f"an integer of {_digits(value)} digits"
+    r = repr(value)
+    return r if len(r) <= limit else r[:limit] + "..."
 
 
 @dataclasses.dataclass(frozen=True)

@@ -31,6 +31,7 @@ from collections.abc import Callable
 from typing import Any
 
 from fabflow.engine.graph import Graph, GraphError, parse_graph
+from fabflow.engine.node import ParamSpec
 from fabflow.engine.paths import PathPolicy
 from fabflow.engine.registry import Registry
 from fabflow.engine.run import Engine, Event, EventKind, RunResult
@@ -164,7 +165,6 @@ class Conn:
 _FORWARDED = {EventKind.RUN_STARTED, EventKind.NODE_STARTED, EventKind.NODE_PROGRESS,
               EventKind.NODE_FINISHED, EventKind.NODE_FAILED, EventKind.NODE_SKIPPED,
               EventKind.WARNING}
-_MAX_INLINE_DEPTH = 64
 _BIG_MESSAGE = 1 << 20  # bytes: parsed off the event loop
 
 
@@ -624,6 +624,11 @@ class Bridge:
                                       f"{type(exc).__name__}: {P._short(exc)}", path,
                                       msg.id) from None
             tname = known[iname].type
+            if tname in ("float", "int"):  # e.g. a 400-digit integer for a float input
+                problem = ParamSpec(iname, tname).check(value)
+                if problem:
+                    raise P.ProtocolError(P.ErrorCode.BAD_INPUT, f"input {iname!r} {problem}",
+                                          path + "/value", msg.id)
             cls = TYPE_REGISTRY.get(tname)
             if cls is not None and not isinstance(value, cls):
                 raise P.ProtocolError(P.ErrorCode.BAD_INPUT,
@@ -805,48 +810,24 @@ def graph_error(exc: GraphError, re_id: Any, path: str) -> P.ProtocolError:
                            {"problems": jsonable(problems, "null")})
 
 
-class _AliasFound(Exception):
-    pass
-
-
-def _no_alias_loader() -> type:
-    import yaml
-
-    class Loader(yaml.SafeLoader):
-        def compose_node(self, parent: Any, index: Any) -> Any:
-            if self.check_event(yaml.AliasEvent):
-                ev = self.peek_event()
-                raise _AliasFound(f"line {ev.start_mark.line + 1}")
-            return super().compose_node(parent, index)
-
-    return Loader
-
-
-_NoAliasLoader = _no_alias_loader()
-
-
 def check_inline(text: str, re_id: Any) -> None:
-    """Inline graphs: bounded nesting and no YAML aliases (which files they may include and
-    read is the engine's :class:`PathPolicy`, given to ``parse_graph``)."""
+    """Inline graphs may not use YAML aliases at all (graph files may, within the engine's
+    expansion budget). One pass over libyaml's event stream: nothing is constructed, and
+    nesting, size, control characters and aliases' expansion are then bounded by
+    ``parse_graph`` (with line and column)."""
     import yaml
 
-    depth = deepest = 0
-    for ch in text:  # cheap guard before any YAML parsing (which is slow when deep)
-        if ch in "[{":
-            depth += 1
-            deepest = max(deepest, depth)
-        elif ch in "]}":
-            depth -= 1
-    indent = max((len(ln) - len(ln.lstrip(" ")) for ln in text.splitlines()), default=0)
-    if deepest > _MAX_INLINE_DEPTH or indent > 4 * _MAX_INLINE_DEPTH:
-        raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID,
-                              "inline graph nested too deeply", "/yaml", re_id)
+    from fabflow.engine.graph import MAX_GRAPH_BYTES, _SafeLoader, _unprintable
+
+    if len(text) > MAX_GRAPH_BYTES or _unprintable(text) is not None:
+        return  # parse_graph says what and where
     try:
-        yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader
-    except _AliasFound as exc:  # "billion laughs": refuse aliases
-        raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID,
-                              f"inline graphs may not use YAML aliases ({exc}); write the "
-                              "values out", "/yaml", re_id) from None
-    except (yaml.YAMLError, RecursionError):
+        for ev in yaml.parse(text, Loader=_SafeLoader):
+            if isinstance(ev, yaml.AliasEvent):  # "billion laughs": refuse aliases
+                raise P.ProtocolError(
+                    P.ErrorCode.GRAPH_INVALID,
+                    f"inline graphs may not use YAML aliases (line {ev.start_mark.line + 1}, "
+                    f"*{ev.anchor}); write the values out", "/yaml", re_id)
+    except yaml.YAMLError:
         return  # the engine's parser reports it with line and column
 

@@ -55,6 +55,11 @@ _HEAD = struct.Struct("<4sI")
 ALLOWED_DTYPES = ("|b1", "|i1", "|u1", "<i2", "<u2", "<i4", "<u4", "<i8", "<u8",
                   "<f2", "<f4", "<f8", "<c8", "<c16")
 _MAX_DIMS = 8
+MAX_DEPTH = 64
+"""Deepest nesting of objects and arrays a message may have (the message itself is level 1)."""
+MAX_INT_DIGITS = 1000
+"""Most digits an integer literal may have (Python would refuse above 4300, slowly)."""
+_MAX_BUFFER_ITEMS = 2**48  # product of a buffer's non-zero dimensions
 
 
 class ErrorCode:
@@ -76,9 +81,12 @@ class ErrorCode:
     TOO_MANY_RUNS = "too_many_runs"
     UNKNOWN_SESSION = "unknown_session"      # resume of an expired session (a new one is made)
     SLOW_CLIENT = "slow_client"              # events not read fast enough: the server closes
+    TOO_DEEP = "too_deep"                    # objects/arrays nested beyond MAX_DEPTH
+    NUMBER_TOO_LARGE = "number_too_large"    # an integer beyond MAX_INT_DIGITS, a float > 1e308
     INTERNAL = "internal"                    # a server bug; the server keeps serving
 
     ALL = ("bad_json", "bad_message", "unknown_type", "invalid_field", "bad_frame", "too_large",
+           "too_deep", "number_too_large",
            "hello_required", "version_mismatch", "unauthorized", "unknown_graph",
            "graph_invalid", "inline_not_allowed", "bad_input", "duplicate_run_id",
            "unknown_run", "too_many_runs", "unknown_session", "slow_client", "internal")
@@ -508,11 +516,115 @@ def _buffer_spec(spec: Any, i: int) -> tuple[np.dtype, tuple[int, ...]]:
         raise ProtocolError(ErrorCode.BAD_FRAME,
                             f"buffer {i}: shape must be a list of at most {_MAX_DIMS} "
                             "non-negative integers", path + "/shape")
+    if math.prod(max(d, 1) for d in shape) > _MAX_BUFFER_ITEMS:
+        raise ProtocolError(ErrorCode.BAD_FRAME,
+                            f"buffer {i}: shape {shape} is too large (the product of its "
+                            f"non-zero dimensions may be at most 2**48)", path + "/shape")
     return np.dtype(ds), tuple(shape)
 
 
+class _Refused(Exception):
+    """Raised from inside json.loads' hooks: a literal the protocol refuses."""
+
+    def __init__(self, code: str, what: str, token: str) -> None:
+        super().__init__(what)
+        self.code, self.what, self.token = code, what, token
+
+
+def _parse_int(s: str) -> int:
+    if len(s.lstrip("-")) > MAX_INT_DIGITS:
+        raise _Refused(ErrorCode.NUMBER_TOO_LARGE,
+                       f"an integer of {len(s.lstrip('-'))} digits (at most {MAX_INT_DIGITS})", s)
+    return int(s)
+
+
+def _parse_float(s: str) -> float:
+    f = float(s)
+    if not math.isfinite(f):
+        raise _Refused(ErrorCode.NUMBER_TOO_LARGE,
+                       f"the number {s[:40]}{'...' if len(s) > 40 else ''} is beyond the range "
+                       "of a double (about 1.8e308)", s)
+    return f
+
+
+def _parse_constant(s: str) -> float:
+    raise _Refused(ErrorCode.BAD_JSON,
+                   f"{s} is not JSON (standard JSON has no NaN or Infinity: send null, or the "
+                   "value in a binary buffer)", s)
+
+
+_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)
+_TOKEN = re.compile(r'\s*(?:(?P<s>"(?:[^"\\]|\\.)*")|(?P<p>[\[\]{},:])|(?P<v>[^\s\[\]{},:"]+))',
+                    re.S)
+
+
+def _depth_exceeded(text: str) -> bool:
+    """Whether objects/arrays nest deeper than MAX_DEPTH, without recursion: strings are
+    blanked out (one regex pass), then the nesting level is a running sum of brackets."""
+    if text.count("[") + text.count("{") <= MAX_DEPTH:
+        return False
+    skeleton = _STRING.sub("", text).encode("utf-8", "replace")
+    b = np.frombuffer(skeleton, dtype=np.uint8)
+    step = (np.isin(b, (ord("["), ord("{"))).astype(np.int32)
+            - np.isin(b, (ord("]"), ord("}"))).astype(np.int32))
+    return bool(step.size) and int(np.cumsum(step).max()) > MAX_DEPTH
+
+
+def _pointer_of(parts: list) -> str:
+    return "".join("/" + str(p).replace("~", "~0").replace("/", "~1")
+                   for p in parts if p is not None)
+
+
+def _locate(text: str, token: str | None) -> str | None:
+    """JSON Pointer of the first container deeper than MAX_DEPTH (``token`` None) or of the
+    first scalar literal ``token``. A flat token scan (no recursion); only on error paths."""
+    stack: list[list] = []  # [kind, key or index]
+    pos = 0
+    for m in _TOKEN.finditer(text):
+        if m.start() != pos:
+            return None
+        pos = m.end()
+        p = m.group("p")
+        if p in ("{", "["):
+            if token is None and len(stack) >= MAX_DEPTH:
+                return _pointer_of([f[1] for f in stack])
+            stack.append(["o", None] if p == "{" else ["a", 0])
+        elif p in ("}", "]"):
+            if stack:
+                stack.pop()
+        elif p == ",":
+            if stack:
+                if stack[-1][0] == "a":
+                    stack[-1][1] += 1
+                else:
+                    stack[-1][1] = None
+        elif p == ":":
+            pass
+        elif m.group("s") is not None:
+            if stack and stack[-1][0] == "o" and stack[-1][1] is None:
+                try:
+                    stack[-1][1] = json.loads(m.group("s"))
+                except ValueError:
+                    return None
+        elif m.group("v") == token:
+            return _pointer_of([f[1] for f in stack])
+    return None
+
+
 def _loads(text: str) -> Any:
-    return json.loads(text)
+    """Standard JSON within the protocol's limits (docs/protocol.md, *Limits*): nesting at
+    most MAX_DEPTH levels, integers of at most MAX_INT_DIGITS digits, finite numbers, no
+    NaN/Infinity. The limits are checked while parsing, before any recursive walk; a
+    refusal is a ProtocolError with the JSON Pointer of the offending value."""
+    if _depth_exceeded(text):
+        raise ProtocolError(ErrorCode.TOO_DEEP,
+                            f"objects and arrays are nested deeper than {MAX_DEPTH} levels",
+                            _locate(text, None))
+    try:
+        return json.loads(text, parse_int=_parse_int, parse_float=_parse_float,
+                          parse_constant=_parse_constant)
+    except _Refused as r:
+        raise ProtocolError(r.code, f"not accepted: {r.what}", _locate(text, r.token)) from None
 
 
 def _short(exc: BaseException) -> str:

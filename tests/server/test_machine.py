@@ -164,7 +164,7 @@ def test_malformed_messages_get_structured_errors():
             ('{"type": "cancel", "run_id": "nope"}', "unknown_run", "/run_id"),
             ('{"type": "ping", "id": [1]}', "invalid_field", "/id"),
             ('{"type": "hello", "version": "1.0"}', "bad_message", "/type"),
-            ("[" * 100000 + "]" * 100000, "bad_json", None),
+            ("[" * 100000 + "]" * 100000, "too_deep", "/0" * 64),
             ('{"type": "run", "graph": "identity", "buffers": []}', "bad_frame", "/buffers"),
             ('{"type": "run", "graph": "no-such-graph"}', "unknown_graph", "/graph")]:
         expect_error(h, ws, payload, code, path)
