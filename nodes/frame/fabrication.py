@@ -555,9 +555,59 @@ def stress_rows(frame: Frame, sigma: np.ndarray, P: np.ndarray | None = None,
     return {"yield": g_y, "buckling": g_b, "sigma_cr": scr}
 
 
+def _strength_checks(frame: Frame, res, a_ref: np.ndarray, prm: FabParams, strength: str,
+                     figures: dict) -> dict:
+    """The stress rules at the design load. ``combined``: ``yield`` the largest von Mises
+    ratio σ_vm/σ_y of a bar's two ends (outer-fibre axial + amplified bending stress, torsion),
+    ``buckling`` Euler member buckling N_c/N_cr, ``global_buckling`` 1/λ of the whole frame's
+    elastic stability (K + λ K_g); ``axial``: the thesis's |σ_axial|/σ_y and −σ/σ_cr. Adds
+    max_stress_ratio (of the chosen criterion), max_stress_ratio_axial, compliance and
+    global_buckling_factor to ``figures``."""
+    from .collapse import frame_strength
+
+    if strength not in ("combined", "axial"):
+        raise KernelError(f"unknown strength criterion {strength!r}: use combined or axial")
+    sy = frame.material["sigma_yield"]
+    rows = stress_rows(frame, res.axial_stress, frame.nodes, a_ref, prm.K_buckling)
+    ax_ratio = np.abs(res.axial_stress) / sy
+    figures["max_stress_ratio_axial"] = float(ax_ratio.max())
+    figures["compliance"] = res.compliance
+    if strength == "axial":
+        ratios = {"yield": ax_ratio, "buckling": -res.axial_stress / rows["sigma_cr"]}
+        desc = {"yield": "|σ_axial|/σ_yield (thesis, axial only)",
+                "buckling": "compression / Euler buckling stress"}
+    else:
+        fs = frame_strength(frame, a_ref, prm.K_buckling)
+        ratios = {"yield": fs.yield_ratio, "buckling": fs.buckling_ratio}
+        desc = {"yield": "von Mises σ_vm/σ_yield at the worse bar end: |N|/A + amplified "
+                         "√(My² + Mz²)/W with torsion",
+                "buckling": "compression / Euler buckling force (K l)"}
+    out = {}
+    for name in ("yield", "buckling"):
+        r = ratios[name]
+        bad = r - 1.0 > prm.tol
+        out[name] = {"passed": not bad.any(), "count": int(bad.sum()), "rows": len(r),
+                     "worst": float(r.max()), "bound": 1.0, "sense": "<=", "unit": "ratio",
+                     "bars": np.flatnonzero(bad).tolist(), "description": desc[name]}
+    figures["max_stress_ratio"] = float(ratios["yield"].max())
+    if strength == "combined":
+        lam = fs.glob.factor
+        r = 0.0 if not np.isfinite(lam) else 1.0 / lam
+        bad = r - 1.0 > prm.tol
+        out["global_buckling"] = {"passed": not bad, "count": int(bad), "rows": 1,
+                                  "worst": r, "bound": 1.0, "sense": "<=", "unit": "ratio",
+                                  "bars": [], "description": "design load / global elastic "
+                                  "buckling load (lowest λ of K + λ K_g)"}
+        figures["global_buckling_factor"] = lam
+    return out
+
+
 def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool = True,
-                 a_max: float | None = None, title: str = "frame.check") -> CheckResult:
+                 a_max: float | None = None, title: str = "frame.check",
+                 strength: str = "combined") -> CheckResult:
     """Evaluate every rule (and, with loads, the stress bounds) into a :class:`CheckResult`.
+    ``strength``: the stress rules, ``combined`` (bending, amplification, torsion, global
+    buckling) or ``axial`` (the thesis's), see :func:`_strength_checks`.
 
     checks: {rule: {passed, count, worst, bound, unit, bars | nodes}}; figures: totals;
     table: one row per rule. Stress rows are skipped when the frame has no loads.
@@ -582,20 +632,7 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
         else:
             amax = float(a_max) if a_max is not None else float(frame.area.max())
             a_ref = np.where(frame.straight, amax, frame.area)
-            rows = stress_rows(frame, res.axial_stress, frame.nodes, a_ref, prm.K_buckling)
-            ratios = {"yield": rows["yield"] + 1.0,
-                      "buckling": -res.axial_stress / rows["sigma_cr"]}
-            for name, g in (("yield", rows["yield"]), ("buckling", rows["buckling"])):
-                bad = g > prm.tol
-                checks[name] = {"passed": not bad.any(), "count": int(bad.sum()),
-                                "rows": len(g), "worst": float(ratios[name].max()),
-                                "bound": 1.0, "sense": "<=", "unit": "ratio",
-                                "bars": np.flatnonzero(bad).tolist(),
-                                "description": "|σ|/σ_yield" if name == "yield"
-                                else "compression / Euler buckling stress"}
-            figures["max_stress_ratio"] = float(np.abs(res.axial_stress).max()
-                                                / frame.material["sigma_yield"])
-            figures["compliance"] = res.compliance
+            checks.update(_strength_checks(frame, res, a_ref, prm, strength, figures))
     table = [["rule", "passed", "count", "worst", "bound", "unit"]]
     for name, c in checks.items():
         w, bd = c.get("worst"), c.get("bound")

@@ -93,7 +93,7 @@ def analyze(frame: Frame, *, ctx: Context | None = None) -> _analysis.FrameAnaly
         return _analysis.analyze(frame)
 
 
-@node("frame.check", version=1)
+@node("frame.check", version=2)
 def check(frame: Frame, *,
           alpha_bend: _Degrees = FAB.alpha_bend,
           eps_plane: _PlaneDegrees = FAB.eps_plane,
@@ -107,6 +107,7 @@ def check(frame: Frame, *,
           stress: bool = True,
           a_max: Annotated[float, Range(0.0, None)] = 0.0,
           K_buckling: _KBuckling = FAB.K_buckling,
+          strength: Literal["combined", "axial"] = "combined",
           ctx: Context | None = None) -> Report:
     """FrameForm fabrication rules (the optimizer's constraints, same implementation).
 
@@ -119,15 +120,19 @@ def check(frame: Frame, *,
     alpha_forw: max insertion angle against the next continuous segment (deg)
     crossing_factor: non-adjacent bars must be farther apart than this times the diameter sum
     reach_box: robot reach box size per axis (m); [] disables the rule
-    stress: also check |σ| < σ_yield and Euler buckling when the frame has loads
+    stress: also check the strength rules when the frame has loads (yield, member buckling,
+        global buckling; see strength)
     a_max: straight-bar area the buckling limit uses (m²); 0: the largest bar area
     K_buckling: effective-length factor of the buckling limit
+    strength: combined = von Mises at both bar ends (axial + bending amplified in compression
+        members, torsion) + Euler member buckling + global elastic buckling; axial = the
+        thesis's |σ_axial| < σ_yield and Euler buckling only
     """
     ctx = ctx or Context()
     prm = fab_params(alpha_bend, eps_plane, straight_min, straight_max, cont_min, alpha_back,
                      alpha_forw, crossing_factor, reach_box, K_buckling)
     with kernel_errors():
-        rep = check_report(frame, prm, stress=stress, a_max=a_max or None)
+        rep = check_report(frame, prm, stress=stress, a_max=a_max or None, strength=strength)
     if not rep.figures["fabricable"]:
         ctx.warn("frame.check: not fabricable: " + rep.violated())
     return _report(rep)
@@ -258,20 +263,26 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                      OptHistory.from_records(res.history, frame.name))
 
 
-@node("frame.collapse_load", version=1)
+@node("frame.collapse_load", version=2)
 def collapse_load(frame: Frame, *, a_max: Annotated[float, Range(0.0, None)] = 0.0,
                   K_buckling: _KBuckling = FAB.K_buckling,
+                  criterion: Literal["combined", "axial"] = "combined",
                   ctx: Context | None = None) -> Collapse:
-    """Load at which the first bar reaches yield or its Euler buckling limit (linear scaling).
+    """Load at which the frame first fails, by criterion (linear analysis, scaled loads):
+    combined = the first of von Mises yield at a bar end (axial + bending with the compression
+    members' moments amplified, + torsion), Euler member buckling and global elastic buckling
+    (K + λ K_g); axial = the thesis's axial stress alone. Both are reported (factor_axial,
+    load_axial beside factor_yield, factor_member_buckling, factor_global_buckling).
 
     a_max: straight-bar area of the buckling limit (m²); 0: the largest bar area
     K_buckling: effective-length factor
+    criterion: which criterion load, factor, mode and bar_factors are (combined or axial)
     """
     with kernel_errors():
-        return _collapse(frame, a_max or None, K_buckling)
+        return _collapse(frame, a_max or None, K_buckling, criterion)
 
 
-@node("frame.report", version=1)
+@node("frame.report", version=2)
 def report(initial: Frame, optimized: Frame = None, optimization: Report = None, *,
            a_max: Annotated[float, Range(0.0, None)] = 0.0,
            reach_box: list = FAB.reach_box,

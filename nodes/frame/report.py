@@ -1,5 +1,10 @@
 """The FrameForm summary report: weight, bars, stresses, compliance, collapse loads before and
-after optimization, constraint violations by kind, IPOPT iterations and time."""
+after optimization, constraint violations by kind, IPOPT iterations and time.
+
+Strength figures by the combined criteria (``max_stress_ratio``: von Mises with bending;
+``collapse_load_N``: the governing of first yield, member and global buckling, each factor
+reported) beside the thesis's axial-only ones (``max_stress_ratio_axial``,
+``collapse_load_axial_N``)."""
 
 from __future__ import annotations
 
@@ -22,11 +27,18 @@ def _figures(frame: Frame, a_max, prm: FabParams) -> tuple[dict, dict]:
     try:
         res = analyze(frame)
         c = collapse_load(frame, a_max, prm.K_buckling)
-        fig.update({"max_stress_ratio": float(np.abs(res.axial_stress).max()
-                                              / frame.material["sigma_yield"]),
+        fig.update({"max_stress_ratio": rep.figures.get("max_stress_ratio"),
+                    "max_stress_ratio_axial": float(np.abs(res.axial_stress).max()
+                                                    / frame.material["sigma_yield"]),
                     "compliance": res.compliance, "collapse_load_N": c.load,
                     "collapse_factor": c.factor, "collapse_mode": c.mode,
-                    "collapse_bar": c.critical_bar})
+                    "collapse_bar": c.critical_bar,
+                    "collapse_factor_yield": c.factor_yield,
+                    "collapse_factor_member_buckling": c.factor_member_buckling,
+                    "collapse_factor_global_buckling": c.factor_global_buckling,
+                    "collapse_load_axial_N": c.load_axial,
+                    "collapse_factor_axial": c.factor_axial,
+                    "collapse_mode_axial": c.mode_axial})
     except KernelError as e:
         fig["analysis_error"] = str(e)
     fig["violations"] = {n: ch["count"] for n, ch in rep.checks.items()}
@@ -55,8 +67,9 @@ def frame_report(initial: Frame, optimized: Frame | None = None,
     if optimized is not None:
         after, checks = _figures(optimized, a_max, prm)
         figures.update({f"{k}_after": v for k, v in after.items()})
-        for key in ("weight_kg", "bars", "straight_bars", "max_stress_ratio", "compliance",
-                    "collapse_load_N"):
+        for key in ("weight_kg", "bars", "straight_bars", "max_stress_ratio",
+                    "max_stress_ratio_axial", "compliance", "collapse_load_N", "collapse_mode",
+                    "collapse_load_axial_N"):
             table.append([key, _fmt(before.get(key)), _fmt(after.get(key))])
         vb, va = before["violations"], after["violations"]
         table.append(["violations (all kinds)", str(sum(vb.values())), str(sum(va.values()))])

@@ -140,7 +140,8 @@ def combined_stress(frame, sol, nodes=None, a_ref=None, K: float = 1.2, *,
 def yield_factors(st: StressState, sigma_yield: float, iters: int = 100) -> np.ndarray:
     """(b, 2) load factor λ at which each bar end reaches σ_vm = σ_yield, the amplification
     growing with the load: (λ|σ_N| + λ σ_M/(1 − λφ))² + 3(λτ)² = σ_y², solved by bisection on
-    [0, min(σ_y/σ_vm,lin, 1/φ)) (monotonic there); inf for an unstressed end."""
+    [0, min(σ_y/σ_vm,lin, 1/φ)) (monotonic there); an end without moment yields at
+    σ_y/σ_vm (no amplification); inf for an unstressed end."""
     sN = np.abs(st.sigma_N)[:, None] * np.ones((1, 2))
     sM, tau = st.sigma_M, st.tau
     phi = st.phi[:, None] * np.ones((1, 2))
@@ -165,7 +166,12 @@ def yield_factors(st: StressState, sigma_yield: float, iters: int = 100) -> np.n
         up = np.where(pos, mid, up)
         lo = np.where(pos, lo, mid)
     out[fin] = (0.5 * (lo + up))[fin]
-    return out
+    # no moment to amplify: first yield is the linear one, even beyond the Euler load (the
+    # member-buckling factor reports that); otherwise the amplified moment makes the end yield
+    # before N reaches N_cr
+    with np.errstate(divide="ignore"):
+        plain = np.where(lin > 0, sigma_yield / np.where(lin > 0, lin, 1.0), np.inf)
+    return np.where(sM > 0, out, plain)
 
 
 def member_buckling_factors(st: StressState) -> np.ndarray:

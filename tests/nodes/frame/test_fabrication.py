@@ -136,13 +136,34 @@ def test_joins_two_continuous():
 
 def test_stress_rules():
     f = stool_unit(3, 4)
-    assert failing(check_report(f)) == []
+    assert failing(check_report(f, strength="axial")) == []
     loads = f.load_vector * 200.0  # crushing load: yield and buckling
-    rep = check_report(f.replace(loads=loads))
+    rep = check_report(f.replace(loads=loads), strength="axial")
     assert "yield" in failing(rep) and "buckling" in failing(rep)
     # buckling alone: long slender compressed bars fail buckling before yield
-    rep = check_report(f.replace(loads=f.load_vector * 12.0), FabParams(K_buckling=6.0))
+    rep = check_report(f.replace(loads=f.load_vector * 12.0), FabParams(K_buckling=6.0),
+                       strength="axial")
     assert failing(rep) == ["buckling"]
+
+
+def test_combined_stress_rules_follow_the_collapse_factors():
+    from fabflow.nodes.frame.collapse import collapse_load
+
+    f = stool_unit(3, 4)
+    c = collapse_load(f)
+    assert c.mode == "yield" and c.factor < c.factor_global_buckling < c.factor_member_buckling
+    assert failing(check_report(f.replace(loads=f.load_vector * 0.98 * c.factor))) == []
+    rep = check_report(f.replace(loads=f.load_vector * 1.02 * c.factor))
+    assert failing(rep) == ["yield"]
+    assert rep.checks["yield"]["worst"] > 1.0 and rep.figures["max_stress_ratio"] > 1.0
+    # the axial ratio is the thesis's, far below: bending dominates these welded frames
+    assert rep.figures["max_stress_ratio_axial"] < 0.2
+    g = c.factor_global_buckling
+    rep = check_report(f.replace(loads=f.load_vector * 1.02 * g))
+    assert "global_buckling" in failing(rep) and "buckling" not in failing(rep)
+    assert rep.figures["global_buckling_factor"] == pytest.approx(1 / 1.02, rel=1e-6)
+    rep = check_report(f.replace(loads=f.load_vector * 0.98 * g), strength="axial")
+    assert "global_buckling" not in rep.checks
 
 
 def test_segment_distance():
