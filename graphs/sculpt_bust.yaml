@@ -94,7 +94,7 @@ nodes:
     params: {name: sculpt_bust}
   program:
     type: sculpt.urscript
-    in: {trajectory: trajectory, robot: robot}
+    in: {trajectory: trajectory, robot: robot, stock: stock}
     params: {name: sculpt_bust, cut_speed: 0.05}
   carved:
     type: sculpt.simulate

@@ -140,7 +140,7 @@ nodes:
     params: {name: sculpt_relief}
   program:
     type: sculpt.urscript
-    in: {trajectory: trajectory, robot: robot}
+    in: {trajectory: trajectory, robot: robot, stock: stock}
     params: {name: sculpt_relief, cut_speed: 0.05}
   carved:
     type: sculpt.simulate

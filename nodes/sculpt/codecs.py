@@ -8,12 +8,13 @@ reading a written file gives a value equal to the one written (the round-trip te
   toolpaths and frames over the cropped target (PNG).
 * ``LoopTool``: JSON, its mesh beside it (``<name>.ply``); picture: the tool (PNG).
 * ``Trajectory``: JSON (labels by name); pictures: the tool path coloured by segment (PNG, when
-  ``attrs['tool_xyz']`` is there) and, for a trajectory whose samples are all safe, its
-  URScript programs.
+  ``attrs['tool_xyz']`` is there). No program is written from a bare Trajectory: URScript
+  comes only from sculpt.urscript, after its export-time verification.
 * ``RobotCell``: JSON, the tool beside it (``<name>.tool.json`` with its mesh); picture: the tool.
 * ``URScriptPrograms``: one program: the ``.script`` itself; several: each chunk as
   ``<name>_<program>.script`` and the ``.script`` holding all of them, each after a
-  ``# fabflow-program <name>`` line.
+  ``# fabflow-program <name>`` line; the export-time verification (verdict per patch) beside
+  them as ``<name>.verification.json``.
 * ``PatchLayout``: JSON (labels, cover, strokes, groups), the target mesh beside it
   (``<name>.mesh.ply``); pictures: patches in colours with the strokes (PNG) and a
   face-coloured PLY.
@@ -32,6 +33,7 @@ import numpy as np
 
 from fabflow.engine.types import (
     from_wire,
+    jsonable,
     register_codec,
     register_example,
     register_picture,
@@ -52,7 +54,6 @@ from .types import (
     Trajectory,
     URScriptPrograms,
 )
-from .urscript import trajectory_programs
 
 __all__: list[str] = []
 
@@ -222,22 +223,6 @@ def _trajectory_picture(tr: Trajectory, stem: Path) -> list[Path]:
         return []
 
 
-def _trajectory_scripts(tr: Trajectory, stem: Path) -> list[Path]:
-    """The URScript programs of a trajectory whose samples are all safe."""
-    if not (len(tr) and tr.safe.all()):
-        return []
-    stem = Path(stem)
-    progs = trajectory_programs(tr, name=str(tr.attrs.get("program", "fabflow_sculpt")),
-                                tool_xyz=_tool_xyz(tr))
-    files = []
-    for i, text in enumerate(progs):
-        p = stem.with_suffix(".script") if len(progs) == 1 else \
-            stem.with_name(f"{stem.name}_{i:02d}.script")
-        p.write_text(text)
-        files.append(p)
-    return files
-
-
 # ---------------------------------------------------------------------------------------------
 # RobotCell
 def _cell_tool_path(path: Path) -> Path:
@@ -268,11 +253,21 @@ def _program_name(text: str) -> str:
     return text.splitlines()[0][4:].split("(")[0]
 
 
+def _verification_path(path: Path) -> Path:
+    path = Path(path)
+    return path.with_name(path.stem + ".verification.json")
+
+
 def _write_programs(up: URScriptPrograms, path: Path) -> list[Path]:
     path = Path(path)
+    side = []
+    if up.verification:
+        vp = _verification_path(path)
+        vp.write_text(json.dumps(jsonable(up.verification)))
+        side = [vp]
     if len(up.programs) == 1 and up.names == [_program_name(up.programs[0])]:
         path.write_text(up.programs[0])
-        return [path]
+        return [path, *side]
     path.write_text("".join(f"{_PROGRAM_TAG}{n}\n{text}" for n, text
                             in zip(up.names, up.programs, strict=True)))
     out = [path]
@@ -285,14 +280,16 @@ def _write_programs(up: URScriptPrograms, path: Path) -> list[Path]:
 
 def _read_programs(path: Path) -> URScriptPrograms:
     text = Path(path).read_text()
+    vp = _verification_path(path)
+    ver = json.loads(vp.read_text()) if vp.is_file() else {}
     if not text.startswith(_PROGRAM_TAG):
-        return URScriptPrograms([text], [_program_name(text)])
+        return URScriptPrograms([text], [_program_name(text)], ver)
     names, progs = [], []
     for chunk in text.split(_PROGRAM_TAG)[1:]:
         name, _, body = chunk.partition("\n")
         names.append(name)
         progs.append(body)
-    return URScriptPrograms(progs, names)
+    return URScriptPrograms(progs, names, ver)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -410,7 +407,10 @@ def _example_cell() -> RobotCell:
 def _example_programs() -> URScriptPrograms:
     return URScriptPrograms(["def part_00():\n  movej([0, 0, 0, 0, 0, 0])\nend\n",
                              "def part_01():\n  movej([0, 0.1, 0, 0, 0, 0])\nend\n"],
-                            ["part_00", "part_01"])
+                            ["part_00", "part_01"],
+                            {"accepted": 1, "refused": [3],
+                             "patches": [{"patch": 3, "passed": False,
+                                          "reasons": ["arm_workpiece: clearance 6.4 mm"]}]})
 
 
 def _example_layout() -> PatchLayout:
@@ -431,7 +431,6 @@ register_codec(LoopTool, ".json", _write_tool, _read_tool)
 register_picture(LoopTool, _tool_picture)
 register_codec(Trajectory, ".json", _write_trajectory, _read_trajectory)
 register_picture(Trajectory, _trajectory_picture)
-register_picture(Trajectory, _trajectory_scripts)
 register_codec(RobotCell, ".json", _write_cell, _read_cell)
 register_picture(RobotCell, _cell_picture)
 register_codec(URScriptPrograms, ".script", _write_programs, _read_programs)

@@ -564,8 +564,9 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
     return SimulateOutput(carved, dev, Report("simulate", figs, {}))
 
 
-@node("sculpt.urscript", version=1)
-def urscript(trajectory: Trajectory, robot: RobotCell = None, *,
+@node("sculpt.urscript", version=2)
+def urscript(trajectory: Trajectory, robot: RobotCell, stock: Mesh = None,
+             obstacles: Mesh = None, *,
              name: str = "fabflow_sculpt",
              cut_speed: Annotated[float, Range(0.03, 0.08)] = 0.05,
              free_speed: Annotated[float, Range(0.01, 1.0)] = 1.0,
@@ -573,27 +574,69 @@ def urscript(trajectory: Trajectory, robot: RobotCell = None, *,
              turntable_mode: Literal["function", "digital_output"] = "function",
              turntable_function: str = "rotate_turntable",
              step_pin: int = 0, dir_pin: int = 1,
+             margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
+             self_margin: Annotated[float, Range(0.0, 0.1)] = 0.005,
+             tool_margin: Annotated[float, Range(0.0, 0.05)] = 0.003,
+             check_step: Annotated[float, Range(2e-4, 0.01)] = 0.001,
+             voxel: Annotated[float, Range(5e-4, 0.02)] = 0.002,
              ctx: Context | None = None) -> URScriptPrograms:
-    """URScript programs: movej targets, cutting speed held by per-segment times, at most
-    free_speed rad/s on the leading axis in transitions, blends below half the spacing,
-    turntable turns between toolpaths, chunked beyond max_targets.
+    """URScript programs of the trajectory's safe patches only, verified at export.
 
+    Every patch is checked again here, trusting no flag of the planner: self-collision,
+    obstacles (table, turntable, `obstacles`) and the workpiece against their margins, joint
+    limits, reach (singularities), joint speed and turntable steps, on every sample and on the
+    moves between samples (interpolated in joint space so that no point moves more than
+    check_step between checked configurations) and during turntable turns. The workpiece is
+    the stock as the accepted patches before leave it (voxel carving): a refused patch's cuts
+    are not made, and the patches after it are checked against that clay. A refused patch is
+    left out with its reason (warning and `verification`); with no safe patch no program is
+    written. Then: movej targets, cutting speed held by per-segment times, at most free_speed
+    rad/s on the leading axis in transitions, blends below half the spacing, turntable turns
+    between toolpaths, chunked beyond max_targets.
+
+    stock: the clay blank the program starts from (sculpt.stock, object frame)
+    obstacles: extra static obstacles given to the planner (base frame)
     cut_speed: m/s (3-8 cm/s)
+    margin, self_margin, tool_margin: clearances in metres, as in the planner (each with its
+        1 mm tolerance)
+    check_step: largest motion of any robot point between two checked configurations, metres
+    voxel: voxel size of the workpiece state between patches, metres
     """
-    from .urscript import TurntableProtocol, trajectory_programs
+    from fabflow.engine.types import jsonable
 
+    from .urscript import TurntableProtocol, trajectory_programs
+    from .verify import VerifySettings, verify_trajectory
+
+    ctx = ctx or Context()
+    if stock is None:
+        raise NodeError("sculpt.urscript: connect `stock` (the clay blank the program starts "
+                        "from, e.g. sculpt.stock): the arm's clearance to the workpiece is "
+                        "verified before anything is exported")
+    if not stock.trimesh.is_watertight:
+        raise NodeError("sculpt.urscript: the stock mesh must be watertight")
+    st = VerifySettings(margin=margin, self_margin=self_margin, tool_margin=tool_margin,
+                        step=check_step, voxel=voxel, cut_speed=cut_speed,
+                        free_speed=free_speed)
+    extra = None if obstacles is None else [obstacles.trimesh]
     try:
         tt = TurntableProtocol(turntable_mode, turntable_function, step_pin, dir_pin)
-        xyz = None
-        if robot is not None:
-            xyz = cell_model(robot).kin(trajectory.q[:, :6]).tool[:, :3, 3]
-        progs = trajectory_programs(trajectory, name, tool_xyz=xyz, cut_speed=cut_speed,
-                                    free_speed=free_speed, max_targets=max_targets,
-                                    turntable=tt)
+        with kernel_errors():
+            ver = verify_trajectory(cell_model(robot), trajectory, stock.vertices, stock.faces,
+                                    st, extra_obstacles=extra)
+        progs = trajectory_programs(ver, name, max_targets=max_targets, turntable=tt)
     except ValueError as e:
         raise NodeError(f"sculpt.urscript: {e}") from None
+    for v in ver.verdicts:
+        if not v.passed:
+            ctx.warn(f"sculpt.urscript: patch {v.patch} refused, not in the program: "
+                     + "; ".join(v.reasons))
     names = [p.splitlines()[0][4:].split("(")[0] for p in progs]
-    return URScriptPrograms(progs, names)
+    info = dict(ver.figures)
+    info["patches"] = [{"patch": v.patch, "passed": v.passed, "reasons": v.reasons,
+                        "samples": [v.start, v.stop], **v.figures} for v in ver.verdicts]
+    info["exported_samples"] = ver.trajectory.attrs["source_sample"]
+    info["duration_s"] = float(ver.dt.sum())
+    return URScriptPrograms(progs, names, jsonable(info))
 
 
 @node("sculpt.report", version=1)

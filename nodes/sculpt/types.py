@@ -214,10 +214,16 @@ class RobotCell(PortType):
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class URScriptPrograms(PortType):
-    """URScript program texts (one per chunk) with their names; written as .script files."""
+    """URScript program texts (one per chunk) with their names; written as .script files.
+
+    verification: the export-time check (sculpt.urscript, :mod:`..verify`): figures, the
+    verdict per patch (passed, reasons, smallest clearances) and ``exported_samples`` (indices
+    into the input trajectory of the exported targets; -1: an inserted stop at rest); written
+    beside the program as ``<name>.verification.json``."""
 
     programs: list
     names: list
+    verification: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

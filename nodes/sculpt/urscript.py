@@ -1,5 +1,7 @@
 """URScript export of a planned Trajectory.
 
+Only a :class:`~.verify.Verified` trajectory is exported (the independent export-time check of
+:mod:`.verify`: refused patches are not in it), and only an unchanged exported program is sent.
 Each program is ``def name():`` in column 1, an indented body, ``end`` in column 1. Targets are
 ``movej([6 joints], a=..., v=..., t=..., r=...)``: cut and interface moves carry a per-segment
 time ``t`` that holds the cutting speed (3-8 cm/s), free transitions a time that keeps the
@@ -14,11 +16,16 @@ previous has finished (each chunk starts with a plain movej to its first target)
 
 from __future__ import annotations
 
+import hashlib
 import socket
 
 import numpy as np
 
-__all__ = ["trajectory_programs", "send_program", "TurntableProtocol"]
+from .verify import Verified
+
+__all__ = ["trajectory_programs", "send_program", "TurntableProtocol", "program_is_verified"]
+
+_VERIFIED_TAG = "# fabflow-verified "
 
 
 class TurntableProtocol:
@@ -55,60 +62,49 @@ def _fmt(q) -> str:
     return "[" + ", ".join(f"{v:.6f}" for v in q) + "]"
 
 
-def trajectory_programs(traj, name: str = "fabflow_sculpt", *, tool_xyz=None,
-                        cut_speed: float = 0.05, free_speed: float = 1.0, acc: float = 1.4,
-                        max_targets: int = 1000, turntable: TurntableProtocol | None = None,
-                        blend_fraction: float = 0.4, blend_max: float = 0.005,
-                        joint_speed_limit: float = 3.0,
-                        allow_unsafe: bool = False) -> list[str]:
-    """URScript program texts for a Trajectory (several when longer than ``max_targets``).
+def _body_digest(body: list[str]) -> str:
+    return hashlib.blake2b("\n".join(body).encode(), digest_size=16).hexdigest()
 
-    tool_xyz (T, 3): tool positions (world) for cutting times and blend radii; without it the
-    trajectory's own time stamps are used and blends are 0. A cutting move that would need a
-    joint faster than ``joint_speed_limit`` (rad/s; the UR5's limit is about 3.15) is slowed
-    down (the cut is then slower than ``cut_speed`` there, never faster).
+
+def trajectory_programs(verified: Verified, name: str = "fabflow_sculpt", *,
+                        acc: float = 1.4, max_targets: int = 1000,
+                        turntable: TurntableProtocol | None = None,
+                        blend_fraction: float = 0.4, blend_max: float = 0.005) -> list[str]:
+    """URScript program texts for a verified trajectory (several when longer than
+    ``max_targets``).
+
+    verified: the result of :func:`~.verify.verify_trajectory` (nothing else is accepted:
+    a trajectory is exported only as its independent export-time check left it, refused
+    patches cut out). The move times are the verified ones (cutting speed, joint-speed limits;
+    see :func:`~.verify.move_times`); blend radii come from the tool positions. Each program
+    carries a ``# fabflow-verified`` line with a digest of its body, which
+    :func:`send_program` checks.
     """
+    if not isinstance(verified, Verified):
+        raise ValueError("trajectory_programs exports only a verified trajectory (the result "
+                         "of verify_trajectory), not a bare Trajectory: verify it against the "
+                         "stock and the cell first")
+    if not verified.matches():
+        raise ValueError("the verified trajectory was changed after its verification; "
+                         "verify it again")
     if not name.isidentifier():
         raise ValueError(f"program name {name!r} must be a URScript identifier")
-    if not (0.03 <= cut_speed <= 0.08):
-        raise ValueError(f"cut_speed {cut_speed} m/s outside the 3-8 cm/s range")
-    if not (0 < free_speed <= 1.0):
-        raise ValueError("free_speed must be in (0, 1] rad/s")
     if not (0 < blend_fraction < 0.5):
         raise ValueError("blend_fraction must be below one half")
-    safe = np.asarray(traj.safe, bool)
-    if not allow_unsafe and not safe.all():
-        bad = np.flatnonzero(~safe)
-        raise ValueError(f"trajectory has {len(bad)} unsafe samples (first: {bad[:10].tolist()})"
-                         "; refusing to export them")
+    traj = verified.trajectory
     tt = turntable or TurntableProtocol()
     q = np.asarray(traj.q, float)
-    lab = np.asarray(traj.labels)
     pid = np.asarray(traj.path_id)
     T = len(q)
     if T == 0:
         return []
-    times = np.asarray(traj.times, float)
-    # per-move time and blend radius for target i (move from i-1 to i)
-    dt = np.zeros(T)
+    dt = np.asarray(verified.dt, float)
+    free_speed = float(verified.figures.get("free_speed", 1.0))
+    xyz = np.asarray(verified.tool_xyz, float)
     r = np.zeros(T)
-    xyz = None if tool_xyz is None else np.asarray(tool_xyz, float)
-    for i in range(1, T):
-        dq = np.abs(q[i, :6] - q[i - 1, :6])
-        cutting = lab[i] != 0 and lab[i - 1] != 0 and pid[i] == pid[i - 1]
-        if cutting:
-            if xyz is not None:
-                dt[i] = np.linalg.norm(xyz[i] - xyz[i - 1]) / cut_speed
-            else:
-                dt[i] = times[i] - times[i - 1]
-            dt[i] = max(dt[i], dq.max() / joint_speed_limit)
-        else:
-            dt[i] = dq.max() / free_speed
-        dt[i] = max(dt[i], dq.max() / free_speed if not cutting else 0.0, 0.008)
-    if xyz is not None:
-        gap = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
-        for i in range(1, T - 1):
-            r[i] = min(blend_max, blend_fraction * min(gap[i - 1], gap[i]))
+    gap = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
+    for i in range(1, T - 1):
+        r[i] = min(blend_max, blend_fraction * min(gap[i - 1], gap[i]))
     turn = np.zeros(T, bool)
     turn[1:] = np.abs(np.diff(q[:, 6])) > 1e-9
     r[np.flatnonzero(turn) - 1] = 0.0  # stop before the table turns
@@ -135,14 +131,32 @@ def trajectory_programs(traj, name: str = "fabflow_sculpt", *, tool_xyz=None,
             rr = 0.0 if i == b - 1 else r[i]
             body.append(f"movej({_fmt(q[i, :6])}, a={acc}, v={free_speed}, t={dt[i]:.4f}, "
                         f"r={rr:.4f})")
+        body.insert(0, f"{_VERIFIED_TAG}{_body_digest(body)}")
         progs.append("\n".join([f"def {pname}():"] + ["  " + ln for ln in body] + ["end", ""]))
     return progs
+
+
+def program_is_verified(text: str) -> bool:
+    """True when ``text`` is one program of :func:`trajectory_programs`, unchanged."""
+    lines = text.splitlines()
+    if len(lines) < 3 or not lines[0].startswith("def ") or lines[-1] != "end":
+        return False
+    body = [ln[2:] for ln in lines[1:-1]]
+    if not body[0].startswith(_VERIFIED_TAG):
+        return False
+    return body[0][len(_VERIFIED_TAG):] == _body_digest(body[1:])
 
 
 def send_program(text: str, host: str = "127.0.0.1", port: int = 30002,
                  timeout: float = 2.0, read_reply: bool = True) -> bytes:
     """Send a program to a controller's secondary interface (default port 30002) and read
-    whatever it replies before closing (empty when nothing comes within ``timeout``)."""
+    whatever it replies before closing (empty when nothing comes within ``timeout``).
+
+    Only an unchanged program of :func:`trajectory_programs` (verified at export) is sent."""
+    if not program_is_verified(text):
+        raise ValueError("refusing to send a program that is not an unchanged export of "
+                         "trajectory_programs (its '# fabflow-verified' digest is missing or "
+                         "does not match its body)")
     with socket.create_connection((host, port), timeout=timeout) as s:
         s.sendall(text.encode("utf-8"))
         reply = b""

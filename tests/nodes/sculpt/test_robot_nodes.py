@@ -57,8 +57,11 @@ def test_pipeline_poses_to_program_preview_report(tmp_path):
     f = sim.report.figures
     assert f["removed_volume"] > 0 and sim.carved.n_faces > 0
     assert np.isfinite(f["rms_carved_to_target"]) and 0 <= f["coverage"] <= 1
-    prog = RN.urscript(out.trajectory, cell, name="patch0")
+    prog = RN.urscript(out.trajectory, cell, stock, name="patch0")
     assert prog.programs[0].startswith("def patch0():")
+    assert prog.verification["accepted"] == 1 and not prog.verification["refused"]
+    with pytest.raises(NodeError, match="stock"):
+        RN.urscript(out.trajectory, cell, name="patch0")
     rep = RN.report(cell, out.trajectory, out.report, sim.report, stock)
     assert rep.passed, rep.checks
     for k in ("trajectory_points", "min_clearance_per_pair", "min_joint_limit_margin",

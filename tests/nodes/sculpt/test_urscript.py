@@ -9,6 +9,15 @@ import pytest
 
 from fabflow.nodes.sculpt.types import Trajectory
 from fabflow.nodes.sculpt.urscript import TurntableProtocol, send_program, trajectory_programs
+from fabflow.nodes.sculpt.verify import Verified, move_times, trajectory_digest
+
+
+def _verified(tr, xyz, cut_speed=0.05, joint_speed_limit=3.0):
+    """A Verified value for the formatting tests (the program layout does not depend on the
+    cell; verification itself is tested in test_verify.py)."""
+    dt = move_times(tr.q, tr.labels, tr.path_id, xyz, tr.times, cut_speed, 1.0,
+                    joint_speed_limit)
+    return Verified(tr, dt, xyz, [], {"free_speed": 1.0}, trajectory_digest(tr, dt))
 
 
 def _traj(n_cut=20, turn=True, safe=True):
@@ -42,11 +51,12 @@ def _movej(text):
 
 def test_program_structure_and_speeds():
     tr, xyz = _traj()
-    (prog,) = trajectory_programs(tr, "carve_a", tool_xyz=xyz, cut_speed=0.05)
+    (prog,) = trajectory_programs(_verified(tr, xyz), "carve_a")
     lines = prog.splitlines()
     assert lines[0] == "def carve_a():" and lines[-1] == "end"
     assert all(ln.startswith("  ") for ln in lines[1:-1])
     moves = _movej(prog)
+    assert lines[1].startswith("  # fabflow-verified ")
     assert len(moves) == len(tr)
     for i, (qs, _a, _v, t, r) in enumerate(moves):
         q = np.array([float(x) for x in qs.split(",")])
@@ -72,7 +82,7 @@ def test_program_structure_and_speeds():
 def test_digital_output_protocol_and_chunks():
     tr, xyz = _traj(n_cut=30)
     tt = TurntableProtocol("digital_output", step_pin=2, dir_pin=3)
-    progs = trajectory_programs(tr, "job", tool_xyz=xyz, max_targets=30, turntable=tt)
+    progs = trajectory_programs(_verified(tr, xyz), "job", max_targets=30, turntable=tt)
     assert len(progs) >= 2
     assert all(p.startswith("def job_") and p.rstrip().endswith("end") for p in progs)
     text = "".join(progs)
@@ -81,22 +91,23 @@ def test_digital_output_protocol_and_chunks():
     assert sum(len(_movej(p)) for p in progs) >= len(tr)
 
 
-def test_refuses_unsafe_and_bad_params():
-    tr, xyz = _traj(safe=False)
-    with pytest.raises(ValueError, match="unsafe"):
-        trajectory_programs(tr)
+def test_refuses_unverified_changed_and_bad_params():
     tr, xyz = _traj()
+    with pytest.raises(ValueError, match="verified"):
+        trajectory_programs(tr)  # a bare Trajectory, even one flagged safe
+    v = _verified(tr, xyz)
+    v.trajectory.q[5, 0] += 0.3  # changed after its verification
+    with pytest.raises(ValueError, match="changed after"):
+        trajectory_programs(v)
     with pytest.raises(ValueError):
-        trajectory_programs(tr, cut_speed=0.2)
-    with pytest.raises(ValueError):
-        trajectory_programs(tr, name="bad name")
+        trajectory_programs(_verified(tr, xyz), name="bad name")
     with pytest.raises(ValueError):
         TurntableProtocol("function", function="rm -rf")
 
 
 def test_send_to_loopback_listener():
     tr, xyz = _traj()
-    (prog,) = trajectory_programs(tr, "loop_test", tool_xyz=xyz)
+    (prog,) = trajectory_programs(_verified(tr, xyz), "loop_test")
     srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     srv.bind(("127.0.0.1", 0))
     srv.listen(1)
@@ -122,6 +133,11 @@ def test_send_to_loopback_listener():
     srv.close()
     assert reply == b"ok\n"
     assert got and got[0].decode() == prog
+    # an edited program (or one not made by trajectory_programs) is not sent
+    with pytest.raises(ValueError, match="fabflow-verified"):
+        send_program(prog.replace("movej([", "movej([1.0+", 1), host="127.0.0.1", port=port)
+    with pytest.raises(ValueError, match="fabflow-verified"):
+        send_program("def x():\n  movej([0, 0, 0, 0, 0, 0])\nend\n", port=port)
 
 
 def test_cut_moves_respect_joint_speed_limit():
@@ -129,7 +145,7 @@ def test_cut_moves_respect_joint_speed_limit():
     q = tr.q.copy()
     q[10, 0] += 0.5  # a cut step that needs a fast joint motion
     tr2 = Trajectory(q, tr.labels, tr.path_id, tr.times, tr.safe)
-    (prog,) = trajectory_programs(tr2, tool_xyz=xyz, joint_speed_limit=3.0)
+    (prog,) = trajectory_programs(_verified(tr2, xyz, joint_speed_limit=3.0))
     moves = _movej(prog)
     t = float(moves[10][3])
     assert np.abs(q[10, :6] - q[9, :6]).max() / t <= 3.0 + 1e-3

@@ -1,0 +1,191 @@
+"""Export-time verification (sculpt/verify.py): an unsafe patch is refused, never appears in the
+program (parsed back to joint targets and re-checked with open3d and a brute-force point-triangle
+distance), the rest stays consistent, and no safe patch means no program."""
+
+import re
+
+import numpy as np
+import pytest
+import trimesh
+
+from fabflow.nodes.errors import KernelError
+from fabflow.nodes.sculpt.distance import obstacle_meshes
+from fabflow.nodes.sculpt.robot import make_robot
+from fabflow.nodes.sculpt.tool import make_loop_tool
+from fabflow.nodes.sculpt.types import Trajectory
+from fabflow.nodes.sculpt.urscript import trajectory_programs
+from fabflow.nodes.sculpt.verify import VerifySettings, verify_trajectory
+
+from ._sculpt_scenes import line_poses, slab
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return make_robot(make_loop_tool())
+
+
+def _trajectory(rb, target, depths, ys):
+    """rest -> (free, cut path k, free back to rest) per patch k; the cut 3 mm below the top
+    plus ``depths[k]`` (a deep one drives the tool handle into the clay)."""
+    rows, lab, pid, pos = [np.append(rb.q_rest[:6], 0.0)], [0], [-1], [0]
+    rest = rb.q_rest[:6]
+    for k, (dep, y) in enumerate(zip(depths, ys, strict=True)):
+        tp = line_poses(target, y=y, z=0.04 - 0.003 - dep, n=15, path=k, patch=k)
+        q, feas = rb.ik_path(rb.to_world(tp.positions, 0.0), tp.frames, q_start=rest)
+        assert feas.all()
+        for s in np.linspace(0, 1, 12)[1:-1]:
+            rows.append(np.append(rest + s * (q[0] - rest), 0.0))
+            lab.append(0), pid.append(-1), pos.append(k)
+        for qi in q:
+            rows.append(np.append(qi, 0.0))
+            lab.append(2), pid.append(k), pos.append(k)
+        for s in np.linspace(0, 1, 12)[1:]:
+            rows.append(np.append(q[-1] + s * (rest - q[-1]), 0.0))
+            lab.append(0), pid.append(-1), pos.append(k)
+    Q = np.array(rows)
+    # every sample flagged safe: the export must not trust the flags
+    return Trajectory(Q, lab, pid, np.arange(len(Q)) * 0.1, np.ones(len(Q), bool),
+                      {"patch_of_sample": np.array(pos)})
+
+
+def _targets(progs):
+    out = []
+    for p in progs:
+        for m in re.findall(r"movej\(\[([^\]]*)\]", p):
+            out.append([float(x) for x in m.split(",")])
+    return np.array(out)
+
+
+def _point_triangle(P, A, B, C):
+    """Brute-force distance of points P (n, 3) to every triangle (A, B, C) (m, 3) (Ericson's
+    closest-point regions), minimum over the triangles."""
+    best = np.full(len(P), np.inf)
+    for s in range(0, len(P), 64):
+        p = P[s:s + 64, None, :]
+        ab, ac, ap = B - A, C - A, p - A
+        d1, d2 = (ab * ap).sum(-1), (ac * ap).sum(-1)
+        bp = p - B
+        d3, d4 = (ab * bp).sum(-1), (ac * bp).sum(-1)
+        cp = p - C
+        d5, d6 = (ab * cp).sum(-1), (ac * cp).sum(-1)
+        va = d3 * d6 - d5 * d4
+        vb = d5 * d2 - d1 * d6
+        vc = d1 * d4 - d3 * d2
+        den = np.where(np.abs(va + vb + vc) > 0, va + vb + vc, 1.0)
+        v, w = vb / den, vc / den
+        X = A + v[..., None] * ab + w[..., None] * ac  # interior
+        regions = [
+            ((d1 <= 0) & (d2 <= 0), A + 0 * p),
+            ((d3 >= 0) & (d4 <= d3), B + 0 * p),
+            ((d6 >= 0) & (d5 <= d6), C + 0 * p),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0),
+             A + np.clip(d1 / np.where(d1 - d3 != 0, d1 - d3, 1), 0, 1)[..., None] * ab),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0),
+             A + np.clip(d2 / np.where(d2 - d6 != 0, d2 - d6, 1), 0, 1)[..., None] * ac),
+            ((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
+             B + np.clip((d4 - d3) / np.where((d4 - d3) + (d5 - d6) != 0,
+                                              (d4 - d3) + (d5 - d6), 1), 0, 1)[..., None]
+             * (C - B)),
+        ]
+        for mask, Y in reversed(regions):
+            X = np.where(mask[..., None], Y, X)
+        best[s:s + 64] = np.linalg.norm(p - X, axis=-1).min(1)
+    return best
+
+
+def _arm_clearances(rb, Q, theta, mesh):
+    """Arm (links 2-6) sphere clearance to a mesh in the object frame, three ways: open3d
+    unsigned distance, the brute-force point-triangle distance (both minus the radii)."""
+    import open3d as o3d
+
+    from fabflow.nodes.sculpt.kinematics import rot_axis
+
+    k = rb.kin(Q)
+    Ps, _ = rb.points(k, rb.spheres_link, rb.spheres_c)
+    ix = np.flatnonzero((rb.spheres_link >= 2) & (rb.spheres_link <= 6))
+    R = rot_axis(rb.turntable_axis, -np.asarray(theta, float))
+    Po = np.einsum("nab,nkb->nka", R, Ps[:, ix] - rb.turntable_center).reshape(-1, 3)
+    sc = o3d.t.geometry.RaycastingScene()
+    sc.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+                     o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    d_o3d = sc.compute_distance(o3d.core.Tensor(Po.astype(np.float32))).numpy()
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    d_bf = _point_triangle(Po, V[F[:, 0]], V[F[:, 1]], V[F[:, 2]])
+    n = len(Q)
+    return ((d_o3d.reshape(n, -1) - rb.spheres_r[ix]).min(1),
+            (d_bf.reshape(n, -1) - rb.spheres_r[ix]).min(1))
+
+
+def test_unsafe_patch_refused_and_never_exported(robot):
+    target = slab()
+    tr = _trajectory(robot, target, depths=(0.0, 0.03, 0.0), ys=(-0.04, 0.0, 0.04))
+    ver = verify_trajectory(robot, tr, target.vertices, target.faces)
+    passed = [v.passed for v in ver.verdicts]
+    assert passed == [True, False, True]
+    reasons = " ".join(ver.verdicts[1].reasons)
+    assert "tool_workpiece" in reasons and "mm" in reasons
+    progs = trajectory_programs(ver, "job")
+    Q = _targets(progs)
+    # every exported target comes from an accepted patch; none of patch 1's cut samples
+    bad = tr.q[(tr.attrs["patch_of_sample"] == 1) & (tr.labels == 2), :6]
+    dmin = np.abs(Q[:, None, :] - bad[None]).max(2).min()
+    assert dmin > 1e-3
+    assert len(Q) == len(ver.trajectory)
+    # independent re-evaluation of the exported targets (open3d and brute force)
+    exp = ver.trajectory
+    np.testing.assert_allclose(Q, exp.q[:, :6], atol=1e-6)
+    sample = np.unique(np.linspace(0, len(Q) - 1, 40).round().astype(int))
+    d_o3d, d_bf = _arm_clearances(robot, Q[sample], exp.q[sample, 6], target)
+    np.testing.assert_allclose(d_o3d, d_bf, atol=1e-5)  # open3d is float32
+    assert d_bf.min() >= 0.01 - 1e-3
+    # the exported program's joint speeds (parsed times) stay within the UR5's limits
+    t = np.array([float(x) for p in progs for x in re.findall(r", t=([\d.]+)", p)])
+    dq = np.abs(np.diff(Q, axis=0))
+    assert (dq / t[:, None] <= robot.v_max[None, :6] + 1e-3).all()
+    # obstacle clearance by brute force on the sampled targets (table + turntable drum)
+    k = robot.kin(Q[sample])
+    Ps, _ = robot.points(k, robot.spheres_link, robot.spheres_c)
+    mov = np.flatnonzero(robot.spheres_link >= 2)
+    P = Ps[:, mov].reshape(-1, 3)
+    dob = np.full(len(P), np.inf)
+    for m in obstacle_meshes(robot):
+        V, F = np.asarray(m.vertices), np.asarray(m.faces)
+        inside = trimesh.Trimesh(V, F).contains(P)
+        d = _point_triangle(P, V[F[:, 0]], V[F[:, 1]], V[F[:, 2]])
+        dob = np.minimum(dob, np.where(inside, -d, d))
+    assert ((dob.reshape(len(sample), -1) - robot.spheres_r[mov]).min() >= 0.01 - 1e-3)
+
+
+def test_verifier_minimum_matches_brute_force(robot):
+    target = slab()
+    tr = _trajectory(robot, target, depths=(0.0,), ys=(0.0,))
+    ver = verify_trajectory(robot, tr, target.vertices, target.faces)
+    (v,) = ver.verdicts
+    assert v.passed
+    d_o3d, d_bf = _arm_clearances(robot, tr.q[:, :6], tr.q[:, 6], target)
+    # the verifier's minimum is over samples and interpolated moves: at most the samples' own
+    assert v.figures["min_arm_workpiece"] <= d_bf.min() + 1e-5
+    assert v.figures["min_arm_workpiece"] >= d_bf.min() - 0.01  # and close to it
+    assert v.figures["checked_configurations"] >= len(tr)
+
+
+def test_turntable_turn_along_a_path_and_speed_refused(robot):
+    target = slab()
+    tr = _trajectory(robot, target, depths=(0.0, 0.0), ys=(-0.03, 0.03))
+    q = tr.q.copy()
+    cut1 = np.flatnonzero((tr.attrs["patch_of_sample"] == 1) & (tr.labels == 2))
+    q[cut1[5]:, 6] += np.deg2rad(1.0)  # turns along a toolpath, and not a 1.8 deg step
+    tr2 = Trajectory(q, tr.labels, tr.path_id, tr.times, tr.safe, tr.attrs)
+    ver = verify_trajectory(robot, tr2, target.vertices, target.faces)
+    assert [v.passed for v in ver.verdicts] == [True, False]
+    assert "turntable_steps" in " ".join(ver.verdicts[1].reasons)
+
+
+def test_no_safe_patch_no_program(robot):
+    target = slab()
+    tr = _trajectory(robot, target, depths=(0.03,), ys=(0.0,))
+    with pytest.raises(KernelError, match="no program"):
+        verify_trajectory(robot, tr, target.vertices, target.faces)
+    with pytest.raises(KernelError, match="3-8 cm/s"):
+        verify_trajectory(robot, tr, target.vertices, target.faces,
+                          VerifySettings(cut_speed=0.5))
