@@ -28,7 +28,8 @@ from scipy.spatial import cKDTree
 
 from fabflow.nodes.geometry import operators as op
 
-__all__ = ["FrameSet", "path_frames", "smoothed_curvature", "realign"]
+__all__ = ["FrameSet", "path_frames", "smoothed_curvature", "realign", "BLADES", "blade_contact",
+           "blade_poses", "handle_axis_clearance", "choose_blade"]
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -162,3 +163,90 @@ def path_frames(Vs, Fs, lines, faces, bary, closed=None, *, vertex_normals=None,
                                    normals=Fr[:, :, 0])
     Fr2, w = realign(Fr, kbar, dom, threshold)
     return FrameSet(P, Fr2, idx, w, kbar)
+
+
+# ---------------------------------------------------------------------------------------------
+# blade choice: which part of the loop cuts (thesis section 5.5, Figure 5.21)
+#
+# The bottom blade cuts with the deepest point of the profile, the handle along the surface
+# normal (the frames above, unchanged). The side blade turns the tool about the facing axis by
+# the blade angle beta: in the tool frame the surface normal becomes m = (cos beta, 0,
+# sin beta), the loop touches the surface with its support point in the direction -m (the
+# profile point lowest along m), and the handle leans by beta towards -/+aligning. A small
+# angle of the same kind re-orients the bottom blade within its tolerance.
+BLADES = ("bottom", "side", "auto")
+
+
+def blade_contact(profile: np.ndarray, angle: float) -> np.ndarray:
+    """The profile point (tool frame, (3,)) that touches the surface when the tool is turned
+    by ``angle`` (rad) about its facing axis: the support point of the cutting profile in the
+    direction -m, m = (cos angle, 0, sin angle)."""
+    P = np.asarray(profile, float).reshape(-1, 3)
+    m = np.array([np.cos(angle), 0.0, np.sin(angle)])
+    h = P @ m
+    lo = h.min()
+    near = np.flatnonzero(h <= lo + 1e-9)
+    return P[near].mean(axis=0)
+
+
+def blade_poses(positions: np.ndarray, frames: np.ndarray, profile: np.ndarray,
+                angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """Tool-frame poses (tool origin (s, 3), tool axes (s, 3, 3)) that cut the surface poses
+    (``positions`` on the surface, ``frames`` columns [n, f, a]) with the loop turned by
+    ``angle`` about the facing axis: x_T = cos b n - sin b a, y_T = f, z_T = sin b n + cos b a
+    (so n = cos b x_T + sin b z_T), and the contact point (:func:`blade_contact`) on the
+    surface position. ``angle = 0`` returns the inputs (the bottom blade)."""
+    P = np.asarray(positions, float).reshape(-1, 3)
+    F = np.asarray(frames, float).reshape(-1, 3, 3)
+    if angle == 0.0:
+        return P.copy(), F.copy()
+    c, s = np.cos(angle), np.sin(angle)
+    n, f, a = F[:, :, 0], F[:, :, 1], F[:, :, 2]
+    xT = c * n - s * a
+    zT = s * n + c * a
+    T = np.stack([xT, f, zT], axis=2)
+    cp = blade_contact(profile, angle)
+    return P - np.einsum("nab,b->na", T, cp), T
+
+
+def handle_axis_clearance(positions: np.ndarray, frames: np.ndarray, profile: np.ndarray,
+                          angle: float, surface_points: np.ndarray, *, reach: float = 0.30,
+                          start: float = 0.02, step: float = 0.005,
+                          floor_z: float | None = None) -> np.ndarray:
+    """Per pose, the smallest distance (m) from the tool's axis (from ``start`` above the tool
+    origin to ``reach``: loop legs, handle, flange and wrist) to the target's surface points
+    (and to the plane z = floor_z when given: the turntable top), with the loop turned by
+    ``angle``. A clear arm has a large value; a handle that dives into the model, near zero."""
+    Pt, Ft = blade_poses(positions, frames, profile, angle)
+    ts = np.arange(start, reach + 1e-12, step)
+    X = Pt[:, None, :] + ts[None, :, None] * Ft[:, None, :, 0]
+    tree = cKDTree(np.asarray(surface_points, float).reshape(-1, 3))
+    d, _ = tree.query(X.reshape(-1, 3))
+    d = d.reshape(len(Pt), len(ts))
+    if floor_z is not None:
+        d = np.minimum(d, X[..., 2] - floor_z)
+    return d.min(axis=1)
+
+
+def choose_blade(positions: np.ndarray, frames: np.ndarray, profile: np.ndarray,
+                 side_angle: float, surface_points: np.ndarray, *, clearance: float = 0.01,
+                 start: float = 0.045, floor_z: float | None = None) -> dict:
+    """The blade of one patch (``blade: auto``): the bottom blade unless the side blade
+    (turned by +side_angle or -side_angle) keeps the tool's axis clear of the model at clearly
+    more poses. The axis is checked from ``start`` (the handle's first collision sphere, above
+    the loop and its legs) on. Returns {"blade", "angle" (rad, signed), "clear_fraction":
+    {candidate: share of poses whose axis stays ``clearance`` away}, "up": mean upward (+z)
+    component of the handle axis per candidate}. Ties (within 5 % of the poses) keep the
+    bottom blade; between the two side signs the one with the handle more upright wins a tie."""
+    cands = {"bottom": 0.0, "side+": float(side_angle), "side-": -float(side_angle)}
+    frac, up = {}, {}
+    for k, ang in cands.items():
+        d = handle_axis_clearance(positions, frames, profile, ang, surface_points,
+                                  start=start, floor_z=floor_z)
+        frac[k] = float((d >= clearance).mean()) if len(d) else 1.0
+        _, Ft = blade_poses(positions, frames, profile, ang)
+        up[k] = float(Ft[:, 2, 0].mean()) if len(Ft) else 0.0
+    side = max(("side+", "side-"), key=lambda k: (round(frac[k], 2), up[k]))
+    if frac[side] > frac["bottom"] + 0.05:
+        return {"blade": "side", "angle": cands[side], "clear_fraction": frac, "up": up}
+    return {"blade": "bottom", "angle": 0.0, "clear_fraction": frac, "up": up}

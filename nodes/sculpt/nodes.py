@@ -247,12 +247,14 @@ def toolpaths(patch: Patch, *,
     return ToolpathsOutput(paths, field, Report(f"toolpaths patch {idx}", figs, checks))
 
 
-@node("sculpt.tool_frames", version=1)
-def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
+@node("sculpt.tool_frames", version=2)
+def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, tool: LoopTool = None, *,
                 r_near: Annotated[float, Range(1e-4, 0.2)] = 0.01,
                 curvature_threshold: Annotated[float, Range(0.0, None)] = 100.0,
                 realign: bool = True,
                 tool_width: Annotated[float, Range(0.001, 0.2)] = 0.02,
+                blade: Literal["bottom", "side", "auto"] = "bottom",
+                side_angle: Annotated[float, Range(5.0, 90.0)] = 60.0,
                 ctx: Context | None = None) -> ToolPoses:
     """Loop-tool frames along the toolpaths of one patch (ToolPoses convention: columns
     [inclining = outward normal, facing = path tangent in the tangent plane, aligning =
@@ -268,6 +270,16 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
         turns perpendicular to its direction (fully at twice the threshold)
     realign: off: no curvature re-alignment
     tool_width: loop width, metres (recorded in attrs for the planner and the pictures)
+    tool: the loop tool (sculpt.tool): its cutting profile gives the side blade's contact point
+        for `blade: auto` (default a semicircle of `tool_width`)
+    blade: which part of the loop cuts this patch: bottom (the profile's deepest point, the
+        handle along the surface normal), side (the tool turned by `side_angle` about the
+        facing axis, the profile's side on the surface, the handle leaning over), auto (per
+        patch: the side blade where it keeps the tool's axis clear of the model at clearly more
+        poses than the bottom blade, e.g. the inside of a ring). The surface poses stay as
+        they are; the choice goes into attrs (blade, blade_angle in degrees, blade_choice) and
+        the planner turns the tool accordingly.
+    side_angle: degrees
     """
     from fabflow.nodes.field.curvature import principal_curvatures
     from fabflow.nodes.geometry import operators as op
@@ -321,7 +333,11 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, *,
     n_re = int((fs.weight > 0).sum())
     ctx.log.info("sculpt.tool_frames: patch %d, %d samples, %d re-aligned", patch.index,
                  len(fs.positions), n_re)
-    attrs = {"tool_width": tool_width, "arrow_length": 0.5 * tool_width,
+    blade_attrs = _blade_choice(fs.positions, fs.frames, tool, tool_width, blade, side_angle,
+                                target if target is not None else patch.mesh)
+    ctx.log.info("sculpt.tool_frames: patch %d: %s blade (%.0f deg)", patch.index,
+                 blade_attrs["blade"], blade_attrs["blade_angle"])
+    attrs = {**blade_attrs, "tool_width": tool_width, "arrow_length": 0.5 * tool_width,
              "curvature_threshold": curvature_threshold, "r_near": r_near,
              "realign_weight": fs.weight, "curvature": fs.kbar, "n_realigned": n_re,
              "patch": int(patch.index)}
@@ -426,6 +442,33 @@ class PlanOutput:
     report: Report
 
 
+def _blade_choice(positions, frames, tool, tool_width, blade, side_angle, surface) -> dict:
+    """attrs of the blade of one patch (see sculpt.tool_frames)."""
+    import trimesh
+
+    from . import frames as fk
+    from .tool import profile_curve
+
+    prof = tool.centerline if tool is not None else \
+        profile_curve("semicircular", tool_width, 0.5 * tool_width)
+    # the handle's first collision sphere (above the loop and its legs)
+    start = float(tool.handle[0, 0]) if tool is not None and len(tool.handle) else \
+        2.25 * tool_width
+    if blade == "bottom" or len(positions) == 0:
+        return {"blade": "bottom", "blade_angle": 0.0}
+    if blade == "side":
+        return {"blade": "side", "blade_angle": float(side_angle)}
+    pts = np.asarray(surface.vertices, float)
+    if surface.n_faces:
+        pts = np.vstack([trimesh.sample.sample_surface(surface.trimesh, 20000, seed=0)[0], pts])
+    with kernel_errors():
+        ch = fk.choose_blade(positions, frames, prof, np.deg2rad(side_angle), pts,
+                             clearance=0.01, start=start,
+                             floor_z=float(np.min(surface.vertices[:, 2])) - 1e-3)
+    return {"blade": ch["blade"], "blade_angle": float(np.rad2deg(ch["angle"])),
+            "blade_choice": {"clear_fraction": ch["clear_fraction"], "up": ch["up"]}}
+
+
 def _plan_report(res, title="plan") -> Report:
     r = res.report
     fc = res.final_check
@@ -439,6 +482,13 @@ def _plan_report(res, title="plan") -> Report:
                  "max_cut_position_error": float(np.nanmax(
                      np.where(res.problem.labels == 2, fc["pos_err"], np.nan)))
                  if (res.problem.labels == 2).any() else 0.0})
+    figs["blade"] = r.get("blade", "bottom")
+    figs["blade_angle_deg"] = r.get("blade_angle_deg", 0.0)
+    if "fallbacks" in r:
+        figs["fallbacks"] = [f"{e['fallback']}: paths {e['paths']} -> recovered "
+                             f"{e['recovered']}, failed {e['failed']} ({e['seconds']:.1f} s)"
+                             for e in r["fallbacks"]]
+        figs["recovered_paths"] = sorted({p for e in r["fallbacks"][1:] for p in e["recovered"]})
     checks = {
         "all_samples_safe": {"passed": bool(res.trajectory.safe.all()),
                              "unsafe": r["unsafe_samples"][:50]},
@@ -448,6 +498,9 @@ def _plan_report(res, title="plan") -> Report:
         "no_excluded_paths": {"passed": not r.get("excluded"),
                               "paths": {str(k): v for k, v in r.get("excluded", {}).items()}},
     }
+    if "refused" in r:
+        checks["no_refused_paths"] = {"passed": not r["refused"],
+                                      "paths": {str(k): v for k, v in r["refused"].items()}}
     return Report(title, figs, checks)
 
 
@@ -693,18 +746,29 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=1)
+@node("sculpt.plan_sequence", version=2)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
                   voxel: Annotated[float, Range(5e-4, 0.02)] = 0.002,
                   iters_stage1: Annotated[int, Range(1, 500)] = 25,
                   iters_stage2: Annotated[int, Range(0, 500)] = 10,
+                  fallbacks: list = None,
+                  reorient_tol: Annotated[float, Range(0.0, 45.0)] = 15.0,
                   ctx: Context | None = None) -> PlanSequenceOutput:
     """Plan the patches of one model in order, updating the workpiece after each patch by the
-    material it removed (voxel carving), so later patches see the carved clay.
+    material its safe trajectory removed (voxel carving), so later patches see the carved clay.
+    Each patch is cut with the blade its ToolPoses carry (sculpt.tool_frames `blade`).
+    Toolpaths that cannot be made safe are planned again with the fallbacks in order before
+    they are refused: turntable (the angle search from the table's other side), reorient (the
+    loop turned by +-reorient_tol about its facing axis), blade (the other blade), split (each
+    failing path alone, then in halves). The patch's report lists every attempt (fallbacks),
+    the recovered paths and the refused ones (check no_refused_paths).
 
     voxel: voxel size of the stock model, metres
+    fallbacks: which of turntable, reorient, blade, split to try (default all, in that order;
+        [] = none)
+    reorient_tol: degrees
     """
     from .plan import PlanSettings
     from .plan import plan_sequence as run
@@ -714,8 +778,16 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
         raise NodeError("sculpt.plan_sequence: the stock mesh must be watertight")
     st = PlanSettings(margin=margin, iters_stage1=iters_stage1, iters_stage2=iters_stage2)
     extra = None if obstacles is None else [obstacles.trimesh]
+    from .plan import FALLBACKS
+
+    fbs = FALLBACKS if fallbacks is None else tuple(str(f) for f in fallbacks)
+    unknown = [f for f in fbs if f not in FALLBACKS]
+    if unknown:
+        raise NodeError(f"sculpt.plan_sequence: unknown fallbacks {unknown}; use any of "
+                        f"{list(FALLBACKS)} (in the order to try them)")
     with kernel_errors():
-        results, vs = run(cell_model(robot), list(patches), target, stock, st, voxel, extra, ctx)
+        results, vs = run(cell_model(robot), list(patches), target, stock, st, voxel, extra, ctx,
+                          fallbacks=fbs, reorient_tol=np.deg2rad(reorient_tol))
         from .simulate import boundary_mesh
 
         V, F = boundary_mesh(vs)

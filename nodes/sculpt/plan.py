@@ -61,7 +61,8 @@ from .robot import RobotModel
 from .types import ToolPoses, Trajectory
 
 __all__ = ["PlanSettings", "Problem", "build_problem", "evaluate", "optimize", "plan",
-           "check_trajectory", "PlanResult"]
+           "check_trajectory", "PlanResult", "plan_patch", "plan_sequence", "merge_results",
+           "blade_angle", "FALLBACKS"]
 
 FREE, INTER, CUT = 0, 1, 2
 
@@ -102,6 +103,9 @@ class PlanSettings:
     max_deviation: float = 0.05   # cut samples farther than this from their input pose fail
     workpiece_grid: float = 0.004  # spacing of the workpiece SDF grid for arm spheres (0: exact)
     debug: bool = False           # also check the trajectory after stage 1 (report key)
+    blade: str = "poses"          # "poses" (ToolPoses attrs "blade_angle"), "bottom", "side"
+    side_angle: float = np.deg2rad(60.0)  # side blade: tool turned about facing (rad)
+    tilt: float = 0.0             # re-orientation of the loop about facing on top (rad)
 
 
 @dataclasses.dataclass
@@ -229,11 +233,28 @@ def _distance_queries(robot, target, workpiece, obstacles, extra_obstacles):
     return dtimer, wp, tg, obstacles
 
 
+def blade_angle(poses: ToolPoses, st: PlanSettings) -> float:
+    """The loop's turn about the facing axis (rad) for these poses: the blade of the poses
+    (attrs "blade_angle", degrees, set by sculpt.tool_frames) or the settings' override, plus
+    the settings' re-orientation ``tilt``."""
+    if st.blade == "bottom":
+        ang = 0.0
+    elif st.blade == "side":
+        own = float(poses.attrs.get("blade_angle", 0.0))
+        ang = np.sign(own or 1.0) * st.side_angle
+    else:
+        ang = np.deg2rad(float(poses.attrs.get("blade_angle", 0.0)))
+    return float(ang + st.tilt)
+
+
 def _path_by_ik(robot, poses, ix, st, obstacles, wp, prev_th, last_q, unreachable):
     """One toolpath with its approach and retreat: turntable angle, world poses and arm joints
-    by IK from ``last_q``; None (and an entry in ``unreachable``) when it cannot be reached."""
-    pos_o = poses.positions[ix]
-    fr_o = poses.frames[ix]
+    by IK from ``last_q``; None (and an entry in ``unreachable``) when it cannot be reached.
+    The surface poses become tool poses of the patch's blade (:func:`blade_angle`)."""
+    from .frames import blade_poses
+
+    pos_o, fr_o = blade_poses(poses.positions[ix], poses.frames[ix], robot.tool.centerline,
+                              blade_angle(poses, st))
     pid = int(poses.path_id[ix[0]])
 
     def pen_at(th):
@@ -356,7 +377,7 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                  dtimer)
     pr.w = stage_weights(st, 1.0, 0.0)
     pr.pose_index = np.concatenate(lay.POSE).astype(int)
-    if st.workpiece_grid > 0:
+    if st.workpiece_grid > 0 and kept_paths:
         from .distance import mesh_grid
 
         pad = float(robot.spheres_r.max()) + st.margin + 0.03
@@ -807,6 +828,10 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         init = check_trajectory(pr, X)
         log: list = []
         pr.w = stage_weights(st, 1.0, 0.0)
+        if not report["kept_paths"]:  # nothing reachable: rest to rest, nothing to optimise
+            fin = init
+            bad_free = np.flatnonzero(~fin["ok"] & (pr.path_id < 0))
+            break
         X = optimize(pr, X, st.iters_stage1, ctx, log=log)
         report["stage1_check"] = check_trajectory(pr, X) if st.debug else None
         if ctx is not None:
@@ -843,6 +868,8 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         "unsafe_samples": np.flatnonzero(~safe).tolist(),
         "unsafe_free_samples": bad_free.tolist(), "log": log[-5:],
         "initial_collisions": int((~init["ok"]).sum()),
+        "blade": "bottom" if blade_angle(poses, st) - st.tilt == 0.0 else "side",
+        "blade_angle_deg": float(np.rad2deg(blade_angle(poses, st))),
     })
     q = np.column_stack([X, pr.theta])
     times = trajectory_times(robot, pr, X)
@@ -875,12 +902,191 @@ def energy_terms(pr: Problem, X: np.ndarray) -> dict:
     return {b.name: float(b.r @ b.r) for b in evaluate(pr, X, jac=False)}
 
 
-def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None,
-                  voxel: float = 0.002, extra_obstacles=None, ctx=None):
-    """Plan patches one after another: after each patch the voxel stock is carved by that
-    patch's (safe) trajectory and its boundary becomes the workpiece of the next patch.
+#: the planner's fallbacks for toolpaths it could not make safe, tried in this order
+FALLBACKS = ("turntable", "reorient", "blade", "split")
 
-    Returns (results (list of PlanResult), carved VoxelStock)."""
+
+def _failed_paths(res: PlanResult) -> list[int]:
+    """Toolpaths of a plan that are not safely in its trajectory: unreachable, excluded, or
+    with an unsafe sample left."""
+    r = res.report
+    bad = {int(p) for p in r.get("unreachable", {})} | {int(p) for p in r.get("excluded", {})}
+    tr = res.trajectory
+    bad |= {int(p) for p in tr.path_id[~tr.safe] if p >= 0}
+    return sorted(bad)
+
+
+def _only_paths(poses: ToolPoses, pids) -> ToolPoses:
+    keep = np.flatnonzero(np.isin(poses.path_id, list(pids)))
+    sub = poses.subset(keep)
+    n = len(poses)
+    attrs = {k: (np.asarray(v)[keep].tolist() if isinstance(v, (list, np.ndarray))
+                 and len(v) == n else v) for k, v in poses.attrs.items()}
+    return ToolPoses(sub.positions, sub.frames, sub.path_id, sub.patch_id, sub.target, attrs)
+
+
+def _halves(poses: ToolPoses, pid: int, new_id: int) -> ToolPoses:
+    """A toolpath cut in two (the second half gets the path id ``new_id``)."""
+    ix = np.flatnonzero(poses.path_id == pid)
+    sub = _only_paths(poses, [pid])
+    p = sub.path_id.copy()
+    p[len(ix) // 2:] = new_id
+    return ToolPoses(sub.positions, sub.frames, p, sub.patch_id, sub.target, dict(sub.attrs))
+
+
+def _fallback_attempts(st: PlanSettings, poses: ToolPoses, fallbacks, reorient_tol: float):
+    """(name, settings) of the planner's fallbacks in order (see :data:`FALLBACKS`)."""
+    out = []
+    for fb in fallbacks:
+        if fb == "turntable":
+            # the search from the opposite side of the table (the default search starts at
+            # the previous path's angle and stops at the first collision-free one)
+            out.append(("turntable 180", dataclasses.replace(
+                st, turntable="search", turntable_angle=st.turntable_angle + np.pi)))
+        elif fb == "reorient" and reorient_tol > 0:
+            for sgn in (1, -1):
+                out.append((f"reorient {np.rad2deg(sgn * reorient_tol):+.0f} deg",
+                            dataclasses.replace(st, tilt=st.tilt + sgn * reorient_tol)))
+        elif fb == "blade":
+            own = float(poses.attrs.get("blade_angle", 0.0)) if st.blade == "poses" else \
+                (0.0 if st.blade == "bottom" else 1.0)
+            other = "bottom" if own != 0.0 else "side"
+            out.append((f"{other} blade", dataclasses.replace(st, blade=other)))
+    return out
+
+
+def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
+               settings: PlanSettings | None = None, obstacles=None, ctx=None,
+               fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0)):
+    """Plan one patch; toolpaths that cannot be made safe are planned again on their own with
+    the fallbacks in order (another turntable angle, the loop re-oriented by +-reorient_tol
+    about its facing axis, the other blade, the patch split: each failing path alone, then in
+    halves) before they are refused. Returns (results: the first plan and every safe recovery
+    plan, log: one entry per attempt {fallback, paths, recovered, failed, seconds},
+    refused: {path id: reason})."""
+    st = settings or PlanSettings()
+    t0 = time.perf_counter()
+    first = plan(robot, poses, target, workpiece, st, obstacles=obstacles, ctx=ctx)
+    results = [first]
+    todo = _failed_paths(first)
+    if todo and not first.trajectory.safe.all():
+        # unsafe samples left after the planner's own re-planning: only safe plans are kept,
+        # so plan the other paths once more without the failing ones
+        rest = [int(p) for p in np.unique(poses.path_id) if int(p) not in todo]
+        results = []
+        if rest:
+            again = plan(robot, _only_paths(poses, rest), target, workpiece, st,
+                         obstacles=obstacles, ctx=ctx)
+            if again.trajectory.safe.all():
+                results = [again]
+                todo = sorted(set(todo) | set(_failed_paths(again)))
+            else:
+                todo = sorted(int(p) for p in np.unique(poses.path_id))
+        else:
+            todo = sorted(int(p) for p in np.unique(poses.path_id))
+    log = [{"fallback": "none", "paths": sorted(int(p) for p in np.unique(poses.path_id)),
+            "recovered": [], "failed": list(todo), "seconds": time.perf_counter() - t0}]
+    reasons = {p: "unsafe after planning" for p in todo}
+    for p, v in first.report.get("unreachable", {}).items():
+        reasons[int(p)] = v.get("reason", "unreachable")
+    for p, v in first.report.get("excluded", {}).items():
+        reasons[int(p)] = v.get("reason", "collision/limits")
+
+    def attempt(name, sub, s_st):
+        nonlocal todo
+        t1 = time.perf_counter()
+        r = plan(robot, sub, target, workpiece, s_st, obstacles=obstacles, ctx=ctx)
+        failed = _failed_paths(r)
+        tried = sorted(int(p) for p in np.unique(sub.path_id))
+        ok = [p for p in tried if p not in failed]
+        entry = {"fallback": name, "paths": tried, "recovered": ok, "failed": failed,
+                 "seconds": time.perf_counter() - t1}
+        log.append(entry)
+        if ok and r.trajectory.safe.all():
+            r.report["fallback"] = name
+            results.append(r)
+            return ok
+        entry["recovered"] = []
+        return []
+
+    for name, s_st in _fallback_attempts(st, poses, fallbacks, reorient_tol):
+        if not todo:
+            break
+        got = attempt(name, _only_paths(poses, todo), s_st)
+        todo = [p for p in todo if p not in got]
+    if todo and "split" in fallbacks:
+        for p in list(todo):
+            got = attempt(f"split: path {p} alone", _only_paths(poses, [p]), st)
+            if p in got:
+                todo.remove(p)
+                continue
+            if int((poses.path_id == p).sum()) >= 4:
+                new_id = int(poses.path_id.max()) + 1
+                got = attempt(f"split: path {p} in halves ({p}, {new_id})",
+                              _halves(poses, p, new_id), st)
+                if p in got and new_id in got:
+                    todo.remove(p)
+                elif got:
+                    reasons[p] = (f"only its {'first' if p in got else 'second'} half could be "
+                                  "made safe (that half is planned)")
+    refused = {int(p): reasons.get(p, "unsafe") for p in todo}
+    if not results:  # nothing safe: the first plan, reported (its unsafe samples refused)
+        results = [first]
+    return results, log, refused
+
+
+def merge_results(results: list) -> PlanResult:
+    """The plans of one patch (the first and its recoveries) as one PlanResult: the
+    trajectories one after another (sharing the rest pose), the checks concatenated and the
+    report figures summed (times, samples) or combined (excluded/unreachable paths: only those
+    no recovery planned)."""
+    if len(results) == 1:
+        return results[0]
+    import types
+
+    trs = [r.trajectory for r in results]
+    sl = [slice(None)] + [slice(1, None)] * (len(trs) - 1)
+    t_off = np.cumsum([0.0] + [float(t.times[-1]) for t in trs[:-1]])
+    q = np.vstack([t.q[s] for t, s in zip(trs, sl, strict=True)])
+    lab = np.concatenate([t.labels[s] for t, s in zip(trs, sl, strict=True)])
+    pid = np.concatenate([t.path_id[s] for t, s in zip(trs, sl, strict=True)])
+    tt = np.concatenate([(t.times + o)[s] for t, o, s in zip(trs, t_off, sl, strict=True)])
+    safe = np.concatenate([t.safe[s] for t, s in zip(trs, sl, strict=True)])
+    planned = {int(p) for r in results for p in np.unique(r.trajectory.path_id[
+        r.trajectory.labels == CUT])}
+    rep = dict(results[0].report)
+    for k in ("samples", "cut_samples", "iterations", "evaluations", "time_total",
+              "time_distance", "time_kinematics", "time_solve", "time_assemble",
+              "distance_queries", "initial_collisions"):
+        rep[k] = sum(r.report.get(k, 0) for r in results)
+    for k in ("excluded", "unreachable"):
+        rep[k] = {p: v for r in results for p, v in r.report.get(k, {}).items()
+                  if int(p) not in planned}
+    rep["unsafe_samples"] = np.flatnonzero(~safe).tolist()
+    fin = {}
+    for k in ("ok", "deviates", "self", "spheres_obstacles", "arm_workpiece",
+              "tool_workpiece", "tool_obstacles", "joint_margin", "pos_err"):
+        fin[k] = np.concatenate([r.final_check[k][s] for r, s in zip(results, sl,
+                                                                       strict=True)])
+    attrs = dict(trs[0].attrs)
+    attrs["excluded_paths"] = sorted({int(p) for k in ("excluded", "unreachable")
+                                      for p in rep[k]})
+    traj = Trajectory(q, lab, pid, tt, safe, attrs)
+    prob = types.SimpleNamespace(labels=lab)
+    return PlanResult(traj, rep, results[0].initial_check, fin, prob,
+                      q[:, :6])
+
+
+def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None,
+                  voxel: float = 0.002, extra_obstacles=None, ctx=None,
+                  fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0)):
+    """Plan patches one after another (:func:`plan_patch`: with the fallbacks): after each
+    patch the voxel stock is carved by the safe part of that patch's trajectory (what the robot
+    really leaves: refused toolpaths and unsafe samples are not cut) and its boundary becomes
+    the workpiece of the next patch.
+
+    Returns (results (list of PlanResult, one per patch, recoveries merged), carved
+    VoxelStock); each result's report has "fallbacks" (the attempts) and "refused"."""
     from fabflow.nodes.types import Mesh
 
     from .simulate import boundary_mesh, carve, voxelize
@@ -890,10 +1096,18 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
     obstacles = obstacle_grid(robot, extra=extra_obstacles)
     results = []
     for tp in patches:
-        res = plan(robot, tp, target, wp, settings, obstacles=obstacles, ctx=ctx)
-        if res.trajectory.safe.all():
-            carve(vs, robot, res.trajectory)
+        rs, log, refused = plan_patch(robot, tp, target, wp, settings, obstacles, ctx,
+                                      fallbacks, reorient_tol)
+        carved = False
+        for r in rs:
+            if r.trajectory.safe.all():
+                carve(vs, robot, r.trajectory)
+                carved = True
+        if carved:
             V, F = boundary_mesh(vs)
             wp = Mesh(V, F, name="carved stock")
+        res = merge_results(rs)
+        res.report["fallbacks"] = log
+        res.report["refused"] = refused
         results.append(res)
     return results, vs
