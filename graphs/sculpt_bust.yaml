@@ -98,7 +98,8 @@ nodes:
     params: {name: sculpt_bust, cut_speed: 0.05}
   carved:
     type: sculpt.simulate
-    in: {robot: robot, trajectory: trajectory, stock: stock, target: patches.target}
+    in: {robot: robot, trajectory: trajectory, stock: stock, target: patches.target,
+         program: program}
     params: {voxel: $sim_voxel}
   patch_deviation:
     type: sculpt.patch_deviation

@@ -144,7 +144,8 @@ nodes:
     params: {name: sculpt_relief, cut_speed: 0.05}
   carved:
     type: sculpt.simulate
-    in: {robot: robot, trajectory: trajectory, stock: stock, target: eye_patches.target}
+    in: {robot: robot, trajectory: trajectory, stock: stock, target: eye_patches.target,
+         program: program}
     params: {voxel: $sim_voxel}
   patch_deviation:
     type: sculpt.patch_deviation

@@ -573,18 +573,38 @@ class SimulateOutput:
     report: Report
 
 
-@node("sculpt.simulate", version=1)
-def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh = None, *,
+@node("sculpt.simulate", version=2)
+def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh = None,
+             program: URScriptPrograms = None, *,
              voxel: Annotated[float, Range(1e-4, 0.02)] = 0.001,
              coverage_tol: Annotated[float, Range(0.0, 0.02)] = 0.001,
+             smooth: Annotated[float, Range(0.0, 3.0)] = 0.8,
              ctx: Context | None = None) -> SimulateOutput:
     """Material removal by the swept loop on a voxel model of the stock (object frame), the
     carved surface, and its deviation from the target (RMS, Hausdorff both ways, over-/under-
     cut, coverage); the deviation field's PNG is the heat map.
 
+    Pieces the loop cuts free (voxel components not connected to the base) fall off: they are
+    removed and their volume reported (falls_off_volume). The carved surface is the marching
+    cubes surface of the voxel occupancy smoothed by a Gaussian of `smooth` voxels (0: the
+    plain occupancy).
+
+    program: sculpt.urscript's result for this trajectory: only the samples it exported are
+        carved (what the robot really does; refused patches leave their clay)
     voxel: voxel size, metres
     """
-    from .simulate import boundary_mesh, carve, deviation, voxelize
+    from .simulate import carve, deviation, remove_islands, surface_mesh, voxelize
+
+    ctx = ctx or Context()
+    if program is not None and program.verification:
+        keep = [int(i) for i in program.verification.get("exported_samples", []) if i >= 0]
+        if program.verification.get("samples_in") != len(trajectory):
+            raise NodeError("sculpt.simulate: `program` was exported from another trajectory "
+                            f"({program.verification.get('samples_in')} samples, this one has "
+                            f"{len(trajectory)}); connect the same trajectory to both")
+        k = np.asarray(keep, int)
+        trajectory = Trajectory(trajectory.q[k], trajectory.labels[k], trajectory.path_id[k],
+                                trajectory.times[k], trajectory.safe[k], {})
 
     n_cells = np.prod((stock.vertices.max(0) - stock.vertices.min(0)) / voxel)
     if n_cells > 6e7:
@@ -596,9 +616,14 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
         full = vs.copy()
         v0 = vs.volume
         carve(vs, cell_model(robot), trajectory)
-        V, F = boundary_mesh(vs)
+        falls = remove_islands(vs)
+        V, F = surface_mesh(vs, smooth)
         carved = Mesh(V, F, name="carved")
-        figs = {"stock_volume": v0, "removed_volume": v0 - vs.volume, "voxel": voxel}
+        figs = {"stock_volume": v0, "removed_volume": v0 - vs.volume, "voxel": voxel,
+                "falls_off_volume": falls}
+        if falls > 0:
+            ctx.warn(f"sculpt.simulate: {falls * 1e6:.2f} cm^3 of clay is cut free and falls "
+                     "off (not connected to the base)")
         values = np.zeros(len(V))
         if target is not None and len(F):
             m = deviation(V, F, target.vertices, target.faces, coverage_tol=coverage_tol)

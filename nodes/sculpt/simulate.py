@@ -20,6 +20,7 @@ from matplotlib.path import Path as MplPath
 from .distance import MeshDistance
 
 __all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation",
+           "remove_islands", "surface_mesh",
            "patch_deviations"]
 
 
@@ -239,3 +240,40 @@ def patch_deviations(carved_v, carved_f, target_v, target_f, patch_positions: li
                 "coverage_tol": coverage_tol})
         out.append(figs)
     return out
+
+
+def remove_islands(stock: VoxelStock) -> float:
+    """Remove (in place) the voxel components (6-connected) not connected to the base (the
+    lowest occupied layer, standing on the turntable): pieces the loop cut free fall off.
+    Returns their volume (m^3)."""
+    from scipy import ndimage
+
+    occ = stock.occ
+    if not occ.any():
+        return 0.0
+    lab, n = ndimage.label(occ)
+    z0 = int(np.argwhere(occ.any(axis=(0, 1)))[0, 0])
+    base = np.unique(lab[:, :, z0])
+    keep = np.isin(lab, base[base > 0])
+    fall = occ & ~keep
+    stock.occ[fall] = False
+    return float(fall.sum()) * stock.h ** 3
+
+
+def surface_mesh(stock: VoxelStock, sigma: float = 0.8):
+    """A smooth triangle mesh of the voxel model: marching cubes (scikit-image) of the
+    occupancy smoothed by a Gaussian of ``sigma`` voxels, at level 1/2 (the smoothed field's
+    half level sits on the voxel boundary for flat walls, within about a voxel elsewhere).
+    Outward oriented, closed where the model is."""
+    from scipy import ndimage
+    from skimage import measure
+
+    if not stock.occ.any():
+        return np.zeros((0, 3)), np.zeros((0, 3), int)
+    f = np.pad(stock.occ.astype(np.float32), 2)
+    if sigma > 0:
+        f = ndimage.gaussian_filter(f, sigma)
+    V, F, _, _ = measure.marching_cubes(f, 0.5, spacing=(stock.h,) * 3)
+    V = V + stock.origin - 2 * stock.h
+    # marching cubes orients normals towards increasing values (inside): flip to outward
+    return V, F[:, ::-1].astype(np.int64)

@@ -71,3 +71,37 @@ def test_concentric_spheres_metrics(delta):
     assert m["coverage"] == 0.0
     m3 = deviation(inner.vertices, inner.faces, inner.vertices, inner.faces, n_samples=2000)
     assert m3["hausdorff"] < 1e-6 and m3["coverage"] == 1.0
+
+
+def test_marching_cubes_sphere_area_and_radius():
+    """Marching cubes of a voxelized sphere (R = 10 voxels): area and radius within what the
+    voxel size allows (the voxel faces' area overstates a sphere's by the staircase factor
+    3/2; the smoothed marching-cubes surface lies within half a voxel of the sphere)."""
+    from fabflow.nodes.sculpt.simulate import surface_mesh
+
+    R, h = 0.02, 0.002
+    s = trimesh.creation.icosphere(5, radius=R)
+    vs = voxelize(s.vertices, s.faces, h)
+    V, F = surface_mesh(vs)
+    m = trimesh.Trimesh(V, F)
+    assert m.is_watertight and m.volume > 0  # closed, outward
+    r = np.linalg.norm(V, axis=1)
+    assert np.abs(r - R).max() < 0.5 * h
+    # area of a sphere whose radius is within h/2: (1 +- h / (2 R))^2 ~ +-10 %; found ~0.3 %
+    assert abs(m.area / (4 * np.pi * R ** 2) - 1) < 0.02
+    Vb, Fb = boundary_mesh(vs)
+    assert trimesh.Trimesh(Vb, Fb).area / (4 * np.pi * R ** 2) > 1.4  # the cubes it replaces
+
+
+def test_islands_fall_off():
+    from fabflow.nodes.sculpt.simulate import VoxelStock, remove_islands
+
+    occ = np.zeros((20, 20, 20), bool)
+    occ[:, :, :5] = True          # the base block on the turntable
+    occ[5:10, 5:10, 5:12] = True  # a column standing on it (kept)
+    occ[14:17, 14:17, 10:13] = True  # a floating piece cut free (27 voxels)
+    st = VoxelStock(occ.copy(), np.zeros(3), 0.001)
+    fell = remove_islands(st)
+    assert fell == pytest.approx(27 * 1e-9)
+    assert st.occ[7, 7, 11] and not st.occ[15, 15, 11]
+    assert st.occ.sum() == occ.sum() - 27
