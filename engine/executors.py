@@ -26,7 +26,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from .node import Cancelled, Context, NodeError
-from .types import freeze
+from .types import freeze, value_problem
 
 __all__ = ["Task", "TaskResult", "TaskFailed", "Executor", "SerialExecutor",
            "ProcessExecutor", "DaskExecutor", "make_executor", "run_task"]
@@ -69,6 +69,10 @@ def run_task(task: Task, progress: Callable | None = None, warn: Callable | None
              cancelled: Callable | None = None) -> TaskResult:
     """Call the task's function with a Context; wrap failures in :class:`TaskFailed`."""
     ctx = Context(task.node_id, progress, warn, cancelled, task.allowed_roots)
+    for v in (*task.args, *task.kwargs.values()):  # e.g. a mesh with NaN coordinates
+        problem = value_problem(v)
+        if problem:
+            raise TaskFailed(problem, "", True)
     freeze(task.args)  # read-only inputs on every executor (copies in workers included)
     kwargs = dict(task.kwargs)
     if task.takes_ctx:

@@ -25,6 +25,7 @@ import pickle
 import struct
 import types as _pytypes
 import typing
+import warnings as _warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -37,6 +38,7 @@ __all__ = [
     "TYPE_REGISTRY",
     "fingerprint",
     "freeze",
+    "value_problem",
     "nbytes_of",
     "type_name_of",
     "resolve_type",
@@ -62,7 +64,7 @@ __all__ = [
 ]
 
 TYPE_REGISTRY: dict[str, type] = {}
-_MEMO_KEYS = frozenset({"_frozen", "_fingerprint"})  # per-instance memo, not content
+_MEMO_KEYS = frozenset({"_frozen", "_fingerprint", "_problem"})  # per-instance memo, not content
 
 
 class PortType:
@@ -79,6 +81,19 @@ class PortType:
         name = cls.__dict__.get("type_name") or cls.__name__
         cls.type_name = name
         TYPE_REGISTRY[name] = cls
+
+    # -- validity ----------------------------------------------------------------------------
+    def problem(self) -> str | None:
+        """Why no node may be given this value (e.g. a mesh with NaN coordinates), or None.
+
+        The engine asks before it runs a node on the value (:func:`value_problem`), so a
+        kernel never sees one; subclasses override :meth:`_problem`. Asked once per value."""
+        if "_problem" not in self.__dict__:
+            object.__setattr__(self, "_problem", self._problem() or "")
+        return self.__dict__["_problem"] or None
+
+    def _problem(self) -> str | None:
+        return None
 
     # -- content -----------------------------------------------------------------------------
     def _fields(self) -> dict[str, Any]:
@@ -222,6 +237,19 @@ def nbytes_of(v: Any) -> int:
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
         return 56 + sum(nbytes_of(getattr(v, f.name)) for f in dataclasses.fields(v))
     return 32
+
+
+def value_problem(value: Any) -> str | None:
+    """:meth:`PortType.problem` of a value, or of the first bad item of a list of them."""
+    if isinstance(value, PortType):
+        return value.problem()
+    if isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            if isinstance(v, PortType):
+                p = v.problem()
+                if p:
+                    return f"item {i}: {p}"
+    return None
 
 
 def freeze(v: Any) -> Any:
@@ -486,11 +514,23 @@ def write_value(value: Any, directory: Path, name: str) -> list[Path]:
     return [p]
 
 
-def read_value(path: Path, type_name: str | None = None) -> Any:
-    """Read a value from a file, through the named port type's codec when given."""
+def read_value(path: Path, type_name: str | None = None,
+               warn: Callable[[str], None] | None = None) -> Any:
+    """Read a value from a file, through the named port type's codec when given.
+
+    What the reader repaired (``warnings.warn`` with a ``UserWarning``, e.g. a mesh's dropped
+    NaN vertices) goes to ``warn``, one message each (without ``warn``: Python warnings)."""
     path = Path(path)
     if type_name and type_name in TYPE_REGISTRY:
-        return codec_for(type_name).read(path)
+        with _warnings.catch_warnings(record=True) as caught:
+            _warnings.simplefilter("always")
+            value = codec_for(type_name).read(path)
+        for w in caught:
+            if warn is not None and issubclass(w.category, UserWarning):
+                warn(str(w.message))
+            else:
+                _warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        return value
     if path.suffix == ".npy":
         return np.load(path, allow_pickle=False)
     if path.suffix == ".json":

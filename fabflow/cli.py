@@ -69,7 +69,10 @@ def _read_inputs(g: Graph, pairs: dict[str, str]) -> dict[str, Any]:
             raise ValueError(f"--input {name}: file {path!r} not found")
         tname = g.inputs[name].type
         try:
-            inputs[name] = read_value(Path(path), tname if tname in TYPE_REGISTRY else None)
+            inputs[name] = read_value(
+                Path(path), tname if tname in TYPE_REGISTRY else None,
+                warn=lambda m, name=name: print(f"fabflow: warning: --input {name}: {m}",
+                                                file=sys.stderr))
         except Exception as exc:
             raise ValueError(f"--input {name}: cannot read {path!r} as {tname}: {exc}") from None
     return inputs

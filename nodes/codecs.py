@@ -15,13 +15,14 @@ Registered with :func:`fabflow.engine.types.register_codec` (and ``register_pict
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fabflow.engine.types import register_codec, register_example, register_picture
-from fabflow.nodes.mesh.io import load_mesh
+from fabflow.nodes.mesh.io import MeshRepaired, load_mesh
 from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField, VectorField
 
 __all__ = ["write_mesh", "read_mesh", "mesh_arrays", "mesh_from_arrays", "text_array",
@@ -76,7 +77,10 @@ def _ply_name(path: Path) -> str | None:
 def read_mesh(path: Path) -> Mesh:
     """A mesh file (any format :func:`~fabflow.nodes.mesh.io.load_mesh` reads, checked and
     repaired); the name written by :func:`write_mesh`, else the file's stem."""
-    mesh = load_mesh(str(path)).mesh
+    result = load_mesh(str(path))
+    for w in result.warnings:  # what was repaired: the reader's caller shows it
+        warnings.warn(w, MeshRepaired, stacklevel=2)
+    mesh = result.mesh
     name = _ply_name(Path(path)) if Path(path).suffix.lower() == ".ply" else None
     return mesh if name is None else Mesh(mesh.vertices, mesh.faces, name)
 

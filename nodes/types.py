@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 
 from fabflow.engine.types import PortType
+from fabflow.nodes.geometry.checks import mesh_problem
 
 Location = Literal["vertex", "face", "corner"]
 
@@ -37,6 +38,9 @@ class Mesh(PortType):
             raise ValueError(f"mesh faces must have shape (m, 3), got {f.shape}")
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
+
+    def _problem(self) -> str | None:  # asked by the engine before a node gets the mesh
+        return mesh_problem(self.vertices, self.faces, "mesh")
 
     @property
     def n_vertices(self) -> int:

@@ -39,13 +39,18 @@ from typing import Any
 import numpy as np
 
 from fabflow.nodes.errors import KernelError
+from fabflow.nodes.geometry.checks import mesh_problem
 from fabflow.nodes.types import Mesh
 
-__all__ = ["LoadResult", "load_mesh", "read_arrays", "clean_mesh", "mesh_stats",
+__all__ = ["LoadResult", "MeshRepaired", "load_mesh", "read_arrays", "clean_mesh", "mesh_stats",
            "save_mesh", "decode_tristrips", "triangulate_polygons", "SAVE_FORMATS"]
 
 #: extensions :func:`save_mesh` writes
 SAVE_FORMATS = (".ply", ".obj", ".stl", ".off", ".glb")
+
+
+class MeshRepaired(UserWarning):
+    """A mesh file was repaired while read (the message says what was removed and where)."""
 
 
 @dataclasses.dataclass
@@ -577,7 +582,36 @@ def read_arrays(path: str) -> tuple[np.ndarray, np.ndarray, int]:
     except (ValueError, IndexError, KeyError, OverflowError, MemoryError) as e:
         raise _bad(p, f"the {ext[1:].upper()} data is malformed ({type(e).__name__}: {e})",
                    "Export the mesh again, or convert it with MeshLab.") from None
+    if ext == ".stl":
+        _check_binary_stl(p)
     return _scene_arrays(p)
+
+
+def _check_binary_stl(path: str) -> None:
+    """A binary STL is an 80-byte header, a uint32 triangle count N and 50 bytes per
+    triangle: a file shorter than 84 + 50 N that is not ASCII STL is truncated (trimesh would
+    read it as empty: "holds no vertices")."""
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        head = fh.read(84)
+        sample = head + fh.read(4096)
+    if len(head) < 84:
+        if head.lstrip().lower().startswith(b"solid"):
+            return  # a (tiny) ASCII STL: trimesh says what it holds
+        raise _bad(path, f"the file is truncated: {size} bytes, shorter than the 84-byte "
+                   "header of a binary STL", "Export the mesh again.")
+    n = int.from_bytes(head[80:84], "little")
+    expected = 84 + 50 * n
+    if size >= expected:
+        return
+    ascii_stl = head.lstrip().lower().startswith(b"solid") and b"facet" in sample.lower() \
+        and all(b < 128 for b in sample)
+    if ascii_stl:
+        return
+    whole = max(0, (size - 84) // 50)
+    raise _bad(path, f"the binary STL is truncated: it declares {n} triangles but holds bytes "
+               f"for {whole} ({size} bytes, {expected} expected)",
+               "Export or copy the file again; it was cut off.")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -743,6 +777,9 @@ def mesh_stats(vertices: np.ndarray, faces: np.ndarray) -> dict[str, Any]:
     """
     V = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    problem = mesh_problem(np.zeros_like(V), F)  # indices only: NaN coordinates are counted
+    if problem:
+        raise KernelError(problem)
     nv, nf = len(V), len(F)
     finite = np.all(np.isfinite(V), axis=1)
     used = np.zeros(nv, bool)

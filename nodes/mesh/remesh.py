@@ -32,6 +32,7 @@ import numpy as np
 import trimesh
 
 from fabflow.nodes.geometry import operators as op
+from fabflow.nodes.geometry.checks import check_mesh
 
 __all__ = ["isotropic_remesh", "subdivide_decimate", "edge_length_stats"]
 
@@ -275,6 +276,7 @@ def isotropic_remesh(V, F, target: float, iterations: int = 5,
     """
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64).reshape(-1, 3)
+    check_mesh(V, F, "remesh", need_faces=True)
     project = _Projector(V, F)
     high, low = 4.0 / 3.0 * target, 4.0 / 5.0 * target
     # much too coarse: vectorized 1-to-4 midpoint subdivision first (midpoints lie on the
@@ -342,6 +344,7 @@ def subdivide_decimate(V, F, target: float):
     decimation to ``area / (√3/4 · target²)`` faces; returns (V, F)."""
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64).reshape(-1, 3)
+    check_mesh(V, F, "remesh", need_faces=True)
     stats = edge_length_stats(V, F)
     if stats["max"] > target:
         V, F = trimesh.remesh.subdivide_to_size(V, F, max_edge=target, max_iter=30)
