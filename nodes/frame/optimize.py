@@ -67,6 +67,7 @@ from fabflow.nodes.errors import KernelError
 from .analysis import (
     AREA_FLOOR,
     analyze,
+    assemble,
     axial_stress,
     bar_dofs,
     check_mechanism,
@@ -112,6 +113,8 @@ class OptParams:
     area_threshold: float = 0.1  # bars below this fraction of a_max are removed
     fixed_topology: bool = False  # keep every straight bar (areas stay at a_max)
     stress: bool = True
+    strength: str = "combined"  # stress rows: "combined" (bending, von Mises) or "axial"
+    global_buckling: bool = True  # combined: also a row on the global buckling factor
     stress_screen: float = 0.5  # per-bar stress rows for bars above this initial ratio
     ks_rho: float = 50.0  # KS aggregation sharpness of the all-bar stress row
     load_factor: float = 1.0  # stress rows hold at load_factor × the design load
@@ -351,6 +354,11 @@ class FrameProblem:
         stress_screen), plus one KS aggregate over every bar's three stress rows; returns the
         constraint bounds so far (fabrication and stress rows)."""
         frame, prm = self.frame, self.prm
+        if prm.strength not in ("combined", "axial"):
+            raise KernelError(f"frame.optimize: unknown strength {prm.strength!r}: use "
+                              f"combined or axial")
+        if prm.stress and prm.strength == "combined":
+            return self._init_combined_rows(sol0)
         self.crit = np.zeros(0, np.int64)
         self.lf = 1.0
         self.collapse0 = None
@@ -580,6 +588,8 @@ class FrameProblem:
         return ks, w
 
     def _stress_rows(self, z):
+        if self.prm.strength == "combined":
+            return self._combined_rows(z)
         st = self._solve(z)
         sig, scr = self._stress_values(st)
         sig = sig * self.lf
@@ -617,6 +627,8 @@ class FrameProblem:
 
     def stress_jacobian(self, z) -> np.ndarray:
         """(m_stress, n) dense Jacobian of the stress rows."""
+        if self.prm.strength == "combined":
+            return self._combined_jacobian(z)
         st = self._solve(z)
         sig, scr = self._stress_values(st)
         nb, c = self.nb, self.crit
@@ -630,6 +642,166 @@ class FrameProblem:
         Ws[:, -1] = (w[0] - w[1] - w[2]) / self.sy
         Wc[:, -1] = -w[2] / self.sy
         return self._combo_grad(st, Ws * self.lf, Wc)
+
+    # -- combined strength rows (strength="combined") ---------------------------------------
+    # Per critical bar: von Mises at both ends /σ_y − 1 (outer-fibre axial + amplified bending,
+    # torsion) and Euler member buckling (−σ_N − σ_cr)/σ_y, at load_factor × the design load;
+    # one KS row over all 3b of them; with global_buckling one row lf·μ − 1 (μ = 1/λ, λ the
+    # global buckling factor at the design load). Adjoint sensitivities: the rows depend on u
+    # through the bars' end forces (one adjoint per row); the eigenvalue by
+    # dμ = −μ φᵀ dK φ − φᵀ dK_g φ (φᵀKφ = 1), K_g depending on u through the axial forces
+    # (one more adjoint).
+    def _combined_state(self, st, derivatives: bool = True):
+        """Cached per-bar rows q (b, 3) at lf × the load and (``derivatives``) their partial
+        derivatives: (q,) or (q, dPi, dPj, dA, dU)."""
+        key = "q" if derivatives else "q_val"
+        if st.get(key) is None:
+            from .strength import bar_rows, bar_rows_derivatives
+
+            fn = bar_rows_derivatives if derivatives else bar_rows
+            P, bars = st["P"], self.frame.bars
+            ue = st["sol"].u[bar_dofs(bars)] * self.lf
+            out = fn(P[bars[:, 0]], P[bars[:, 1]], st["ae"], self.a_ref, ue, self.E,
+                     self.frame.material["G"], self.prm.fab.K_buckling, self.sy)
+            st[key] = out if derivatives else (out,)
+        return st[key]
+
+    def _global_state(self, st):
+        """Cached global buckling (μ = 1/λ, φ) at the design load of the current design."""
+        if st.get("gb") is None:
+            from .buckling import axial_forces, buckling_eigen, geometric_matrices
+
+            P, bars = st["P"], self.frame.bars
+            N = axial_forces(self.frame, st["sol"], P)
+            Gm = geometric_matrices(P[bars[:, 0]], P[bars[:, 1]], st["ae"])
+            Kg = assemble(N[:, None, None] * Gm, bars, self.k)
+            mu, ph, _ = buckling_eigen(st["sol"].K, Kg, st["sol"].free, st["sol"].lu)
+            st["gb"] = (mu, ph)
+        return st["gb"]
+
+    @staticmethod
+    def _combined_g(q):
+        return np.stack([q[:, 0] - 1.0, q[:, 1] - 1.0, q[:, 2]], axis=1)
+
+    def _ks_rows(self, G):
+        """KS aggregate of the rows G (b, 3) and its weights (b, 3)."""
+        rho = self.prm.ks_rho
+        g = G.reshape(-1)
+        gm = g.max()
+        e = np.exp(rho * (g - gm))
+        return gm + np.log(e.sum()) / rho, (e / e.sum()).reshape(G.shape)
+
+    def _init_combined_rows(self, sol0) -> tuple[np.ndarray, np.ndarray]:
+        """The combined rows' screening, load factor and bounds (see _init_stress_rows)."""
+        from .buckling import global_buckling
+        from .strength import bar_rows, combined_stress, member_buckling_factors, yield_factors
+
+        frame, prm = self.frame, self.prm
+        # the rows' stresses (reference sections, the analysed design's strains)
+        st0 = combined_stress(frame, sol0, a_ref=self.a_ref, K=prm.fab.K_buckling)
+        lam = [float(yield_factors(st0, self.sy).min()),
+               float(member_buckling_factors(st0).min())]
+        self.gb_row = bool(prm.global_buckling)
+        if self.gb_row:
+            lam.append(global_buckling(frame, area=sol0.area, sol=sol0).factor)
+        self.collapse0 = min(lam)
+        lf = float(prm.load_factor)
+        if prm.keep_collapse:
+            lf = max(lf, self.collapse0 * (1.0 + prm.collapse_margin))
+        self.lf = lf
+        P0, bars = self.P0, frame.bars
+        q0 = np.real(bar_rows(P0[bars[:, 0]], P0[bars[:, 1]], sol0.area, self.a_ref,
+                              sol0.u[bar_dofs(bars)] * lf, self.E, frame.material["G"],
+                              prm.fab.K_buckling, self.sy))
+        ratio0 = np.maximum(np.maximum(q0[:, 0], q0[:, 1]), -st0.sigma_N * lf / st0.sigma_cr)
+        self.crit = np.flatnonzero(ratio0 >= prm.stress_screen)
+        nc = len(self.crit)
+        self.m_stress = 3 * nc + 1 + int(self.gb_row)
+        cl = np.r_[np.full(self.m_fab, -2e19), np.full(self.m_stress, -2e19)]
+        cu = np.r_[np.zeros(self.m_fab), np.zeros(self.m_stress)]
+        self.ks_shift = 0.0
+        if prm.keep_collapse:
+            G0 = self._combined_g(q0)
+            ks0, _ = self._ks_rows(G0)
+            self.ks_shift = float(max(0.0, ks0 - G0.max()))
+            cu[self.m_fab + 3 * nc] = self.ks_shift
+        return cl, cu
+
+    def _combined_rows(self, z):
+        st = self._solve(z)
+        G = self._combined_g(np.real(self._combined_state(st, derivatives=False)[0]))
+        c = self.crit
+        ks, _ = self._ks_rows(G)
+        rows = [G[c, 0], G[c, 1], G[c, 2], [ks]]
+        if self.gb_row:
+            rows.append([self.lf * self._global_state(st)[0] - 1.0])
+        return np.concatenate(rows)
+
+    def _combined_jacobian(self, z) -> np.ndarray:
+        st = self._solve(z)
+        q, dPi, dPj, dA, dU = self._combined_state(st)
+        G = self._combined_g(np.real(q))
+        nb, c = self.nb, self.crit
+        nc = len(c)
+        r = 3 * nc + 1
+        W = np.zeros((nb, 3, r))
+        for col in range(3):
+            W[c, col, col * nc + np.arange(nc)] = 1.0
+        W[:, :, -1] = self._ks_rows(G)[1]
+        J = self._weighted_rows_grad(st, W, dPi, dPj, dA, dU * self.lf)
+        if self.gb_row:
+            J = np.vstack([J, self.lf * self._mu_grad(st)[None]])
+        return J
+
+    def _weighted_rows_grad(self, st, W, dPi, dPj, dA, dU) -> np.ndarray:
+        """(r, n) gradients of Σ_b,c W[b, c, r] q_bc (q: per-bar rows with partials dPi, dPj
+        (b, 3, 3), dA (b, 3), dU (b, 3, 12) wrt the end displacements)."""
+        bars = self.frame.bars
+        r = W.shape[2]
+        rhs = np.zeros((6 * self.k, r))
+        np.add.at(rhs, bar_dofs(bars), np.einsum("bcr,bcj->bjr", W, dU))
+        J = self._adjoint_grad(st, st["sol"].solve(rhs))  # −λᵀ (dK/dz) u, K λ = rhs
+        Gp = np.zeros((self.k, 3, r))
+        np.add.at(Gp, bars[:, 0], np.einsum("bcr,bcx->bxr", W, dPi))
+        np.add.at(Gp, bars[:, 1], np.einsum("bcr,bcx->bxr", W, dPj))
+        J[:, :3 * self.k] += Gp.transpose(2, 0, 1).reshape(r, -1) * self.s_p
+        s = self.s_idx
+        J[:, 3 * self.k:] += np.einsum("scr,sc->rs", W[s], dA[s]) * self.a_max
+        return J
+
+    def _quad_dK(self, st, v) -> np.ndarray:
+        """(n,) vᵀ (dK/dz) v."""
+        dKp, dKa = self._dK(st)
+        bars = self.frame.bars
+        ve = v[bar_dofs(bars)]
+        gp = np.einsum("bi,bcij,bj->bc", ve, dKp, ve)
+        G = np.zeros((self.k, 3))
+        np.add.at(G, bars[:, 0], gp[:, :3])
+        np.add.at(G, bars[:, 1], gp[:, 3:])
+        s = self.s_idx
+        ga = np.einsum("si,sij,sj->s", ve[s], dKa[s], ve[s])
+        return np.r_[G.reshape(-1) * self.s_p, ga * self.a_max]
+
+    def _mu_grad(self, st) -> np.ndarray:
+        """(n,) dμ/dz = −μ φᵀ(dK/dz)φ − φᵀ(dK_g/dz)φ (φᵀKφ = 1)."""
+        from .buckling import geometric_energy_derivatives
+
+        mu, ph = self._global_state(st)
+        P, bars = st["P"], self.frame.bars
+        dofs = bar_dofs(bars)
+        _, w, dPi, dPj, dA, dN = geometric_energy_derivatives(
+            P[bars[:, 0]], P[bars[:, 1]], st["ae"], st["sol"].u[dofs], ph[dofs], self.E,
+            self.frame.material["G"])
+        # φᵀ dK_g φ: explicit (positions, areas at fixed u) + through u (adjoint of N)
+        Gp = np.zeros((self.k, 3))
+        np.add.at(Gp, bars[:, 0], dPi)
+        np.add.at(Gp, bars[:, 1], dPj)
+        g_kg = np.r_[Gp.reshape(-1) * self.s_p, dA[self.s_idx] * self.a_max]
+        rhs = np.zeros(6 * self.k)
+        np.add.at(rhs, dofs, w[:, None] * dN)
+        eta = st["sol"].solve(rhs)
+        g_kg = g_kg + self._adjoint_grad(st, eta[:, None])[0]
+        return -mu * self._quad_dK(st, ph) - g_kg
 
     def _iface_rows(self, st):
         return self.iface_M @ (st["sol"].u[self.iface] - self.iface_u0)
@@ -867,7 +1039,7 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
     terms = prob.objective_terms(z)
     out, removed = _finalize(prob, z, prm)
     rep = check_report(out, prm.fab, stress=prm.stress, a_max=prob.a_max,
-                       title="frame.optimize")
+                       strength=prm.strength, title="frame.optimize")
     try:
         res = analyze(out)
         ratio = np.abs(res.axial_stress) / frame.material["sigma_yield"]
@@ -877,7 +1049,8 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
                                                        for b in c.get("bars", [])})})
     except KernelError:
         pass
-    init_rep = check_report(frame, prm.fab, stress=prm.stress, a_max=prob.a_max)
+    init_rep = check_report(frame, prm.fab, stress=prm.stress, a_max=prob.a_max,
+                            strength=prm.strength)
     fig = dict(rep.figures)
     fig.update({
         "ipopt_status": status, "ipopt_message": msg, "ipopt_iterations": iters,
