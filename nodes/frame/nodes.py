@@ -153,7 +153,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=2)
+@node("frame.optimize", version=3)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
@@ -170,6 +170,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              area_threshold: Annotated[float, Range(0.0, 1.0)] = 0.1,
              fixed_topology: bool = False,
              stress: bool = True,
+             strength: Literal["combined", "axial"] = "combined",
+             global_buckling: bool = True,
              stress_screen: Annotated[float, Range(0.0, None)] = 0.5,
              load_factor: Annotated[float, Range(0.0, None)] = 1.0,
              keep_collapse: bool = False,
@@ -207,7 +209,11 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     move_limit: max node displacement per coordinate (m)
     area_threshold: straight bars below this fraction of a_max are removed afterwards
     fixed_topology: keep every straight bar (shape only)
-    stress: constrain |σ| < σ_yield and Euler buckling
+    stress: constrain the strength (see strength) at load_factor × the design load
+    strength: combined = von Mises at both bar ends (axial + bending amplified in compression
+        members, torsion) and Euler member buckling; axial = the thesis's |σ_axial| < σ_yield
+        and Euler buckling
+    global_buckling: combined: also keep the global elastic buckling factor ≥ load_factor
     stress_screen: per-bar stress rows for bars above this initial ratio (all bars are also
         covered by one KS aggregate row)
     load_factor: the stress bounds hold at this multiple of the design load
@@ -237,7 +243,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                    w_target=w_target, w_reg_length=w_reg_length, w_reg_sine=w_reg_sine,
                    w_reg_cosine=w_reg_cosine, tau=tau, w_art=w_art, a_max=a_max or None,
                    move_limit=move_limit, area_threshold=area_threshold,
-                   fixed_topology=fixed_topology, stress=stress, stress_screen=stress_screen,
+                   fixed_topology=fixed_topology, stress=stress, strength=strength,
+                   global_buckling=global_buckling, stress_screen=stress_screen,
                    load_factor=load_factor, keep_collapse=keep_collapse,
                    interface_tol=interface_tol, max_iter=int(max_iter), tol=tol,
                    outer_iterations=int(outer_iterations), fab=prm)
