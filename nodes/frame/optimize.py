@@ -870,10 +870,20 @@ class FrameProblem:
         for k, v in (("sb", "yes"), ("print_level", 0), ("hessian_approximation",
                                                          "limited-memory"),
                      ("max_iter", int(self.prm.max_iter)), ("tol", float(self.prm.tol)),
-                     ("constr_viol_tol", 1e-8), ("acceptable_constr_viol_tol", 1e-7),
+                     # convergence (issue #13): with L-BFGS the dual infeasibility stalls
+                     # near 1e-4 and the primal one blips to 1e-6..1e-5 on the active
+                     # fabrication/stress rows, so neither tol=1e-6 nor the old acceptable
+                     # test (8 iterations in a row with violation <= 1e-7) was ever met: every
+                     # table unit ran to the 150 cap. Accepting at frame.check's own row
+                     # tolerance (fab.tol) with 3 iterations of relative objective change
+                     # <= 1e-4, and 25 L-BFGS pairs instead of 6, stops a table unit after 91
+                     # iterations and a stool unit after 111-121 (objective equal to 1e-5)
+                     ("constr_viol_tol", 1e-8),
+                     ("acceptable_constr_viol_tol", float(self.prm.fab.tol)),
                      ("mu_strategy", "adaptive"), ("bound_relax_factor", 0.0),
-                     ("acceptable_tol", 1e-2), ("acceptable_iter", 8),
+                     ("acceptable_tol", 1e-3), ("acceptable_iter", 3),
                      ("acceptable_obj_change_tol", 1e-4),
+                     ("limited_memory_max_history", 25),
                      *self.extra_options.items()):
             nlp.add_option(k, v)
         z, info = nlp.solve(np.asarray(self.z0 if z0 is None else z0, float))
@@ -1025,7 +1035,8 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
         status, msg = int(info["status"]), info["status_msg"]
         if isinstance(msg, bytes):
             msg = msg.decode()
-        ok = status in (0, 1) and np.all(np.isfinite(z_new))
+        ok = (status in (0, 1) and bool(np.all(np.isfinite(z_new)))
+              and (status == 0 or prob.violation(z_new) <= prm.fab.tol))
         if not ok:
             if np.all(np.isfinite(z_new)) and prob.violation(z_new) <= prm.fab.tol:
                 z = z_new
@@ -1062,6 +1073,9 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
         "initial_fabricable": init_rep.figures["fabricable"],
         "objective_terms": terms, "objective": float(sum(terms.values())),
         "last_feasible_used": used_last,
+        # IPOPT's (scaled) dual infeasibility and constraint violation at its last iterate
+        "kkt_dual_inf": float(history[-1]["inf_du"]) if history else float("nan"),
+        "kkt_constr_viol": float(history[-1]["inf_pr"]) if history else float("nan"),
     })
     report = CheckResult(title="frame.optimize", figures=fig, checks=rep.checks, table=rep.table)
     return OptResult(out, frame, report, history, z, status, msg)
