@@ -17,7 +17,12 @@ description: >
   interface_tol 0.01 (the force the neighbours would answer a change of a unit's cut-node
   displacements with stays below 1 % of the largest interface force: with the frozen forces
   alone the reassembled stool's collapse load fell from 29.6 to 28.9 kN, with the bound it
-  rises to about 36.8 kN).
+  rises to about 36.8 kN). Designs that hold (issue #13): frame.size_rebar first gives every
+  unit the smallest rebar of `diameters` with which the whole structure's governing collapse
+  factor reaches `safety_factor` (unchanged when the initial frame holds; the report says so
+  plainly when even the largest does not); with `prune` true, frame.prune then removes the
+  least-used straight bars of the optimized units while the reassembled whole keeps that
+  factor (bisection on the number removed).
 inputs:
   frames: {type: list, description: "initialized unit frames (frame.initialize mapped over units)"}
   target: {type: Mesh, description: "the target surface (target matching and the artistic field's mesh)"}
@@ -35,11 +40,21 @@ inputs:
   interface_tol: {type: float, default: 0.01}
   move_limit: {type: float, default: 0.01}
   max_iter: {type: int, default: 150}
+  safety_factor: {type: float, default: 1.5}
+  diameters: {type: list, default: [0.006, 0.008, 0.010, 0.012, 0.014, 0.016]}  # B500B, m
+  prune: {type: bool, default: false}
+  straight_max: {type: float, default: 0.105}
   reach_box: {type: list, default: [1.0, 1.0, 1.0]}
 nodes:
+  sizing:
+    type: frame.size_rebar
+    in: {units: $frames}
+    params: {force: $force, safety_factor: $safety_factor, diameters: $diameters,
+             load_at: $load_at, load_axis: $load_axis, support: $support,
+             support_axis: $support_axis}
   loads:
     type: frame.unit_loads
-    in: {units: $frames}
+    in: {units: sizing.units}
     params: {force: $force, load_at: $load_at, load_axis: $load_axis, support: $support,
              support_axis: $support_axis}
   optimize:
@@ -48,16 +63,22 @@ nodes:
     params: {w_art: $w_art, w_sparse: $w_sparse, fixed_topology: $fixed_topology,
              keep_collapse: $keep_collapse, stress_screen: $stress_screen,
              interface_tol: $interface_tol, move_limit: $move_limit,
-             max_iter: $max_iter, reach_box: $reach_box}
+             max_iter: $max_iter, reach_box: $reach_box,
+             straight_max: $straight_max}
+  prune:
+    type: frame.prune
+    in: {units: optimize.frame}
+    params: {enabled: $prune, safety_factor: $safety_factor, support: $support,
+             support_axis: $support_axis}
   collapse_before:
     type: frame.collapse_load
     in: {frame: loads.units}
   collapse_after:
     type: frame.collapse_load
-    in: {frame: optimize.frame}
+    in: {frame: prune.units}
   whole_after:
     type: frame.assemble
-    in: {units: optimize.frame}
+    in: {units: prune.units}
     params: {support: $support, support_axis: $support_axis}
   collapse_whole_before:
     type: frame.collapse_load
@@ -67,18 +88,18 @@ nodes:
     in: {frame: whole_after}
   report:
     type: frame.report
-    in: {initial: loads.units, optimized: optimize.frame, optimization: optimize.report}
+    in: {initial: loads.units, optimized: prune.units, optimization: optimize.report}
     params: {reach_box: $reach_box}
   check:
     type: frame.check
-    in: {frame: optimize.frame}
-    params: {reach_box: $reach_box}
+    in: {frame: prune.units}
+    params: {reach_box: $reach_box, straight_max: $straight_max}
 outputs:
   unit_frames: loads.units
   whole: loads.whole
   unit_loads_report: loads.report
   initial: optimize.initial
-  optimized: optimize.frame
+  optimized: prune.units
   history: optimize.history
   optimization: optimize.report
   collapse_before: collapse_before.load
@@ -88,3 +109,5 @@ outputs:
   collapse_whole_after: collapse_whole_after.load
   report: report
   check: check
+  sizing: sizing.report
+  pruning: prune.report

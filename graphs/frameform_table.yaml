@@ -49,6 +49,7 @@ nodes:
   ff2:  # FrameForm II: unit loads, IPOPT per unit (mapped), collapse loads, reports
     type: frameform_optimize.yaml
     in: {frames: initialize, target: $surface}
+    params: {prune: true}
 outputs:
   stripes: stripes.stripes
   continuous_stripes: stripes.continuous

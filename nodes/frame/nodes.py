@@ -441,6 +441,124 @@ def assemble(units: list[Frame], *,
         return _analysis.coloured(W)
 
 
+@dataclasses.dataclass
+class SizedUnits:
+    """units: the unit frames with the chosen rebar diameters; report: the whole structure's
+    governing collapse factor before/after, the diameters and whether the safety factor holds."""
+
+    units: list[Frame]
+    report: Report
+
+
+@node("frame.size_rebar", version=1)
+def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
+               safety_factor: Annotated[float, Range(0.0, None)] = 1.5,
+               diameters: list = (0.006, 0.008, 0.010, 0.012, 0.014, 0.016),
+               per_unit: bool = True,
+               load_at: _Side = "highest", load_axis: _Axis = "z",
+               support: Literal["frame", "lowest", "highest"] = "frame",
+               support_axis: _Axis = "z",
+               ctx: Context | None = None) -> SizedUnits:
+    """Smallest available rebar diameter per unit so that the whole structure's governing
+    collapse load factor (frame.collapse_load's default criterion) reaches the safety factor
+    (see fabflow.nodes.frame.sizing: uniform bisection over the list, then unit by unit one
+    size down while the whole still holds; unchanged when the initial frame holds).
+
+    units: the unit frames (frame.initialize mapped over units)
+    force: total design force [fx, fy, fz] (N), as frame.unit_loads
+    safety_factor: required collapse load / design load
+    diameters: available rebar diameters (m), e.g. B500B 6-16 mm; only sizes at least the
+        current one are used
+    per_unit: after the uniform size, try one size down unit by unit
+    load_at: loaded side, as frame.unit_loads
+    load_axis: axis of the loaded side, as frame.unit_loads
+    support: supports of the whole, as frame.unit_loads
+    support_axis: axis of the supported side, as frame.unit_loads
+    """
+    from . import sizing as _sz
+
+    ctx = ctx or Context()
+    units = list(units or [])
+    if not units:
+        raise NodeError("frame.size_rebar: no unit frames given (connect frame.initialize)")
+    try:
+        ds = [float(d) for d in diameters]
+    except (TypeError, ValueError):
+        raise NodeError(f"frame.size_rebar: diameters must be a list of metres, got "
+                        f"{diameters!r}") from None
+    if not ds or min(ds) <= 0 or max(ds) > 0.05:
+        raise NodeError(f"frame.size_rebar: diameters must be positive metres below 0.05 (e.g."
+                        f" [0.006, 0.008]), got {ds}")
+    ctx.progress(0.0, "sizing rebar")
+    with kernel_errors():
+        s = _sz.choose_diameters(units, force, safety_factor=safety_factor, diameters=ds,
+                                 per_unit=per_unit,
+                                 unit_kwargs={"load_at": load_at, "load_axis": load_axis,
+                                              "support": support,
+                                              "support_axis": support_axis})
+    if not s.holds:
+        ctx.warn(f"frame.size_rebar: {s.message}")
+    fig = {"safety_factor": s.safety_factor, "factor_before": s.factor_before,
+           "mode_before": s.mode_before, "factor_after": s.factor_after,
+           "mode_after": s.mode_after, "holds": s.holds,
+           "diameters_mm": [round(d * 1e3, 3) for d in s.diameters],
+           "weight_before_kg": float(sum(u.weight() for u in units)),
+           "weight_after_kg": float(sum(u.weight() for u in s.units)),
+           "evaluations": len(s.evaluations), "message": s.message}
+    checks = {"safety_factor": {"passed": s.holds, "value": s.factor_after,
+                                "limit": s.safety_factor}}
+    return SizedUnits(s.units, _report(CheckResult("frame.size_rebar", fig, checks,
+                                                   s.evaluations)))
+
+
+@dataclasses.dataclass
+class PrunedUnits:
+    """units: the unit frames without the straight bars the whole does not need; report:
+    bars removed per unit, weight saved, the whole's collapse factor before/after."""
+
+    units: list[Frame]
+    report: Report
+
+
+@node("frame.prune", version=1)
+def prune(units: list[Frame], *, enabled: bool = True,
+          safety_factor: Annotated[float, Range(0.0, None)] = 1.5,
+          support: Literal["frame", "lowest", "highest"] = "frame",
+          support_axis: _Axis = "z",
+          ctx: Context | None = None) -> PrunedUnits:
+    """Remove the least-used straight bars while the reassembled whole keeps a governing
+    collapse factor of at least the safety factor (or its own, when already short) and every
+    part stays held (see fabflow.nodes.frame.prune: bisection on the number removed).
+
+    units: unit frames from frame.unit_loads or frame.optimize
+    enabled: false: the units pass through unchanged
+    safety_factor: required collapse load / design load of the whole
+    support: supports of the whole, as frame.assemble
+    support_axis: axis of the supported side, as frame.assemble
+    """
+    from . import prune as _pr
+
+    units = list(units or [])
+    if not units:
+        raise NodeError("frame.prune: no unit frames given")
+    if not enabled:
+        fig = {"enabled": False, "removed_bars": 0, "removed_per_unit": [0] * len(units)}
+        return PrunedUnits(units, _report(CheckResult("frame.prune", fig, {}, [])))
+    with kernel_errors():
+        p = _pr.prune_straight_bars(units, safety_factor=safety_factor,
+                                    reassemble_kwargs={"support": support,
+                                                       "support_axis": support_axis})
+    fig = {"enabled": True, "removed_bars": int(sum(p.removed)), "removed_per_unit": p.removed,
+           "candidates": p.candidates, "required_factor": p.required,
+           "factor_before": p.factor_before, "mode_before": p.mode_before,
+           "factor_after": p.factor_after, "mode_after": p.mode_after,
+           "weight_before_kg": p.weight_before_kg, "weight_after_kg": p.weight_after_kg,
+           "weight_saved_kg": p.weight_before_kg - p.weight_after_kg}
+    checks = {"collapse_factor": {"passed": bool(p.factor_after >= p.required),
+                                  "value": p.factor_after, "limit": p.required}}
+    return PrunedUnits(p.units, _report(CheckResult("frame.prune", fig, checks, p.trials)))
+
+
 # ---------------------------------------------------------------------------------------------
 # FrameForm I pipeline: frame.stripes, frame.decompose, frame.parameterize, frame.initialize,
 # frame.sequence

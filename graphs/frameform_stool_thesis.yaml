@@ -1,0 +1,78 @@
+fabflow: 1
+name: frameform-stool-thesis
+description: >
+  The thesis's grid (Ma, Table 4.1: 5 continuous x 10 straight bars per stool unit): n_u 4
+  (5 hoops), n_v 3 (3 straight bars per gap: 12 per unit, the nearest a staggered grid
+  with 4 gaps gets to 10), no branching; 5 hoops over the 0.45 m stool are 0.11-0.13 m
+  apart, so straight_max is 0.14 m here (frame.check and the optimizer use it too).
+  With prune: the straight bars the whole does not need are removed.
+  FrameForm I on the stool: shell FEM under 1500 N on the top ring (fixed lowest ring),
+  stress-aligned stripes (continuous bars along sigma1, the hoop direction), three units cut
+  along the straight-bar stripes from three seeds at the waist, two Poisson parameterizations
+  per unit, initialized and checked frames (B500A 4.5 mm) and their fabrication sequences.
+inputs:
+  surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: stool, resolution: 64}}}
+  seeds:
+    type: list
+    default: [[0.12, 0.0, 0.225], [-0.06, 0.1039, 0.225], [-0.06, -0.1039, 0.225]]
+  unit_load: {type: list, default: [0.0, 0.0, -500.0]}  # per unit (1500 N / 3 units), on its highest nodes
+nodes:
+  supports:
+    type: fem.supports
+    in: {mesh: $surface}
+    params: {preset: stool}
+  loads:
+    type: fem.loads
+    in: {mesh: $surface}
+    params: {preset: stool}
+  fem:
+    type: fem.shell
+    in: {mesh: $surface, supports: supports, loads: loads}
+    params: {thickness: 0.005}
+  stripes:
+    type: frame.stripes
+    in: {mesh: $surface, tensors: fem.stress_tensors, stress: fem.von_mises}
+    params: {principal: first}
+  decompose:
+    type: frame.decompose
+    in: {stripes: stripes.stripes}
+    params: {seeds: $seeds}
+  parameterize:
+    type: frame.parameterize
+    in: {unit: decompose.units}
+    params: {n_u: 4, n_v: 3}
+  initialize:
+    type: frame.initialize
+    in: {param: parameterize}
+    params: {load: $unit_load, diameter: 0.0045, grade: B500A, branching: false, straight_max: 0.14}
+  check:
+    type: frame.check
+    in: {frame: initialize}
+    params: {straight_max: 0.14}
+  sequence:
+    type: frame.sequence
+    in: {frame: initialize}
+  ff2:  # FrameForm II: unit loads, IPOPT per unit (mapped), collapse loads, reports
+    type: frameform_optimize.yaml
+    in: {frames: initialize, target: $surface}
+    params: {prune: true, straight_max: 0.14}
+outputs:
+  stripes: stripes.stripes
+  continuous_stripes: stripes.continuous
+  straight_stripes: stripes.straight
+  cuts: decompose.cuts
+  layout: decompose.layout
+  parameterizations: parameterize
+  frames: initialize
+  checks: check
+  sequences: sequence
+  initial: ff2.initial
+  optimized: ff2.optimized
+  history: ff2.history
+  report: ff2.report
+  optimized_checks: ff2.check
+  collapse_before: ff2.collapse_before
+  collapse_after: ff2.collapse_after
+  whole_optimized: ff2.whole_optimized
+  collapse_whole_before: ff2.collapse_whole_before
+  collapse_whole_after: ff2.collapse_whole_after
