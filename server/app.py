@@ -20,6 +20,7 @@ import asyncio
 import collections
 import concurrent.futures
 import logging
+import os
 import threading
 import traceback
 from collections.abc import Callable
@@ -144,6 +145,7 @@ class BridgeServer:
     async def start(self) -> BridgeServer:
         c = self.config
         self._loop = asyncio.get_running_loop()
+        _malloc.large_blocks_mapped()
         _ = self.executor  # start worker processes before the first run
         self._server = await serve(
             self._handler, c.host, c.port, max_size=c.max_message_size,
@@ -292,6 +294,8 @@ class BridgeServer:
     def _fire(self, key: tuple[str, Any]) -> None:
         self._timers.pop(key, None)
         self._act_all(self.machine.timer(key))
+        if key[0] == "grace" and key[1] not in self.machine.sessions:
+            _malloc.trim()  # a session's engine and cache were just released
 
     # -- runs (in the pool's threads) --------------------------------------------------------------
     def _run_blocking(self, start: StartRun) -> None:
@@ -343,6 +347,48 @@ class BridgeServer:
 
     def _done(self, run: RunState, outcome: tuple) -> None:
         self._act_all(self.machine.run_done(run, outcome))
+
+
+class _Malloc:
+    """glibc's allocator, so that memory released with a session goes back to the system.
+
+    Without this the server's resident memory stays at its peak after a load test: glibc
+    raises its mmap threshold after the first large block is freed (so later arrays come from
+    the heap and thread arenas, which are not returned), and arenas are trimmed only at their
+    top. Two calls fix that: ``mallopt(M_MMAP_THRESHOLD, 1 MiB)`` once (blocks of 1 MiB and
+    more are mapped, and unmapped when freed) and ``malloc_trim(0)`` when a session is
+    released. Elsewhere (macOS, musl) both are no-ops; ``FABFLOW_MALLOC_TUNING=0`` turns
+    them off. ``bench/bench_bridge_memory.py``
+    measures it."""
+
+    M_MMAP_THRESHOLD = -3
+
+    def __init__(self) -> None:
+        self._libc: Any = None
+        self._set = False
+        if os.environ.get("FABFLOW_MALLOC_TUNING", "1") == "0":  # off (for the benchmark)
+            return
+        try:
+            import ctypes
+            import ctypes.util
+
+            name = ctypes.util.find_library("c") or "libc.so.6"
+            libc = ctypes.CDLL(name)
+            if hasattr(libc, "malloc_trim") and hasattr(libc, "mallopt"):
+                self._libc = libc
+        except OSError:
+            pass
+
+    def large_blocks_mapped(self, threshold: int = 1 << 20) -> None:
+        if self._libc is not None and not self._set:
+            self._set = bool(self._libc.mallopt(self.M_MMAP_THRESHOLD, threshold))
+
+    def trim(self) -> None:
+        if self._libc is not None:
+            self._libc.malloc_trim(0)
+
+
+_malloc = _Malloc()
 
 
 def _server_name() -> str:
