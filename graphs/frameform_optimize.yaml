@@ -33,12 +33,14 @@ inputs:
   support: {type: str, default: frame}
   support_axis: {type: str, default: z}
   w_art: {type: float, default: 0.0}
+  art_sigma: {type: float, default: 0.0}
   w_sparse: {type: float, default: 0.1}
   fixed_topology: {type: bool, default: true}
   keep_collapse: {type: bool, default: true}
   stress_screen: {type: float, default: 0.97}
   interface_tol: {type: float, default: 0.01}
   move_limit: {type: float, default: 0.01}
+  surface_tol: {type: float, default: 0.0}
   max_iter: {type: int, default: 150}
   safety_factor: {type: float, default: 1.5}
   diameters: {type: list, default: [0.006, 0.008, 0.010, 0.012, 0.014, 0.016]}  # B500B, m
@@ -60,7 +62,8 @@ nodes:
   optimize:
     type: frame.optimize
     in: {frame: loads.units, target: $target, art_field: $art_field}
-    params: {w_art: $w_art, w_sparse: $w_sparse, fixed_topology: $fixed_topology,
+    params: {w_art: $w_art, art_sigma: $art_sigma, surface_tol: $surface_tol,
+             w_sparse: $w_sparse, fixed_topology: $fixed_topology,
              keep_collapse: $keep_collapse, stress_screen: $stress_screen,
              interface_tol: $interface_tol, move_limit: $move_limit,
              max_iter: $max_iter, reach_box: $reach_box,

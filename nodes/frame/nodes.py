@@ -21,6 +21,7 @@ from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField
 
 from . import analysis as _analysis
 from . import decompose as dk
+from . import density as _density
 from . import initialize as ik
 from . import parameterize as pk
 from . import sequence as sk
@@ -153,7 +154,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=3)
+@node("frame.optimize", version=4)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
@@ -165,8 +166,10 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              w_reg_cosine: Annotated[float, Range(0.0, None)] = 1.0,
              tau: Annotated[float, Range(1.0, None)] = 5.0,
              w_art: Annotated[float, Range(0.0, None)] = 0.0,
+             art_sigma: Annotated[float, Range(0.0, None)] = 0.0,
              a_max: Annotated[float, Range(0.0, None)] = 0.0,
              move_limit: Annotated[float, Range(1e-6, None)] = 0.01,
+             surface_tol: Annotated[float, Range(0.0, None)] = 0.0,
              area_threshold: Annotated[float, Range(0.0, 1.0)] = 0.1,
              fixed_topology: bool = False,
              stress: bool = True,
@@ -204,9 +207,13 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     w_reg_sine: weight of sin²(β − β0) along continuous bars
     w_reg_cosine: weight of (1 + cos β')^tau along continuous bars
     tau: exponent of the cosine regularity term
-    w_art: weight of the artistic attraction term
+    w_art: weight of the artistic attraction term (nodes rewarded for sitting where the
+        art field, smoothed by a Gaussian art_sigma wide, is high)
+    art_sigma: width of the artistic field's smoothing kernel (m); 0: the mean bar length
     a_max: largest straight-bar area (m²); 0: the largest straight-bar area of the input
     move_limit: max node displacement per coordinate (m)
+    surface_tol: with a target: max distance of every free node from the target's tangent
+        plane at its nearest point (m), so nodes slide along the surface; 0: off
     area_threshold: straight bars below this fraction of a_max are removed afterwards
     fixed_topology: keep every straight bar (shape only)
     stress: constrain the strength (see strength) at load_factor × the design load
@@ -241,8 +248,9 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                      alpha_forw, crossing_factor, reach_box, K_buckling)
     op = OptParams(w_s_to_w=w_s_to_w, alpha=alpha, w_sparse=w_sparse, gamma=gamma,
                    w_target=w_target, w_reg_length=w_reg_length, w_reg_sine=w_reg_sine,
-                   w_reg_cosine=w_reg_cosine, tau=tau, w_art=w_art, a_max=a_max or None,
-                   move_limit=move_limit, area_threshold=area_threshold,
+                   w_reg_cosine=w_reg_cosine, tau=tau, w_art=w_art, art_sigma=art_sigma,
+                   a_max=a_max or None, move_limit=move_limit, surface_tol=surface_tol,
+                   area_threshold=area_threshold,
                    fixed_topology=fixed_topology, stress=stress, strength=strength,
                    global_buckling=global_buckling, stress_screen=stress_screen,
                    load_factor=load_factor, keep_collapse=keep_collapse,
@@ -287,6 +295,49 @@ def collapse_load(frame: Frame, *, a_max: Annotated[float, Range(0.0, None)] = 0
     """
     with kernel_errors():
         return _collapse(frame, a_max or None, K_buckling, criterion)
+
+
+@dataclasses.dataclass
+class LetterDensity:
+    """report: the density ratio optimized/initial inside and outside the letter, their
+    quotient and the correlation of the texture with log(ratio); ratio: that ratio per vertex
+    of the field's mesh (1 where the initial frame has no straight bars nearby)."""
+
+    report: Report
+    ratio: ScalarField
+
+
+@node("frame.letter_density", version=1)
+def letter_density(initial: Frame, optimized: Frame, field: ScalarField, *,
+                   sigma: Annotated[float, Range(1e-4, None)] = 0.05,
+                   inside: Annotated[float, Range(0.0, 1.0)] = 0.5,
+                   outside: Annotated[float, Range(0.0, 1.0)] = 0.05,
+                   ctx: Context | None = None) -> LetterDensity:
+    """How a letter shows in the optimized frame's straight-bar density.
+
+    initial: the frame before optimization (lists map over units)
+    optimized: the optimized frame
+    field: the letter as a per-vertex field on the surface (field.texture)
+    sigma: width of the Gaussian density kernel (m), about one bar spacing
+    inside: texture above this counts as inside the letter
+    outside: texture below this counts as outside
+    """
+    if field.location != "vertex" or field.mesh is None:
+        raise NodeError("frame.letter_density: field must be a per-vertex field with its mesh "
+                        "(field.texture's output)")
+    V = np.asarray(field.mesh.vertices, float)
+    with kernel_errors():
+        m = _density.letter_density_metrics(V, field.values, initial, optimized, sigma=sigma,
+                                            inside=inside, outside=outside)
+        ratio = _density.density_ratio(V, initial, optimized, sigma)[0]
+    ok = np.isfinite(ratio)
+    rep = Report(title=f"frame.letter_density ({field.name or 'field'})", figures=m,
+                 checks={"contrast_1.3": {"passed": m["contrast"] >= 1.3,
+                                          "value": m["contrast"]},
+                         "pearson_0.5": {"passed": m["pearson_log_ratio"] >= 0.5,
+                                         "value": m["pearson_log_ratio"]}})
+    return LetterDensity(rep, ScalarField(np.where(ok, ratio, 1.0), "vertex", field.mesh,
+                                          "straight-bar density optimized / initial"))
 
 
 @node("frame.report", version=2)

@@ -26,9 +26,18 @@ Objective (weights as in the thesis's Table 4.1):
   ``w_reg_sine · (1/t) Σ sin²(β − β⁰)`` and ``w_reg_cosine · (1/t) Σ (1 + cos β')^τ`` over
   consecutive chain segments (β the bending angle, β' = π − β the angle between the two
   segments at the node);
-- artistic target ``w_art · (1/k) Σ d̂_iᵀ(p_i − p⁰_i)/h`` with
-  ``d_i = Σ_j s(x_j) w(|p⁰_i − x_j|)(p⁰_i − x_j)/|p⁰_i − x_j|``, ``w(d) = 1/(1 + d)``
-  (d in units of h), over the target mesh's vertices x_j and the scalar field s; d̂ = d/max|d|.
+- artistic target ``−w_art · (1/k) Σ (φ(p_i) − φ(p⁰_i))`` with φ the artistic field s
+  smoothed on the target by a Gaussian of width ``art_sigma`` (default h),
+  ``φ(p) = Σ_j A_j G(p − x_j) s_j / Σ_j A_j G(p − x_j)``
+  (x_j sampling the target's triangles, areas A_j; :class:`ArtPotential`): a node moves up
+  ∇φ, which is non-zero only within a few σ of the letter's edges, so the letter gathers the
+  bars near it and the rest stays regular (the former linear term with w(d) = 1/(1 + d)
+  pulled every node towards the letter from everywhere and pinned 89 % of the wall's
+  nodes at the move limit).
+
+Move bounds: ``|p − p⁰| ≤ move_limit`` per coordinate; with ``surface_tol`` > 0 also
+``|n_iᵀ(p_i − q_i)| ≤ surface_tol`` (the tangent planes of the target term, sparse linear rows),
+so that with a generous move limit the nodes slide along the target surface.
 
 Constraints: all rows of :class:`fabrication.FabConstraints` (same code as ``frame.check``;
 crossing candidates are every pair that could come within reach inside the move limit, the reach
@@ -91,7 +100,7 @@ FAB_BLOCKS = ("bend", "plane", "straight_min", "straight_max", "cont_min", "inse
               "insert_forw", "crossing", "reach")
 
 __all__ = ["OptParams", "FrameProblem", "OptResult", "optimize_frame", "target_planes",
-           "artistic_directions"]
+           "ArtPotential"]
 
 H_CS = 1e-30
 
@@ -108,8 +117,10 @@ class OptParams:
     w_reg_cosine: float = 1.0
     tau: float = 5.0
     w_art: float = 0.0
+    art_sigma: float = 0.0  # m, width of the artistic attraction kernel (0: the mean bar length)
     a_max: float | None = None  # default: the largest straight-bar area of the input
     move_limit: float = 0.01  # m, per coordinate
+    surface_tol: float = 0.0  # m, |n·(p − q)| ≤ this to the target's tangent planes (0: off)
     area_threshold: float = 0.1  # bars below this fraction of a_max are removed
     fixed_topology: bool = False  # keep every straight bar (areas stay at a_max)
     stress: bool = True
@@ -163,22 +174,83 @@ def target_planes(mesh, P: np.ndarray, h: float):
     return q, n, 1.0 / (1.0 + d / h)
 
 
-def artistic_directions(mesh, s: np.ndarray, P0: np.ndarray, h: float) -> np.ndarray:
-    """d_i = Σ_j s_j w(|p⁰_i − x_j|)(p⁰_i − x_j)/|p⁰_i − x_j|, w(d) = 1/(1 + d/h); d/max|d|."""
-    X = np.asarray(mesh.vertices, float)
-    s = np.asarray(s, float).reshape(-1)
-    if s.shape[0] != X.shape[0]:
-        raise KernelError(f"the artistic field has {s.shape[0]} values but the target mesh has "
-                          f"{X.shape[0]} vertices: give one value per vertex")
-    D = np.zeros_like(P0)
-    for lo in range(0, len(P0), 256):
-        R = P0[lo:lo + 256, None, :] - X[None]
-        dist = np.linalg.norm(R, axis=2)
-        dist = np.maximum(dist, 1e-12)
-        w = s[None] / (1.0 + dist / h)
-        D[lo:lo + 256] = np.einsum("ij,ijk->ik", w / dist, R)
-    m = np.linalg.norm(D, axis=1).max()
-    return D / m if m > 0 else D
+def _face_samples(V: np.ndarray, F: np.ndarray, s: np.ndarray, size: float):
+    """Sample points, areas and linearly interpolated values of a per-vertex field s: the
+    centroids of the sub-triangles of each face split m × m (m = ⌈longest edge / size⌉), so
+    that a coarse mesh (a few large triangles) is sampled as finely as a dense one."""
+    t = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    edge = np.max(np.linalg.norm(t - np.roll(t, 1, axis=1), axis=2), axis=1)
+    m_f = np.maximum(1, np.ceil(edge / size)).astype(np.int64)
+    X, A, S = [], [], []
+    for m in np.unique(m_f):
+        f = np.flatnonzero(m_f == m)
+        i, j = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
+        up = (i + j) <= m - 1
+        dn = (i + j) <= m - 2
+        b = np.r_[np.c_[i[up] + 1 / 3, j[up] + 1 / 3], np.c_[i[dn] + 2 / 3, j[dn] + 2 / 3]] / m
+        bc = np.c_[1 - b.sum(axis=1), b]  # (m², 3) barycentric coordinates
+        X.append(np.einsum("qc,fcd->fqd", bc, t[f]).reshape(-1, 3))
+        S.append((s[F[f]] @ bc.T).reshape(-1))
+        A.append(np.repeat(area[f] / (m * m), len(bc)))
+    return np.concatenate(X), np.concatenate(A), np.concatenate(S)
+
+
+class ArtPotential:
+    """The artistic field s, smoothed on the surface by a Gaussian of width sigma:
+
+        φ(p) = Σ_j A_j G(p − x_j) s_j / Σ_j A_j G(p − x_j),   G(r) = exp(−|r|²/2σ²),
+
+    over sample points x_j of the target (sub-triangle centroids no farther apart than σ/2,
+    s interpolated linearly) with their areas A_j (a local Nadaraya–Watson average:
+    no bias at the surface's borders, values in [min s, max s]). The artistic term rewards
+    nodes for sitting where φ is high, so a node moves up ∇φ, which vanishes farther than a
+    few σ from the letter's edges and inside its strokes: the letter attracts only the bars
+    near it, and the rest of the frame keeps its regular layout (held by the regularity terms).
+    """
+
+    def __init__(self, mesh, s: np.ndarray, sigma: float) -> None:
+        from scipy.spatial import cKDTree
+
+        V = np.asarray(mesh.vertices, float)
+        F = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
+        s = np.asarray(s, float).reshape(-1)
+        if s.shape[0] != V.shape[0]:
+            raise KernelError(f"the artistic field has {s.shape[0]} values but the "
+                              f"target mesh has {V.shape[0]} vertices: give one value "
+                              "per vertex")
+        if not np.all(np.isfinite(s)):
+            raise KernelError("the artistic field has non-finite values (NaN or inf): give "
+                              "finite values per vertex, e.g. field.texture's output")
+        if not sigma > 0:
+            raise KernelError(f"art_sigma must be a positive length (m), got {sigma}")
+        self.sigma = float(sigma)
+        self.X, self.A, self.s = _face_samples(V, F, s, 0.5 * self.sigma)
+        self.tree = cKDTree(self.X)
+
+    def value_grad(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """φ (k,) and ∇φ (k, 3) at the points P (k, 3); samples beyond 5σ are left out
+        (weight below e^-12.5); φ = 0 with none."""
+        from scipy.spatial import cKDTree
+
+        P = np.asarray(P, float)
+        D = cKDTree(P).sparse_distance_matrix(self.tree, 5.0 * self.sigma,
+                                              output_type="coo_matrix")
+        i, j = D.row, D.col
+        R = P[i] - self.X[j]
+        w = self.A[j] * np.exp(-0.5 * np.sum(R * R, axis=1) / self.sigma**2)
+        k = len(P)
+        den = np.bincount(i, weights=w, minlength=k)
+        num = np.bincount(i, weights=w * self.s[j], minlength=k)
+        ok = den > 0
+        phi = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
+        # ∇φ = Σ_j ∇w_j (s_j − φ) / Σ_j w_j, ∇w_j = −w_j (p − x_j)/σ²
+        c = -w * (self.s[j] - phi[i]) / self.sigma**2
+        G = np.zeros((k, 3))
+        for a in range(3):
+            G[:, a] = np.bincount(i, weights=c * R[:, a], minlength=k)
+        G[ok] /= den[ok, None]
+        return phi, G
 
 
 # ---------------------------------------------------------------------------------------------
@@ -251,7 +323,8 @@ class FrameProblem:
         cl, cu = self._init_stress_rows(sol0)
         cl, cu = self._init_interface_rows(sol0, cl, cu)
         self.m_iface = len(self.iface)
-        self.m = self.m_fab + self.m_stress + self.m_iface
+        cl, cu = self._init_surface_rows(cl, cu)
+        self.m = self.m_fab + self.m_stress + self.m_iface + self.m_surf
         self.cl, self.cu = cl, cu
         self._init_jacobian_structure()
         self._cache_key = None
@@ -315,11 +388,14 @@ class FrameProblem:
         self.planes = None
         if target is not None and prm.w_target > 0:
             self.planes = target_planes(target, self.P0, self.h)
+        if self.planes is None and target is not None and prm.surface_tol > 0:
+            self.planes = target_planes(target, self.P0, self.h)
         self.art = None
         if art_field is not None and prm.w_art > 0:
             if target is None:
                 raise KernelError("the artistic field needs the target mesh it lives on")
-            self.art = artistic_directions(target, art_field, self.P0, self.h)
+            self.art = ArtPotential(target, art_field, prm.art_sigma or self.h)
+            self.art_phi0 = self.art.value_grad(self.P0)[0]
         return sol0
 
     def _init_bounds(self, reach_lo: np.ndarray, reach_hi: np.ndarray) -> None:
@@ -430,18 +506,48 @@ class FrameProblem:
             cu = np.r_[cu, np.full(len(D), t)]
         return cl, cu
 
+    def _init_surface_rows(self, cl: np.ndarray, cu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Surface rows (surface_tol > 0): −tol ≤ n_iᵀ(p_i − q_i) ≤ tol per free node, the
+        distance to the tangent plane (q_i, n_i) at the nearest target point (refreshed between
+        outer runs like the target term): the nodes slide along the surface within the move
+        limit instead of leaving it. Linear in p; a start farther than tol stays feasible
+        (the row's bound is widened to the initial distance)."""
+        self.surf_nodes = np.zeros(0, np.int64)
+        self.m_surf = 0
+        tol = float(self.prm.surface_tol)
+        if tol <= 0:
+            return cl, cu
+        if self.planes is None:
+            raise KernelError("surface_tol needs the target surface: connect frame.optimize's "
+                              "target input (or set surface_tol 0)")
+        free = (self.ub[:3 * self.k] > self.lb[:3 * self.k]).reshape(-1, 3).any(axis=1)
+        self.surf_nodes = np.flatnonzero(free)
+        self.m_surf = len(self.surf_nodes)
+        r0 = np.abs(self._surface_rows(self.P0))
+        t = np.maximum(tol, r0 * (1 + 1e-9))
+        return np.r_[cl, -t], np.r_[cu, t]
+
+    def _surface_rows(self, P: np.ndarray) -> np.ndarray:
+        q, n, _ = self.planes
+        i = self.surf_nodes
+        return np.sum(n[i] * (P[i] - q[i]), axis=1)
+
     def _init_jacobian_structure(self) -> None:
-        """Sparse fabrication rows, dense stress and interface rows."""
+        """Sparse fabrication rows, dense stress and interface rows, sparse surface rows."""
         n = self.n = 3 * self.k + self.ns
         fr, fcol = self.fab.structure
         md = self.m_stress + self.m_iface
         if md:
-            sr = np.repeat(np.arange(self.m_fab, self.m), n)
+            sr = np.repeat(np.arange(self.m_fab, self.m_fab + md), n)
             sc = np.tile(np.arange(n), md)
             self.rows = np.r_[fr, sr]
             self.cols = np.r_[fcol, sc]
         else:
             self.rows, self.cols = fr, fcol
+        if self.m_surf:
+            r0 = self.m_fab + md
+            self.rows = np.r_[self.rows, np.repeat(r0 + np.arange(self.m_surf), 3)]
+            self.cols = np.r_[self.cols, (3 * self.surf_nodes[:, None] + np.arange(3)).ravel()]
 
     # -- design ------------------------------------------------------------------------------
     def design(self, z) -> tuple[np.ndarray, np.ndarray]:
@@ -540,7 +646,7 @@ class FrameProblem:
                 ga += (prm.w_sparse / self.ns * (1 / prm.gamma) * q ** (1 / prm.gamma - 1)
                        * 2 * t / self.a_max)
         # target
-        if self.planes is not None:
+        if self.planes is not None and prm.w_target > 0:
             q, n, w = self.planes
             r = np.sum(n * (P - q), axis=1)
             c = prm.w_target / (self.k * self.h**2)
@@ -555,10 +661,11 @@ class FrameProblem:
                 gP += g
         # artistic
         if self.art is not None:
-            c = prm.w_art / (self.k * self.h)
-            terms["artistic"] = c * float(np.sum(self.art * (P - self.P0)))
+            c = prm.w_art / self.k
+            phi, gphi = self.art.value_grad(P)
+            terms["artistic"] = -c * float(np.sum(phi - self.art_phi0))
             if grad:
-                gP += c * self.art
+                gP -= c * gphi
         if not grad:
             return terms, None
         g = np.r_[gP.reshape(-1) * self.s_p, ga * self.a_max] + gc
@@ -822,6 +929,8 @@ class FrameProblem:
             g = np.r_[g, self._stress_rows(z)]
         if self.m_iface:
             g = np.r_[g, self._iface_rows(st)]
+        if self.m_surf:
+            g = np.r_[g, self._surface_rows(st["P"])]
         viol = float(max(0.0, np.max(np.r_[g - self.cu, self.cl - g, 0.0])))
         self._last_eval = (np.array(z, float), viol)
         return g
@@ -837,6 +946,8 @@ class FrameProblem:
             parts.append(self.stress_jacobian(z).reshape(-1))
         if self.m_iface:
             parts.append(self.iface_jacobian(z).reshape(-1))
+        if self.m_surf:
+            parts.append(self.planes[1][self.surf_nodes].reshape(-1) * self.s_p)
         return np.concatenate(parts)
 
     def violation(self, z) -> float:

@@ -1,0 +1,116 @@
+"""The letter walls S and I (graphs/frameform_wall_letter_S.yaml, _I.yaml: the thesis's grids
+15 × 19 and 15 × 21, 1.5 m, 300 N, B500B 6 mm): time, IPOPT iterations and status, weight,
+and how the letter shows in the straight-bar density (frame.letter_density: mean ratio
+optimized/initial inside the letter against outside, target ≥ 1.3; Pearson correlation of the
+texture with log(ratio), target ≥ 0.5), beside the thesis's 67–119 min per wall.
+
+    python -m bench.bench_letters [--letters S I] [--pictures docs/img]
+
+``--pictures DIR`` also writes the front views ``frameform_wall_letter_<L>.png`` (initial and
+optimized frame side by side, bars over the faint letter) that the README shows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fabflow.engine.graph import load_graph
+from fabflow.engine.registry import Registry
+from fabflow.engine.run import Engine
+from fabflow.nodes.field.texture import projection_frame
+from fabflow.nodes.frame.optimize import blas_threads
+
+GRAPHS = Path(__file__).resolve().parents[1] / "graphs"
+MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
+           "fabflow.nodes.field.nodes")
+
+
+def registry() -> Registry:
+    reg = Registry()
+    for mod in MODULES:
+        reg.add_module(mod)
+    return reg
+
+
+def run_letter(letter: str) -> tuple[dict, float]:
+    reg = registry()
+    g = load_graph(GRAPHS / f"frameform_wall_letter_{letter}.yaml", reg)
+    t = time.perf_counter()
+    res = Engine(reg).run(g)
+    dt = time.perf_counter() - t
+    if not res.ok:
+        raise SystemExit({k: s.error for k, s in res.status.items() if s.error})
+    return res.outputs, dt
+
+
+def front_png(out: dict, path: Path, title: str) -> Path:
+    """Initial and optimized frame seen from the front (the wall's best-fit plane), straight
+    bars dark red, continuous bars grey, over the letter in light grey."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
+
+    fld = out["letter_field"]
+    V, F = np.asarray(fld.mesh.vertices, float), np.asarray(fld.mesh.faces)
+    u, v, _ = projection_frame(V, F, "fit")
+    uv = np.c_[V @ u, V @ v]
+    fig = Figure(figsize=(11, 5.6), dpi=110)
+    FigureCanvasAgg(fig)
+    frames = (out["initial"][0], out["optimized"][0])
+    for k, (fr, name) in enumerate(zip(frames, ("initial", "optimized"), strict=True)):
+        ax = fig.add_subplot(1, 2, k + 1)
+        ax.tripcolor(uv[:, 0], uv[:, 1], F, fld.values, cmap="Greys", vmin=0, vmax=3.5,
+                     shading="gouraud", rasterized=True)
+        P = np.asarray(fr.nodes, float)
+        puv = np.c_[P @ u, P @ v]
+        st = np.asarray(fr.straight, bool)
+        segs = puv[np.asarray(fr.bars)]
+        ax.add_collection(LineCollection(segs[~st], colors="0.45", linewidths=0.8))
+        ax.add_collection(LineCollection(segs[st], colors="#b2182b", linewidths=1.3))
+        ax.set_aspect("equal")
+        ax.set_xlim(uv[:, 0].min(), uv[:, 0].max())
+        ax.set_ylim(uv[:, 1].min(), uv[:, 1].max())
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(name, fontsize=10)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--letters", nargs="+", default=["S", "I"])
+    ap.add_argument("--pictures", default="", help="directory for the front-view PNGs")
+    a = ap.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    for L in a.letters:
+        with blas_threads(1):
+            out, dt = run_letter(L)
+        (opt,) = out["optimization"]
+        (den,) = out["density"]
+        f, m = opt.figures, den.figures
+        fr0 = out["initial"][0]
+        print(f"letter {L}: {len(fr0.chains)} continuous bars, {int(fr0.straight.sum())} "
+              f"straight bars, {fr0.n_nodes} nodes; graph {dt:.0f} s ({dt / 60:.1f} min; "
+              f"optimization {f['time_s']:.0f} s, thesis 67-119 min), IPOPT "
+              f"{f['ipopt_iterations']} iterations: {f['ipopt_message']}")
+        print(f"  weight {f['weight_before_kg']:.2f} -> {f['weight_after_kg']:.2f} kg, "
+              f"fabricable {f['fabricable']}; density ratio inside {m['ratio_inside']:.3f}, "
+              f"outside {m['ratio_outside']:.3f}: contrast {m['contrast']:.2f} (target >= 1.3), "
+              f"Pearson(texture, log ratio) {m['pearson_log_ratio']:.2f} (target >= 0.5)")
+        if a.pictures:
+            p = front_png(out, Path(a.pictures) / f"frameform_wall_letter_{L}.png",
+                          f"letter {L}: straight-bar density inside / outside "
+                          f"{m['contrast']:.2f}x, Pearson {m['pearson_log_ratio']:.2f}")
+            print(f"  picture {p}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+fabflow: 1
+name: frameform-wall-letter-S
+description: >
+  The letter S on the bulged wall with the thesis's grid (15 continuous bars x 19 straight-bar
+  levels, 1.5 m, 300 N on the top edge, B500B 6 mm; FrameForm I adds branching continuous bars
+  where the gaps between the 15 bars exceed the 10.5 cm longest straight bar, else most gaps
+  would get no straight bar). FrameForm II with the artistic term: field.texture's letter,
+  smoothed by a Gaussian art_sigma wide, attracts the nodes near it; the nodes slide along the
+  wall (surface_tol: at most 3 mm from its tangent planes) within a 5 cm move limit, so the
+  straight bars gather in the strokes while the rest of the frame stays regular. letter_density
+  measures it: the straight-bar density (length per area, Gaussian 5 cm) optimized / initial,
+  inside the letter against outside. Topology fixed (every bar kept), as frameform_wall_letter.
+inputs:
+  surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 90}}}
+  letter: {type: str, default: S}
+  w_art: {type: float, default: 1.0}
+  art_sigma: {type: float, default: 0.0}
+  move_limit: {type: float, default: 0.05}
+  surface_tol: {type: float, default: 0.003}
+  max_iter: {type: int, default: 300}
+nodes:
+  supports:
+    type: fem.supports
+    in: {mesh: $surface}
+    params: {preset: wall}
+  loads:
+    type: fem.loads
+    in: {mesh: $surface}
+    params: {preset: wall}
+  fem:
+    type: fem.shell
+    in: {mesh: $surface, supports: supports, loads: loads}
+    params: {thickness: 0.006}
+  stripes:
+    type: frame.stripes
+    in: {mesh: $surface, tensors: fem.stress_tensors, stress: fem.von_mises}
+    params: {principal: second}
+  decompose:
+    type: frame.decompose
+    in: {stripes: stripes.stripes}
+  parameterize:
+    type: frame.parameterize
+    in: {unit: decompose.units}
+    params: {n_u: 14, n_v: 19}
+  initialize:
+    type: frame.initialize
+    in: {param: parameterize}
+    params: {load: [0.0, 0.0, -300.0], diameter: 0.006, grade: B500B}
+  letter_field:
+    type: field.texture
+    in: {mesh: $surface}
+    params: {letter: $letter}
+  ff2:
+    type: frameform_optimize.yaml
+    in: {frames: initialize, target: $surface, art_field: letter_field}
+    params: {force: [0.0, 0.0, -300.0], w_art: $w_art, art_sigma: $art_sigma,
+             move_limit: $move_limit, surface_tol: $surface_tol, fixed_topology: true,
+             reach_box: [2.0, 2.0, 2.0], max_iter: $max_iter}
+  density:
+    type: frame.letter_density
+    in: {initial: ff2.initial, optimized: ff2.optimized, field: letter_field}
+outputs:
+  letter_field: letter_field
+  initial: ff2.initial
+  optimized: ff2.optimized
+  history: ff2.history
+  optimization: ff2.optimization
+  report: ff2.report
+  check: ff2.check
+  collapse_before: ff2.collapse_before
+  collapse_after: ff2.collapse_after
+  density: density.report
+  density_ratio: density.ratio

@@ -1,0 +1,153 @@
+"""The local straight-bar density (bar length per area, Gaussian kernel) and the letter metrics
+on synthetic frames with a known density, and the artistic attraction potential."""
+
+import numpy as np
+import pytest
+
+from fabflow.nodes.errors import KernelError
+from fabflow.nodes.frame.density import bar_density, letter_density_metrics
+from fabflow.nodes.frame.optimize import ArtPotential
+from fabflow.nodes.frame.types import Frame
+from fabflow.nodes.types import Mesh
+
+
+def _parallel(y: np.ndarray, x0: float = -0.6, x1: float = 0.6):
+    """Straight bars along x at heights y (z = 0)."""
+    A = np.c_[np.full(len(y), x0), y, np.zeros(len(y))]
+    B = np.c_[np.full(len(y), x1), y, np.zeros(len(y))]
+    return A, B
+
+
+def _grid_points(half: float, n: int) -> np.ndarray:
+    g = np.linspace(-half, half, n)
+    X, Y = np.meshgrid(g, g)
+    return np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+
+
+def test_parallel_bars_density_is_one_over_spacing():
+    # bars s apart: ρ = 1/s (Poisson summation: ripple 2 exp(-2π²σ²/s²) = 6e-9 for σ = s)
+    s = 0.05
+    A, B = _parallel(np.arange(-11, 12) * s, -0.5, 0.5)
+    X = _grid_points(0.2, 5)  # ≥ 5σ from the ends and the outermost bars
+    rho = bar_density(X, A, B, sigma=s)
+    assert np.allclose(rho, 1 / s, rtol=1e-6)
+    # σ = s/2: the ripple is 2 exp(-π²/2) = 1.4 % of the mean, largest on a bar
+    rho = bar_density(np.array([[0.0, 0.0, 0.0], [0.0, s / 2, 0.0]]), A, B, sigma=s / 2)
+    assert rho[0] / (1 / s) - 1 == pytest.approx(2 * np.exp(-np.pi**2 / 2), rel=1e-2)
+    assert rho[1] / (1 / s) - 1 == pytest.approx(-2 * np.exp(-np.pi**2 / 2), rel=1e-2)
+
+
+def test_single_bar_closed_form():
+    # one long bar: ρ at distance r = exp(-r²/2σ²)/(√(2π) σ) (the kernel's 6σ cut-off drops
+    # a mass of e^-18 = 1.5e-8)
+    A, B = np.array([[-1.0, 0, 0]]), np.array([[1.0, 0, 0]])
+    sig = 0.05
+    r = np.array([0.0, 0.03, 0.07])
+    rho = bar_density(np.c_[np.zeros(3), r, np.zeros(3)], A, B, sig)
+    assert np.allclose(rho, np.exp(-r**2 / (2 * sig**2)) / (np.sqrt(2 * np.pi) * sig),
+                       rtol=3e-8)
+
+
+def _frame(y_bars: np.ndarray) -> Frame:
+    """Straight bars along x at heights y_bars between two continuous bars at x = ±0.6."""
+    A, B = _parallel(y_bars)
+    n = len(y_bars)
+    P = np.r_[A, B]
+    order = np.argsort(y_bars)
+    chains = [order, n + order]
+    straight = np.c_[np.arange(n), n + np.arange(n)]
+    sup = np.zeros((2 * n, 6), bool)
+    sup[order[0]] = sup[n + order[0]] = True
+    return Frame.from_chains(P, chains, straight, diameter=0.006, supports=sup)
+
+
+def test_letter_metrics_on_a_known_density_change():
+    s = 0.05
+    y0 = np.arange(-16, 17) * s
+    # optimized: the bars with y > 0 twice as dense (spacing s/2), the rest unchanged
+    y1 = np.r_[y0[y0 <= 0], np.arange(1, 33) * s / 2]
+    X = _grid_points(0.3, 25)
+    # the "letter": y > 3σ (1), outside: y < -3σ (0), the blurred step between them (0.3):
+    # the ratio is 1 + Φ(y/σ) across the step, within 1 − Φ(3) = 1.3e-3 of 2 and 1 beyond 3σ
+    tex = np.where(X[:, 1] > 3 * s, 1.0, np.where(X[:, 1] < -3 * s, 0.0, 0.3))
+    m = letter_density_metrics(X, tex, _frame(y0), _frame(y1), sigma=s)
+    assert m["ratio_inside"] == pytest.approx(2.0, abs=1.5e-3)
+    assert m["ratio_outside"] == pytest.approx(1.0, abs=1.5e-3)
+    assert m["contrast"] > 1.95
+    assert m["pearson_log_ratio"] > 0.7  # (0.72: in the 0.3 band log(ratio) spans 0 ... log 2)
+    # the same frame twice: no contrast, and log(ratio) = 0 has no correlation
+    m0 = letter_density_metrics(X, tex, _frame(y0), _frame(y0), sigma=s)
+    assert m0["contrast"] == pytest.approx(1.0) and m0["pearson_log_ratio"] == 0.0
+    with pytest.raises(KernelError, match="texture values"):
+        letter_density_metrics(X, tex[:-1], _frame(y0), _frame(y1))
+    with pytest.raises(KernelError, match="inside the letter"):
+        letter_density_metrics(X, np.zeros(len(X)), _frame(y0), _frame(y1))
+
+
+def _plane(n: int = 31, half: float = 0.3) -> Mesh:
+    g = np.linspace(-half, half, n)
+    X, Y = np.meshgrid(g, g)
+    V = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), \
+        idx[1:, 1:].ravel()
+    return Mesh(V, np.r_[np.c_[a, b, d], np.c_[a, d, c]])
+
+
+def test_art_potential_is_a_local_smoothing_of_the_field():
+    mesh = _plane()
+    # a linear field is reproduced exactly away from the border (symmetric kernel)
+    s = 2.0 + 3.0 * mesh.vertices[:, 0]
+    pot = ArtPotential(mesh, s, sigma=0.03)
+    P = np.array([[0.0, 0.0, 0.0], [0.05, -0.04, 0.0], [0.1, 0.1, 0.002]])
+    phi, g = pot.value_grad(P)
+    assert np.allclose(phi, 2.0 + 3.0 * P[:, 0], atol=1e-9)
+    # ∇φ = 3 Var_w(x)/σ²: the kernel cut at 5σ loses (1 + 12.5) e^-12.5 = 5e-5 of the variance
+    assert np.allclose(g[:, 0], 3.0 * (1 - 13.5 * np.exp(-12.5)), rtol=1e-5)
+    assert np.allclose(g[:, 1], 0.0, atol=1e-6)
+    # a step: ∇φ points into the letter near its edge and vanishes a few σ away
+    step = (mesh.vertices[:, 0] > 0).astype(float)
+    pot = ArtPotential(mesh, step, sigma=0.02)
+    phi, g = pot.value_grad(np.array([[-0.01, 0, 0], [0.01, 0, 0], [-0.15, 0, 0],
+                                      [0.15, 0, 0]]))
+    assert g[0, 0] > 5 and g[1, 0] > 5
+    assert np.abs(g[2:]).max() < 1e-6 and phi[2] < 1e-6 and phi[3] > 1 - 1e-6
+    with pytest.raises(KernelError, match="one value per vertex"):
+        ArtPotential(mesh, step[:-1], sigma=0.02)
+
+
+def test_surface_rows_and_artistic_gradient_against_finite_differences():
+    import trimesh
+
+    from fabflow.nodes.frame.optimize import FrameProblem, OptParams
+    from fabflow.nodes.frame.types import stool_unit
+
+    f = stool_unit(3, 4, jitter=0.003, seed=1)
+    m = trimesh.creation.cylinder(radius=0.2, height=0.4, sections=64)
+    tgt = Mesh(m.vertices + [0, 0, 0.1], m.faces)  # a few large faces: sampled finer
+    s = np.sin(10 * tgt.vertices[:, 2])
+    off = dict(w_s_to_w=0.0, w_sparse=0.0, w_target=0.0, w_reg_length=0.0, w_reg_sine=0.0,
+               w_reg_cosine=0.0)
+    pr = FrameProblem(f, OptParams(**off, w_art=1.0, surface_tol=0.002, stress=False,
+                                   move_limit=0.02), tgt, s)
+    assert pr.m_surf == int((~f.support_mask.any(axis=1)).sum())
+    rng = np.random.default_rng(0)
+    z = pr.z0 + rng.uniform(-0.3, 0.3, pr.n) * (pr.ub > pr.lb)
+    r, c = pr.jacobianstructure()
+    J = np.zeros((pr.m, pr.n))
+    J[r, c] = pr.jacobian(z)
+    h = 1e-6
+    cols = rng.choice(np.flatnonzero(pr.ub > pr.lb), 10, replace=False)  # a sample of columns
+    E = np.eye(pr.n)[cols] * h
+    fd = np.array([(pr.constraints(z + e) - pr.constraints(z - e)) / (2 * h) for e in E]).T
+    rows = slice(pr.m - pr.m_surf, pr.m)
+    assert np.abs(J[rows][:, cols] - fd[rows]).max() < 1e-8 * np.abs(fd[rows]).max()
+    # the rows are the distances to the tangent planes: n·(p − q), the cylinder's radius here
+    P, _ = pr.design(z)
+    i = pr.surf_nodes
+    rad = np.linalg.norm(P[i, :2], axis=1)
+    assert np.allclose(np.abs(pr.constraints(z)[rows]), np.abs(rad - 0.2), atol=1e-3)
+    g = pr.gradient(z)
+    fd = np.array([(pr.objective(z + e) - pr.objective(z - e)) / (2 * h) for e in E])
+    assert pr.objective(z) != 0
+    assert np.abs(g[cols] - fd).max() < 1e-6 * np.abs(fd).max()
