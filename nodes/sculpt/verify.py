@@ -39,9 +39,10 @@ The workpiece is the stock as the robot would really leave it: the trajectory is
 its patches (``attrs['patch_of_sample']`` of ``sculpt.join``, else one patch); each patch is
 checked against the stock carved by the *accepted* patches before it (a voxel model carved by
 the same swept-loop removal as the preview), and only an accepted patch's cuts are carved. A
-refused patch is cut out of the trajectory with its reason; the motion across the gap (from
-the last accepted sample to the next patch's first) is verified like every other move, with a
-stop at the rest pose inserted when the direct move fails.
+refused patch is cut out of the trajectory with its reason; the motion into every patch
+(from the last accepted sample: the previous patch's last, or an earlier one across a refused
+patch, or the start pose) is verified with that patch like every other move, with a stop at
+the rest pose inserted when the direct move fails.
 """
 
 from __future__ import annotations
@@ -428,16 +429,17 @@ def verify_trajectory(robot, traj: Trajectory, stock_vertices, stock_faces,
     last = None  # index of the last accepted sample
     for run in runs:
         wp = _Dist([wp_mesh], cutoff)
-        # the move across from the last accepted sample (or from the start pose)
+        # the move across from the last accepted sample (or from the start pose): checked
+        # with this patch, also when the patch before was accepted (the transition between
+        # two patches belongs to no patch's own samples)
         need_start = last is None and run[0] != 0
         anchor = 0 if need_start else last
-        gap = need_start or (last is not None and last != run[0] - 1)
-        idx = np.concatenate([[anchor], run]) if gap else run
+        idx = np.concatenate([[anchor], run]) if anchor is not None else run
         fails, mins = _run_checks(robot, st, q[idx], lab[idx], pid[idx], xyz[idx],
                                   traj.times[idx], obst, wp, prof)
         fails = [(n, v, t, int(idx[min(i, len(idx) - 1)]), c) for n, v, t, i, c in fails]
         via_rest = False
-        if fails and gap:  # try the move across the gap through the rest pose
+        if fails and anchor is not None:  # try the move across through the rest pose
             rest = np.append(robot.q_rest[:6], q[anchor, 6])
             seg = np.vstack([q[anchor], rest, q[run]])
             sx = robot.kin(seg[:, :6]).tool[:, :3, 3]

@@ -189,3 +189,95 @@ def test_no_safe_patch_no_program(robot):
     with pytest.raises(KernelError, match="3-8 cm/s"):
         verify_trajectory(robot, tr, target.vertices, target.faces,
                           VerifySettings(cut_speed=0.5))
+
+
+def _layered_trajectory(rb, target, patches, turn_after_first, lift=0.06):
+    """rest -> per path: above its start (``lift``), down, cut along x, up, rest; ``patches``:
+    per patch a list of (y, depth below the top, x0, x1). After the first patch the turntable
+    turns by ``turn_after_first`` with the arm at rest (and back into the next patch)."""
+    rest = rb.q_rest[:6]
+    top = float(np.asarray(target.vertices)[:, 2].max())
+    rows, lab, pid, pos = [], [], [], []
+
+    def add(q, label, path, patch, theta=0.0):
+        rows.append(np.append(q, theta))
+        lab.append(label), pid.append(path), pos.append(patch)
+
+    add(rest, 0, -1, 0)
+    path = 0
+    for k, paths in enumerate(patches):
+        for y, depth, x0, x1 in paths:
+            tp = line_poses(target, y=y, z=top - depth, x0=x0, x1=x1, n=15, path=path, patch=k)
+            up = np.array([0, 0, lift])
+            P = np.vstack([tp.positions[:1] + up, tp.positions, tp.positions[-1:] + up])
+            Fr = np.concatenate([tp.frames[:1], tp.frames, tp.frames[-1:]])
+            q, feas = rb.ik_path(rb.to_world(P, 0.0), Fr, q_start=rest)
+            assert feas.all()
+            for s in np.linspace(0, 1, 8)[1:]:
+                add(rest + s * (q[0] - rest), 0, -1, k)
+            for s in np.linspace(0, 1, 6)[1:-1]:
+                add(q[0] + s * (q[1] - q[0]), 0, -1, k)
+            for qi in q[1:-1]:
+                add(qi, 2, path, k)
+            for s in np.linspace(0, 1, 6)[1:]:
+                add(q[-2] + s * (q[-1] - q[-2]), 0, -1, k)
+            for s in np.linspace(0, 1, 8)[1:]:
+                add(q[-1] + s * (rest - q[-1]), 0, -1, k)
+            path += 1
+        if k == 0:
+            add(rest, 0, -1, 0, turn_after_first)
+    Q = np.array(rows)
+    return Trajectory(Q, lab, pid, np.arange(len(Q)) * 0.1, np.ones(len(Q), bool),
+                      {"patch_of_sample": np.array(pos)})
+
+
+def test_refused_patch_leaves_its_clay_for_the_next_patches(robot):
+    """Patch 0 lowers a band of the slab by 6 mm (five passes); patch 1 cuts deep in the middle
+    of the band: its tool handle clears the clay only because patch 0 removed the band (alone
+    on the blank it comes 6.8 mm close, below the 10 mm margin). When patch 0 is refused (a
+    1 deg turntable turn, not a whole 1.8 deg step), its cuts are not made, so patch 1 must be
+    refused too; a patch elsewhere (2) stays in the program."""
+    target = slab(height=0.06)
+    band = [(y, 0.006, -0.055, 0.055) for y in (-0.02, -0.01, 0.0, 0.01, 0.02)]
+    deep = [(0.0, 0.032, -0.03, 0.03)]
+    other = [(-0.055, 0.003, -0.03, 0.03)]
+    ok = _layered_trajectory(robot, target, [band, deep, other], np.deg2rad(1.8))
+    ver = verify_trajectory(robot, ok, target.vertices, target.faces)
+    assert [v.passed for v in ver.verdicts] == [True, True, True]
+    with_band = ver.verdicts[1].figures["min_tool_workpiece"]
+    # the same deep patch on the uncut blank: too close
+    alone = _layered_trajectory(robot, target, [deep, other], 0.0)
+    v_alone = verify_trajectory(robot, alone, target.vertices, target.faces).verdicts
+    assert [v.passed for v in v_alone] == [False, True]
+    assert v_alone[0].figures["min_tool_workpiece"] < with_band - 0.003
+    # patch 0 refused: patch 1 is checked against the blank as it really is
+    bad = _layered_trajectory(robot, target, [band, deep, other], np.deg2rad(1.0))
+    ver2 = verify_trajectory(robot, bad, target.vertices, target.faces)
+    assert [v.passed for v in ver2.verdicts] == [False, False, True]
+    assert "turntable_steps" in " ".join(ver2.verdicts[0].reasons)
+    assert "tool_workpiece" in " ".join(ver2.verdicts[1].reasons)
+    np.testing.assert_allclose(ver2.verdicts[1].figures["min_tool_workpiece"],
+                               v_alone[0].figures["min_tool_workpiece"], atol=1e-9)
+    # nothing of patches 0 and 1 is exported
+    src = ver2.trajectory.attrs["source_sample"]
+    pos = bad.attrs["patch_of_sample"]
+    assert set(pos[src[src >= 0]]) <= {0, 2}
+    assert not np.any((pos[src[src >= 0]] == 0) & (bad.labels[src[src >= 0]] != 0))
+
+
+def test_move_between_two_accepted_patches_is_checked(robot):
+    """The move from patch 0's last sample into patch 1's first belongs to neither patch's own
+    samples; a 1 deg turntable turn there (not a whole step) refuses patch 1."""
+    target = slab()
+    tr = _trajectory(robot, target, depths=(0.0, 0.0), ys=(-0.03, 0.03))
+    pos = tr.attrs["patch_of_sample"]
+    q = tr.q.copy()
+    q[np.flatnonzero(pos == 1)[0]:, 6] += np.deg2rad(1.0)
+    ver = verify_trajectory(robot, Trajectory(q, tr.labels, tr.path_id, tr.times, tr.safe,
+                                              tr.attrs), target.vertices, target.faces)
+    assert [v.passed for v in ver.verdicts] == [True, False]
+    assert "turntable_steps" in " ".join(ver.verdicts[1].reasons)
+    q[np.flatnonzero(pos == 1)[0]:, 6] += np.deg2rad(0.8)  # 1.8 deg: a whole step, accepted
+    ver = verify_trajectory(robot, Trajectory(q, tr.labels, tr.path_id, tr.times, tr.safe,
+                                              tr.attrs), target.vertices, target.faces)
+    assert [v.passed for v in ver.verdicts] == [True, True]
