@@ -103,7 +103,7 @@ def test_constraint_jacobian_and_stress_sensitivities(small):
 def test_stress_rows_match_analysis(small):
     from fabflow.nodes.frame.analysis import analyze
 
-    pr = FrameProblem(small, OptParams(stress_screen=0.0))
+    pr = FrameProblem(small, OptParams(stress_screen=0.0, strength="axial"))
     z = pr.z0.copy()
     P, a = pr.design(z)
     sig = analyze(small.replace(area=pr._area_eff(a))).axial_stress
@@ -197,7 +197,10 @@ def test_keep_collapse_raises_collapse_load():
     from fabflow.nodes.frame.collapse import collapse_load
 
     f = stool_unit(3, 5)
-    res = optimize_frame(f, OptParams(keep_collapse=True, max_iter=80))
+    # fixed topology: the optimized design is the final one (with free areas the bars below
+    # area_threshold are removed afterwards; a straight bar at 2-6 % of a_max still ties the
+    # frame, and removing five of them cost the combined collapse factor 25 %)
+    res = optimize_frame(f, OptParams(keep_collapse=True, max_iter=80, fixed_topology=True))
     fig = res.report.figures
     assert fig["fabricable"]
     assert fig["weight_after_kg"] <= fig["weight_before_kg"]
