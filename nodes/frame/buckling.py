@@ -35,7 +35,7 @@ from .strength import end_forces_local
 from .types import Frame
 
 __all__ = ["geometric_matrices", "axial_forces", "GlobalBuckling", "buckling_eigen",
-           "global_buckling", "DENSE_BELOW"]
+           "global_buckling", "interface_stiffness", "DENSE_BELOW"]
 
 #: free-DOF count below which the eigenproblem is solved densely (exact, no ARPACK tolerance)
 DENSE_BELOW = 200
@@ -118,10 +118,34 @@ def buckling_eigen(K: sp.spmatrix, Kg: sp.spmatrix, free: np.ndarray, lu=None,
     return mu, full, method
 
 
+def interface_stiffness(frame: Frame) -> sp.csr_matrix | None:
+    """The neighbours' condensed stiffness S at a unit's cut DOFs (units from
+    ``frame.unit_loads``: ``attrs['interface_dofs']``, ``attrs['interface_stiffness']``) as a
+    (6k, 6k) matrix, or None for a frame that is not such a unit."""
+    D = np.asarray(frame.attrs.get("interface_dofs", []), np.int64).reshape(-1)
+    if not D.size or "interface_stiffness" not in frame.attrs:
+        return None
+    S = np.asarray(frame.attrs["interface_stiffness"], float)
+    n = 6 * frame.n_nodes
+    if S.shape != (D.size, D.size) or D.min() < 0 or D.max() >= n:
+        raise KernelError(f"attrs['interface_stiffness'] is {S.shape} for {D.size} interface "
+                          f"DOFs (0..{n - 1}): take the units from frame.unit_loads")
+    r, c = np.meshgrid(D, D, indexing="ij")
+    return sp.coo_matrix((S.ravel(), (r.ravel(), c.ravel())), shape=(n, n)).tocsr()
+
+
 def global_buckling(frame: Frame, nodes: np.ndarray | None = None,
                     area: np.ndarray | None = None, loads: np.ndarray | None = None,
-                    sol=None, dense_below: int = DENSE_BELOW) -> GlobalBuckling:
-    """Linear (eigenvalue) buckling factor of the whole frame under its loads (or ``loads``)."""
+                    sol=None, dense_below: int = DENSE_BELOW,
+                    interface: bool = True) -> GlobalBuckling:
+    """Linear (eigenvalue) buckling factor of the whole frame under its loads (or ``loads``).
+
+    A unit from ``frame.unit_loads`` is analysed with its neighbours' forces frozen at the
+    cuts; alone, its cut edges would be free to buckle (a stool unit's top corners did, at
+    λ ≈ 0.5 against 10.6 for the whole stool). With ``interface`` (default) the neighbours'
+    condensed linear stiffness S is added to K at the cut DOFs, so the unit buckles as a part
+    of the structure (the neighbours' own geometric softening is left out: close to the whole's
+    λ when the rest is far from buckling)."""
     P = frame.nodes if nodes is None else np.asarray(nodes, float)
     if sol is None:
         sol = solve_frame(frame, nodes=P, area=area, loads=loads)
@@ -129,7 +153,9 @@ def global_buckling(frame: Frame, nodes: np.ndarray | None = None,
     bars = frame.bars
     G = geometric_matrices(P[bars[:, 0]], P[bars[:, 1]], sol.area)
     Kg = assemble(N[:, None, None] * G, bars, frame.n_nodes)
-    mu, ph, method = buckling_eigen(sol.K, Kg, sol.free, sol.lu, dense_below)
+    S = interface_stiffness(frame) if interface else None
+    K, lu = (sol.K, sol.lu) if S is None else (sol.K + S, None)
+    mu, ph, method = buckling_eigen(K, Kg, sol.free, lu, dense_below)
     if not mu > 1e-12:  # λ above 1e12 × the design load: no compression that matters
         return GlobalBuckling(float("inf"), mu, np.zeros((frame.n_nodes, 6)),
                               int(sol.free.sum()), method)

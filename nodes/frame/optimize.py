@@ -776,13 +776,23 @@ class FrameProblem:
     def _global_state(self, st):
         """Cached global buckling (μ = 1/λ, φ) at the design load of the current design."""
         if st.get("gb") is None:
-            from .buckling import axial_forces, buckling_eigen, geometric_matrices
+            from .buckling import (
+                axial_forces,
+                buckling_eigen,
+                geometric_matrices,
+                interface_stiffness,
+            )
 
             P, bars = st["P"], self.frame.bars
             N = axial_forces(self.frame, st["sol"], P)
             Gm = geometric_matrices(P[bars[:, 0]], P[bars[:, 1]], st["ae"])
             Kg = assemble(N[:, None, None] * Gm, bars, self.k)
-            mu, ph, _ = buckling_eigen(st["sol"].K, Kg, st["sol"].free, st["sol"].lu)
+            # a unit: the neighbours' condensed stiffness at the cuts (constant in z)
+            if not hasattr(self, "_S_iface"):
+                self._S_iface = interface_stiffness(self.frame)
+            S = self._S_iface
+            K, lu = (st["sol"].K, st["sol"].lu) if S is None else (st["sol"].K + S, None)
+            mu, ph, _ = buckling_eigen(K, Kg, st["sol"].free, lu)
             st["gb"] = (mu, ph)
         return st["gb"]
 

@@ -178,3 +178,39 @@ def test_global_buckling_matches_corotational_opensees():
     Pcr = opensees_southwell(L, d, 24, lam)
     assert Pcr == pytest.approx(lam, rel=0.02)
     assert Pcr == pytest.approx(lam, rel=5e-3)  # what it really is
+
+
+def test_units_buckle_with_their_neighbours_stiffness():
+    """A unit from frame.unit_loads carries its neighbours' forces frozen at the cuts; alone
+    its cut edge is free and buckles early (here 1.06 against 4.73 for the whole). With the
+    neighbours' condensed stiffness S at the cut DOFs the unit's λ bounds the whole's from
+    above (same bar forces; only the neighbours' own geometric softening is left out)."""
+    from fabflow.nodes.frame.optimize import FrameProblem, OptParams
+    from fabflow.nodes.frame.unit_loads import unit_loads
+    from tests.nodes.frame.test_unit_loads import _grid, _split
+
+    g = _grid()
+    idx = np.arange(g.n_nodes).reshape(6, 7)
+    units = _split(g, [set(idx[:3].ravel()), set(idx[2:].ravel())])
+    res = unit_loads(units, [0.0, -300.0, -50.0], load_at="highest", load_axis="y",
+                     support_axis="y")
+    lw = global_buckling(res.whole).factor
+    alone = [global_buckling(u, interface=False).factor for u in res.units]
+    held = [global_buckling(u).factor for u in res.units]
+    assert min(alone) < 0.5 * lw
+    assert all(h >= lw * (1 - 1e-9) for h in held) and min(held) < 1.5 * lw
+    # the optimizer's global row uses the same stiffness: μ·lf − 1 with μ = 1/λ_held
+    up = res.units[1]
+    pr = FrameProblem(up, OptParams(load_factor=1.0, interface_tol=0.0))
+    # (rel 1e-5: the optimizer analyses straight bars with a + 1e-6 a_max)
+    assert pr._stress_rows(pr.z0)[-1] + 1 == pytest.approx(1 / held[1], rel=1e-5)
+    rng = np.random.default_rng(2)
+    free = np.flatnonzero(pr.ub[:3 * pr.k] > pr.lb[:3 * pr.k])
+    z = np.clip(pr.z0 + 0.2 * rng.uniform(-1, 1, pr.n), pr.lb, pr.ub)
+    h = 1e-4
+    for i in rng.choice(free, 4, replace=False):
+        zp, zm = z.copy(), z.copy()
+        zp[i] += h
+        zm[i] -= h
+        fd = (pr._stress_rows(zp)[-1] - pr._stress_rows(zm)[-1]) / (2 * h)
+        assert pr.stress_jacobian(z)[-1, i] == pytest.approx(fd, rel=1e-5, abs=1e-8)
