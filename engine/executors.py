@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 import os
+import pickle
 import threading
 import time
 import traceback
@@ -159,7 +160,13 @@ def _worker_main(conn: Connection, owner: int | None = None) -> None:
             return
         if msg is None:
             return
-        tid, task = msg
+        tid, blob = msg
+        try:  # e.g. the node's module is not importable in this process
+            task = pickle.loads(blob)
+        except Exception as exc:  # noqa: BLE001 - reported as the task's failure
+            conn.send(("error", tid, TaskFailed(
+                f"the worker process could not load the task: {type(exc).__name__}: {exc}")))
+            continue
 
         def progress(f: float, m: str | None, tid=tid) -> None:
             conn.send(("progress", tid, f, m))
@@ -279,7 +286,7 @@ class ProcessExecutor(Executor):
                     continue
                 w = self._idle.pop()
                 try:
-                    w.conn.send((tid, task))
+                    w.conn.send((tid, pickle.dumps(task, protocol=pickle.HIGHEST_PROTOCOL)))
                 except Exception as exc:  # unpicklable task
                     self._idle.append(w)
                     self._jobs.pop(tid, None)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import random
 import signal
+import sys
 import textwrap
 import time
 from concurrent.futures import Future
@@ -114,3 +115,23 @@ def test_a_dead_dispatcher_is_detected_and_replaced():
         ex._closed = False  # ... but keep the pool open: submit notices and restarts it
         assert ex.submit(task(2)).result(30).value == 2.0
         assert ex.dispatcher_restarts == 1
+
+
+def test_a_task_the_worker_cannot_load_fails_with_the_reason():
+    """A node function whose module the worker cannot import: the task fails with the
+    ImportError, the worker lives on (it used to die with exit code 1, every task alike)."""
+    import types
+
+    mod = types.ModuleType("fabflow_no_such_module")
+    exec("def f():\n    return 1\n", mod.__dict__)
+    sys.modules["fabflow_no_such_module"] = mod
+    try:
+        with ProcessExecutor(1) as ex:
+            fut = ex.submit(Task("x", "x", mod.f, (), {}, False))
+            with pytest.raises(TaskFailed, match="the worker process could not load the task: "
+                                                 "ModuleNotFoundError"):
+                fut.result(30)
+            pid = ex.submit(Task("w", "w", whoami, (), {}, False)).result(30).value
+            assert pid == ex.submit(Task("w2", "w", whoami, (), {}, False)).result(30).value
+    finally:
+        del sys.modules["fabflow_no_such_module"]
