@@ -42,7 +42,10 @@ change topology (it only removes straight bars).
 
 Stress rows (:func:`stress_rows`) need an analysis: ``|σ|/σ_y − 1`` and buckling
 ``(−σ − σ_cr)/σ_y`` with ``σ_cr = π² E I_ref / (a_ref (K l)²)``, ``I_ref = a_ref²/(4π)``,
-``a_ref = a_max`` for straight bars and the bar's own area for continuous segments.
+``a_ref = a_max`` for straight bars and the bar's own area for continuous segments. These are
+the thesis's axial rules (``strength="axial"``); :func:`check_report` checks by default the
+combined ones (``strength="combined"``: von Mises with bending at both bar ends, member and
+global buckling; :func:`_strength_checks`).
 """
 
 from __future__ import annotations

@@ -50,6 +50,15 @@ conservative by at most log(3b)/ρ; ρ = ``ks_rho``). The KS gradient costs one 
 so the Jacobian stays cheap; per-bar rows cost one adjoint each. Stresses are evaluated at
 ``load_factor`` × the design load (``keep_collapse``: at least the initial collapse factor
 + ``collapse_margin``, so the collapse load cannot fall).
+That is ``strength="axial"`` (the thesis's rows). The default ``strength="combined"``
+(:mod:`strength`, :mod:`buckling`) has per critical bar three rows ≤ 0: von Mises at each end
+/σ_y − 1 (|N|/A + the moment amplified by 1/(1 − N_c/N_cr) over W, torsion; the stresses of
+the reference section a_ref with the analysed strains, like the axial σ) and Euler member
+buckling; a KS row over all 3b; and with ``global_buckling`` one row ``lf/λ − 1 ≤ 0`` on the
+global buckling factor λ at the design load (written ``lf·μ − 1``, μ = 1/λ the largest
+eigenvalue of −K_g φ = μ K φ, smooth also for a tension-only frame; dμ = −μ φᵀdKφ − φᵀdK_gφ
+with K_g depending on u through the bar forces: one more adjoint). The collapse factor that
+``keep_collapse`` keeps is then the combined one.
 
 Interface rows (units from ``frame.unit_loads``, which carry ``interface_dofs`` and the other
 units' condensed stiffness ``interface_stiffness`` S): ``−tol ≤ (S (u_B − u⁰_B))_i / F_ref ≤
