@@ -34,7 +34,7 @@ inputs:
   plan_stride: {type: int, default: 3, description: "plan every n-th sample of each toolpath"}
   plan_max_samples: {type: int, default: 350, description: "per patch, thin further to about this many samples (0: off)"}
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
-  stock_shape: {type: str, default: offset, description: "offset (target grown by stock_margin) | box"}
+  stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset; here: offset) | offset (target grown by stock_margin) | box"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
   sim_voxel: {type: float, default: 0.0015, description: "voxel of the carved preview, metres"}
   strokes:

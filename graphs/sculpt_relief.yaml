@@ -11,7 +11,8 @@ description: >
   strokes of (b) plus one in the right eye hollow, which becomes a patch of its own.
   RobotSculptor II runs on style (d): sculpt.select picks `plan_patches` (default the eye, then
   the nose) and thins them by `plan_stride`; sculpt.plan_sequence plans them in that order
-  against a clay blank (sculpt.stock: the relief's bounding box + `stock_margin`), carving the
+  against a clay blank (sculpt.stock shape auto: the relief grown by `stock_margin`, a block would
+  leave up to 33 mm of clay over the low rim), carving the
   blank after each patch; sculpt.join chains the trajectories into one program (sculpt.urscript)
   and one carved preview (sculpt.simulate: deviation heat map); sculpt.report gives one report
   per planned patch (clearance per link pair, joint margins, time, iterations, coverage and
@@ -35,7 +36,7 @@ inputs:
     description: "style (d) patches to plan, in planning order (5 = right eye, 0 = nose; 0..5)"
   plan_stride: {type: int, default: 1, description: "plan every n-th sample of each toolpath"}
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
-  stock_shape: {type: str, default: box, description: "box (bounding-box blank) | offset (target grown by stock_margin)"}
+  stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset; here: offset) | box (bounding-box block) | offset (target grown by stock_margin)"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
   sim_voxel: {type: float, default: 0.001, description: "voxel of the carved preview, metres"}
 nodes:

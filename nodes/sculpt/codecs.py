@@ -20,6 +20,11 @@ reading a written file gives a value equal to the one written (the round-trip te
   face-coloured PLY.
 * ``StylePreview``: JSON summary, the full value beside it (``<name>.value.npz``, its wire
   encoding); picture: the style (PNG).
+* ``DeviationField`` (sculpt.simulate's ``deviation``): ``.npz`` like a ScalarField plus its
+  tolerance; pictures: the carved surface coloured by the signed deviation in a diverging
+  colour map over a symmetric range with a legend in mm (over-/under-cut labelled), and a PLY
+  of the carved surface with the same vertex colours and the deviation (mm) as each vertex's
+  ``quality`` (MeshLab, CloudCompare, Rhino read both).
 """
 
 from __future__ import annotations
@@ -39,13 +44,21 @@ from fabflow.engine.types import (
     register_picture,
     to_wire,
 )
-from fabflow.nodes.codecs import read_mesh, write_mesh
+from fabflow.nodes.codecs import (
+    array_text,
+    mesh_arrays,
+    mesh_from_arrays,
+    read_mesh,
+    text_array,
+    write_mesh,
+)
 from fabflow.nodes.types import Mesh
 from fabflow.nodes.viz import render
 
 from .decompose import _PALETTE, patch_colors
 from .types import (
     SEGMENT_LABELS,
+    DeviationField,
     LoopTool,
     PatchLayout,
     RobotCell,
@@ -374,6 +387,86 @@ def _preview_picture(pv: StylePreview, stem: Path) -> list[Path]:
 
 
 # ---------------------------------------------------------------------------------------------
+# DeviationField
+_NICE_MM = (0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0, 100.0, 200.0, 500.0)
+_DEVIATION_CMAP = "RdBu_r"  # red: clay left (under-cut), white: on target, blue: over-cut
+
+
+def _write_deviation(f: DeviationField, path: Path) -> list[Path]:
+    np.savez(path, values=np.asarray(f.values, float), location=text_array(f.location),
+             name=text_array(f.name), tolerance=np.float64(f.tolerance), **mesh_arrays(f.mesh))
+    return [Path(path)]
+
+
+def _read_deviation(path: Path) -> DeviationField:
+    with np.load(path, allow_pickle=False) as d:
+        return DeviationField(np.array(d["values"]), array_text(d["location"]),
+                              mesh_from_arrays(d), array_text(d["name"]), float(d["tolerance"]))
+
+
+def deviation_limit(d_mm: np.ndarray, tol_mm: float) -> float:
+    """Half-range (mm) of the symmetric colour scale: the smallest of 0.5, 1, 2, 3, 5, 10, ...
+    mm covering 98 % of |deviation| and at least twice the tolerance (beyond it the bar's
+    arrows)."""
+    a = np.abs(d_mm[np.isfinite(d_mm)])
+    need = max(float(np.percentile(a, 98)) if a.size else 0.0, 2.0 * tol_mm, 0.5)
+    return next((v for v in _NICE_MM if v >= need - 1e-9), float(np.ceil(need)))
+
+
+def _vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    w = np.zeros(len(V))
+    for k in range(3):
+        np.add.at(w, F[:, k], a / 3)
+    return w
+
+
+def _deviation_pictures(f: DeviationField, stem: Path) -> list[Path]:
+    """The carved surface coloured by the signed deviation (mm) over a symmetric range, with
+    the legend; the PLY with the same vertex colours and the deviation as vertex quality."""
+    import trimesh
+
+    stem = Path(stem)
+    if f.mesh is None or f.mesh.n_faces == 0:
+        return []
+    V, F = np.asarray(f.mesh.vertices, float), np.asarray(f.mesh.faces, np.int64)
+    d = np.asarray(f.values, float).ravel() * 1000.0
+    if len(d) != len(V):
+        log.warning("DeviationField: %d values for %d vertices", len(d), len(V))
+        return []
+    tol = float(f.tolerance) * 1000.0
+    L = deviation_limit(d, tol)
+    w = _vertex_areas(V, F)
+    ok = np.isfinite(d)
+    within = float(w[ok & (np.abs(d) <= tol)].sum() / max(w[ok].sum(), 1e-300))
+    ticks = sorted({-L, -L / 2, 0.0, L / 2, L} | ({-tol, tol} if 0 < tol < L / 2 else set()))
+    title = (f"carved clay vs target: {100 * within:.0f} % of the surface within "
+             f"\u00b1{tol:g} mm; deviation {np.nanmin(d):+.1f} .. {np.nanmax(d):+.1f} mm")
+    bar = {"label": "signed deviation from the target (mm)", "ticks": ticks,
+           "ticklabels": [f"{t:+g}" if t else "0" for t in ticks],
+           "extend": "both" if np.nanmax(np.abs(d)) > L else "neither",
+           "ends": ("over-cut\n(cut into the target)", "under-cut\n(clay left)")}
+    png, ply = stem.with_suffix(".png"), stem.with_suffix(".ply")
+    out = []
+    try:
+        out.append(render.mesh_png(png, V, F, vertex_values=d, cmap=_DEVIATION_CMAP,
+                                   clim=(-L, L), title=title, colorbar=bar))
+    except Exception:  # a picture must never break writing the data
+        log.warning("DeviationField: could not draw %s", png, exc_info=True)
+    try:
+        rgba, _ = render.values_to_rgba(d, _DEVIATION_CMAP, (-L, L))
+        tm = trimesh.Trimesh(V, F, vertex_colors=np.clip(np.round(rgba * 255), 0, 255)
+                             .astype(np.uint8), process=False, validate=False)
+        tm.vertex_attributes["quality"] = np.where(ok, d, np.nan).astype(np.float32)
+        ply.write_bytes(trimesh.exchange.ply.export_ply(tm, encoding="binary",
+                                                        vertex_normal=False))
+        out.append(ply)
+    except Exception:  # a picture must never break writing the data
+        log.warning("DeviationField: could not write %s", ply, exc_info=True)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
 # examples (small, typical values for the round-trip test)
 def _example_mesh() -> Mesh:
     V = np.array([[0, 0, 0], [0.02, 0, 0], [0.02, 0.02, 0.005], [0, 0.02, 0.002]], float)
@@ -445,3 +538,8 @@ register_example(RobotCell, _example_cell)
 register_example(URScriptPrograms, _example_programs)
 register_example(PatchLayout, _example_layout)
 register_example(StylePreview, _example_preview)
+register_codec(DeviationField, ".npz", _write_deviation, _read_deviation)
+register_picture(DeviationField, _deviation_pictures)
+register_example(DeviationField, lambda: DeviationField(
+    np.array([0.001, -0.002, 0.0, 0.0005]), "vertex", _example_mesh(), "signed deviation (m)",
+    0.001))

@@ -35,7 +35,7 @@ from .decompose import PatchLayout
 from .preview import StylePreview
 from .robot import cell_model
 from .stock import stock_mesh
-from .types import LoopTool, RobotCell, ToolPoses, Trajectory, URScriptPrograms
+from .types import DeviationField, LoopTool, RobotCell, ToolPoses, Trajectory, URScriptPrograms
 
 __all__ = ["decompose", "toolpaths", "tool_frames", "DecomposeOutput", "ToolpathsOutput",
            "PatchLayout", "StylePreview", "preview", "PATH_ID_STRIDE", "tool", "robot", "plan",
@@ -569,11 +569,11 @@ def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mes
 @dataclasses.dataclass
 class SimulateOutput:
     carved: Mesh
-    deviation: ScalarField
+    deviation: DeviationField
     report: Report
 
 
-@node("sculpt.simulate", version=2)
+@node("sculpt.simulate", version=3)
 def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh = None,
              program: URScriptPrograms = None, *,
              voxel: Annotated[float, Range(1e-4, 0.02)] = 0.001,
@@ -582,7 +582,9 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
              ctx: Context | None = None) -> SimulateOutput:
     """Material removal by the swept loop on a voxel model of the stock (object frame), the
     carved surface, and its deviation from the target (RMS, Hausdorff both ways, over-/under-
-    cut, coverage); the deviation field's PNG is the heat map.
+    cut, coverage). The deviation (a DeviationField on the carved surface) is written as the
+    carved clay coloured by the signed deviation (diverging colours, symmetric range, legend in
+    mm: red = clay left, blue = cut too deep) and as a PLY with those vertex colours.
 
     Pieces the loop cuts free (voxel components not connected to the base) fall off: they are
     removed and their volume reported (falls_off_volume). The carved surface is the marching
@@ -638,7 +640,8 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
             figs["overcut_volume"] = float(MeshDistance(target.vertices, target.faces)
                                            .inside(rem_c).sum()) * voxel ** 3 \
                 if len(rem_c) else 0.0
-    dev = ScalarField(values, "vertex", carved, name="signed deviation (m)")
+    dev = DeviationField(values, "vertex", carved, name="signed deviation (m)",
+                         tolerance=coverage_tol)
     return SimulateOutput(carved, dev, Report("simulate", figs, {}))
 
 
@@ -827,28 +830,40 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
 
 # ---------------------------------------------------------------------------------------------
 # stock and initial-vs-planned evidence
-@node("sculpt.stock", version=1)
-def stock(target: Mesh, *, shape: Literal["offset", "box"] = "offset",
+@node("sculpt.stock", version=2)
+def stock(target: Mesh, *, shape: Literal["auto", "offset", "box"] = "auto",
           margin: Annotated[float, Range(0.0, 0.1)] = 0.004,
+          max_layer: Annotated[float, Range(0.001, 0.1)] = 0.01,
           floor: bool = True, ctx: Context | None = None) -> Mesh:
     """The clay blank around the target (object frame), for sculpt.plan_sequence /
     sculpt.simulate / sculpt.report.
 
     shape: offset (the target grown by `margin` along its vertex normals: a roughed blank from
-        which one pass of the loop removes about `margin`) or box (bounding-box slab grown by
+        which one pass of the loop removes about `margin`), box (bounding-box block grown by
         `margin`: a loop tool cannot remove a thick slab in one pass, expect under-cut and
-        excluded paths where the handle would enter it)
+        excluded paths where the handle would enter it) or auto: the block when the thickest
+        clay it leaves over the target (along the target's normals, floor excluded) is at most
+        `max_layer`, else the offset blank; the blank's name says which and why
     margin: metres
+    max_layer: metres; the clay one pass of the loop takes off (its depth), for shape=auto
     floor: keep the stock's bottom on the target's lowest point (the turntable top)
     """
+    from .stock import choose_shape
+
     if target.n_faces == 0:
         raise NodeError("sculpt.stock: the target mesh has no faces")
     if not target.trimesh.is_watertight:
         raise NodeError("sculpt.stock: the target must be a closed (watertight) mesh so that "
                         "its stock is; repair it (e.g. mesh.remesh) or close its base")
     with kernel_errors():
+        why = ""
+        if shape == "auto":
+            shape, layer = choose_shape(target.vertices, target.faces, margin, max_layer,
+                                        floor)
+            why = (f", auto: a block leaves up to {layer * 1000:.1f} mm "
+                   f"{'<=' if shape == 'box' else '>'} {max_layer * 1000:.1f} mm")
         V, F = stock_mesh(target.vertices, target.faces, shape, margin, floor)
-    return Mesh(V, F, name=f"stock ({shape}, {margin * 1000:.1f} mm)")
+    return Mesh(V, F, name=f"stock ({shape}, {margin * 1000:.1f} mm{why})")
 
 
 @node("sculpt.initial_check", version=1)

@@ -26,10 +26,10 @@ import dataclasses
 import numpy as np
 
 from fabflow.engine.types import PortType
-from fabflow.nodes.types import Mesh
+from fabflow.nodes.types import Mesh, ScalarField
 
 __all__ = ["ToolPoses", "LoopTool", "Trajectory", "RobotCell", "URScriptPrograms", "PatchLayout",
-           "StylePreview", "SEGMENT_LABELS"]
+           "StylePreview", "DeviationField", "SEGMENT_LABELS"]
 
 #: segment labels of trajectory samples (Trajectory.labels holds their indices)
 SEGMENT_LABELS = ("free", "inter", "cut")
@@ -253,3 +253,15 @@ class StylePreview(PortType):
     title: str = ""
     view: tuple = (50.0, -70.0)
     summary: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DeviationField(ScalarField):
+    """The signed deviation (m) of a carved surface from its target, one value per vertex of
+    the carved surface (``mesh``): positive where clay is left outside the target (under-cut),
+    negative where the cut went into it (over-cut). ``tolerance`` (m): the coverage tolerance,
+    marked on the picture's legend. A ScalarField everywhere one is taken; its picture is the
+    carved clay in a diverging colour map with a legend in mm, beside a PLY with the same
+    vertex colours and the deviation (mm) as the vertex quality."""
+
+    tolerance: float = 0.001

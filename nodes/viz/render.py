@@ -17,7 +17,7 @@ rendering is safe in worker processes and threads.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -364,15 +364,28 @@ def _draw_points(ax: Any, P: np.ndarray) -> None:
 
 
 def _finish(fig: Figure, ax: Any, lo: np.ndarray, hi: np.ndarray,
-            mappable: ScalarMappable | None, title: str | None) -> None:
-    """Equal axes over [lo, hi], labels, colour bar and title."""
+            mappable: ScalarMappable | None, title: str | None,
+            colorbar: Mapping[str, Any] | None = None) -> None:
+    """Equal axes over [lo, hi], labels, colour bar (options: see :func:`mesh_png`) and
+    title."""
     _equal_axes(ax, lo, hi)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     ax.set_zlabel("z")
     ax.tick_params(labelsize=7)
     if mappable is not None:
-        fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.08)
+        cb_opts = dict(colorbar or {})
+        cb = fig.colorbar(mappable, ax=ax, shrink=0.7, pad=0.08,
+                          extend=cb_opts.get("extend", "neither"))
+        if "ticks" in cb_opts:
+            cb.set_ticks(list(cb_opts["ticks"]))
+            if "ticklabels" in cb_opts:
+                cb.set_ticklabels(list(cb_opts["ticklabels"]))
+        if cb_opts.get("label"):
+            cb.set_label(str(cb_opts["label"]))
+        for y, text in zip((-0.09, 1.09), cb_opts.get("ends", ()), strict=False):
+            cb.ax.text(0.5, y, str(text), transform=cb.ax.transAxes, ha="center",
+                       va="center", fontsize=9)
     if title:
         ax.set_title(str(title))
     fig.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=0.95)
@@ -385,7 +398,8 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
              lines: Sequence[Any] | None = None, line_colors: Any = None,
              arrows: tuple[Any, Any] | None = None, points: Any = None,
              title: str | None = None, view: tuple[float, float] | None = None,
-             clim: Sequence[float] | None = None) -> Path:
+             clim: Sequence[float] | None = None,
+             colorbar: Mapping[str, Any] | None = None) -> Path:
     """Render a triangle mesh to a 1000 x 800 PNG and return its path.
 
     vertices (n, 3), faces (m, 3): the mesh (either may be empty: then only lines/points).
@@ -397,7 +411,9 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     per line (mapped through ``cmap``). arrows: (origins (k, 3), vectors (k, 3)); drawn with
     their relative lengths, scaled so that they read at the mesh's size; subsampled to
     ~1500. points: (k, 3), drawn on top. view: (elevation, azimuth) in degrees (default
-    :data:`DEFAULT_VIEW`). Lines beyond 200k points are subsampled.
+    :data:`DEFAULT_VIEW`). Lines beyond 200k points are subsampled. colorbar: options of the
+    colour bar: ``label``, ``ticks`` (values) with ``ticklabels``, ``extend`` ('both', 'min',
+    'max': arrows for values beyond ``clim``), ``ends`` ((text below, text above) the bar).
     """
     elev, azim = view if view is not None else DEFAULT_VIEW
     V = _as_points(vertices)
@@ -446,7 +462,7 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     if arrow_pts:
         lo2, hi2 = _bounds(*arrow_pts)
         lo, hi = np.minimum(lo, lo2), np.maximum(hi, hi2)
-    _finish(fig, ax, lo, hi, mappable, title)
+    _finish(fig, ax, lo, hi, mappable, title, colorbar)
     return _save(fig, Path(path))
 
 

@@ -105,3 +105,35 @@ def test_islands_fall_off():
     assert fell == pytest.approx(27 * 1e-9)
     assert st.occ[7, 7, 11] and not st.occ[15, 15, 11]
     assert st.occ.sum() == occ.sum() - 27
+
+
+def test_deviation_picture_and_coloured_ply(tmp_path):
+    """sculpt.simulate's deviation: a PNG with the symmetric diverging scale and a PLY whose
+    vertex colours follow the signed deviation (red: clay left, blue: over-cut, white: on the
+    target) and whose vertex quality is the deviation in mm; the .npz reads back equal."""
+    from fabflow.engine.types import codec_for, write_value
+    from fabflow.nodes.sculpt.codecs import deviation_limit
+    from fabflow.nodes.sculpt.types import DeviationField
+    from fabflow.nodes.types import Mesh
+
+    s = trimesh.creation.icosphere(3, radius=0.02)
+    d = 0.1 * s.vertices[:, 2]  # -2 .. +2 mm
+    f = DeviationField(d, "vertex", Mesh(s.vertices, s.faces), "signed deviation (m)", 0.001)
+    files = {p.suffix: p for p in write_value(f, tmp_path, "deviation")}
+    assert set(files) == {".npz", ".png", ".ply"}
+    back = codec_for(DeviationField).read(files[".npz"])
+    assert isinstance(back, DeviationField) and back.tolerance == 0.001
+    np.testing.assert_array_equal(back.values, d)
+    ply = trimesh.load(files[".ply"], process=False)
+    np.testing.assert_allclose(ply.vertices, s.vertices, atol=1e-6)
+    rgb = np.asarray(ply.visual.vertex_colors)[:, :3].astype(int)
+    top, bottom, mid = np.argmax(d), np.argmin(d), np.argmin(np.abs(d))
+    assert rgb[top, 0] > rgb[top, 2] + 60       # under-cut: (dark) red
+    assert rgb[bottom, 2] > rgb[bottom, 0] + 60   # over-cut: (dark) blue
+    assert rgb[mid].min() > 220                  # on target: white
+    q = np.asarray(ply.metadata["_ply_raw"]["vertex"]["data"]["quality"], float)
+    np.testing.assert_allclose(q, 1000 * d, atol=1e-4)
+    # the symmetric range: 98 % of |d| and at least twice the tolerance, a round number
+    assert deviation_limit(np.array([0.2, -0.3]), 1.0) == 2.0
+    assert deviation_limit(np.linspace(-2.6, 2.6, 1001), 1.0) == 3.0
+    assert deviation_limit(np.array([40.0, -1.0, 0.0]), 0.5) == 50.0

@@ -24,6 +24,50 @@ def test_stock_is_a_closed_blank_around_the_target(shape):
     assert inside.mean() > 0.99
 
 
+def test_box_layer_of_a_sphere_matches_the_closed_form():
+    """A sphere (R) standing on the floor in its block (R + m beyond it, floor at its lowest
+    point): along the radial direction u the clay ends at the first face the ray meets:
+    min((R + m - R|u_x|)/|u_x|, (R + m - R|u_y|)/|u_y|, top (R + m - R u_z)/u_z, floor
+    R(1 + u_z)/-u_z)."""
+    import trimesh
+
+    from fabflow.nodes.sculpt.stock import box_layer, choose_shape
+
+    R, m = 0.05, 0.004
+    s = trimesh.creation.icosphere(4, radius=R)
+    V = np.asarray(s.vertices) + [0, 0, R]
+    lay = box_layer(V, s.faces, m)
+    u = (V - [0, 0, R]) / R
+    with np.errstate(divide="ignore", invalid="ignore"):
+        side = [np.where(np.abs(u[:, k]) > 1e-9, (R + m - R * np.abs(u[:, k])) / np.abs(u[:, k]),
+                         np.inf) for k in (0, 1)]
+        top = np.where(u[:, 2] > 1e-9, (R + m - R * u[:, 2]) / u[:, 2], np.inf)
+        bot = np.where(u[:, 2] < -1e-9, R * (1 + u[:, 2]) / -u[:, 2], np.inf)
+    exact = np.minimum.reduce([side[0], side[1], top, bot])
+    off = V[:, 2] > V[:, 2].min() + 1e-9
+    assert np.abs(lay[off] - exact[off]).max() < 5e-4  # vertex normals vs the radial direction
+    assert lay[~off].max() == 0.0
+    # nowhere thicker than along the upper diagonal: (R + m) sqrt(3) - R
+    assert 0.03 < lay.max() <= (R + m) * np.sqrt(3) - R + 1e-4
+    assert choose_shape(V, s.faces, m, 0.01)[0] == "offset"
+
+
+def test_stock_auto_chooses_the_block_for_a_prismatic_model_only():
+    import trimesh
+
+    b = trimesh.creation.box(extents=[0.1, 0.08, 0.05])
+    b.apply_translation([0, 0, 0.025])
+    blk = K.stock(Mesh(b.vertices, b.faces), margin=0.003)  # default shape: auto
+    assert blk.name.startswith("stock (box") and "auto" in blk.name
+    np.testing.assert_allclose(np.ptp(blk.vertices, 0), [0.106, 0.086, 0.053], atol=1e-12)
+    t = make_primitive("relief", resolution=30)
+    rel = K.stock(t, margin=0.003)
+    assert rel.name.startswith("stock (offset") and "> 10.0 mm" in rel.name
+    assert len(rel.vertices) == len(t.vertices)  # the offset blank keeps the topology
+    # a thick pass allowed: the relief gets its block
+    assert K.stock(t, margin=0.003, max_layer=0.05).name.startswith("stock (box")
+
+
 def test_stock_rejects_open_target():
     g = make_primitive("grid")
     with pytest.raises(NodeError, match="watertight"):
