@@ -76,3 +76,5 @@ outputs:
   whole_optimized: ff2.whole_optimized
   collapse_whole_before: ff2.collapse_whole_before
   collapse_whole_after: ff2.collapse_whole_after
+  sizing: ff2.sizing
+  pruning: ff2.pruning

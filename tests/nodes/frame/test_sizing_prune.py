@@ -77,4 +77,6 @@ def test_thesis_grid_counts():
         assert len(fr.chains) == 5 and int(fr.straight.sum()) == 12
     assert all(c["passed"] for r in res.outputs["optimized_checks"]
                for c in r.checks.values()), "optimized units fail frame.check"
-    assert res.outputs["collapse_whole_after"].factor >= 1.5
+    from fabflow.nodes.frame.collapse import collapse_load
+
+    assert collapse_load(res.outputs["whole_optimized"]).factor >= 1.5

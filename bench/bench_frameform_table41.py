@@ -1,0 +1,133 @@
+"""FrameForm against the thesis's Table 4.1 (issue #13): for the stool and the table, with the
+current dense grids and with the thesis's grids (and the letter walls S and I when their graphs
+exist), run the whole example graph (FrameForm I, frame.size_rebar, frame.unit_loads,
+frame.optimize per unit, frame.prune, collapse loads) and print
+
+- grid per unit (continuous bars x straight bars),
+- weight: initial (4.5 mm B500A) -> sized -> optimized and pruned (kg),
+- straight bars removed and the weight they saved,
+- the whole structure's collapse load factors on the design load by criterion (combined first
+  yield, member buckling, global buckling, governing, and the thesis's axial-only one): initial
+  -> final,
+- IPOPT status, iterations and time per unit (and the KKT error at the stop),
+
+beside the thesis's row (Ma's dissertation, Table 4.1, as cited in issue #13: stool 5 x 10,
+table 4 x 17 plus branches, S 15 x 19, I 15 x 21; w_sparse 2.5-4.4; 2-19 min per unit).
+
+Plain script: ``.venv/bin/python -m bench.bench_frameform_table41 [names...]`` (default: all);
+exit 0, misses printed. The machine is shared: the load average is printed with the times.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from fabflow.engine.graph import load_graph
+from fabflow.engine.registry import Registry
+from fabflow.engine.run import Engine
+from fabflow.nodes.frame.collapse import collapse_load
+from fabflow.nodes.frame.optimize import blas_threads
+from fabflow.nodes.frame.unit_loads import unit_loads
+
+GRAPHS = Path(__file__).resolve().parents[1] / "graphs"
+MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
+           "fabflow.nodes.field.nodes")
+#: name -> (graph, design force (N), thesis row as cited in issue #13)
+CASES = {
+    "stool": ("frameform_stool.yaml", [0.0, 0.0, -1500.0], "thesis: 5 x 10 per unit, 2-19 min"),
+    "stool_thesis": ("frameform_stool_thesis.yaml", [0.0, 0.0, -1500.0],
+                     "thesis: 5 x 10 per unit, 2-19 min"),
+    "table": ("frameform_table.yaml", [0.0, 0.0, -1500.0],
+              "thesis: 4 x 17 + branches per unit, 2-19 min"),
+    "table_thesis": ("frameform_table_thesis.yaml", [0.0, 0.0, -1500.0],
+                     "thesis: 4 x 17 + branches per unit, 2-19 min"),
+    "S": ("frameform_wall_letter_S.yaml", [0.0, 0.0, -300.0], "thesis: 15 x 19, 67-119 min"),
+    "I": ("frameform_wall_letter_I.yaml", [0.0, 0.0, -300.0], "thesis: 15 x 21, 67-119 min"),
+}
+CRITERIA = (("factor_yield", "yield"), ("factor_member_buckling", "member buckling"),
+            ("factor_global_buckling", "global buckling"), ("factor", "governing"),
+            ("factor_axial", "axial (thesis)"))
+
+
+def registry() -> Registry:
+    reg = Registry()
+    for m in MODULES:
+        reg.add_module(m)
+    return reg
+
+
+def load() -> str:
+    a = os.getloadavg()
+    return f"load {a[0]:.1f}/{a[1]:.1f} on {os.cpu_count()} cores"
+
+
+def _f(c, key) -> str:
+    v = getattr(c, key, float("nan"))
+    return "inf" if v == float("inf") else f"{v:.3g}"
+
+
+def run_case(name: str, executor: str) -> list[str]:
+    graph, force, thesis = CASES[name]
+    path = GRAPHS / graph
+    if not path.exists():
+        return [f"{name}: {graph} not found (skipped)"]
+    reg = registry()
+    g = load_graph(path, reg)
+    t0 = time.perf_counter()
+    res = Engine(reg).run(g, executor=executor, workers=3)
+    dt = time.perf_counter() - t0
+    if not res.ok:
+        return [f"{name}: FAILED {({k: s.error for k, s in res.status.items() if s.error})}"]
+    out = res.outputs
+    frames = out["frames"]
+    grid = ", ".join(f"{len(f.chains)} x {int(f.straight.sum())}" for f in frames)
+    w0 = sum(f.weight() for f in frames)
+    c0 = collapse_load(unit_loads(frames, force).whole)
+    c1 = collapse_load(out["whole_optimized"])
+    sz = out.get("sizing")
+    pr = out.get("pruning")
+    sf = sz.figures if sz is not None else {}
+    pf = pr.figures if pr is not None else {}
+    w1 = sum(f.weight() for f in out["optimized"])
+    lines = [f"{name} ({graph}, {dt:.0f} s in all, {load()}); {thesis}",
+             f"  grid per unit (continuous x straight): {grid}",
+             f"  rebar: {sf.get('diameters_mm', '?')} mm ({sf.get('message', '')})",
+             f"  weight: {w0:.3f} kg initial -> {sf.get('weight_after_kg', w0):.3f} kg sized -> "
+             f"{w1:.3f} kg optimized and pruned",
+             f"  straight bars removed: {pf.get('removed_bars', 0)} "
+             f"(per unit {pf.get('removed_per_unit', [])}, of {pf.get('candidates', '?')}), "
+             f"weight saved {pf.get('weight_saved_kg', 0.0):.3f} kg"]
+    lines.append("  whole collapse factor on the design load, initial -> final: " + "; ".join(
+        f"{lab} {_f(c0, k)} -> {_f(c1, k)}" for k, lab in CRITERIA)
+        + f" (governing mode {c0.mode} -> {c1.mode})")
+    for i, r in enumerate(out["report"]):
+        f = r.figures
+        lines.append(f"  unit {i}: IPOPT status {f.get('ipopt_status')} after "
+                     f"{f.get('ipopt_iterations')} iterations, {f.get('time_s', float('nan')):.1f}"
+                     f" s ({f.get('time_s', float('nan')) / 60:.2f} min; thesis 2-19 min)")
+    checks = out.get("optimized_checks") or []
+    ok = all(all(c["passed"] for c in ch.checks.values()) for ch in checks)
+    lines.append(f"  frame.check of every optimized unit: {'passed' if ok else 'FAILED'}; holds "
+                 f"1.5 x the design load: {'yes' if c1.factor >= 1.5 else 'NO'}")
+    return lines
+
+
+def main() -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    names = sys.argv[1:] or list(CASES)
+    executor = os.environ.get("FABFLOW_BENCH_EXECUTOR", "process")
+    with blas_threads(1):
+        for n in names:
+            if n not in CASES:
+                print(f"unknown case {n}: one of {', '.join(CASES)}")
+                continue
+            print("\n".join(run_case(n, executor)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
