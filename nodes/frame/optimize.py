@@ -135,6 +135,7 @@ class OptParams:
     stress: bool = True
     strength: str = "combined"  # stress rows: "combined" (bending, von Mises) or "axial"
     global_buckling: bool = True  # combined: also a row on the global buckling factor
+    global_screen: float = 0.1  # ... when load_factor/λ⁰ is at least this (λ⁰ initial)
     stress_screen: float = 0.5  # per-bar stress rows for bars above this initial ratio
     ks_rho: float = 50.0  # KS aggregation sharpness of the all-bar stress row
     load_factor: float = 1.0  # stress rows hold at load_factor × the design load
@@ -827,14 +828,17 @@ class FrameProblem:
         st0 = combined_stress(frame, sol0, a_ref=self.a_ref, K=prm.fab.K_buckling)
         lam = [float(yield_factors(st0, self.sy).min()),
                float(member_buckling_factors(st0).min())]
-        self.gb_row = bool(prm.global_buckling)
-        if self.gb_row:
-            lam.append(global_buckling(frame, area=sol0.area, sol=sol0).factor)
-        self.collapse0 = min(lam)
+        lam_g = float("inf")
+        if prm.global_buckling:
+            lam_g = global_buckling(frame, area=sol0.area, sol=sol0).factor
+        self.collapse0 = min(lam + [lam_g])
         lf = float(prm.load_factor)
         if prm.keep_collapse:
             lf = max(lf, self.collapse0 * (1.0 + prm.collapse_margin))
         self.lf = lf
+        # the global row (an eigensolve per design) only where it could matter: lf/λ⁰ above
+        # global_screen (frame.check reports the final frame's global buckling in any case)
+        self.gb_row = bool(prm.global_buckling) and lf / lam_g >= prm.global_screen
         P0, bars = self.P0, frame.bars
         q0 = np.real(bar_rows(P0[bars[:, 0]], P0[bars[:, 1]], sol0.area, self.a_ref,
                               sol0.u[bar_dofs(bars)] * lf, self.E, frame.material["G"],

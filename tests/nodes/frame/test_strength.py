@@ -199,6 +199,10 @@ def test_axial_rows_stay_selectable():
     assert pa.m_stress == 2 * f.n_bars + 1
     pc = FrameProblem(f, OptParams(stress_screen=0.0, global_buckling=False))
     assert pc.m_stress == 3 * f.n_bars + 1
+    # the global row is screened out where the initial λ is far above the load factor
+    lam = collapse_load(f).factor_global_buckling
+    for lf, rows in ((0.5 * lam * 0.1, 3 * f.n_bars + 1), (2 * lam * 0.1, 3 * f.n_bars + 2)):
+        assert FrameProblem(f, OptParams(stress_screen=0.0, load_factor=lf)).m_stress == rows
     # the combined collapse factor (rows' criterion) is far below the axial one
     assert pc.collapse0 < 0.2 * pa.collapse0
     with pytest.raises(Exception, match="unknown strength"):
