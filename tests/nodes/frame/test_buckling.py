@@ -208,9 +208,10 @@ def test_units_buckle_with_their_neighbours_stiffness():
     free = np.flatnonzero(pr.ub[:3 * pr.k] > pr.lb[:3 * pr.k])
     z = np.clip(pr.z0 + 0.2 * rng.uniform(-1, 1, pr.n), pr.lb, pr.ub)
     h = 1e-4
+    Jg = pr.stress_jacobian(z)[-1]
     for i in rng.choice(free, 4, replace=False):
         zp, zm = z.copy(), z.copy()
         zp[i] += h
         zm[i] -= h
         fd = (pr._stress_rows(zp)[-1] - pr._stress_rows(zm)[-1]) / (2 * h)
-        assert pr.stress_jacobian(z)[-1, i] == pytest.approx(fd, rel=1e-5, abs=1e-8)
+        assert Jg[i] == pytest.approx(fd, rel=1e-5, abs=1e-8)
