@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["MeshDistance", "DistanceGrid", "obstacle_meshes", "obstacle_grid", "QueryTimer",
-           "mesh_grid"]
+           "mesh_grid", "shared_mesh_distance", "shared_mesh_grid"]
 
 
 class QueryTimer:
@@ -132,7 +132,10 @@ class DistanceGrid:
         d["timer"] = QueryTimer()
         return d
 
-    def query(self, x: np.ndarray, cutoff=None) -> tuple[np.ndarray, np.ndarray]:
+    def query(self, x: np.ndarray, cutoff=None, grad: bool = True
+              ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Trilinear value (scipy.ndimage.map_coordinates, order 1) and the exact gradient of
+        that interpolant (None with ``grad=False``: line-search trials need the value only)."""
         import time
 
         from scipy.ndimage import map_coordinates
@@ -141,34 +144,43 @@ class DistanceGrid:
         x = np.asarray(x, float)
         shape = x.shape[:-1]
         xf = x.reshape(-1, 3)
-        u = (xf - self.origin) / self.h
-        hi = np.array(self.values.shape, float) - 1
-        uc = np.clip(u, 0, hi)
-        outside = u - uc
-        d = map_coordinates(self.values, uc.T, order=1, mode="nearest")
-        i0 = np.minimum(np.floor(uc).astype(int), np.array(self.values.shape) - 2)
-        f = uc - i0
         V = self.values
-        g = np.zeros_like(xf)
-        for dx in (0, 1):
-            for dy in (0, 1):
-                for dz in (0, 1):
-                    v = V[i0[:, 0] + dx, i0[:, 1] + dy, i0[:, 2] + dz]
-                    wx = f[:, 0] if dx else 1 - f[:, 0]
-                    wy = f[:, 1] if dy else 1 - f[:, 1]
-                    wz = f[:, 2] if dz else 1 - f[:, 2]
-                    g[:, 0] += v * (1 if dx else -1) * wy * wz
-                    g[:, 1] += v * wx * (1 if dy else -1) * wz
-                    g[:, 2] += v * wx * wy * (1 if dz else -1)
-        g /= self.h
+        dims = np.array(V.shape)
+        u = (xf - self.origin) / self.h
+        uc = np.clip(u, 0, dims - 1.0)
+        outside = u - uc
+        i0 = np.minimum(np.floor(uc).astype(np.int64), dims - 2)
+        f = uc - i0
+        sx, sy = dims[1] * dims[2], dims[2]
+        base = i0[:, 0] * sx + i0[:, 1] * sy + i0[:, 2]
+        flat = V.reshape(-1)
+        d = map_coordinates(V, uc.T, order=1, mode="nearest")
         on = np.linalg.norm(outside, axis=1)
         out = on > 0
+        g = None
+        if grad:
+            # the gradient of the trilinear interpolant, corner by corner (the same operations
+            # in the same order as the value's weights: results reproducible bit for bit)
+            fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+            wx = (1 - fx, fx)
+            wy = (1 - fy, fy)
+            wz = (1 - fz, fz)
+            g = np.zeros_like(xf)
+            for dx in (0, 1):
+                for dy in (0, 1):
+                    for dz in (0, 1):
+                        v = flat[base + (dx * sx + dy * sy + dz)]
+                        g[:, 0] += v * (1 if dx else -1) * wy[dy] * wz[dz]
+                        g[:, 1] += v * wx[dx] * (1 if dy else -1) * wz[dz]
+                        g[:, 2] += v * wx[dx] * wy[dy] * (1 if dz else -1)
+            g /= self.h
+            if out.any():
+                g[out] = outside[out] / on[out, None] + 0 * g[out]
         if out.any():
             d = d + on * self.h
-            g[out] = outside[out] / on[out, None] + 0 * g[out]
         self.timer.seconds += time.perf_counter() - t0
         self.timer.queries += xf.shape[0]
-        return d.reshape(shape), g.reshape(shape + (3,))
+        return d.reshape(shape), (None if g is None else g.reshape(shape + (3,)))
 
 
 def mesh_grid(md: MeshDistance, pad: float, spacing: float, timer=None) -> DistanceGrid:
@@ -180,6 +192,47 @@ def mesh_grid(md: MeshDistance, pad: float, spacing: float, timer=None) -> Dista
     X = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     d, _ = md.query(X)
     return DistanceGrid(d.reshape(n), lo, spacing, timer)
+
+
+_SHARED: dict = {}
+_SHARED_MAX = 6
+
+
+def _mesh_key(vertices, faces, *extra) -> str:
+    import hashlib
+
+    h = hashlib.blake2b(repr(extra).encode(), digest_size=16)
+    h.update(np.ascontiguousarray(np.asarray(vertices, float)).tobytes())
+    h.update(np.ascontiguousarray(np.asarray(faces, np.int64)).tobytes())
+    return h.hexdigest()
+
+
+def _shared(key, make):
+    if key not in _SHARED:
+        while len(_SHARED) >= _SHARED_MAX:
+            _SHARED.pop(next(iter(_SHARED)))
+        _SHARED[key] = make()
+    return _SHARED[key]
+
+
+def shared_mesh_distance(vertices, faces, timer: QueryTimer | None = None) -> MeshDistance:
+    """A :class:`MeshDistance` of this mesh whose open3d scene and watertightness test are
+    built once per process and mesh content (the planner's re-planning rounds and fallback
+    attempts query the same workpiece and target many times); the timer is the caller's."""
+    key = _mesh_key(vertices, faces, "md")
+    base = _shared(key, lambda: MeshDistance(vertices, faces))
+    md = MeshDistance(base.vertices, base.faces, signed=base.signed, timer=timer)
+    md._scene = base._get_scene()
+    return md
+
+
+def shared_mesh_grid(md: MeshDistance, pad: float, spacing: float,
+                     timer: QueryTimer | None = None) -> DistanceGrid:
+    """:func:`mesh_grid`, computed once per process and (mesh content, pad, spacing); the
+    values are the same array (read-only use), the timer is the caller's."""
+    key = _mesh_key(md.vertices, md.faces, "grid", float(pad), float(spacing))
+    g = _shared(key, lambda: mesh_grid(md, pad, spacing))
+    return DistanceGrid(g.values, g.origin, g.h, timer)
 
 
 def obstacle_meshes(robot) -> list:

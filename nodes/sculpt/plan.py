@@ -55,7 +55,14 @@ from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from .collision import config_violation
-from .distance import MeshDistance, QueryTimer, obstacle_grid
+from .distance import (
+    DistanceGrid,
+    MeshDistance,
+    QueryTimer,
+    obstacle_grid,
+    shared_mesh_distance,
+    shared_mesh_grid,
+)
 from .penalties import Block, assemble, one_sided, smooth_step
 from .robot import RobotModel
 from .types import ToolPoses, Trajectory
@@ -225,8 +232,9 @@ def _distance_queries(robot, target, workpiece, obstacles, extra_obstacles):
     dtimer = QueryTimer()
     tv, tf = (target.vertices, target.faces)
     wv, wf = (workpiece.vertices, workpiece.faces) if workpiece is not None else (tv, tf)
-    wp = MeshDistance(wv, wf, timer=dtimer)
-    tg = MeshDistance(tv, tf, timer=dtimer)
+    # open3d scenes shared across re-planning rounds and fallback attempts (same meshes)
+    wp = shared_mesh_distance(wv, wf, timer=dtimer)
+    tg = shared_mesh_distance(tv, tf, timer=dtimer)
     if obstacles is None:
         obstacles = obstacle_grid(robot, extra=extra_obstacles)
     obstacles.timer = dtimer
@@ -378,10 +386,8 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     pr.w = stage_weights(st, 1.0, 0.0)
     pr.pose_index = np.concatenate(lay.POSE).astype(int)
     if st.workpiece_grid > 0 and kept_paths:
-        from .distance import mesh_grid
-
         pad = float(robot.spheres_r.max()) + st.margin + 0.03
-        pr.wp_grid = mesh_grid(wp, pad, st.workpiece_grid, dtimer)
+        pr.wp_grid = shared_mesh_grid(wp, pad, st.workpiece_grid, dtimer)
     report["kept_paths"] = kept_paths
     return pr
 
@@ -432,18 +438,34 @@ def _match_blocks(pr: Problem, X0, J0, U, dU) -> list:
     return blocks
 
 
-def _self_block(rb, st, Ps, Js, W):
-    """Self collision of the link spheres: (blocks, clearance per sample and sphere pair)."""
+def _self_block(rb, st, Ps, Js, W, detail=True):
+    """Self collision of the link spheres: (blocks, clearance per sample and sphere pair; None
+    without ``detail``). Without detail only the pairs a cheap squared-distance test cannot
+    rule out (1 mm slack) get the exact distance: the same residuals, far fewer norms."""
     a, b = rb.pairs[:, 0], rb.pairs[:, 1]
     diff = Ps[:, a] - Ps[:, b]
-    dist = np.linalg.norm(diff, axis=2)
-    dd = dist - rb.spheres_r[a] - rb.spheres_r[b]
-    act = dd < st.self_margin
-    if not act.any():
-        return [], dd
-    n_i, p_i = np.nonzero(act)
-    r, dr = one_sided(dd[act], st.self_margin, W)
-    nrm = diff[n_i, p_i] / dist[n_i, p_i, None]
+    if detail:
+        dist = np.linalg.norm(diff, axis=2)
+        dd = dist - rb.spheres_r[a] - rb.spheres_r[b]
+        act = dd < st.self_margin
+        if not act.any():
+            return [], dd
+        n_i, p_i = np.nonzero(act)
+        dda, dist_a = dd[act], dist[n_i, p_i]
+    else:
+        dd = None
+        reach = rb.spheres_r[a] + rb.spheres_r[b] + st.self_margin + 1e-3
+        n_i, p_i = np.nonzero(np.einsum("npa,npa->np", diff, diff) < (reach * reach)[None])
+        dist_a = np.linalg.norm(diff[n_i, p_i], axis=1)
+        dda = dist_a - rb.spheres_r[a[p_i]] - rb.spheres_r[b[p_i]]
+        keep = dda < st.self_margin
+        if not keep.any():
+            return [], dd
+        n_i, p_i, dda, dist_a = n_i[keep], p_i[keep], dda[keep], dist_a[keep]
+    r, dr = one_sided(dda, st.self_margin, W)
+    if Js is None:  # residuals only
+        return [Block("self", r, [])], dd
+    nrm = diff[n_i, p_i] / dist_a[:, None]
     Jd = np.einsum("ma,mak->mk", nrm, Js[n_i, a[p_i]] - Js[n_i, b[p_i]])
     return [Block("self", r, [(n_i, dr[:, None] * Jd)])], dd
 
@@ -460,15 +482,15 @@ def _sphere_blocks(pr: Problem, Ps, Js, detail):
     nS = len(sidx)
     samp = np.repeat(np.arange(N), nS)
     P = Ps[:, sidx].reshape(-1, 3)
-    JP = Js[:, sidx].reshape(-1, 3, 6)
+    JP = None if Js is None else Js[:, sidx].reshape(-1, 3, 6)
     rr = np.tile(rb.spheres_r[sidx], N)
-    d_obs, g_obs = pr.obstacles.query(P)
+    d_obs, g_obs = _grid_query(pr.obstacles, P, JP is not None)
     blocks = [_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, st.margin, W)]
     th_rep = np.repeat(pr.theta, nS)
     if pr.wp_grid is not None and not detail:
         # the grid's trilinear interpolation is biased by half a cell to stay conservative;
         # the final check uses exact queries
-        d_wp, g_wp = _obj_query(pr, pr.wp_grid, P, th_rep)
+        d_wp, g_wp = _obj_query(pr, pr.wp_grid, P, th_rep, grad=JP is not None)
         d_wp = d_wp - 0.5 * pr.wp_grid.h
     else:
         cut = None if detail else st.margin + rb.spheres_r.max() + 0.01
@@ -487,17 +509,19 @@ def _tool_blocks(pr: Problem, Pt, Jt, detail):
     nK = Pt.shape[1]
     sampK = np.repeat(np.arange(len(Pt)), nK)
     PK = Pt.reshape(-1, 3)
-    JK = Jt.reshape(-1, 3, 6)
-    d_to, g_to = pr.obstacles.query(PK)
+    JK = None if Jt is None else Jt.reshape(-1, 3, 6)
+    d_to, g_to = _grid_query(pr.obstacles, PK, JK is not None)
     blocks = [_pre_block("tool_obstacles", sampK, d_to, g_to, JK, st.margin, W)]
     fr = lab[sampK] == FREE
     d_fw, g_fw = _obj_query(pr, pr.workpiece, PK[fr], pr.theta[sampK[fr]],
                             None if detail else st.margin + 0.01)
-    blocks.append(_pre_block("free_workpiece", sampK[fr], d_fw, g_fw, JK[fr], st.margin, W))
+    blocks.append(_pre_block("free_workpiece", sampK[fr], d_fw, g_fw,
+                             None if JK is None else JK[fr], st.margin, W))
     ci = ~fr
     d_pt, g_pt = _obj_query(pr, pr.target, PK[ci], pr.theta[sampK[ci]],
                             None if detail else 0.01)
-    blocks.append(_pre_block("penetration", sampK[ci], d_pt, g_pt, JK[ci], 0.0, W))
+    blocks.append(_pre_block("penetration", sampK[ci], d_pt, g_pt,
+                             None if JK is None else JK[ci], 0.0, W))
     return blocks, d_to
 
 
@@ -521,8 +545,11 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     t0 = time.perf_counter()
     k = rb.kin(X)
     N = len(X)
-    Ps, Js = rb.points(k, rb.spheres_link, rb.spheres_c)
-    Pt, Jt = rb.tool_points(k, pr.prof_local)
+    # without jac (line-search trials) the residuals are the same numbers; only the Jacobians
+    # of the many sphere and profile points are skipped (the tool origin's are cheap and used)
+    jac = jac or detail
+    Ps, Js = rb.points(k, rb.spheres_link, rb.spheres_c, jac=jac)
+    Pt, Jt = rb.tool_points(k, pr.prof_local, jac=jac)
     X0, J0 = rb.tool_points(k, np.zeros((1, 3)))
     X0, J0 = X0[:, 0], J0[:, 0]
     U, dU = rb.tool_axes(k)
@@ -533,7 +560,7 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     if w["prime"] > 0 and len(pr.target_pts) and len(pr.cut_pairs):
         blocks.append(_prime_block(pr, Pt, Jt, w["prime"]))
     # -- E_constr -------------------------------------------------------------------------------
-    self_blocks, dd = _self_block(rb, st, Ps, Js, st.w_constr)
+    self_blocks, dd = _self_block(rb, st, Ps, Js, st.w_constr, detail)
     sphere_blocks, c_obs, c_wp, sidx = _sphere_blocks(pr, Ps, Js, detail)
     tool_blocks, d_to = _tool_blocks(pr, Pt, Jt, detail)
     blocks += self_blocks + sphere_blocks + tool_blocks + _joint_blocks(rb, st, X)
@@ -551,15 +578,35 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     return blocks
 
 
-def _obj_query(pr, md, P, theta, cutoff=None):
+def _grid_query(grid, P, grad=True):
+    """A distance query, without the gradient when not needed (DistanceGrid)."""
+    if grad or not isinstance(grid, DistanceGrid):
+        return grid.query(P)
+    return grid.query(P, grad=False)
+
+
+def _R_many(rb, theta):
+    """Rotations about the turntable axis for many angles (n,) that take few distinct values
+    (one per toolpath): computed once per distinct angle."""
+    th = np.asarray(theta, float)
+    u, inv = np.unique(th, return_inverse=True)
+    return _R(rb, u)[inv.reshape(-1)]
+
+
+def _obj_query(pr, md, P, theta, cutoff=None, grad=True):
     if len(P) == 0:
         return np.zeros(0), np.zeros((0, 3))
     rb = pr.robot
-    Po = rb.to_object(P, theta) if np.ndim(theta) == 0 else \
-        np.einsum("nab,nb->na", _R(rb, -np.asarray(theta)), P - rb.turntable_center)
+    if np.ndim(theta):
+        Rm = _R_many(rb, theta)
+        Po = np.einsum("nba,nb->na", Rm, P - rb.turntable_center)  # R(-th) = R(th)^T
+    else:
+        Po = rb.to_object(P, theta)
+    if not grad and isinstance(md, DistanceGrid):
+        return md.query(Po, grad=False)[0], None
     d, go = md.query(Po, cutoff=cutoff)
     if np.ndim(theta):
-        g = np.einsum("nab,nb->na", _R(rb, np.asarray(theta)), go)
+        g = np.einsum("nab,nb->na", Rm, go)
     else:
         g = go @ _R(rb, theta).T
     return d, g
@@ -571,6 +618,8 @@ def _pre_block(name, samp, d, g, JP, lam, w):
         return Block(name, np.zeros(0), [])
     lam_a = lam[act] if np.ndim(lam) else lam
     r, dr = one_sided(d[act], lam_a, w)
+    if JP is None:  # residuals only
+        return Block(name, r, [])
     J = dr[:, None] * np.einsum("ma,mak->mk", g[act], JP[act])
     return Block(name, r, [(samp[act], J)])
 
@@ -582,8 +631,9 @@ def _prime_block(pr: Problem, Pt, Jt, wp):
     i0, i1 = pr.cut_pairs[:, 0], pr.cut_pairs[:, 1]
     th = pr.theta[i0]
     # profile points in the object frame
-    A = np.einsum("nab,nkb->nka", _R(rb, -th), Pt[i0] - rb.turntable_center)
-    B = np.einsum("nab,nkb->nka", _R(rb, -th), Pt[i1] - rb.turntable_center)
+    Rm = _R_many(rb, th)
+    A = np.einsum("nba,nkb->nka", Rm, Pt[i0] - rb.turntable_center)
+    B = np.einsum("nba,nkb->nka", Rm, Pt[i1] - rb.turntable_center)
     nP, nK = A.shape[:2]
     Af, Bf = A.reshape(-1, 3), B.reshape(-1, 3)
     Y = pr.target_pts
@@ -609,9 +659,11 @@ def _prime_block(pr: Problem, Pt, Jt, wp):
     r = sw * r
     dr = sw * dr
     pair, kk = np.divmod(c, nK)
+    if Jt is None:  # residuals only
+        return Block("prime", r, [])
     gdir = (S - Y) / np.maximum(d, 1e-12)[:, None]
     # back to world axes
-    gw = np.einsum("nab,nb->na", _R(rb, th[pair]), gdir)
+    gw = np.einsum("nab,nb->na", Rm[pair], gdir)
     Ja = np.einsum("ma,mak->mk", gw, Jt[i0[pair], kk]) * ((1 - t) * dr)[:, None]
     Jb = np.einsum("ma,mak->mk", gw, Jt[i1[pair], kk]) * (t * dr)[:, None]
     return Block("prime", r, [(i0[pair], Ja), (i1[pair], Jb)])
@@ -743,7 +795,10 @@ def optimize(pr: Problem, X: np.ndarray, iters: int, ctx=None, tol: float = 1e-4
             while alpha > 0.004:
                 Xn = X.copy()
                 Xn[free] += alpha * step.reshape(-1, 6)
-                bn = evaluate(pr, Xn, jac=False)
+                # the full step usually passes: evaluate it with the Jacobians (reused by the
+                # next iteration); shorter trials get the residuals only (the same numbers)
+                full = alpha == 1.0
+                bn = evaluate(pr, Xn, jac=full)
                 En = total_energy(bn)
                 if En < E + 1e-4 * alpha * (g @ step):
                     accepted = True
@@ -756,7 +811,7 @@ def optimize(pr: Problem, X: np.ndarray, iters: int, ctx=None, tol: float = 1e-4
         if not accepted:
             break
         dE = E - En
-        X, blocks, E = Xn, bn, En
+        X, blocks, E = Xn, (bn if full else evaluate(pr, Xn)), En
         # trust-region-like LM update: short accepted steps mean the quadratic model is poor
         mu = max(mu * (0.3 if alpha == 1.0 else 1.0), 1e-8)
         if log is not None:

@@ -288,16 +288,20 @@ class RobotModel:
         tool[:, 3, 3] = 1
         return Kin(o, w, Rl, pl, tool)
 
-    def points(self, k: Kin, link: np.ndarray, local: np.ndarray, samples=None):
+    def points(self, k: Kin, link: np.ndarray, local: np.ndarray, samples=None,
+               jac: bool = True):
         """World positions (n, m, 3) and Jacobians (n, m, 3, 6) of points fixed on links.
 
         link (m,): joint index 0..6 (7 = tool, rigid with joint 6); local (m, 3) in that
-        link's joint frame. ``samples`` restricts to some sample indices.
+        link's joint frame. ``samples`` restricts to some sample indices. ``jac=False``: the
+        positions only (the Jacobian is None).
         """
         idx = slice(None) if samples is None else samples
         Rl, pl, o, w = k.Rl[idx], k.pl[idx], k.o[idx], k.w[idx]
         lk = np.minimum(np.asarray(link), 6)
         P = np.einsum("nmab,mb->nma", Rl[:, lk], local) + pl[:, lk]
+        if not jac:
+            return P, None
         n, m = P.shape[:2]
         J = np.empty((n, m, 3, 6))
         d = P[:, :, None, :] - o[:, None, :, :]  # (n, m, 6, 3)
@@ -310,11 +314,11 @@ class RobotModel:
         J *= mask[None, :, None, :]
         return P, J
 
-    def tool_points(self, k: Kin, local_tool: np.ndarray, samples=None):
+    def tool_points(self, k: Kin, local_tool: np.ndarray, samples=None, jac: bool = True):
         """World positions and Jacobians of points given in the tool frame."""
         Tt = self.T_j6_tool
         loc = local_tool @ Tt[:3, :3].T + Tt[:3, 3]
-        return self.points(k, np.full(len(loc), 6), loc, samples)
+        return self.points(k, np.full(len(loc), 6), loc, samples, jac)
 
     def tool_axes(self, k: Kin, samples=None):
         """Tool frame axes U (n, 3, 3) (columns x, y, z) and dU (n, 3[col], 3, 6)."""
