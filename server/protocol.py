@@ -531,28 +531,33 @@ class _Refused(Exception):
         self.code, self.what, self.token = code, what, token
 
 
-def _parse_int(s: str) -> int:
-    if len(s.lstrip("-")) > MAX_INT_DIGITS:
-        raise _Refused(ErrorCode.NUMBER_TOO_LARGE,
-                       f"an integer of {len(s.lstrip('-'))} digits (at most {MAX_INT_DIGITS})", s)
-    return int(s)
-
-
-def _parse_float(s: str) -> float:
-    f = float(s)
-    if not math.isfinite(f):
-        raise _Refused(ErrorCode.NUMBER_TOO_LARGE,
-                       f"the number {s[:40]}{'...' if len(s) > 40 else ''} is beyond the range "
-                       "of a double (about 1.8e308)", s)
-    return f
-
-
 def _parse_constant(s: str) -> float:
     raise _Refused(ErrorCode.BAD_JSON,
                    f"{s} is not JSON (standard JSON has no NaN or Infinity: send null, or the "
                    "value in a binary buffer)", s)
 
 
+# number literals that may be too large: long integers, long mantissas, 3+ digit exponents
+_LOCATE_MAX = 2**20  # bytes of text :func:`_locate` scans for a JSON Pointer
+_EXP3 = re.compile(r"[eE]\+?\d{3}")
+
+
+def _suspect_numbers(text: str) -> bool:
+    """Whether ``text`` may hold a number literal beyond the limits: an exponent of 3+ digits,
+    or a run of 300+ digits (numpy over the bytes: Python's regex takes ~0.2 s per MB)."""
+    if ("e" in text or "E" in text) and _EXP3.search(text):
+        return True
+    b = np.frombuffer(text.encode("utf-8", "surrogatepass"), dtype=np.uint8)
+    if b.size < 300:
+        return False
+    d = ((b >= 48) & (b <= 57)).view(np.int8)
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], d, [0]))))
+    return bool(edges.size) and int((edges[1::2] - edges[0::2]).max()) >= 300
+
+
+_BIG_NUMBER = re.compile(r"(?P<int>-?\d{" + str(MAX_INT_DIGITS + 1) + r",})(?![.eE\d])"
+                         r"|-?\d+(?:\.\d+)?[eE]\+?\d{3,}"
+                         r"|-?\d{300,}(?:\.\d+(?:[eE][+-]?\d+)?|[eE][+-]?\d+)")
 _STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)
 _TOKEN = re.compile(r'\s*(?:(?P<s>"(?:[^"\\]|\\.)*")|(?P<p>[\[\]{},:])|(?P<v>[^\s\[\]{},:"]+))',
                     re.S)
@@ -575,9 +580,12 @@ def _pointer_of(parts: list) -> str:
                    for p in parts if p is not None)
 
 
-def _locate(text: str, token: str | None) -> str | None:
+def _locate(text: str, token: str | None, partial: bool = False) -> str | None:
     """JSON Pointer of the first container deeper than MAX_DEPTH (``token`` None) or of the
-    first scalar literal ``token``. A flat token scan (no recursion); only on error paths."""
+    first scalar literal ``token`` ("" for the root; None: not found). A flat token scan (no
+    recursion); only on error paths. ``partial``: the token may be part of a literal."""
+    if len(text) > _LOCATE_MAX:  # the flat scan runs ~0.3 MB/s: no pointer for big messages
+        return ""
     stack: list[list] = []  # [kind, key or index]
     pos = 0
     for m in _TOKEN.finditer(text):
@@ -606,7 +614,7 @@ def _locate(text: str, token: str | None) -> str | None:
                     stack[-1][1] = json.loads(m.group("s"))
                 except ValueError:
                     return None
-        elif m.group("v") == token:
+        elif m.group("v") == token or (partial and token and token in (m.group("v") or "")):
             return _pointer_of([f[1] for f in stack])
     return None
 
@@ -619,12 +627,26 @@ def _loads(text: str) -> Any:
     if _depth_exceeded(text):
         raise ProtocolError(ErrorCode.TOO_DEEP,
                             f"objects and arrays are nested deeper than {MAX_DEPTH} levels",
-                            _locate(text, None))
+                            _locate(text, None) or None)
+    suspects = _BIG_NUMBER.finditer(text) if _suspect_numbers(text) else ()
+    for m in suspects:  # candidates (in strings too): C speed, no per-number hooks
+        token, what = m.group(0), None
+        digits = len(token.lstrip("-"))
+        if m.group("int") is not None and digits > MAX_INT_DIGITS:
+            what = f"an integer of {digits} digits (at most {MAX_INT_DIGITS})"
+        elif m.group("int") is None and not math.isfinite(float(token)):
+            what = (f"the number {token[:40]}{'...' if len(token) > 40 else ''} is beyond the "
+                    "range of a double (about 1.8e308)")
+        if what is not None:
+            where = _locate(text, token, partial=True)
+            if where is not None:  # a number, not digits inside a string
+                raise ProtocolError(ErrorCode.NUMBER_TOO_LARGE, f"not accepted: {what}",
+                                    where or None)
     try:
-        return json.loads(text, parse_int=_parse_int, parse_float=_parse_float,
-                          parse_constant=_parse_constant)
+        return json.loads(text, parse_constant=_parse_constant)
     except _Refused as r:
-        raise ProtocolError(r.code, f"not accepted: {r.what}", _locate(text, r.token)) from None
+        raise ProtocolError(r.code, f"not accepted: {r.what}",
+                            _locate(text, r.token) or None) from None
 
 
 def _short(exc: BaseException) -> str:
