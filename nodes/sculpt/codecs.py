@@ -388,7 +388,7 @@ def _preview_picture(pv: StylePreview, stem: Path) -> list[Path]:
 
 # ---------------------------------------------------------------------------------------------
 # DeviationField
-_NICE_MM = (0.5, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0, 100.0, 200.0, 500.0)
+_NICE_MM = (0.5, 1.0, 2.0, 3.0, 4.0, 5.0, 10.0, 20.0, 30.0, 50.0, 100.0, 200.0, 500.0)
 _DEVIATION_CMAP = "RdBu_r"  # red: clay left (under-cut), white: on target, blue: over-cut
 
 
@@ -405,7 +405,7 @@ def _read_deviation(path: Path) -> DeviationField:
 
 
 def deviation_limit(d_mm: np.ndarray, tol_mm: float) -> float:
-    """Half-range (mm) of the symmetric colour scale: the smallest of 0.5, 1, 2, 3, 5, 10, ...
+    """Half-range (mm) of the symmetric colour scale: the smallest of 0.5, 1, 2, 3, 4, 5, 10, ...
     mm covering 98 % of |deviation| and at least twice the tolerance (beyond it the bar's
     arrows)."""
     a = np.abs(d_mm[np.isfinite(d_mm)])
@@ -441,16 +441,21 @@ def _deviation_pictures(f: DeviationField, stem: Path) -> list[Path]:
     within = float(w[ok & (np.abs(d) <= tol)].sum() / max(w[ok].sum(), 1e-300))
     ticks = sorted({-L, -L / 2, 0.0, L / 2, L} | ({-tol, tol} if 0 < tol < L / 2 else set()))
     title = (f"carved clay vs target: {100 * within:.0f} % of the surface within "
-             f"\u00b1{tol:g} mm; deviation {np.nanmin(d):+.1f} .. {np.nanmax(d):+.1f} mm")
+             f"\u00b1{tol:g} mm; deviation {np.nanmin(d):+.1f} .. {np.nanmax(d):+.1f} mm"
+             ).replace("-", "\u2212")
     bar = {"label": "signed deviation from the target (mm)", "ticks": ticks,
-           "ticklabels": [f"{t:+g}" if t else "0" for t in ticks],
+           "ticklabels": [f"{t:+g}".replace("-", "\u2212") if t else "0" for t in ticks],
            "extend": "both" if np.nanmax(np.abs(d)) > L else "neither",
            "ends": ("over-cut\n(cut into the target)", "under-cut\n(clay left)")}
     png, ply = stem.with_suffix(".png"), stem.with_suffix(".ply")
+    ext = np.ptp(V, axis=0)
+    # a flat model (a relief) seen from higher up, like the style previews; others as usual
+    view = (50.0, -70.0) if ext[2] < 0.5 * max(ext[0], ext[1]) else None
     out = []
     try:
         out.append(render.mesh_png(png, V, F, vertex_values=d, cmap=_DEVIATION_CMAP,
-                                   clim=(-L, L), title=title, colorbar=bar))
+                                   clim=(-L, L), title=title, colorbar=bar, view=view,
+                                   shading=0.6))
     except Exception:  # a picture must never break writing the data
         log.warning("DeviationField: could not draw %s", png, exc_info=True)
     try:

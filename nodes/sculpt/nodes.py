@@ -484,6 +484,9 @@ def _plan_report(res, title="plan") -> Report:
                  if (res.problem.labels == 2).any() else 0.0})
     figs["blade"] = r.get("blade", "bottom")
     figs["blade_angle_deg"] = r.get("blade_angle_deg", 0.0)
+    # scallop height / RMS of the loop's profile at the patch's measured path spacing: the
+    # physical floor of the carved deviation (sculpt.plan_sequence)
+    figs.update({k: float(v) for k, v in r.get("scallop", {}).items()})
     if "fallbacks" in r:
         figs["fallbacks"] = [f"{e['fallback']}: paths {e['paths']} -> recovered "
                              f"{e['recovered']}, failed {e['failed']} ({e['seconds']:.1f} s)"
@@ -573,7 +576,7 @@ class SimulateOutput:
     report: Report
 
 
-@node("sculpt.simulate", version=3)
+@node("sculpt.simulate", version=4)
 def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh = None,
              program: URScriptPrograms = None, *,
              voxel: Annotated[float, Range(1e-4, 0.02)] = 0.001,
@@ -588,14 +591,15 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
 
     Pieces the loop cuts free (voxel components not connected to the base) fall off: they are
     removed and their volume reported (falls_off_volume). The carved surface is the marching
-    cubes surface of the voxel occupancy smoothed by a Gaussian of `smooth` voxels (0: the
-    plain occupancy).
+    cubes surface of the voxel occupancy smoothed by a Gaussian of `smooth` voxels; where the
+    stock is untouched the occupancy is a sub-voxel ramp of the distance to the stock mesh, so
+    the surface is the blank's own there (no voxel terraces).
 
     program: sculpt.urscript's result for this trajectory: only the samples it exported are
         carved (what the robot really does; refused patches leave their clay)
     voxel: voxel size, metres
     """
-    from .simulate import carve, deviation, remove_islands, surface_mesh, voxelize
+    from .simulate import carve, deviation, remove_islands, stock_field, surface_mesh, voxelize
 
     ctx = ctx or Context()
     if program is not None and program.verification:
@@ -615,11 +619,12 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
         raise NodeError("sculpt.simulate: the stock mesh must be watertight")
     with kernel_errors():
         vs = voxelize(stock.vertices, stock.faces, voxel)
+        base = stock_field(vs, stock.vertices, stock.faces)
         full = vs.copy()
         v0 = vs.volume
         carve(vs, cell_model(robot), trajectory)
         falls = remove_islands(vs)
-        V, F = surface_mesh(vs, smooth)
+        V, F = surface_mesh(vs, smooth, base)
         carved = Mesh(V, F, name="carved")
         figs = {"stock_volume": v0, "removed_volume": v0 - vs.volume, "voxel": voxel,
                 "falls_off_volume": falls}
@@ -774,7 +779,7 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=2)
+@node("sculpt.plan_sequence", version=3)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,

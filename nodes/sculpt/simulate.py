@@ -5,9 +5,12 @@ voxel centre x is removed when the loop plane passes it — its facing coordinat
 y_T = f . (x - o) changes sign — and, at the crossing, its in-plane coordinates (x_T, z_T)
 (interpolated linearly between the two poses) lie inside the closed loop polygon.
 
-The carved surface is the set of boundary faces between full and empty voxels (exact for the
-voxel model; scikit-image's marching cubes is not available here). Deviation from the target:
-RMS and Hausdorff both ways, signed over-/under-cut (distances and volumes), coverage.
+The carved surface (:func:`surface_mesh`) is the marching-cubes surface (scikit-image) of the
+smoothed occupancy; where the stock is untouched it follows the stock's own surface through a
+sub-voxel field of its signed distance (:func:`stock_field`), so the blank shows no voxel
+terraces. :func:`boundary_mesh` gives the voxel faces themselves (exact for the voxel model).
+Deviation from the target: RMS and Hausdorff both ways, signed over-/under-cut (distances and
+volumes), coverage.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from matplotlib.path import Path as MplPath
 from .distance import MeshDistance
 
 __all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation",
-           "remove_islands", "surface_mesh",
+           "remove_islands", "surface_mesh", "stock_field",
            "patch_deviations"]
 
 
@@ -260,17 +263,42 @@ def remove_islands(stock: VoxelStock) -> float:
     return float(fall.sum()) * stock.h ** 3
 
 
-def surface_mesh(stock: VoxelStock, sigma: float = 0.8):
+def stock_field(stock: VoxelStock, vertices, faces) -> np.ndarray:
+    """A sub-voxel occupancy field of the uncut stock (float32, the grid of ``stock``): near
+    its surface the ramp clip(1/2 - sd / (3 h), 0, 1) of the signed distance sd to the stock
+    mesh (negative inside), 1 / 0 farther inside / outside. Its half level is the stock's
+    surface itself (exact for planes under marching cubes' linear interpolation), not the
+    voxel staircase; see :func:`surface_mesh`."""
+    from scipy import ndimage
+
+    occ = stock.occ
+    f = occ.astype(np.float32)
+    st = np.ones((3, 3, 3), bool)
+    band = ndimage.binary_dilation(occ, st, 2) & ~ndimage.binary_erosion(occ, st, 2)
+    idx = np.argwhere(band)
+    if len(idx):
+        sd, _ = MeshDistance(vertices, faces, signed=True).query(stock.centres(idx))
+        f[band] = np.clip(0.5 - sd / (3.0 * stock.h), 0.0, 1.0)
+    return f
+
+
+def surface_mesh(stock: VoxelStock, sigma: float = 0.8, base: np.ndarray | None = None):
     """A smooth triangle mesh of the voxel model: marching cubes (scikit-image) of the
     occupancy smoothed by a Gaussian of ``sigma`` voxels, at level 1/2 (the smoothed field's
     half level sits on the voxel boundary for flat walls, within about a voxel elsewhere).
-    Outward oriented, closed where the model is."""
+    ``base``: the uncut stock's :func:`stock_field` on the same grid: where no voxel was
+    removed near it, the surface is the stock's own (no voxel terraces on the untouched blank);
+    removed voxels count 0. Outward oriented, closed where the model is."""
     from scipy import ndimage
     from skimage import measure
 
     if not stock.occ.any():
         return np.zeros((0, 3)), np.zeros((0, 3), int)
-    f = np.pad(stock.occ.astype(np.float32), 2)
+    occ = stock.occ.astype(np.float32)
+    if base is not None:
+        # kept voxels and voxels never inside keep the stock's ramp; removed ones are empty
+        occ = np.where(stock.occ | (base < 0.5), base, 0.0).astype(np.float32)
+    f = np.pad(occ, 2)
     if sigma > 0:
         f = ndimage.gaussian_filter(f, sigma)
     V, F, _, _ = measure.marching_cubes(f, 0.5, spacing=(stock.h,) * 3)

@@ -273,7 +273,7 @@ def _face_rgba(V: np.ndarray, F: np.ndarray, face_colors: Any, face_values: Any,
 
 
 def _surface(tri: np.ndarray, rgba: np.ndarray | None, elev: float, azim: float,
-             ext: float) -> tuple[np.ndarray, np.ndarray, float]:
+             ext: float, shading: float = 0.28) -> tuple[np.ndarray, np.ndarray, float]:
     """The finite faces' triangles, their shaded colours, and how far lines and arrows are
     nudged towards the viewer (a few edge lengths, at most 2% of the scene)."""
     finite = np.all(np.isfinite(tri), axis=(1, 2))
@@ -283,7 +283,7 @@ def _surface(tri: np.ndarray, rgba: np.ndarray | None, elev: float, azim: float,
         col = np.column_stack([col, np.ones(len(col))])
     else:
         col = rgba.copy()
-        col[:, :3] *= (0.72 + 0.28 * shade[:, None])
+        col[:, :3] *= (1.0 - shading + shading * shade[:, None])
     tri, col = tri[finite], col[finite]
     nudge = 0.0
     if len(tri):
@@ -399,7 +399,7 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
              arrows: tuple[Any, Any] | None = None, points: Any = None,
              title: str | None = None, view: tuple[float, float] | None = None,
              clim: Sequence[float] | None = None,
-             colorbar: Mapping[str, Any] | None = None) -> Path:
+             colorbar: Mapping[str, Any] | None = None, shading: float = 0.28) -> Path:
     """Render a triangle mesh to a 1000 x 800 PNG and return its path.
 
     vertices (n, 3), faces (m, 3): the mesh (either may be empty: then only lines/points).
@@ -414,6 +414,8 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     :data:`DEFAULT_VIEW`). Lines beyond 200k points are subsampled. colorbar: options of the
     colour bar: ``label``, ``ticks`` (values) with ``ticklabels``, ``extend`` ('both', 'min',
     'max': arrows for values beyond ``clim``), ``ends`` ((text below, text above) the bar).
+    shading: how much the light darkens coloured faces (0: flat colours, 1: black where the
+    light grazes them).
     """
     elev, azim = view if view is not None else DEFAULT_VIEW
     V = _as_points(vertices)
@@ -442,7 +444,8 @@ def mesh_png(path: str | Path, vertices: Any, faces: Any, *, vertex_values: Any 
     cols: list[np.ndarray] = []
     nudge = 0.0
     if len(Fk):
-        tri, col, nudge = _surface(V[Fk], None if rgba is None else rgba[keep], elev, azim, ext)
+        tri, col, nudge = _surface(V[Fk], None if rgba is None else rgba[keep], elev, azim, ext,
+                                   shading)
         tris.append(tri)
         cols.append(col)
     ribbons = _line_ribbons(pls, line_colors, cmap, nudge * eye, ext, eye) if pls else None

@@ -136,4 +136,36 @@ def test_deviation_picture_and_coloured_ply(tmp_path):
     # the symmetric range: 98 % of |d| and at least twice the tolerance, a round number
     assert deviation_limit(np.array([0.2, -0.3]), 1.0) == 2.0
     assert deviation_limit(np.linspace(-2.6, 2.6, 1001), 1.0) == 3.0
+    assert deviation_limit(np.linspace(-3.3, 3.3, 1001), 1.0) == 4.0
     assert deviation_limit(np.array([40.0, -1.0, 0.0]), 0.5) == 50.0
+
+
+def test_untouched_blank_has_no_voxel_terraces():
+    """A block whose top slopes gently (0.12 and 0.05): marching cubes of the bare occupancy
+    leaves terraces (about 0.3 mm at 1 mm voxels); with the stock's sub-voxel field the top is
+    the plane itself (linear interpolation of a linear ramp), within 0.02 mm after smoothing;
+    carving still shows (removed voxels count empty)."""
+    from fabflow.nodes.sculpt.distance import MeshDistance
+    from fabflow.nodes.sculpt.simulate import stock_field, surface_mesh
+
+    b = trimesh.creation.box(extents=[0.06, 0.06, 0.02])
+    b.apply_translation([0, 0, 0.01])
+    V = np.asarray(b.vertices).copy()
+    top = V[:, 2] > 0.015
+    V[top, 2] += 0.12 * V[top, 0] + 0.05 * V[top, 1]
+    st = voxelize(V, b.faces, 0.001)
+    base = stock_field(st, V, b.faces)
+    md = MeshDistance(V, b.faces)
+
+    def top_dev(Vm):
+        c = Vm[(np.abs(Vm[:, 0]) < 0.02) & (np.abs(Vm[:, 1]) < 0.02) & (Vm[:, 2] > 0.015)]
+        return np.abs(md.query(c)[0]).max()
+
+    assert top_dev(surface_mesh(st, 0.8)[0]) > 0.2e-3
+    assert top_dev(surface_mesh(st, 0.0, base)[0]) < 1e-6
+    assert top_dev(surface_mesh(st, 0.8, base)[0]) < 2e-5
+    st.occ[25:35, 25:35, 15:] = False  # a pocket through the top
+    Vc, Fc = surface_mesh(st, 0.8, base)
+    m = trimesh.Trimesh(Vc, Fc)
+    assert m.is_watertight
+    assert m.volume == pytest.approx(st.volume, rel=0.01)
