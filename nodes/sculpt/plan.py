@@ -1144,6 +1144,7 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
     VoxelStock); each result's report has "fallbacks" (the attempts) and "refused"."""
     from fabflow.nodes.types import Mesh
 
+    from .scallop import patch_scallop
     from .simulate import boundary_mesh, carve, voxelize
 
     vs = voxelize(stock.vertices, stock.faces, voxel)
@@ -1164,5 +1165,8 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
         res = merge_results(rs)
         res.report["fallbacks"] = log
         res.report["refused"] = refused
+        # the physical floor of the deviation: the scallops the loop's profile leaves between
+        # this patch's toolpaths (measured spacing)
+        res.report["scallop"] = patch_scallop(robot.tool.centerline, tp.positions, tp.path_id)
         results.append(res)
     return results, vs
