@@ -167,8 +167,27 @@ def _lifted(positions, frames, lift, n):
     return positions[None, :] + (lift * s)[:, None] * frames[:, 0][None, :], s
 
 
+#: (toolpath poses, cell, workpiece, obstacles, margins, angle) -> (IK feasibility, shortfall)
+#: of the turntable search: re-planning rounds and fallback attempts ask for the same
+#: toolpath at the same angles again (the search's IK does not depend on the previous path)
+_TURNTABLE_CACHE: dict = {}
+
+
+def _turntable_key(robot, pos_o, frames_o, st, obstacles, wp) -> str:
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    for a in (pos_o, frames_o, robot.tool.offset, robot.turntable_center, robot.turntable_axis,
+              robot.spheres_r, robot.spheres_c, getattr(obstacles, "values", np.zeros(0)),
+              wp.vertices, wp.faces):
+        h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
+    h.update(repr((st.margin, st.self_margin, id(obstacles.values) if hasattr(
+        obstacles, "values") else id(obstacles))).encode())
+    return h.hexdigest()
+
+
 def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings, prev=None,
-                     penalty_at=None):
+                     penalty_at=None, cache_key=None):
     """Turntable angle (a multiple of the 1.8 degree step) for one toolpath.
 
     'fixed' mode only tries ``settings.turntable_angle``; 'search' tries multiples of 9 degrees
@@ -185,16 +204,25 @@ def choose_turntable(robot: RobotModel, pos_o, frames_o, settings: PlanSettings,
         cands = sorted((ref + k * 5 * robot.turntable_step).tolist(), key=lambda t: abs(t - ref))
     best = None  # (key, theta, feas)
     for th in cands:
-        P = robot.to_world(pos_o, th)
-        F = np.einsum("ab,nbc->nac", _R(robot, th), frames_o)
-        pen = None if penalty_at is None else penalty_at(th)
-        q, feas = robot.ik_path(P, F, penalty=pen)
-        cover = feas.mean()
-        viol = float(pen(q).sum()) if (pen is not None and cover == 1.0) else np.inf
+        ck = None if cache_key is None else (cache_key, float(th))
+        if ck is not None and ck in _TURNTABLE_CACHE:
+            feas, viol = _TURNTABLE_CACHE[ck]
+            cover = feas.mean()
+        else:
+            P = robot.to_world(pos_o, th)
+            F = np.einsum("ab,nbc->nac", _R(robot, th), frames_o)
+            pen = None if penalty_at is None else penalty_at(th)
+            q, feas = robot.ik_path(P, F, penalty=pen)
+            cover = feas.mean()
+            viol = float(pen(q).sum()) if (pen is not None and cover == 1.0) else np.inf
+            if ck is not None:
+                if len(_TURNTABLE_CACHE) > 50000:
+                    _TURNTABLE_CACHE.clear()
+                _TURNTABLE_CACHE[ck] = (feas.copy(), viol)
         key = (-cover, viol, abs(th - ref))
         if best is None or key < best[0]:
             best = (key, float(th), feas)
-        if cover == 1.0 and (pen is None or viol == 0.0):
+        if cover == 1.0 and (penalty_at is None or viol == 0.0):
             break
     return best[1], best[2]
 
@@ -270,7 +298,8 @@ def _path_by_ik(robot, poses, ix, st, obstacles, wp, prev_th, last_q, unreachabl
             return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
         return pen
 
-    th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th, pen_at)
+    th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th, pen_at,
+                                cache_key=_turntable_key(robot, pos_o, fr_o, st, obstacles, wp))
     if not feas.all():
         unreachable[pid] = {"samples": ix[~feas].tolist(), "turntable": float(th)}
         return None
