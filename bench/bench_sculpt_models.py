@@ -57,6 +57,11 @@ def run_model(name: str, patches: list, stride: int, voxel: float | None) -> dic
             "cut_points_per_patch": [int(p.figures["cut_samples"]) for p in plans],
             "points_per_patch": [int(p.figures["samples"]) for p in plans],
             "blades": [p.figures.get("blade", "bottom") for p in plans],
+            "scallop_mm": [1e3 * float(p.figures.get("scallop_height", np.nan)) for p in plans],
+            "scallop_rms_mm": [1e3 * float(p.figures.get("scallop_rms", np.nan)) for p in plans],
+            "path_spacing_mm": [1e3 * float(p.figures.get("path_spacing_median", np.nan))
+                                for p in plans],
+            "plan_s_per_patch": [float(p.figures["time_total"]) for p in plans],
             "plan_s": float(sum(p.figures["time_total"] for p in plans)), "wall_s": wall,
             "fabrication_s": float(traj.times[-1]) if len(traj) else 0.0,
             "unsafe_samples": int((~traj.safe).sum()),
@@ -85,6 +90,11 @@ def main() -> None:
               f"81-333 min per model), fabrication {r['fabrication_s'] / 60:.1f} min, "
               f"unsafe samples {r['unsafe_samples']}")
         print("  carved surface: " + ", ".join(f"{k} {v:.4g}" for k, v in sorted(s.items())))
+        print(f"  physical floor (scallops of the loop's profile at the measured path spacing "
+              f"{np.round(r['path_spacing_mm'], 1).tolist()} mm): height "
+              f"{np.round(r['scallop_mm'], 2).tolist()} mm, RMS "
+              f"{np.round(r['scallop_rms_mm'], 2).tolist()} mm per patch")
+        print(f"  planning per patch {np.round(r['plan_s_per_patch'], 0).tolist()} s")
 
 
 if __name__ == "__main__":

@@ -9,8 +9,8 @@ description: >
   patches); (c) dense: two patches, a 10 mm tool at 50% overlap, constant cut direction. Frames
   re-align along the nose crest and the eye rims (curvature_threshold). Style (d) eye: the five
   strokes of (b) plus one in the right eye hollow, which becomes a patch of its own.
-  RobotSculptor II runs on style (d): sculpt.select picks `plan_patches` (default the eye, then
-  the nose) and thins them by `plan_stride`; sculpt.plan_sequence plans them in that order
+  RobotSculptor II runs on style (d): sculpt.select picks `plan_patches` (default all six: the eye,
+  the nose, then the outer strokes, in that order) and thins them by `plan_stride` (default 3); sculpt.plan_sequence plans them in that order
   against a clay blank (sculpt.stock shape auto: the relief grown by `stock_margin`, a block would
   leave up to 33 mm of clay over the low rim), carving the
   blank after each patch; sculpt.join chains the trajectories into one program (sculpt.urscript)
@@ -32,9 +32,9 @@ inputs:
   rings: {type: int, default: 6, description: "patch overlap in triangle rings"}
   plan_patches:
     type: list
-    default: {value: [5, 0]}
-    description: "style (d) patches to plan, in planning order (5 = right eye, 0 = nose; 0..5)"
-  plan_stride: {type: int, default: 1, description: "plan every n-th sample of each toolpath"}
+    default: {value: [5, 0, 1, 2, 3, 4]}
+    description: "style (d) patches to plan, in planning order (default every patch: 5 = right eye, 0 = nose, then the four outer strokes; 0..5)"
+  plan_stride: {type: int, default: 3, description: "plan every n-th sample of each toolpath (3: the whole relief plans in about 9 min on 2 cores)"}
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
   stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset; here: offset) | box (bounding-box block) | offset (target grown by stock_margin)"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}

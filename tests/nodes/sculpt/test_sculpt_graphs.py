@@ -101,7 +101,7 @@ def test_relief_graph_default():
     out = _run("sculpt_relief.yaml")
     assert out["trajectory"].safe.all()
     _check_program(out["program"])
-    _check_reports(out["report"], out["simulate_report"], 2)
+    _check_reports(out["report"], out["simulate_report"], 6)
     _check_eye(out["eye_check"])
 
 
