@@ -19,9 +19,10 @@ description: >
   deviation within the patch's cut region from sculpt.patch_deviation, the whole model's
   prefixed model_). Unreachable or unresolved toolpaths are listed in those reports (checks
   no_unreachable_paths / no_excluded_paths) and left out of the program. eye_check: the eye
-  patch's toolpaths as drawn (IK-initialised) collide - the tool handle, tilted along the
-  normals of the hollow's walls, enters the blank - and the planned ones do not (initial vs
-  planned clearance per collision pair). Any other style can be planned by connecting its
+  patch's toolpaths as drawn (IK-initialised) vs the planned ones, clearance per collision pair:
+  on the box blank (`stock_shape: box`) the drawn ones collide - the tool handle, tilted along
+  the normals of the hollow's walls, enters the blank - and the planned ones do not; the offset
+  blank (the default) keeps 3 mm off the walls and the drawn ones clear it too. Any other style can be planned by connecting its
   *_poses to `plan_poses` (or `plan_patches` indices into (d)).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: relief}}}

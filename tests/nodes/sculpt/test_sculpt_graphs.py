@@ -63,13 +63,15 @@ def _check_reports(reports, sim, planned):
     assert s["removed_volume"] > 0
 
 
-def _check_eye(eye):
+def _check_eye(eye, drawn_collide: bool = True):
     f = eye.figures
     # the toolpaths as drawn: the tool handle, tilted along the normals of the eye hollow's
-    # walls, enters the clay blank; the planned trajectory keeps the planner's margins
-    assert eye.checks["initial_collides"]["passed"], f
-    assert f["initial_colliding_samples"] > 0
-    assert f["initial_min_tool_workpiece_clearance"] < f["tool_margin"] - 1e-3
+    # walls, enters the box blank (drawn_collide; the offset blank keeps 3 mm off the walls);
+    # the planned trajectory keeps the planner's margins
+    if drawn_collide:
+        assert eye.checks["initial_collides"]["passed"], f
+        assert f["initial_colliding_samples"] > 0
+        assert f["initial_min_tool_workpiece_clearance"] < f["tool_margin"] - 1e-3
     assert eye.checks["planned_collision_free"]["passed"], f
     assert f["planned_colliding_samples"] == 0
     assert f["planned_min_tool_workpiece_clearance"] >= f["tool_margin"] - 1e-3
@@ -77,8 +79,10 @@ def _check_eye(eye):
 
 
 def test_relief_graph_small_plan_program_preview_report(tmp_path):
+    # the box blank: the eye check shows the drawn paths entering it (the offset blank that
+    # stock_shape auto gives the relief keeps 3 mm off the hollow's walls: they clear it)
     out = _run("sculpt_relief.yaml", inputs={"plan_patches": [5], "plan_stride": 2,
-                                             "sim_voxel": 0.002})
+                                             "sim_voxel": 0.002, "stock_shape": "box"})
     tr = out["trajectory"]
     assert len(tr) > 0 and tr.safe.all()
     assert set(np.unique(tr.labels)) == {0, 1, 2}
@@ -88,8 +92,9 @@ def test_relief_graph_small_plan_program_preview_report(tmp_path):
     _check_eye(out["eye_check"])
     # the carved preview and the program files are written
     files = write_value(out["deviation"], tmp_path, "deviation")
+    assert {p.suffix for p in files} == {".npz", ".png", ".ply"}  # picture, coloured PLY
     files += write_value(out["program"], tmp_path, "program")
-    assert any(p.suffix == ".png" for p in files) and any(p.suffix == ".script" for p in files)
+    assert any(p.suffix == ".script" for p in files)
     # the stock is a closed blank around the target
     st, tg = out["stock"], out["target"]
     assert st.trimesh.is_watertight
@@ -102,7 +107,7 @@ def test_relief_graph_default():
     assert out["trajectory"].safe.all()
     _check_program(out["program"])
     _check_reports(out["report"], out["simulate_report"], 6)
-    _check_eye(out["eye_check"])
+    _check_eye(out["eye_check"], drawn_collide=False)  # the default blank: offset
 
 
 @pytest.mark.slow
