@@ -73,12 +73,17 @@ nodes:
     in: {units: optimize.frame}
     params: {enabled: $prune, safety_factor: $safety_factor, support: $support,
              support_axis: $support_axis}
+  reloads:  # the pruned units' handed-over loads again: forces redistribute when bars go
+    type: frame.unit_loads
+    in: {units: prune.units}
+    params: {force: $force, load_at: $load_at, load_axis: $load_axis, support: $support,
+             support_axis: $support_axis}
   collapse_before:
     type: frame.collapse_load
     in: {frame: loads.units}
   collapse_after:
     type: frame.collapse_load
-    in: {frame: prune.units}
+    in: {frame: reloads.units}
   whole_after:
     type: frame.assemble
     in: {units: prune.units}
@@ -95,14 +100,14 @@ nodes:
     params: {reach_box: $reach_box}
   check:
     type: frame.check
-    in: {frame: prune.units}
+    in: {frame: reloads.units}
     params: {reach_box: $reach_box, straight_max: $straight_max}
 outputs:
   unit_frames: loads.units
   whole: loads.whole
   unit_loads_report: loads.report
   initial: optimize.initial
-  optimized: prune.units
+  optimized: reloads.units
   history: optimize.history
   optimization: optimize.report
   collapse_before: collapse_before.load
