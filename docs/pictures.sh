@@ -33,7 +33,8 @@ pick frameform_stool/history_0.png frameform_stool_history.png
 pick frameform_stool/whole_optimized.png frameform_stool_whole.png
 run frameform_wall_topology
 pick frameform_wall_topology/optimized_0.png frameform_wall_topology.png
-run sculpt_relief
+# two patches (eye, nose) at full sampling: the six-patch default plans for ~9 min
+run sculpt_relief --set plan_patches=[5,0] --set plan_stride=1
 pick sculpt_relief/crossing_preview.png sculpt_relief_crossing.png
 pick sculpt_relief/parallel_preview.png sculpt_relief_parallel.png
 pick sculpt_relief/dense_preview.png sculpt_relief_dense.png
