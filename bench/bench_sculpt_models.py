@@ -42,13 +42,20 @@ def run_model(name: str, patches: list, stride: int, voxel: float | None) -> dic
     t0 = time.perf_counter()
     res = Engine(reg).run(load_graph(str(REPO / "graphs" / graph), reg), inputs=inputs,
                           executor="serial",
-                          outputs=["plan_reports", "report", "simulate_report", "trajectory"])
+                          outputs=["plan_reports", "report", "simulate_report", "trajectory",
+                                   "carved", "target"])
     wall = time.perf_counter() - t0
     bad = {k: s.error for k, s in res.status.items() if s.state == "failed"}
     if not res.ok:
         raise SystemExit(f"{name}: failed: {bad}")
     out = res.outputs
     plans, sim, traj = out["plan_reports"], out["simulate_report"].figures, out["trajectory"]
+    from fabflow.nodes.sculpt.simulate import deviation
+
+    sim = dict(sim)
+    cv, tg = out["carved"], out["target"]
+    sim["coverage_2mm"] = deviation(cv.vertices, cv.faces, tg.vertices, tg.faces,
+                                    coverage_tol=0.002)["coverage"]
     refused = {int(p.figures.get("patch", k)): p.checks["no_refused_paths"]["paths"]
                for k, p in enumerate(plans) if not p.checks.get("no_refused_paths",
                                                                 {"passed": True})["passed"]}
