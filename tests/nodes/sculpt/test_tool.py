@@ -70,7 +70,8 @@ def test_codecs_roundtrip(tmp_path):
 
     tr = Trajectory(np.zeros((4, 7)), [0, 1, 2, 0], [-1, 0, 0, -1], np.arange(4.0))
     files = write_value(tr, tmp_path, "traj")
-    assert any(f.suffix == ".script" for f in files)
+    # robot programs come only from sculpt.urscript after verification, never from a file codec
+    assert not any(f.suffix == ".script" for f in files)
     tr2 = read_value(tmp_path / "traj.json", "Trajectory")
     assert tr2.label_names() == ["free", "inter", "cut", "free"]
     with pytest.raises(ValueError):
