@@ -118,15 +118,18 @@ def _print_report(name: str, rep: Report, verbose: bool = False) -> None:
     Without it, a failed check the table has no row for is still named.
     """
     print(f"\n{name}: {rep.title or 'report'}  [{'PASS' if rep.passed else 'FAIL'}]")
-    if rep.table:
-        rows = [[str(x) for x in r] for r in rep.table]
+    table = [list(r.values()) if isinstance(r, dict) else list(r) for r in rep.table]
+    if table and isinstance(rep.table[0], dict):  # records: their keys make the header
+        table.insert(0, list(rep.table[0]))
+    if table:
+        rows = [[str(x) for x in r] for r in table]
         widths = [max(len(r[i]) for r in rows if i < len(r)) for i in range(len(rows[0]))]
         for r in rows:
             print("  " + "  ".join(x.ljust(w) for x, w in zip(r, widths, strict=False)))
     else:
         for k, v in rep.figures.items():
             print(f"  {k:<32} {v}")
-    in_table = {r[0].strip() for r in rep.table if r}
+    in_table = {str(r[0]).strip() for r in table if r}
     for k, c in rep.checks.items():
         passed = c.get("passed", True)
         if rep.table and not verbose and (passed or k in in_table):

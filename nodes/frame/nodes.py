@@ -501,6 +501,14 @@ class SizedUnits:
     report: Report
 
 
+def _dict_rows(records: list[dict]) -> list[list]:
+    """A report table from records: a header row of their keys, then one row per record."""
+    if not records:
+        return []
+    keys = list(records[0])
+    return [keys] + [[r.get(k, "") for k in keys] for r in records]
+
+
 @node("frame.size_rebar", version=1)
 def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                safety_factor: Annotated[float, Range(0.0, None)] = 1.5,
@@ -559,7 +567,7 @@ def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
     checks = {"safety_factor": {"passed": s.holds, "value": s.factor_after,
                                 "limit": s.safety_factor}}
     return SizedUnits(s.units, _report(CheckResult("frame.size_rebar", fig, checks,
-                                                   s.evaluations)))
+                                                   _dict_rows(s.evaluations))))
 
 
 @dataclasses.dataclass
@@ -607,7 +615,8 @@ def prune(units: list[Frame], *, enabled: bool = True,
            "weight_saved_kg": p.weight_before_kg - p.weight_after_kg}
     checks = {"collapse_factor": {"passed": bool(p.factor_after >= p.required),
                                   "value": p.factor_after, "limit": p.required}}
-    return PrunedUnits(p.units, _report(CheckResult("frame.prune", fig, checks, p.trials)))
+    return PrunedUnits(p.units, _report(CheckResult("frame.prune", fig, checks,
+                                                    _dict_rows(p.trials))))
 
 
 # ---------------------------------------------------------------------------------------------

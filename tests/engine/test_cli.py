@@ -173,3 +173,14 @@ def test_report_table_once_and_details_with_verbose(capsys):
     assert "bars" in out and "ok   a" in out and "FAIL c" in out
     assert build_parser().parse_args(["run", "g.yaml", "--verbose"]).verbose
     assert not build_parser().parse_args(["run", "g.yaml"]).verbose
+
+
+def test_report_tables_of_records_print_with_a_header(capsys):
+    from fabflow.engine.types import Report
+
+    records = [{"diameters_mm": [6, 6], "factor": 1.7}, {"diameters_mm": [8], "factor": 2.1}]
+    rep = Report(title="sizing", figures={}, checks={"ok": {"passed": True}}, table=records)
+    _print_report("sizing", rep)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2].split() == ["diameters_mm", "factor"]
+    assert lines[3].split()[-1] == "1.7" and lines[4].split()[-1] == "2.1"
