@@ -96,7 +96,7 @@ nodes:
     in: {frame: whole_after}
   report:
     type: frame.report
-    in: {initial: loads.units, optimized: prune.units, optimization: optimize.report}
+    in: {initial: loads.units, optimized: reloads.units, optimization: optimize.report}
     params: {reach_box: $reach_box}
   check:
     type: frame.check
