@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["MeshDistance", "DistanceGrid", "obstacle_meshes", "obstacle_grid", "QueryTimer",
+           "exact_for_margin", "EXACT_MARGIN",
            "mesh_grid", "shared_mesh_distance", "shared_mesh_grid"]
 
 
@@ -118,14 +119,33 @@ class MeshDistance:
 class DistanceGrid:
     """Signed distance sampled on a regular grid; trilinear value (scipy.ndimage.map_coordinates,
     order 1) and the exact gradient of that trilinear interpolant. Outside the grid the value
-    continues as (boundary value + distance to the box)."""
+    continues as (boundary value + distance to the box).
+
+    With ``exact`` meshes the grid is only a screen: every point whose grid value is below
+    ``exact_below`` (or that lies outside the grid) gets the exact distance and gradient of
+    those meshes. With ``exact_below >= error_bound + threshold`` a point the grid places
+    farther than that is truly farther than ``threshold``, so every value that can decide a
+    ``d < threshold`` test is exact (the obstacle grid: the same distances as the export-time
+    verification, :mod:`.verify`)."""
 
     def __init__(self, values: np.ndarray, origin: np.ndarray, spacing: float,
-                 timer: QueryTimer | None = None) -> None:
+                 timer: QueryTimer | None = None, exact: list | None = None,
+                 exact_below: float = 0.0) -> None:
         self.values = np.asarray(values, float)
         self.origin = np.asarray(origin, float)
         self.h = float(spacing)
         self.timer = timer or QueryTimer()
+        # exact refinement near the limit: points whose grid value is below exact_below (or
+        # that lie outside the grid) get the exact minimum over these MeshDistances
+        self.exact = list(exact) if exact else None
+        self.exact_below = float(exact_below)
+
+    @property
+    def error_bound(self) -> float:
+        """Largest |trilinear interpolant - f| of a 1-Lipschitz f (a distance) inside the grid:
+        the interpolant is a convex combination of corner values, each within its distance to
+        the point, and E|corner - x| <= sqrt(sum f_k (1 - f_k)) h <= sqrt(3)/2 h (Jensen)."""
+        return 0.5 * np.sqrt(3.0) * self.h
 
     def __getstate__(self):
         d = dict(self.__dict__)
@@ -178,6 +198,19 @@ class DistanceGrid:
                 g[out] = outside[out] / on[out, None] + 0 * g[out]
         if out.any():
             d = d + on * self.h
+        if self.exact:
+            near = np.flatnonzero((d < self.exact_below) | out)
+            if len(near):
+                de = np.full(len(near), np.inf)
+                ge = np.zeros((len(near), 3))
+                for md in self.exact:
+                    dm, gm = md._exact(xf[near])
+                    closer = dm < de
+                    de[closer], ge[closer] = dm[closer], gm[closer]
+                d = d.copy()
+                d[near] = de
+                if g is not None:
+                    g[near] = ge
         self.timer.seconds += time.perf_counter() - t0
         self.timer.queries += xf.shape[0]
         return d.reshape(shape), (None if g is None else g.reshape(shape + (3,)))
@@ -260,23 +293,37 @@ def obstacle_meshes(robot) -> list:
 _GRID_CACHE: dict = {}
 
 
+#: clearance thresholds (margin, metres) up to which obstacle_grid's values are exact by default
+EXACT_MARGIN = 0.02
+
+
 def obstacle_grid(robot, spacing: float = 0.02, bounds=None, timer: QueryTimer | None = None,
-                  extra: list | None = None) -> DistanceGrid:
+                  extra: list | None = None, exact_margin: float = EXACT_MARGIN
+                  ) -> DistanceGrid:
     """Distance grid of the union of the static obstacles (min of their signed distances);
     ``extra``: more watertight obstacle meshes (trimesh or objects with vertices/faces) in the
-    world frame. Cached per process by content."""
+    world frame. Cached per process by content.
+
+    The grid screens; near the limit the values are exact mesh distances (the meshes the
+    export-time verification uses): every point within ``error_bound`` (sqrt(3)/2 spacing)
+    + the largest collision-sphere radius + ``exact_margin`` of an obstacle by the grid's
+    estimate is queried exactly, so every clearance test against a margin up to
+    ``exact_margin`` sees the exact distance. (A 20 mm grid alone is up to 17 mm off near the
+    table's and the drum's edges, where the distance is far from trilinear.)"""
     import hashlib
 
     meshes = obstacle_meshes(robot) + list(extra or [])
-    h = hashlib.blake2b(repr((spacing, None if bounds is None else np.asarray(bounds).tolist()))
-                        .encode(), digest_size=16)
+    band = 0.5 * np.sqrt(3.0) * spacing + float(np.max(robot.spheres_r, initial=0.0)) \
+        + float(exact_margin)
+    h = hashlib.blake2b(repr((spacing, None if bounds is None else np.asarray(bounds).tolist(),
+                              band)).encode(), digest_size=16)
     for m in meshes:
         h.update(np.ascontiguousarray(np.asarray(m.vertices, float)).tobytes())
         h.update(np.ascontiguousarray(np.asarray(m.faces, np.int64)).tobytes())
     key = h.hexdigest()
     if key in _GRID_CACHE:
         g = _GRID_CACHE[key]
-        return DistanceGrid(g.values, g.origin, g.h, timer)
+        return DistanceGrid(g.values, g.origin, g.h, timer, g.exact, g.exact_below)
     if bounds is None:
         bounds = np.array([[-0.9, -0.9, robot.table_z - 0.1], [1.1, 0.9, 1.0]])
     lo, hi = np.asarray(bounds, float)
@@ -284,10 +331,24 @@ def obstacle_grid(robot, spacing: float = 0.02, bounds=None, timer: QueryTimer |
     axes = [lo[k] + spacing * np.arange(n[k]) for k in range(3)]
     X = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     vals = np.full(len(X), np.inf)
+    mds = []
     for m in meshes:
         md = MeshDistance(m.vertices, m.faces, signed=True)
         d, _ = md.query(X)
         vals = np.minimum(vals, d)
-    g = DistanceGrid(vals.reshape(n), lo, spacing, timer)
+        mds.append(md)
+    g = DistanceGrid(vals.reshape(n), lo, spacing, timer, mds, band)
     _GRID_CACHE[key] = g
     return g
+
+
+def exact_for_margin(grid, robot, margin: float):
+    """``grid`` (an :func:`obstacle_grid`) with its exact band widened, when needed, so that
+    clearance tests of the robot's spheres and tool points against ``margin`` see exact
+    distances (same values and meshes; other distance objects are returned as they are)."""
+    if not isinstance(grid, DistanceGrid) or not grid.exact:
+        return grid
+    need = grid.error_bound + float(np.max(robot.spheres_r, initial=0.0)) + float(margin)
+    if grid.exact_below >= need:
+        return grid
+    return DistanceGrid(grid.values, grid.origin, grid.h, grid.timer, grid.exact, need)

@@ -507,7 +507,7 @@ def _plan_report(res, title="plan") -> Report:
     return Report(title, figs, checks)
 
 
-@node("sculpt.plan", version=1)
+@node("sculpt.plan", version=2)
 def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mesh = None,
          obstacles: Mesh = None, *,
          margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -779,7 +779,7 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=3)
+@node("sculpt.plan_sequence", version=4)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -871,7 +871,7 @@ def stock(target: Mesh, *, shape: Literal["auto", "offset", "box"] = "auto",
     return Mesh(V, F, name=f"stock ({shape}, {margin * 1000:.1f} mm{why})")
 
 
-@node("sculpt.initial_check", version=1)
+@node("sculpt.initial_check", version=2)
 def initial_check(robot: RobotCell, poses: list[ToolPoses], trajectories: list[Trajectory],
                   target: Mesh = None, workpiece: Mesh = None, *,
                   patch: Annotated[int, Range(0, 1000)] = 0,

@@ -59,6 +59,7 @@ from .distance import (
     DistanceGrid,
     MeshDistance,
     QueryTimer,
+    exact_for_margin,
     obstacle_grid,
     shared_mesh_distance,
     shared_mesh_grid,
@@ -113,6 +114,10 @@ class PlanSettings:
     blade: str = "poses"          # "poses" (ToolPoses attrs "blade_angle"), "bottom", "side"
     side_angle: float = np.deg2rad(60.0)  # side blade: tool turned about facing (rad)
     tilt: float = 0.0             # re-orientation of the loop about facing on top (rad)
+    # the clearance penalties (obstacles, arm/free tool vs workpiece) aim this far above
+    # margin: the samples keep headroom for the moves between them, which the export (and the
+    # final move check) verifies against margin - 1 mm (m)
+    plan_slack: float = 0.003
 
 
 @dataclasses.dataclass
@@ -255,7 +260,7 @@ class _Layout:
         return sum(len(x) for x in self.Q)
 
 
-def _distance_queries(robot, target, workpiece, obstacles, extra_obstacles):
+def _distance_queries(robot, target, workpiece, obstacles, extra_obstacles, st):
     """The workpiece, target and obstacle distance queries, sharing one timer."""
     dtimer = QueryTimer()
     tv, tf = (target.vertices, target.faces)
@@ -265,6 +270,10 @@ def _distance_queries(robot, target, workpiece, obstacles, extra_obstacles):
     tg = shared_mesh_distance(tv, tf, timer=dtimer)
     if obstacles is None:
         obstacles = obstacle_grid(robot, extra=extra_obstacles)
+    # exact obstacle distances wherever a margin test can be decided (the grid only screens):
+    # the planner's clearances are the export-time verification's
+    obstacles = exact_for_margin(obstacles, robot, max(st.margin + st.plan_slack,
+                                                       st.self_margin))
     obstacles.timer = dtimer
     return dtimer, wp, tg, obstacles
 
@@ -371,7 +380,7 @@ def build_problem(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     st = settings or PlanSettings()
     report = report if report is not None else {}
     dtimer, wp, tg, obstacles = _distance_queries(robot, target, workpiece, obstacles,
-                                                  extra_obstacles)
+                                                  extra_obstacles, st)
     paths = poses.paths() if paths is None else paths
     q_rest = robot.q_rest[:6]
     lay = _Layout()
@@ -514,7 +523,8 @@ def _sphere_blocks(pr: Problem, Ps, Js, detail):
     JP = None if Js is None else Js[:, sidx].reshape(-1, 3, 6)
     rr = np.tile(rb.spheres_r[sidx], N)
     d_obs, g_obs = _grid_query(pr.obstacles, P, JP is not None)
-    blocks = [_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, st.margin, W)]
+    lam_free = st.margin + st.plan_slack  # headroom for the moves between samples
+    blocks = [_pre_block("spheres_obstacles", samp, d_obs - rr, g_obs, JP, lam_free, W)]
     th_rep = np.repeat(pr.theta, nS)
     if pr.wp_grid is not None and not detail:
         # the grid's trilinear interpolation is biased by half a cell to stay conservative;
@@ -525,7 +535,7 @@ def _sphere_blocks(pr: Problem, Ps, Js, detail):
         cut = None if detail else st.margin + rb.spheres_r.max() + 0.01
         d_wp, g_wp = _obj_query(pr, pr.workpiece, P, th_rep, cut)
     is_tool = np.tile(rb.spheres_link[sidx] == 7, N)
-    lam = np.where(is_tool & (lab[samp] != FREE), st.tool_margin, st.margin)
+    lam = np.where(is_tool & (lab[samp] != FREE), st.tool_margin, lam_free)
     blocks.append(_pre_block("spheres_workpiece", samp, d_wp - rr, g_wp, JP, lam, W))
     return blocks, d_obs - rr, d_wp - rr, sidx
 
@@ -540,12 +550,13 @@ def _tool_blocks(pr: Problem, Pt, Jt, detail):
     PK = Pt.reshape(-1, 3)
     JK = None if Jt is None else Jt.reshape(-1, 3, 6)
     d_to, g_to = _grid_query(pr.obstacles, PK, JK is not None)
-    blocks = [_pre_block("tool_obstacles", sampK, d_to, g_to, JK, st.margin, W)]
+    lam_free = st.margin + st.plan_slack
+    blocks = [_pre_block("tool_obstacles", sampK, d_to, g_to, JK, lam_free, W)]
     fr = lab[sampK] == FREE
     d_fw, g_fw = _obj_query(pr, pr.workpiece, PK[fr], pr.theta[sampK[fr]],
                             None if detail else st.margin + 0.01)
     blocks.append(_pre_block("free_workpiece", sampK[fr], d_fw, g_fw,
-                             None if JK is None else JK[fr], st.margin, W))
+                             None if JK is None else JK[fr], lam_free, W))
     ci = ~fr
     d_pt, g_pt = _obj_query(pr, pr.target, PK[ci], pr.theta[sampK[ci]],
                             None if detail else 0.01)
@@ -877,6 +888,46 @@ def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
             "energy": {b.name: float(b.r @ b.r) for b in blocks}}
 
 
+def move_check(pr: Problem, X: np.ndarray, extra_obstacles=None) -> tuple[np.ndarray, list]:
+    """The export-time verification's checks (:mod:`.verify`, exact mesh distances, the same
+    margins and tolerance) on the planned samples *and the moves between them* (joint-space
+    interpolation certified by conservative advancement, turntable turns with the arm at
+    rest), against the obstacles and this problem's workpiece. Returns (ok per sample: False
+    at every sample the verification reported a failure near, the verification's reasons).
+
+    The planner's own check sees the samples only; with this one a plan it calls safe is a
+    plan the export accepts (on the same workpiece)."""
+    from .verify import VerifySettings, _Dist, _merge, _reason, _segment_checks, move_times
+
+    st, rb = pr.settings, pr.robot
+    vs = VerifySettings(margin=st.margin, self_margin=st.self_margin,
+                        tool_margin=st.tool_margin)
+    N = len(X)
+    ok = np.ones(N, bool)
+    if N == 0:
+        return ok, []
+    cutoff = vs.margin + float(rb.spheres_r.max()) + 0.02
+    obst = _Dist([], cutoff)
+    grid = pr.obstacles
+    if isinstance(grid, DistanceGrid) and grid.exact:
+        obst.md = list(grid.exact)
+    else:  # obstacles given without their meshes: the cell's own (and the extra ones)
+        from .distance import obstacle_meshes
+
+        obst = _Dist(obstacle_meshes(rb) + list(extra_obstacles or []), cutoff)
+    wp = _Dist([], cutoff)
+    wp.md = [pr.workpiece]
+    q = np.column_stack([X, pr.theta])
+    xyz = rb.kin(X).tool[:, :3, 3]
+    dt = move_times(q, pr.labels, pr.path_id, xyz, None, vs.cut_speed, vs.free_speed,
+                    vs.joint_speed_limit)
+    fails, _ = _segment_checks(rb, vs, q, pr.labels, pr.path_id, dt, obst, wp,
+                               _profile_points(rb), 0)
+    for f in fails:
+        ok[min(max(int(f[3]), 0), N - 1)] = False
+    return ok, [_reason(f) for f in _merge(fails)]
+
+
 @dataclasses.dataclass
 class PlanResult:
     trajectory: Trajectory
@@ -925,8 +976,20 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             pr.w = stage_weights(st, max((1 - f) ** 2, st.match_final), f)
             X = optimize(pr, X, st.iters_stage2, ctx, log=log)
         fin = check_trajectory(pr, X)
+        # the export's checks, moves between the samples included: planned safe = exportable
+        mv_ok, mv_reasons = move_check(pr, X, extra_obstacles)
+        fin["moves_ok"], fin["move_reasons"] = mv_ok, mv_reasons
+        fin["ok"] = fin["ok"] & mv_ok
         bad_paths = sorted({int(p) for p in pr.path_id[~fin["ok"]] if p >= 0})
         bad_free = np.flatnonzero(~fin["ok"] & (pr.path_id < 0))
+        if (~mv_ok & (pr.path_id < 0)).any() and st.replan and attempt < 2:
+            # a free move between safe samples collides: plan the transitions with samples
+            # twice as dense (the optimiser sees only the samples)
+            st = dataclasses.replace(st, free_joint_step=st.free_joint_step / 2,
+                                     delta_free=st.delta_free / 2)
+            report.setdefault("denser_free_transitions", []).append(st.free_joint_step)
+            if not bad_paths:
+                continue
         if bad_paths and st.replan and attempt < 2:
             for p in bad_paths:
                 bad = np.flatnonzero((~fin["ok"]) & (pr.path_id == p))
@@ -951,6 +1014,7 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         "time_assemble": pr.timers.assemble, "distance_queries": pr.dtimer.queries,
         "unsafe_samples": np.flatnonzero(~safe).tolist(),
         "unsafe_free_samples": bad_free.tolist(), "log": log[-5:],
+        "export_check_reasons": list(fin.get("move_reasons", [])),
         "initial_collisions": int((~init["ok"]).sum()),
         "blade": "bottom" if blade_angle(poses, st) - st.tilt == 0.0 else "side",
         "blade_angle_deg": float(np.rad2deg(blade_angle(poses, st))),

@@ -1,6 +1,7 @@
 """Distance queries: open3d scene (signed, gradient) and the trilinear grid."""
 
 import numpy as np
+import pytest
 import trimesh
 from scipy.ndimage import map_coordinates
 
@@ -52,3 +53,41 @@ def test_mesh_grid_close_to_exact():
     d_exact, _ = md.query(x)
     d_grid, _ = grid.query(x)
     assert np.abs(d_exact - d_grid).max() < 0.004
+
+
+def test_obstacle_grid_exact_near_the_limit():
+    """The 20 mm obstacle grid alone is millimetres off near the drum's rim (the distance to
+    an edge is far from trilinear); with its exact band every point the grid puts within
+    error_bound + the largest sphere + EXACT_MARGIN gets the exact mesh distance (the export
+    verification's), with and without gradients."""
+    from fabflow.nodes.sculpt.distance import (
+        EXACT_MARGIN,
+        exact_for_margin,
+        obstacle_grid,
+        obstacle_meshes,
+    )
+    from fabflow.nodes.sculpt.robot import make_robot
+    from fabflow.nodes.sculpt.tool import make_loop_tool
+
+    rb = make_robot(make_loop_tool())
+    g = obstacle_grid(rb)
+    assert g.error_bound == pytest.approx(0.5 * np.sqrt(3) * 0.02)
+    assert g.exact_below == pytest.approx(g.error_bound + rb.spheres_r.max() + EXACT_MARGIN)
+    raw = DistanceGrid(g.values, g.origin, g.h)
+    rng = np.random.default_rng(0)
+    c, R = rb.turntable_center, rb.turntable_radius
+    a = rng.uniform(0, 2 * np.pi, 1500)
+    r = R + rng.uniform(-0.03, 0.03, 1500)
+    P = np.stack([c[0] + r * np.cos(a), c[1] + r * np.sin(a),
+                  c[2] + rng.uniform(-0.02, 0.04, 1500)], 1)
+    ex = np.min([MeshDistance(m.vertices, m.faces, signed=True).query(P)[0]
+                 for m in obstacle_meshes(rb)], axis=0)
+    near = ex < 0.03
+    assert np.abs(raw.query(P)[0] - ex)[near].max() > 0.003  # the grid alone: > 3 mm off
+    d, gr = g.query(P)
+    np.testing.assert_allclose(d[near], ex[near], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(gr[near], axis=1), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(g.query(P, grad=False)[0], d)
+    # a wider margin widens the band, a narrower one keeps the grid as it is
+    assert exact_for_margin(g, rb, 0.01) is g
+    assert exact_for_margin(g, rb, 0.04).exact_below > g.exact_below

@@ -104,11 +104,12 @@ def test_gn_step_is_descent_on_banded_system(rb):
 def test_small_plan_resolves_collision_and_reports_unreachable(rb):
     """One short cut over a flat workpiece; a bar over the path makes the IK-initialised
     (vertical tool) trajectory collide; the planned one is collision-free. A second path
-    far outside the robot's reach is reported and left out."""
+    far outside the robot's reach is reported and left out. (Fixed turntable: the search,
+    seeing the bar's exact distances, would turn the path out from under it.)"""
     target = slab()
     tp = concat(line_poses(target, n=12, path=0),
                 line_poses(target, x0=1.5, x1=1.6, n=5, path=1))
-    st = P.PlanSettings()
+    st = P.PlanSettings(turntable="fixed")
     res = P.plan(rb, tp, target, settings=st, extra_obstacles=[bar_obstacle(rb)])
     init, fin = res.initial_check, res.final_check
     assert not init["ok"].all()
@@ -216,3 +217,58 @@ def test_paths_all_around_a_ball_rotate_the_turntable(rb):
     steps = turns / rb.turntable_step
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
     assert np.all(tr.labels[1:][np.abs(np.diff(th)) > 1e-12] == 0)  # only in free transitions
+
+
+def test_planned_safe_is_export_safe(rb):
+    """The planner checks with the export's distances and margins (exact obstacle distances
+    where a margin test is decided, the moves between samples certified): the small plan past
+    the bar is safe by the planner and every one of its samples passes sculpt.urscript's
+    verification (nothing refused, nothing cut out, no rest stop inserted)."""
+    from fabflow.nodes.sculpt.verify import verify_trajectory
+
+    target = slab()
+    st = P.PlanSettings(iters_stage2=6, turntable="fixed")
+    res = P.plan(rb, line_poses(target, n=12), target, settings=st,
+                 extra_obstacles=[bar_obstacle(rb)])
+    tr = res.trajectory
+    assert tr.safe.all() and res.final_check["moves_ok"].all()
+    assert res.report["export_check_reasons"] == []
+    ver = verify_trajectory(rb, tr, target.vertices, target.faces,
+                            extra_obstacles=[bar_obstacle(rb)])
+    assert [v.passed for v in ver.verdicts] == [True], ver.verdicts[0].reasons
+    assert ver.figures["samples_out"] == len(tr) and not ver.verdicts[0].figures["via_rest"]
+    np.testing.assert_array_equal(ver.trajectory.q, tr.q)
+    # the planner's final clearances are the verification's at the samples (same meshes)
+    fig = ver.verdicts[0].figures
+    assert fig["min_obstacles"] <= res.final_check["spheres_obstacles"].min() + 1e-6
+    assert fig["min_obstacles"] >= st.margin - 1e-3
+
+
+def test_move_check_finds_a_collision_between_safe_samples(rb):
+    """Half the samples at the rest pose turned +0.8 rad about the base, half at -0.8 rad; a
+    box where the tool passes at 0 rad: every sample is clear of it (the planner's sample
+    check passes), the base joint's move between the halves drives the tool through it (the
+    export's move check fails there, and only there)."""
+    import trimesh
+
+    q_a, q_b = rb.q_rest[:6].copy(), rb.q_rest[:6].copy()
+    q_a[0] += 0.8
+    q_b[0] -= 0.8
+    box = trimesh.creation.box(extents=[0.06, 0.06, 0.06])
+    box.apply_translation(rb.kin(rb.q_rest[None, :6]).tool[0, :3, 3])
+    target = slab()
+    pr = P.build_problem(rb, line_poses(target, n=8), target, settings=P.PlanSettings(),
+                         obstacles=obstacle_grid(rb, extra=[box]))
+    N = len(pr.q0)
+    X = np.where(np.arange(N)[:, None] < N // 2, q_a, q_b)
+    pr.labels = np.zeros(N, int)
+    pr.path_id = np.full(N, -1)
+    pr.theta = np.zeros(N)
+    chk = P.check_trajectory(pr, X)
+    assert chk["ok"].all() and chk["spheres_obstacles"].min() > 0.015
+    assert chk["tool_obstacles"].min() > 0.015
+    ok, reasons = P.move_check(pr, X)
+    assert not ok.all() and set(np.flatnonzero(~ok)) <= {N // 2 - 1, N // 2}
+    assert any(r.startswith(("obstacles", "tool_obstacles")) for r in reasons), reasons
+    ok_same, _ = P.move_check(pr, np.tile(q_a, (N, 1)))  # standing still: nothing fails
+    assert ok_same.all()
