@@ -984,9 +984,10 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         bad_free = np.flatnonzero(~fin["ok"] & (pr.path_id < 0))
         if (~mv_ok & (pr.path_id < 0)).any() and st.replan and attempt < 2:
             # a free move between safe samples collides: plan the transitions with samples
-            # twice as dense (the optimiser sees only the samples)
+            # twice as dense and half the sagitta (the optimiser sees only the samples)
             st = dataclasses.replace(st, free_joint_step=st.free_joint_step / 2,
-                                     delta_free=st.delta_free / 2)
+                                     delta_free=st.delta_free / 2, n_free=2 * st.n_free,
+                                     interp_tol_free=st.interp_tol_free / 2)
             report.setdefault("denser_free_transitions", []).append(st.free_joint_step)
             if not bad_paths:
                 continue
