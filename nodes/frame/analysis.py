@@ -36,7 +36,6 @@ __all__ = [
     "solve_frame",
     "bar_frames",
     "AREA_FLOOR",
-    "coloured",
 ]
 
 # stiffness floor used by the optimizer for straight bars whose area tends to 0
@@ -339,12 +338,3 @@ def analyze(frame: Frame, loads: np.ndarray | None = None) -> FrameAnalysis:
                                "bar_values_name": "axial stress ratio"})
     return FrameAnalysis(U[:, :3].copy(), U[:, 3:].copy(), lin * a, lin, exact, sb,
                          (np.abs(lin) + sb) / sy, sol.compliance, R, out)
-
-
-def coloured(frame: Frame) -> Frame:
-    """``frame`` coloured by its stress ratio (``analyze(frame).frame``), or as given when it
-    cannot be analysed (a mechanism)."""
-    try:
-        return analyze(frame).frame
-    except KernelError:
-        return frame

@@ -25,6 +25,7 @@ from . import density as _density
 from . import initialize as ik
 from . import parameterize as pk
 from . import sequence as sk
+from . import strength as _strength
 from . import stripes as stk
 from . import types as T
 from . import unit_loads as _ul
@@ -154,7 +155,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=4)
+@node("frame.optimize", version=5)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
@@ -273,7 +274,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
         ctx.warn("frame.optimize: the optimized frame is NOT fabricable; violated: "
                  + rep.violated())
     with kernel_errors():
-        init = _analysis.coloured(frame)
+        init = _strength.coloured(frame)
     return Optimized(res.frame, init, _report(rep),
                      OptHistory.from_records(res.history, frame.name))
 
@@ -465,7 +466,7 @@ def unit_loads(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
     return UnitLoads(res.units, res.whole, _report(res.report))
 
 
-@node("frame.assemble", version=1)
+@node("frame.assemble", version=2)
 def assemble(units: list[Frame], *,
              merge_tol: Annotated[float, Range(0.0, None)] = 1e-3,
              zip_tol: Annotated[float, Range(0.0, None)] = 0.02,
@@ -489,7 +490,7 @@ def assemble(units: list[Frame], *,
     with kernel_errors():
         W = _ul.reassemble(units, merge_tol=merge_tol, zip_tol=zip_tol, support=support,
                            support_axis=support_axis, support_tol=support_tol)
-        return _analysis.coloured(W)
+        return _strength.coloured(W)
 
 
 @dataclasses.dataclass

@@ -84,7 +84,6 @@ from fabflow.nodes.errors import KernelError
 
 from .analysis import (
     AREA_FLOOR,
-    analyze,
     assemble,
     axial_stress,
     bar_dofs,
@@ -103,6 +102,7 @@ from .fabrication import (
     crossing_pairs,
     reach_bounds,
 )
+from .strength import coloured
 from .types import STRAIGHT, Frame
 
 FAB_BLOCKS = ("bend", "plane", "straight_min", "straight_max", "cont_min", "insert_back",
@@ -1185,15 +1185,9 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
     out, removed = _finalize(prob, z, prm)
     rep = check_report(out, prm.fab, stress=prm.stress, a_max=prob.a_max,
                        strength=prm.strength, title="frame.optimize")
-    try:
-        res = analyze(out)
-        ratio = np.abs(res.axial_stress) / frame.material["sigma_yield"]
-        out = out.replace(attrs={**out.attrs, "bar_values": ratio,
-                                 "bar_values_name": "axial stress ratio",
-                                 "violations": sorted({b for c in rep.checks.values()
-                                                       for b in c.get("bars", [])})})
-    except KernelError:
-        pass
+    out = coloured(out)  # bars by the von Mises ratio the checks use; unchanged if a mechanism
+    out = out.replace(attrs={**out.attrs, "violations": sorted({b for c in rep.checks.values()
+                                                                for b in c.get("bars", [])})})
     init_rep = check_report(frame, prm.fab, stress=prm.stress, a_max=prob.a_max,
                             strength=prm.strength)
     fig = dict(rep.figures)

@@ -30,7 +30,8 @@ import dataclasses
 
 import numpy as np
 
-from .analysis import bar_dofs, element_matrices
+from ..errors import KernelError
+from .analysis import bar_dofs, element_matrices, solve_frame
 
 __all__ = ["StressState", "end_forces_local", "stress_state", "combined_stress",
            "yield_factors", "member_buckling_factors", "section_moduli", "AMP_CAP"]
@@ -235,3 +236,16 @@ def bar_rows_derivatives(Pi, Pj, area, a_ref, ue, E: float, G: float, K: float,
                                         amp_cap).imag / H_CS
     dU = np.einsum("brc,bcj->brj", dF, Tl)
     return q, dPi, dPj, dA, dU
+
+
+def coloured(frame):
+    """``frame`` with ``attrs['bar_values']`` = each bar's von Mises stress ratio (worst end,
+    bending, torsion and amplification included; the criterion the checks use) for pictures,
+    or the frame as given when it cannot be analysed (a mechanism)."""
+    try:
+        st = combined_stress(frame, solve_frame(frame))
+    except KernelError:
+        return frame
+    ratio = st.von_mises.max(axis=1) / frame.material["sigma_yield"]
+    return frame.replace(attrs={**frame.attrs, "bar_values": ratio,
+                                "bar_values_name": "stress ratio (von Mises, combined)"})
