@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,19 +12,7 @@ from fabflow.engine.node import Context
 from fabflow.engine.paths import PathPolicy, PathRefused
 from fabflow.engine.registry import Registry
 from fabflow.engine.run import Engine
-
-_OPENED: list[str] = []
-_WATCH: set[str] = set()
-
-
-def _hook(event: str, args: tuple) -> None:
-    if event == "open" and _WATCH and isinstance(args[0], (str, bytes, os.PathLike)):
-        p = os.fsdecode(args[0])
-        if os.path.realpath(p) in _WATCH:
-            _OPENED.append(p)
-
-
-sys.addaudithook(_hook)  # audit hooks cannot be removed: this one only looks at _WATCH
+from tests.open_audit import never_opened
 
 
 @pytest.fixture
@@ -42,12 +28,8 @@ def canary(tmp_path):
         (secret / name).write_text(text)
         files[name] = secret / name
     (root / "link.yaml").symlink_to(secret / "sub.yaml")  # a symlink inside pointing out
-    _WATCH.clear()
-    _WATCH.update(os.path.realpath(p) for p in files.values())
-    _OPENED.clear()
-    yield root, secret
-    _WATCH.clear()
-    assert not _OPENED, f"opened outside the allowed folders: {_OPENED}"
+    with never_opened(files.values()):
+        yield root, secret
 
 
 def _graph(type_: str) -> str:

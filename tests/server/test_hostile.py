@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import sys
 
 import pytest
 
@@ -17,23 +16,12 @@ from fabflow.engine.graph import GraphError
 from fabflow.engine.registry import Registry
 from fabflow.server import protocol as P
 from fabflow.server.machine import encode_result
+from tests.open_audit import never_opened
 
 from . import nodes_for_tests
 from .conftest import GRAPHS
 from .hostile import binary, hostile_messages
 from .test_machine import Harness, expect_error
-
-_OPENED: list[str] = []
-_WATCH: set[str] = set()
-
-
-def _hook(event: str, args: tuple) -> None:
-    if event == "open" and _WATCH and isinstance(args[0], (str, bytes, os.PathLike)):
-        if os.path.realpath(os.fsdecode(args[0])) in _WATCH:
-            _OPENED.append(os.fsdecode(args[0]))
-
-
-sys.addaudithook(_hook)  # cannot be removed: it only looks at _WATCH
 
 
 @pytest.fixture
@@ -44,12 +32,8 @@ def secret(tmp_path):
     (d / "sub.yaml").write_text("canary_9f3_key: 1\nfabflow: 1\nnodes: {}\n")
     (d / "data.txt").write_text("canary 9f3 content\n")
     (d / "img.png").write_bytes(b"\x89PNG canary 9f3")
-    _WATCH.clear()
-    _WATCH.update(os.path.realpath(p) for p in d.iterdir())
-    _OPENED.clear()
-    yield d
-    _WATCH.clear()
-    assert not _OPENED, f"opened outside the allowed folders: {_OPENED}"
+    with never_opened(list(d.iterdir())):
+        yield d
 
 
 def run_all(h: Harness) -> None:

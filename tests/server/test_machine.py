@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import struct
-import sys
 
 import numpy as np
 import pytest
@@ -29,6 +28,7 @@ from fabflow.server.machine import (
     Transmit,
     encode_result,
 )
+from tests.open_audit import never_opened
 
 from .conftest import config, make_registry
 
@@ -365,19 +365,6 @@ def test_slow_client_is_closed_and_can_resume():
 
 
 # ---------------------------------------------------------------------------------------------
-_OPENED: list[str] = []
-_WATCH: set[str] = set()
-
-
-def _hook(event: str, args: tuple) -> None:
-    if event == "open" and _WATCH and isinstance(args[0], (str, bytes, os.PathLike)):
-        if os.path.realpath(os.fsdecode(args[0])) in _WATCH:
-            _OPENED.append(os.fsdecode(args[0]))
-
-
-sys.addaudithook(_hook)  # cannot be removed: it only looks at _WATCH
-
-
 @pytest.fixture
 def canary(tmp_path):
     root = tmp_path / "graphs"
@@ -388,12 +375,8 @@ def canary(tmp_path):
     (secret / "sub.yaml").write_text("canary_7c1_key: 1\nfabflow: 1\nnodes: {}\n")
     (secret / "data.txt").write_text("canary 7c1 content\n")
     (root / "link.yaml").symlink_to(secret / "sub.yaml")
-    _WATCH.clear()
-    _WATCH.update(os.path.realpath(secret / n) for n in ("sub.yaml", "data.txt"))
-    _OPENED.clear()
-    yield root, secret
-    _WATCH.clear()
-    assert not _OPENED, f"opened outside the allowed folders: {_OPENED}"
+    with never_opened([secret / "sub.yaml", secret / "data.txt"]):
+        yield root, secret
 
 
 def test_inline_graphs_open_nothing_outside_the_roots(canary):
