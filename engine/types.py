@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import pickle
 import struct
 import types as _pytypes
@@ -31,6 +32,8 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "PortType",
@@ -488,14 +491,19 @@ register_example(Report, lambda: Report("checks", {"n": 3, "span": 1.5},
 def write_value(value: Any, directory: Path, name: str) -> list[Path]:
     """Write a port value into ``directory`` as ``name.<ext>``; lists as ``name_<i>.<ext>``.
 
-    A port value goes through its type's codec, then its picture writers."""
+    A port value goes through its type's codec, then its picture writers; a picture writer
+    that fails is logged and skipped (the data file is what matters), here and nowhere else."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     if isinstance(value, PortType):
         codec = codec_for(type(value))
         files = list(codec.write(value, directory / f"{name}{codec.ext}"))
         for draw in pictures_for(type(value)):
-            files += draw(value, directory / name)
+            try:
+                files += draw(value, directory / name)
+            except Exception:  # the one guard: a picture never breaks writing the data
+                log.warning("%s: could not draw %s (%s)", type(value).__name__,
+                            directory / name, getattr(draw, "__name__", draw), exc_info=True)
         return files
     if isinstance(value, np.ndarray):
         p = directory / f"{name}.npy"

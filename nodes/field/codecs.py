@@ -61,19 +61,15 @@ def _read_df(path: Path) -> DirectionField:
 def _df_picture(df: DirectionField, stem: Path) -> list[Path]:
     if df.mesh is None:
         return []
-    try:
-        V, F = df.mesh.vertices, df.mesh.faces
-        pts = V[F[np.asarray(df.singular_faces, dtype=np.int64)]].mean(axis=1) \
-            if len(df.singular_faces) else None
-        h = float(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1).mean()) if len(F) else 1.0
-        X = df.to_vectors() * (0.8 * h)
-        return [render.mesh_png(
-            Path(stem).with_suffix(".png"), V, F, arrows=(V, X), points=pts,
-            title=f"{df.name or 'direction field'} (n = {df.n}, "
-                  f"{len(df.singular_faces)} singular faces)")]
-    except Exception:  # a picture must never break writing the data
-        log.warning("DirectionField: could not draw %s", stem, exc_info=True)
-        return []
+    V, F = df.mesh.vertices, df.mesh.faces
+    pts = V[F[np.asarray(df.singular_faces, dtype=np.int64)]].mean(axis=1) \
+        if len(df.singular_faces) else None
+    h = float(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1).mean()) if len(F) else 1.0
+    X = df.to_vectors() * (0.8 * h)
+    return [render.mesh_png(
+        Path(stem).with_suffix(".png"), V, F, arrows=(V, X), points=pts,
+        title=f"{df.name or 'direction field'} (n = {df.n}, "
+              f"{len(df.singular_faces)} singular faces)")]
 
 
 def _write_sp(sp: StripePattern, path: Path) -> list[Path]:
@@ -102,20 +98,16 @@ def _read_sp(path: Path) -> StripePattern:
 def _sp_picture(sp: StripePattern, stem: Path) -> list[Path]:
     if sp.mesh is None:
         return []
-    try:
-        V, F = sp.mesh.vertices, sp.mesh.faces
-        lines = stripe_isolines(V, F, sp.alpha, sp.fork, sp.alpha_end)
-        draw = [np.vstack([ln.points, ln.points[:1]]) if ln.closed else ln.points
-                for ln in lines]
-        return [render.mesh_png(
-            Path(stem).with_suffix(".png"), V, F,
-            face_values=np.cos(np.asarray(sp.alpha)).mean(axis=1), cmap="coolwarm",
-            lines=draw, line_colors="k",
-            title=f"{sp.name or 'stripes'} ({len(lines)} isolines, "
-                  f"{len(sp.branch_faces)} branch faces)")]
-    except Exception:  # a picture must never break writing the data
-        log.warning("StripePattern: could not draw %s", stem, exc_info=True)
-        return []
+    V, F = sp.mesh.vertices, sp.mesh.faces
+    lines = stripe_isolines(V, F, sp.alpha, sp.fork, sp.alpha_end)
+    draw = [np.vstack([ln.points, ln.points[:1]]) if ln.closed else ln.points
+            for ln in lines]
+    return [render.mesh_png(
+        Path(stem).with_suffix(".png"), V, F,
+        face_values=np.cos(np.asarray(sp.alpha)).mean(axis=1), cmap="coolwarm",
+        lines=draw, line_colors="k",
+        title=f"{sp.name or 'stripes'} ({len(lines)} isolines, "
+              f"{len(sp.branch_faces)} branch faces)")]
 
 
 def _example_mesh() -> Mesh:

@@ -138,7 +138,7 @@ def _frame_tubes(frame: Frame, stem: Path) -> list[Path]:
             _write_ply(stem.with_name(stem.name + "_tubes.ply"), V, F, colors)]
 
 
-def frame_png(frame: Frame, path: Path, title: str | None = None) -> Path | None:
+def frame_png(frame: Frame, path: Path, title: str | None = None) -> Path:
     """PNG: bars as lines coloured by kind or ``attrs['bar_values']``, violations red, removed
     bars grey, supported nodes as points."""
     vals, vname = frame.bar_values()
@@ -153,20 +153,15 @@ def frame_png(frame: Frame, path: Path, title: str | None = None) -> Path | None
         if 0 <= a < frame.n_nodes and 0 <= b < frame.n_nodes:
             lines.append(frame.nodes[[a, b]])
             colors.append((0.7, 0.7, 0.7, 0.5))
-    try:
-        return render.mesh_png(Path(path), np.zeros((0, 3)), np.zeros((0, 3), np.int64),
-                               lines=lines, line_colors=colors,
-                               points=frame.nodes[frame.support_mask.any(axis=1)],
-                               title=title or f"{frame.name or 'frame'} ({vname})")
-    except Exception:  # a picture must never break writing the data
-        log.warning("Frame: could not draw %s", path, exc_info=True)
-        return None
+    return render.mesh_png(Path(path), np.zeros((0, 3)), np.zeros((0, 3), np.int64),
+                           lines=lines, line_colors=colors,
+                           points=frame.nodes[frame.support_mask.any(axis=1)],
+                           title=title or f"{frame.name or 'frame'} ({vname})")
 
 
 def _frame_picture(frame: Frame, stem: Path) -> list[Path]:
     stem = Path(stem)
-    png = frame_png(frame, stem.with_name(stem.name + ".png"))
-    return [] if png is None else [png]
+    return [frame_png(frame, stem.with_name(stem.name + ".png"))]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -185,25 +180,21 @@ def _read_history(path: Path) -> OptHistory:
 
 
 def _history_picture(h: OptHistory, stem: Path) -> list[Path]:
-    try:
-        fig = Figure(figsize=(6, 3.5), dpi=100)
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot(1, 1, 1)
-        ax.plot(h.iteration, h.objective, "b-", label="objective")
-        ax.set_xlabel("IPOPT iteration")
-        ax.set_ylabel("objective", color="b")
-        ax2 = ax.twinx()
-        v = np.where(np.isfinite(h.violation), h.violation, np.nan)
-        ax2.semilogy(h.iteration, np.maximum(v, 1e-12), "r-", label="violation")
-        ax2.set_ylabel("max constraint violation", color="r")
-        ax.set_title(h.name or "optimization")
-        fig.tight_layout()
-        png = Path(stem).with_suffix(".png")
-        fig.savefig(png)
-        return [png]
-    except Exception:  # a picture must never break writing the data
-        log.warning("OptHistory: could not draw %s", stem, exc_info=True)
-        return []
+    fig = Figure(figsize=(6, 3.5), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(h.iteration, h.objective, "b-", label="objective")
+    ax.set_xlabel("IPOPT iteration")
+    ax.set_ylabel("objective", color="b")
+    ax2 = ax.twinx()
+    v = np.where(np.isfinite(h.violation), h.violation, np.nan)
+    ax2.semilogy(h.iteration, np.maximum(v, 1e-12), "r-", label="violation")
+    ax2.set_ylabel("max constraint violation", color="r")
+    ax.set_title(h.name or "optimization")
+    fig.tight_layout()
+    png = Path(stem).with_suffix(".png")
+    fig.savefig(png)
+    return [png]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -246,18 +237,14 @@ def _read_decomposition(path: Path) -> Decomposition:
 
 
 def _decomposition_picture(dec: Decomposition, stem: Path) -> list[Path]:
-    try:
-        cm = matplotlib.colormaps["tab10"]
-        fc = np.asarray([cm(int(u) % 10) for u in dec.face_unit])
-        return [render.mesh_png(
-            Path(stem).with_suffix(".png"), dec.mesh.vertices, dec.mesh.faces, face_colors=fc,
-            lines=[np.asarray(c) for c in dec.cuts], line_colors="red",
-            points=np.asarray(dec.seeds).reshape(-1, 3) if len(dec.seeds) else None,
-            title=f"{dec.name}: {int(np.max(dec.face_unit)) + 1} units, "
-                  f"{len(dec.cuts)} cuts (red), seeds (points)")]
-    except Exception:  # a picture must never break writing the data
-        log.warning("Decomposition: could not draw %s", stem, exc_info=True)
-        return []
+    cm = matplotlib.colormaps["tab10"]
+    fc = np.asarray([cm(int(u) % 10) for u in dec.face_unit])
+    return [render.mesh_png(
+        Path(stem).with_suffix(".png"), dec.mesh.vertices, dec.mesh.faces, face_colors=fc,
+        lines=[np.asarray(c) for c in dec.cuts], line_colors="red",
+        points=np.asarray(dec.seeds).reshape(-1, 3) if len(dec.seeds) else None,
+        title=f"{dec.name}: {int(np.max(dec.face_unit)) + 1} units, "
+              f"{len(dec.cuts)} cuts (red), seeds (points)")]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -276,16 +263,12 @@ def _stripes_picture(fs: FrameStripes, stem: Path) -> list[Path]:
             lines.append(ln.points)
             cols.append(col)
     stem = Path(stem)
-    try:
-        return [render.mesh_png(
-            stem.with_name(stem.name + "_stripes.png"), V, F,
-            vertex_values=1e3 / fs.density_cont, cmap="viridis_r", lines=lines,
-            line_colors=cols,
-            title=f"{fs.name}: continuous (blue) and straight (orange) stripes; colour = "
-                  "continuous-bar spacing (mm)")]
-    except Exception:  # a picture must never break writing the data
-        log.warning("FrameStripes: could not draw %s", stem, exc_info=True)
-        return []
+    return [render.mesh_png(
+        stem.with_name(stem.name + "_stripes.png"), V, F,
+        vertex_values=1e3 / fs.density_cont, cmap="viridis_r", lines=lines,
+        line_colors=cols,
+        title=f"{fs.name}: continuous (blue) and straight (orange) stripes; colour = "
+              "continuous-bar spacing (mm)")]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -151,13 +151,9 @@ def _poses_picture(tp: ToolPoses, stem: Path) -> list[Path]:
     title = ((f"patch {int(tp.patch_id[0])}: " if n_p == 1 else f"{n_p} patches: ")
              + f"{len(tp)} tool poses, {len(paths)} paths; "
              + "inclining red, facing green, aligning blue")
-    try:
-        return [render.mesh_png(Path(stem).with_suffix(".png"), V, F,
-                                face_colors=rgba if len(F) else None, lines=lines,
-                                line_colors=colors, title=title)]
-    except Exception:  # a picture must never break writing the data
-        log.warning("ToolPoses: could not draw %s", stem, exc_info=True)
-        return []
+    return [render.mesh_png(Path(stem).with_suffix(".png"), V, F,
+                            face_colors=rgba if len(F) else None, lines=lines,
+                            line_colors=colors, title=title)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -185,12 +181,8 @@ def _read_tool(path: Path) -> LoopTool:
 def _tool_picture(t: LoopTool, stem: Path) -> list[Path]:
     if t.mesh is None:
         return []
-    try:
-        return [render.mesh_png(Path(stem).with_suffix(".png"), t.mesh.vertices, t.mesh.faces,
-                                title=f"loop tool ({t.profile})")]
-    except Exception:  # a picture must never break writing the data
-        log.warning("LoopTool: could not draw %s", stem, exc_info=True)
-        return []
+    return [render.mesh_png(Path(stem).with_suffix(".png"), t.mesh.vertices, t.mesh.faces,
+                            title=f"loop tool ({t.profile})")]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -221,19 +213,15 @@ def _trajectory_picture(tr: Trajectory, stem: Path) -> list[Path]:
     xyz = _tool_xyz(tr)
     if xyz is None:
         return []
-    try:
-        lines, colors = [], []
-        cuts = np.flatnonzero(np.diff(tr.labels) != 0) + 1
-        for seg in np.split(np.arange(len(tr)), cuts):
-            lo = max(seg[0] - 1, 0)
-            lines.append(xyz[lo:seg[-1] + 1])
-            colors.append(float(tr.labels[seg[0]]))
-        return [render.mesh_png(Path(stem).with_suffix(".png"), np.zeros((0, 3)),
-                                np.zeros((0, 3), int), lines=lines, line_colors=colors,
-                                cmap="viridis", title="tool path (free/inter/cut)")]
-    except Exception:  # a picture must never break writing the data
-        log.warning("Trajectory: could not draw %s", stem, exc_info=True)
-        return []
+    lines, colors = [], []
+    cuts = np.flatnonzero(np.diff(tr.labels) != 0) + 1
+    for seg in np.split(np.arange(len(tr)), cuts):
+        lo = max(seg[0] - 1, 0)
+        lines.append(xyz[lo:seg[-1] + 1])
+        colors.append(float(tr.labels[seg[0]]))
+    return [render.mesh_png(Path(stem).with_suffix(".png"), np.zeros((0, 3)),
+                            np.zeros((0, 3), int), lines=lines, line_colors=colors,
+                            cmap="viridis", title="tool path (free/inter/cut)")]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -331,15 +319,11 @@ def _layout_pictures(lay: PatchLayout, stem: Path) -> list[Path]:
     rgba = patch_colors(lab)
     rgba[np.asarray(lay.cover) > 1, :3] *= 0.8  # overlap zones slightly darker
     n = int(lab.max()) + 1 if lab.size else 0
-    try:
-        return [render.mesh_png(
-            stem.with_suffix(".png"), V, F, face_colors=rgba,
-            lines=[np.asarray(s) for s in lay.strokes] or None, line_colors="black",
-            title=f"{n} patches (overlap darker), {len(lay.strokes)} strokes"),
-            render._face_colored_ply(stem.with_suffix(".ply"), V, F, rgba)]
-    except Exception:  # a picture must never break writing the data
-        log.warning("PatchLayout: could not draw %s", stem, exc_info=True)
-        return []
+    return [render.mesh_png(
+        stem.with_suffix(".png"), V, F, face_colors=rgba,
+        lines=[np.asarray(s) for s in lay.strokes] or None, line_colors="black",
+        title=f"{n} patches (overlap darker), {len(lay.strokes)} strokes"),
+        render._face_colored_ply(stem.with_suffix(".ply"), V, F, rgba)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -377,13 +361,9 @@ def _preview_picture(pv: StylePreview, stem: Path) -> list[Path]:
         for o, fr in zip(pv.origins, pv.frames, strict=True):
             lines.append(np.stack([o, o + L * fr[:, j]]))
             colors.append(_AXIS_COLORS[j])
-    try:
-        return [render.mesh_png(Path(stem).with_suffix(".png"), V, F, face_colors=rgba,
-                                lines=lines or None, line_colors=colors, title=pv.title,
-                                view=pv.view)]
-    except Exception:  # a picture must never break writing the data
-        log.warning("StylePreview: could not draw %s", stem, exc_info=True)
-        return []
+    return [render.mesh_png(Path(stem).with_suffix(".png"), V, F, face_colors=rgba,
+                            lines=lines or None, line_colors=colors, title=pv.title,
+                            view=pv.view)]
 
 
 # ---------------------------------------------------------------------------------------------

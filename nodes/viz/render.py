@@ -597,47 +597,43 @@ def field_pictures(field: Any, stem: str | Path) -> list[Path]:
     name = getattr(field, "name", "") or type(field).__name__
     png, ply = stem.with_suffix(".png"), stem.with_suffix(".ply")
     kind = type(field).__name__
-    try:
-        if kind == "VectorField" or (vals.ndim == 2 and vals.shape[1] in (2, 3)
-                                     and kind != "ScalarField"):
-            D = _as_points(np.real(vals)) if vals.size else np.zeros((0, 3))
-            if loc == "face" and len(D) == len(F):
-                O = V[F].mean(axis=1)
-            elif len(D) == len(V):
-                O = V
-            else:
-                log.warning("field_pictures: %d vectors fit neither %d vertices nor %d faces",
-                            len(D), len(V), len(F))
-                return []
-            mag = np.linalg.norm(D, axis=1)
-            O, Dv = _front_facing(V, F, O, D, loc == "face" and len(D) == len(F))
-            kw = {"face_values": mag} if len(D) == len(F) and loc == "face" else \
-                {"vertex_values": mag}
-            mesh_png(png, V, F, arrows=(O, Dv), title=f"{name} ({loc}, colour = length)",
-                     **kw)
-            return [png]
-        v = _real(vals)
-        if loc == "corner":
-            v = v.reshape(len(F), -1).mean(axis=1) if len(F) and v.size % len(F) == 0 else v
-            loc = "face"
-        v = v.ravel()
-        if loc == "face" or (len(v) == len(F) and len(v) != len(V)):
-            if len(v) != len(F):
-                log.warning("field_pictures: %d face values for %d faces", len(v), len(F))
-                return []
-            mesh_png(png, V, F, face_values=v, title=f"{name} (per face)")
-            rgba, _ = values_to_rgba(v)
-            _face_colored_ply(ply, V, F, rgba)
-            return [png, ply]
-        if len(v) != len(V):
-            log.warning("field_pictures: %d vertex values for %d vertices", len(v), len(V))
+    if kind == "VectorField" or (vals.ndim == 2 and vals.shape[1] in (2, 3)
+                                 and kind != "ScalarField"):
+        D = _as_points(np.real(vals)) if vals.size else np.zeros((0, 3))
+        if loc == "face" and len(D) == len(F):
+            O = V[F].mean(axis=1)
+        elif len(D) == len(V):
+            O = V
+        else:
+            log.warning("field_pictures: %d vectors fit neither %d vertices nor %d faces",
+                        len(D), len(V), len(F))
             return []
-        mesh_png(png, V, F, vertex_values=v, title=f"{name} (per vertex)")
-        colored_ply(ply, V, F, v)
+        mag = np.linalg.norm(D, axis=1)
+        O, Dv = _front_facing(V, F, O, D, loc == "face" and len(D) == len(F))
+        kw = {"face_values": mag} if len(D) == len(F) and loc == "face" else \
+            {"vertex_values": mag}
+        mesh_png(png, V, F, arrows=(O, Dv), title=f"{name} ({loc}, colour = length)",
+                 **kw)
+        return [png]
+    v = _real(vals)
+    if loc == "corner":
+        v = v.reshape(len(F), -1).mean(axis=1) if len(F) and v.size % len(F) == 0 else v
+        loc = "face"
+    v = v.ravel()
+    if loc == "face" or (len(v) == len(F) and len(v) != len(V)):
+        if len(v) != len(F):
+            log.warning("field_pictures: %d face values for %d faces", len(v), len(F))
+            return []
+        mesh_png(png, V, F, face_values=v, title=f"{name} (per face)")
+        rgba, _ = values_to_rgba(v)
+        _face_colored_ply(ply, V, F, rgba)
         return [png, ply]
-    except Exception:  # a picture must never break writing the data file
-        log.warning("field_pictures: could not draw %s", stem, exc_info=True)
-        return [p for p in (png, ply) if p.exists()]
+    if len(v) != len(V):
+        log.warning("field_pictures: %d vertex values for %d vertices", len(v), len(V))
+        return []
+    mesh_png(png, V, F, vertex_values=v, title=f"{name} (per vertex)")
+    colored_ply(ply, V, F, v)
+    return [png, ply]
 
 
 def polyline_files(polylines: Any, stem: str | Path) -> list[Path]:

@@ -105,3 +105,28 @@ def test_type_accepts():
 def test_nbytes():
     assert nbytes_of(np.zeros(1000)) >= 8000
     assert nbytes_of([np.zeros(100), np.zeros(100)]) >= 1600
+
+
+def test_a_failing_picture_writer_never_breaks_writing_the_data(tmp_path, monkeypatch, caplog):
+    """write_value is the one place that guards picture writers: the data file and the other
+    pictures are written, the failure is logged with the type and the writer's name."""
+    import fabflow.engine.types as T
+
+    drawn = []
+
+    def broken(value, stem):
+        raise RuntimeError("renderer exploded")
+
+    def fine(value, stem):
+        p = stem.with_name(stem.name + "_ok.txt")
+        p.write_text("ok")
+        drawn.append(p)
+        return [p]
+
+    monkeypatch.setitem(T.PICTURES, "Report", [broken, fine])
+    r = Report("r", figures={"x": 1.5})
+    with caplog.at_level("WARNING", logger="fabflow.engine.types"):
+        files = write_value(r, tmp_path, "rep")
+    assert [p.name for p in files] == ["rep.json", "rep_ok.txt"] and drawn
+    assert read_value(files[0], "Report").figures == {"x": 1.5}
+    assert "Report: could not draw" in caplog.text and "broken" in caplog.text
