@@ -97,9 +97,9 @@ def info(mesh: Mesh, *, require_watertight: bool = False, ctx: Context | None = 
                   table=table)
 
 
-@node("mesh.primitive", version=1)
+@node("mesh.primitive", version=2)
 def primitive(*, shape: Literal["stool", "table", "wall", "relief", "bust", "mobius", "sphere",
-                                "cylinder", "grid"] = "stool",
+                                "cylinder", "grid", "torso", "face", "eye"] = "stool",
               resolution: Annotated[int, Range(0, 2000)] = 0,
               size: Annotated[float, Range(0.0, 1000.0)] = 0.0,
               ctx: Context | None = None) -> Mesh:
@@ -108,9 +108,12 @@ def primitive(*, shape: Literal["stool", "table", "wall", "relief", "bust", "mob
     shape: stool (0.45 m surface of revolution, narrow waist, open), table (0.75 m, wide top,
         narrow stem, wider foot, open), wall (1.5 m curved panel with a central bulge, bottom
         edge on z=0, open), relief (0.2 m bas-relief slab with two eye hollows and a nose
-        ridge, closed), bust (0.25 m head on a neck, closed), mobius (thick Moebius ring,
-        closed), sphere (radius 0.5, closed), cylinder (radius 0.5, height 1, axis z, open),
-        grid (unit square in z=0)
+        ridge, closed), bust (0.25 m head on a neck, closed), mobius (thick Moebius ring
+        sized for the UR5 turntable cell: centre radius 0.12 m, lowest point on z=0, closed),
+        sphere (radius 0.5, closed), cylinder (radius 0.5, height 1, axis z, open),
+        grid (unit square in z=0), torso (0.24 m torso on a flat base, chest towards -y,
+        closed), face (face mask on a 0.14 x 0.19 m slab looking up, closed), eye (eye
+        relief on a 0.12 x 0.08 m slab: eyeball between the lids, closed)
     resolution: the shape's main subdivision count (0: the shape's default, 2k-10k vertices)
     size: overall scale factor on the default dimensions (0 or 1: as documented)
     """

@@ -20,7 +20,11 @@ wall      1.5 m x 1.5 m panel curved in plan (0.15 m sag) with a 0.15 m bulge at
 relief    closed slab 0.2 m x 0.15 m, 0.02 m base, top height field with two eye hollows and
           a sharp nose ridge, facing +z
 bust      closed head on a neck, 0.25 m tall, face towards -y (nose bump, eye sockets)
-mobius    closed thick Moebius ring: centre radius 0.3 m, section 0.12 m x 0.024 m
+mobius    closed thick Moebius ring sized for the UR5 turntable cell: centre radius 0.12 m,
+          section 0.056 m x 0.024 m, lowest point on z = 0
+torso     closed torso 0.24 m tall on a flat base, chest towards -y (:func:`loft`)
+face      closed face mask on a 0.14 x 0.19 m slab, looking up (+z), forehead towards +y
+eye       closed eye relief on a 0.12 x 0.08 m slab: eyeball between upper and lower lid
 sphere    closed, radius 0.5, centre at the origin
 cylinder  open, radius 0.5, z from 0 to 1
 grid      unit square [0, 1]^2 in z = 0
@@ -32,11 +36,13 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from scipy.interpolate import PchipInterpolator
 
 from fabflow.nodes.types import Mesh
 
 __all__ = ["make_primitive", "SHAPES", "revolve", "grid_faces", "stool", "table", "wall",
-           "relief", "bust", "mobius", "sphere", "cylinder", "grid"]
+           "relief", "bust", "mobius", "sphere", "cylinder", "grid", "torso", "face", "eye",
+           "loft"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -187,18 +193,39 @@ def _relief_height(x: np.ndarray, y: np.ndarray, W: float, D: float) -> np.ndarr
     return (dome - eyes + ridge) * np.clip(env * 6, 0, 1)
 
 
-def relief(resolution: int = 60, scale: float = 1.0) -> Mesh:
-    """Closed slab 0.2 x 0.15 m: flat bottom at z = 0, 0.02 m base, bas-relief top."""
-    W, D, T = 0.2, 0.15, 0.02
-    nx = int(resolution) + int(resolution) % 2  # even: a grid line on the ridge crest x = 0
+def _relax_height_grid(X: np.ndarray, Y: np.ndarray, zfun: Callable, iters: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Move the interior nodes of a height-field grid so that its 3D edges even out (steep
+    slopes get more nodes): ``iters`` rounds of the umbrella average of the four grid
+    neighbours in 3D, back onto the surface along z (z = zfun(x, y)); the border stays."""
+    X, Y = X.copy(), Y.copy()
+    for _ in range(int(iters)):
+        Z = zfun(X, Y)
+        P = np.stack([X, Y, Z], axis=-1)
+        avg = 0.25 * (P[:-2, 1:-1] + P[2:, 1:-1] + P[1:-1, :-2] + P[1:-1, 2:])
+        # half a step: keeps the grid from folding
+        X[1:-1, 1:-1] += 0.5 * (avg[..., 0] - X[1:-1, 1:-1])
+        Y[1:-1, 1:-1] += 0.5 * (avg[..., 1] - Y[1:-1, 1:-1])
+    return X, Y
+
+
+def _height_slab(W: float, D: float, T: float, height: Callable, resolution: int,
+                 name: str, relax: int = 0) -> Mesh:
+    """Closed slab W x D: flat bottom at z = 0, walls up to a top height field
+    z = T + height(x, y) over a grid of square cells (x across, y along); ``relax`` rounds of
+    :func:`_relax_height_grid` even out the triangles on steep slopes."""
+    nx = int(resolution) + int(resolution) % 2  # even: a grid line on x = 0
     h = W / nx
     ny = max(2, int(round(D / h)))
-    nz = max(2, int(np.ceil(T / h)))
     xs, ys = np.linspace(-W / 2, W / 2, nx + 1), np.linspace(-D / 2, D / 2, ny + 1)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
-    Ztop = T + _relief_height(X, Y, W, D)
+    X, Y = _relax_height_grid(X, Y, lambda x, y: T + height(x, y), relax)
+    Ztop = T + height(X, Y)
+    nz = max(2, int(np.ceil(float(Ztop.min()) / h)))
     top = np.column_stack([X.ravel(), Y.ravel(), Ztop.ravel()])
     bottom = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    X0, Y0 = np.meshgrid(xs, ys, indexing="ij")
+    bottom = np.column_stack([X0.ravel(), Y0.ravel(), np.zeros(X.size)])
     Ft = grid_faces(nx, ny)
     nt = len(top)
     Fb = grid_faces(nx, ny)[:, ::-1] + nt
@@ -226,9 +253,202 @@ def relief(resolution: int = 60, scale: float = 1.0) -> Mesh:
         a1, b1 = np.roll(a, -1), np.roll(b, -1)
         # loop runs ccw seen from above: (a, a1, b1), (a, b1, b) face outwards
         walls += [np.column_stack([a, a1, b1]), np.column_stack([a, b1, b])]
-    V = np.vstack([top, bottom, *extra]) * scale
+    V = np.vstack([top, bottom, *extra])
     F = np.vstack([Ft, Fb, *walls])
-    return _orient_outward(Mesh(V, F, name="relief"))
+    return _orient_outward(Mesh(V, F, name=name))
+
+
+def relief(resolution: int = 60, scale: float = 1.0) -> Mesh:
+    """Closed slab 0.2 x 0.15 m: flat bottom at z = 0, 0.02 m base, bas-relief top."""
+    W, D, T = 0.2, 0.15, 0.02
+    m = _height_slab(W, D, T, lambda x, y: _relief_height(x, y, W, D), resolution, "relief")
+    return Mesh(m.vertices * scale, m.faces, name="relief")
+
+
+def _bump(u: np.ndarray, v: np.ndarray, u0: float, v0: float, su: float, sv: float
+          ) -> np.ndarray:
+    return np.exp(-(((u - u0) / su) ** 2 + ((v - v0) / sv) ** 2))
+
+
+def _smoothstep(t: np.ndarray) -> np.ndarray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def _face_height(x: np.ndarray, y: np.ndarray, W: float, D: float) -> np.ndarray:
+    """Height above the face mask's base: an oval face looking up (+z), forehead towards +y,
+    chin towards -y: brow, two eye sockets, a nose ridge with its tip, cheeks, lips, chin."""
+    u, v = x / (W / 2), y / (D / 2)
+    e = 1 - (u / 0.97) ** 2 - (v / 0.97) ** 2          # oval outline (e = 0)
+    env = _smoothstep(e / 0.9)                         # rises over the outer rim
+    dome = 0.022 * env * (1 - 0.2 * v ** 2)
+    brow = 0.003 * _bump(u, v, 0.0, 0.32, 0.7, 0.13)
+    sockets = sum(0.0055 * _bump(u, v, sx * 0.34, 0.17, 0.24, 0.16) for sx in (-1, 1))
+    # nose: a rounded ridge from the brow (v = 0.2) to the tip (v = -0.22), highest at the tip
+    along = np.clip((0.22 - v) / 0.44, 0, 1)
+    nose = 0.013 * along ** 1.3 * np.exp(-((u / (0.14 + 0.08 * along)) ** 2)) * \
+        _smoothstep((v + 0.40) / 0.18)
+    cheeks = sum(0.004 * _bump(u, v, sx * 0.42, -0.14, 0.25, 0.22) for sx in (-1, 1))
+    lips = 0.003 * (_bump(u, v, 0.0, -0.45, 0.28, 0.07) + _bump(u, v, 0.0, -0.58, 0.24, 0.07))
+    mouth = 0.0015 * _bump(u, v, 0.0, -0.515, 0.26, 0.035)
+    chin = 0.004 * _bump(u, v, 0.0, -0.74, 0.28, 0.12)
+    return dome + (brow - sockets + nose + cheeks + lips - mouth + chin) * env
+
+
+def face(resolution: int = 48, scale: float = 1.0) -> Mesh:
+    """Closed face mask on a slab 0.14 x 0.19 m: flat bottom at z = 0, 0.015 m base, the face
+    looking up (+z), forehead towards +y; nose tip about 0.057 m high."""
+    W, D, T = 0.14, 0.19, 0.015
+    m = _height_slab(W, D, T, lambda x, y: _face_height(x, y, W, D), resolution, "face",
+                     relax=30)
+    return Mesh(m.vertices * scale, m.faces, name="face")
+
+
+def _eye_height(x: np.ndarray, y: np.ndarray, W: float, D: float) -> np.ndarray:
+    """Height above the eye slab's base: an almond eye opening (corners at u = +-0.66) with
+    the eyeball's cap rising in it, the upper lid (+y) and lower lid (-y) as rounded rims
+    around it, the brow's crease above the upper lid; fades to 0 at the border."""
+    u, v = x / (W / 2), y / (D / 2)
+    env = _smoothstep((1 - u ** 2) * (1 - v ** 2) / 0.6)
+    # almond: signed distance-like d < 0 inside the opening (half-height 0.42 at u = 0)
+    half = 0.42 * np.clip(1 - (u / 0.66) ** 2, 0, None) ** 0.75
+    d = np.abs(v - 0.05 * (1 - (u / 0.66) ** 2)) - half
+    ball = 0.011 * np.clip(1 - (u / 0.62) ** 2 - ((v - 0.03) / 0.62) ** 2, 0, None) ** 0.5
+    rim = 0.007 * np.exp(-((d / 0.3) ** 2))
+    inside = _smoothstep(0.5 - d / 0.3)
+    lids = rim * (1 - inside) + np.maximum(ball, rim) * inside
+    crease = 0.003 * _bump(u, v, 0.0, 0.70, 0.7, 0.12)
+    return (0.004 + lids - crease) * env
+
+
+def eye(resolution: int = 56, scale: float = 1.0) -> Mesh:
+    """Closed eye relief on a slab 0.12 x 0.08 m: flat bottom at z = 0, 0.015 m base, an
+    almond opening with the eyeball's cap between a rounded upper lid (+y) and lower lid (-y)."""
+    W, D, T = 0.12, 0.08, 0.015
+    m = _height_slab(W, D, T, lambda x, y: _eye_height(x, y, W, D), resolution, "eye",
+                     relax=30)
+    return Mesh(m.vertices * scale, m.faces, name="eye")
+
+
+def loft(r: np.ndarray, z: np.ndarray, section: Callable, *, rings: int) -> Mesh:
+    """Closed or open lofted surface about z: the profile (r, z) (bottom to top) resampled by
+    arc length into ``rings`` + 1 rings; ring k is the closed curve
+    ``section(phi, z_k) * r_k * (cos phi, sin phi)`` (a star-shaped scale per angle), sampled
+    by its own arc length with as many points as its perimeter needs, zipped to its
+    neighbours by arc-length fraction. r = 0 gives a pole vertex."""
+    r, z = np.asarray(r, float), np.asarray(z, float)
+    # rings evenly spaced by the RMS over angles of the meridians' arc length (not the mean
+    # radius's): where the section is a wide oval its long sides get rings as dense as needed
+    rd, zd = _resample_profile(r, z, 4000)
+    ph = np.linspace(0.0, 2 * np.pi, 90, endpoint=False)
+    rad = rd[:, None] * np.stack([np.asarray(section(ph, zk), float) for zk in zd])
+    P = np.stack([rad * np.cos(ph), rad * np.sin(ph), np.broadcast_to(zd[:, None], rad.shape)],
+                 axis=-1)
+    ds = np.sqrt(np.mean(np.sum(np.diff(P, axis=0) ** 2, axis=-1), axis=1))
+    s_prof = np.r_[0.0, np.cumsum(ds)]
+    t = np.linspace(0.0, s_prof[-1], rings + 1)
+    rr, zz = np.interp(t, s_prof, rd), np.interp(t, s_prof, zd)
+    h = float(s_prof[-1]) / rings
+    eps = 1e-9 * max(1.0, float(np.max(np.abs(rr))))
+    phi = np.linspace(0.0, 2 * np.pi, 1441)
+    verts, starts, counts, offs = [], [], [], []
+    n = 0
+    for k, (rk, zk) in enumerate(zip(rr, zz, strict=True)):
+        if rk <= eps:
+            pts, ck, off = np.array([[0.0, 0.0, zk]]), 1, 0.0
+        else:
+            rad = rk * np.asarray(section(phi, zk), float)
+            cx, cy = rad * np.cos(phi), rad * np.sin(phi)
+            s = np.r_[0.0, np.cumsum(np.hypot(np.diff(cx), np.diff(cy)))]
+            ck = int(max(6, round(s[-1] / h)))
+            off = 0.5 * (k % 2) / ck
+            t = (off + np.arange(ck) / ck) * s[-1]
+            pts = np.column_stack([np.interp(t, s, cx), np.interp(t, s, cy), np.full(ck, zk)])
+        verts.append(pts)
+        starts.append(n)
+        counts.append(ck)
+        offs.append(2 * np.pi * off)
+        n += ck
+    faces = [_zip_by_angle(starts[k], verts[k], starts[k + 1], verts[k + 1])
+             for k in range(rings)]
+    return Mesh(np.vstack(verts), np.vstack(faces))
+
+
+def _zip_by_angle(a0: int, A: np.ndarray, b0: int, B: np.ndarray) -> np.ndarray:
+    """Triangles between ring A (points from id a0, ccw about z) and ring B above it, merged
+    by the points' polar angles (one-point rings are poles: fans)."""
+    if len(A) == 1 or len(B) == 1:
+        pole, ring, r0 = (a0, B, b0) if len(A) == 1 else (b0, A, a0)
+        n = len(ring)
+        i = np.arange(n)
+        if len(A) == 1:   # pole below: (pole, ring[i+1], ring[i])
+            return np.column_stack([np.full(n, pole), r0 + (i + 1) % n, r0 + i])
+        return np.column_stack([r0 + i, r0 + (i + 1) % n, np.full(n, pole)])
+    ta = np.unwrap(np.arctan2(A[:, 1], A[:, 0]))
+    tb = np.unwrap(np.arctan2(B[:, 1], B[:, 0]))
+    tb = tb + 2 * np.pi * np.round((ta[0] - tb[0]) / (2 * np.pi))
+    jb0 = int(np.argmin(np.abs(((tb - ta[0] + np.pi) % (2 * np.pi)) - np.pi)))
+    na, nb = len(A), len(B)
+    tb = np.roll(tb, -jb0)
+    tb = np.unwrap(tb)
+    tb += 2 * np.pi * np.round((ta[0] - tb[0]) / (2 * np.pi))
+    ta_ext = np.r_[ta, ta[0] + 2 * np.pi]
+    tb_ext = np.r_[tb, tb[0] + 2 * np.pi]
+    tris = []
+    i = j = 0
+    while i < na or j < nb:
+        adv_a = j >= nb or (i < na and ta_ext[i + 1] <= tb_ext[j + 1])
+        ai, bj = a0 + i % na, b0 + (j + jb0) % nb
+        if adv_a:
+            tris.append((ai, a0 + (i + 1) % na, bj))
+            i += 1
+        else:
+            tris.append((ai, b0 + (j + 1 + jb0) % nb, bj))
+            j += 1
+    return np.asarray(tris, dtype=np.int64)
+
+
+def torso(resolution: int = 60, scale: float = 1.0) -> Mesh:
+    """Closed torso 0.24 m tall standing on a flat base at z = 0, chest towards -y: hips,
+    waist, chest and shoulders (0.21 m across the shoulders, 0.13 m deep), a neck stub with a
+    flat top; pectorals, navel, spine groove and shoulder blades as relief on it."""
+    # profile of the mean radius: flat base, hips, waist, chest, shoulders rolling to the neck
+    zk = np.array([0.0, 0.0, 0.03, 0.075, 0.13, 0.17, 0.195, 0.21, 0.222, 0.24, 0.24])
+    rk = np.array([0.0, 0.064, 0.068, 0.06, 0.072, 0.074, 0.062, 0.04, 0.027, 0.027, 0.0])
+    # a smooth profile through the key points (monotone piecewise cubic in z, flat ends)
+    body = PchipInterpolator(zk[1:-1], rk[1:-1])(np.linspace(0.0, 0.24, 2000))
+    z = np.r_[np.zeros(60), np.linspace(0.0, 0.24, 2000)[1:], np.full(40, 0.24)]
+    r = np.r_[np.linspace(0.0, rk[1], 60), body[1:], np.linspace(rk[-2], 0.0, 40)]
+
+    def section(ph, zz):
+        # width / depth of the body's oval: round at the hips and neck, wide at the shoulders
+        a = 1.0 + 0.32 * np.exp(-(((zz - 0.17) / 0.05) ** 2)) + 0.12 * (zz < 0.2) * \
+            np.clip(zz / 0.1, 0, 1)
+        b = 1.0 / a ** 0.9
+        rad = 1.0 / np.sqrt((np.cos(ph) / a) ** 2 + (np.sin(ph) / b) ** 2)
+        neck = _smoothstep((zz - 0.185) / 0.04)
+        return (1 - neck) * rad + neck
+
+    m = loft(r, z, section, rings=resolution)
+    V = m.vertices.copy()
+    # relief as radial displacements (horizontal, away from the axis)
+    rad = np.hypot(V[:, 0], V[:, 1])
+    dirn = np.zeros_like(V)
+    ok = rad > 1e-9
+    dirn[ok, :2] = V[ok, :2] / rad[ok, None]
+    body_z = _smoothstep((V[:, 2] - 0.003) / 0.01) * _smoothstep((0.205 - V[:, 2]) / 0.03)
+    x, y, zz = V[:, 0], V[:, 1], V[:, 2]
+    front, back = y < 0, y > 0
+
+    def b3(x0, z0, sx, sz):
+        return np.exp(-(((x - x0) / sx) ** 2 + ((zz - z0) / sz) ** 2))
+
+    disp = 0.006 * front * (b3(0.04, 0.15, 0.03, 0.022) + b3(-0.04, 0.15, 0.03, 0.022))
+    disp -= 0.004 * front * b3(0.0, 0.075, 0.008, 0.008)                   # navel
+    disp -= 0.003 * back * b3(0.0, 0.11, 0.01, 0.07)                      # spine groove
+    disp += 0.004 * back * (b3(0.045, 0.16, 0.025, 0.025) + b3(-0.045, 0.16, 0.025, 0.025))
+    V = V + dirn * (disp * body_z)[:, None]
+    return _orient_outward(Mesh(V * scale, m.faces, name="torso"))
 
 
 def bust(resolution: int = 64, scale: float = 1.0) -> Mesh:
@@ -270,10 +490,12 @@ def bust(resolution: int = 64, scale: float = 1.0) -> Mesh:
     return _orient_outward(Mesh(V * scale, m.faces, name="bust"))
 
 
-def mobius(resolution: int = 200, scale: float = 1.0) -> Mesh:
-    """Closed thick Moebius ring: a 0.12 x 0.024 m stadium section swept along a 0.3 m circle
-    while turning half a turn; the seam joins section point k to point k + m/2."""
-    R, w, th = 0.3, 0.12, 0.024
+def mobius(resolution: int = 160, scale: float = 1.0) -> Mesh:
+    """Closed thick Moebius ring sized for the UR5's turntable cell: a 0.056 x 0.024 m stadium
+    section swept along a circle of radius 0.12 m while turning half a turn (outer radius
+    0.148 m: on the 0.2 m drum, within 0.6 m of the robot's base); the seam joins section point
+    k to point k + m/2. Its lowest point (where the section stands upright) sits on z = 0."""
+    R, w, th = 0.12, 0.056, 0.024
     nu = int(resolution)
     perim = 2 * (w - th) + np.pi * th
     h = 2 * np.pi * R / nu
@@ -312,6 +534,7 @@ def mobius(resolution: int = 200, scale: float = 1.0) -> Mesh:
     a, b = vid(i, k), vid(i, k + 1)
     c, d = vid(i + 1, k), vid(i + 1, k + 1)
     F = np.vstack([np.column_stack([a, c, d]), np.column_stack([a, d, b])])
+    V[:, 2] -= V[:, 2].min()
     return _orient_outward(Mesh(V * scale, F, name="mobius"))
 
 
@@ -341,6 +564,7 @@ def grid(resolution: int = 40, scale: float = 1.0) -> Mesh:
 SHAPES: dict[str, Callable[..., Mesh]] = {
     "stool": stool, "table": table, "wall": wall, "relief": relief, "bust": bust,
     "mobius": mobius, "sphere": sphere, "cylinder": cylinder, "grid": grid,
+    "torso": torso, "face": face, "eye": eye,
 }
 
 

@@ -10,7 +10,7 @@ from fabflow.nodes.mesh.io import mesh_stats
 from fabflow.nodes.mesh.nodes import primitive
 from fabflow.nodes.mesh.primitives import SHAPES, make_primitive
 
-CLOSED = {"relief", "bust", "mobius", "sphere"}
+CLOSED = {"relief", "bust", "mobius", "sphere", "torso", "face", "eye"}
 LOOPS = {"stool": 2, "table": 2, "cylinder": 2, "wall": 1, "grid": 1}
 
 
@@ -83,6 +83,44 @@ def test_wall_bust_relief_mobius_dimensions():
     assert np.isclose(np.ptp(r.vertices[:, 0]), 0.2) and np.isclose(r.vertices[:, 2].min(), 0)
     mo = primitive(shape="mobius")
     assert mesh_stats(mo.vertices, mo.faces)["euler_characteristic"] == 0  # a solid torus
+
+
+def test_thesis_models_dimensions():
+    """The RobotSculptor models: metres, base on z = 0, sized for the UR5 turntable cell
+    (the drum's radius is 0.2 m): torso, face mask, eye relief and the Moebius ring."""
+    t = primitive(shape="torso")
+    lo, hi = t.vertices.min(0), t.vertices.max(0)
+    assert np.isclose(lo[2], 0) and np.isclose(hi[2], 0.24)
+    assert 0.19 < hi[0] - lo[0] < 0.23 and 0.11 < hi[1] - lo[1] < 0.15  # wide shoulders
+    base = t.vertices[t.vertices[:, 2] < 1e-9]
+    assert np.hypot(*base[:, :2].T).max() > 0.06  # stands on a flat base
+    assert np.hypot(*t.vertices[t.vertices[:, 2] > 0.23][:, :2].T).max() < 0.03  # the neck
+    assert np.hypot(*t.vertices[:, :2].T).max() < 0.2  # on the drum
+    f = primitive(shape="face")
+    lo, hi = f.vertices.min(0), f.vertices.max(0)
+    assert np.allclose(hi[:2] - lo[:2], [0.14, 0.19]) and np.isclose(lo[2], 0)
+    v = f.vertices
+    tip = v[np.argmax(v[:, 2])]
+    assert abs(tip[0]) < 0.005 and -0.04 < tip[1] < 0 and 0.045 < tip[2] < 0.06  # nose tip
+    e = primitive(shape="eye")
+    lo, hi = e.vertices.min(0), e.vertices.max(0)
+    assert np.allclose(hi[:2] - lo[:2], [0.12, 0.08]) and np.isclose(lo[2], 0)
+    top = e.vertices[e.vertices[:, 2] > 0.0151]
+
+    def height(x, y):
+        return top[np.argmin(np.hypot(top[:, 0] - x, top[:, 1] - y)), 2]
+
+    ball, corner = height(0.0, 0.001), height(0.035, 0.001)
+    assert ball > corner + 0.004  # the eyeball's cap rises in the opening
+    mo = primitive(shape="mobius")
+    lo, hi = mo.vertices.min(0), mo.vertices.max(0)
+    r = np.hypot(*mo.vertices[:, :2].T)
+    assert np.isclose(lo[2], 0) and np.isclose(hi[2], 0.056, atol=1e-3)
+    assert 0.14 < r.max() < 0.2 and 0.085 < r.min() < 0.1  # on the drum, a 0.18 m hole
+    # Pappus: the section's area (a 0.032 x 0.024 rectangle and a 0.012 m disc) times the
+    # centre circle's length (the section is centrally symmetric about the centre line)
+    assert np.isclose(mesh_stats(mo.vertices, mo.faces)["volume"],
+                      0.12 * 2 * np.pi * (0.032 * 0.024 + np.pi * 0.012 ** 2), rtol=0.02)
 
 
 def test_sphere_cylinder_grid_exact():
