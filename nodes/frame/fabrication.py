@@ -290,7 +290,8 @@ def straight_ends(frame: Frame) -> np.ndarray:
 def crossing_pairs(frame: Frame, P: np.ndarray | None = None, margin: float = 0.0,
                    factor: float = 1.0) -> np.ndarray:
     """(m, 2) pairs of bars sharing no node whose centre-line distance is below
-    ``factor·(d₁ + d₂) + margin`` (candidates for the crossing rule)."""
+    ``factor·(d₁ + d₂) + margin`` (candidates for the crossing rule), except pairs that are one
+    welded joint on one continuous bar (:func:`_one_joint`)."""
     P = frame.nodes if P is None else P
     bars = frame.bars
     b = len(bars)
@@ -309,8 +310,71 @@ def crossing_pairs(frame: Frame, P: np.ndarray | None = None, margin: float = 0.
     share = ((Bp[:, :1] == Bq).any(1)) | ((Bp[:, 1:] == Bq).any(1))
     p, q = p[~share], q[~share]
     dist = segment_distance(P[bars[p, 0]], P[bars[p, 1]], P[bars[q, 0]], P[bars[q, 1]])
-    keep = dist < factor * (frame.diameter[p] + frame.diameter[q]) + margin
-    return np.stack([p[keep], q[keep]], 1).astype(np.int64)
+    need = factor * (frame.diameter[p] + frame.diameter[q])
+    keep = dist < need + margin
+    p, q, need = p[keep], q[keep], need[keep]
+    if len(p):
+        joint = _one_joint(frame, P, p, q, JOINT_REACH * need)
+        p, q = p[~joint], q[~joint]
+    return np.stack([p, q], 1).astype(np.int64)
+
+
+#: pairs closer than this many clearances (factor·(d₁ + d₂)) along one continuous bar are one
+#: welded joint, not a crossing (see :func:`_one_joint`)
+JOINT_REACH = 1.5
+
+
+def _one_joint(frame: Frame, P: np.ndarray, p: np.ndarray, q: np.ndarray,
+               reach: np.ndarray) -> np.ndarray:
+    """(m,) bool: bars p[i] and q[i] belong to one continuous bar C (two segments of C, or a
+    segment of C and a straight bar welded to C) and lie less than ``reach[i]`` apart *along C*
+    (arc length between the segment's span, or the weld point, on C). Such a pair is one
+    physical rod, or a straight bar beside the rod it is welded to, near their weld: their
+    centre-line distance is at most that arc length, so the clearance rule would fail merely
+    because the welds are closer than the clearance; it is not a crossing. With ``reach`` 1.5
+    clearances, a pair farther apart along C fails only where C folds back on itself (turns by
+    more than ~48° in between), which is a real crossing and stays checked; pairs on different
+    continuous bars, and two straight bars, always are."""
+    anchors: dict[int, list] = {}  # bar -> [(chain, s_lo, s_hi, closed length or 0)]
+    node_pos: dict[int, list] = {}  # node -> [(chain, s, closed length)]
+    seg_of: dict[tuple[int, int], tuple] = {}
+    for ci, c in enumerate(frame.chains):
+        c = np.asarray(c, np.int64)
+        if len(c) < 2:
+            continue
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P[c], axis=0), axis=1))]
+        closed = float(s[-1]) if c[0] == c[-1] else 0.0
+        for n, t in zip(c.tolist(), s.tolist(), strict=True):
+            node_pos.setdefault(n, []).append((ci, t, closed))
+        for a, b, t0, t1 in zip(c[:-1].tolist(), c[1:].tolist(), s[:-1].tolist(), s[1:].tolist(),
+                                strict=True):
+            seg_of[(min(a, b), max(a, b))] = (ci, t0, t1, closed)
+    bars = frame.bars
+    for k in np.unique(np.r_[p, q]).tolist():
+        a, b = int(bars[k, 0]), int(bars[k, 1])
+        seg = seg_of.get((min(a, b), max(a, b)))
+        if seg is not None and frame.bar_kind[k] != STRAIGHT:
+            anchors[k] = [seg]
+        else:
+            anchors[k] = [(ci, t, t, cl) for n in (a, b) for ci, t, cl in node_pos.get(n, [])]
+    bars_straight = frame.bar_kind == STRAIGHT
+    out = np.zeros(len(p), bool)
+    for i, (x, y) in enumerate(zip(p.tolist(), q.tolist(), strict=True)):
+        if bars_straight[x] and bars_straight[y]:
+            continue  # two straight bars: always checked (parallel neighbours need the gap)
+        for cx, lo1, hi1, cl in anchors.get(x, []):
+            for cy, lo2, hi2, _ in anchors.get(y, []):
+                if cx != cy:
+                    continue
+                gap = max(0.0, max(lo1, lo2) - min(hi1, hi2))
+                if cl > 0:  # closed chain: the shorter way round
+                    gap = min(gap, max(0.0, cl - (max(hi1, hi2) - min(lo1, lo2))))
+                if gap < reach[i]:
+                    out[i] = True
+                    break
+            if out[i]:
+                break
+    return out
 
 
 def _angle_blocks(frame: Frame, prm: FabParams, prev, nxt, e) -> tuple[Block, Block]:

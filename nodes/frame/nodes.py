@@ -95,7 +95,7 @@ def analyze(frame: Frame, *, ctx: Context | None = None) -> _analysis.FrameAnaly
         return _analysis.analyze(frame)
 
 
-@node("frame.check", version=2)
+@node("frame.check", version=3)
 def check(frame: Frame, *,
           alpha_bend: _Degrees = FAB.alpha_bend,
           eps_plane: _PlaneDegrees = FAB.eps_plane,
@@ -341,7 +341,7 @@ def letter_density(initial: Frame, optimized: Frame, field: ScalarField, *,
                                           "straight-bar density optimized / initial"))
 
 
-@node("frame.report", version=2)
+@node("frame.report", version=3)
 def report(initial: Frame, optimized: Frame = None, optimization: Report = None, *,
            a_max: Annotated[float, Range(0.0, None)] = 0.0,
            reach_box: list = FAB.reach_box,
@@ -510,7 +510,7 @@ def _dict_rows(records: list[dict]) -> list[list]:
     return [keys] + [[r.get(k, "") for k in keys] for r in records]
 
 
-@node("frame.size_rebar", version=1)
+@node("frame.size_rebar", version=2)
 def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                safety_factor: Annotated[float, Range(0.0, None)] = 1.5,
                diameters: list = (0.006, 0.008, 0.010, 0.012, 0.014, 0.016),
@@ -518,6 +518,7 @@ def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                load_at: _Side = "highest", load_axis: _Axis = "z",
                support: Literal["frame", "lowest", "highest"] = "frame",
                support_axis: _Axis = "z",
+               clearance_slack: Annotated[float, Range(0.0, None)] = 0.005,
                ctx: Context | None = None) -> SizedUnits:
     """Smallest available rebar diameter per unit so that the whole structure's governing
     collapse load factor (frame.collapse_load's default criterion) reaches the safety factor
@@ -534,6 +535,9 @@ def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
     load_axis: axis of the loaded side, as frame.unit_loads
     support: supports of the whole, as frame.unit_loads
     support_axis: axis of the supported side, as frame.unit_loads
+    clearance_slack: a diameter is admissible for a unit only if its grid keeps the crossing
+        rule's clearance c(d1 + d2) at it within this shortfall (m; the shape optimization
+        restores a few mm): larger sizes are not used there
     """
     from . import sizing as _sz
 
@@ -555,7 +559,8 @@ def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                                  per_unit=per_unit,
                                  unit_kwargs={"load_at": load_at, "load_axis": load_axis,
                                               "support": support,
-                                              "support_axis": support_axis})
+                                              "support_axis": support_axis},
+                                 clearance_slack=clearance_slack)
     if not s.holds:
         ctx.warn(f"frame.size_rebar: {s.message}")
     fig = {"safety_factor": s.safety_factor, "factor_before": s.factor_before,
@@ -564,7 +569,10 @@ def size_rebar(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
            "diameters_mm": [round(d * 1e3, 3) for d in s.diameters],
            "weight_before_kg": float(sum(u.weight() for u in units)),
            "weight_after_kg": float(sum(u.weight() for u in s.units)),
-           "evaluations": len(s.evaluations), "message": s.message}
+           "evaluations": len(s.evaluations), "message": s.message,
+           "clearance_cap_mm": [None if c is None else round(c * 1e3, 3)
+                                for c in s.admissible_max],
+           "clearance_shortfall_mm": s.clearance_deficit_mm}
     checks = {"safety_factor": {"passed": s.holds, "value": s.factor_after,
                                 "limit": s.safety_factor}}
     return SizedUnits(s.units, _report(CheckResult("frame.size_rebar", fig, checks,
@@ -772,7 +780,7 @@ def parameterize(unit: Patch, *, corners: list = None, zipper: bool = True,
             raise NodeError(f"frame.parameterize: {e}") from None
 
 
-@node("frame.initialize", version=1)
+@node("frame.initialize", version=2)
 def initialize(param: UnitParameterization, *,
                straight_min: Annotated[float, Range(1e-4, None)] = 0.028,
                straight_max: Annotated[float, Range(1e-4, None)] = 0.105,

@@ -228,3 +228,32 @@ def test_reach_bounds_equal_reach_rows():
         rows_ok = (fc.evaluate(P).reshape(6, -1) <= 1e-12).all(axis=0)
         assert 0 < inside.sum() < len(inside)
         assert (inside == rows_ok).all()
+
+
+def test_crossing_skips_one_welded_joint_but_not_real_crossings():
+    # chain A: 5 nodes 17 mm apart along x; chain B 60 mm away; straight bars at A's nodes 1, 3
+    d, g = 0.010, 0.017  # 10 mm rebar: clearance 20 mm > the 17 mm segments
+    A = [[i * g, 0, 0] for i in range(5)]
+    B = [[i * g, 0.06, 0] for i in range(5)]
+    f = Frame.from_chains(np.array(A + B, float), [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9]],
+                          [(1, 6), (3, 8)], diameter=d)
+    # segments 0-1 / 2-3 of one rod, and straight bar 1-6 beside A's segment 2-3 (17 mm from its
+    # weld along A): one welded joint each, not crossings (before: 8 such pairs failed)
+    assert len(crossing_pairs(f)) == 0
+    assert check_report(f).checks["crossing"]["passed"]
+    # the same rod folded back into a hairpin: its far segment passes 12 mm from the first one
+    hp = [[0, 0, 0], [0.05, 0, 0], [0.07, 0.006, 0], [0.07, 0.018, 0], [0.05, 0.012, 0],
+          [0.0, 0.012, 0]]
+    h = Frame.from_chains(np.array(hp, float), [[0, 1, 2, 3, 4, 5]], [], diameter=d)
+    pairs = {tuple(sorted(p)) for p in crossing_pairs(h).tolist()}
+    assert (0, 4) in pairs  # segment 0-1 and segment 4-5: 50 mm + along the rod, 12 mm apart
+    # two straight bars welded 17 mm apart on one rod stay checked (parallel neighbours)
+    s = Frame.from_chains(np.array(A + B, float), [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9]],
+                          [(1, 6), (2, 7)], diameter=d)
+    sb = np.flatnonzero(s.straight)
+    assert {tuple(sorted(p)) for p in crossing_pairs(s).tolist()} >= {tuple(sorted(sb))}
+    # bars on different rods closer than the clearance stay checked
+    C = [[i * g, 0.015, 0.0] for i in range(5)]
+    c = Frame.from_chains(np.array(A + C, float), [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9]], [],
+                          diameter=d)
+    assert len(crossing_pairs(c)) > 0

@@ -80,3 +80,25 @@ def test_thesis_grid_counts():
     from fabflow.nodes.frame.collapse import collapse_load
 
     assert collapse_load(res.outputs["whole_optimized"]).factor >= 1.5
+
+
+def test_sizing_keeps_the_bars_clearance():
+    from itertools import combinations
+
+    from fabflow.nodes.frame.fabrication import segment_distance
+    from fabflow.nodes.frame.sizing import clearance_deficit
+
+    f = stool_unit(3, 5)
+    # independently: the closest two straight bars (no shared node), brute force
+    P, B = f.nodes, f.bars
+    s = np.flatnonzero(f.straight)
+    dmin = min(float(segment_distance(P[B[i, 0]], P[B[i, 1]], P[B[j, 0]], P[B[j, 1]]))
+               for i, j in combinations(s, 2) if not set(B[i]) & set(B[j]))
+    for d in (0.012, 0.014):
+        assert clearance_deficit(f, d) == pytest.approx(max(2 * d - dmin, 0.0), abs=1e-12)
+    # no diameter holds 1e6: every unit ends at its largest admissible size, 12 mm (4.0 mm
+    # short of the clearance, within the 5 mm slack; 14 mm is 8 mm short), and says so
+    s = choose_diameters([f], F, safety_factor=1e6)
+    assert not s.holds and s.diameters == [0.012] and s.admissible_max == [0.012]
+    assert "CANNOT" in s.message and "clearance caps 12 mm" in s.message
+    assert choose_diameters([f], F, safety_factor=1e6, clearance_slack=None).diameters == [0.016]
