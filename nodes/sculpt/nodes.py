@@ -255,6 +255,7 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, tool: LoopT
                 tool_width: Annotated[float, Range(0.001, 0.2)] = 0.02,
                 blade: Literal["bottom", "side", "auto"] = "bottom",
                 side_angle: Annotated[float, Range(5.0, 90.0)] = 60.0,
+                blades: list = None,
                 ctx: Context | None = None) -> ToolPoses:
     """Loop-tool frames along the toolpaths of one patch (ToolPoses convention: columns
     [inclining = outward normal, facing = path tangent in the tangent plane, aligning =
@@ -280,6 +281,9 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, tool: LoopT
         they are; the choice goes into attrs (blade, blade_angle in degrees, blade_choice) and
         the planner turns the tool accordingly.
     side_angle: degrees
+    blades: the blade per patch, by the patch's index (e.g. [bottom, bottom, side] for patches
+        0, 1, 2): bottom | side | auto each, in place of `blade` for the patches it covers
+        (patches beyond its end take `blade`)
     """
     from fabflow.nodes.field.curvature import principal_curvatures
     from fabflow.nodes.geometry import operators as op
@@ -289,6 +293,13 @@ def tool_frames(patch: Patch, paths: Polylines, target: Mesh = None, tool: LoopT
     ctx = ctx or Context()
     if patch is None or paths is None:
         raise NodeError("sculpt.tool_frames: connect a patch and its toolpaths")
+    if blades is not None:
+        bad = [b for b in blades if b not in ("bottom", "side", "auto")]
+        if bad or not isinstance(blades, (list, tuple)):
+            raise NodeError(f"sculpt.tool_frames: blades={blades!r}: give a list of bottom | "
+                            f"side | auto, one per patch index")
+        if 0 <= int(patch.index) < len(blades):
+            blade = blades[int(patch.index)]
     Vs, Fs = np.asarray(patch.mesh.vertices), np.asarray(patch.mesh.faces)
     n_lines = len(paths.lines)
     if paths.faces is None or paths.bary is None:
