@@ -8,8 +8,9 @@ description: >
   frame of `target`). The same graph runs on a scanned bust: set `surface` (mesh.load or
   --input), `unit_scale` (0.001 for mm; 0.0007 puts the Nefertiti scan's face at the demo bust's
   face height), `recenter: true` and `snap: radial` so that these strokes project onto it.
-  RobotSculptor II: sculpt.select picks `plan_patches` (default the crown, patch 3) thinned by
-  `plan_stride` (default every third sample); sculpt.plan_sequence plans them against a clay
+  RobotSculptor II: sculpt.select picks `plan_patches` (default auto: all eight in the planner's
+  order, crown, eyes, nose, sides, back, neck) thinned by `plan_stride` (default every third
+  sample, at most `plan_max_samples` per patch); sculpt.plan_sequence plans them against a clay
   blank (sculpt.stock: the bust grown by `stock_margin` along its normals, a roughed blank),
   carving it after each patch; sculpt.join chains the trajectories into one URScript program and
   one carved preview (sculpt.simulate: deviation heat map); sculpt.report gives one report per
@@ -17,8 +18,10 @@ description: >
   the whole model's prefixed model_). Unreachable or unresolved toolpaths are listed there
   (no_unreachable_paths / no_excluded_paths) and left out of the program. first_check: the first
   planned patch's toolpaths as drawn (IK-initialised) vs planned, clearance per pair. Other
-  patches: e.g. --set plan_patches=[3,0,1,2] (minutes per patch; in this cell most toolpaths on
-  the steep face, back and sides are still excluded by the planner: reported).
+  patches in the designer's order: e.g. --set plan_patches=[3,0,1,2] (minutes per patch). A
+  toolpath the planner cannot make safe (after its fallbacks) is refused with its reason; a
+  patch with no safe toolpath leaves the robot at rest (nothing cut) and the program holds the
+  safe patches.
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: bust}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -28,9 +31,9 @@ inputs:
   tool_width: {type: float, default: 0.02, description: "loop tool width, metres"}
   rings: {type: int, default: 4, description: "patch overlap in triangle rings"}
   plan_patches:
-    type: list
-    default: {value: [3]}
-    description: "patches to plan, in planning order (0 nose, 1/2 eyes, 3 crown, 4 back, 5/6 sides, 7 neck)"
+    type: Any
+    default: {value: auto}
+    description: "auto (every patch, in the planner's order: top down, then the least turntable travel) or a list of patches in planning order (0 nose, 1/2 eyes, 3 crown, 4 back, 5/6 sides, 7 neck)"
   plan_stride: {type: int, default: 3, description: "plan every n-th sample of each toolpath"}
   plan_max_samples: {type: int, default: 350, description: "per patch, thin further to about this many samples (0: off)"}
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}

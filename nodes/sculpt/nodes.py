@@ -518,7 +518,7 @@ def _plan_report(res, title="plan") -> Report:
     return Report(title, figs, checks)
 
 
-@node("sculpt.plan", version=2)
+@node("sculpt.plan", version=3)
 def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mesh = None,
          obstacles: Mesh = None, *,
          margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -790,7 +790,7 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=4)
+@node("sculpt.plan_sequence", version=5)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -940,23 +940,38 @@ def initial_check(robot: RobotCell, poses: list[ToolPoses], trajectories: list[T
     return Report(f"initial vs planned, patch {int(poses.patch_id[0])}", figs, checks)
 
 
-@node("sculpt.select", version=1)
-def select(poses: list[ToolPoses], *, patches: list = None,
+@node("sculpt.select", version=2)
+def select(poses: list[ToolPoses], *, patches: list | str = None,
            stride: Annotated[int, Range(1, 20)] = 1,
            max_samples: Annotated[int, Range(0, 100000)] = 0,
            ctx: Context | None = None) -> list[ToolPoses]:
     """Pick the patches to plan (in the given order: the planning sequence) and thin their
     samples, to bound the planning time.
 
-    patches: indices into `poses` (default all, in order); negative indices count from the end
+    patches: indices into `poses` in planning order (default all, in order; negative indices
+        count from the end), or "auto": every patch in the planner's order (top down in 1 cm
+        bands of the poses' centroid height, within a band the least turntable travel from
+        the previous patch: sculpt.plan.order_patches)
     stride: keep every stride-th sample of each toolpath (its first and last always)
     max_samples: 0 = no cap; else a larger stride per patch where needed so that about this
         many samples remain (bounds the time on large scans)
     """
+    from .plan import order_patches
+
     items = list(poses)
     if not items:
         raise NodeError("sculpt.select: no ToolPoses given")
-    idx = list(range(len(items))) if patches is None else [int(i) for i in patches]
+    if isinstance(patches, str):
+        if patches.strip().lower() != "auto":
+            raise NodeError(f"sculpt.select: patches={patches!r}: give a list of patch "
+                            f"indices (0..{len(items) - 1}) or \"auto\" (the planner's order)")
+        idx = order_patches(items)
+    else:
+        try:
+            idx = list(range(len(items))) if patches is None else [int(i) for i in patches]
+        except (TypeError, ValueError):
+            raise NodeError(f"sculpt.select: patches={patches!r}: give a list of patch "
+                            f"indices (0..{len(items) - 1}) or \"auto\"") from None
     bad = [i for i in idx if not -len(items) <= i < len(items)]
     if bad or not idx:
         raise NodeError(f"sculpt.select: patch indices {bad or idx} out of range for "
@@ -1031,7 +1046,7 @@ def join(trajectories: list[Trajectory], *, name: str = "fabflow_sculpt",
                       np.concatenate(t), np.concatenate(safe), attrs)
 
 
-@node("sculpt.patch_deviation", version=1)
+@node("sculpt.patch_deviation", version=2)
 def patch_deviation(carved: Mesh, target: Mesh, poses: list[ToolPoses],
                     sim_report: Report = None, *,
                     radius: Annotated[float, Range(0.0, 0.1)] = 0.0,
@@ -1041,7 +1056,10 @@ def patch_deviation(carved: Mesh, target: Mesh, poses: list[ToolPoses],
     """Deviation of the carved surface from the target per planned patch: only surface
     samples within `radius` of the patch's tool poses count (its cut region). One Report per
     patch (same order as `poses`, ready to pair with sculpt.report's other inputs), with the
-    whole model's figures of `sim_report` (sculpt.simulate) prefixed ``model_``.
+    whole model's figures of `sim_report` (sculpt.simulate) prefixed ``model_`` and the whole
+    model's over its carvable surface (the target within a patch's radius of any of the given
+    patches' poses: the flat base and the walls no patch covers are left out), prefixed
+    ``carvable_``: coverage within 1 mm and 2 mm, RMS and p95 of |carved - target|.
 
     radius: metres; 0 = half the tool width recorded in the poses (else 1 cm)
     coverage_tol: a target sample is covered when the carved surface is this close

@@ -70,7 +70,7 @@ from .types import ToolPoses, Trajectory
 
 __all__ = ["PlanSettings", "Problem", "build_problem", "evaluate", "optimize", "plan",
            "check_trajectory", "PlanResult", "plan_patch", "plan_sequence", "merge_results",
-           "blade_angle", "FALLBACKS"]
+           "blade_angle", "FALLBACKS", "transition_paths", "refused_result", "order_patches"]
 
 FREE, INTER, CUT = 0, 1, 2
 
@@ -479,28 +479,32 @@ def _match_blocks(pr: Problem, X0, J0, U, dU) -> list:
 def _self_block(rb, st, Ps, Js, W, detail=True):
     """Self collision of the link spheres: (blocks, clearance per sample and sphere pair; None
     without ``detail``). Without detail only the pairs a cheap squared-distance test cannot
-    rule out (1 mm slack) get the exact distance: the same residuals, far fewer norms."""
+    rule out (1 mm slack) get the exact distance: the same residuals, far fewer norms.
+    The penalty aims ``plan_slack`` above self_margin (like the clearances to the workpiece and
+    obstacles): the samples keep headroom for the moves between them; the check (the returned
+    clearances) is against self_margin itself."""
     a, b = rb.pairs[:, 0], rb.pairs[:, 1]
     diff = Ps[:, a] - Ps[:, b]
+    lam = st.self_margin + st.plan_slack
     if detail:
         dist = np.linalg.norm(diff, axis=2)
         dd = dist - rb.spheres_r[a] - rb.spheres_r[b]
-        act = dd < st.self_margin
+        act = dd < lam
         if not act.any():
             return [], dd
         n_i, p_i = np.nonzero(act)
         dda, dist_a = dd[act], dist[n_i, p_i]
     else:
         dd = None
-        reach = rb.spheres_r[a] + rb.spheres_r[b] + st.self_margin + 1e-3
+        reach = rb.spheres_r[a] + rb.spheres_r[b] + lam + 1e-3
         n_i, p_i = np.nonzero(np.einsum("npa,npa->np", diff, diff) < (reach * reach)[None])
         dist_a = np.linalg.norm(diff[n_i, p_i], axis=1)
         dda = dist_a - rb.spheres_r[a[p_i]] - rb.spheres_r[b[p_i]]
-        keep = dda < st.self_margin
+        keep = dda < lam
         if not keep.any():
             return [], dd
         n_i, p_i, dda, dist_a = n_i[keep], p_i[keep], dda[keep], dist_a[keep]
-    r, dr = one_sided(dda, st.self_margin, W)
+    r, dr = one_sided(dda, lam, W)
     if Js is None:  # residuals only
         return [Block("self", r, [])], dd
     nrm = diff[n_i, p_i] / dist_a[:, None]
@@ -982,8 +986,12 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         fin["ok"] = fin["ok"] & mv_ok
         bad_paths = sorted({int(p) for p in pr.path_id[~fin["ok"]] if p >= 0})
         bad_free = np.flatnonzero(~fin["ok"] & (pr.path_id < 0))
-        if (~mv_ok & (pr.path_id < 0)).any() and st.replan and attempt < 2:
-            # a free move between safe samples collides: plan the transitions with samples
+        into = {}  # path -> its unsafe free-transition samples
+        for i in bad_free:
+            for p in transition_paths(pr.path_id, [i]):
+                into.setdefault(p, []).append(int(i))
+        if len(bad_free) and st.replan and attempt == 0:
+            # a free move collides (at or between samples): plan the transitions with samples
             # twice as dense and half the sagitta (the optimiser sees only the samples)
             st = dataclasses.replace(st, free_joint_step=st.free_joint_step / 2,
                                      delta_free=st.delta_free / 2, n_free=2 * st.n_free,
@@ -991,9 +999,18 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             report.setdefault("denser_free_transitions", []).append(st.free_joint_step)
             if not bad_paths:
                 continue
+        elif len(bad_free) and st.replan and attempt < 2:
+            # still colliding on the denser transitions: leave out the paths they lead into
+            # (plan_patch's fallbacks plan them again, e.g. alone: from and back to rest)
+            bad_paths = sorted(set(bad_paths) | set(into))
         if bad_paths and st.replan and attempt < 2:
             for p in bad_paths:
                 bad = np.flatnonzero((~fin["ok"]) & (pr.path_id == p))
+                if p in into and not len(bad):
+                    report["excluded"][p] = {
+                        "samples": [], "trajectory_samples": into[p],
+                        "reason": "the free move into it collides (self/obstacles/workpiece)"}
+                    continue
                 report["excluded"][p] = {
                     "samples": sorted({int(i) for i in pr.pose_index[bad] if i >= 0}),
                     "trajectory_samples": bad.tolist(),
@@ -1062,7 +1079,25 @@ def _failed_paths(res: PlanResult) -> list[int]:
     bad = {int(p) for p in r.get("unreachable", {})} | {int(p) for p in r.get("excluded", {})}
     tr = res.trajectory
     bad |= {int(p) for p in tr.path_id[~tr.safe] if p >= 0}
+    bad |= set(transition_paths(tr.path_id, np.flatnonzero(~tr.safe & (tr.path_id < 0))))
     return sorted(bad)
+
+
+def transition_paths(path_id: np.ndarray, free_samples) -> list[int]:
+    """The toolpaths that unsafe free-transition samples belong to: the path a transition
+    leads into (the last transition, back to rest, belongs to the path before it). A free
+    move that cannot be made safe refuses (or sends to the fallbacks) the path it serves."""
+    path_id = np.asarray(path_id)
+    out = set()
+    for i in np.asarray(free_samples, int):
+        after = np.flatnonzero(path_id[i:] >= 0)
+        if len(after):
+            out.add(int(path_id[i + after[0]]))
+            continue
+        before = np.flatnonzero(path_id[:i] >= 0)
+        if len(before):
+            out.add(int(path_id[before[-1]]))
+    return sorted(out)
 
 
 def _only_paths(poses: ToolPoses, pids) -> ToolPoses:
@@ -1179,9 +1214,33 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                     reasons[p] = (f"only its {'first' if p in got else 'second'} half could be "
                                   "made safe (that half is planned)")
     refused = {int(p): reasons.get(p, "unsafe") for p in todo}
-    if not results:  # nothing safe: the first plan, reported (its unsafe samples refused)
-        results = [first]
+    if not results:  # nothing safe: the patch is refused, the robot stays at rest
+        results = [refused_result(first, refused)]
     return results, log, refused
+
+
+def refused_result(res: PlanResult, refused: dict) -> PlanResult:
+    """A patch none of whose toolpaths could be made safe, as the robot would do it: its rest
+    pose alone (one safe sample, nothing cut), the first plan's report kept (its unsafe
+    samples and reasons) with every toolpath listed as refused."""
+    tr = res.trajectory
+    keep = slice(0, 1)
+    attrs = dict(tr.attrs)
+    attrs["excluded_paths"] = sorted({int(p) for p in refused} |
+                                     {int(p) for p in attrs.get("excluded_paths", [])})
+    attrs["refused_patch"] = True
+    traj = Trajectory(tr.q[keep], tr.labels[keep], np.full(1, -1), tr.times[keep] * 0.0,
+                      np.ones(1, bool), attrs)
+    rep = dict(res.report)
+    rep["refused_unsafe_samples"] = rep.get("unsafe_samples", [])
+    rep["unsafe_samples"] = []
+    rep["samples"], rep["cut_samples"] = 1, 0
+    fin = {k: (v[keep] if isinstance(v, np.ndarray) and len(v) == len(tr) else v)
+           for k, v in res.final_check.items()}
+    import types
+
+    prob = types.SimpleNamespace(labels=tr.labels[keep])
+    return PlanResult(traj, rep, res.initial_check, fin, prob, tr.q[keep, :6])
 
 
 def merge_results(results: list) -> PlanResult:
@@ -1264,3 +1323,38 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
         res.report["scallop"] = patch_scallop(robot.tool.centerline, tp.positions, tp.path_id)
         results.append(res)
     return results, vs
+
+
+def order_patches(patches: list, band: float = 0.01) -> list[int]:
+    """The planner's patch order ("auto"): top down, and among patches at about the same
+    height the least turntable travel from the previous one.
+
+    Each patch is located by its poses' centroid (object frame, z along the turntable axis):
+    height z and azimuth atan2(y, x) about the axis. The patches are taken in bands of
+    ``band`` metres of height from the top (clay cut from above falls away from what is still
+    to be carved, and the finished lower patches are not passed over again); within a band
+    the next patch is the one whose azimuth is nearest to the previous patch's (a patch whose
+    centroid lies within ``band`` of the axis has no azimuth: it comes first in its band).
+    Returns indices into ``patches``."""
+    if not len(patches):
+        return []
+    c = np.array([np.asarray(tp.positions, float).mean(0) for tp in patches])
+    z = c[:, 2]
+    rad = np.hypot(c[:, 0], c[:, 1])
+    az = np.arctan2(c[:, 1], c[:, 0])
+    level = np.floor((z.max() - z) / band + 1e-9).astype(int)
+    order: list[int] = []
+    prev = None
+    for lv in np.unique(level):
+        left = [int(i) for i in np.flatnonzero(level == lv)]
+        while left:
+            def travel(i, prev=prev):
+                if rad[i] < band or prev is None:
+                    return (0.0 if rad[i] < band else 1.0, -z[i])
+                return (1.0, abs((az[i] - prev + np.pi) % (2 * np.pi) - np.pi))
+            nxt = min(left, key=lambda i: (travel(i), -z[i], i))
+            left.remove(nxt)
+            order.append(nxt)
+            if rad[nxt] >= band:
+                prev = az[nxt]
+    return order

@@ -23,6 +23,7 @@ from matplotlib.path import Path as MplPath
 from .distance import MeshDistance
 
 __all__ = ["VoxelStock", "voxelize", "carve", "carve_poses", "boundary_mesh", "deviation",
+           "carvable_figures",
            "remove_islands", "surface_mesh", "stock_field",
            "patch_deviations"]
 
@@ -221,6 +222,7 @@ def patch_deviations(carved_v, carved_f, target_v, target_f, patch_positions: li
     ts = np.vstack([_surface_samples(target_v, target_f, n_samples, 2), target_v])
     d_ct, _ = MeshDistance(target_v, target_f).query(cs)
     d_tc, _ = MeshDistance(carved_v, carved_f, signed=False).query(ts)
+    whole = carvable_figures(cs, ts, d_ct, d_tc, patch_positions, radii)
     out = []
     for positions, r in zip(patch_positions, radii, strict=True):
         tree = cKDTree(positions)
@@ -241,8 +243,40 @@ def patch_deviations(carved_v, carved_f, target_v, target_f, patch_positions: li
                 "max_overcut": float(max(-d_ct[mc].min(), 0.0)),
                 "coverage": float(np.mean(b <= coverage_tol)),
                 "coverage_tol": coverage_tol})
+        figs.update(whole)
         out.append(figs)
     return out
+
+
+def carvable_figures(cs, ts, d_ct, d_tc, patch_positions: list, radii: list) -> dict:
+    """The whole model's deviation over its carvable surface: the target samples ``ts``
+    within a patch's radius of any of its tool positions (the surface the patches' toolpaths
+    are drawn over; a flat base or walls steeper than the decomposition's max_tilt are not
+    carvable), and the carved samples ``cs`` over the same region. Coverage within 1 mm and
+    2 mm (fraction of the carvable target samples that close to the carved surface), RMS and
+    95th percentile of |carved -> target|, the under-cut share. Keys ``carvable_*``."""
+    from scipy.spatial import cKDTree
+
+    mt = np.zeros(len(ts), bool)
+    mc = np.zeros(len(cs), bool)
+    for positions, r in zip(patch_positions, radii, strict=True):
+        if len(positions) == 0:
+            continue
+        tree = cKDTree(positions)
+        mt |= tree.query(ts, k=1)[0] <= r
+        mc |= tree.query(cs, k=1)[0] <= r
+    figs = {"carvable_target_samples": int(mt.sum()),
+            "carvable_fraction_of_target": float(mt.mean()) if len(mt) else 0.0}
+    if mt.any() and mc.any():
+        a = np.abs(d_ct[mc])
+        figs.update({
+            "carvable_coverage_1mm": float(np.mean(d_tc[mt] <= 0.001)),
+            "carvable_coverage_2mm": float(np.mean(d_tc[mt] <= 0.002)),
+            "carvable_rms": float(np.sqrt(np.mean(a ** 2))),
+            "carvable_p95": float(np.percentile(a, 95)),
+            "carvable_undercut_share": float(np.mean(d_ct[mc] > 0.001)),
+            "carvable_overcut_share": float(np.mean(d_ct[mc] < -0.001))})
+    return figs
 
 
 def remove_islands(stock: VoxelStock) -> float:
