@@ -92,12 +92,15 @@ def run_case(name: str, executor: str) -> list[str]:
     sf = sz.figures if sz is not None else {}
     pf = pr.figures if pr is not None else {}
     w1 = sum(f.weight() for f in out["optimized"])
+    by_opt = [int(r.figures.get("removed_bars", 0) or 0) for r in out["report"]]
     lines = [f"{name} ({graph}, {dt:.0f} s in all, {load()}); {thesis}",
              f"  grid per unit (continuous x straight): {grid}",
              f"  rebar: {sf.get('diameters_mm', '?')} mm ({sf.get('message', '')})",
              f"  weight: {w0:.3f} kg initial -> {sf.get('weight_after_kg', w0):.3f} kg sized -> "
              f"{w1:.3f} kg optimized and pruned",
-             f"  straight bars removed: {pf.get('removed_bars', 0)} "
+             f"  straight bars removed by the optimization (sparsity term, areas below "
+             f"area_threshold): {sum(by_opt)} (per unit {by_opt})",
+             f"  straight bars removed by frame.prune afterwards: {pf.get('removed_bars', 0)} "
              f"(per unit {pf.get('removed_per_unit', [])}, of {pf.get('candidates', '?')}), "
              f"weight saved {pf.get('weight_saved_kg', 0.0):.3f} kg"]
     lines.append("  whole collapse factor on the design load, initial -> final: " + "; ".join(
@@ -105,9 +108,13 @@ def run_case(name: str, executor: str) -> list[str]:
         + f" (governing mode {c0.mode} -> {c1.mode})")
     for i, r in enumerate(out["report"]):
         f = r.figures
-        lines.append(f"  unit {i}: IPOPT status {f.get('ipopt_status')} after "
+        o = out["optimization"][i].figures if "optimization" in out else {}
+        lines.append(f"  unit {i}: IPOPT status {f.get('ipopt_status')} "
+                     f"({f.get('ipopt_message', '')}) after "
                      f"{f.get('ipopt_iterations')} iterations, {f.get('time_s', float('nan')):.1f}"
-                     f" s ({f.get('time_s', float('nan')) / 60:.2f} min; thesis 2-19 min)")
+                     f" s ({f.get('time_s', float('nan')) / 60:.2f} min; thesis 2-19 min); KKT "
+                     f"at the stop: dual inf {o.get('kkt_dual_inf', float('nan')):.2g}, "
+                     f"constraint viol {o.get('kkt_constr_viol', float('nan')):.2g}")
     checks = out.get("optimized_checks") or []
     ok = all(all(c["passed"] for c in ch.checks.values()) for ch in checks)
     lines.append(f"  frame.check of every optimized unit: {'passed' if ok else 'FAILED'}; holds "

@@ -37,6 +37,8 @@ inputs:
   w_sparse: {type: float, default: 0.1}
   fixed_topology: {type: bool, default: true}
   keep_collapse: {type: bool, default: true}
+  load_factor: {type: float, default: 1.0}  # stress rows at this multiple of the design load
+  vanishing: {type: bool, default: true}  # free topology: stress rows (a/a_max) g <= 0
   stress_screen: {type: float, default: 0.97}
   interface_tol: {type: float, default: 0.01}
   move_limit: {type: float, default: 0.01}
@@ -64,7 +66,8 @@ nodes:
     in: {frame: loads.units, target: $target, art_field: $art_field}
     params: {w_art: $w_art, art_sigma: $art_sigma, surface_tol: $surface_tol,
              w_sparse: $w_sparse, fixed_topology: $fixed_topology,
-             keep_collapse: $keep_collapse, stress_screen: $stress_screen,
+             keep_collapse: $keep_collapse, load_factor: $load_factor,
+             vanishing: $vanishing, stress_screen: $stress_screen,
              interface_tol: $interface_tol, move_limit: $move_limit,
              max_iter: $max_iter, reach_box: $reach_box,
              straight_max: $straight_max}

@@ -70,6 +70,7 @@ outputs:
   optimized: ff2.optimized
   history: ff2.history
   report: ff2.report
+  optimization: ff2.optimization
   optimized_checks: ff2.check
   collapse_before: ff2.collapse_before
   collapse_after: ff2.collapse_after

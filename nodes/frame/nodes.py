@@ -155,7 +155,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=5)
+@node("frame.optimize", version=6)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
@@ -168,6 +168,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              tau: Annotated[float, Range(1.0, None)] = 5.0,
              w_art: Annotated[float, Range(0.0, None)] = 0.0,
              art_sigma: Annotated[float, Range(0.0, None)] = 0.0,
+             art_mode: Literal["attract", "density"] = "attract",
+             art_gain: Annotated[float, Range(0.0, None)] = 0.5,
              a_max: Annotated[float, Range(0.0, None)] = 0.0,
              move_limit: Annotated[float, Range(1e-6, None)] = 0.01,
              surface_tol: Annotated[float, Range(0.0, None)] = 0.0,
@@ -179,6 +181,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              stress_screen: Annotated[float, Range(0.0, None)] = 0.5,
              load_factor: Annotated[float, Range(0.0, None)] = 1.0,
              keep_collapse: bool = False,
+             vanishing: bool = True,
              interface_tol: Annotated[float, Range(0.0, None)] = 0.01,
              max_iter: Annotated[int, Range(1, None)] = 150,
              tol: Annotated[float, Range(0.0, None)] = 1e-6,
@@ -211,6 +214,11 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     w_art: weight of the artistic attraction term (nodes rewarded for sitting where the
         art field, smoothed by a Gaussian art_sigma wide, is high)
     art_sigma: width of the artistic field's smoothing kernel (m); 0: the mean bar length
+    art_mode: attract: nodes rewarded for sitting where the smoothed field is high; density:
+        the straight-bar density (length per area, Gaussian art_sigma wide) asked to reach
+        (1 + art_gain × field) × the initial density, so the letter gathers straight bars and
+        the rest of the frame keeps its density (frame.letter_density measures it)
+    art_gain: density mode: the density asked for where the field is 1, over the initial, − 1
     a_max: largest straight-bar area (m²); 0: the largest straight-bar area of the input
     move_limit: max node displacement per coordinate (m)
     surface_tol: with a target: max distance of every free node from the target's tangent
@@ -226,6 +234,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
         covered by one KS aggregate row)
     load_factor: the stress bounds hold at this multiple of the design load
     keep_collapse: also keep the collapse load at least at the initial frame's (+2%)
+    vanishing: free topology: a straight bar's stress rows are (a/a_max)·g ≤ 0, so a bar on
+        its way out need not meet them (without it no straight bar can be thinned away)
     interface_tol: units from frame.unit_loads: the force the neighbours answer a change of
         the cut nodes' displacements with stays below this fraction of the largest interface
         force (0: off; frozen interface forces alone let the reassembled structure's collapse
@@ -250,12 +260,14 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     op = OptParams(w_s_to_w=w_s_to_w, alpha=alpha, w_sparse=w_sparse, gamma=gamma,
                    w_target=w_target, w_reg_length=w_reg_length, w_reg_sine=w_reg_sine,
                    w_reg_cosine=w_reg_cosine, tau=tau, w_art=w_art, art_sigma=art_sigma,
+                   art_mode=art_mode, art_gain=art_gain,
                    a_max=a_max or None, move_limit=move_limit, surface_tol=surface_tol,
                    area_threshold=area_threshold,
                    fixed_topology=fixed_topology, stress=stress, strength=strength,
                    global_buckling=global_buckling, stress_screen=stress_screen,
                    load_factor=load_factor, keep_collapse=keep_collapse,
-                   interface_tol=interface_tol, max_iter=int(max_iter), tol=tol,
+                   vanishing=vanishing, interface_tol=interface_tol,
+                   max_iter=int(max_iter), tol=tol,
                    outer_iterations=int(outer_iterations), fab=prm)
     field = None if art_field is None else np.asarray(art_field.values, float)
     if field is not None and art_field.location != "vertex":

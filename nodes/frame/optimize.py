@@ -91,6 +91,7 @@ from .analysis import (
     element_matrices,
     solve_frame,
 )
+from .density import DensityTarget
 from .fabrication import (
     CheckResult,
     FabConstraints,
@@ -127,6 +128,8 @@ class OptParams:
     tau: float = 5.0
     w_art: float = 0.0
     art_sigma: float = 0.0  # m, width of the artistic attraction kernel (0: the mean bar length)
+    art_mode: str = "attract"  # "attract" (ArtPotential on the nodes) or "density" (DensityTarget)
+    art_gain: float = 0.5  # density mode: 1 + gain × the initial straight-bar density in the letter
     a_max: float | None = None  # default: the largest straight-bar area of the input
     move_limit: float = 0.01  # m, per coordinate
     surface_tol: float = 0.0  # m, |n·(p − q)| ≤ this to the target's tangent planes (0: off)
@@ -139,6 +142,7 @@ class OptParams:
     stress_screen: float = 0.5  # per-bar stress rows for bars above this initial ratio
     ks_rho: float = 50.0  # KS aggregation sharpness of the all-bar stress row
     load_factor: float = 1.0  # stress rows hold at load_factor × the design load
+    vanishing: bool = True  # free topology: straight bars' stress rows as (a/a_max)·g ≤ 0
     keep_collapse: bool = False  # ... and at least at the initial collapse factor (+ margin)
     collapse_margin: float = 0.02
     interface_tol: float = 0.01  # |S Δu_cut| ≤ this × the largest interface force
@@ -404,8 +408,16 @@ class FrameProblem:
         if art_field is not None and prm.w_art > 0:
             if target is None:
                 raise KernelError("the artistic field needs the target mesh it lives on")
-            self.art = ArtPotential(target, art_field, prm.art_sigma or self.h)
-            self.art_phi0 = self.art.value_grad(self.P0)[0]
+            if prm.art_mode == "density":
+                ends = frame.bars[self.s_idx]
+                self.art = DensityTarget(np.asarray(target.vertices, float), art_field, self.P0,
+                                         ends, prm.art_sigma or self.h, gain=prm.art_gain)
+            elif prm.art_mode == "attract":
+                self.art = ArtPotential(target, art_field, prm.art_sigma or self.h)
+                self.art_phi0 = self.art.value_grad(self.P0)[0]
+            else:
+                raise KernelError(f"frame.optimize: unknown art_mode {prm.art_mode!r}: use "
+                                  "attract or density")
         return sol0
 
     def _init_bounds(self, reach_lo: np.ndarray, reach_hi: np.ndarray) -> None:
@@ -670,7 +682,12 @@ class FrameProblem:
             if grad:
                 gP += g
         # artistic
-        if self.art is not None:
+        if isinstance(self.art, DensityTarget):
+            v, g = self.art.value_grad(P, grad=grad)
+            terms["artistic"] = prm.w_art * v
+            if grad:
+                gP += prm.w_art * g
+        elif self.art is not None:
             c = prm.w_art / self.k
             phi, gphi = self.art.value_grad(P)
             terms["artistic"] = -c * float(np.sum(phi - self.art_phi0))
@@ -810,6 +827,19 @@ class FrameProblem:
     def _combined_g(q):
         return np.stack([q[:, 0] - 1.0, q[:, 1] - 1.0, q[:, 2]], axis=1)
 
+    def _vanish(self, st) -> np.ndarray | None:
+        """(b,) factors t of the vanishing-constraint form (free topology): a straight bar's
+        stress rows are t·g ≤ 0 with t = a/a_max its area fraction (1 for continuous bars), so
+        a bar on its way out no longer has to meet the stress bounds at the reference section
+        (the singular optimum of stress-constrained topology optimization: with plain rows g ≤ 0
+        IPOPT could not thin any straight bar); a bar that stays (t ≈ 1) meets them exactly.
+        None with fixed topology or ``vanishing`` off."""
+        if self.prm.fixed_topology or not self.prm.vanishing or not self.ns:
+            return None
+        t = np.ones(self.nb)
+        t[self.s_idx] = st["a"][self.s_idx] / self.a_max
+        return t
+
     def _ks_rows(self, G):
         """KS aggregate of the rows G (b, 3) and its weights (b, 3)."""
         rho = self.prm.ks_rho
@@ -852,6 +882,10 @@ class FrameProblem:
         self.ks_shift = 0.0
         if prm.keep_collapse:
             G0 = self._combined_g(q0)
+            if not prm.fixed_topology and prm.vanishing and self.ns:
+                t0 = np.ones(self.nb)
+                t0[self.s_idx] = np.clip(frame.area[self.s_idx] / self.a_max, 0, 1)
+                G0 = G0 * t0[:, None]
             ks0, _ = self._ks_rows(G0)
             self.ks_shift = float(max(0.0, ks0 - G0.max()))
             cu[self.m_fab + 3 * nc] = self.ks_shift
@@ -860,6 +894,9 @@ class FrameProblem:
     def _combined_rows(self, z):
         st = self._solve(z)
         G = self._combined_g(np.real(self._combined_state(st, derivatives=False)[0]))
+        t = self._vanish(st)
+        if t is not None:
+            G = G * t[:, None]
         c = self.crit
         ks, _ = self._ks_rows(G)
         rows = [G[c, 0], G[c, 1], G[c, 2], [ks]]
@@ -871,14 +908,23 @@ class FrameProblem:
         st = self._solve(z)
         q, dPi, dPj, dA, dU = self._combined_state(st)
         G = self._combined_g(np.real(q))
+        t = self._vanish(st)
+        Gt = G if t is None else G * t[:, None]
         nb, c = self.nb, self.crit
         nc = len(c)
         r = 3 * nc + 1
-        W = np.zeros((nb, 3, r))
+        W = np.zeros((nb, 3, r))  # d(row)/d(t·g): unit weights, the KS weights
         for col in range(3):
             W[c, col, col * nc + np.arange(nc)] = 1.0
-        W[:, :, -1] = self._ks_rows(G)[1]
-        J = self._weighted_rows_grad(st, W, dPi, dPj, dA, dU * self.lf)
+        W[:, :, -1] = self._ks_rows(Gt)[1]
+        if t is None:
+            J = self._weighted_rows_grad(st, W, dPi, dPj, dA, dU * self.lf)
+        else:
+            # d(t g) = t dg + g dt, dt/dz_a = 1 for the bar's own area variable
+            J = self._weighted_rows_grad(st, W * t[:, None, None], dPi, dPj, dA,
+                                         dU * self.lf)
+            s = self.s_idx
+            J[:, 3 * self.k:] += np.einsum("scr,sc->rs", W[s], G[s])
         if self.gb_row:
             J = np.vstack([J, self.lf * self._mu_grad(st)[None]])
         return J
@@ -1078,12 +1124,57 @@ def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Fra
     area[problem.s_idx] = problem.a_max
     dia = f.diameter.copy()
     dia[problem.s_idx] = np.sqrt(4 * problem.a_max / np.pi)
+    if not prm.fixed_topology and prm.stress and not keep.all():
+        keep = _restore_strength(problem, P, area, dia, keep, a)
     removed = f.bars[~keep]
-    attrs = {**{k: v for k, v in f.attrs.items() if k not in ("bar_values", "violations")},
-             "removed_bars": removed.tolist()}  # a list: JSON-friendly in the files
-    out = f.replace(nodes=P, bars=f.bars[keep], bar_kind=f.bar_kind[keep], area=area[keep],
-                    diameter=dia[keep], attrs=attrs)
+    out = _kept(f, P, area, dia, keep)
     return out, removed.tolist()
+
+
+def _kept(f: Frame, P, area, dia, keep) -> Frame:
+    attrs = {**{k: v for k, v in f.attrs.items() if k not in ("bar_values", "violations")},
+             "removed_bars": f.bars[~keep].tolist()}  # a list: JSON-friendly in the files
+    return f.replace(nodes=P, bars=f.bars[keep], bar_kind=f.bar_kind[keep], area=area[keep],
+                     diameter=dia[keep], attrs=attrs)
+
+
+def _restore_strength(problem: FrameProblem, P, area, dia, keep, a) -> np.ndarray:
+    """Free topology: the bars below the threshold still carried a little in the relaxed
+    problem, so removing them (and rounding the rest to a_max) can leave the frame short of
+    the strength the rows held (measured: von Mises 1.015 σ_y on a stool unit). Put removed
+    bars back, thickest first, the fewest (bisection on the count) with which the governing
+    collapse factor (:func:`collapse.collapse_load`, the rows' criterion) reaches the rows'
+    load factor, or the all-kept frame's factor when that is lower."""
+    from .collapse import collapse_load
+
+    f = problem.frame
+    if f.loads is None or not np.any(f.loads):
+        return keep
+
+    def factor(kp) -> float:
+        try:
+            return float(collapse_load(_kept(f, P, area, dia, kp), problem.a_max,
+                                       criterion=problem.prm.strength).factor)
+        except (KernelError, ValueError, np.linalg.LinAlgError):
+            return 0.0  # a mechanism
+
+    need = min(float(problem.lf), factor(np.ones(f.n_bars, bool))) * (1 - 1e-9)
+    if factor(keep) >= need:
+        return keep
+    out = np.flatnonzero(~keep)
+    order = out[np.argsort(-a[out], kind="stable")]
+    lo, hi = 1, len(order)  # restore order[:r]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        kp = keep.copy()
+        kp[order[:mid]] = True
+        if factor(kp) >= need:
+            hi = mid
+        else:
+            lo = mid + 1
+    kp = keep.copy()
+    kp[order[:lo]] = True
+    return kp
 
 
 _BLAS_SYMBOLS = (("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),

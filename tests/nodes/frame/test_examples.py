@@ -103,7 +103,25 @@ def test_stool_and_table_end_to_end(name):
     if "report" not in out:
         pytest.skip(f"{name} has no FrameForm II stage yet")
     assert len(out["report"]) == 3
-    _assert_improved(out)
+    _assert_holds(out)
+
+
+def _assert_holds(out, safety_factor=1.5):
+    """Issue #13's "designs that hold": every optimized (and pruned) unit passes frame.check,
+    the reassembled whole holds safety_factor x the design load by the governing criterion
+    (frame.prune may trade a unit's surplus for weight, so a unit's own collapse load need not
+    rise), and the weight falls against the sized units."""
+    from fabflow.nodes.frame.collapse import collapse_load
+
+    for chk in out["optimized_checks"]:
+        assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
+    for rep in out["report"]:
+        f = rep.figures
+        assert all(v == 0 for v in f["violations_after"].values()), f["violations_after"]
+        assert f["max_stress_ratio_after"] < 1.0
+        assert f["weight_kg_after"] < f["weight_kg_before"]
+    assert out["sizing"].figures["holds"]
+    assert collapse_load(out["whole_optimized"]).factor >= safety_factor
 
 
 @pytest.mark.slow

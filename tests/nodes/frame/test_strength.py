@@ -207,3 +207,24 @@ def test_axial_rows_stay_selectable():
     assert pc.collapse0 < 0.2 * pa.collapse0
     with pytest.raises(Exception, match="unknown strength"):
         FrameProblem(f, OptParams(strength="bending"))
+
+
+def test_vanishing_rows_are_area_times_the_plain_rows():
+    # free topology: a straight bar's stress rows are (a/a_max)·g, g the plain rows at the same
+    # design (continuous bars and the global row unchanged); the adjoint Jacobian of that form
+    # is checked against finite differences in the test above (vanishing is the default)
+    f = stool_unit(3, 4)
+    pv = FrameProblem(f, OptParams(stress_screen=0.3, load_factor=0.9))
+    pp = FrameProblem(f, OptParams(stress_screen=0.3, load_factor=0.9, vanishing=False))
+    assert np.array_equal(pv.crit, pp.crit)
+    rng = np.random.default_rng(3)
+    z = pv.z0.copy()
+    z[3 * pv.k:] = rng.uniform(0.05, 1.0, pv.ns)
+    gv, gp = pv._stress_rows(z), pp._stress_rows(z)
+    t = np.ones(f.n_bars)
+    t[pv.s_idx] = z[3 * pv.k:]
+    nc = len(pv.crit)
+    tt = np.tile(t[pv.crit], 3)
+    assert np.allclose(gv[:3 * nc], tt * gp[:3 * nc], rtol=1e-12, atol=1e-14)
+    assert gv[-1] == pytest.approx(gp[-1], rel=1e-12)  # the global-buckling row
+    assert not np.allclose(gv[:3 * nc], gp[:3 * nc])
