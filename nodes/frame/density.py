@@ -21,7 +21,7 @@ import numpy as np
 
 from fabflow.nodes.errors import KernelError
 
-__all__ = ["bar_density", "density_ratio", "letter_density_metrics"]
+__all__ = ["bar_density", "density_ratio", "letter_density_metrics", "DensityTarget"]
 
 
 def bar_density(points: np.ndarray, ends_a: np.ndarray, ends_b: np.ndarray, sigma: float,
@@ -120,3 +120,113 @@ def letter_density_metrics(vertices: np.ndarray, texture: np.ndarray, initial, o
             "n_outside": int(out.sum()), "n_sampled": int(ok.sum()), "sigma": float(sigma),
             "density_initial_median": float(np.median(r0[ok])),
             "density_optimized_median": float(np.median(r1[ok]))}
+
+
+class DensityTarget:
+    """The letter as a target for the straight-bar density (the artistic term of
+    ``frame.optimize`` with ``art_mode: density``): at sample points x_v of the surface
+
+        f(P) = Σ_v (log(ρ(x_v; P) + ε) − log(ρ⁰_v + ε) − log(1 + gain · s_v))² / f⁰,
+
+    ρ the straight-bar density of :func:`bar_density` (Gaussian ``sigma``) of the bars
+    (ends ``ends`` (m, 2) node indices) at node positions P, ρ⁰ the initial frame's, s the
+    texture at x_v in [0, 1], ε = 5 % of the median ρ⁰, f⁰ the value at the start (so f = 1
+    there and ``w_art`` weighs it against the strength-to-weight term). It asks for ``1 + gain``
+    × the initial density inside the letter and for the initial density outside it: the
+    letter pulls straight bars in (sideways along the continuous bars, from up to a few σ
+    away) and the rest of the frame is held at its regular layout. Only samples where ρ⁰ is at
+    least ``min_density`` × its median count (not outside the frame, nor at its borders),
+    as in :func:`letter_density_metrics`. The quadrature has ``n_quad`` Gauss–Legendre
+    nodes per bar; kernel pairs beyond ``cut`` σ are left out (weight below e^-8).
+    """
+
+    def __init__(self, points: np.ndarray, texture: np.ndarray, P0: np.ndarray,
+                 ends: np.ndarray, sigma: float, gain: float = 0.5, n_quad: int = 6,
+                 cut: float = 4.0, min_density: float = 0.25) -> None:
+        from scipy.spatial import cKDTree
+
+        X = np.asarray(points, float).reshape(-1, 3)
+        s = np.asarray(texture, float).reshape(-1)
+        if s.shape[0] != X.shape[0]:
+            raise KernelError(f"density target: {s.shape[0]} texture values for {X.shape[0]} "
+                              "sample points: give one value per vertex of the target")
+        if not np.all(np.isfinite(s)):
+            raise KernelError("density target: the artistic field has non-finite values: give "
+                              "finite values per vertex, e.g. field.texture's output")
+        if not sigma > 0:
+            raise KernelError(f"density target: sigma must be a positive length (m), got "
+                              f"{sigma}")
+        if not gain > -1:
+            raise KernelError(f"density target: gain must exceed -1 (the density asked for "
+                              f"inside the letter is 1 + gain times the initial), got {gain}")
+        self.ends = np.asarray(ends, np.int64).reshape(-1, 2)
+        if len(self.ends) == 0:
+            raise KernelError("density target: the frame has no straight bars, so there is no "
+                              "straight-bar density to shape: use art_mode attract")
+        self.sigma, self.cut = float(sigma), float(cut)
+        t, w = np.polynomial.legendre.leggauss(int(n_quad))
+        self.t, self.w = 0.5 * (t + 1), 0.5 * w
+        P0 = np.asarray(P0, float)
+        A, B = P0[self.ends[:, 0]], P0[self.ends[:, 1]]
+        r0 = bar_density(X, A, B, self.sigma)
+        pos = r0[r0 > 0]
+        if pos.size == 0:
+            raise KernelError("density target: no straight bar lies near the target surface")
+        med = float(np.median(pos))
+        ok = r0 >= min_density * med
+        self.X, self.s = X[ok], np.clip(s[ok], 0.0, None)
+        self.eps = 0.05 * med
+        self.tree = cKDTree(self.X)
+        self.goal = np.log(r0[ok] + self.eps) + np.log1p(gain * self.s)
+        self.f0 = 1.0
+        f0 = self.value_grad(P0, grad=False)[0]
+        self.f0 = f0 if f0 > 0 else 1.0
+
+    def density(self, P: np.ndarray) -> np.ndarray:
+        """ρ at the sample points for node positions P."""
+        P = np.asarray(P, float)
+        return bar_density(self.X, P[self.ends[:, 0]], P[self.ends[:, 1]], self.sigma,
+                           n_quad=len(self.t))
+
+    def value_grad(self, P: np.ndarray, grad: bool = True) -> tuple[float, np.ndarray | None]:
+        """f(P) and ∂f/∂P (k, 3) (None without ``grad``)."""
+        from scipy.spatial import cKDTree
+
+        P = np.asarray(P, float)
+        A, B = P[self.ends[:, 0]], P[self.ends[:, 1]]
+        E = B - A
+        L = np.linalg.norm(E, axis=1)
+        nq = len(self.t)
+        Q = (A[:, None] + self.t[None, :, None] * E[:, None]).reshape(-1, 3)
+        D = cKDTree(Q).sparse_distance_matrix(self.tree, self.cut * self.sigma,
+                                              output_type="coo_matrix")
+        qi, v = D.row, D.col
+        c = 1.0 / (2 * np.pi * self.sigma**2)
+        b, iq = qi // nq, qi % nq
+        # the kernel less its value at the cut, so that f stays continuous when a pair crosses
+        # the cut (the gradient of the constant is zero; the density is off by e^-8 relative)
+        g = c * self.w[iq] * np.maximum(np.exp(-0.5 * (D.data / self.sigma) ** 2)
+                                        - np.exp(-0.5 * self.cut**2), 0.0)  # per unit length
+        rho = np.bincount(v, weights=g * L[b], minlength=len(self.X))
+        r = np.log(rho + self.eps) - self.goal
+        f = float(np.sum(r * r)) / self.f0
+        if not grad:
+            return f, None
+        dv = 2.0 * r / (rho + self.eps) / self.f0  # ∂f/∂ρ_v
+        # ρ_v = Σ g(|x_v − y|) L_b, y = A + t (B − A): ∂/∂y = g L (x_v − y)/σ², ∂L/∂A = −E/L
+        coef = dv[v] * g
+        R = (self.X[v] - Q[qi]) * (coef * L[b] / self.sigma**2)[:, None]
+        ts = self.t[iq]
+        u = E / np.maximum(L, 1e-300)[:, None]
+        gl = np.bincount(b, weights=coef, minlength=len(L))  # Σ ∂f/∂ρ g per bar
+        gA = np.zeros((len(L), 3))
+        gB = np.zeros((len(L), 3))
+        for a in range(3):
+            gA[:, a] = np.bincount(b, weights=R[:, a] * (1 - ts), minlength=len(L))
+            gB[:, a] = np.bincount(b, weights=R[:, a] * ts, minlength=len(L))
+        gA -= gl[:, None] * u
+        gB += gl[:, None] * u
+        G = np.zeros_like(P)
+        np.add.at(G, self.ends[:, 0], gA)
+        np.add.at(G, self.ends[:, 1], gB)
+        return f, G
