@@ -1,0 +1,130 @@
+fabflow: 1
+name: sculpt-face
+description: >
+  RobotSculptor's face (thesis Table 5.1: one face in three styles of strokes, 6, 7 and 9
+  patches): a procedural face mask on a 0.14 x 0.19 m slab lying on the turntable, looking up
+  (mesh.primitive shape face: forehead towards +y, brow, eye sockets, nose ridge and tip,
+  cheeks, lips, chin). `strokes` chooses the style: the default is the 6-patch style
+  (forehead, both eyes in one stroke, nose, mouth with chin, two cheeks);
+  graphs/sculpt_face_7.yaml (each eye its own patch) and graphs/sculpt_face_9.yaml (forehead
+  halves, mouth and chin apart) run this graph with the other two. The slab's walls (leaning
+  more than max_tilt) stay uncarved. Every patch gets Laplace-field toolpaths along its long
+  axis and loop-tool frames (bottom blade).
+  sculpt.select picks `plan_patches` (default every patch) thinned by `plan_stride` and
+  `plan_max_samples`; sculpt.plan_sequence plans them one after another against a clay blank
+  (sculpt.stock auto), with turntable turns between patches and the planner's fallbacks
+  (turntable, reorient, other blade, split) before a toolpath is refused; sculpt.join +
+  sculpt.urscript write the program of the safe trajectories only; sculpt.simulate carves the
+  blank as that program would (PNG + PLY of the signed deviation); sculpt.report gives one
+  report per patch (clearances, joint margins, coverage and deviation in the patch, refused
+  paths with their reasons).
+inputs:
+  surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: face}}}
+  unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
+  tool_width: {type: float, default: 0.02, description: "loop tool width, metres"}
+  max_tilt: {type: float, default: 60.0, description: "faces leaning more than this from +z are not carved (degrees)"}
+  rings: {type: int, default: 6, description: "patch overlap in triangle rings"}
+  blade: {type: str, default: bottom, description: "bottom | side | auto (sculpt.tool_frames)"}
+  plan_patches:
+    type: list
+    default: {value: [0, 1, 2, 3, 4, 5]}
+    description: "patches to plan, in planning order (6-patch style: 0 forehead, 1 eyes, 2 nose, 3 mouth and chin, 4/5 cheeks)"
+  plan_stride: {type: int, default: 3, description: "plan every n-th sample of each toolpath"}
+  plan_max_samples: {type: int, default: 250, description: "per patch, thin further to about this many samples (0: off)"}
+  plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
+  stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset) | offset (target grown by stock_margin) | box"}
+  stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
+  sim_voxel: {type: float, default: 0.001, description: "voxel of the carved preview, metres"}
+  title: {type: str, default: "face, 6-patch style: stroke patches, paths along each patch's long axis", description: "title of the preview picture"}
+  strokes:
+    type: list
+    description: "strokes on the face, [[x, y, z], ...] each, metres in the target frame (default: the 6-patch style)"
+    default:
+      value:
+        - [[-0.0300, 0.0570, 0.0243], [0.0000, 0.0600, 0.0293], [0.0300, 0.0570, 0.0243]]  # forehead
+        - [[-0.0320, 0.0160, 0.0322], [0.0000, 0.0180, 0.0370], [0.0320, 0.0160, 0.0322]]  # eyes
+        - [[0.0000, 0.0080, 0.0390], [0.0000, -0.0080, 0.0453], [0.0000, -0.0220, 0.0500]]  # nose
+        - [[0.0000, -0.0450, 0.0371], [0.0000, -0.0580, 0.0330], [0.0000, -0.0720, 0.0243]]  # mouth and chin
+        - [[-0.0380, 0.0000, 0.0349], [-0.0360, -0.0300, 0.0328]]  # left cheek
+        - [[0.0380, 0.0000, 0.0349], [0.0360, -0.0300, 0.0328]]  # right cheek
+nodes:
+  patches:
+    type: sculpt.decompose
+    in: {mesh: $surface, strokes: $strokes}
+    params: {unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
+  paths:
+    type: sculpt.toolpaths
+    in: {patch: patches.patches}
+    params: {tool_width: $tool_width, overlap: 0.3, axis: long, direction: alternating}
+  tool:
+    type: sculpt.tool
+    params: {profile: semicircular, width: $tool_width, depth: 0.01}
+  poses:
+    type: sculpt.tool_frames
+    in: {patch: patches.patches, paths: paths.paths, target: patches.target, tool: tool}
+    params: {tool_width: $tool_width, r_near: 0.01, curvature_threshold: 60.0, blade: $blade}
+  preview:
+    type: sculpt.preview
+    in: {poses: poses, layout: patches.layout}
+    params: {title: $title,
+             elevation: 55.0, azimuth: -80.0}
+  # --- RobotSculptor II: plan, program, carved preview, reports ----------------------------
+  robot:
+    type: sculpt.robot
+    in: {tool: tool}
+  stock:
+    type: sculpt.stock
+    in: {target: patches.target}
+    params: {shape: $stock_shape, margin: $stock_margin}
+  plan_poses:
+    type: sculpt.select
+    in: {poses: poses}
+    params: {patches: $plan_patches, stride: $plan_stride, max_samples: $plan_max_samples}
+  plan:
+    type: sculpt.plan_sequence
+    in: {robot: robot, patches: plan_poses, target: patches.target, stock: stock}
+    params: {margin: 0.01, voxel: 0.002, iters_stage1: $plan_iters, iters_stage2: 10}
+  trajectory:
+    type: sculpt.join
+    in: {trajectories: plan.trajectories}
+    params: {name: sculpt_face}
+  program:
+    type: sculpt.urscript
+    in: {trajectory: trajectory, robot: robot, stock: stock}
+    params: {name: sculpt_face, cut_speed: 0.05}
+  carved:
+    type: sculpt.simulate
+    in: {robot: robot, trajectory: trajectory, stock: stock, target: patches.target,
+         program: program}
+    params: {voxel: $sim_voxel}
+  patch_deviation:
+    type: sculpt.patch_deviation
+    in: {carved: carved.carved, target: patches.target, poses: plan_poses,
+         sim_report: carved.report}
+    params: {coverage_tol: 0.001}
+  report:
+    type: sculpt.report
+    in: {robot: robot, trajectory: plan.trajectories, plan_report: plan.reports,
+         sim_report: patch_deviation, workpiece: stock}
+    params: {margin: 0.01}
+outputs:
+  target: patches.target
+  layout: patches.layout
+  strokes: patches.strokes
+  paths: paths.paths
+  field: paths.field
+  paths_report: paths.report
+  poses: poses
+  preview: preview
+  tool: tool
+  stock: stock
+  plan_trajectories: plan.trajectories
+  plan_reports: plan.reports
+  carved_workpiece: plan.workpiece
+  trajectory: trajectory
+  program: program
+  carved: carved.carved
+  deviation: carved.deviation
+  simulate_report: carved.report
+  patch_deviation: patch_deviation
+  report: report
