@@ -39,6 +39,7 @@ inputs:
   keep_collapse: {type: bool, default: true}
   load_factor: {type: float, default: 1.0}  # stress rows at this multiple of the design load
   vanishing: {type: bool, default: true}  # free topology: stress rows (a/a_max) g <= 0
+  whole_target: {type: float, default: 0.0}  # >0: unit rows scaled to this factor on the whole
   stress_screen: {type: float, default: 0.97}
   interface_tol: {type: float, default: 0.01}
   move_limit: {type: float, default: 0.01}
@@ -67,7 +68,8 @@ nodes:
     params: {w_art: $w_art, art_sigma: $art_sigma, surface_tol: $surface_tol,
              w_sparse: $w_sparse, fixed_topology: $fixed_topology,
              keep_collapse: $keep_collapse, load_factor: $load_factor,
-             vanishing: $vanishing, stress_screen: $stress_screen,
+             vanishing: $vanishing, whole_target: $whole_target,
+             stress_screen: $stress_screen,
              interface_tol: $interface_tol, move_limit: $move_limit,
              max_iter: $max_iter, reach_box: $reach_box,
              straight_max: $straight_max}

@@ -182,6 +182,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              load_factor: Annotated[float, Range(0.0, None)] = 1.0,
              keep_collapse: bool = False,
              vanishing: bool = True,
+             whole_target: Annotated[float, Range(0.0, None)] = 0.0,
              interface_tol: Annotated[float, Range(0.0, None)] = 0.01,
              max_iter: Annotated[int, Range(1, None)] = 150,
              tol: Annotated[float, Range(0.0, None)] = 1e-6,
@@ -236,6 +237,9 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     keep_collapse: also keep the collapse load at least at the initial frame's (+2%)
     vanishing: free topology: a straight bar's stress rows are (a/a_max)·g ≤ 0, so a bar on
         its way out need not meet them (without it no straight bar can be thinned away)
+    whole_target: units of a decomposed structure (from frame.size_rebar): the rows hold at
+        the unit's initial factor × whole_target / the whole's factor, so that the whole keeps
+        about whole_target (e.g. the safety factor) while bars go; 0: off
     interface_tol: units from frame.unit_loads: the force the neighbours answer a change of
         the cut nodes' displacements with stays below this fraction of the largest interface
         force (0: off; frozen interface forces alone let the reassembled structure's collapse
@@ -266,7 +270,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                    fixed_topology=fixed_topology, stress=stress, strength=strength,
                    global_buckling=global_buckling, stress_screen=stress_screen,
                    load_factor=load_factor, keep_collapse=keep_collapse,
-                   vanishing=vanishing, interface_tol=interface_tol,
+                   vanishing=vanishing, whole_target=whole_target,
+                   interface_tol=interface_tol,
                    max_iter=int(max_iter), tol=tol,
                    outer_iterations=int(outer_iterations), fab=prm)
     field = None if art_field is None else np.asarray(art_field.values, float)

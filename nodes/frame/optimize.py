@@ -143,6 +143,7 @@ class OptParams:
     ks_rho: float = 50.0  # KS aggregation sharpness of the all-bar stress row
     load_factor: float = 1.0  # stress rows hold at load_factor × the design load
     vanishing: bool = True  # free topology: straight bars' stress rows as (a/a_max)·g ≤ 0
+    whole_target: float = 0.0  # >0: rows at λ⁰·whole_target/attrs['whole_collapse_factor']
     keep_collapse: bool = False  # ... and at least at the initial collapse factor (+ margin)
     collapse_margin: float = 0.02
     interface_tol: float = 0.01  # |S Δu_cut| ≤ this × the largest interface force
@@ -469,6 +470,7 @@ class FrameProblem:
             lf = float(prm.load_factor)
             if prm.keep_collapse:
                 lf = max(lf, self.collapse0 * (1.0 + prm.collapse_margin))
+            lf = max(lf, self._whole_target_factor())
             self.lf = lf
             ratio0 = ratio0 * lf
             self.crit = np.flatnonzero(ratio0 >= prm.stress_screen)
@@ -823,6 +825,21 @@ class FrameProblem:
             st["gb"] = (mu, ph)
         return st["gb"]
 
+    def _whole_target_factor(self) -> float:
+        """``whole_target`` (a unit of a decomposed structure): the load factor of this unit's
+        rows that corresponds to ``whole_target`` on the whole, λ⁰_unit · whole_target / λ_whole
+        (λ_whole from ``attrs['whole_collapse_factor']``, frame.size_rebar's; without it
+        whole_target itself). A unit under its handed-over loads is several times stronger
+        than the whole (stool: units 9.9-14.2, whole 3.31): rows at the plain safety factor
+        let the units thin until the reassembled whole held 0.48. 0 when off."""
+        wt = float(self.prm.whole_target)
+        if not wt > 0:
+            return 0.0
+        lw = self.frame.attrs.get("whole_collapse_factor")
+        if lw is None or not float(lw) > 0 or self.collapse0 is None:
+            return wt
+        return float(self.collapse0) * wt / float(lw)
+
     @staticmethod
     def _combined_g(q):
         return np.stack([q[:, 0] - 1.0, q[:, 1] - 1.0, q[:, 2]], axis=1)
@@ -865,6 +882,7 @@ class FrameProblem:
         lf = float(prm.load_factor)
         if prm.keep_collapse:
             lf = max(lf, self.collapse0 * (1.0 + prm.collapse_margin))
+        lf = max(lf, self._whole_target_factor())
         self.lf = lf
         # the global row (an eigensolve per design) only where it could matter: lf/λ⁰ above
         # global_screen (frame.check reports the final frame's global buckling in any case)

@@ -194,6 +194,9 @@ def choose_diameters(units: list[Frame], force, *, safety_factor: float = 1.5,
                    f"gives only {lam:.3g} ({mode}); larger rebar or another layout is needed")
     lam, mode = factor(ds)
     out = [u if d is None else with_diameter(u, d) for u, d in zip(units, ds, strict=True)]
+    # the whole's governing factor, for frame.optimize's whole_target (units' own factors are
+    # several times the whole's)
+    out = [u.replace(attrs={**u.attrs, "whole_collapse_factor": float(lam)}) for u in out]
     dia = [float(np.max(u.diameter)) for u in out]
     return Sizing(out, dia, float(safety_factor), lam0, mode0, lam, mode,
                   bool(lam >= safety_factor), evals, msg, caps, deficits)

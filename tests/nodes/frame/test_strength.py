@@ -228,3 +228,20 @@ def test_vanishing_rows_are_area_times_the_plain_rows():
     assert np.allclose(gv[:3 * nc], tt * gp[:3 * nc], rtol=1e-12, atol=1e-14)
     assert gv[-1] == pytest.approx(gp[-1], rel=1e-12)  # the global-buckling row
     assert not np.allclose(gv[:3 * nc], gp[:3 * nc])
+
+
+def test_whole_target_scales_the_rows_load_factor():
+    f = stool_unit(3, 4)
+    p0 = FrameProblem(f, OptParams(stress_screen=0.3))
+    lam_u = p0.collapse0
+    # the rows' reference sections (a_max) vs the frame's own: equal to 2e-6 here
+    assert lam_u == pytest.approx(collapse_load(f).factor, rel=1e-4)
+    # a unit of a whole whose governing factor is a third of the unit's: rows at lam_u * 1.5 / lw
+    lw = lam_u / 3.0
+    g = f.replace(attrs={**f.attrs, "whole_collapse_factor": lw})
+    p1 = FrameProblem(g, OptParams(stress_screen=0.3, whole_target=1.5))
+    assert p1.lf == pytest.approx(lam_u * 1.5 / lw, rel=1e-12)  # = 4.5
+    # without the whole's factor: the target itself; never below load_factor
+    assert FrameProblem(f, OptParams(stress_screen=0.3, whole_target=1.5)).lf == 1.5
+    assert FrameProblem(g, OptParams(stress_screen=0.3, whole_target=1.5,
+                                     load_factor=9.0)).lf == 9.0
