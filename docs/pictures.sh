@@ -41,4 +41,10 @@ pick sculpt_relief/dense_preview.png sculpt_relief_dense.png
 pick sculpt_relief/trajectory.png sculpt_relief_trajectory.png
 pick sculpt_relief/deviation.png sculpt_relief_deviation.png
 pick sculpt_relief/tool.png sculpt_tool.png
+# the thesis's four models: strokes -> patches -> toolpaths -> tool frames (no planning: every
+# patch of every model plans for minutes; bench/bench_sculpt_models.py measures that)
+for m in sculpt_torso sculpt_face sculpt_face_7 sculpt_face_9 sculpt_eye sculpt_mobius; do
+  run "$m" --output preview
+  pick "$m/preview.png" "${m}_preview.png"
+done
 ls -l "$img"
