@@ -151,3 +151,93 @@ def test_surface_rows_and_artistic_gradient_against_finite_differences():
     fd = np.array([(pr.objective(z + e) - pr.objective(z - e)) / (2 * h) for e in E])
     assert pr.objective(z) != 0
     assert np.abs(g[cols] - fd).max() < 1e-6 * np.abs(fd).max()
+
+
+def test_density_target_gradient_against_finite_differences():
+    from fabflow.nodes.frame.density import DensityTarget
+
+    rng = np.random.default_rng(0)
+    X = _grid_points(0.25, 26) + 0.25
+    s = np.exp(-((X[:, 0] - 0.25) ** 2) / 0.005)
+    P = np.c_[rng.uniform(0, 0.5, 60), rng.uniform(0, 0.5, 60), rng.normal(0, 0.005, 60)]
+    ends = np.c_[np.arange(0, 60, 2), np.arange(1, 60, 2)]
+    # cut 12 σ: no kernel pair crosses the cut within the finite-difference step
+    T = DensityTarget(X, s, P, ends, 0.05, gain=0.5, cut=12.0)
+    assert T.value_grad(P, grad=False)[0] == pytest.approx(1.0)  # normalized at the start
+    P1 = P + rng.normal(0, 0.01, P.shape)
+    assert np.allclose(T.density(P1), bar_density(T.X, P1[ends[:, 0]], P1[ends[:, 1]], 0.05,
+                                                  n_quad=6))
+    f, G = T.value_grad(P1)
+    h = 1e-6
+    cols = rng.choice(P1.size, 24, replace=False)  # a sample of coordinates
+    fd = np.zeros(len(cols))
+    for n, c in enumerate(cols):
+        E = np.zeros(P1.size)
+        E[c] = h
+        E = E.reshape(P1.shape)
+        fd[n] = (T.value_grad(P1 + E, False)[0] - T.value_grad(P1 - E, False)[0]) / (2 * h)
+    assert np.abs(G.reshape(-1)[cols] - fd).max() < 1e-6 * np.abs(fd).max()
+    with pytest.raises(KernelError, match="one value per vertex"):
+        DensityTarget(X, s[:-1], P, ends, 0.05)
+    with pytest.raises(KernelError, match="no straight bars"):
+        DensityTarget(X, s, P, np.zeros((0, 2), int), 0.05)
+
+
+def _wall_grid(nx: int, ny: int, dx: float = 0.04, dz: float = 0.05, load: float = 30.0):
+    """A small wall in the x-z plane: ny horizontal continuous bars of nx nodes dx apart, dz
+    above one another, joined by vertical straight bars at alternate nodes (every node welds
+    at most one straight bar); the bottom bar clamped, the top one loaded down (in plane)."""
+    X, Z = np.meshgrid(np.arange(nx) * dx, np.arange(ny) * dz)
+    P = np.c_[X.ravel(), np.zeros(X.size), Z.ravel()]
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    st = [(idx[r, i], idx[r + 1, i]) for r in range(ny - 1) for i in range(nx)
+          if (i + r) % 2 == 0]
+    sup = np.zeros((nx * ny, 6), bool)
+    sup[idx[0]] = True
+    loads = np.zeros((nx * ny, 6))
+    loads[idx[-1], 2] = -load / nx
+    return Frame.from_chains(P, [idx[r] for r in range(ny)], np.array(st), diameter=0.006,
+                             supports=sup, loads=loads, name="wall grid")
+
+
+def _wall_plane(P: np.ndarray, h: float = 0.01) -> Mesh:
+    gx = np.arange(-0.04, P[:, 0].max() + 0.04 + 1e-9, h)
+    gz = np.arange(-0.04, P[:, 2].max() + 0.04 + 1e-9, h)
+    X, Z = np.meshgrid(gx, gz)
+    V = np.c_[X.ravel(), np.zeros(X.size), Z.ravel()]
+    idx = np.arange(X.size).reshape(len(gz), len(gx))
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), \
+        idx[1:, 1:].ravel()
+    return Mesh(V, np.r_[np.c_[a, b, d], np.c_[a, d, c]])
+
+
+def test_density_target_gathers_straight_bars_into_a_stroke():
+    """The small real version of the letter walls: a 0.4 m wall grid (3 continuous bars, 15
+    straight bars 8 cm apart per gap) and a vertical stroke 10 cm wide in its middle. The
+    density mode pulls straight bars sideways along the continuous bars into the stroke:
+    measured contrast 1.29, Pearson 0.86 after 25 iterations (the initial frame: 1.0 and 0);
+    the frame stays fabricable and strong."""
+    from fabflow.nodes.frame.collapse import collapse_load
+    from fabflow.nodes.frame.fabrication import FabParams, check_report
+    from fabflow.nodes.frame.optimize import OptParams, optimize_frame
+
+    f = _wall_grid(11, 3)
+    tgt = _wall_plane(f.nodes)
+    V = np.asarray(tgt.vertices)
+    xc = 0.5 * f.nodes[:, 0].max()
+    s = np.clip((0.07 - np.abs(V[:, 0] - xc)) / 0.04, 0, 1)  # 1 within ±5 cm, 0 beyond ±7
+    m0 = letter_density_metrics(V, s, f, f)
+    assert m0["contrast"] == pytest.approx(1.0) and m0["pearson_log_ratio"] == 0.0
+    fab = FabParams(reach_box=None)
+    prm = OptParams(w_art=1.0, art_mode="density", art_sigma=0.05, move_limit=0.05,
+                    surface_tol=0.002, fixed_topology=True, load_factor=1.5, max_iter=25,
+                    fab=fab)
+    res = optimize_frame(f, prm, tgt, s)
+    m = letter_density_metrics(V, s, f, res.frame)
+    assert m["contrast"] > 1.15 and m["pearson_log_ratio"] > 0.5, m
+    assert 0.95 < m["ratio_outside"] < 1.05  # the rest keeps its density
+    chk = check_report(res.frame, fab, stress=True)
+    assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
+    assert collapse_load(res.frame).factor >= 1.5
+    with pytest.raises(KernelError, match="art_mode"):
+        optimize_frame(f, OptParams(w_art=1.0, art_mode="letters", max_iter=1), tgt, s)
