@@ -34,6 +34,8 @@ inputs:
   support_axis: {type: str, default: z}
   w_art: {type: float, default: 0.0}
   art_sigma: {type: float, default: 0.0}
+  art_mode: {type: str, default: attract}  # density: the letter as a straight-bar density target
+  art_gain: {type: float, default: 0.5}  # density mode: 1 + gain x the initial density inside
   w_sparse: {type: float, default: 0.1}
   fixed_topology: {type: bool, default: true}
   keep_collapse: {type: bool, default: true}
@@ -65,7 +67,8 @@ nodes:
   optimize:
     type: frame.optimize
     in: {frame: loads.units, target: $target, art_field: $art_field}
-    params: {w_art: $w_art, art_sigma: $art_sigma, surface_tol: $surface_tol,
+    params: {w_art: $w_art, art_sigma: $art_sigma, art_mode: $art_mode, art_gain: $art_gain,
+             surface_tol: $surface_tol,
              w_sparse: $w_sparse, fixed_topology: $fixed_topology,
              keep_collapse: $keep_collapse, load_factor: $load_factor,
              vanishing: $vanishing, whole_target: $whole_target,

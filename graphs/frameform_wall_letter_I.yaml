@@ -4,17 +4,23 @@ description: >
   The letter I on the bulged wall with the thesis's grid (15 continuous bars x 21 straight-bar
   levels, 1.5 m, 300 N on the top edge, B500B 6 mm; FrameForm I adds branching continuous bars
   where the gaps between the 15 bars exceed the 10.5 cm longest straight bar, else most gaps
-  would get no straight bar). FrameForm II with the artistic term: field.texture's letter,
-  smoothed by a Gaussian art_sigma wide, attracts the nodes near it; the nodes slide along the
-  wall (surface_tol: at most 3 mm from its tangent planes) within a 5 cm move limit, so the
-  straight bars gather in the strokes while the rest of the frame stays regular. letter_density
+  would get no straight bar). FrameForm II with the artistic term in density mode: the straight-bar
+  density (length per area, Gaussian art_sigma = 5 cm) is asked to reach 1 + art_gain times the
+  initial density where field.texture's letter is 1 and to keep the initial density outside it
+  (log-ratio least squares), so straight bars slide along the continuous bars into the strokes
+  and the rest stays regular; the nodes slide along the wall (surface_tol: at most 3 mm from
+  its tangent planes) within a 5 cm move limit. The stress rows hold at 1.5 x the design load
+  (load_factor; keep_collapse off: the initial wall's collapse factor, about 16 by global
+  buckling, would otherwise hold every design at 16 x the load). letter_density
   measures it: the straight-bar density (length per area, Gaussian 5 cm) optimized / initial,
   inside the letter against outside. Topology fixed (every bar kept), as frameform_wall_letter.
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 90}}}
   letter: {type: str, default: I}
   w_art: {type: float, default: 1.0}
-  art_sigma: {type: float, default: 0.0}
+  art_sigma: {type: float, default: 0.05}
+  art_mode: {type: str, default: density}
+  art_gain: {type: float, default: 0.5}
   move_limit: {type: float, default: 0.05}
   surface_tol: {type: float, default: 0.003}
   max_iter: {type: int, default: 300}
@@ -54,6 +60,7 @@ nodes:
     type: frameform_optimize.yaml
     in: {frames: initialize, target: $surface, art_field: letter_field}
     params: {force: [0.0, 0.0, -300.0], w_art: $w_art, art_sigma: $art_sigma,
+             art_mode: $art_mode, art_gain: $art_gain, keep_collapse: false, load_factor: 1.5,
              move_limit: $move_limit, surface_tol: $surface_tol, fixed_topology: true,
              reach_box: [2.0, 2.0, 2.0], max_iter: $max_iter}
   density:
