@@ -2,7 +2,9 @@
 15 × 19 and 15 × 21, 1.5 m, 300 N, B500B 6 mm): time, IPOPT iterations and status, weight,
 and how the letter shows in the straight-bar density (frame.letter_density: mean ratio
 optimized/initial inside the letter against outside, target ≥ 1.3; Pearson correlation of the
-texture with log(ratio), target ≥ 0.5), beside the thesis's 67–119 min per wall.
+texture with log(ratio), target ≥ 0.5), the collapse load factors by criterion (first yield,
+member and global buckling, the thesis's axial one) before -> after, beside the thesis's
+15 × 19 / 15 × 21 grids and 67–119 min per wall.
 
     python -m bench.bench_letters [--letters S I] [--pictures docs/img]
 
@@ -84,6 +86,21 @@ def front_png(out: dict, path: Path, title: str) -> Path:
     return path
 
 
+CRITERIA = (("factor_yield", "first yield"), ("factor_member_buckling", "member buckling"),
+            ("factor_global_buckling", "global buckling"), ("factor_axial", "axial (thesis)"))
+THESIS = {"S": "thesis: 15 x 19, 67-119 min", "I": "thesis: 15 x 21, 67-119 min"}
+
+
+def collapse_rows(before, after) -> str:
+    """Collapse load factors by criterion, initial -> optimized, and the governing one."""
+    from fabflow.nodes.frame.collapse import collapse_load
+
+    c0, c1 = collapse_load(before), collapse_load(after)
+    parts = [f"{lab} {getattr(c0, k):.3g} -> {getattr(c1, k):.3g}" for k, lab in CRITERIA]
+    return (f"  collapse factors (x 300 N): {'; '.join(parts)}; governing {c0.factor:.3g} "
+            f"({c0.mode}) -> {c1.factor:.3g} ({c1.mode}), safety factor 1.5")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--letters", nargs="+", default=["S", "I"])
@@ -91,20 +108,27 @@ def main() -> None:
     a = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     for L in a.letters:
+        la = os.getloadavg()[0]
         with blas_threads(1):
             out, dt = run_letter(L)
         (opt,) = out["optimization"]
         (den,) = out["density"]
         f, m = opt.figures, den.figures
-        fr0 = out["initial"][0]
-        print(f"letter {L}: {len(fr0.chains)} continuous bars, {int(fr0.straight.sum())} "
-              f"straight bars, {fr0.n_nodes} nodes; graph {dt:.0f} s ({dt / 60:.1f} min; "
-              f"optimization {f['time_s']:.0f} s, thesis 67-119 min), IPOPT "
-              f"{f['ipopt_iterations']} iterations: {f['ipopt_message']}")
+        fr0, fr1 = out["initial"][0], out["optimized"][0]
+        (chk,) = out["check"]
+        print(f"letter {L} ({THESIS[L]}): {len(fr0.chains)} continuous bars, "
+              f"{int(fr0.straight.sum())} straight bars, {fr0.n_nodes} nodes; graph {dt:.0f} s "
+              f"({dt / 60:.1f} min at load average {la:.1f} on {os.cpu_count()} cores; "
+              f"optimization {f['time_s']:.0f} s), IPOPT {f['ipopt_iterations']} iterations: "
+              f"{f['ipopt_message']} (KKT at the stop: dual inf "
+              f"{f.get('kkt_dual_inf', float('nan')):.2g}, constraint viol "
+              f"{f.get('kkt_constr_viol', float('nan')):.2g})")
         print(f"  weight {f['weight_before_kg']:.2f} -> {f['weight_after_kg']:.2f} kg, "
-              f"fabricable {f['fabricable']}; density ratio inside {m['ratio_inside']:.3f}, "
-              f"outside {m['ratio_outside']:.3f}: contrast {m['contrast']:.2f} (target >= 1.3), "
-              f"Pearson(texture, log ratio) {m['pearson_log_ratio']:.2f} (target >= 0.5)")
+              f"frame.check fabricable {chk.figures.get('fabricable')}; density ratio inside "
+              f"{m['ratio_inside']:.3f}, outside {m['ratio_outside']:.3f}: contrast "
+              f"{m['contrast']:.2f} (target >= 1.3), Pearson(texture, log ratio) "
+              f"{m['pearson_log_ratio']:.2f} (target >= 0.5)")
+        print(collapse_rows(fr0, fr1))
         if a.pictures:
             p = front_png(out, Path(a.pictures) / f"frameform_wall_letter_{L}.png",
                           f"letter {L}: straight-bar density inside / outside "

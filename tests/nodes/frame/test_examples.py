@@ -125,10 +125,24 @@ def _assert_holds(out, safety_factor=1.5):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("letter", ["S", "I", "G"])
+@pytest.mark.timeout(5400)  # a thesis-grid wall: well over the default 600 s on the loaded 2 cores
+@pytest.mark.parametrize("letter", ["S", "I"])
 def test_letter_wall(letter):
-    out = _run(GRAPHS / "frameform_wall_letter.yaml", letter=letter)
-    _assert_improved(out, reach_box=(2.0, 2.0, 2.0))
+    """Issue #13 item 4 on the thesis's grids (15 x 19 for S, 15 x 21 for I): the letter shows
+    in the straight-bar density (contrast >= 1.3, Pearson >= 0.5), every unit passes
+    frame.check, holds 1.5 x the design load by the combined criterion, and IPOPT converges."""
+    from fabflow.nodes.frame.collapse import collapse_load
+
+    out = _run(GRAPHS / f"frameform_wall_letter_{letter}.yaml")
+    (den,) = out["density"]
+    m = den.figures
+    assert m["contrast"] >= 1.3 and m["pearson_log_ratio"] >= 0.5, m
+    prm = FabParams(reach_box=(2.0, 2.0, 2.0))
+    for fr, opt in zip(out["optimized"], out["optimization"], strict=True):
+        chk = check_report(fr, prm, stress=True)
+        assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
+        assert collapse_load(fr).factor >= 1.5
+        assert "Maximum number of iterations" not in opt.figures["ipopt_message"]
 
 
 @pytest.mark.slow
