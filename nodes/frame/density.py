@@ -128,8 +128,12 @@ class DensityTarget:
 
         f(P) = Σ_v (log(ρ(x_v; P) + ε) − log(ρ⁰_v + ε) − log(1 + gain · s_v))² / f⁰,
 
-    ρ the straight-bar density of :func:`bar_density` (Gaussian ``sigma``) of the bars
-    (ends ``ends`` (m, 2) node indices) at node positions P, ρ⁰ the initial frame's, s the
+    ρ(x; P) = Σ_b L⁰_b · mean_{y ∈ bar b} G_σ(|x − y|) the straight bars' density counted with
+    their initial lengths L⁰_b (ends ``ends`` (m, 2) node indices, positions P): the density of
+    :func:`bar_density` at the start, but a bar that is stretched does not count for more, so
+    the density rises only where bars gather (with the length itself counted the optimizer
+    raised it by spreading the continuous bars apart in the letter: longer straight bars, bowed
+    continuous bars). ρ⁰ the initial frame's, s the
     texture at x_v in [0, 1], ε = 5 % of the median ρ⁰, f⁰ the value at the start (so f = 1
     there and ``w_art`` weighs it against the strength-to-weight term). It asks for ``1 + gain``
     × the initial density inside the letter and for the initial density outside it: the
@@ -168,6 +172,7 @@ class DensityTarget:
         self.t, self.w = 0.5 * (t + 1), 0.5 * w
         P0 = np.asarray(P0, float)
         A, B = P0[self.ends[:, 0]], P0[self.ends[:, 1]]
+        self.L0 = np.linalg.norm(B - A, axis=1)
         r0 = bar_density(X, A, B, self.sigma)
         pos = r0[r0 > 0]
         if pos.size == 0:
@@ -177,27 +182,22 @@ class DensityTarget:
         self.X, self.s = X[ok], np.clip(s[ok], 0.0, None)
         self.eps = 0.05 * med
         self.tree = cKDTree(self.X)
-        self.goal = np.log(r0[ok] + self.eps) + np.log1p(gain * self.s)
+        self.goal = np.log(self._rho(P0)[0] + self.eps) + np.log1p(gain * self.s)
         self.f0 = 1.0
         f0 = self.value_grad(P0, grad=False)[0]
         self.f0 = f0 if f0 > 0 else 1.0
 
     def density(self, P: np.ndarray) -> np.ndarray:
-        """ρ at the sample points for node positions P."""
-        P = np.asarray(P, float)
-        return bar_density(self.X, P[self.ends[:, 0]], P[self.ends[:, 1]], self.sigma,
-                           n_quad=len(self.t))
+        """ρ at the sample points for node positions P (bars counted with their initial
+        lengths; kernel truncated at the cut as in :meth:`value_grad`)."""
+        return self._rho(np.asarray(P, float))[0]
 
-    def value_grad(self, P: np.ndarray, grad: bool = True) -> tuple[float, np.ndarray | None]:
-        """f(P) and ∂f/∂P (k, 3) (None without ``grad``)."""
+    def _rho(self, P: np.ndarray):
         from scipy.spatial import cKDTree
 
-        P = np.asarray(P, float)
         A, B = P[self.ends[:, 0]], P[self.ends[:, 1]]
-        E = B - A
-        L = np.linalg.norm(E, axis=1)
         nq = len(self.t)
-        Q = (A[:, None] + self.t[None, :, None] * E[:, None]).reshape(-1, 3)
+        Q = (A[:, None] + self.t[None, :, None] * (B - A)[:, None]).reshape(-1, 3)
         D = cKDTree(Q).sparse_distance_matrix(self.tree, self.cut * self.sigma,
                                               output_type="coo_matrix")
         qi, v = D.row, D.col
@@ -205,27 +205,30 @@ class DensityTarget:
         b, iq = qi // nq, qi % nq
         # the kernel less its value at the cut, so that f stays continuous when a pair crosses
         # the cut (the gradient of the constant is zero; the density is off by e^-8 relative)
-        g = c * self.w[iq] * np.maximum(np.exp(-0.5 * (D.data / self.sigma) ** 2)
-                                        - np.exp(-0.5 * self.cut**2), 0.0)  # per unit length
-        rho = np.bincount(v, weights=g * L[b], minlength=len(self.X))
+        g = c * self.w[iq] * self.L0[b] * np.maximum(
+            np.exp(-0.5 * (D.data / self.sigma) ** 2) - np.exp(-0.5 * self.cut**2), 0.0)
+        rho = np.bincount(v, weights=g, minlength=len(self.X))
+        return rho, Q, qi, v, b, iq, g
+
+    def value_grad(self, P: np.ndarray, grad: bool = True) -> tuple[float, np.ndarray | None]:
+        """f(P) and ∂f/∂P (k, 3) (None without ``grad``)."""
+        P = np.asarray(P, float)
+        rho, Q, qi, v, b, iq, g = self._rho(P)
         r = np.log(rho + self.eps) - self.goal
         f = float(np.sum(r * r)) / self.f0
         if not grad:
             return f, None
         dv = 2.0 * r / (rho + self.eps) / self.f0  # ∂f/∂ρ_v
-        # ρ_v = Σ g(|x_v − y|) L_b, y = A + t (B − A): ∂/∂y = g L (x_v − y)/σ², ∂L/∂A = −E/L
-        coef = dv[v] * g
-        R = (self.X[v] - Q[qi]) * (coef * L[b] / self.sigma**2)[:, None]
+        # ρ_v = Σ g(|x_v − y|), y = A + t (B − A): ∂g/∂y = g (x_v − y)/σ² (the truncation's
+        # constant has no gradient; pairs beyond the cut have g = 0)
+        R = (self.X[v] - Q[qi]) * (dv[v] * g / self.sigma**2)[:, None]
         ts = self.t[iq]
-        u = E / np.maximum(L, 1e-300)[:, None]
-        gl = np.bincount(b, weights=coef, minlength=len(L))  # Σ ∂f/∂ρ g per bar
-        gA = np.zeros((len(L), 3))
-        gB = np.zeros((len(L), 3))
+        m = len(self.ends)
+        gA = np.zeros((m, 3))
+        gB = np.zeros((m, 3))
         for a in range(3):
-            gA[:, a] = np.bincount(b, weights=R[:, a] * (1 - ts), minlength=len(L))
-            gB[:, a] = np.bincount(b, weights=R[:, a] * ts, minlength=len(L))
-        gA -= gl[:, None] * u
-        gB += gl[:, None] * u
+            gA[:, a] = np.bincount(b, weights=R[:, a] * (1 - ts), minlength=m)
+            gB[:, a] = np.bincount(b, weights=R[:, a] * ts, minlength=m)
         G = np.zeros_like(P)
         np.add.at(G, self.ends[:, 0], gA)
         np.add.at(G, self.ends[:, 1], gB)
