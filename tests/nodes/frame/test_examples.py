@@ -97,6 +97,7 @@ def test_example_graphs_validate():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # the dense table: 14 min at load 4-8, 23 min at load 10-18
 @pytest.mark.parametrize("name", ["frameform_stool.yaml", "frameform_table.yaml"])
 def test_stool_and_table_end_to_end(name):
     out = _run(GRAPHS / name)
