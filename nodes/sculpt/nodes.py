@@ -807,7 +807,9 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
     they are refused: turntable (the angle search from the table's other side), reorient (the
     loop turned by +-reorient_tol about its facing axis), blade (the other blade), split (each
     failing path alone, then in halves). The patch's report lists every attempt (fallbacks),
-    the recovered paths and the refused ones (check no_refused_paths).
+    the recovered paths and the refused ones (check no_refused_paths). A patch none of whose
+    toolpaths can be made safe is refused whole: its trajectory is the rest pose alone (nothing
+    cut, the stock stays as the robot leaves it), its report keeps the reasons.
 
     voxel: voxel size of the stock model, metres
     fallbacks: which of turntable, reorient, blade, split to try (default all, in that order;

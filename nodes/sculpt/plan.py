@@ -14,7 +14,9 @@ Stage 1 matches the input poses (quadratic penalty on tool position and the incl
 axes); stage 2 fades that term out over a few rounds while the surface-matching term E_prime
 (smooth step, quadratic near zero, constant beyond tau) fades in. The result is checked, not
 trusted: every sample's clearances and joint margins are recomputed, offending toolpaths are
-reported and left out (the remaining ones are planned again).
+reported and left out (the remaining ones are planned again); a free transition that still
+collides after one denser re-plan leaves out the path it leads into. :func:`plan_patch` tries
+the fallbacks on every path left out; a patch with no safe path is refused at its rest pose.
 
 Terms (residual blocks, names as in the reports):
   match_pos, match_axis0/1   stage-1 pose matching (tool origin; inclining and facing axes),
@@ -23,7 +25,8 @@ Terms (residual blocks, names as in the reports):
                              paths) vs the closest segment of the swept profile (the toolsurface
                              is the cutting profile at ~2 mm resolution swept linearly between
                              consecutive cut samples), smooth step of width tau
-  self                       link-sphere pairs not adjacent (SRDF) closer than self_margin
+  self                       link-sphere pairs not adjacent (SRDF) closer than self_margin +
+                             plan_slack (the check: self_margin)
   spheres_obstacles          spheres of links >= 2 and the tool handle vs table + turntable
                              (+ extra obstacles): trilinear distance grid
   spheres_workpiece          the same spheres vs the workpiece (object frame): SDF grid during

@@ -205,9 +205,13 @@ def test_paths_all_around_a_ball_rotate_the_turntable(rb):
     from ._sculpt_scenes import ball_scene
 
     target, tp = ball_scene()
-    res = P.plan(rb, tp, target, settings=P.PlanSettings())
+    # the planner's whole patch (its fallbacks included): a path whose free move in cannot be
+    # made safe among the others is planned again (e.g. alone, from and back to rest)
+    rs, log, refused = P.plan_patch(rb, tp, target, settings=P.PlanSettings())
+    assert not refused, (refused, log)
+    res = P.merge_results(rs)
     tr = res.trajectory
-    assert not res.report["excluded"] and not res.report["unreachable"]
+    assert set(np.unique(tr.path_id[tr.labels == 2])) == {0, 1, 2, 3}
     assert tr.safe.all()
     th = tr.q[:, 6]
     for p in range(4):  # turntable fixed during each toolpath

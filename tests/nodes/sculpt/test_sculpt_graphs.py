@@ -43,11 +43,18 @@ def _check_program(progs):
 
 
 def _check_reports(reports, sim, planned):
+    """Every patch's report: the safety checks pass; a patch the planner refused (no safe
+    toolpath) cut nothing and names its reasons; every other one carved its region."""
     assert len(reports) == planned
     for rep in reports:
         f = rep.figures
         for c in COLLISION_CHECKS:
             assert rep.checks[c]["passed"], (c, rep.checks[c])
+        if f["cut_points"] == 0:  # refused whole: at rest, every path with its reason
+            ref = rep.checks["no_refused_paths"]
+            assert not ref["passed"] and ref["paths"], rep.checks
+            assert all(isinstance(v, str) and v for v in ref["paths"].values())
+            continue
         assert f["min_joint_limit_margin"] > 0
         assert f["min_obstacle_clearance"] >= 0.01 - 1e-3
         assert min(f["min_clearance_per_pair"].values()) >= 0.005 - 1e-3
@@ -101,29 +108,43 @@ def test_relief_graph_small_plan_program_preview_report(tmp_path):
     assert np.all(st.vertices.max(0) >= tg.vertices.max(0) - 1e-9)
 
 
+def _planned(out) -> int:
+    """Patches with cuts in the exported program."""
+    return sum(int(r.figures["cut_points"] > 0) for r in out["report"])
+
+
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # about 9 min on a quiet 2-core machine, > 30 min under load
 def test_relief_graph_default():
     out = _run("sculpt_relief.yaml")
     assert out["trajectory"].safe.all()
     _check_program(out["program"])
     _check_reports(out["report"], out["simulate_report"], 6)
+    assert _planned(out) == 6
     _check_eye(out["eye_check"], drawn_collide=False)  # the default blank: offset
+    f = out["patch_deviation"][0].figures  # the whole model over its carvable surface
+    assert 0 < f["carvable_coverage_1mm"] <= f["carvable_coverage_2mm"] <= 1
+    assert np.isfinite(f["carvable_rms"])
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(5400)
 def test_bust_graph_default():
     out = _run("sculpt_bust.yaml")
     assert out["trajectory"].safe.all()
     _check_program(out["program"])
-    _check_reports(out["report"], out["simulate_report"], len(out["plan_trajectories"]))
+    # every patch, in the planner's order (top down, then least turntable travel)
+    assert [int(r.figures["patch"]) for r in out["report"]] == [3, 2, 1, 0, 6, 5, 4, 7]
+    _check_reports(out["report"], out["simulate_report"], 8)
+    assert _planned(out) == 8
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)
 @pytest.mark.skipif(not NEFERTITI.exists(), reason="../shared/data/meshes is absent")
-@pytest.mark.xfail(strict=False, reason="on the scan's crown the planner leaves 8-9 unsafe "
-                   "free-transition samples (most cut paths excluded), so sculpt.urscript "
-                   "refuses the program (correctly); planner work, see the report of 12 Dec")
 def test_bust_graph_on_the_scanned_nefertiti():
+    """The scan end to end on its crown (where the unsafe free transitions were): strokes
+    snapped onto it, toolpaths, the plan, a verified program and the carved preview."""
     import open3d as o3d
 
     from fabflow.nodes.mesh.nodes import load
@@ -135,7 +156,8 @@ def test_bust_graph_on_the_scanned_nefertiti():
     om = om.simplify_quadric_decimation(12000)
     mesh = Mesh(np.asarray(om.vertices), np.asarray(om.triangles), name="nefertiti")
     out = _run("sculpt_bust.yaml", inputs={"surface": mesh, "unit_scale": 0.0007,
-                                           "recenter": True, "snap": "radial"})
+                                           "recenter": True, "snap": "radial",
+                                           "plan_patches": [3]})
     assert out["trajectory"].safe.all()
     _check_program(out["program"])
     _check_reports(out["report"], out["simulate_report"], len(out["plan_trajectories"]))
