@@ -39,9 +39,9 @@ THESIS = {"patches": "3-9", "points_per_patch": "334-624",
 
 
 def run_model(name: str, patches: list, stride: int | None, voxel: float | None,
-              max_samples: int | None = None) -> dict:
+              max_samples: int | None = None, keep: dict | None = None) -> dict:
     """Run the model's graph planning ``patches``; stride / max_samples None: the graph's
-    defaults."""
+    defaults. ``keep``: a dict that receives the graph's outputs (for checks on the same run)."""
     graph = MODELS[name][0]
     reg = Registry()
     for m in MODULES:
@@ -63,6 +63,8 @@ def run_model(name: str, patches: list, stride: int | None, voxel: float | None,
     if not res.ok:
         raise SystemExit(f"{name}: failed: {bad}")
     out = res.outputs
+    if keep is not None:
+        keep.update(out)
     plans, sim, traj = out["plan_reports"], out["simulate_report"].figures, out["trajectory"]
     from fabflow.nodes.sculpt.simulate import deviation
 
