@@ -79,7 +79,7 @@ def axial_forces(frame: Frame, sol, nodes=None) -> np.ndarray:
 class GlobalBuckling:
     """factor: λ (inf when no compression can make the frame unstable); mu: 1/λ (≤ 0: none);
     mode: (k, 6) buckling mode (K-normalized, φᵀKφ = 1; zeros for "none");
-    n_free: free DOFs; method: "dense" or "arpack"."""
+    n_free: free DOFs; method: "dense", "arpack" or "none" (no axial force)."""
 
     factor: float
     mu: float
@@ -96,6 +96,11 @@ def buckling_eigen(K: sp.spmatrix, Kg: sp.spmatrix, free: np.ndarray, lu=None,
     nf = int(free.sum())
     if nf == 0:
         raise KernelError("the frame has no free degrees of freedom: nothing can buckle")
+    a_max = float(abs(A).max()) if A.nnz else 0.0
+    if a_max <= 1e-14 * float(abs(Kff).max()):
+        # no axial force in any bar (e.g. a flat grid loaded out of its plane: first-order
+        # bending only): K_g = 0, nothing can buckle; ARPACK would fail on the zero operator
+        return 0.0, np.zeros(len(free)), "none"
     if nf < dense_below:
         w, V = sla.eigh(A.toarray(), Kff.toarray(), subset_by_index=[nf - 1, nf - 1])
         mu, ph, method = float(w[-1]), V[:, -1], "dense"
@@ -110,6 +115,9 @@ def buckling_eigen(K: sp.spmatrix, Kg: sp.spmatrix, free: np.ndarray, lu=None,
         except spla.ArpackNoConvergence as e:  # pragma: no cover - rare
             raise KernelError(f"the global buckling eigenproblem did not converge ({e}); "
                               f"report the frame") from None
+        except spla.ArpackError as e:  # pragma: no cover - guarded above
+            raise KernelError(f"the global buckling eigenproblem failed ({e}) on {nf} free "
+                              f"DOFs with max |K_g| = {a_max:.3g}; report the frame") from None
         i = int(np.argmax(w))
         mu, ph, method = float(w[i]), V[:, i], "arpack"
     ph = ph / np.sqrt(ph @ (Kff @ ph))

@@ -113,6 +113,17 @@ def test_tension_only_frame_has_no_buckling():
     assert gb.factor == float("inf") and not np.any(gb.mode)
 
 
+@pytest.mark.parametrize("nx, ny", [(4, 3), (12, 10)])  # dense and ARPACK paths
+def test_flat_grid_loaded_out_of_plane_has_no_axial_force_and_no_buckling(nx, ny):
+    """First-order bending only: K_g = 0. It was a raw ARPACK error ("starting vector is
+    zero") from frame.check / frame.optimize; now λ = inf, like a tension-only frame."""
+    from fabflow.nodes.frame.types import grid_frame
+    gb = global_buckling(grid_frame(nx, ny))
+    assert gb.factor == float("inf") and gb.method == "none" and not np.any(gb.mode)
+    wavy = global_buckling(grid_frame(nx, ny, z_wave=0.02))  # membrane action: finite λ
+    assert np.isfinite(wavy.factor) and wavy.factor > 0
+
+
 def test_geometric_stiffness_is_rigid_body_invariant_and_symmetric():
     rng = np.random.default_rng(0)
     Pi, Pj = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
