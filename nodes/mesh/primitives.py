@@ -55,17 +55,11 @@ def _resample_profile(r: np.ndarray, z: np.ndarray, n: int) -> tuple[np.ndarray,
     return np.interp(t, s, r), np.interp(t, s, z)
 
 
-def _zip_rings(a0: int, na: int, offa: float, b0: int, nb: int, offb: float) -> np.ndarray:
-    """Triangles between ring A (na points from id a0) and ring B above it, ccw in angle.
-
-    Ring k's point i sits at angle off_k + 2 pi i / n_k. Rings of one point (poles) give fans.
-    """
-    ta = offa + 2 * np.pi * np.arange(na + 1) / na
-    tb = offb + 2 * np.pi * np.arange(nb + 1) / nb
-    # start both rings at the points nearest angle offa
-    shift = offa - offb
-    jb0 = int(np.round(shift / (2 * np.pi / nb))) if nb > 1 else 0
-    tb = tb + 2 * np.pi * jb0 / nb
+def _merge_by_angle(a0: int, na: int, ta: np.ndarray, b0: int, nb: int, tb: np.ndarray,
+                    jb0: int) -> np.ndarray:
+    """Triangles between two rings merged like sorted lists by angle: ``ta`` (na + 1) and
+    ``tb`` (nb + 1) are the rings' increasing angles, each closed by its first + 2 pi; ring B's
+    angles start at its point ``jb0``. Each step advances the ring whose next angle comes first."""
     tris = []
     i = j = 0
     while i < na or j < nb:
@@ -77,7 +71,21 @@ def _zip_rings(a0: int, na: int, offa: float, b0: int, nb: int, offb: float) -> 
         else:
             tris.append((ai, b0 + (j + 1 + jb0) % nb, bj))
             j += 1
-    t = np.asarray(tris, dtype=np.int64)
+    return np.asarray(tris, dtype=np.int64)
+
+
+def _zip_rings(a0: int, na: int, offa: float, b0: int, nb: int, offb: float) -> np.ndarray:
+    """Triangles between ring A (na points from id a0) and ring B above it, ccw in angle.
+
+    Ring k's point i sits at angle off_k + 2 pi i / n_k. Rings of one point (poles) give fans.
+    """
+    ta = offa + 2 * np.pi * np.arange(na + 1) / na
+    tb = offb + 2 * np.pi * np.arange(nb + 1) / nb
+    # start both rings at the points nearest angle offa
+    shift = offa - offb
+    jb0 = int(np.round(shift / (2 * np.pi / nb))) if nb > 1 else 0
+    tb = tb + 2 * np.pi * jb0 / nb
+    t = _merge_by_angle(a0, na, ta, b0, nb, tb, jb0)
     ok = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
     return t[ok]
 
@@ -392,20 +400,8 @@ def _zip_by_angle(a0: int, A: np.ndarray, b0: int, B: np.ndarray) -> np.ndarray:
     tb = np.roll(tb, -jb0)
     tb = np.unwrap(tb)
     tb += 2 * np.pi * np.round((ta[0] - tb[0]) / (2 * np.pi))
-    ta_ext = np.r_[ta, ta[0] + 2 * np.pi]
-    tb_ext = np.r_[tb, tb[0] + 2 * np.pi]
-    tris = []
-    i = j = 0
-    while i < na or j < nb:
-        adv_a = j >= nb or (i < na and ta_ext[i + 1] <= tb_ext[j + 1])
-        ai, bj = a0 + i % na, b0 + (j + jb0) % nb
-        if adv_a:
-            tris.append((ai, a0 + (i + 1) % na, bj))
-            i += 1
-        else:
-            tris.append((ai, b0 + (j + 1 + jb0) % nb, bj))
-            j += 1
-    return np.asarray(tris, dtype=np.int64)
+    return _merge_by_angle(a0, na, np.r_[ta, ta[0] + 2 * np.pi], b0, nb,
+                           np.r_[tb, tb[0] + 2 * np.pi], jb0)
 
 
 def torso(resolution: int = 60, scale: float = 1.0) -> Mesh:
