@@ -30,24 +30,16 @@ import numpy as np
 import yaml
 
 from fabflow.engine.graph import load_graph
-from fabflow.engine.registry import Registry
+from fabflow.engine.registry import default_registry
 from fabflow.engine.run import Engine
 from fabflow.nodes.frame.collapse import collapse_load
 from fabflow.nodes.frame.optimize import blas_threads
 from fabflow.nodes.frame.unit_loads import reassemble, unit_loads
 
 GRAPHS = Path(__file__).resolve().parents[1] / "graphs"
-MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
-           "fabflow.nodes.field.nodes")
 OPT = {"keep_collapse": True, "stress_screen": 0.97, "fixed_topology": True, "max_iter": 150}
 GIB = 1024**3
 
-
-def registry() -> Registry:
-    reg = Registry()
-    for m in MODULES:
-        reg.add_module(m)
-    return reg
 
 
 def cpu_s() -> float:
@@ -67,7 +59,7 @@ def load() -> str:
 
 
 def run_graph(path, executor="serial", workers=None, **inputs):
-    reg = registry()
+    reg = default_registry()
     g = load_graph(path, reg)
     t, c = time.perf_counter(), cpu_s()
     res = Engine(reg).run(g, inputs=inputs, executor=executor, workers=workers)

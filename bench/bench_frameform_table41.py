@@ -26,15 +26,13 @@ import time
 from pathlib import Path
 
 from fabflow.engine.graph import load_graph
-from fabflow.engine.registry import Registry
+from fabflow.engine.registry import default_registry
 from fabflow.engine.run import Engine
 from fabflow.nodes.frame.collapse import collapse_load
 from fabflow.nodes.frame.optimize import blas_threads
 from fabflow.nodes.frame.unit_loads import unit_loads
 
 GRAPHS = Path(__file__).resolve().parents[1] / "graphs"
-MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.fem.nodes", "fabflow.nodes.frame.nodes",
-           "fabflow.nodes.field.nodes")
 #: name -> (graph, design force (N), thesis row as cited in issue #13)
 CASES = {
     "stool": ("frameform_stool.yaml", [0.0, 0.0, -1500.0], "thesis: 5 x 10 per unit, 2-19 min"),
@@ -52,12 +50,6 @@ CRITERIA = (("factor_yield", "yield"), ("factor_member_buckling", "member buckli
             ("factor_axial", "axial (thesis)"))
 
 
-def registry() -> Registry:
-    reg = Registry()
-    for m in MODULES:
-        reg.add_module(m)
-    return reg
-
 
 def load() -> str:
     a = os.getloadavg()
@@ -74,7 +66,7 @@ def run_case(name: str, executor: str) -> list[str]:
     path = GRAPHS / graph
     if not path.exists():
         return [f"{name}: {graph} not found (skipped)"]
-    reg = registry()
+    reg = default_registry()
     g = load_graph(path, reg)
     t0 = time.perf_counter()
     res = Engine(reg).run(g, executor=executor, workers=3)
