@@ -8,7 +8,7 @@ from fabflow.nodes.frame.fabrication import (
     crossing_pairs,
     segment_distance,
 )
-from fabflow.nodes.frame.types import Frame, stool_unit
+from fabflow.nodes.frame.types import STRAIGHT, Frame, stool_unit
 
 S = 0.03  # chain spacing
 W = 0.05  # straight-bar length
@@ -257,3 +257,120 @@ def test_crossing_skips_one_welded_joint_but_not_real_crossings():
     c = Frame.from_chains(np.array(A + C, float), [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9]], [],
                           diameter=d)
     assert len(crossing_pairs(c)) > 0
+
+
+
+def _zigzag_pair(rng, n=11):
+    """Two rebar chains as FrameForm grows them: chain A zigzags along x (bends of 25–58° per
+    node, alternating, with some out-of-plane wobble), chain B is its mirror image 60–90 mm
+    away, and straight bars join them at the nodes where A bends towards B (the side on which
+    the insertion angles stay below 98°/105°), so that the frames keep the fabrication rules."""
+    P, turn = [np.zeros(3)], rng.choice([-1.0, 1.0])
+    for _ in range(n - 1):
+        h = turn * np.radians(rng.uniform(12.5, 29.0))
+        P.append(P[-1] + rng.uniform(0.016, 0.035)
+                 * np.array([np.cos(h), np.sin(h), rng.uniform(-0.1, 0.1)]))
+        turn = -turn
+    A = np.array(P)
+    B = A * np.array([1.0, -1.0, 1.0]) + [0.0, rng.uniform(0.06, 0.09), 0.0]
+    straight = []
+    for i in range(1, n - 1):
+        towards = np.cross(A[i] - A[i - 1], A[i + 1] - A[i])[2] > 0  # A turns left, to +y
+        if towards and rng.random() < 0.8:
+            straight.append((i, n + i))
+    return np.r_[A, B], straight
+
+
+def _coil(rng, n=9):
+    """A rebar chain that keeps turning one way (55–58° per node, 16–20 mm segments) and rises
+    less than a diameter per turn: after one turn it runs into itself, a real crossing."""
+    P, h = [np.zeros(3)], 0.0
+    for _ in range(n - 1):
+        h += np.radians(rng.uniform(55.0, 58.0))
+        P.append(P[-1] + rng.uniform(0.016, 0.020) * np.array([np.cos(h), np.sin(h), 0.0008]))
+    return np.array(P) + [0.0, -0.15, 0.0]
+
+
+def _samples(f, k, m=41):
+    """Points along bar k's centre line and, for each chain the bar lies on or is welded to,
+    where each point sits along that rod: ``(X (m, 3), [(chain, s (m,), leg (m,))])`` — for a
+    continuous bar s is the arc length along the chain and leg 0; for a straight bar s is the
+    chain position of its weld and leg the distance from the weld (the path through the joint)."""
+    P, (i, j) = f.nodes, (int(f.bars[k, 0]), int(f.bars[k, 1]))
+    t = np.linspace(0.0, 1.0, m)
+    X = P[i] + t[:, None] * (P[j] - P[i])
+    L = float(np.linalg.norm(P[j] - P[i]))
+    out = []
+    for ci, c in enumerate(f.chains):
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(P[c], axis=0), axis=1))]
+        pos = {int(v): float(arc[n]) for n, v in enumerate(c)}
+        if f.bar_kind[k] != STRAIGHT:
+            if i in pos and j in pos:
+                out.append((ci, pos[i] + t * (pos[j] - pos[i]), 0.0 * t))
+        else:
+            for end, leg in ((i, t * L), (j, (1.0 - t) * L)):
+                if end in pos:
+                    out.append((ci, np.full(m, pos[end]), leg))
+    return X, out
+
+
+def _rods_meet_away_from_welds(f, a, b):
+    """Independent physical check of two bars' rods (solid cylinders of their radii): do they
+    meet (centre lines closer than D = r_a + r_b) at points that are not one piece of material,
+    i.e. more than 2 D apart along every rod path that joins them? Under the bend rule (≤ 60°
+    per node) a rod's own points that close in space are within 1.2 D of each other along it,
+    so only a real crossing or a fold-back is reported. Brute force on sampled centre lines;
+    shares no code with the crossing rule."""
+    D = 0.5 * (f.diameter[a] + f.diameter[b])
+    Xa, on_a = _samples(f, a)
+    Xb, on_b = _samples(f, b)
+    gap = np.linalg.norm(Xa[:, None] - Xb[None], axis=2)
+    along = np.full(gap.shape, np.inf)
+    for ca, sa, la in on_a:
+        for cb, sb, lb in on_b:
+            if ca == cb:
+                path = np.abs(sa[:, None] - sb[None]) + la[:, None] + lb[None]
+                along = np.minimum(along, path)
+    return bool(((gap < D) & (along > 2.0 * D)).any())
+
+
+def test_skipped_weld_pairs_never_hide_rods_that_meet():
+    """The crossing rule's one-joint exception (``_one_joint``) against the physics. On random
+    rebar frames that keep the bend, segment-length, insertion and straight-length rules (two
+    zigzag chains joined by straight bars, some with a coil that runs into itself), every pair
+    of bars whose rods really meet away from their welds (sampled, brute force) must be flagged
+    by ``crossing_pairs``; the pairs it skips as one welded joint are counted too, so the
+    property is exercised both ways."""
+    rng = np.random.default_rng(7)
+    fp = FabParams(reach_box=None)
+    tried = skipped = meeting = 0
+    for trial in range(150):
+        d = float(rng.choice([0.006, 0.008, 0.010, 0.012]))
+        P, straight = _zigzag_pair(rng)
+        n = len(P) // 2
+        chains = [list(range(n)), list(range(n, 2 * n))]
+        if trial % 3 == 0:
+            C = _coil(rng)
+            chains.append(list(range(len(P), len(P) + len(C))))
+            P = np.r_[P, C]
+        f = Frame.from_chains(P, chains, straight, diameter=d)
+        rep = check_report(f, fp)
+        if not all(rep.checks[k]["passed"] for k in ("bend", "cont_min", "insert_back",
+                                                     "insert_forw", "straight_min",
+                                                     "straight_max")):
+            continue
+        tried += 1
+        bars = f.bars
+        x, y = np.triu_indices(len(bars), 1)
+        share = (bars[x][:, :, None] == bars[y][:, None, :]).any((1, 2))
+        x, y = x[~share], y[~share]
+        dist = segment_distance(P[bars[x, 0]], P[bars[x, 1]], P[bars[y, 0]], P[bars[y, 1]])
+        close = dist < f.diameter[x] + f.diameter[y]
+        flagged = {tuple(sorted(p)) for p in crossing_pairs(f).tolist()}
+        for a, b in zip(x[close].tolist(), y[close].tolist(), strict=True):
+            meets = _rods_meet_away_from_welds(f, a, b)
+            meeting += meets
+            if (a, b) not in flagged:
+                skipped += 1
+                assert not meets, (trial, a, b, d)  # a real crossing skipped as a "joint"
+    assert tried >= 60 and skipped >= 100 and meeting >= 10, (tried, skipped, meeting)
