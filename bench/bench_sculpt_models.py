@@ -6,13 +6,14 @@ deviation, planning time and fabrication time (the trajectory's time stamps), an
 thesis's row beside it (RobotSculptor, Table 5.1: 3-9 patches, 334-624 trajectory points per
 patch, optimisation 1 h 21 min - 5 h 33 min per model on a 3.4 GHz i7-3770).
 
-    .venv/bin/python -m bench.bench_sculpt_models [--models torso face6 eye mobius] [--stride 1]
+    .venv/bin/python -m bench.bench_sculpt_models [--models torso face6 eye mobius] [--stride 3]
     .venv/bin/python -m bench.bench_sculpt_models --quick   # relief, 2 patches, stride 3
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -24,10 +25,11 @@ from fabflow.engine.run import Engine
 
 REPO = Path(__file__).resolve().parents[1]
 MODULES = ("fabflow.nodes.mesh.nodes", "fabflow.nodes.field.nodes", "fabflow.nodes.sculpt.nodes")
-#: graph, every patch in planning order, the thesis's patch count (Table 5.1; None: not a
-#: thesis model), the bench's default stride (0: the graph's own, with its max_samples cap)
-MODELS = {"relief": ("sculpt_relief.yaml", [5, 0, 1, 2, 3, 4], None, 1),
-          "bust": ("sculpt_bust.yaml", [3, 0, 1, 2, 4, 5, 6, 7], None, 1),
+#: graph, every patch in planning order (None: the graph's default, e.g. the relief's designer
+#: order or the bust's "auto"), the thesis's patch count (Table 5.1; None: not a thesis
+#: model), the bench's default stride (0: the graph's own, with its max_samples cap)
+MODELS = {"relief": ("sculpt_relief.yaml", None, None, 0),
+          "bust": ("sculpt_bust.yaml", None, None, 0),
           "torso": ("sculpt_torso.yaml", [0, 1, 2, 3, 4], 5, 0),
           "face6": ("sculpt_face.yaml", [0, 1, 2, 3, 4, 5], 6, 0),
           "face7": ("sculpt_face_7.yaml", [0, 1, 2, 3, 4, 5, 6], 7, 0),
@@ -38,7 +40,7 @@ THESIS = {"patches": "3-9", "points_per_patch": "334-624",
           "optimisation": "1 h 21 min - 5 h 33 min per model"}
 
 
-def run_model(name: str, patches: list, stride: int | None, voxel: float | None,
+def run_model(name: str, patches: list | None, stride: int | None, voxel: float | None,
               max_samples: int | None = None, keep: dict | None = None) -> dict:
     """Run the model's graph planning ``patches``; stride / max_samples None: the graph's
     defaults. ``keep``: a dict that receives the graph's outputs (for checks on the same run)."""
@@ -46,7 +48,7 @@ def run_model(name: str, patches: list, stride: int | None, voxel: float | None,
     reg = Registry()
     for m in MODULES:
         reg.add_module(m)
-    inputs: dict = {"plan_patches": patches}
+    inputs: dict = {} if patches is None else {"plan_patches": patches}
     if stride:
         inputs["plan_stride"] = stride
     if max_samples is not None:
@@ -57,7 +59,8 @@ def run_model(name: str, patches: list, stride: int | None, voxel: float | None,
     res = Engine(reg).run(load_graph(str(REPO / "graphs" / graph), reg), inputs=inputs,
                           executor="serial",
                           outputs=["plan_reports", "report", "simulate_report", "trajectory",
-                                   "carved", "target", "program"])
+                                   "carved", "target", "program", "patch_deviation",
+                                   "plan_trajectories"])
     wall = time.perf_counter() - t0
     bad = {k: s.error for k, s in res.status.items() if s.state == "failed"}
     if not res.ok:
@@ -72,15 +75,20 @@ def run_model(name: str, patches: list, stride: int | None, voxel: float | None,
     cv, tg = out["carved"], out["target"]
     sim["coverage_2mm"] = deviation(cv.vertices, cv.faces, tg.vertices, tg.faces,
                                     coverage_tol=0.002)["coverage"]
-    refused = {int(p.figures.get("patch", patches[k])): p.checks["no_refused_paths"]["paths"]
+    # the carvable surface (the target within half a tool width of the planned patches'
+    # poses, refused toolpaths' included): sculpt.patch_deviation, the same for every patch
+    pd = out["patch_deviation"][0].figures if len(out["patch_deviation"]) else {}
+    sim.update({k: v for k, v in pd.items() if k.startswith("carvable_")})
+    order = [int(t.attrs.get("patch", k)) for k, t in enumerate(out["plan_trajectories"])]
+    refused = {order[k]: p.checks["no_refused_paths"]["paths"]
                for k, p in enumerate(plans) if not p.checks.get("no_refused_paths",
                                                                 {"passed": True})["passed"]}
     ver = out["program"].verification
     export = {int(v["patch"]): ("exported" if v["passed"] else "refused: "
                                 + "; ".join(v["reasons"])) for v in ver.get("patches", [])}
-    return {"model": name, "graph": graph, "thesis_patches": MODELS[name][2],
-            "patches": len(patches),
-            "patches_fully_planned": len(patches) - len(refused), "refused_paths": refused,
+    return {"model": name, "graph": graph, "thesis_patches": MODELS[name][2], "order": order,
+            "patches": len(plans),
+            "patches_fully_planned": len(plans) - len(refused), "refused_paths": refused,
             "export": export, "patches_exported": sum(v == "exported" for v in export.values()),
             "cut_points_per_patch": [int(p.figures["cut_samples"]) for p in plans],
             "points_per_patch": [int(p.figures["samples"]) for p in plans],
@@ -91,6 +99,13 @@ def run_model(name: str, patches: list, stride: int | None, voxel: float | None,
                                 for p in plans],
             "plan_s_per_patch": [float(p.figures["time_total"]) for p in plans],
             "plan_s": float(sum(p.figures["time_total"] for p in plans)), "wall_s": wall,
+            "planner_s_per_patch": [float(p.figures.get("time_with_fallbacks",
+                                                        p.figures["time_total"]))
+                                    for p in plans],
+            "fallbacks": [list(p.figures.get("fallbacks", [])) for p in plans],
+            "node_s": {k: round(s.seconds, 1) for k, s in res.status.items()
+                       if s.seconds >= 1.0},
+            "load_avg": [round(x, 1) for x in os.getloadavg()],
             "fabrication_s": float(ver.get("duration_s", traj.times[-1] if len(traj) else 0)),
             "unsafe_samples": int((~traj.safe).sum()),
             "sim": {k: sim[k] for k in sim if np.isscalar(sim[k])}}
@@ -102,7 +117,8 @@ def print_model(r: dict) -> None:
     thesis = f"thesis: {tp} patches, " if tp else "not a thesis model; thesis: "
     print(f"\n{r['model']} ({r['graph']}): {r['patches']} patches ({thesis}"
           f"{THESIS['points_per_patch']} points per patch, {THESIS['optimisation']})")
-    print(f"  planned: {r['patches_fully_planned']} fully, refused paths "
+    print(f"  patches in planning order {r['order']}; planned: "
+          f"{r['patches_fully_planned']} fully, refused paths "
           f"{r['refused_paths'] or 'none'}; blades {r['blades']}")
     print(f"  export (sculpt.urscript re-verification): {r['patches_exported']} of "
           f"{len(r['export'])} patches in the program; "
@@ -117,14 +133,20 @@ def print_model(r: dict) -> None:
           f"{np.round(r['path_spacing_mm'], 1).tolist()} mm): height "
           f"{np.round(r['scallop_mm'], 2).tolist()} mm, RMS "
           f"{np.round(r['scallop_rms_mm'], 2).tolist()} mm per patch")
-    print(f"  planning per patch {np.round(r['plan_s_per_patch'], 0).tolist()} s")
+    print(f"  planning per patch {np.round(r['plan_s_per_patch'], 0).tolist()} s (the kept "
+          f"plans); with every fallback attempt "
+          f"{np.round(r['planner_s_per_patch'], 0).tolist()} s, "
+          f"{sum(r['planner_s_per_patch']) / 60:.1f} min in all")
+    print(f"  wall time per node (>= 1 s): {r['node_s']}; load average {r['load_avg']}")
+    for k, fb in enumerate(r["fallbacks"]):
+        print(f"  planner attempts, patch {r['order'][k]}: " + "; ".join(fb))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
     ap.add_argument("--stride", type=int, default=None,
-                    help="default: 1 for relief and bust, the graph's own for the thesis models")
+                    help="default: each graph's own (plan_stride, with its plan_max_samples cap)")
     ap.add_argument("--max-samples", type=int, default=None,
                     help="per patch sample cap (default: each graph's)")
     ap.add_argument("--voxel", type=float, default=None, help="carved-preview voxel, metres")

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MeshDistance", "DistanceGrid", "obstacle_meshes", "obstacle_grid", "QueryTimer",
+__all__ = ["MeshDistance", "PrismDistance", "exact_mesh_distance", "DistanceGrid",
+           "obstacle_meshes", "obstacle_grid", "QueryTimer",
            "exact_for_margin", "EXACT_MARGIN",
            "mesh_grid", "shared_mesh_distance", "shared_mesh_grid"]
 
@@ -114,6 +115,134 @@ class MeshDistance:
         else:
             d = dist
         return d, g
+
+
+class PrismDistance(MeshDistance):
+    """Exact signed distance to a right prism over a convex polygon, in closed form (float64):
+    the same solid as its mesh, without open3d's closest-point and ray-casting queries. The
+    cell's static obstacles are such prisms (the table slab: a box; the turntable drum: a
+    48-gon cylinder), and their distances are queried for every collision sphere and tool
+    point near them in every planner evaluation and export check. Build it with
+    :func:`exact_mesh_distance`, which checks that the mesh is this prism.
+
+    The prism is polygon x [zlo, zhi] in the frame (e1, e2, axis); with d2 the polygon's
+    signed 2D distance and dz the slab's, d = max(d2, dz) inside and
+    sqrt(max(d2, 0)^2 + max(dz, 0)^2) outside (the distance to a product of convex sets)."""
+
+    def __init__(self, vertices, faces, frame: np.ndarray, polygon: np.ndarray, zlo: float,
+                 zhi: float, timer: QueryTimer | None = None) -> None:
+        super().__init__(vertices, faces, signed=True, timer=timer)
+        self.frame = np.asarray(frame, float)        # rows e1, e2, axis
+        self.polygon = np.asarray(polygon, float)    # (E, 2), counter-clockwise
+        self.zlo, self.zhi = float(zlo), float(zhi)
+        self._c = self.polygon.mean(0)
+        p = self._p = self.polygon - self._c
+        e = self._edge = np.roll(p, -1, axis=0) - p
+        self._len2 = (e ** 2).sum(1)
+        self._nrm = np.column_stack([e[:, 1], -e[:, 0]]) / np.sqrt(self._len2)[:, None]
+        self._pn = (p * self._nrm).sum(1)
+        self._pe = (p * e).sum(1)
+        self._p2 = (p ** 2).sum(1)
+
+    def _polygon_distance(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance (n,) and unit gradient (n, 2) of 2D points to the polygon. The
+        nearest edge comes from (n, E) matrix products (squared distances expanded about the
+        polygon's centroid); its distance and direction are then computed directly."""
+        p, e, nrm, len2 = self._p, self._edge, self._nrm, self._len2
+        u = u - self._c
+        s = u @ nrm.T - self._pn                                # signed line distances
+        inside = (s <= 0).all(1)
+        d = np.empty(len(u))
+        g = np.empty((len(u), 2))
+        if inside.any():
+            j = np.argmax(s[inside], axis=1)
+            d[inside] = s[inside, j]
+            g[inside] = nrm[j]
+        out = np.flatnonzero(~inside)
+        if len(out):
+            uo = u[out]
+            ue = uo @ e.T - self._pe                            # (u - p_j) . e_j
+            t = np.clip(ue / len2, 0.0, 1.0)
+            rr = (uo ** 2).sum(1)[:, None] - 2 * uo @ p.T + self._p2
+            j = np.argmin(rr - 2 * t * ue + t ** 2 * len2, axis=1)
+            diff = uo - p[j] - t[np.arange(len(j)), j, None] * e[j]
+            dist = np.sqrt((diff ** 2).sum(1))
+            d[out] = dist
+            g[out] = diff / np.maximum(dist, 1e-300)[:, None]
+        return d, g
+
+    def _exact(self, xf):
+        xf = np.asarray(xf, float)
+        d = np.empty(len(xf))
+        g = np.empty((len(xf), 3))
+        for s0 in range(0, len(xf), 8192):
+            sl = slice(s0, s0 + 8192)
+            loc = xf[sl] @ self.frame.T
+            d2, g2 = self._polygon_distance(loc[:, :2])
+            h = loc[:, 2]
+            below, above = self.zlo - h, h - self.zhi
+            dz = np.maximum(below, above)
+            gz = np.where(below > above, -1.0, 1.0)
+            gl = np.zeros((len(loc), 3))
+            ins = (d2 <= 0) & (dz <= 0)
+            side = ins & (d2 > dz)
+            gl[side, :2] = g2[side]
+            cap = ins & ~side
+            gl[cap, 2] = gz[cap]
+            dd = np.where(ins, np.maximum(d2, dz), 0.0)
+            o = ~ins
+            a, b = np.maximum(d2[o], 0.0), np.maximum(dz[o], 0.0)
+            r = np.hypot(a, b)
+            dd[o] = r
+            go = np.zeros((int(o.sum()), 3))
+            go[:, :2] = g2[o] * a[:, None]
+            go[:, 2] = gz[o] * b
+            go /= np.maximum(r, 1e-300)[:, None]
+            gl[o] = go
+            d[sl] = dd
+            g[sl] = gl @ self.frame
+        return d, g
+
+    def inside(self, x: np.ndarray) -> np.ndarray:
+        xf = np.asarray(x, float).reshape(-1, 3)
+        return (self._exact(xf)[0] < 0).reshape(np.shape(x)[:-1])
+
+
+def exact_mesh_distance(vertices, faces, tol: float = 1e-9) -> MeshDistance:
+    """The signed distance of a watertight mesh: a :class:`PrismDistance` (closed form) when
+    the mesh is a right prism over a convex polygon (every face normal along one axis or
+    perpendicular to it, every vertex on one of the two cap planes, the mesh's volume the
+    prism's), else the open3d :class:`MeshDistance`."""
+    import trimesh
+    from scipy.spatial import ConvexHull
+
+    V = np.asarray(vertices, float)
+    F = np.asarray(faces, np.int64)
+    tm = trimesh.Trimesh(V, F, process=False)
+    fallback = MeshDistance(V, F, signed=True)
+    if not (tm.is_watertight and tm.is_convex):
+        return fallback
+    nrm = tm.face_normals
+    scale = float(np.ptp(V, axis=0).max()) or 1.0
+    for a in nrm[np.unique(np.round(nrm, 9), axis=0, return_index=True)[1]]:
+        c = np.abs(nrm @ a)
+        if not np.all((c < 1e-9) | (c > 1 - 1e-9)):
+            continue
+        e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        frame = np.vstack([e1, np.cross(a, e1), a])
+        loc = V @ frame.T
+        zlo, zhi = loc[:, 2].min(), loc[:, 2].max()
+        if not np.all(np.minimum(np.abs(loc[:, 2] - zlo), np.abs(loc[:, 2] - zhi))
+                      < tol * scale):
+            continue
+        hull = ConvexHull(loc[:, :2])
+        # a convex mesh with every vertex on the two cap planes is the hull of its caps,
+        # inside the prism (2D hull) x [zlo, zhi]: the same solid exactly when the volumes agree
+        if abs(hull.volume * (zhi - zlo) - abs(tm.volume)) > 1e-7 * abs(tm.volume):
+            continue
+        return PrismDistance(V, F, frame, loc[hull.vertices, :2], zlo, zhi)  # CCW (scipy)
+    return fallback
 
 
 class DistanceGrid:
@@ -333,7 +462,7 @@ def obstacle_grid(robot, spacing: float = 0.02, bounds=None, timer: QueryTimer |
     vals = np.full(len(X), np.inf)
     mds = []
     for m in meshes:
-        md = MeshDistance(m.vertices, m.faces, signed=True)
+        md = exact_mesh_distance(m.vertices, m.faces)
         d, _ = md.query(X)
         vals = np.minimum(vals, d)
         mds.append(md)

@@ -503,6 +503,9 @@ def _plan_report(res, title="plan") -> Report:
                              f"{e['recovered']}, failed {e['failed']} ({e['seconds']:.1f} s)"
                              for e in r["fallbacks"]]
         figs["recovered_paths"] = sorted({p for e in r["fallbacks"][1:] for p in e["recovered"]})
+        # the planner's whole time on this patch: the first plan and every fallback attempt,
+        # also those whose plan was not kept (time_total counts the kept plans only), s
+        figs["time_with_fallbacks"] = float(sum(e["seconds"] for e in r["fallbacks"]))
     checks = {
         "all_samples_safe": {"passed": bool(res.trajectory.safe.all()),
                              "unsafe": r["unsafe_samples"][:50]},

@@ -986,20 +986,27 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         # the export's checks, moves between the samples included: planned safe = exportable
         mv_ok, mv_reasons = move_check(pr, X, extra_obstacles)
         fin["moves_ok"], fin["move_reasons"] = mv_ok, mv_reasons
+        sample_ok = fin["ok"]
         fin["ok"] = fin["ok"] & mv_ok
         bad_paths = sorted({int(p) for p in pr.path_id[~fin["ok"]] if p >= 0})
+        # paths failing at a sample itself (not only in a move between safe samples)
+        hard_paths = sorted({int(p) for p in pr.path_id[~sample_ok] if p >= 0})
         bad_free = np.flatnonzero(~fin["ok"] & (pr.path_id < 0))
         into = {}  # path -> its unsafe free-transition samples
         for i in bad_free:
             for p in transition_paths(pr.path_id, [i]):
                 into.setdefault(p, []).append(int(i))
-        if len(bad_free) and st.replan and attempt == 0:
-            # a free move collides (at or between samples): plan the transitions with samples
-            # twice as dense and half the sagitta (the optimiser sees only the samples)
+        moves_only = bool((sample_ok & ~mv_ok).any())
+        if (len(bad_free) or moves_only) and st.replan and attempt == 0:
+            # a free move collides (at or between samples), or a move between two safe samples
+            # does (the optimiser sees only the samples: the tool can pass through a thin
+            # obstacle between two of them): plan the transitions with samples twice as dense
+            # and half the sagitta; only the paths failing at a sample itself are left out
             st = dataclasses.replace(st, free_joint_step=st.free_joint_step / 2,
                                      delta_free=st.delta_free / 2, n_free=2 * st.n_free,
                                      interp_tol_free=st.interp_tol_free / 2)
             report.setdefault("denser_free_transitions", []).append(st.free_joint_step)
+            bad_paths = hard_paths
             if not bad_paths:
                 continue
         elif len(bad_free) and st.replan and attempt < 2:
@@ -1148,7 +1155,9 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     """Plan one patch; toolpaths that cannot be made safe are planned again on their own with
     the fallbacks in order (another turntable angle, the loop re-oriented by +-reorient_tol
     about its facing axis, the other blade, the patch split: each failing path alone, then in
-    halves) before they are refused. Returns (results: the first plan and every safe recovery
+    halves) before they are refused; an attempt whose plan leaves some of its paths unsafe is
+    planned once more with the paths it made safe (only safe plans are kept). Returns
+    (results: the first plan and every safe recovery
     plan, log: one entry per attempt {fallback, paths, recovered, failed, seconds},
     refused: {path id: reason})."""
     st = settings or PlanSettings()
@@ -1186,6 +1195,16 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         failed = _failed_paths(r)
         tried = sorted(int(p) for p in np.unique(sub.path_id))
         ok = [p for p in tried if p not in failed]
+        if ok and not r.trajectory.safe.all():
+            # only safe plans are kept: the paths this attempt made safe are planned again
+            # with its settings without the failing ones (as the first plan's), instead of
+            # dropping them with the failing paths
+            again = plan(robot, _only_paths(sub, ok), target, workpiece, s_st,
+                         obstacles=obstacles, ctx=ctx)
+            if again.trajectory.safe.all():
+                r = again
+                failed = sorted(set(failed) | set(_failed_paths(again)))
+                ok = [p for p in tried if p not in failed]
         entry = {"fallback": name, "paths": tried, "recovered": ok, "failed": failed,
                  "seconds": time.perf_counter() - t1}
         log.append(entry)

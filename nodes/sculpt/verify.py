@@ -54,7 +54,7 @@ import numpy as np
 
 from fabflow.nodes.errors import KernelError
 
-from .distance import MeshDistance, obstacle_meshes
+from .distance import exact_mesh_distance, obstacle_meshes
 from .kinematics import rot_axis
 from .types import Trajectory
 
@@ -170,8 +170,9 @@ class _Dist:
     mesh's bounding box get the box distance (a lower bound, enough above every margin)."""
 
     def __init__(self, meshes, cutoff: float) -> None:
-        self.md = [MeshDistance(np.asarray(m.vertices, float), np.asarray(m.faces, np.int64),
-                                signed=True) for m in meshes]
+        # prisms (the table, the drum) in closed form, other meshes by open3d: both exact
+        self.md = [exact_mesh_distance(np.asarray(m.vertices, float),
+                                       np.asarray(m.faces, np.int64)) for m in meshes]
         self.cutoff = cutoff
 
     def __call__(self, x: np.ndarray) -> np.ndarray:

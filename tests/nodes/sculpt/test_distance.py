@@ -91,3 +91,39 @@ def test_obstacle_grid_exact_near_the_limit():
     # a wider margin widens the band, a narrower one keeps the grid as it is
     assert exact_for_margin(g, rb, 0.01) is g
     assert exact_for_margin(g, rb, 0.04).exact_below > g.exact_below
+
+
+def test_prism_distance_is_the_meshs_exact_distance():
+    """The cell's table (a box) and drum (a 48-gon cylinder) and a tilted 7-gon prism get the
+    closed-form prism distance: exact against the box's analytic SDF, within open3d's float32
+    accuracy of its mesh distance elsewhere (points near the surface included), the same
+    inside/outside, and x - d g on the surface (g: the direction from the closest point); a
+    non-prism (a sphere) keeps the open3d distance."""
+    from fabflow.nodes.sculpt.distance import PrismDistance, exact_mesh_distance, obstacle_meshes
+    from fabflow.nodes.sculpt.robot import make_robot
+    from fabflow.nodes.sculpt.tool import make_loop_tool
+
+    table, drum = obstacle_meshes(make_robot(make_loop_tool()))
+    tilted = trimesh.creation.cylinder(radius=0.1, height=0.05, sections=7)
+    tilted.apply_transform(trimesh.transformations.rotation_matrix(0.7, [1, 2, 3]))
+    rng = np.random.default_rng(3)
+    for m in (table, drum, tilted):
+        pd = exact_mesh_distance(m.vertices, m.faces)
+        assert isinstance(pd, PrismDistance)
+        x = m.bounds[0] - 0.1 + rng.uniform(0, 1, (20000, 3)) * (np.ptp(m.bounds, 0) + 0.2)
+        x = np.vstack([x, m.sample(3000, seed=4) + rng.normal(0, 1e-3, (3000, 3))])
+        d, g = pd.query(x)
+        ref, _ = MeshDistance(m.vertices, m.faces, signed=True).query(x)
+        # open3d works in float32: about 1e-7 relative to the coordinates (up to 1.3 m here)
+        np.testing.assert_allclose(d, ref, atol=5e-5)
+        np.testing.assert_array_equal(pd.inside(x), d < 0)
+        np.testing.assert_allclose(np.linalg.norm(g, axis=1), 1.0, atol=1e-9)
+        on = x - d[:, None] * g
+        assert np.abs(pd.query(on)[0]).max() < 1e-9
+        if m is table:
+            c, h = m.bounds.mean(0), 0.5 * np.ptp(m.bounds, 0)
+            q = np.abs(x - c) - h
+            sdf = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(1), 0)
+            np.testing.assert_allclose(d, sdf, atol=1e-12)
+    s = trimesh.creation.icosphere(2, radius=0.1)
+    assert not isinstance(exact_mesh_distance(s.vertices, s.faces), PrismDistance)

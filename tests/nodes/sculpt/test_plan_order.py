@@ -122,3 +122,38 @@ def test_carvable_figures_count_only_the_surface_the_patches_cover():
     want = np.sqrt(np.mean(d_ct[inside] ** 2))
     assert f["carvable_rms"] == pytest.approx(want)
     assert f["carvable_undercut_share"] == pytest.approx(np.mean(d_ct[inside] > 0.001))
+
+
+def test_a_fallback_keeps_the_paths_it_made_safe(monkeypatch):
+    """A fallback attempt whose plan leaves one of its paths unsafe is planned once more with
+    the paths it did make safe, and those are recovered by that fallback (not dropped with the
+    failing path and tried again by the later fallbacks). A stand-in planner: under the default
+    settings a plan that holds path 2 leaves paths 1 and 2 unsafe; with the turntable search
+    from the other side (the first fallback) only path 2; path 2 is never safe."""
+    calls = []
+
+    def fake_plan(robot, poses, target, workpiece=None, settings=None, extra_obstacles=None,
+                  obstacles=None, ctx=None):
+        pids = sorted({int(p) for p in poses.path_id})
+        calls.append((pids, float(settings.turntable_angle)))
+        bad = set()
+        if 2 in pids:
+            bad = {2} if settings.turntable_angle != 0.0 else {1, 2}
+        pid = np.array([-1] + [p for p in pids for _ in range(2)] + [-1])
+        safe = ~np.isin(pid, sorted(bad))
+        tr = Trajectory(np.zeros((len(pid), 7)), np.where(pid < 0, 0, 2), pid,
+                        np.arange(len(pid), dtype=float), safe, {})
+        return types.SimpleNamespace(trajectory=tr, report={"unreachable": {}, "excluded": {}})
+
+    monkeypatch.setattr(P, "plan", fake_plan)
+    tp = ToolPoses(np.zeros((6, 3)), np.repeat(np.eye(3)[None], 6, 0),
+                   np.repeat([0, 1, 2], 2), np.zeros(6, int))
+    rs, log, refused = P.plan_patch(None, tp, None, settings=P.PlanSettings())
+    by = {e["fallback"]: e for e in log}
+    assert by["none"]["failed"] == [1, 2]
+    assert by["turntable 180"]["recovered"] == [1] and by["turntable 180"]["failed"] == [2]
+    # the turntable attempt planned [1, 2], then [1] alone with the same settings
+    assert ([1, 2], np.pi) in calls and ([1], np.pi) in calls
+    assert list(refused) == [2]
+    assert [sorted({int(p) for p in r.trajectory.path_id if p >= 0}) for r in rs] == [[0], [1]]
+    assert all(r.trajectory.safe.all() for r in rs)
