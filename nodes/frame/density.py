@@ -193,6 +193,15 @@ class DensityTarget:
         return self._rho(np.asarray(P, float))[0]
 
     def _rho(self, P: np.ndarray):
+        # IPOPT asks for the objective and then its gradient at the same design: the kernel
+        # pairs of the last positions are kept (one neighbour search per design, not two)
+        key = P.tobytes()
+        if key != getattr(self, "_last_key", None):
+            self._last = self._rho_pairs(P)
+            self._last_key = key
+        return self._last
+
+    def _rho_pairs(self, P: np.ndarray):
         from scipy.spatial import cKDTree
 
         A, B = P[self.ends[:, 0]], P[self.ends[:, 1]]

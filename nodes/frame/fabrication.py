@@ -141,6 +141,27 @@ def _clamp01(t):
 def segment_distance(P1, Q1, P2, Q2):
     """Distance between segments P1Q1 and P2Q2 (rows), complex-safe (clamping decided on real
     parts, the envelope theorem makes the derivative correct almost everywhere)."""
+    return _norm(segment_closest(P1, Q1, P2, Q2)[0])
+
+
+def segment_distance_grad(P1, Q1, P2, Q2):
+    """(dist (m,), grad (m, 4, 3)): the distance of :func:`segment_distance` and its gradient
+    wrt (P1, Q1, P2, Q2), in closed form: with the closest points P1 + s d1 and P2 + t d2 and
+    u = D/|D| their unit offset, ∂|D|/∂(P1, Q1, P2, Q2) = ((1 − s) u, s u, −(1 − t) u, −t u)
+    (envelope theorem: s, t minimize the distance, so their own change does not count).
+    Equal to the complex-step derivative of segment_distance to round-off, one real pass
+    instead of twelve complex ones."""
+    D, s, t = segment_closest(P1, Q1, P2, Q2)
+    dist = _norm(D)
+    u = D / np.maximum(dist, 1e-300)[:, None]
+    s, t = s[:, None], t[:, None]
+    return dist, np.stack([(1 - s) * u, s * u, -(1 - t) * u, -t * u], axis=1)
+
+
+def segment_closest(P1, Q1, P2, Q2):
+    """(D, s, t): the offset D = (P1 + s d1) − (P2 + t d2) between the closest points of
+    segments P1Q1 and P2Q2 (rows; d = Q − P) and their parameters s, t ∈ [0, 1];
+    complex-safe as :func:`segment_distance`."""
     d1, d2, r = Q1 - P1, Q2 - P2, P1 - P2
     a, e = _dot(d1, d1), _dot(d2, d2)
     b, c, f = _dot(d1, d2), _dot(d1, r), _dot(d2, r)
@@ -155,7 +176,7 @@ def segment_distance(P1, Q1, P2, Q2):
     s = _where(tr < 0, s_lo, _where(tr > 1, s_hi, s))
     t = _where(tr < 0, 0 * t, _where(tr > 1, 0 * t + 1, t))
     D = P1 + d1 * s[..., None] - (P2 + d2 * t[..., None])
-    return _norm(D)
+    return D, s, t
 
 
 # ---------------------------------------------------------------------------------------------

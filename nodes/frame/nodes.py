@@ -155,7 +155,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=6)
+@node("frame.optimize", version=7)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
@@ -184,6 +184,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              vanishing: bool = True,
              whole_target: Annotated[float, Range(0.0, None)] = 0.0,
              interface_tol: Annotated[float, Range(0.0, None)] = 0.01,
+             crossing_near: Annotated[float, Range(0.0, None)] = 0.01,
              max_iter: Annotated[int, Range(1, None)] = 150,
              tol: Annotated[float, Range(0.0, None)] = 1e-6,
              outer_iterations: Annotated[int, Range(1, 20)] = 1,
@@ -244,6 +245,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
         the cut nodes' displacements with stays below this fraction of the largest interface
         force (0: off; frozen interface forces alone let the reassembled structure's collapse
         load fall)
+    crossing_near: crossing candidates whose initial gap is below 2√3·min(move_limit, this)
+        (m) get a row each, the farther ones share one KS row (cheap with large move limits)
     max_iter: IPOPT iteration limit
     tol: IPOPT convergence tolerance
     outer_iterations: IPOPT runs, recomputing the target tangent planes in between
@@ -271,7 +274,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                    global_buckling=global_buckling, stress_screen=stress_screen,
                    load_factor=load_factor, keep_collapse=keep_collapse,
                    vanishing=vanishing, whole_target=whole_target,
-                   interface_tol=interface_tol,
+                   interface_tol=interface_tol, crossing_near=crossing_near,
                    max_iter=int(max_iter), tol=tol,
                    outer_iterations=int(outer_iterations), fab=prm)
     field = None if art_field is None else np.asarray(art_field.values, float)

@@ -41,7 +41,16 @@ so that with a generous move limit the nodes slide along the target surface.
 
 Constraints: all rows of :class:`fabrication.FabConstraints` (same code as ``frame.check``;
 crossing candidates are every pair that could come within reach inside the move limit, the reach
-box centres are fixed at the initial frame), and the stress bounds ``|σ| ≤ σ_y`` and buckling
+box centres are fixed at the initial frame). A candidate pair whose initial gap (distance less
+the clearance) is at least 2√3·min(move_limit, ``crossing_near``) gets no row of its own: all
+such far pairs share ONE Kreisselmeier-Steinhauser row ``KS_ρ(1 − dist/clear) ≤ 0`` (KS ≥ max,
+so no far pair can cross either; its gradient in closed form,
+:func:`fabrication.segment_distance_grad`). With a 5 cm move limit the letter wall had 70,602
+crossing rows, 94 % of them more than 3.5 cm from touching, and IPOPT's sparse factorization of
+that KKT system took ~60 s per iteration; with the KS row IPOPT's own work is ~0.2 s and a
+whole iteration (analysis, adjoints, density term) ~1 s. With move_limit ≤
+crossing_near (the 1 cm default) every candidate keeps its own row, as before. Then the stress
+bounds ``|σ| ≤ σ_y`` and buckling
 ``(−σ − σ_cr(l))/σ_y ≤ 0`` (σ the linearized axial stress, σ_cr with K = 1.2 and I at a_max).
 Stress rows: exact per-bar rows ``−1 ≤ σ/σ_y ≤ 1`` and ``(−σ − σ_cr)/σ_y ≤ 0`` for the bars whose
 initial ratio (yield or buckling) is at least ``stress_screen``, plus ONE Kreisselmeier-
@@ -102,6 +111,8 @@ from .fabrication import (
     complex_step_jacobian,
     crossing_pairs,
     reach_bounds,
+    segment_distance,
+    segment_distance_grad,
 )
 from .strength import coloured
 from .types import STRAIGHT, Frame
@@ -147,6 +158,8 @@ class OptParams:
     keep_collapse: bool = False  # ... and at least at the initial collapse factor (+ margin)
     collapse_margin: float = 0.02
     interface_tol: float = 0.01  # |S Δu_cut| ≤ this × the largest interface force
+    crossing_near: float = 0.01  # m: pairs with initial gap < 2√3·min(move_limit, this) get
+    # their own crossing row, the farther candidates one KS row
     max_iter: int = 150
     tol: float = 1e-6
     outer_iterations: int = 1
@@ -333,7 +346,7 @@ class FrameProblem:
         reach_lo, reach_hi = self._init_fabrication_rows()
         sol0 = self._init_objective(target, art_field)
         self._init_bounds(reach_lo, reach_hi)
-        self.m_fab = self.fab.m
+        self.m_fab = self.fab.m + self.m_xks
         self.nb = frame.n_bars
         cl, cu = self._init_stress_rows(sol0)
         cl, cu = self._init_interface_rows(sol0, cl, cu)
@@ -368,15 +381,65 @@ class FrameProblem:
         self.h = float(np.mean(frame.lengths()))
 
     def _init_fabrication_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """The fabrication rows (shared implementation); returns the reach box as node bounds."""
+        """The fabrication rows (shared implementation) and the far crossing pairs' KS row;
+        returns the reach box as node bounds."""
         frame, prm = self.frame, self.prm
         margin = 2 * np.sqrt(3) * self.s_p
         pairs = crossing_pairs(frame, self.P0, margin=margin, factor=prm.fab.crossing_factor)
+        near = 2 * np.sqrt(3) * min(self.s_p, float(prm.crossing_near))
+        far = np.zeros(len(pairs), bool)
+        if near < margin and len(pairs):
+            b, p, q = frame.bars, pairs[:, 0], pairs[:, 1]
+            gap = (segment_distance(self.P0[b[p, 0]], self.P0[b[p, 1]], self.P0[b[q, 0]],
+                                    self.P0[b[q, 1]])
+                   - prm.fab.crossing_factor * (frame.diameter[p] + frame.diameter[q]))
+            far = gap >= near
+        self._init_far_crossings(pairs[far])
         # the reach rows are linear in p: the optimizer imposes them as the equivalent variable
         # bounds (reach_bounds, same centres and box) instead of 6k constraint rows
-        self.fab = FabConstraints(frame, prm.fab, pairs=pairs,
+        self.fab = FabConstraints(frame, prm.fab, pairs=pairs[~far],
                                   include=tuple(n for n in FAB_BLOCKS if n != "reach"))
         return reach_bounds(frame, prm.fab)
+
+    def _init_far_crossings(self, pairs: np.ndarray) -> None:
+        """The far crossing pairs (m, 2) bar ids: their end nodes (m, 4), clearances, and the
+        KS row's sparsity (the coordinates of every node they touch) and bound."""
+        frame = self.frame
+        self.m_xks = int(len(pairs) > 0)
+        self.xks_pts = np.c_[frame.bars[pairs[:, 0]], frame.bars[pairs[:, 1]]].astype(np.int64)
+        self.xks_clear = self.prm.fab.crossing_factor * (frame.diameter[pairs[:, 0]]
+                                                         + frame.diameter[pairs[:, 1]])
+        nodes = np.unique(self.xks_pts)
+        self.xks_cols = (3 * nodes[:, None] + np.arange(3)).reshape(-1)
+        self.xks_rho = float(self.prm.ks_rho)
+        if self.m_xks:
+            # every far pair is at least `near` from touching (g⁰ ≤ g⁰_max < 0); KS exceeds the
+            # max by at most log(m)/ρ, so with ρ ≥ 2 log(m)/|g⁰_max| the start has KS ≤ g⁰_max/2
+            g0 = 1.0 - segment_distance(*np.moveaxis(self.P0[self.xks_pts], 1, 0)) / self.xks_clear
+            self.xks_rho = max(self.xks_rho, 2 * np.log(len(g0)) / max(-g0.max(), 1e-12))
+
+    def _xks(self, P: np.ndarray, grad: bool = True):
+        """KS over the far pairs' crossing rows 1 − dist/clear: (ks, gradient wrt the
+        coordinates xks_cols (scaled by the move limit) or None, the rows)."""
+        X = P[self.xks_pts]
+        if grad:
+            d, D = segment_distance_grad(X[:, 0], X[:, 1], X[:, 2], X[:, 3])
+        else:
+            d, D = segment_distance(X[:, 0], X[:, 1], X[:, 2], X[:, 3]), None
+        g = 1.0 - d / self.xks_clear
+        rho = self.xks_rho
+        gm = g.max()
+        e = np.exp(rho * (g - gm))
+        ks = gm + np.log(e.sum()) / rho
+        if not grad:
+            return ks, None, g
+        w = -(e / e.sum()) / self.xks_clear  # dKS/d dist per pair
+        G = np.zeros(3 * self.k)
+        for c in range(4):
+            for a in range(3):
+                G += np.bincount(3 * self.xks_pts[:, c] + a, weights=w * D[:, c, a],
+                                 minlength=3 * self.k)
+        return ks, G[self.xks_cols] * self.s_p, g
 
     def _init_objective(self, target, art_field):
         """Start point, reference volume and compliance, regularity terms, target planes and
@@ -560,6 +623,9 @@ class FrameProblem:
         """Sparse fabrication rows, dense stress and interface rows, sparse surface rows."""
         n = self.n = 3 * self.k + self.ns
         fr, fcol = self.fab.structure
+        if self.m_xks:
+            fr = np.r_[fr, np.full(len(self.xks_cols), self.fab.m)]
+            fcol = np.r_[fcol, self.xks_cols]
         md = self.m_stress + self.m_iface
         if md:
             sr = np.repeat(np.arange(self.m_fab, self.m_fab + md), n)
@@ -1012,6 +1078,8 @@ class FrameProblem:
     def constraints(self, z):
         st = self._solve(z)
         g = self.fab.evaluate(st["P"])
+        if self.m_xks:
+            g = np.r_[g, self._xks(st["P"], grad=False)[0]]
         if self.prm.stress:
             g = np.r_[g, self._stress_rows(z)]
         if self.m_iface:
@@ -1029,6 +1097,8 @@ class FrameProblem:
         st = self._solve(z)
         jf = self.fab.jacobian(st["P"]) * self.s_p
         parts = [jf]
+        if self.m_xks:
+            parts.append(self._xks(st["P"])[1])
         if self.prm.stress:
             parts.append(self.stress_jacobian(z).reshape(-1))
         if self.m_iface:

@@ -222,8 +222,8 @@ def test_density_target_gathers_straight_bars_into_a_stroke():
     """The small real version of the letter walls: a 0.48 m wall grid (4 continuous bars, 19
     straight bars 8 cm apart per gap) and a vertical stroke 10 cm wide in its middle. The
     density mode pulls straight bars sideways along the continuous bars into the stroke
-    (measured contrast 1.34, Pearson 0.65 after 40 iterations; the initial frame: 1.0 and 0);
-    the frame stays fabricable and strong."""
+    (measured contrast 1.32, Pearson 0.62 after 30 iterations, with the far crossing pairs in
+    one KS row; the initial frame: 1.0 and 0); the frame stays fabricable and strong."""
     from fabflow.nodes.frame.collapse import collapse_load
     from fabflow.nodes.frame.fabrication import FabParams, check_report
     from fabflow.nodes.frame.optimize import OptParams, optimize_frame

@@ -100,6 +100,56 @@ def test_constraint_jacobian_and_stress_sensitivities(small):
     assert np.abs(J[st] - fd[st]).max() < 1e-6 * np.abs(fd[st]).max()
 
 
+def test_segment_distance_gradient_in_closed_form():
+    from fabflow.nodes.frame.fabrication import (
+        complex_step_jacobian,
+        segment_distance,
+        segment_distance_grad,
+    )
+
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(400, 4, 3))
+    X[:100, 3] = X[:100, 2] + 0.7 * (X[:100, 1] - X[:100, 0])  # parallel pairs: clamped ends
+    d, G = segment_distance_grad(*np.moveaxis(X, 1, 0))
+    assert np.array_equal(d, segment_distance(*np.moveaxis(X, 1, 0)))
+    Gc = complex_step_jacobian(lambda Y: segment_distance(*np.moveaxis(Y, 1, 0)), X)
+    assert np.abs(G - Gc).max() < 1e-12
+
+
+def test_far_crossing_pairs_share_one_ks_row(small):
+    """With a move limit above crossing_near, candidate pairs farther than 2√3·crossing_near
+    from touching get one KS row instead of a row each (the letter walls' 70,602 crossing rows
+    made IPOPT's factorization ~60 s per iteration); the KS row bounds every far pair (KS ≥ max)
+    and its closed-form gradient matches finite differences. At move_limit ≤ crossing_near
+    every candidate keeps its own row, as before."""
+    from fabflow.nodes.frame.fabrication import crossing_pairs, segment_distance
+
+    prm = OptParams(move_limit=0.05, stress=False, crossing_near=0.01)
+    pr = FrameProblem(small, prm)
+    allp = crossing_pairs(small, margin=2 * np.sqrt(3) * 0.05)
+    n_near = pr.fab.slices["crossing"].stop - pr.fab.slices["crossing"].start
+    assert pr.m_xks == 1 and n_near > 0 and n_near + len(pr.xks_pts) == len(allp)
+    assert pr.m_fab == pr.fab.m + 1 and pr.cu[pr.fab.m] == 0.0
+    z = _random_design(pr, 5)
+    g = pr.constraints(z)
+    P, _ = pr.design(z)
+    X = P[pr.xks_pts]
+    rows = 1.0 - segment_distance(*np.moveaxis(X, 1, 0)) / pr.xks_clear
+    assert rows.max() <= g[pr.fab.m] <= rows.max() + np.log(len(rows)) / pr.xks_rho
+    assert g[pr.fab.m] < 0  # no far pair comes near at a random design inside 0.3 x the limit
+    r, c = pr.jacobianstructure()
+    J = np.zeros((pr.m, pr.n))
+    J[r, c] = pr.jacobian(z)
+    fd = _fd(pr.constraints, z, 1e-6)
+    fab = slice(0, pr.m_fab)
+    assert np.abs(fd[pr.fab.m]).max() > 0.1  # the KS row does depend on the design
+    assert np.abs(J[fab] - fd[fab]).max() < 1e-6 * np.abs(fd[fab]).max()
+    # the same frame at the default 1 cm move limit: every candidate its own row
+    p1 = FrameProblem(small, OptParams(move_limit=0.01, stress=False))
+    assert p1.m_xks == 0 and p1.fab.m == pr.fab.m - n_near + len(
+        crossing_pairs(small, margin=2 * np.sqrt(3) * 0.01))
+
+
 def test_stress_rows_match_analysis(small):
     from fabflow.nodes.frame.analysis import analyze
 
