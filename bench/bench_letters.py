@@ -8,8 +8,9 @@ member and global buckling, the thesis's axial one) before -> after, beside the 
 
     python -m bench.bench_letters [--letters S I] [--pictures docs/img]
 
-``--pictures DIR`` also writes the front views ``frameform_wall_letter_<L>.png`` (initial and
-optimized frame side by side, bars over the faint letter) that the README shows.
+``--pictures DIR`` also writes the front views ``frameform_wall_letter_<L>.png`` (the initial
+frame over the letter, the optimized frame alone, and the density ratio map) that the README
+shows.
 """
 
 from __future__ import annotations
@@ -51,35 +52,54 @@ def run_letter(letter: str) -> tuple[dict, float]:
 
 
 def front_png(out: dict, path: Path, title: str) -> Path:
-    """Initial and optimized frame seen from the front (the wall's best-fit plane), straight
-    bars dark red, continuous bars grey, over the letter in light grey."""
+    """The wall seen from the front (its best-fit plane), three panels: the initial frame over
+    the letter (light grey), the optimized frame alone (straight bars dark red, continuous bars
+    grey), and the straight-bar density optimized / initial (frame.letter_density's ratio, blue
+    below 1, red above) with the letter's outline (texture 0.5) as a thin line: the letter must
+    show in the last two panels without the texture behind them."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
+    from matplotlib.colors import TwoSlopeNorm
     from matplotlib.figure import Figure
 
     fld = out["letter_field"]
     V, F = np.asarray(fld.mesh.vertices, float), np.asarray(fld.mesh.faces)
     u, v, _ = projection_frame(V, F, "fit")
     uv = np.c_[V @ u, V @ v]
-    fig = Figure(figsize=(11, 5.6), dpi=110)
+    fig = Figure(figsize=(15, 5.6), dpi=100)
     FigureCanvasAgg(fig)
     frames = (out["initial"][0], out["optimized"][0])
-    for k, (fr, name) in enumerate(zip(frames, ("initial", "optimized"), strict=True)):
-        ax = fig.add_subplot(1, 2, k + 1)
-        ax.tripcolor(uv[:, 0], uv[:, 1], F, fld.values, cmap="Greys", vmin=0, vmax=3.5,
-                     shading="gouraud", rasterized=True)
+
+    def frame_lines(ax, fr):
         P = np.asarray(fr.nodes, float)
         puv = np.c_[P @ u, P @ v]
         st = np.asarray(fr.straight, bool)
         segs = puv[np.asarray(fr.bars)]
-        ax.add_collection(LineCollection(segs[~st], colors="0.45", linewidths=0.8))
-        ax.add_collection(LineCollection(segs[st], colors="#b2182b", linewidths=1.3))
+        ax.add_collection(LineCollection(segs[~st], colors="0.55", linewidths=0.7))
+        ax.add_collection(LineCollection(segs[st], colors="#b2182b", linewidths=1.2))
+
+    axes = [fig.add_subplot(1, 3, k + 1) for k in range(3)]
+    axes[0].tripcolor(uv[:, 0], uv[:, 1], F, fld.values, cmap="Greys", vmin=0, vmax=3.5,
+                      shading="gouraud", rasterized=True)
+    frame_lines(axes[0], frames[0])
+    axes[0].set_title("initial frame over the letter", fontsize=10)
+    frame_lines(axes[1], frames[1])
+    axes[1].set_title("optimized frame", fontsize=10)
+    ratio = np.asarray(out["density_ratio"][0].values, float)
+    tc = axes[2].tripcolor(uv[:, 0], uv[:, 1], F, ratio, cmap="RdBu_r",
+                           norm=TwoSlopeNorm(1.0, 0.5, 1.5), shading="gouraud",
+                           rasterized=True)
+    axes[2].tricontour(uv[:, 0], uv[:, 1], F, fld.values, levels=[0.5], colors="k",
+                       linewidths=0.6)
+    axes[2].set_title("straight-bar density optimized / initial (letter outlined)",
+                      fontsize=10)
+    fig.colorbar(tc, ax=axes[2], fraction=0.046, pad=0.02)
+    for ax in axes:
         ax.set_aspect("equal")
         ax.set_xlim(uv[:, 0].min(), uv[:, 0].max())
         ax.set_ylim(uv[:, 1].min(), uv[:, 1].max())
         ax.set_xticks([])
         ax.set_yticks([])
-        ax.set_title(name, fontsize=10)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path)

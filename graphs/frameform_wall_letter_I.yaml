@@ -8,7 +8,10 @@ description: >
   density (length per area, Gaussian art_sigma = 5 cm) is asked to reach 1 + art_gain times the
   initial density where field.texture's letter is 1 and to keep the initial density outside it
   (log-ratio least squares), so straight bars slide along the continuous bars into the strokes
-  and the rest stays regular; the nodes slide along the wall (surface_tol: at most 3 mm from
+  and the rest stays regular. art_gain 2 (3 x the initial density asked for in the letter):
+  the fabrication rules and the move limit let the letter reach far less than asked (S wall,
+  density inside / outside: gain 0.5 -> 1.20, 1 -> 1.30, 2 -> 1.36; w_art 3 at gain 0.5 or a
+  8 cm move limit gained nothing), so the ask is set high; the nodes slide along the wall (surface_tol: at most 3 mm from
   its tangent planes) within a 5 cm move limit. The stress rows hold at 1.5 x the design load
   (load_factor; keep_collapse off: the initial wall's collapse factor, about 16 by global
   buckling, would otherwise hold every design at 16 x the load). letter_density
@@ -20,7 +23,7 @@ inputs:
   w_art: {type: float, default: 1.0}
   art_sigma: {type: float, default: 0.05}
   art_mode: {type: str, default: density}
-  art_gain: {type: float, default: 0.5}
+  art_gain: {type: float, default: 2.0}
   move_limit: {type: float, default: 0.05}
   surface_tol: {type: float, default: 0.003}
   max_iter: {type: int, default: 300}
