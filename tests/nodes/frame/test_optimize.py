@@ -228,13 +228,22 @@ def test_bar_removal_never_cuts_a_part_loose():
     assert np.array_equal(keep_connected(g, np.ones(g.n_bars, bool), a), np.ones(g.n_bars, bool))
 
 
-@pytest.mark.slow
 def test_stool_unit_optimization():
+    """The default optimization of a whole stool unit (free topology, combined-stress rows at
+    the design load): fabricable, lighter, some straight bars removed, and stronger by the
+    combined criterion. Measured 2026-12-22: 125 → 120 bars, 0.574 → 0.527 kg (−8.2 %),
+    collapse factor 2.04 → 2.75 (first yield), at the 150-iteration cap in 15 s. The earlier
+    bound (−10 %) dated from the axial-only rows, under which bending did not count."""
+    from fabflow.nodes.frame.collapse import collapse_load
+
     f = stool_unit()
     res = optimize_frame(f, OptParams())
     fig = res.report.figures
     assert fig["fabricable"]
-    assert fig["weight_after_kg"] < 0.9 * fig["weight_before_kg"]
+    assert fig["removed_bars"] >= 1
+    assert fig["weight_after_kg"] < 0.95 * fig["weight_before_kg"]
+    before, after = collapse_load(f), collapse_load(res.frame, fig["a_max"])
+    assert after.factor >= max(1.0, before.factor)
 
 
 def test_params_are_frozen():
