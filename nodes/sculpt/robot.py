@@ -384,8 +384,16 @@ class RobotModel:
     def ik_path(self, positions, frames, q_start=None, penalty=None):
         """IK-initialised joint vectors (n, 6) for world tool poses, branch chosen by DP for the
         smallest joint change plus ``penalty(Q (m, 6)) -> (m,)`` per branch (e.g. collision
-        shortfall); returns (q, feasible mask)."""
+        shortfall); returns (q, feasible mask).
+
+        Only the branches on the rest pose's side of the elbow and the wrist (signs of sin q3
+        and sin q5) are used: every move of the program is joint-linear and it starts and ends
+        at rest, so from any other branch a move crosses |sin q3| = 0 or |sin q5| = 0, a
+        singularity that the export's reach check refuses."""
         Q, ok = ik_ur(self.tool0_targets(positions, frames))
+        side = np.sign(np.sin(np.asarray(self.q_rest, float)[[2, 4]]))
+        ok = ok & (np.sign(np.sin(Q[:, :, 2])) == side[0]) & \
+            (np.sign(np.sin(Q[:, :, 4])) == side[1])
         unary = None
         if penalty is not None:
             n = len(Q)

@@ -20,8 +20,10 @@ planner's ``tolerance`` of 1 mm):
 =====================  ===========================================================
 self_collision         non-adjacent link-sphere pairs >= self_margin
 obstacles              spheres of links >= 2 and the tool handle vs the table, the
-                       turntable drum and extra obstacles (exact mesh distances,
-                       open3d RaycastingScene, not the planner's grid) >= margin
+                       turntable drum and extra obstacles (exact mesh distances:
+                       closed form for prisms such as the table and the drum,
+                       open3d RaycastingScene otherwise; not the planner's grid)
+                       >= margin
 tool_obstacles         the loop's cutting profile vs the same obstacles >= margin
 arm_workpiece          spheres of links 2-6 vs the workpiece >= margin
 tool_workpiece         tool-handle spheres vs the workpiece >= margin in free moves,

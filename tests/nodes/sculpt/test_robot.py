@@ -198,3 +198,22 @@ def test_numpy_chain_equals_pinocchio_fk(rb):
     a, b = rb.kin(q), rb.kin(q, use_pinocchio=True)
     for f in ("Rl", "pl", "o", "w", "tool"):
         np.testing.assert_allclose(getattr(a, f), getattr(b, f), atol=1e-12)
+
+
+def test_ik_path_keeps_the_rest_poses_elbow_and_wrist_side(rb):
+    """ik_path uses only the IK branches with the rest pose's signs of sin q3 and sin q5 (a
+    joint-linear move from another branch to rest crosses a singularity), also when started
+    next to a configuration on the other wrist side, which the nearest-branch choice alone
+    would follow."""
+    c = rb.turntable_center
+    P = c + np.array([[0.0, y, 0.06] for y in np.linspace(-0.03, 0.03, 5)])
+    F = np.repeat(np.diag([1.0, -1.0, -1.0])[None], len(P), 0)  # tool pointing down
+    Q, ok = ik_ur(rb.tool0_targets(P, F))
+    s5 = np.sign(np.sin(Q[:, :, 4]))
+    side = np.sign(np.sin(rb.q_rest[[2, 4]]))
+    assert (ok & (s5 != side[1])).any(1).all()  # the other wrist side reaches every pose
+    flipped = Q[0][np.flatnonzero(ok[0] & (s5[0] != side[1]))[0]]
+    q, feas = rb.ik_path(P, F, q_start=flipped)
+    assert feas.all()
+    assert (np.sign(np.sin(q[:, 2])) == side[0]).all()
+    assert (np.sign(np.sin(q[:, 4])) == side[1]).all()
