@@ -521,7 +521,7 @@ def _plan_report(res, title="plan") -> Report:
     return Report(title, figs, checks)
 
 
-@node("sculpt.plan", version=3)
+@node("sculpt.plan", version=4)
 def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mesh = None,
          obstacles: Mesh = None, *,
          margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -793,7 +793,7 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=5)
+@node("sculpt.plan_sequence", version=6)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,

@@ -895,6 +895,27 @@ def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
             "energy": {b.name: float(b.r @ b.r) for b in blocks}}
 
 
+def failed_checks(fin: dict, samples, st) -> str:
+    """Which of :func:`check_trajectory`'s checks fail at the given trajectory samples (names
+    joined by ", "), so that a refused path says what went wrong; when every sample passes, the
+    failure lies in a move between samples, seen only by the export's check (:func:`move_check`:
+    collision between samples, reach/singularity or joint speed; its reasons are in the plan
+    report's ``export_check_reasons``)."""
+    i = np.asarray(list(samples), dtype=np.int64)
+    lam = 1e-3
+    tests = (("self-collision", fin["self"][i] < st.self_margin - lam),
+             ("arm-obstacle clearance", (fin["spheres_obstacles"][i] < st.margin - lam)
+              | (fin["tool_obstacles"][i] < st.margin - lam)),
+             ("arm-workpiece clearance", fin["arm_workpiece"][i] < st.margin - lam),
+             ("tool-workpiece clearance", fin["tool_workpiece"][i] < st.margin - lam),
+             ("joint limits", fin["joint_margin"][i] < 0))
+    names = [n for n, bad in tests if bad.any()]
+    if names:
+        return ", ".join(names)
+    return ("a move between its samples fails the export's check (collision between "
+            "samples, reach/singularity or joint speed: see export_check_reasons)")
+
+
 def move_check(pr: Problem, X: np.ndarray, extra_obstacles=None) -> tuple[np.ndarray, list]:
     """The export-time verification's checks (:mod:`.verify`, exact mesh distances, the same
     margins and tolerance) on the planned samples *and the moves between them* (joint-space
@@ -1019,7 +1040,8 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                 if p in into and not len(bad):
                     report["excluded"][p] = {
                         "samples": [], "trajectory_samples": into[p],
-                        "reason": "the free move into it collides (self/obstacles/workpiece)"}
+                        "reason": "the free move into it fails: "
+                                  + failed_checks(fin, into[p], st)}
                     continue
                 report["excluded"][p] = {
                     "samples": sorted({int(i) for i in pr.pose_index[bad] if i >= 0}),

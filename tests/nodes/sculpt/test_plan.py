@@ -276,3 +276,23 @@ def test_move_check_finds_a_collision_between_safe_samples(rb):
     assert any(r.startswith(("obstacles", "tool_obstacles")) for r in reasons), reasons
     ok_same, _ = P.move_check(pr, np.tile(q_a, (N, 1)))  # standing still: nothing fails
     assert ok_same.all()
+
+
+def test_a_refused_path_names_the_check_that_failed():
+    """The reason given for a path left out for its free move names the failing check at those
+    samples, and says 'a move between its samples' when every sample passes (the failure is
+    then the export's: collision between samples, reach/singularity or speed) instead of
+    always blaming a collision."""
+    st = P.PlanSettings()
+    n = 4
+    fin = {"self": np.full(n, 1.0), "spheres_obstacles": np.full(n, 1.0),
+           "tool_obstacles": np.full(n, 1.0), "arm_workpiece": np.full(n, 1.0),
+           "tool_workpiece": np.full(n, 1.0), "joint_margin": np.full(n, 0.1)}
+    assert P.failed_checks(fin, [0, 1], st).startswith("a move between its samples")
+    fin["self"][1] = st.self_margin - 0.01
+    fin["joint_margin"][3] = -0.01
+    assert P.failed_checks(fin, [0, 1], st) == "self-collision"
+    assert P.failed_checks(fin, [1, 3], st) == "self-collision, joint limits"
+    fin["arm_workpiece"][2] = st.margin - 0.005
+    assert P.failed_checks(fin, [2], st) == "arm-workpiece clearance"
+    assert P.failed_checks(fin, [3], st) == "joint limits"
