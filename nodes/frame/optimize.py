@@ -434,11 +434,9 @@ class FrameProblem:
         if not grad:
             return ks, None, g
         w = -(e / e.sum()) / self.xks_clear  # dKS/d dist per pair
-        G = np.zeros(3 * self.k)
-        for c in range(4):
-            for a in range(3):
-                G += np.bincount(3 * self.xks_pts[:, c] + a, weights=w * D[:, c, a],
-                                 minlength=3 * self.k)
+        cols = 3 * self.xks_pts[:, :, None] + np.arange(3)  # (m, 4, 3) coordinate ids
+        G = np.bincount(cols.ravel(), weights=(w[:, None, None] * D).ravel(),
+                        minlength=3 * self.k)
         return ks, G[self.xks_cols] * self.s_p, g
 
     def _init_objective(self, target, art_field):

@@ -883,33 +883,39 @@ def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
     jl = np.minimum(X - rb.q_lo[:6], rb.q_hi[:6] - X).min(axis=1)
     lab = pr.labels
     tool_lam = np.where(lab == FREE, st.margin, st.tool_margin)
-    ok = ((self_min >= st.self_margin - 1e-3) & (sob >= st.margin - 1e-3)
-          & (swp_arm >= st.margin - 1e-3) & (swp_tool >= tool_lam - 1e-3)
-          & (tob >= st.margin - 1e-3) & (jl >= 0))
     pos_err = np.linalg.norm(info["tool_pos"] - pr.match_pos, axis=1)
     far = (lab == CUT) & (np.nan_to_num(pos_err) > st.max_deviation)
-    ok &= ~far
-    return {"ok": ok, "deviates": far, "self": self_min, "spheres_obstacles": sob,
-            "arm_workpiece": swp_arm, "tool_workpiece": swp_tool, "tool_obstacles": tob,
-            "joint_margin": jl, "pos_err": pos_err,
+    failures = sample_failures(st, self_min, sob, tob, swp_arm, swp_tool, jl, tool_lam, far)
+    ok = ~np.any(list(failures.values()), axis=0)
+    return {"ok": ok, "deviates": far, "failures": failures, "self": self_min,
+            "spheres_obstacles": sob, "arm_workpiece": swp_arm, "tool_workpiece": swp_tool,
+            "tool_obstacles": tob, "joint_margin": jl, "pos_err": pos_err,
             "energy": {b.name: float(b.r @ b.r) for b in blocks}}
 
 
-def failed_checks(fin: dict, samples, st) -> str:
-    """Which of :func:`check_trajectory`'s checks fail at the given trajectory samples (names
-    joined by ", "), so that a refused path says what went wrong; when every sample passes, the
-    failure lies in a move between samples, seen only by the export's check (:func:`move_check`:
-    collision between samples, reach/singularity or joint speed; its reasons are in the plan
-    report's ``export_check_reasons``)."""
-    i = np.asarray(list(samples), dtype=np.int64)
+def sample_failures(st, self_min, obstacles, tool_obstacles, arm_workpiece, tool_workpiece,
+                    joint_margin, tool_lam, deviates) -> dict:
+    """Per check, the samples (bool (N,)) that fail it: clearances (m) against their margins
+    less the 1 mm tolerance, joint margins (rad) below 0, cut samples moved beyond
+    max_deviation. Written as "not at least the bound", so a NaN distance fails."""
     lam = 1e-3
-    tests = (("self-collision", fin["self"][i] < st.self_margin - lam),
-             ("arm-obstacle clearance", (fin["spheres_obstacles"][i] < st.margin - lam)
-              | (fin["tool_obstacles"][i] < st.margin - lam)),
-             ("arm-workpiece clearance", fin["arm_workpiece"][i] < st.margin - lam),
-             ("tool-workpiece clearance", fin["tool_workpiece"][i] < st.margin - lam),
-             ("joint limits", fin["joint_margin"][i] < 0))
-    names = [n for n, bad in tests if bad.any()]
+    return {"self-collision": ~(self_min >= st.self_margin - lam),
+            "arm-obstacle clearance": ~((obstacles >= st.margin - lam)
+                                        & (tool_obstacles >= st.margin - lam)),
+            "arm-workpiece clearance": ~(arm_workpiece >= st.margin - lam),
+            "tool-workpiece clearance": ~(tool_workpiece >= tool_lam - lam),
+            "joint limits": ~(joint_margin >= 0),
+            "cut moved beyond max_deviation": np.asarray(deviates, bool)}
+
+
+def failed_checks(fin: dict, samples) -> str:
+    """Which of :func:`check_trajectory`'s checks (``fin["failures"]``) fail at the given
+    trajectory samples (names joined by ", "), so that a refused path says what went wrong;
+    when every sample passes, the failure lies in a move between samples, seen only by the
+    export's check (:func:`move_check`: collision between samples, reach/singularity or joint
+    speed; its reasons are in the plan report's ``export_check_reasons``)."""
+    i = np.asarray(list(samples), dtype=np.int64)
+    names = [n for n, bad in fin["failures"].items() if bad[i].any()]
     if names:
         return ", ".join(names)
     return ("a move between its samples fails the export's check (collision between "
@@ -1041,7 +1047,7 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                     report["excluded"][p] = {
                         "samples": [], "trajectory_samples": into[p],
                         "reason": "the free move into it fails: "
-                                  + failed_checks(fin, into[p], st)}
+                                  + failed_checks(fin, into[p])}
                     continue
                 report["excluded"][p] = {
                     "samples": sorted({int(i) for i in pr.pose_index[bad] if i >= 0}),

@@ -285,14 +285,19 @@ def test_a_refused_path_names_the_check_that_failed():
     always blaming a collision."""
     st = P.PlanSettings()
     n = 4
-    fin = {"self": np.full(n, 1.0), "spheres_obstacles": np.full(n, 1.0),
-           "tool_obstacles": np.full(n, 1.0), "arm_workpiece": np.full(n, 1.0),
-           "tool_workpiece": np.full(n, 1.0), "joint_margin": np.full(n, 0.1)}
-    assert P.failed_checks(fin, [0, 1], st).startswith("a move between its samples")
-    fin["self"][1] = st.self_margin - 0.01
-    fin["joint_margin"][3] = -0.01
-    assert P.failed_checks(fin, [0, 1], st) == "self-collision"
-    assert P.failed_checks(fin, [1, 3], st) == "self-collision, joint limits"
-    fin["arm_workpiece"][2] = st.margin - 0.005
-    assert P.failed_checks(fin, [2], st) == "arm-workpiece clearance"
-    assert P.failed_checks(fin, [3], st) == "joint limits"
+    c = {"self_min": np.full(n, 1.0), "obstacles": np.full(n, 1.0),
+         "tool_obstacles": np.full(n, 1.0), "arm_workpiece": np.full(n, 1.0),
+         "tool_workpiece": np.full(n, 1.0), "joint_margin": np.full(n, 0.1)}
+
+    def fin():
+        return {"failures": P.sample_failures(st, **c, tool_lam=np.full(n, st.margin),
+                                              deviates=np.zeros(n, bool))}
+
+    assert P.failed_checks(fin(), [0, 1]).startswith("a move between its samples")
+    c["self_min"][1] = st.self_margin - 0.01
+    c["joint_margin"][3] = -0.01
+    assert P.failed_checks(fin(), [0, 1]) == "self-collision"
+    assert P.failed_checks(fin(), [1, 3]) == "self-collision, joint limits"
+    c["arm_workpiece"][2] = st.margin - 0.005
+    assert P.failed_checks(fin(), [2]) == "arm-workpiece clearance"
+    assert P.failed_checks(fin(), [3]) == "joint limits"
