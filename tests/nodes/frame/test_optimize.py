@@ -230,15 +230,19 @@ def test_bar_removal_never_cuts_a_part_loose():
 
 def test_stool_unit_optimization():
     """The default optimization of a whole stool unit (free topology, combined-stress rows at
-    the design load): fabricable, lighter, some straight bars removed, and stronger by the
-    combined criterion. Measured 2026-12-22: 125 → 120 bars, 0.574 → 0.527 kg (−8.2 %),
-    collapse factor 2.04 → 2.75 (first yield), at the 150-iteration cap in 15 s. The earlier
-    bound (−10 %) dated from the axial-only rows, under which bending did not count."""
+    the design load), run to IPOPT's own stop: fabricable, lighter, some straight bars removed,
+    and stronger by the combined criterion. At the default 150-iteration cap the iterate is
+    not converged and depends on round-off (2026-12-22, perturbing the nodes by 1e-9 m: 0.527 /
+    0.545 / 0.508 kg; the CI machine got 0.550 and failed a −5 % bound). Run to the end
+    (acceptable stop after 300-500 iterations, 20-35 s), four perturbations from 0 to 1e-6 m
+    ended at 0.501-0.518 kg of 0.574 (−9.8 % to −12.6 %), 7-9 bars removed, collapse factor
+    2.04 → 2.70-2.92 (first yield): the −5 % bound keeps a margin of 0.03 kg over the worst."""
     from fabflow.nodes.frame.collapse import collapse_load
 
     f = stool_unit()
-    res = optimize_frame(f, OptParams())
+    res = optimize_frame(f, OptParams(max_iter=600))
     fig = res.report.figures
+    assert res.status in (0, 1), res.status  # IPOPT's optimal or acceptable stop
     assert fig["fabricable"]
     assert fig["removed_bars"] >= 1
     assert fig["weight_after_kg"] < 0.95 * fig["weight_before_kg"]
