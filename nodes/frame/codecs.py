@@ -190,7 +190,7 @@ def _history_picture(h: OptHistory, stem: Path) -> list[Path]:
     v = np.where(np.isfinite(h.violation), h.violation, np.nan)
     ax2.semilogy(h.iteration, np.maximum(v, 1e-12), "r-", label="violation")
     ax2.set_ylabel("max constraint violation", color="r")
-    ax.set_title(h.name or "optimization")
+    ax.set_title(render.plain_label(h.name or "optimization"), parse_math=False)
     fig.tight_layout()
     png = Path(stem).with_suffix(".png")
     fig.savefig(png)

@@ -16,7 +16,9 @@ rendering is safe in worker processes and threads.
 
 from __future__ import annotations
 
+import functools
 import logging
+import unicodedata
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -363,6 +365,29 @@ def _draw_points(ax: Any, P: np.ndarray) -> None:
                    c="#e74c3c", depthshade=False)
 
 
+_LABEL_MAX = 120  # characters of a title or label kept in a picture
+
+
+def plain_label(text: Any) -> str:
+    """``text`` as a picture can show it: characters the picture's font does not draw
+    (control, unassigned and private-use code points, scripts DejaVu Sans lacks) become '?',
+    long text ends in '…'. Render it with ``parse_math=False`` so a '$' in a user's name is
+    not read as mathtext (a name such as ``$\\frac$`` made matplotlib raise)."""
+    font = _label_font()
+    s = "".join(c if c in "\n\t" or (not unicodedata.category(c).startswith("C")
+                                     and font.get_char_index(ord(c)))
+                else "?" for c in str(text)[:4 * _LABEL_MAX])
+    return s if len(s) <= _LABEL_MAX else s[:_LABEL_MAX - 1] + "…"
+
+
+@functools.cache
+def _label_font() -> Any:
+    """matplotlib's default font (the one titles are drawn in), to ask which glyphs it has."""
+    from matplotlib import font_manager
+
+    return font_manager.get_font(font_manager.findfont(font_manager.FontProperties()))
+
+
 def _finish(fig: Figure, ax: Any, lo: np.ndarray, hi: np.ndarray,
             mappable: ScalarMappable | None, title: str | None,
             colorbar: Mapping[str, Any] | None = None) -> None:
@@ -380,14 +405,16 @@ def _finish(fig: Figure, ax: Any, lo: np.ndarray, hi: np.ndarray,
         if "ticks" in cb_opts:
             cb.set_ticks(list(cb_opts["ticks"]))
             if "ticklabels" in cb_opts:
-                cb.set_ticklabels(list(cb_opts["ticklabels"]))
+                cb.set_ticklabels([plain_label(t) for t in cb_opts["ticklabels"]],
+                                  parse_math=False)
         if cb_opts.get("label"):
-            cb.set_label(str(cb_opts["label"]))
+            cb.set_label(plain_label(cb_opts["label"]), parse_math=False)
         for y, text in zip((-0.09, 1.09), cb_opts.get("ends", ()), strict=False):
-            cb.ax.text(0.5, y, str(text), transform=cb.ax.transAxes, ha="center",
+            cb.ax.text(0.5, y, plain_label(text), transform=cb.ax.transAxes, ha="center",
+                       parse_math=False,
                        va="center", fontsize=9)
     if title:
-        ax.set_title(str(title))
+        ax.set_title(plain_label(title), parse_math=False)
     fig.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=0.95)
 
 

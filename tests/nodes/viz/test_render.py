@@ -166,3 +166,22 @@ def test_far_side_lines_and_arrows_are_hidden(tmp_path, sphere):
     changed_far = np.mean(np.any(np.abs(with_far - plain) > 0.1, axis=2))
     changed_near = np.mean(np.any(np.abs(with_near - plain) > 0.1, axis=2))
     assert changed_near > 0.002 and changed_far < 0.1 * changed_near
+
+
+@pytest.mark.parametrize("name", ["$\\frac$", "a\x06b\x13\U0003f6ae\x98", "n" * 5000,
+                                  "σ₁ ≤ 0.5 f_y"])
+def test_names_no_font_draws_or_mathtext_still_render(tmp_path, sphere, name):
+    """A field's name goes into the picture's title: mathtext ('$'), control and unassigned
+    characters, and very long names render as plain text, without a missing-glyph warning."""
+    import warnings
+
+    mesh = Mesh(sphere.vertices, sphere.faces)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="Glyph")
+        files = render.field_pictures(ScalarField(mesh.vertices[:, 2], "vertex", mesh, name=name),
+                                      tmp_path / "f")
+    check_png(files[0])
+    label = render.plain_label(name)
+    assert len(label) <= 120 and label.isprintable()
+    if name.isprintable() and len(name) <= 120:
+        assert label == name
