@@ -13,6 +13,7 @@ patch, optimisation 1 h 21 min - 5 h 33 min per model on a 3.4 GHz i7-3770).
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import time
 from pathlib import Path
@@ -103,6 +104,9 @@ def run_model(name: str, patches: list | None, stride: int | None, voxel: float 
                                                         p.figures["time_total"]))
                                     for p in plans],
             "fallbacks": [list(p.figures.get("fallbacks", [])) for p in plans],
+            "fallback_attempts": [int(p.figures.get("fallback_attempts", 0)) for p in plans],
+            "fallback_budget": max([int(p.figures.get("fallback_budget", 0)) for p in plans],
+                                   default=0),
             "node_s": {k: round(s.seconds, 1) for k, s in res.status.items()
                        if s.seconds >= 1.0},
             "load_avg": [round(x, 1) for x in os.getloadavg()],
@@ -136,7 +140,8 @@ def print_model(r: dict) -> None:
     print(f"  planning per patch {np.round(r['plan_s_per_patch'], 0).tolist()} s (the kept "
           f"plans); with every fallback attempt "
           f"{np.round(r['planner_s_per_patch'], 0).tolist()} s, "
-          f"{sum(r['planner_s_per_patch']) / 60:.1f} min in all")
+          f"{sum(r['planner_s_per_patch']) / 60:.1f} min in all; fallback attempts per patch "
+          f"{r['fallback_attempts']} (budget {r['fallback_budget']})")
     print(f"  wall time per node (>= 1 s): {r['node_s']}; load average {r['load_avg']}")
     for k, fb in enumerate(r["fallbacks"]):
         print(f"  planner attempts, patch {r['order'][k]}: " + "; ".join(fb))
@@ -152,6 +157,8 @@ def main() -> None:
     ap.add_argument("--voxel", type=float, default=None, help="carved-preview voxel, metres")
     ap.add_argument("--quick", action="store_true", help="relief, patches 5 and 0, stride 3")
     a = ap.parse_args()
+    # the planner's attempts as they happen (stderr), so a long run can be followed
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", datefmt="%H:%M:%S")
     runs = [("relief", [5, 0], 3)] if a.quick else [
         (m, MODELS[m][1], MODELS[m][3] if a.stride is None else a.stride) for m in a.models]
     print(f"thesis Table 5.1: torso 5, face 6 / 7 / 9, eye 3, Moebius 8 patches; trajectory "

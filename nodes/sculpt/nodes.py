@@ -506,6 +506,10 @@ def _plan_report(res, title="plan") -> Report:
         # the planner's whole time on this patch: the first plan and every fallback attempt,
         # also those whose plan was not kept (time_total counts the kept plans only), s
         figs["time_with_fallbacks"] = float(sum(e["seconds"] for e in r["fallbacks"]))
+        if "fallback_budget" in r:
+            # attempts allowed after the first plan, and used
+            figs["fallback_budget"] = int(r["fallback_budget"])
+            figs["fallback_attempts"] = len(r["fallbacks"]) - 1
     checks = {
         "all_samples_safe": {"passed": bool(res.trajectory.safe.all()),
                              "unsafe": r["unsafe_samples"][:50]},
@@ -793,7 +797,7 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=6)
+@node("sculpt.plan_sequence", version=7)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -802,22 +806,28 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
                   iters_stage2: Annotated[int, Range(0, 500)] = 10,
                   fallbacks: list = None,
                   reorient_tol: Annotated[float, Range(0.0, 45.0)] = 15.0,
+                  fallback_attempts: Annotated[int, Range(0, 1000)] = 30,
                   ctx: Context | None = None) -> PlanSequenceOutput:
     """Plan the patches of one model in order, updating the workpiece after each patch by the
     material its safe trajectory removed (voxel carving), so later patches see the carved clay.
     Each patch is cut with the blade its ToolPoses carry (sculpt.tool_frames `blade`).
-    Toolpaths that cannot be made safe are planned again with the fallbacks in order before
-    they are refused: turntable (the angle search from the table's other side), reorient (the
-    loop turned by +-reorient_tol about its facing axis), blade (the other blade), split (each
-    failing path alone, then in halves). The patch's report lists every attempt (fallbacks),
-    the recovered paths and the refused ones (check no_refused_paths). A patch none of whose
-    toolpaths can be made safe is refused whole: its trajectory is the rest pose alone (nothing
-    cut, the stock stays as the robot leaves it), its report keeps the reasons.
+    Toolpaths that cannot be made safe are planned again with the fallbacks before they are
+    refused, the cheap per-path ones first: each failing path alone (split), alone with the
+    turntable search from the table's other side (turntable), with the loop turned by
+    +-reorient_tol about its facing axis (reorient), with the other blade (blade), then in
+    halves (split); only the paths still missing then, if two or more, are planned together
+    with turntable, reorient and blade. At most fallback_attempts attempts per patch after its
+    first plan (the report gives fallback_budget). The patch's report lists every attempt
+    (fallbacks), the recovered paths and the refused ones (check no_refused_paths). A patch
+    none of whose toolpaths can be made safe is refused whole: its trajectory is the rest pose
+    alone (nothing cut, the stock stays as the robot leaves it), its report keeps the reasons.
 
     voxel: voxel size of the stock model, metres
     fallbacks: which of turntable, reorient, blade, split to try (default all, in that order;
         [] = none)
     reorient_tol: degrees
+    fallback_attempts: planner attempts per patch after its first plan; what is still
+        missing then is refused (its reason says the budget was spent)
     """
     from .plan import PlanSettings
     from .plan import plan_sequence as run
@@ -836,7 +846,8 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
                         f"{list(FALLBACKS)} (in the order to try them)")
     with kernel_errors():
         results, vs = run(cell_model(robot), list(patches), target, stock, st, voxel, extra, ctx,
-                          fallbacks=fbs, reorient_tol=np.deg2rad(reorient_tol))
+                          fallbacks=fbs, reorient_tol=np.deg2rad(reorient_tol),
+                          max_attempts=fallback_attempts)
         from .simulate import boundary_mesh
 
         V, F = boundary_mesh(vs)

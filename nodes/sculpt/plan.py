@@ -50,6 +50,7 @@ them); constraint weights (1e6) dominate, and the check decides.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 
 import numpy as np
@@ -70,6 +71,9 @@ from .distance import (
 from .penalties import Block, assemble, one_sided, smooth_step
 from .robot import RobotModel
 from .types import ToolPoses, Trajectory
+
+#: one line per planner attempt (INFO): long runs can be followed while they plan
+LOG = logging.getLogger(__name__)
 
 __all__ = ["PlanSettings", "Problem", "build_problem", "evaluate", "optimize", "plan",
            "check_trajectory", "PlanResult", "plan_patch", "plan_sequence", "merge_results",
@@ -1157,7 +1161,8 @@ def _halves(poses: ToolPoses, pid: int, new_id: int) -> ToolPoses:
 
 
 def _fallback_attempts(st: PlanSettings, poses: ToolPoses, fallbacks, reorient_tol: float):
-    """(name, settings) of the planner's fallbacks in order (see :data:`FALLBACKS`)."""
+    """(name, settings) of the planner's changed-settings fallbacks in order (turntable,
+    reorient, blade of :data:`FALLBACKS`; "split" is the plain per-path plan and the halves)."""
     out = []
     for fb in fallbacks:
         if fb == "turntable":
@@ -1177,17 +1182,32 @@ def _fallback_attempts(st: PlanSettings, poses: ToolPoses, fallbacks, reorient_t
     return out
 
 
+#: planner attempts per patch after its first plan (each fallback attempt, its re-plan of the
+#: paths it made safe included, counts one); what is still missing then is refused
+FALLBACK_ATTEMPTS = 30
+
+
 def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                settings: PlanSettings | None = None, obstacles=None, ctx=None,
-               fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0)):
-    """Plan one patch; toolpaths that cannot be made safe are planned again on their own with
-    the fallbacks in order (another turntable angle, the loop re-oriented by +-reorient_tol
-    about its facing axis, the other blade, the patch split: each failing path alone, then in
-    halves) before they are refused; an attempt whose plan leaves some of its paths unsafe is
-    planned once more with the paths it made safe (only safe plans are kept). Returns
-    (results: the first plan and every safe recovery
-    plan, log: one entry per attempt {fallback, paths, recovered, failed, seconds},
-    refused: {path id: reason})."""
+               fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0),
+               max_attempts: int = FALLBACK_ATTEMPTS):
+    """Plan one patch; toolpaths that cannot be made safe go through the fallbacks, the cheap
+    per-path ones first, before they are refused:
+
+    1. per path, rung by rung over all failing paths (a rung is tried on every path still
+       failing before the next rung): the path alone with the patch's settings ("split"),
+       alone with the table's other side ("turntable"), the loop re-oriented by
+       +-reorient_tol about its facing axis ("reorient"), the other blade ("blade"), then the
+       path in halves ("split"). A path alone is small (seconds) and keeps the paths already
+       safe as they are;
+    2. only for what is still missing and only if two or more paths are: those paths together
+       with each changed-settings fallback (a whole-group plan: minutes on a large patch).
+
+    At most ``max_attempts`` attempts after the first plan (the patch's budget; the refused
+    paths then say so). An attempt whose plan leaves some of its paths unsafe is planned once
+    more with the paths it made safe (only safe plans are kept). Returns (results: the first
+    plan and every safe recovery plan, log: one entry per attempt {fallback, paths, recovered,
+    failed, seconds}, refused: {path id: reason})."""
     st = settings or PlanSettings()
     t0 = time.perf_counter()
     first = plan(robot, poses, target, workpiece, st, obstacles=obstacles, ctx=ctx)
@@ -1210,6 +1230,9 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             todo = sorted(int(p) for p in np.unique(poses.path_id))
     log = [{"fallback": "none", "paths": sorted(int(p) for p in np.unique(poses.path_id)),
             "recovered": [], "failed": list(todo), "seconds": time.perf_counter() - t0}]
+    patch = int(poses.patch_id[0]) if len(poses) else 0
+    LOG.info("patch %s: first plan of %d paths -> failed %s (%.1f s)", patch,
+             len(log[0]["paths"]), todo, log[0]["seconds"])
     reasons = {p: "unsafe after planning" for p in todo}
     for p, v in first.report.get("unreachable", {}).items():
         reasons[int(p)] = v.get("reason", "unreachable")
@@ -1217,7 +1240,6 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         reasons[int(p)] = v.get("reason", "collision/limits")
 
     def attempt(name, sub, s_st):
-        nonlocal todo
         t1 = time.perf_counter()
         r = plan(robot, sub, target, workpiece, s_st, obstacles=obstacles, ctx=ctx)
         failed = _failed_paths(r)
@@ -1236,6 +1258,7 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         entry = {"fallback": name, "paths": tried, "recovered": ok, "failed": failed,
                  "seconds": time.perf_counter() - t1}
         log.append(entry)
+        LOG.info("patch %s: %s -> failed %s (%.1f s)", patch, name, failed, entry["seconds"])
         if ok and r.trajectory.safe.all():
             r.report["fallback"] = name
             results.append(r)
@@ -1243,26 +1266,41 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         entry["recovered"] = []
         return []
 
-    for name, s_st in _fallback_attempts(st, poses, fallbacks, reorient_tol):
-        if not todo:
-            break
-        got = attempt(name, _only_paths(poses, todo), s_st)
-        todo = [p for p in todo if p not in got]
-    if todo and "split" in fallbacks:
+    def budget_left() -> bool:
+        return len(log) - 1 < max_attempts
+
+    changed = _fallback_attempts(st, poses, fallbacks, reorient_tol)
+    rungs = ([("alone", st)] if "split" in fallbacks else []) + changed
+    halves = "split" in fallbacks
+    for rung, s_st in rungs:  # 1. each failing path alone, rung by rung
         for p in list(todo):
-            got = attempt(f"split: path {p} alone", _only_paths(poses, [p]), st)
-            if p in got:
+            if not budget_left():
+                break
+            name = f"path {p} alone" + ("" if rung == "alone" else f", {rung}")
+            if p in attempt(name, _only_paths(poses, [p]), s_st):
                 todo.remove(p)
+    if halves:
+        for p in list(todo):
+            if not budget_left():
+                break
+            if int((poses.path_id == p).sum()) < 4:
                 continue
-            if int((poses.path_id == p).sum()) >= 4:
-                new_id = int(poses.path_id.max()) + 1
-                got = attempt(f"split: path {p} in halves ({p}, {new_id})",
-                              _halves(poses, p, new_id), st)
-                if p in got and new_id in got:
-                    todo.remove(p)
-                elif got:
-                    reasons[p] = (f"only its {'first' if p in got else 'second'} half could be "
-                                  "made safe (that half is planned)")
+            new_id = int(poses.path_id.max()) + 1
+            got = attempt(f"path {p} in halves ({p}, {new_id})", _halves(poses, p, new_id), st)
+            if p in got and new_id in got:
+                todo.remove(p)
+            elif got:
+                reasons[p] = (f"only its {'first' if p in got else 'second'} half could be "
+                              "made safe (that half is planned)")
+    for name, s_st in changed:  # 2. what is still missing, together
+        if len(todo) < 2 or not budget_left():
+            break
+        got = attempt(f"{name}: paths {todo} together", _only_paths(poses, todo), s_st)
+        todo = [p for p in todo if p not in got]
+    if todo and not budget_left():
+        for p in todo:
+            reasons[p] = (reasons.get(p, "unsafe") + f"; the patch's fallback budget "
+                          f"({max_attempts} attempts) was spent")
     refused = {int(p): reasons.get(p, "unsafe") for p in todo}
     if not results:  # nothing safe: the patch is refused, the robot stays at rest
         results = [refused_result(first, refused)]
@@ -1337,7 +1375,8 @@ def merge_results(results: list) -> PlanResult:
 
 def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None,
                   voxel: float = 0.002, extra_obstacles=None, ctx=None,
-                  fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0)):
+                  fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0),
+                  max_attempts: int = FALLBACK_ATTEMPTS):
     """Plan patches one after another (:func:`plan_patch`: with the fallbacks): after each
     patch the voxel stock is carved by the safe part of that patch's trajectory (what the robot
     really leaves: refused toolpaths and unsafe samples are not cut) and its boundary becomes
@@ -1356,7 +1395,7 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
     results = []
     for tp in patches:
         rs, log, refused = plan_patch(robot, tp, target, wp, settings, obstacles, ctx,
-                                      fallbacks, reorient_tol)
+                                      fallbacks, reorient_tol, max_attempts)
         carved = False
         for r in rs:
             if r.trajectory.safe.all():
@@ -1367,6 +1406,7 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
             wp = Mesh(V, F, name="carved stock")
         res = merge_results(rs)
         res.report["fallbacks"] = log
+        res.report["fallback_budget"] = int(max_attempts)
         res.report["refused"] = refused
         # the physical floor of the deviation: the scallops the loop's profile leaves between
         # this patch's toolpaths (measured spacing)

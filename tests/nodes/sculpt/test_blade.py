@@ -104,8 +104,9 @@ def test_side_blade_plan_and_fallbacks_refuse_what_they_cannot_reach():
     rs, log, refused = P.plan_patch(rb, tp, target, settings=st,
                                     fallbacks=("reorient", "blade", "split"))
     assert [e["fallback"] for e in log] == [
-        "none", "reorient +15 deg", "reorient -15 deg", "bottom blade",
-        "split: path 1 alone", "split: path 1 in halves (1, 2)"]
+        "none", "path 1 alone", "path 1 alone, reorient +15 deg",
+        "path 1 alone, reorient -15 deg", "path 1 alone, bottom blade",
+        "path 1 in halves (1, 2)"]
     _check_side_plan(rb, rs, refused)
 
 
@@ -115,6 +116,7 @@ def test_all_fallbacks_in_order_with_the_turntable_search():
     st = P.PlanSettings(iters_stage1=10, iters_stage2=4)
     rs, log, refused = P.plan_patch(rb, tp, target, settings=st)
     assert [e["fallback"] for e in log] == [
-        "none", "turntable 180", "reorient +15 deg", "reorient -15 deg", "bottom blade",
-        "split: path 1 alone", "split: path 1 in halves (1, 2)"]
+        "none", "path 1 alone", "path 1 alone, turntable 180", "path 1 alone, reorient +15 deg",
+        "path 1 alone, reorient -15 deg", "path 1 alone, bottom blade",
+        "path 1 in halves (1, 2)"]
     _check_side_plan(rb, rs, refused)

@@ -124,21 +124,17 @@ def test_carvable_figures_count_only_the_surface_the_patches_cover():
     assert f["carvable_undercut_share"] == pytest.approx(np.mean(d_ct[inside] > 0.001))
 
 
-def test_a_fallback_keeps_the_paths_it_made_safe(monkeypatch):
-    """A fallback attempt whose plan leaves one of its paths unsafe is planned once more with
-    the paths it did make safe, and those are recovered by that fallback (not dropped with the
-    failing path and tried again by the later fallbacks). A stand-in planner: under the default
-    settings a plan that holds path 2 leaves paths 1 and 2 unsafe; with the turntable search
-    from the other side (the first fallback) only path 2; path 2 is never safe."""
+def _stand_in(monkeypatch, unsafe):
+    """Replace the planner by a stand-in: ``unsafe(pids, settings)`` gives the paths a plan of
+    ``pids`` leaves unsafe (two cut samples per path between rest samples). Returns the list
+    of calls (pids, turntable angle, tilt)."""
     calls = []
 
     def fake_plan(robot, poses, target, workpiece=None, settings=None, extra_obstacles=None,
                   obstacles=None, ctx=None):
         pids = sorted({int(p) for p in poses.path_id})
-        calls.append((pids, float(settings.turntable_angle)))
-        bad = set()
-        if 2 in pids:
-            bad = {2} if settings.turntable_angle != 0.0 else {1, 2}
+        calls.append((pids, float(settings.turntable_angle), float(settings.tilt)))
+        bad = set(unsafe(pids, settings)) & set(pids)
         pid = np.array([-1] + [p for p in pids for _ in range(2)] + [-1])
         safe = ~np.isin(pid, sorted(bad))
         tr = Trajectory(np.zeros((len(pid), 7)), np.where(pid < 0, 0, 2), pid,
@@ -146,14 +142,97 @@ def test_a_fallback_keeps_the_paths_it_made_safe(monkeypatch):
         return types.SimpleNamespace(trajectory=tr, report={"unreachable": {}, "excluded": {}})
 
     monkeypatch.setattr(P, "plan", fake_plan)
-    tp = ToolPoses(np.zeros((6, 3)), np.repeat(np.eye(3)[None], 6, 0),
-                   np.repeat([0, 1, 2], 2), np.zeros(6, int))
-    rs, log, refused = P.plan_patch(None, tp, None, settings=P.PlanSettings())
+    return calls
+
+
+def _poses(n_paths, per_path=2):
+    n = n_paths * per_path
+    return ToolPoses(np.zeros((n, 3)), np.repeat(np.eye(3)[None], n, 0),
+                     np.repeat(np.arange(n_paths), per_path), np.zeros(n, int))
+
+
+def test_failing_paths_are_planned_alone_before_any_whole_group_attempt(monkeypatch):
+    """Paths 1 and 2 are unsafe in any plan with other paths and safe alone (as a free move in
+    among the others that fails, from rest it does not): the per-path fallback recovers both in
+    one attempt each and no whole-group attempt is made (the former order tried the turntable,
+    +-15 degrees and the other blade on [1, 2] first: four whole-group plans, each unsafe)."""
+    calls = _stand_in(monkeypatch, lambda pids, st: {1, 2} if len(pids) > 1 else set())
+    rs, log, refused = P.plan_patch(None, _poses(4), None, settings=P.PlanSettings())
+    assert [e["fallback"] for e in log] == ["none", "path 1 alone", "path 2 alone"]
+    assert [e["recovered"] for e in log[1:]] == [[1], [2]]
+    assert not refused
+    # the first plan, its re-plan without [1, 2], then only single-path plans
+    assert [c[0] for c in calls] == [[0, 1, 2, 3], [0, 3], [1], [2]]
+    assert [sorted({int(p) for p in r.trajectory.path_id if p >= 0}) for r in rs] == \
+        [[0, 3], [1], [2]]
+
+
+def test_the_per_path_rungs_come_before_halves_and_the_group(monkeypatch):
+    """Path 1 is safe only re-oriented by -15 degrees, paths 2 and 3 only together with the
+    turntable from the other side: each rung is tried on every path still failing before the
+    next rung, then the halves, and the group attempt comes last, for the two still missing."""
+    tol = np.deg2rad(15.0)
+
+    def unsafe(pids, st):
+        bad = {p for p in pids if p > 0}
+        if st.tilt < P.PlanSettings().tilt - 0.5 * tol:
+            bad.discard(1)
+        if st.turntable_angle != 0.0 and {2, 3} <= set(pids):
+            bad -= {2, 3}
+        return bad
+
+    _stand_in(monkeypatch, unsafe)
+    rs, log, refused = P.plan_patch(None, _poses(4, per_path=4), None,
+                                    settings=P.PlanSettings())
+    names = [e["fallback"] for e in log]
+    assert names[:5] == ["none", "path 1 alone", "path 2 alone", "path 3 alone",
+                         "path 1 alone, turntable 180"]
+    assert "path 1 alone, reorient -15 deg" in names
+    assert "path 1 alone, side blade" not in names  # recovered by the rung before
+    assert names[-3:] == ["path 2 in halves (2, 4)", "path 3 in halves (3, 4)",
+                          "turntable 180: paths [2, 3] together"]
+    # rungs: alone 3, turntable 3, +15 3, -15 3 (path 1 recovered), blade 2, halves 2, group 1
+    assert len(names) == 1 + 3 + 3 + 3 + 3 + 2 + 2 + 1
+    assert log[-1]["fallback"] == "turntable 180: paths [2, 3] together"
+    assert log[-1]["recovered"] == [2, 3]
+    assert not refused
+
+
+def test_the_fallback_budget_bounds_the_attempts_and_the_refusals_say_so(monkeypatch):
+    """Five paths never safe: at most max_attempts attempts after the first plan, and each
+    refused path's reason names the spent budget."""
+    calls = _stand_in(monkeypatch, lambda pids, st: set(range(1, 6)))
+    rs, log, refused = P.plan_patch(None, _poses(6), None, settings=P.PlanSettings(),
+                                    max_attempts=7)
+    assert len(log) - 1 == 7
+    assert len(calls) == 2 + 7  # first plan, its re-plan without the failing paths, 7 attempts
+    assert sorted(refused) == [1, 2, 3, 4, 5]
+    assert all("budget (7 attempts) was spent" in v for v in refused.values())
+    # without a budget every rung is tried: alone, turntable, +-15 degrees, blade (no halves:
+    # two poses per path), then the four group attempts
+    calls.clear()
+    rs, log, refused = P.plan_patch(None, _poses(6), None, settings=P.PlanSettings(),
+                                    max_attempts=1000)
+    assert len(log) - 1 == 5 * 5 + 4
+    assert not any("budget" in v for v in refused.values())
+
+
+def test_a_fallback_keeps_the_paths_it_made_safe(monkeypatch):
+    """A fallback attempt whose plan leaves one of its paths unsafe is planned once more with
+    the paths it did make safe, and those are recovered by that fallback (not dropped with the
+    failing path). A stand-in planner: path 2 is never safe; planned in halves (2, 3), its
+    second half (3) is."""
+    calls = _stand_in(monkeypatch, lambda pids, st: {2})
+    rs, log, refused = P.plan_patch(None, _poses(3, per_path=4), None,
+                                    settings=P.PlanSettings())
     by = {e["fallback"]: e for e in log}
-    assert by["none"]["failed"] == [1, 2]
-    assert by["turntable 180"]["recovered"] == [1] and by["turntable 180"]["failed"] == [2]
-    # the turntable attempt planned [1, 2], then [1] alone with the same settings
-    assert ([1, 2], np.pi) in calls and ([1], np.pi) in calls
-    assert list(refused) == [2]
-    assert [sorted({int(p) for p in r.trajectory.path_id if p >= 0}) for r in rs] == [[0], [1]]
+    assert by["none"]["failed"] == [2]
+    assert by["path 2 in halves (2, 3)"]["recovered"] == [3]
+    assert by["path 2 in halves (2, 3)"]["failed"] == [2]
+    # the halves attempt planned [2, 3], then [3] alone with the same settings
+    assert ([2, 3], 0.0, P.PlanSettings().tilt) in calls and \
+        ([3], 0.0, P.PlanSettings().tilt) in calls
+    assert list(refused) == [2] and "second half" in refused[2]
+    assert [sorted({int(p) for p in r.trajectory.path_id if p >= 0}) for r in rs] == \
+        [[0, 1], [3]]
     assert all(r.trajectory.safe.all() for r in rs)
