@@ -76,6 +76,16 @@ tol`` per free cut DOF, F_ref the largest interface force (moment rows: moment),
 these rows bound the force the neighbours would answer a different motion with, so the
 reassembled structure keeps the bar forces each unit was optimized for (one adjoint per row).
 
+Free topology runs in two stages by default (``staged``): IPOPT on the straight bars' areas
+alone at the initial geometry, the bars below ``area_threshold`` removed (strength restored,
+see :func:`_restore_strength`), then IPOPT on the node positions of the kept bars (fixed
+topology, rows at the first stage's load factor). In one run with both, IPOPT needed 360-500
+iterations on a stool unit at w_sparse 0.1 and did not stop within 600 at the thesis's
+w_sparse 3, its result depending on round-off; staged, 105-180 iterations, the same design
+from perturbed starts. With vanishing rows the all-bar KS row is (1/ρ) log Σ t_b e^{ρ g_b}
+(each bar weighted by its area fraction t): KS over the products t·g counted every vanished
+bar's zero rows as e^0 and kept its value log(count)/ρ above 0 once any bar was gone.
+
 The final frame (small straight bars removed, never cutting a part loose: the thickest removed
 bars go back until every part holds a support; the rest at a_max) is re-analysed and re-checked
 with the exact per-bar rules of ``frame.check``; anything still violated is reported.
@@ -132,6 +142,7 @@ class OptParams:
     alpha: float = 1.0
     w_sparse: float = 0.1
     gamma: float = 3.0
+    sparse_eps: float = 1e-3  # ε of the sparsity term ((t² + ε²)^(1/γ), t = a/a_max)
     w_target: float = 1.0
     w_reg_length: float = 1.0
     w_reg_sine: float = 3.0
@@ -146,6 +157,9 @@ class OptParams:
     surface_tol: float = 0.0  # m, |n·(p − q)| ≤ this to the target's tangent planes (0: off)
     area_threshold: float = 0.1  # bars below this fraction of a_max are removed
     fixed_topology: bool = False  # keep every straight bar (areas stay at a_max)
+    staged: bool = True  # free topology: areas at the initial geometry first, then the shape
+    # of the kept bars (fixed topology); False: areas and nodes in one IPOPT run
+    areas_acceptable_tol: float = 0.1  # staged: IPOPT's acceptable_tol in the area stage
     stress: bool = True
     strength: str = "combined"  # stress rows: "combined" (bending, von Mises) or "axial"
     global_buckling: bool = True  # combined: also a row on the global buckling factor
@@ -335,9 +349,13 @@ class FrameProblem:
     """The NLP in cyipopt's problem interface (objective, gradient, constraints, jacobian,
     jacobianstructure, intermediate). Also usable directly for gradient checks."""
 
-    def __init__(self, frame: Frame, params: OptParams, target=None, art_field=None) -> None:
+    def __init__(self, frame: Frame, params: OptParams, target=None, art_field=None,
+                 ks_slack: bool = False) -> None:
         self.frame = frame
         self.prm = params
+        # allow the combined KS row its initial excess over the max row (as keep_collapse
+        # does): the staged shape run starts where the area stage's strength restore put it
+        self._ks_slack = bool(ks_slack)
         check_mechanism(frame)
         if frame.loads is None or not np.any(frame.loads):
             raise KernelError("frame.optimize needs loads on the frame (strength-to-weight and "
@@ -504,10 +522,17 @@ class FrameProblem:
         if prm.fixed_topology:
             alo[:] = 1.0
         self.lb = np.r_[lo.reshape(-1), alo]
+        self.fixed_nodes = False
         self.ub = np.r_[hi.reshape(-1), ahi]
         self.z0 = np.clip(self.z0, self.lb, self.ub)
         if prm.fixed_topology:
             self.z0[3 * self.k:] = 1.0
+
+    def fix_nodes(self) -> None:
+        """Keep every node at its start (the staged area run): only the areas are free."""
+        nn = 3 * self.k
+        self.lb[:nn] = self.ub[:nn] = self.z0[:nn] = 0.0
+        self.fixed_nodes = True
 
     def _init_stress_rows(self, sol0) -> tuple[np.ndarray, np.ndarray]:
         """Stress rows: per bar for the critical bars (initial yield or buckling ratio above
@@ -728,7 +753,7 @@ class FrameProblem:
         # sparsity
         if self.ns and prm.w_sparse:
             t = a[self.s_idx] / self.a_max
-            q = t * t + 1e-6
+            q = t * t + prm.sparse_eps**2
             terms["sparsity"] = prm.w_sparse * float(np.sum(q ** (1 / prm.gamma))) / self.ns
             if grad:
                 ga += (prm.w_sparse / self.ns * (1 / prm.gamma) * q ** (1 / prm.gamma - 1)
@@ -962,25 +987,37 @@ class FrameProblem:
         cl = np.r_[np.full(self.m_fab, -2e19), np.full(self.m_stress, -2e19)]
         cu = np.r_[np.zeros(self.m_fab), np.zeros(self.m_stress)]
         self.ks_shift = 0.0
-        if prm.keep_collapse:
+        if prm.keep_collapse or self._ks_slack:
             G0 = self._combined_g(q0)
+            t0 = None
             if not prm.fixed_topology and prm.vanishing and self.ns:
                 t0 = np.ones(self.nb)
                 t0[self.s_idx] = np.clip(frame.area[self.s_idx] / self.a_max, 0, 1)
+            ks0, _ = self._ks_rows(self._ks_vanish(G0, t0))
+            if t0 is not None:
                 G0 = G0 * t0[:, None]
-            ks0, _ = self._ks_rows(G0)
             self.ks_shift = float(max(0.0, ks0 - G0.max()))
             cu[self.m_fab + 3 * nc] = self.ks_shift
         return cl, cu
+
+    def _ks_vanish(self, G: np.ndarray, t: np.ndarray | None) -> np.ndarray:
+        """The KS row's arguments: G, or with vanishing factors t, G + log(t)/ρ (KS =
+        (1/ρ) log Σ t_b e^{ρ g_b}: each bar counts with its area fraction). The per-bar rows
+        t·g of vanished bars are 0, and KS over zeros is log(count)/ρ > 0: KS(t·g) ≤ 0 kept
+        every straight bar above a few per cent of a_max (stool unit: 7 removed instead of 21).
+        A bar at t keeps its rows to within log(1/t)/ρ (0.014 at t = 0.5, ρ = 50)."""
+        if t is None:
+            return G
+        return G + np.log(np.maximum(t, 1e-300))[:, None] / self.prm.ks_rho
 
     def _combined_rows(self, z):
         st = self._solve(z)
         G = self._combined_g(np.real(self._combined_state(st, derivatives=False)[0]))
         t = self._vanish(st)
+        ks, _ = self._ks_rows(self._ks_vanish(G, t))
         if t is not None:
             G = G * t[:, None]
         c = self.crit
-        ks, _ = self._ks_rows(G)
         rows = [G[c, 0], G[c, 1], G[c, 2], [ks]]
         if self.gb_row:
             rows.append([self.lf * self._global_state(st)[0] - 1.0])
@@ -991,22 +1028,26 @@ class FrameProblem:
         q, dPi, dPj, dA, dU = self._combined_state(st)
         G = self._combined_g(np.real(q))
         t = self._vanish(st)
-        Gt = G if t is None else G * t[:, None]
         nb, c = self.nb, self.crit
         nc = len(c)
         r = 3 * nc + 1
-        W = np.zeros((nb, 3, r))  # d(row)/d(t·g): unit weights, the KS weights
+        W = np.zeros((nb, 3, r))  # d(row)/d(g): unit weights (× t), the KS weights
         for col in range(3):
             W[c, col, col * nc + np.arange(nc)] = 1.0
-        W[:, :, -1] = self._ks_rows(Gt)[1]
+        p = self._ks_rows(self._ks_vanish(G, t))[1]
         if t is None:
+            W[:, :, -1] = p
             J = self._weighted_rows_grad(st, W, dPi, dPj, dA, dU * self.lf)
         else:
-            # d(t g) = t dg + g dt, dt/dz_a = 1 for the bar's own area variable
-            J = self._weighted_rows_grad(st, W * t[:, None, None], dPi, dPj, dA,
-                                         dU * self.lf)
+            # per-bar rows: d(t g) = t dg + g dt; KS: dKS = Σ p dg + Σ_c p_c dt/(ρ t);
+            # dt/dz_a = 1 for the bar's own area variable
+            Wg = W * t[:, None, None]
+            Wg[:, :, -1] = p
+            J = self._weighted_rows_grad(st, Wg, dPi, dPj, dA, dU * self.lf)
             s = self.s_idx
-            J[:, 3 * self.k:] += np.einsum("scr,sc->rs", W[s], G[s])
+            J[:-1, 3 * self.k:] += np.einsum("scr,sc->rs", W[s, :, :-1], G[s])
+            J[-1, 3 * self.k:] += p[s].sum(axis=1) / (self.prm.ks_rho
+                                                      * np.maximum(t[s], 1e-300))
         if self.gb_row:
             J = np.vstack([J, self.lf * self._mu_grad(st)[None]])
         return J
@@ -1324,24 +1365,22 @@ def optimize_frame(frame: Frame, params: OptParams | None = None, target=None, a
         return _optimize_frame(frame, params, target, art_field, cancel, progress)
 
 
-def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, art_field=None,
-                    cancel=None, progress=None) -> OptResult:
-    prm = params or OptParams()
-    t0 = time.perf_counter()
-    prob = FrameProblem(frame, prm, target, art_field)
-    z = prob.z0
+def _ipopt_runs(prob: FrameProblem, z: np.ndarray, prm: OptParams, target, cancel,
+                progress, stage: str, done: float = 0.0, share: float = 1.0):
+    """``outer_iterations`` IPOPT runs on prob from z (refreshing the target planes between
+    them); on a failed run the last feasible iterate. Returns (z, status, message, history,
+    used_last)."""
     status, msg = 0, ""
     history = []
-    iters = 0
     used_last = False
-    for outer in range(max(1, prm.outer_iterations)):
+    n_outer = 1 if prob.fixed_nodes else max(1, prm.outer_iterations)
+    for outer in range(n_outer):
         if outer > 0 and prob.planes is not None:
             P, _ = prob.design(z)
             prob.planes = target_planes(target, P, prob.h)
             prob._cache_key = None
         z_new, info = prob.solve(z, cancel)
-        history += [dict(h, outer=outer) for h in prob.history]
-        iters += len(prob.history)
+        history += [dict(h, outer=outer, stage=stage) for h in prob.history]
         prob.history = []
         status, msg = int(info["status"]), info["status_msg"]
         if isinstance(msg, bytes):
@@ -1357,9 +1396,70 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
             break
         z = z_new
         if progress:
-            progress((outer + 1) / max(1, prm.outer_iterations))
+            progress(done + share * (outer + 1) / n_outer)
+    return z, status, msg, history, used_last
+
+
+def _stage_figures(stage: str, status: int, msg: str, history: list, t: float) -> dict:
+    return {f"{stage}_ipopt_status": status, f"{stage}_ipopt_message": msg,
+            f"{stage}_ipopt_iterations": len(history), f"{stage}_time_s": t,
+            f"{stage}_kkt_dual_inf": float(history[-1]["inf_du"]) if history else float("nan"),
+            f"{stage}_kkt_constr_viol": (float(history[-1]["inf_pr"]) if history
+                                         else float("nan"))}
+
+
+def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, art_field=None,
+                    cancel=None, progress=None) -> OptResult:
+    """Free topology with ``staged`` (the default): IPOPT first on the straight bars' areas
+    alone at the initial geometry (the bars below area_threshold are removed, the strength
+    restored as in :func:`_finalize`), then on the node positions of the kept bars with fixed
+    topology, its stress rows at the area stage's load factor. In one run with both (staged
+    False) IPOPT needed 360-500 iterations on a stool unit at w_sparse 0.1 and did not stop
+    within 600 at the thesis's w_sparse 3 (the objective still falling, the result depending
+    on round-off); each stage alone stops at IPOPT's acceptable level. ``max_iter`` is per
+    stage; the area stage stops at ``areas_acceptable_tol`` (its dual infeasibility stalls at
+    1e-2..1e-1 under L-BFGS while the objective is flat to 1e-6)."""
+    prm = params or OptParams()
+    t0 = time.perf_counter()
+    prob = FrameProblem(frame, prm, target, art_field)
+    staged = bool(prm.staged) and not prm.fixed_topology and prob.ns > 0
+    stage_fig: dict = {}
+    removed_first: list | None = None
+    if staged:
+        prob.fix_nodes()
+        prob.extra_options.update({"acceptable_tol": float(prm.areas_acceptable_tol),
+                                   "acceptable_iter": 5})
+        z, status, msg, history, used_last = _ipopt_runs(prob, prob.z0, prm, target, cancel,
+                                                         progress, "areas", 0.0, 0.5)
+        stage_fig.update(_stage_figures("areas", status, msg, history,
+                                        time.perf_counter() - t0))
+        if status in (0, 1, -1):  # converged, or the cap with a usable iterate: the shape
+            t1 = time.perf_counter()
+            frame1, removed_first = _finalize(prob, z, prm)
+            prm2 = dataclasses.replace(prm, fixed_topology=True, load_factor=prob.lf,
+                                       whole_target=0.0, keep_collapse=False,
+                                       a_max=prob.a_max)
+            prob = FrameProblem(frame1, prm2, target, art_field, ks_slack=True)
+            z, st2, msg2, hist2, used2 = _ipopt_runs(prob, prob.z0, prm2, target, cancel,
+                                                     progress, "shape", 0.5, 0.5)
+            stage_fig.update(_stage_figures("shape", st2, msg2, hist2,
+                                            time.perf_counter() - t1))
+            history += hist2
+            used_last = used_last or used2
+            if status in (0, 1):
+                status, msg = st2, msg2
+            else:
+                msg = f"area stage: {msg}; shape stage: {msg2}"
+            prm = prm2
+    else:
+        z, status, msg, history, used_last = _ipopt_runs(prob, prob.z0, prm, target, cancel,
+                                                         progress, "joint")
+    iters = len(history)
     terms = prob.objective_terms(z)
     out, removed = _finalize(prob, z, prm)
+    if removed_first is not None:  # the bars the area stage removed
+        removed = removed_first
+        out = out.replace(attrs={**out.attrs, "removed_bars": list(removed)})
     rep = check_report(out, prm.fab, stress=prm.stress, a_max=prob.a_max,
                        strength=prm.strength, title="frame.optimize")
     out = coloured(out)  # bars by the von Mises ratio the checks use; unchanged if a mechanism
@@ -1381,6 +1481,7 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
         # IPOPT's (scaled) dual infeasibility and constraint violation at its last iterate
         "kkt_dual_inf": float(history[-1]["inf_du"]) if history else float("nan"),
         "kkt_constr_viol": float(history[-1]["inf_pr"]) if history else float("nan"),
+        "staged": staged, **stage_fig,
     })
     report = CheckResult(title="frame.optimize", figures=fig, checks=rep.checks, table=rep.table)
     return OptResult(out, frame, report, history, z, status, msg)

@@ -229,25 +229,62 @@ def test_bar_removal_never_cuts_a_part_loose():
 
 
 def test_stool_unit_optimization():
-    """The default optimization of a whole stool unit (free topology, combined-stress rows at
-    the design load), run to IPOPT's own stop: fabricable, lighter, some straight bars removed,
-    and stronger by the combined criterion. At the default 150-iteration cap the iterate is
-    not converged and depends on round-off (2026-12-22, perturbing the nodes by 1e-9 m: 0.527 /
-    0.545 / 0.508 kg; the CI machine got 0.550 and failed a −5 % bound). Run to the end
-    (acceptable stop after 300-500 iterations, 20-35 s), four perturbations from 0 to 1e-6 m
-    ended at 0.501-0.518 kg of 0.574 (−9.8 % to −12.6 %), 7-9 bars removed, collapse factor
-    2.04 → 2.70-2.92 (first yield): the −5 % bound keeps a margin of 0.03 kg over the worst."""
+    """The default optimization of a whole stool unit (free topology, staged: the areas at the
+    initial geometry, then the shape of the kept bars; combined-stress rows at the design
+    load) stops at IPOPT's acceptable level in both stages: fabricable, lighter, straight bars
+    removed, stronger by the combined criterion. Measured 2026-12-22 with the node positions
+    perturbed by 0, 1e-9 and 1e-7 m: 105-144 iterations in all, 0.4488-0.4499 kg of 0.574
+    (-21.6 to -21.8 %), 14 bars removed, collapse factor 2.04 -> 2.86-2.88 (first yield).
+    Before the staging and the area-weighted KS row, one joint run needed 360-500 iterations
+    and ended at 0.501-0.518 kg with 7-9 bars removed depending on round-off. Bounds: the
+    weight within 2 % of the measured, the bar count within 2, the factor 10 % below."""
     from fabflow.nodes.frame.collapse import collapse_load
 
     f = stool_unit()
-    res = optimize_frame(f, OptParams(max_iter=600))
+    res = optimize_frame(f, OptParams())
     fig = res.report.figures
-    assert res.status in (0, 1), res.status  # IPOPT's optimal or acceptable stop
+    assert fig["staged"]
+    assert fig["areas_ipopt_status"] in (0, 1) and fig["shape_ipopt_status"] in (0, 1)
+    assert res.status in (0, 1), res.status
     assert fig["fabricable"]
-    assert fig["removed_bars"] >= 1
-    assert fig["weight_after_kg"] < 0.95 * fig["weight_before_kg"]
+    assert 12 <= fig["removed_bars"] <= 16
+    assert fig["weight_after_kg"] < 0.80 * fig["weight_before_kg"]
     before, after = collapse_load(f), collapse_load(res.frame, fig["a_max"])
-    assert after.factor >= max(1.0, before.factor)
+    assert after.factor >= max(2.5, before.factor)
+
+
+def test_ks_row_lets_straight_bars_vanish(small):
+    """With vanishing factors t the KS row aggregates (1/ρ) log Σ t e^{ρ g}: a straight bar
+    at t → 0 drops out of it, so with every other straight bar gone the row equals the KS
+    over the kept bars' rows alone. KS over the products t·g (the former form) counts each
+    vanished bar's three 0 rows as e^0 = 1 and sits about log(3 × removed)/ρ above it, an
+    infeasible row for any frame with a removed bar: it kept the bars at a few per cent of
+    a_max (stool unit: 7 bars removed instead of 14-21). A bar at t keeps its rows to within
+    log(1/t)/ρ: one whose rows stay far violated (g ≫ 0) must vanish exponentially."""
+    f = stool_unit()
+    pr = FrameProblem(f, OptParams(ks_rho=50.0))
+    z = pr.z0.copy()
+    G0 = pr._combined_g(np.real(pr._combined_state(pr._solve(z), derivatives=False)[0]))
+    pick = []  # least used straight bars first, each whose removal keeps the removed ones'
+    for i in np.argsort(G0[pr.s_idx].max(axis=1)):  # rows below 0.5 (no weak spot)
+        zi = z.copy()
+        zi[3 * pr.k + np.r_[pick, i].astype(int)] = 1e-30
+        Gi = pr._combined_g(np.real(pr._combined_state(pr._solve(zi), derivatives=False)[0]))
+        if Gi[pr.s_idx[np.r_[pick, i].astype(int)]].max() < 0.5:
+            pick.append(i)
+            z = zi
+    gone = pr.s_idx[pick]
+    assert len(gone) >= 5
+    ks = pr.constraints(z)[pr.m_fab + 3 * len(pr.crit)]
+    st = pr._solve(z)
+    G = pr._combined_g(np.real(pr._combined_state(st, derivatives=False)[0]))
+    # (1/ρ) log(1e-30) = -1.38: the removed bars' terms are below e^-40 of the largest
+    assert G.max() > -0.9
+    kept = np.setdiff1d(np.arange(f.n_bars), gone)
+    ks_kept = pr._ks_rows(G[kept])[0]
+    assert abs(ks - ks_kept) < 1e-8
+    old = pr._ks_rows(G * pr._vanish(st)[:, None])[0]
+    assert old - ks_kept > 0.5 * np.log(3 * len(gone)) / 50.0
 
 
 def test_params_are_frozen():
