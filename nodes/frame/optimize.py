@@ -529,10 +529,16 @@ class FrameProblem:
             self.z0[3 * self.k:] = 1.0
 
     def fix_nodes(self) -> None:
-        """Keep every node at its start (the staged area run): only the areas are free."""
+        """Keep every node at its start (the staged area run): only the areas are free. The
+        fabrication rows are then constant; any the start violates (e.g. an insertion angle
+        that only the shape stage can mend) get their start value as bound, else IPOPT would
+        call the area problem infeasible (table unit at 14 mm: insert_back 3.6e-3)."""
         nn = 3 * self.k
         self.lb[:nn] = self.ub[:nn] = self.z0[:nn] = 0.0
         self.fixed_nodes = True
+        g0 = self.constraints(self.z0)[:self.m_fab]
+        self.cu = self.cu.copy()
+        self.cu[:self.m_fab] = np.maximum(self.cu[:self.m_fab], g0)
 
     def _init_stress_rows(self, sol0) -> tuple[np.ndarray, np.ndarray]:
         """Stress rows: per bar for the critical bars (initial yield or buckling ratio above

@@ -287,6 +287,20 @@ def test_ks_row_lets_straight_bars_vanish(small):
     assert old - ks_kept > 0.5 * np.log(3 * len(gone)) / 50.0
 
 
+def test_staged_area_run_starts_from_an_unfabricable_geometry():
+    """The staged area run keeps the nodes where they are, so a fabrication row the start
+    violates is constant there: it gets its start value as bound instead of making the area
+    problem infeasible (table unit at 14 mm: IPOPT status 2 on insert_back 3.6e-3, no shape
+    run). Straight bars of 60 mm against a 59.5 mm bound: the shape run shortens them."""
+    from fabflow.nodes.frame.fabrication import FabParams
+
+    f = stool_unit(3, 4)
+    res = optimize_frame(f, OptParams(max_iter=100, fab=FabParams(straight_max=0.0595)))
+    fig = res.report.figures
+    assert fig["areas_ipopt_status"] in (0, 1), fig["areas_ipopt_message"]
+    assert not fig["initial_fabricable"] and fig["fabricable"]
+
+
 def test_params_are_frozen():
     p = OptParams()
     with pytest.raises(dataclasses.FrozenInstanceError):
