@@ -5,13 +5,14 @@ description: >
   levels, 1.5 m, 300 N on the top edge, B500B 6 mm; FrameForm I adds branching continuous bars
   where the gaps between the 15 bars exceed the 10.5 cm longest straight bar, else most gaps
   would get no straight bar). FrameForm II with the artistic term in density mode: the straight-bar
-  density (length per area, Gaussian art_sigma = 5 cm) is asked to reach 1 + art_gain times the
-  initial density where field.texture's letter is 1 and to keep the initial density outside it
-  (log-ratio least squares), so straight bars slide along the continuous bars into the strokes
-  and the rest stays regular. art_gain 2 (3 x the initial density asked for in the letter):
-  the fabrication rules and the move limit let the letter reach far less than asked (S wall,
-  density inside / outside: gain 0.5 -> 1.20, 1 -> 1.30, 2 -> 1.36; w_art 3 at gain 0.5 or a
-  8 cm move limit gained nothing), so the ask is set high; the nodes slide along the wall (surface_tol: at most 3 mm from
+  density (length per area with each bar's current length, as letter_density measures it;
+  Gaussian art_sigma = 5 cm) is asked to reach 1 + art_gain times the initial density where
+  field.texture's letter is 1 and to keep the initial density outside it (log-ratio least
+  squares), so straight bars slide along the continuous bars into the strokes and the continuous
+  bars inside a stroke zigzag so that its straight bars run diagonally (longer bars per area).
+  art_gain 2 (3 x the initial density asked for in the letter): the fabrication rules and the
+  move limit let the letter reach far less than asked (measured inside / outside: S 1.50, I 1.60;
+  I with art_gain 1: 1.48), so the ask is set high; the nodes slide along the wall (surface_tol: at most 3 mm from
   its tangent planes) within a 5 cm move limit. The stress rows hold at 1.5 x the design load
   (load_factor; keep_collapse off: the initial wall's collapse factor, about 16 by global
   buckling, would otherwise hold every design at 16 x the load). letter_density

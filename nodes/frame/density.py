@@ -128,17 +128,21 @@ class DensityTarget:
 
         f(P) = Σ_v (log(ρ(x_v; P) + ε) − log(ρ⁰_v + ε) − log(1 + gain · s_v))² / f⁰,
 
-    ρ(x; P) = Σ_b L⁰_b · mean_{y ∈ bar b} G_σ(|x − y|) the straight bars' density counted with
-    their initial lengths L⁰_b (ends ``ends`` (m, 2) node indices, positions P): the density of
-    :func:`bar_density` at the start, but a bar that is stretched does not count for more, so
-    the density rises only where bars gather (with the length itself counted the optimizer
-    raised it by spreading the continuous bars apart in the letter: longer straight bars, bowed
-    continuous bars). ρ⁰ the initial frame's, s the
+    ρ(x; P) = Σ_b L_b · mean_{y ∈ bar b} G_σ(|x − y|) the straight bars' length per area with
+    their current lengths L_b = |p_j − p_i| (ends ``ends`` (m, 2) node indices, positions P):
+    the quantity :func:`letter_density_metrics` measures, so the optimizer is rewarded only for
+    what the measure sees. Counting each bar with its initial length (``lengths="initial"``)
+    let the optimizer raise the target by drawing the continuous bars together (more bars per
+    area, each shorter: the length per area stays), which on the letter wall I (a stroke along
+    the continuous bars) was nearly all IPOPT did. With current lengths a stroke along the
+    continuous bars gains by bars sliding in from its ends and by the continuous bar inside it
+    zigzagging so that its straight bars run diagonally (longer, the insertion angles kept at
+    the bends). ρ⁰ the initial frame's, s the
     texture at x_v in [0, 1], ε = 5 % of the median ρ⁰, f⁰ the value at the start (so f = 1
     there and ``w_art`` weighs it against the strength-to-weight term). It asks for ``1 + gain``
     × the initial density inside the letter and for the initial density outside it: the
-    letter pulls straight bars in (sideways along the continuous bars, from up to a few σ
-    away) and the rest of the frame is held at its regular layout. Only samples where ρ⁰ is at
+    letter pulls straight bars in and the rest of the frame is held at its regular layout.
+    Only samples where ρ⁰ is at
     least ``min_density`` × its median count (not outside the frame, nor at its borders),
     as in :func:`letter_density_metrics`. The quadrature has ``n_quad`` Gauss–Legendre
     nodes per bar; kernel pairs beyond ``cut`` σ are left out (weight below e^-8).
@@ -146,7 +150,7 @@ class DensityTarget:
 
     def __init__(self, points: np.ndarray, texture: np.ndarray, P0: np.ndarray,
                  ends: np.ndarray, sigma: float, gain: float = 0.5, n_quad: int = 6,
-                 cut: float = 4.0, min_density: float = 0.25) -> None:
+                 cut: float = 4.0, min_density: float = 0.25, lengths: str = "current") -> None:
         from scipy.spatial import cKDTree
 
         X = np.asarray(points, float).reshape(-1, 3)
@@ -163,6 +167,10 @@ class DensityTarget:
         if not gain > -1:
             raise KernelError(f"density target: gain must exceed -1 (the density asked for "
                               f"inside the letter is 1 + gain times the initial), got {gain}")
+        if lengths not in ("current", "initial"):
+            raise KernelError(f"density target: lengths must be current or initial, got "
+                              f"{lengths!r}")
+        self.current = lengths == "current"
         self.ends = np.asarray(ends, np.int64).reshape(-1, 2)
         if len(self.ends) == 0:
             raise KernelError("density target: the frame has no straight bars, so there is no "
@@ -188,8 +196,8 @@ class DensityTarget:
         self.f0 = f0 if f0 > 0 else 1.0
 
     def density(self, P: np.ndarray) -> np.ndarray:
-        """ρ at the sample points for node positions P (bars counted with their initial
-        lengths; kernel truncated at the cut as in :meth:`value_grad`)."""
+        """ρ at the sample points for node positions P (1/m; kernel truncated at the cut as
+        in :meth:`value_grad`)."""
         return self._rho(np.asarray(P, float))[0]
 
     def _rho(self, P: np.ndarray):
@@ -214,15 +222,17 @@ class DensityTarget:
         b, iq = qi // nq, qi % nq
         # the kernel less its value at the cut, so that f stays continuous when a pair crosses
         # the cut (the gradient of the constant is zero; the density is off by e^-8 relative)
-        g = c * self.w[iq] * self.L0[b] * np.maximum(
+        E = B - A
+        L = np.linalg.norm(E, axis=1) if self.current else self.L0
+        g = c * self.w[iq] * L[b] * np.maximum(
             np.exp(-0.5 * (D.data / self.sigma) ** 2) - np.exp(-0.5 * self.cut**2), 0.0)
         rho = np.bincount(v, weights=g, minlength=len(self.X))
-        return rho, Q, qi, v, b, iq, g
+        return rho, Q, qi, v, b, iq, g, E, L
 
     def value_grad(self, P: np.ndarray, grad: bool = True) -> tuple[float, np.ndarray | None]:
         """f(P) and ∂f/∂P (k, 3) (None without ``grad``)."""
         P = np.asarray(P, float)
-        rho, Q, qi, v, b, iq, g = self._rho(P)
+        rho, Q, qi, v, b, iq, g, E, L = self._rho(P)
         r = np.log(rho + self.eps) - self.goal
         f = float(np.sum(r * r)) / self.f0
         if not grad:
@@ -238,6 +248,11 @@ class DensityTarget:
         for a in range(3):
             gA[:, a] = np.bincount(b, weights=R[:, a] * (1 - ts), minlength=m)
             gB[:, a] = np.bincount(b, weights=R[:, a] * ts, minlength=m)
+        if self.current:  # g ∝ L: ∂L/∂B = −∂L/∂A = E/L
+            gl = np.bincount(b, weights=dv[v] * g, minlength=m) / np.maximum(L, 1e-300)
+            u = E / np.maximum(L, 1e-300)[:, None]
+            gA -= gl[:, None] * u
+            gB += gl[:, None] * u
         G = np.zeros_like(P)
         np.add.at(G, self.ends[:, 0], gA)
         np.add.at(G, self.ends[:, 1], gB)

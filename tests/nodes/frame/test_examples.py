@@ -126,16 +126,17 @@ def _assert_holds(out, safety_factor=1.5):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)  # a thesis-grid wall: 4.5-6 min at load 2-3 on the 2 cores
+@pytest.mark.timeout(1800)  # a thesis-grid wall: 7-9 min at load 3 on the 2 cores
 @pytest.mark.parametrize("letter", [
     "S",
-    # measured (art_gain 2, 5 and 15 cm move limits): contrast 1.13 / 1.16, Pearson 0.28 / 0.27
-    # (acceptable stop after 297 iterations / the iteration cap). The I's one vertical stroke
-    # runs along the continuous bars, so its straight bars can only come from its two ends
-    # along the same gaps; drawing the continuous bars together (what IPOPT does) shortens the
-    # straight bars and leaves their length per area as it was. Issue #13 is not met for I.
-    pytest.param("I", marks=pytest.mark.xfail(strict=True, reason="I: contrast 1.13, Pearson "
-                                              "0.28 (see the README)")),
+    # measured (art_gain 2, 5 cm move limit, bars counted with their current lengths): the
+    # letter shows (contrast 1.60, Pearson 0.93; frame.check passes, collapse factor 20) but
+    # IPOPT stops at the iteration cap (301; with 600: the cap again, 1.62 / 0.93, dual inf
+    # 0.010, constraint viol 0.042). Most infeasible iterates violate the one KS row of the far
+    # crossing pairs: neighbouring continuous bars 5 cm apart, pushed together by the zigzag.
+    # Issue #13 is not met for I (convergence; also 8.5 min > 5 min).
+    pytest.param("I", marks=pytest.mark.xfail(strict=True, reason="I: IPOPT at the iteration "
+                                              "cap (letter shows: 1.60 / 0.93; see the README)")),
 ])
 def test_letter_wall(letter):
     """Issue #13 item 4 on the thesis's grids (15 x 19 for S, 15 x 21 for I): the letter shows

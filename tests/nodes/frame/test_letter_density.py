@@ -153,7 +153,8 @@ def test_surface_rows_and_artistic_gradient_against_finite_differences():
     assert np.abs(g[cols] - fd).max() < 1e-6 * np.abs(fd).max()
 
 
-def test_density_target_gradient_against_finite_differences():
+@pytest.mark.parametrize("lengths", ["current", "initial"])
+def test_density_target_gradient_against_finite_differences(lengths):
     from fabflow.nodes.frame.density import DensityTarget
 
     rng = np.random.default_rng(0)
@@ -166,17 +167,19 @@ def test_density_target_gradient_against_finite_differences():
     P = np.r_[A, B]
     ends = np.c_[np.arange(30), np.arange(30, 60)]
     # cut 12 σ: no kernel pair crosses the cut within the finite-difference step
-    T = DensityTarget(X, s, P, ends, 0.05, gain=0.5, cut=12.0)
+    T = DensityTarget(X, s, P, ends, 0.05, gain=0.5, cut=12.0, lengths=lengths)
     assert T.value_grad(P, grad=False)[0] == pytest.approx(1.0)  # normalized at the start
-    # at the start: the straight-bar density of bar_density; a stretched bar counts with its
-    # initial length (the density rises only where bars gather)
-    ref = bar_density(T.X, P[ends[:, 0]], P[ends[:, 1]], 0.05)
-    # (6 Gauss-Legendre nodes on bars up to 2 sigma long against bar_density's 8: within 1 %)
-    assert np.abs(T.density(P) - ref).max() < 1e-2 * ref.max()
     P1 = P + rng.normal(0, 0.01, P.shape)
+    # current lengths: the straight-bar density of bar_density (the measure) at any design;
+    # initial lengths: only at the start (a stretched bar counts with its initial length).
+    # 6 Gauss-Legendre nodes on bars up to 2 sigma long against bar_density's 8: within 1 %
+    for Pk, same in ((P, True), (P1, lengths == "current")):
+        ref = bar_density(T.X, Pk[ends[:, 0]], Pk[ends[:, 1]], 0.05)
+        err = np.abs(T.density(Pk) - ref).max() / ref.max()
+        assert err < 1e-2 if same else err > 5e-2, err
     f, G = T.value_grad(P1)
     h = 1e-6
-    cols = rng.choice(P1.size, 24, replace=False)  # a sample of coordinates
+    cols = rng.choice(P1.size, 60, replace=False)  # a third of the coordinates, both ends
     fd = np.zeros(len(cols))
     for n, c in enumerate(cols):
         E = np.zeros(P1.size)
@@ -188,6 +191,8 @@ def test_density_target_gradient_against_finite_differences():
         DensityTarget(X, s[:-1], P, ends, 0.05)
     with pytest.raises(KernelError, match="no straight bars"):
         DensityTarget(X, s, P, np.zeros((0, 2), int), 0.05)
+    with pytest.raises(KernelError, match="current or initial"):
+        DensityTarget(X, s, P, ends, 0.05, lengths="final")
 
 
 def _wall_grid(nx: int, ny: int, dx: float = 0.04, dz: float = 0.05, load: float = 30.0):
@@ -222,8 +227,9 @@ def test_density_target_gathers_straight_bars_into_a_stroke():
     """The small real version of the letter walls: a 0.48 m wall grid (4 continuous bars, 19
     straight bars 8 cm apart per gap) and a vertical stroke 10 cm wide in its middle. The
     density mode pulls straight bars sideways along the continuous bars into the stroke
-    (measured contrast 1.32, Pearson 0.62 after 30 iterations, with the far crossing pairs in
-    one KS row; the initial frame: 1.0 and 0); the frame stays fabricable and strong."""
+    (measured contrast 1.36, Pearson 0.91, outside 1.00 after 30 iterations with the bars
+    counted with their current lengths; 1.32 / 0.62 with their initial lengths; the initial
+    frame: 1.0 and 0); the frame stays fabricable and strong."""
     from fabflow.nodes.frame.collapse import collapse_load
     from fabflow.nodes.frame.fabrication import FabParams, check_report
     from fabflow.nodes.frame.optimize import OptParams, optimize_frame
@@ -248,3 +254,34 @@ def test_density_target_gathers_straight_bars_into_a_stroke():
     assert collapse_load(res.frame).factor >= 1.5
     with pytest.raises(KernelError, match="art_mode"):
         optimize_frame(f, OptParams(w_art=1.0, art_mode="letters", max_iter=1), tgt, s)
+
+
+def test_density_target_shows_a_stroke_along_the_continuous_bars():
+    """The letter I's case in small: a stroke 10 cm high and 48 cm long ALONG the continuous
+    bars of a 0.96 m × 0.30 m wall grid (7 continuous bars, 8 cm between straight bars per gap),
+    so straight bars can come in only from the stroke's two ends. With the bars counted with
+    their current lengths (the measure's density) the continuous bar in the stroke zigzags and
+    its straight bars run diagonally: measured contrast 1.33, Pearson 0.69 after 30 iterations
+    (counting initial lengths, IPOPT draws the continuous bars together instead: 1.24 / 0.45
+    after 30, which fails here); fabricable and strong."""
+    from fabflow.nodes.frame.collapse import collapse_load
+    from fabflow.nodes.frame.fabrication import FabParams, check_report
+    from fabflow.nodes.frame.optimize import OptParams, optimize_frame
+
+    f = _wall_grid(25, 7)
+    tgt = _wall_plane(f.nodes)
+    V = np.asarray(tgt.vertices)
+    xc, zc = 0.5 * f.nodes[:, 0].max(), 0.5 * f.nodes[:, 2].max()
+    s = (np.clip((0.26 - np.abs(V[:, 0] - xc)) / 0.04, 0, 1)
+         * np.clip((0.07 - np.abs(V[:, 2] - zc)) / 0.04, 0, 1))
+    fab = FabParams(reach_box=None)
+    prm = OptParams(w_art=1.0, art_mode="density", art_sigma=0.05, art_gain=2.0,
+                    move_limit=0.05, surface_tol=0.002, fixed_topology=True, load_factor=1.5,
+                    max_iter=30, fab=fab)
+    res = optimize_frame(f, prm, tgt, s)
+    m = letter_density_metrics(V, s, f, res.frame)
+    assert m["contrast"] > 1.25 and m["pearson_log_ratio"] > 0.55, m
+    assert 0.9 < m["ratio_outside"] < 1.1, m
+    chk = check_report(res.frame, fab, stress=True)
+    assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
+    assert collapse_load(res.frame).factor >= 1.5
