@@ -14,8 +14,17 @@ frame.optimize per unit, frame.prune, collapse loads) and print
 beside the thesis's row (Ma's dissertation, Table 4.1, as cited in issue #13: stool 5 x 10,
 table 4 x 17 plus branches, S 15 x 19, I 15 x 21; w_sparse 2.5-4.4; 2-19 min per unit).
 
-Plain script: ``.venv/bin/python -m bench.bench_frameform_table41 [names...]`` (default: all);
+Plain script: ``.venv/bin/python -m bench.bench_frameform_table41 [names...]`` (default: all
+of stool, stool_thesis, table, table_thesis, S, I; ``crossing`` adds the crossing-KS ratio);
 exit 0, misses printed. The machine is shared: the load average is printed with the times.
+At the end one markdown row per case (the README's table).
+
+``crossing``: the letter wall S's frame (FrameForm I only, the graph's 5 cm move limit) as an
+optimization problem twice in one process: the crossing candidates farther than
+2√3·crossing_near from touching in one KS row (the default, crossing_near 1 cm) against a
+row each (crossing_near = the move limit); printed: rows, the time of one constraint and
+Jacobian evaluation and of one IPOPT iteration (its KKT factorization included) and their
+ratios.
 """
 
 from __future__ import annotations
@@ -25,11 +34,14 @@ import sys
 import time
 from pathlib import Path
 
-from fabflow.engine.graph import load_graph
+import numpy as np
+import yaml
+
+from fabflow.engine.graph import load_graph, parse_graph
 from fabflow.engine.registry import default_registry
 from fabflow.engine.run import Engine
 from fabflow.nodes.frame.collapse import collapse_load
-from fabflow.nodes.frame.optimize import blas_threads
+from fabflow.nodes.frame.optimize import FrameProblem, OptParams, blas_threads
 from fabflow.nodes.frame.unit_loads import unit_loads
 
 GRAPHS = Path(__file__).resolve().parents[1] / "graphs"
@@ -59,6 +71,9 @@ def load() -> str:
 def _f(c, key) -> str:
     v = getattr(c, key, float("nan"))
     return "inf" if v == float("inf") else f"{v:.3g}"
+
+
+ROWS: list[str] = []  # markdown rows of the cases run
 
 
 def run_case(name: str, executor: str) -> list[str]:
@@ -98,33 +113,102 @@ def run_case(name: str, executor: str) -> list[str]:
     lines.append("  whole collapse factor on the design load, initial -> final: " + "; ".join(
         f"{lab} {_f(c0, k)} -> {_f(c1, k)}" for k, lab in CRITERIA)
         + f" (governing mode {c0.mode} -> {c1.mode})")
+    ipopt = []
     for i, r in enumerate(out["report"]):
         f = r.figures
         o = out["optimization"][i].figures if "optimization" in out else {}
+        stages = ""
+        if o.get("staged"):
+            stages = " = " + " + ".join(
+                f"{st} {o.get(st + '_ipopt_iterations')} it ({o.get(st + '_ipopt_status')}, "
+                f"{o.get(st + '_time_s', float('nan')):.1f} s, dual inf "
+                f"{o.get(st + '_kkt_dual_inf', float('nan')):.2g})" for st in ("areas", "shape"))
         lines.append(f"  unit {i}: IPOPT status {f.get('ipopt_status')} "
                      f"({f.get('ipopt_message', '')}) after "
-                     f"{f.get('ipopt_iterations')} iterations, {f.get('time_s', float('nan')):.1f}"
+                     f"{f.get('ipopt_iterations')} iterations{stages}, "
+                     f"{f.get('time_s', float('nan')):.1f}"
                      f" s ({f.get('time_s', float('nan')) / 60:.2f} min; thesis 2-19 min); KKT "
                      f"at the stop: dual inf {o.get('kkt_dual_inf', float('nan')):.2g}, "
                      f"constraint viol {o.get('kkt_constr_viol', float('nan')):.2g}")
+        ipopt.append(f"{f.get('ipopt_status')}/{f.get('ipopt_iterations')} it/"
+                     f"{f.get('time_s', float('nan')):.0f} s")
     checks = out.get("optimized_checks") or []
     ok = all(all(c["passed"] for c in ch.checks.values()) for ch in checks)
     lines.append(f"  frame.check of every optimized unit: {'passed' if ok else 'FAILED'}; holds "
                  f"1.5 x the design load: {'yes' if c1.factor >= 1.5 else 'NO'}")
+    factors = "; ".join(f"{_f(c0, k)} → {_f(c1, k)}" for k, _ in CRITERIA)
+    ROWS.append(f"| `{graph}` | {grid} | {w0:.3f} → {sf.get('weight_after_kg', w0):.3f} → "
+                f"{w1:.3f} | {sum(by_opt)} by the optimizer + {pf.get('removed_bars', 0)} by "
+                f"frame.prune ({pf.get('weight_saved_kg', 0.0):.3f} kg) | {factors} | "
+                f"{', '.join(ipopt)} (status/iterations/time per unit) | "
+                f"{'passes' if ok else 'FAILS'} | {dt:.0f} s, {load()} | {thesis} |")
     return lines
+
+
+def crossing_ratio(letter: str = "S") -> list[str]:
+    """The far crossing pairs in one KS row against a row each, on the letter wall's frame."""
+    path = GRAPHS / f"frameform_wall_letter_{letter}.yaml"
+    if not path.exists():
+        return [f"crossing: {path.name} not found (skipped)"]
+    doc = yaml.safe_load(path.read_text())
+    keep = ("supports", "loads", "fem", "stripes", "decompose", "parameterize", "initialize")
+    doc["nodes"] = {k: v for k, v in doc["nodes"].items() if k in keep}
+    doc["outputs"] = {"frames": "initialize"}
+    reg = default_registry()
+    res = Engine(reg).run(parse_graph(yaml.safe_dump(doc), str(path), GRAPHS, reg),
+                          executor="serial")
+    if not res.ok:
+        return [f"crossing: FAILED {({k: s.error for k, s in res.status.items() if s.error})}"]
+    frame = unit_loads(res.outputs["frames"], [0.0, 0.0, -300.0]).units[0]
+    move = float(doc["inputs"]["move_limit"]["default"])
+    out, times = [], {}
+    for label, near in (("one KS row", 0.01), ("a row each", move)):
+        prm = OptParams(move_limit=move, crossing_near=near, fixed_topology=True,
+                        load_factor=1.5, max_iter=1)
+        t = time.perf_counter()
+        pr = FrameProblem(frame, prm)
+        t_setup = time.perf_counter() - t
+        z = pr.z0 + 1e-3 * np.random.default_rng(0).uniform(-1, 1, pr.n) * (pr.ub > pr.lb)
+        t = time.perf_counter()
+        pr.constraints(z)
+        pr.jacobian(z)
+        t_eval = time.perf_counter() - t
+        t = time.perf_counter()
+        pr.solve()
+        t_iter = (time.perf_counter() - t) / max(1, len(pr.history))
+        n_cross = pr.fab.slices["crossing"].stop - pr.fab.slices["crossing"].start
+        times[label] = (t_eval, t_iter)
+        out.append(f"  {label}: {n_cross} crossing rows (+{pr.m_xks} KS), {pr.m} rows in all; "
+                   f"set-up {t_setup:.1f} s, constraints + Jacobian {t_eval:.2f} s, one IPOPT "
+                   f"iteration {t_iter:.1f} s")
+    (e1, i1), (e0, i0) = times["one KS row"], times["a row each"]
+    return ([f"crossing KS row on wall {letter} ({frame.n_nodes} nodes, {frame.n_bars} bars, "
+             f"move limit {move} m; {load()}):"] + out
+            + [f"  ratio a row each / one KS row: constraints + Jacobian {e0 / e1:.1f}x, "
+               f"one IPOPT iteration {i0 / i1:.1f}x"])
 
 
 def main() -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    names = sys.argv[1:] or list(CASES)
+    names = [n for n in sys.argv[1:] if n != "--only"] or list(CASES)
     executor = os.environ.get("FABFLOW_BENCH_EXECUTOR", "process")
     with blas_threads(1):
         for n in names:
+            if n == "crossing":
+                print("\n".join(crossing_ratio()), flush=True)
+                continue
             if n not in CASES:
-                print(f"unknown case {n}: one of {', '.join(CASES)}")
+                print(f"unknown case {n}: one of {', '.join(CASES)}, crossing")
                 continue
             print("\n".join(run_case(n, executor)), flush=True)
+    if ROWS:
+        print("\n| graph | grid per unit | weight (kg) initial → sized → final | straight bars "
+              "removed | whole collapse factors initial → final: " + "; ".join(
+                  lab for _, lab in CRITERIA) + " | IPOPT per unit | frame.check | run | "
+              "thesis (Table 4.1) |")
+        print("| --- " * 9 + "|")
+        print("\n".join(ROWS))
     return 0
 
 

@@ -49,7 +49,12 @@ nodes:
   ff2:  # FrameForm II: unit loads, IPOPT per unit (mapped), collapse loads, reports
     type: frameform_optimize.yaml
     in: {frames: initialize, target: $surface}
-    params: {prune: true}
+    # topology by the optimizer (thesis, Table 4.1: w_sparse 2.5-4.4, gamma 3): free straight-bar
+    # areas, staged (IPOPT on the areas, then on the shape of the kept bars), the rows scaled so
+    # that the whole keeps 1.5 (whole_target); frame.prune afterwards removes what the whole
+    # still does not need
+    params: {prune: true, fixed_topology: false, w_sparse: 3.0, whole_target: 1.5,
+             keep_collapse: false}
 outputs:
   stripes: stripes.stripes
   continuous_stripes: stripes.continuous
