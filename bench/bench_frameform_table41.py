@@ -23,8 +23,8 @@ At the end one markdown row per case (the README's table).
 optimization problem twice in one process: the crossing candidates farther than
 2√3·crossing_near from touching in one KS row (the default, crossing_near 1 cm) against a
 row each (crossing_near = the move limit); printed: rows, the time of one constraint and
-Jacobian evaluation and of one IPOPT iteration (its KKT factorization included) and their
-ratios.
+Jacobian evaluation and of an IPOPT run with max_iter 1 (set-up, start point and one iteration,
+the KKT factorizations included) and their ratios.
 """
 
 from __future__ import annotations
@@ -174,18 +174,18 @@ def crossing_ratio(letter: str = "S") -> list[str]:
         pr.jacobian(z)
         t_eval = time.perf_counter() - t
         t = time.perf_counter()
-        pr.solve()
-        t_iter = (time.perf_counter() - t) / max(1, len(pr.history))
+        pr.solve()  # max_iter 1: IPOPT's set-up, the start point and one iteration
+        t_iter = time.perf_counter() - t
         n_cross = pr.fab.slices["crossing"].stop - pr.fab.slices["crossing"].start
         times[label] = (t_eval, t_iter)
         out.append(f"  {label}: {n_cross} crossing rows (+{pr.m_xks} KS), {pr.m} rows in all; "
-                   f"set-up {t_setup:.1f} s, constraints + Jacobian {t_eval:.2f} s, one IPOPT "
-                   f"iteration {t_iter:.1f} s")
+                   f"set-up {t_setup:.1f} s, constraints + Jacobian {t_eval:.2f} s, IPOPT with "
+                   f"max_iter 1 {t_iter:.1f} s")
     (e1, i1), (e0, i0) = times["one KS row"], times["a row each"]
     return ([f"crossing KS row on wall {letter} ({frame.n_nodes} nodes, {frame.n_bars} bars, "
              f"move limit {move} m; {load()}):"] + out
             + [f"  ratio a row each / one KS row: constraints + Jacobian {e0 / e1:.1f}x, "
-               f"one IPOPT iteration {i0 / i1:.1f}x"])
+               f"IPOPT with max_iter 1 {i0 / i1:.1f}x"])
 
 
 def main() -> int:
