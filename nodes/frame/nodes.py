@@ -226,7 +226,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     surface_tol: with a target: max distance of every free node from the target's tangent
         plane at its nearest point (m), so nodes slide along the surface; 0: off
     area_threshold: straight bars below this fraction of a_max are removed afterwards
-    fixed_topology: keep every straight bar (shape only)
+    fixed_topology: keep every straight bar (shape only); free topology runs IPOPT on the
+        straight-bar areas at the initial geometry first, then on the shape of the kept bars
     stress: constrain the strength (see strength) at load_factor × the design load
     strength: combined = von Mises at both bar ends (axial + bending amplified in compression
         members, torsion) and Euler member buckling; axial = the thesis's |σ_axial| < σ_yield
@@ -247,7 +248,7 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
         load fall)
     crossing_near: crossing candidates whose initial gap is below 2√3·min(move_limit, this)
         (m) get a row each, the farther ones share one KS row (cheap with large move limits)
-    max_iter: IPOPT iteration limit
+    max_iter: IPOPT iteration limit (per stage with free topology)
     tol: IPOPT convergence tolerance
     outer_iterations: IPOPT runs, recomputing the target tangent planes in between
     alpha_bend: max bending angle (deg), as frame.check
