@@ -10,10 +10,14 @@ description: >
   Defaults: keep_collapse (the stress bounds hold at the initial collapse factor + 2 %, so the
   collapse load cannot fall) with stress_screen 0.97 (per-bar stress rows only for the near-
   critical bars, one KS row for the rest: about 5-15 s per stool unit), fixed_topology (shape
-  optimization with every straight bar kept: on the stool the straight bars carry the load
-  down, and with free areas and keep_collapse IPOPT thins them to 0.5-0.97 a_max, none below
+  optimization with every straight bar kept; the stool graph keeps it: there the optimizer's
+  staged free topology removes no straight bar under the interface rows and the pruned stool
+  came out 2.690 kg against 2.571 kg with fixed topology + prune; the table graphs and
+  frameform_wall_topology.yaml set it false: IPOPT first on the areas at the initial geometry,
+  bars below area_threshold removed, then on the shape of the kept bars; with keep_collapse
+  and free areas IPOPT used to thin the stool's straight bars to 0.5-0.97 a_max, none below
   the removal threshold, so rounding them back to a_max made the units heavier; set it false
-  where straight bars carry little, as frameform_wall_topology.yaml does), max_iter 150,
+  where straight bars carry little), max_iter 150 (per stage with free topology),
   interface_tol 0.01 (the force the neighbours would answer a change of a unit's cut-node
   displacements with stays below 1 % of the largest interface force: with the frozen forces
   alone the reassembled stool's collapse load fell from 29.6 to 28.9 kN, with the bound it

@@ -155,7 +155,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=8)
+@node("frame.optimize", version=9)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
