@@ -1406,12 +1406,15 @@ def _ipopt_runs(prob: FrameProblem, z: np.ndarray, prm: OptParams, target, cance
     return z, status, msg, history, used_last
 
 
-def _stage_figures(stage: str, status: int, msg: str, history: list, t: float) -> dict:
-    return {f"{stage}_ipopt_status": status, f"{stage}_ipopt_message": msg,
-            f"{stage}_ipopt_iterations": len(history), f"{stage}_time_s": t,
-            f"{stage}_kkt_dual_inf": float(history[-1]["inf_du"]) if history else float("nan"),
-            f"{stage}_kkt_constr_viol": (float(history[-1]["inf_pr"]) if history
-                                         else float("nan"))}
+def _stage_figures(prefix: str, status: int, msg: str, history: list, t: float) -> dict:
+    """IPOPT's figures of a run (``prefix`` "" for the whole, "areas_"/"shape_" per stage):
+    status, message, iterations, time (s), and its (scaled) dual infeasibility and constraint
+    violation at the last iterate."""
+    last = history[-1] if history else {"inf_du": float("nan"), "inf_pr": float("nan")}
+    return {f"{prefix}ipopt_status": status, f"{prefix}ipopt_message": msg,
+            f"{prefix}ipopt_iterations": len(history), f"{prefix}time_s": t,
+            f"{prefix}kkt_dual_inf": float(last["inf_du"]),
+            f"{prefix}kkt_constr_viol": float(last["inf_pr"])}
 
 
 def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, art_field=None,
@@ -1437,7 +1440,7 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
                                    "acceptable_iter": 5})
         z, status, msg, history, used_last = _ipopt_runs(prob, prob.z0, prm, target, cancel,
                                                          progress, "areas", 0.0, 0.5)
-        stage_fig.update(_stage_figures("areas", status, msg, history,
+        stage_fig.update(_stage_figures("areas_", status, msg, history,
                                         time.perf_counter() - t0))
         if status in (0, 1, -1):  # converged, or the cap with a usable iterate: the shape
             t1 = time.perf_counter()
@@ -1448,7 +1451,7 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
             prob = FrameProblem(frame1, prm2, target, art_field, ks_slack=True)
             z, st2, msg2, hist2, used2 = _ipopt_runs(prob, prob.z0, prm2, target, cancel,
                                                      progress, "shape", 0.5, 0.5)
-            stage_fig.update(_stage_figures("shape", st2, msg2, hist2,
+            stage_fig.update(_stage_figures("shape_", st2, msg2, hist2,
                                             time.perf_counter() - t1))
             history += hist2
             used_last = used_last or used2
@@ -1460,7 +1463,6 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
     else:
         z, status, msg, history, used_last = _ipopt_runs(prob, prob.z0, prm, target, cancel,
                                                          progress, "joint")
-    iters = len(history)
     terms = prob.objective_terms(z)
     out, removed = _finalize(prob, z, prm)
     if removed_first is not None:  # the bars the area stage removed
@@ -1475,8 +1477,8 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
                             strength=prm.strength)
     fig = dict(rep.figures)
     fig.update({
-        "ipopt_status": status, "ipopt_message": msg, "ipopt_iterations": iters,
-        "time_s": time.perf_counter() - t0, "fe_solves": prob.n_solves,
+        **_stage_figures("", status, msg, history, time.perf_counter() - t0),
+        "fe_solves": prob.n_solves,
         "bars_before": frame.n_bars, "bars_after": out.n_bars,
         "straight_before": int(frame.straight.sum()), "straight_after": int(out.straight.sum()),
         "removed_bars": len(removed), "weight_before_kg": frame.weight(),
@@ -1484,9 +1486,6 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
         "initial_fabricable": init_rep.figures["fabricable"],
         "objective_terms": terms, "objective": float(sum(terms.values())),
         "last_feasible_used": used_last,
-        # IPOPT's (scaled) dual infeasibility and constraint violation at its last iterate
-        "kkt_dual_inf": float(history[-1]["inf_du"]) if history else float("nan"),
-        "kkt_constr_viol": float(history[-1]["inf_pr"]) if history else float("nan"),
         "staged": staged, **stage_fig,
     })
     report = CheckResult(title="frame.optimize", figures=fig, checks=rep.checks, table=rep.table)
