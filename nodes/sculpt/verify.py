@@ -5,14 +5,20 @@ is evaluated again, independently of the planner's energy and its grids, on
 
 * every sample of the trajectory,
 * the motion between consecutive samples, interpolated linearly in joint space (what
-  ``movej`` does) so densely that no collision sphere centre or tool point moves more than
-  ``step`` between two checked configurations (bound: sum_k |dq_k| * ``reach_radius``),
+  ``movej`` does), certified by conservative advancement element by element: each sphere
+  pair, sphere, profile point and reach figure gets a bound on how much it can change along
+  a move (the chain's joint-axis distances, :func:`_motion_bounds`); a move whose every
+  element keeps enough slack at its two ends for that change is certified, any other is
+  halved, down to moves where no point moves more than ``step``,
 * every turntable turn: the arm stands still at the previous sample while the workpiece turns
-  under it, checked at angles dense enough that no workpiece point moves more than ``step``.
+  under it (certified the same way: only the workpiece clearances change).
 
 Distances are 1-Lipschitz in the points, so between checked configurations a clearance can be
 at most ``step / 2`` (a sphere pair: ``step``) below the checked minimum; ``step`` defaults to
-1 mm and the bound is reported as ``interpolation_bound``.
+1 mm and the bound is reported as ``interpolation_bound``. Workpiece distances are exact
+within a cutoff (margin + the largest sphere radius + 2 cm) and lower bounds beyond it (a
+12 mm grid of exact distances less its error bound screens the exact queries), which is all a
+clearance test and an advancement step need.
 
 The checks (``margin`` etc. as in the planner's :class:`~.plan.PlanSettings`, each with the
 planner's ``tolerance`` of 1 mm):
@@ -56,7 +62,7 @@ import numpy as np
 
 from fabflow.nodes.errors import KernelError
 
-from .distance import exact_mesh_distance, obstacle_meshes
+from .distance import PrismDistance, exact_mesh_distance, obstacle_meshes
 from .kinematics import rot_axis
 from .types import Trajectory
 
@@ -168,19 +174,55 @@ def dense_configurations(q: np.ndarray, step: float, reach_radius: float):
 
 
 class _Dist:
-    """Minimum signed distance to a union of meshes; points farther than ``cutoff`` from a
-    mesh's bounding box get the box distance (a lower bound, enough above every margin)."""
+    """Minimum signed distance to a union of meshes: exact (closed form for prisms, open3d
+    otherwise) for every point within ``cutoff`` of a mesh, a lower bound of it elsewhere.
 
-    def __init__(self, meshes, cutoff: float) -> None:
+    Lower bounds: the distance to a mesh's bounding box beyond it, and inside it (meshes other
+    than prisms) a trilinear grid of exact distances at ``screen`` spacing less its error
+    bound (sqrt(3)/2 spacing for a 1-Lipschitz distance, :class:`~.distance.DistanceGrid`):
+    a point the grid places farther than ``cutoff`` is not queried exactly. The grid is built
+    once per mesh content (``shared_mesh_grid``). A lower bound is all that a clearance test
+    and a conservative advancement step need (below ``cutoff`` every value is exact)."""
+
+    def __init__(self, meshes, cutoff: float, screen: float = 0.012) -> None:
         # prisms (the table, the drum) in closed form, other meshes by open3d: both exact
         self.md = [exact_mesh_distance(np.asarray(m.vertices, float),
                                        np.asarray(m.faces, np.int64)) for m in meshes]
         self.cutoff = cutoff
+        self.screen = screen
+        self._grids: dict = {}
+
+    def _grid(self, md):
+        g = self._grids.get(id(md))
+        if g is None or g[0] is not md:
+            from .distance import shared_mesh_grid
+
+            g = (md, shared_mesh_grid(md, self.cutoff + self.screen, self.screen))
+            self._grids[id(md)] = g
+        return g[1]
+
+    def _one(self, md, x: np.ndarray) -> np.ndarray:
+        if isinstance(md, PrismDistance) or self.screen <= 0 or len(x) < 64:
+            return md.query(x, cutoff=self.cutoff)[0]
+        g = self._grid(md)
+        hi = g.origin + g.h * (np.array(g.values.shape) - 1)
+        inside = np.all((x >= g.origin) & (x <= hi), axis=1)
+        d = np.empty(len(x))
+        if (~inside).any():  # beyond the grid's pad: farther than cutoff from the box
+            d[~inside] = md.query(x[~inside], cutoff=self.cutoff)[0]
+        ii = np.flatnonzero(inside)
+        if len(ii):
+            lb = g.query(x[ii], grad=False)[0] - g.error_bound
+            near = lb <= self.cutoff
+            d[ii] = lb
+            if near.any():
+                d[ii[near]] = md._exact(x[ii[near]])[0]
+        return d
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         d = np.full(len(x), np.inf)
         for md in self.md:
-            d = np.minimum(d, md.query(x, cutoff=self.cutoff)[0])
+            d = np.minimum(d, self._one(md, x))
         return d
 
 
@@ -190,101 +232,226 @@ def _link_points(k, link, local) -> np.ndarray:
     return np.einsum("nmab,mb->nma", k.Rl[:, lk], local) + k.pl[:, lk]
 
 
-def _config_clearances(rb, Q, theta, labels, obst: _Dist, wp: _Dist | None, prof) -> dict:
-    """Per configuration: self, obstacle, loop-obstacle, arm-workpiece, handle-workpiece
-    clearances and reach figures. theta (m,) turntable angles."""
+class _Layout:
+    """The clearance elements of one configuration and the motion bounds of their points.
+
+    Points: the collision spheres' centres, the cutting profile's points and the wrist centre
+    (joint 5's origin). Elements, in groups (CHECKS order): self_collision (sphere pairs),
+    obstacles (spheres of links >= 2), tool_obstacles (profile points), arm_workpiece
+    (spheres of links 2-6), tool_workpiece (tool-handle spheres), reach (|sin q3|, |sin q5|,
+    the wrist centre's distance from the base axis).
+
+    ``chain[p, k]``: a bound on the distance of point p from joint k's origin (the lengths of
+    the joint placements between them plus the point's offset on its link: a rigid chain),
+    0 for joints that do not move it."""
+
+    def __init__(self, rb, prof) -> None:
+        from .robot import load_ur5
+
+        Tt = rb.T_j6_tool
+        self.prof_local = np.asarray(prof, float) @ Tt[:3, :3].T + Tt[:3, 3]
+        ns, npf = len(rb.spheres_r), len(prof)
+        self.link = np.concatenate([np.minimum(rb.spheres_link, 6), np.full(npf, 6), [5]])
+        self.local = np.vstack([rb.spheres_c, self.prof_local, np.zeros((1, 3))])
+        model, _ = load_ur5()
+        tl = np.array([np.linalg.norm(model.jointPlacements[j + 1].translation)
+                       for j in range(6)])
+        P = len(self.link)
+        chain = np.zeros((P, 6))
+        off = np.linalg.norm(self.local, axis=1)
+        for p in range(P):
+            for k in range(int(self.link[p])):
+                chain[p, k] = tl[k + 1:self.link[p]].sum() + off[p]
+        self.chain = chain
+        self.moves = chain > 0
+        self.n_spheres, self.n_prof = ns, npf
+        self.sph = np.arange(ns)
+        self.prf = ns + np.arange(npf)
+        self.wc = P - 1
+        self.mov = np.flatnonzero(rb.spheres_link >= 2)
+        self.arm = np.flatnonzero((rb.spheres_link >= 2) & (rb.spheres_link <= 6))
+        self.tool = np.flatnonzero(rb.spheres_link == 7)
+        self.pa, self.pb = rb.pairs[:, 0], rb.pairs[:, 1]
+        sizes = [len(self.pa), len(self.mov), npf, len(self.arm), len(self.tool), 3]
+        names = ("self_collision", "obstacles", "tool_obstacles", "arm_workpiece",
+                 "tool_workpiece", "reach")
+        edges = np.concatenate([[0], np.cumsum(sizes)])
+        self.groups = {nm: slice(int(a), int(b)) for nm, a, b in
+                       zip(names, edges[:-1], edges[1:], strict=True)}
+        self.E = int(edges[-1])
+
+
+def _layout(rb, prof) -> _Layout:
+    key = (id(rb), np.asarray(prof).tobytes())
+    lay = _LAYOUTS.get(key)
+    if lay is None or lay[0] is not rb:
+        _LAYOUTS.clear()
+        lay = _LAYOUTS[key] = (rb, _Layout(rb, prof))
+    return lay[1]
+
+
+_LAYOUTS: dict = {}
+
+
+def _config_elements(rb, lay: _Layout, Q, theta, obst: _Dist, wp: _Dist | None):
+    """Per configuration (Q (n, 6) arm joints, theta (n,) turntable angles): every element's
+    value (n, E) (clearances in metres, reach figures), and the motion geometry of the points
+    at it: rho (n, P, 6) their distances from the joint axes, rho_t (n, P) from the turntable
+    axis."""
     n = len(Q)
     k = rb.kin(Q)
-    Ps = _link_points(k, rb.spheres_link, rb.spheres_c)
+    Pw = _link_points(k, lay.link, lay.local)          # (n, P, 3)
+    Ps = Pw[:, lay.sph]
     r = rb.spheres_r
-    a, b = rb.pairs[:, 0], rb.pairs[:, 1]
-    out = {"self_collision": (np.linalg.norm(Ps[:, a] - Ps[:, b], axis=2) - r[a] - r[b]).min(1)}
-    mov = np.flatnonzero(rb.spheres_link >= 2)
-    d = obst(Ps[:, mov].reshape(-1, 3)).reshape(n, -1) - r[mov]
-    out["obstacles"] = d.min(1)
-    Tt = rb.T_j6_tool
-    Pt = _link_points(k, np.full(len(prof), 6), prof @ Tt[:3, :3].T + Tt[:3, 3])
-    out["tool_obstacles"] = obst(Pt.reshape(-1, 3)).reshape(n, -1).min(1)
+    v = np.empty((n, lay.E))
+    g = lay.groups
+    v[:, g["self_collision"]] = (np.linalg.norm(Ps[:, lay.pa] - Ps[:, lay.pb], axis=2)
+                                 - r[lay.pa] - r[lay.pb])
+    v[:, g["obstacles"]] = obst(Ps[:, lay.mov].reshape(-1, 3)).reshape(n, -1) - r[lay.mov]
+    v[:, g["tool_obstacles"]] = obst(Pw[:, lay.prf].reshape(-1, 3)).reshape(n, -1)
     R = rot_axis(rb.turntable_axis, -np.asarray(theta, float))
-    for name, sel in (("arm_workpiece", (rb.spheres_link >= 2) & (rb.spheres_link <= 6)),
-                      ("tool_workpiece", rb.spheres_link == 7)):
-        ix = np.flatnonzero(sel)
+    for name, ix in (("arm_workpiece", lay.arm), ("tool_workpiece", lay.tool)):
         if wp is None:
-            out[name] = np.full(n, np.inf)
+            v[:, g[name]] = np.inf
             continue
         Po = np.einsum("nab,nkb->nka", R, Ps[:, ix] - rb.turntable_center)
-        out[name] = (wp(Po.reshape(-1, 3)).reshape(n, -1) - r[ix]).min(1)
-    wc = k.o[:, 4]  # wrist centre (joint 5 origin)
-    out["reach"] = np.minimum.reduce([np.abs(np.sin(Q[:, 2])), np.abs(np.sin(Q[:, 4])),
-                                      np.linalg.norm(wc[:, :2] - k.o[:, 0, :2], axis=1)])
-    return out
+        v[:, g[name]] = wp(Po.reshape(-1, 3)).reshape(n, -1) - r[ix]
+    wc = Pw[:, lay.wc]
+    v[:, g["reach"]] = np.column_stack([np.abs(np.sin(Q[:, 2])), np.abs(np.sin(Q[:, 4])),
+                                        np.linalg.norm(wc[:, :2] - k.o[:, 0, :2], axis=1)])
+    d = Pw[:, :, None, :] - k.o[:, None, :, :]         # (n, P, 6, 3)
+    rho = np.linalg.norm(np.cross(k.w[:, None, :, :], d), axis=3) * lay.moves[None]
+    a = rb.turntable_axis
+    dc = Pw - rb.turntable_center
+    rho_t = np.linalg.norm(dc - (dc @ a)[..., None] * a, axis=2)
+    return v, rho, rho_t
 
 
-def _thresholds(st: VerifySettings, labels: np.ndarray) -> dict:
-    tool_lam = np.where(labels == FREE, st.margin, st.tool_margin)
-    n = len(labels)
-    return {"self_collision": np.full(n, st.self_margin - st.tolerance),
-            "obstacles": np.full(n, st.margin - st.tolerance),
-            "tool_obstacles": np.full(n, st.margin - st.tolerance),
-            "arm_workpiece": np.full(n, st.margin - st.tolerance),
-            "tool_workpiece": tool_lam - st.tolerance,
-            "reach": np.full(n, st.singular)}
+def _thresholds(st: VerifySettings, lay: _Layout, labels: np.ndarray) -> np.ndarray:
+    """Per configuration and element (n, E): the value each element must reach."""
+    g = lay.groups
+    thr = np.empty((len(labels), lay.E))
+    thr[:, g["self_collision"]] = st.self_margin - st.tolerance
+    for name in ("obstacles", "tool_obstacles", "arm_workpiece"):
+        thr[:, g[name]] = st.margin - st.tolerance
+    tool_lam = np.where(np.asarray(labels) == FREE, st.margin, st.tool_margin)
+    thr[:, g["tool_workpiece"]] = (tool_lam - st.tolerance)[:, None]
+    thr[:, g["reach"]] = st.singular
+    return thr
 
 
-_LIP = {"self_collision": 2.0, "obstacles": 1.0, "tool_obstacles": 1.0, "arm_workpiece": 1.0,
-        "tool_workpiece": 1.0}
+def _element_slack(rb, st, lay, X, labels, obst, wp, where, fails, mins):
+    """Every check of configurations X (m, 7) (arm joints and turntable angle): records the
+    minima and failures; returns per element the slack (m, E) (value less its threshold:
+    negative fails) and the points' axis distances (rho (m, P, 6), rho_t (m, P))."""
+    m = len(X)
+    S = np.empty((m, lay.E))
+    rho = np.empty((m, len(lay.link), 6))
+    rho_t = np.empty((m, len(lay.link)))
+    for s in range(0, m, st.chunk):
+        sl = slice(s, s + st.chunk)
+        v, rho[sl], rho_t[sl] = _config_elements(rb, lay, X[sl, :6], X[sl, 6], obst, wp)
+        thr = _thresholds(st, lay, labels[sl])
+        S[sl] = v - thr
+        for name, g in lay.groups.items():
+            vg = v[:, g].min(1)
+            sg = S[sl, g].min(1)
+            mins[name] = min(mins.get(name, np.inf), float(vg.min()))
+            bad = np.flatnonzero(~(sg >= 0))  # NaN fails
+            if len(bad):
+                j = bad[np.argmin(sg[bad])]
+                fails.append((name, float(vg[j]), float(vg[j] - sg[j]), int(where[sl][j]),
+                              len(bad)))
+    return S, rho, rho_t
 
 
 def _evaluate(rb, st, X, labels, obst, wp, prof, where, fails, mins) -> np.ndarray:
     """Every clearance check of configurations X (m, 7) (arm joints and turntable angle);
     records minima and failures; returns the slack (m,) in metres of point motion: how far
     any robot point may move before a check can fail (negative: failing)."""
-    slack = np.full(len(X), np.inf)
-    for s in range(0, len(X), st.chunk):
-        sl = slice(s, s + st.chunk)
-        c = _config_clearances(rb, X[sl, :6], X[sl, 6], labels[sl], obst, wp, prof)
-        thr = _thresholds(st, labels[sl])
-        for name, v in c.items():
-            mins[name] = min(mins.get(name, np.inf), float(v.min()))
-            bad = np.flatnonzero(v < thr[name])
-            if len(bad):
-                j = bad[np.argmin(v[bad] - thr[name][bad])]
-                fails.append((name, float(v[j]), float(thr[name][j]), int(where[sl][j]),
-                              len(bad)))
-            if name == "reach":
-                continue
-            slack[sl] = np.minimum(slack[sl], (v - thr[name]) / _LIP[name])
-        # reach: |sin q3|, |sin q5| change at most |dq| <= motion / reach_radius
-        slack[sl] = np.minimum(slack[sl], (c["reach"] - st.singular) * st.reach_radius)
-    return slack
+    lay = _layout(rb, prof)
+    S, _, _ = _element_slack(rb, st, lay, X, labels, obst, wp, where, fails, mins)
+    g = lay.groups
+    out = np.full(len(X), np.inf)
+    for name, sl in g.items():
+        scale = 0.5 if name == "self_collision" else (st.reach_radius if name == "reach"
+                                                      else 1.0)
+        out = np.minimum(out, S[:, sl].min(1) * scale)
+    return out
 
 
-def _certify(rb, st, xa, xb, labels, where, obst, wp, prof, fails, mins) -> int:
-    """Certify the straight segments xa -> xb (m, 7) in (arm joints, turntable) space:
-    conservative advancement. A segment whose largest point motion D (reach_radius * |dq|_1
-    + turntable_radius_bound * |dtheta|) is at most the endpoints' summed slack cannot fail
-    anywhere (every check is Lipschitz in the points' motion); otherwise it is split in half,
-    down to D <= step, where the endpoints' checks decide (at most step/2 below a margin in
-    between). Returns the number of configurations evaluated."""
-    rho = st.reach_radius
-    sa = _evaluate(rb, st, xa, labels, obst, wp, prof, where, fails, mins)
-    sb = _evaluate(rb, st, xb, labels, obst, wp, prof, where, fails, mins)
-    count = 2 * len(xa)
-    while len(xa):
-        D = rho * np.abs(xb[:, :6] - xa[:, :6]).sum(1) + rho * np.abs(xb[:, 6] - xa[:, 6])
-        bad = (sa < 0) | (sb < 0)
-        done = bad | (sa + sb >= D) | (D <= st.step)
-        keep = ~done
-        if not keep.any():
-            break
-        xa, xb, sa, sb = xa[keep], xb[keep], sa[keep], sb[keep]
-        labels, where = labels[keep], where[keep]
-        xm = 0.5 * (xa + xb)
-        sm = _evaluate(rb, st, xm, labels, obst, wp, prof, where, fails, mins)
-        count += len(xm)
-        xa, xb = np.vstack([xa, xm]), np.vstack([xm, xb])
-        sa, sb = np.concatenate([sa, sm]), np.concatenate([sm, sb])
-        labels, where = np.concatenate([labels, labels]), np.concatenate([where, where])
+def _motion_bounds(rb, lay: _Layout, xa, xb, rho_a, rho_b, rt_a, rt_b) -> np.ndarray:
+    """Per segment xa -> xb (s, 7) (joint-linear, the turntable linear too) and element: a
+    bound (s, E) on how much the element's value can change along it (metres; reach:
+    |sin q3|, |sin q5| and metres).
+
+    A point p on the chain moves at |dp/ds| <= sum_k |dq_k| rho_k(s), rho_k its distance from
+    joint k's axis. rho_k depends only on the joints beyond k, so along the segment
+    rho_k(s) <= min(chain_k, rho_k(end) + sum_{j>k} |dq_j| chain_j) at either end. In the
+    workpiece's (turning) frame the point moves at most |dtheta| (rho_t + the arm's motion)
+    more; a sphere pair's distance changes at most by both spheres' motions."""
+    dq = np.abs(xb[:, :6] - xa[:, :6])                       # (s, 6)
+    C = lay.chain[None]                                       # (1, P, 6)
+    cd = C * dq[:, None, :]
+    tail = np.cumsum(cd[..., ::-1], axis=2)[..., ::-1] - cd   # sum_{j>k}
+    Rk = np.minimum(C, np.minimum(rho_a, rho_b) + tail)
+    D = (Rk * dq[:, None, :]).sum(2)                          # (s, P)
+    dth = np.abs(xb[:, 6] - xa[:, 6])[:, None]
+    Dt = D + dth * (np.minimum(rt_a, rt_b) + D)
+    g = lay.groups
+    out = np.empty((len(xa), lay.E))
+    out[:, g["self_collision"]] = D[:, lay.pa] + D[:, lay.pb]
+    out[:, g["obstacles"]] = D[:, lay.mov]
+    out[:, g["tool_obstacles"]] = D[:, lay.prf]
+    out[:, g["arm_workpiece"]] = Dt[:, lay.arm]
+    out[:, g["tool_workpiece"]] = Dt[:, lay.tool]
+    # the base joint turns the wrist centre about the base axis: its distance stays
+    wc = (Rk[:, lay.wc, 1:] * dq[:, 1:]).sum(1)
+    out[:, g["reach"]] = np.column_stack([dq[:, 2], dq[:, 4], wc])
+    return out
+
+
+def _certify(rb, st, xa, xb, labels, where, obst, wp, prof, fails, mins,
+             batch: int = 1000) -> int:
+    """Certify the straight segments xa -> xb (m, 7) in (arm joints, turntable) space by
+    conservative advancement, element by element: an element (a sphere pair, a sphere against
+    the obstacles or the workpiece, a profile point, a reach figure) whose change along the
+    segment is bounded by D (:func:`_motion_bounds`) and whose endpoint slacks sum to at
+    least D cannot fail anywhere on it (its value is D-Lipschitz in the segment parameter).
+    A segment with an element that is neither certified nor moving at most ``step`` (a sphere
+    pair: 2 step; |sin q3|, |sin q5|: step / reach_radius) is split in half; the endpoints'
+    checks decide the rest (at most step/2 below a margin in between, a pair: step). Returns
+    the number of configurations evaluated."""
+    lay = _layout(rb, prof)
+    stop = np.full(lay.E, st.step)
+    stop[lay.groups["self_collision"]] = 2 * st.step
+    r = lay.groups["reach"]
+    stop[r.start:r.start + 2] = st.step / st.reach_radius
+    count = 0
+    for b0 in range(0, len(xa), batch):
+        sl = slice(b0, b0 + batch)
+        A, B, lab, wh = xa[sl], xb[sl], labels[sl], where[sl]
+        sa, ra, ta = _element_slack(rb, st, lay, A, lab, obst, wp, wh, fails, mins)
+        sb, rb_, tb = _element_slack(rb, st, lay, B, lab, obst, wp, wh, fails, mins)
+        count += 2 * len(A)
+        while len(A):
+            D = _motion_bounds(rb, lay, A, B, ra, rb_, ta, tb)
+            bad = ~((sa >= 0).all(1) & (sb >= 0).all(1))
+            done = bad | ((sa + sb >= D) | (D <= stop)).all(1)
+            keep = ~done
+            if not keep.any():
+                break
+            A, B, sa, sb = A[keep], B[keep], sa[keep], sb[keep]
+            ra, rb_, ta, tb = ra[keep], rb_[keep], ta[keep], tb[keep]
+            lab, wh = lab[keep], wh[keep]
+            M = 0.5 * (A + B)
+            sm, rm, tm = _element_slack(rb, st, lay, M, lab, obst, wp, wh, fails, mins)
+            count += len(M)
+            A, B = np.vstack([A, M]), np.vstack([M, B])
+            sa, sb = np.vstack([sa, sm]), np.vstack([sm, sb])
+            ra, rb_ = np.concatenate([ra, rm]), np.concatenate([rm, rb_])
+            ta, tb = np.vstack([ta, tm]), np.vstack([tm, tb])
+            lab, wh = np.concatenate([lab, lab]), np.concatenate([wh, wh])
     return count
 
 

@@ -281,3 +281,131 @@ def test_move_between_two_accepted_patches_is_checked(robot):
     ver = verify_trajectory(robot, Trajectory(q, tr.labels, tr.path_id, tr.times, tr.safe,
                                               tr.attrs), target.vertices, target.faces)
     assert [v.passed for v in ver.verdicts] == [True, True]
+
+
+@pytest.mark.parametrize("where", ["workpiece", "obstacle"])
+def test_a_move_between_two_safe_samples_through_a_solid_is_refused(robot, where):
+    """The base joint turns the arm from +0.8 to -0.8 rad about its rest pose: both samples
+    are far from a 15 mm ball placed where the tool handle passes at 0 rad (a workpiece: open3d
+    distances behind the grid screen; an extra obstacle), the move between them drives the
+    tool through it: refused (with the ball elsewhere, accepted)."""
+    q_a, q_b = np.append(robot.q_rest[:6], 0.0), np.append(robot.q_rest[:6], 0.0)
+    q_a[0] += 0.8
+    q_b[0] -= 0.8
+    tr = Trajectory(np.vstack([q_a, q_b]), [0, 0], [-1, -1], [0.0, 1.0], np.ones(2, bool))
+    Ps, _ = robot.points(robot.kin(robot.q_rest[None, :6]), robot.spheres_link,
+                         robot.spheres_c, jac=False)
+    tool = Ps[0, np.flatnonzero(robot.spheres_link == 7)].mean(0)  # the tool handle
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.015)
+    far = trimesh.creation.icosphere(subdivisions=3, radius=0.015)
+    far.apply_translation([0.0, 0.0, -0.3])  # in the object frame: under the table top
+    if where == "workpiece":  # object frame: the turntable at 0 rad
+        ball.apply_translation(tool - robot.turntable_center)
+        far = trimesh.creation.icosphere(subdivisions=3, radius=0.015)
+        far.apply_translation([0.0, 0.0, 0.03])  # on the turntable, away from the tool
+        args = [(ball.vertices, ball.faces, None), (far.vertices, far.faces, None)]
+    else:
+        ball.apply_translation(tool)
+        stock = trimesh.creation.icosphere(subdivisions=2, radius=0.01)
+        stock.apply_translation([0.0, 0.0, 0.03])
+        args = [(stock.vertices, stock.faces, [ball]), (stock.vertices, stock.faces, [far])]
+    for k, (V, F, extra) in enumerate(args):
+        if k == 0:
+            with pytest.raises(KernelError, match="no program"):
+                verify_trajectory(robot, tr, V, F, extra_obstacles=extra)
+        else:
+            ver = verify_trajectory(robot, tr, V, F, extra_obstacles=extra)
+            assert [v.passed for v in ver.verdicts] == [True]
+
+
+def test_certificate_against_dense_brute_force_on_random_moves(robot):
+    """Moves and turntable turns through and near six 15 mm clay balls (one workpiece: open3d
+    distances behind the grid screen), each placed at the tool handle of a configuration c:
+    c -+ delta (a dip between two safe configurations), random moves from c + delta, moves
+    away from the ball, turns of the table with the arm at c. The conservative-advancement
+    certificate agrees with a dense brute-force check (configurations every 1 mm of point
+    motion, exact distances, no screen): a certified move never comes more than the
+    documented interpolation bound below a margin, every move the brute force sees clearly
+    below one is refused, every refusal is a real failure, and the certificate evaluates far
+    fewer configurations."""
+    from fabflow.nodes.sculpt.plan import _profile_points
+    from fabflow.nodes.sculpt.verify import (
+        _certify,
+        _Dist,
+        _element_slack,
+        _layout,
+        dense_configurations,
+    )
+
+    st = VerifySettings()
+    prof = _profile_points(robot)
+    lay = _layout(robot, prof)
+    cutoff = st.margin + float(robot.spheres_r.max()) + 0.02
+    rng = np.random.default_rng(3)
+    C = []
+    for y in (-0.07, 0.07):  # the balls 7 cm apart or more
+        tp = line_poses(slab(), y=y, z=0.09, n=3, x0=-0.07, x1=0.07)
+        q, feas = robot.ik_path(robot.to_world(tp.positions, 0.0), tp.frames,
+                                q_start=robot.q_rest[:6])
+        assert feas.all()
+        C.append(q)
+    C = np.column_stack([np.vstack(C), np.zeros(6)])
+    hs = np.flatnonzero(robot.spheres_link == 7)
+    Ps, _ = robot.points(robot.kin(C[:, :6]), robot.spheres_link, robot.spheres_c, jac=False)
+    balls = []
+    for i in range(len(C)):
+        b = trimesh.creation.icosphere(subdivisions=2, radius=0.015)
+        b.apply_translation(Ps[i, hs[len(hs) // 2]] - robot.turntable_center)  # theta = 0
+        balls.append(b)
+    wpm = trimesh.util.concatenate(balls)
+    obst = _Dist(obstacle_meshes(robot), cutoff)
+    wp = _Dist([wpm], cutoff)
+    wp_exact = _Dist([wpm], cutoff, screen=0.0)
+
+    def slack(X, lb):
+        return _element_slack(robot, st, lay, X, np.full(len(X), lb), obst, wp_exact,
+                              np.zeros(len(X), int), [], {})[0]
+
+    A, B, lab = [], [], []
+    for i in range(32):
+        c = C[i % len(C)]
+        d = np.zeros(7)
+        d[rng.choice([0, 3, 4, 5])] = rng.choice([-1, 1]) * 0.1
+        for _ in range(5):  # safe ends
+            if (slack(np.vstack([c - d, c + d]), 0) >= 0).all():
+                break
+            d *= 1.4
+        if i % 4 == 0:
+            a, b = c - d, c + d
+        elif i % 4 == 1:
+            e = rng.normal(0, 1, 7)
+            e[6] = 0.0
+            a, b = c + d, c + d + e * rng.uniform(0.05, 0.3) / np.abs(e).sum()
+        elif i % 4 == 2:  # away from the ball
+            a, b = c + d, c + 2.5 * d
+        else:
+            a, b = c.copy(), c.copy()
+            a[6], b[6] = robot.turntable_step * np.array([-1, 1]) * rng.integers(5, 30)
+        A.append(a), B.append(b), lab.append(rng.integers(0, 3) * (i % 2))
+    tol = np.full(lay.E, st.step / 2)
+    tol[lay.groups["self_collision"]] = st.step
+    r = lay.groups["reach"]
+    tol[r.start:r.start + 2] = st.step / (2 * st.reach_radius)
+    verdicts, dense_min, ends_safe, n_cert, n_dense = [], [], [], 0, 0
+    for a, b, lb in zip(A, B, lab, strict=True):
+        fails: list = []
+        n_cert += _certify(robot, st, a[None], b[None], np.array([lb]), np.zeros(1, int),
+                           obst, wp, prof, fails, {})
+        verdicts.append(not fails)
+        Q, _, _ = dense_configurations(np.vstack([a, b]), 0.001, 1.5)
+        n_dense += len(Q)
+        S = slack(Q, lb)
+        dense_min.append(float((S / tol).min()))  # in units of the interpolation bound
+        ends_safe.append(bool((S[[0, -1]] >= 0).all()))
+    verdicts, dense_min, ends_safe = np.array(verdicts), np.array(dense_min), np.array(ends_safe)
+    dips = ends_safe & (dense_min < -2.0)  # safe ends, a clear failure between them
+    assert dips.sum() >= 6 and (ends_safe & (dense_min > 2.0)).sum() >= 5
+    assert (dense_min[verdicts] >= -1.0 - 1e-9).all()  # certified: within the bound
+    assert not verdicts[dense_min < -2.0].any()  # clearly failing: refused
+    assert (dense_min[~verdicts] < 2.0).all()  # refused: a real failure (1 mm sampling)
+    assert n_cert < n_dense / 10
