@@ -96,10 +96,13 @@ def run_case(name: str, executor: str) -> list[str]:
     c1 = collapse_load(out["whole_optimized"])
     sz = out.get("sizing")
     pr = out.get("pruning")
+    tp = out.get("topology")
     sf = sz.figures if sz is not None else {}
     pf = pr.figures if pr is not None else {}
+    tf = tp.figures if tp is not None and tp.figures.get("enabled") else {}
     w1 = sum(f.weight() for f in out["optimized"])
     by_opt = [int(r.figures.get("removed_bars", 0) or 0) for r in out["report"]]
+    by_whole = int(tf.get("removed_bars", 0))
     lines = [f"{name} ({graph}, {dt:.0f} s in all, {load()}); {thesis}",
              f"  grid per unit (continuous x straight): {grid}",
              f"  rebar: {sf.get('diameters_mm', '?')} mm ({sf.get('message', '')})",
@@ -107,6 +110,14 @@ def run_case(name: str, executor: str) -> list[str]:
              f"{w1:.3f} kg optimized and pruned",
              f"  straight bars removed by the optimization (sparsity term, areas below "
              f"area_threshold): {sum(by_opt)} (per unit {by_opt})",
+             f"  straight bars removed by frame.topology (IPOPT on the whole's areas): "
+             f"{tf.get('removed_bars', 0)} of {tf.get('candidates', '-')} (per unit "
+             f"{tf.get('removed_per_unit', [])}, per pass {tf.get('removed_per_pass', [])}), "
+             f"{tf.get('weight_before_kg', 0.0):.3f} -> {tf.get('weight_after_kg', 0.0):.3f} kg, "
+             f"whole factor {tf.get('factor_before', float('nan')):.3g} -> "
+             f"{tf.get('factor_after', float('nan')):.3g}; IPOPT status "
+             f"{tf.get('ipopt_status', [])} after {tf.get('ipopt_iterations', [])} iterations, "
+             f"{tf.get('time_s', 0.0):.1f} s",
              f"  straight bars removed by frame.prune afterwards: {pf.get('removed_bars', 0)} "
              f"(per unit {pf.get('removed_per_unit', [])}, of {pf.get('candidates', '?')}), "
              f"weight saved {pf.get('weight_saved_kg', 0.0):.3f} kg"]
@@ -138,7 +149,9 @@ def run_case(name: str, executor: str) -> list[str]:
                  f"1.5 x the design load: {'yes' if c1.factor >= 1.5 else 'NO'}")
     factors = "; ".join(f"{_f(c0, k)} → {_f(c1, k)}" for k, _ in CRITERIA)
     ROWS.append(f"| `{graph}` | {grid} | {w0:.3f} → {sf.get('weight_after_kg', w0):.3f} → "
-                f"{w1:.3f} | {sum(by_opt)} by the optimizer + {pf.get('removed_bars', 0)} by "
+                f"{w1:.3f} | {by_whole + sum(by_opt)} by the optimizer "
+                f"({by_whole} on the whole, {sum(by_opt)} per unit) + "
+                f"{pf.get('removed_bars', 0)} by "
                 f"frame.prune ({pf.get('weight_saved_kg', 0.0):.3f} kg) | {factors} | "
                 f"{', '.join(ipopt)} (status/iterations/time per unit) | "
                 f"{'passes' if ok else 'FAILS'} | {dt:.0f} s, {load()} | {thesis} |")

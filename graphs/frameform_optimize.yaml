@@ -10,14 +10,18 @@ description: >
   Defaults: keep_collapse (the stress bounds hold at the initial collapse factor + 2 %, so the
   collapse load cannot fall) with stress_screen 0.97 (per-bar stress rows only for the near-
   critical bars, one KS row for the rest: about 5-15 s per stool unit), fixed_topology (shape
-  optimization with every straight bar kept; the stool graph keeps it: there the optimizer's
-  staged free topology removes no straight bar under the interface rows and the pruned stool
-  came out 2.690 kg against 2.571 kg with fixed topology + prune; the table graphs and
-  frameform_wall_topology.yaml set it false: IPOPT first on the areas at the initial geometry,
-  bars below area_threshold removed, then on the shape of the kept bars; with keep_collapse
-  and free areas IPOPT used to thin the stool's straight bars to 0.5-0.97 a_max, none below
-  the removal threshold, so rounding them back to a_max made the units heavier; set it false
-  where straight bars carry little), max_iter 150 (per stage with free topology),
+  optimization with every straight bar kept; the table graphs and
+  frameform_wall_topology.yaml set it false: per unit, IPOPT first on the areas at the initial
+  geometry, bars below area_threshold removed, then on the shape of the kept bars; with
+  keep_collapse and free areas IPOPT used to thin the stool's straight bars to 0.5-0.97 a_max,
+  none below the removal threshold), whole_topology false (true: frame.topology decides the
+  topology on the whole before the units are handed their loads: IPOPT on every unit's
+  straight-bar areas at once on the reassembled structure, nodes fixed, the whole's stress rows
+  at safety_factor, w_sparse as given, up to topology_passes runs of topology_max_iter
+  iterations, each removal checked on the whole's collapse factor; the units then run the
+  shape stage with fixed topology. The stool graph uses it: per unit, under the interface rows,
+  the area stage removed no bar, since any thinner bar changes the cut displacements the rows
+  bound), max_iter 150 (per stage with free topology),
   interface_tol 0.01 (the force the neighbours would answer a change of a unit's cut-node
   displacements with stays below 1 % of the largest interface force: with the frozen forces
   alone the reassembled stool's collapse load fell from 29.6 to 28.9 kN, with the bound it
@@ -42,6 +46,9 @@ inputs:
   art_gain: {type: float, default: 0.5}  # density mode: 1 + gain x the initial density inside
   w_sparse: {type: float, default: 0.1}
   fixed_topology: {type: bool, default: true}
+  whole_topology: {type: bool, default: false}  # frame.topology: areas on the whole first
+  topology_passes: {type: int, default: 3}
+  topology_max_iter: {type: int, default: 80}
   keep_collapse: {type: bool, default: true}
   load_factor: {type: float, default: 1.0}  # stress rows at this multiple of the design load
   vanishing: {type: bool, default: true}  # free topology: stress rows (a/a_max) g <= 0
@@ -63,9 +70,16 @@ nodes:
     params: {force: $force, safety_factor: $safety_factor, diameters: $diameters,
              load_at: $load_at, load_axis: $load_axis, support: $support,
              support_axis: $support_axis}
+  topology:  # the straight bars the whole does not need, by IPOPT on all units' areas at once
+    type: frame.topology
+    in: {units: sizing.units}
+    params: {enabled: $whole_topology, force: $force, safety_factor: $safety_factor,
+             w_sparse: $w_sparse, passes: $topology_passes, max_iter: $topology_max_iter,
+             stress_screen: $stress_screen, load_at: $load_at, load_axis: $load_axis,
+             support: $support, support_axis: $support_axis}
   loads:
     type: frame.unit_loads
-    in: {units: sizing.units}
+    in: {units: topology.units}
     params: {force: $force, load_at: $load_at, load_axis: $load_axis, support: $support,
              support_axis: $support_axis}
   optimize:
@@ -130,4 +144,5 @@ outputs:
   report: report
   check: check
   sizing: sizing.report
+  topology: topology.report
   pruning: prune.report

@@ -48,7 +48,12 @@ nodes:
   ff2:  # FrameForm II: unit loads, IPOPT per unit (mapped), collapse loads, reports
     type: frameform_optimize.yaml
     in: {frames: initialize, target: $surface}
-    params: {prune: true}
+    # topology by the optimizer on the whole (thesis, Table 4.1: w_sparse 2.5-4.4, gamma 3):
+    # IPOPT on all three units' straight-bar areas at once on the reassembled stool, then per
+    # unit the shape of the kept bars (fixed topology, interface rows); frame.prune afterwards
+    # removes what the whole still does not need. Per unit under the interface rows the area
+    # stage removed no bar (the rows held every area at a_max).
+    params: {prune: true, whole_topology: true, w_sparse: 3.0}
 outputs:
   stripes: stripes.stripes
   continuous_stripes: stripes.continuous
@@ -71,4 +76,5 @@ outputs:
   collapse_whole_before: ff2.collapse_whole_before
   collapse_whole_after: ff2.collapse_whole_after
   sizing: ff2.sizing
+  topology: ff2.topology
   pruning: ff2.pruning

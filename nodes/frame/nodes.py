@@ -45,8 +45,8 @@ from .types import (
 )
 
 __all__ = ["analyze", "check", "fab_params", "optimize", "collapse_load", "report", "example",
-           "unit_loads", "assemble", "stripes", "decompose", "parameterize", "initialize",
-           "sequence"]
+           "unit_loads", "assemble", "topology", "stripes", "decompose", "parameterize",
+           "initialize", "sequence"]
 
 #: rebar grades (diameter in metres; the graphs pick B500B 6 mm for the walls)
 GRADES = {"B500A": {"sigma_yield": 500e6}, "B500B": {"sigma_yield": 500e6}}
@@ -647,6 +647,94 @@ def prune(units: list[Frame], *, enabled: bool = True,
                                   "value": p.factor_after, "limit": p.required}}
     return PrunedUnits(p.units, _report(CheckResult("frame.prune", fig, checks,
                                                     _dict_rows(p.trials))))
+
+
+@dataclasses.dataclass
+class TopologyUnits:
+    """units: the unit frames without the straight bars the optimization on the whole removed;
+    report: bars removed per unit and per pass, weight saved, the whole's collapse factor
+    before/after, IPOPT's figures per pass."""
+
+    units: list[Frame]
+    report: Report
+
+
+@node("frame.topology", version=1)
+def topology(units: list[Frame], *, enabled: bool = True,
+             force: list = (0.0, 0.0, -1500.0),
+             safety_factor: Annotated[float, Range(0.0, None)] = 1.5,
+             w_sparse: Annotated[float, Range(0.0, None)] = 3.0,
+             gamma: Annotated[float, Range(1.0, None)] = 3.0,
+             passes: Annotated[int, Range(1, 20)] = 3,
+             max_iter: Annotated[int, Range(1, None)] = 80,
+             area_threshold: Annotated[float, Range(0.0, 1.0)] = 0.1,
+             stress_screen: Annotated[float, Range(0.0, None)] = 0.97,
+             load_at: _Side = "highest", load_axis: _Axis = "z",
+             support: Literal["frame", "lowest", "highest"] = "frame",
+             support_axis: _Axis = "z",
+             ctx: Context | None = None) -> TopologyUnits:
+    """Topology by the optimization on the whole structure: IPOPT on every unit's straight-bar
+    areas at once on the reassembled whole (nodes fixed; the thesis's objective with w_sparse
+    and gamma; the whole's combined stress rows at the safety factor, vanishing form), the bars
+    below area_threshold removed and the fewest put back with which the whole's governing
+    collapse factor holds; repeated on the kept bars (see fabflow.nodes.frame.topology). The
+    units then go to frame.unit_loads and frame.optimize with fixed topology (shape).
+
+    units: unit frames (frame.size_rebar or frame.initialize)
+    enabled: false: the units pass through unchanged
+    force: total design force [fx, fy, fz] (N), as frame.unit_loads
+    safety_factor: required collapse load / design load of the whole (its own factor when
+        already short)
+    w_sparse: weight of the approximate L0 term (thesis, Table 4.1: 2.5-4.4)
+    gamma: its exponent parameter (thesis: 3)
+    passes: at most this many IPOPT runs, each on the bars the previous one kept
+    max_iter: IPOPT iterations per pass
+    area_threshold: bars below this fraction of their area are removed
+    stress_screen: per-bar stress rows for bars above this initial ratio, a KS row for the rest
+    load_at: loaded side, as frame.unit_loads
+    load_axis: axis of the loaded side, as frame.unit_loads
+    support: supports of the whole, as frame.unit_loads
+    support_axis: axis of the supported side, as frame.unit_loads
+    """
+    from . import topology as _tp
+
+    ctx = ctx or Context()
+    units = list(units or [])
+    if not units:
+        raise NodeError("frame.topology: no unit frames given")
+    if not enabled:
+        fig = {"enabled": False, "removed_bars": 0, "removed_per_unit": [0] * len(units)}
+        return TopologyUnits(units, _report(CheckResult("frame.topology", fig, {}, [])))
+    prm = OptParams(w_sparse=float(w_sparse), gamma=float(gamma), max_iter=int(max_iter),
+                    area_threshold=float(area_threshold), stress_screen=float(stress_screen))
+    ctx.progress(0.0, "topology on the whole")
+    with kernel_errors():
+        r = _tp.whole_topology(units, force=force, load_at=load_at, load_axis=load_axis,
+                               support=support, support_axis=support_axis,
+                               safety_factor=safety_factor, params=prm, passes=int(passes),
+                               cancel=ctx.cancelled,
+                               progress=lambda t: ctx.progress(t, "topology on the whole"))
+    ctx.check_cancelled()
+    capped = [p["pass"] for p in r.passes if p["ipopt_status"] not in (0, 1)]
+    if capped:
+        ctx.warn(f"frame.topology: IPOPT did not converge in pass(es) {capped} (status "
+                 f"{[p['ipopt_status'] for p in r.passes if p['pass'] in capped]}); their "
+                 "removals are checked on the whole all the same")
+    fig = {"enabled": True, "removed_bars": int(sum(r.removed)), "removed_per_unit": r.removed,
+           "candidates": r.candidates, "required_factor": r.required,
+           "factor_before": r.factor_before, "mode_before": r.mode_before,
+           "factor_after": r.factor_after, "mode_after": r.mode_after,
+           "weight_before_kg": r.weight_before_kg, "weight_after_kg": r.weight_after_kg,
+           "weight_saved_kg": r.weight_before_kg - r.weight_after_kg,
+           "passes": len(r.passes),
+           "ipopt_iterations": [p["ipopt_iterations"] for p in r.passes],
+           "ipopt_status": [p["ipopt_status"] for p in r.passes],
+           "removed_per_pass": [p["removed"] for p in r.passes], "time_s": r.time_s}
+    checks = {"collapse_factor": {"passed": bool(r.factor_after >= r.required * (1 - 1e-9)),
+                                  "value": r.factor_after, "limit": r.required}}
+    rows = [{k: v for k, v in p.items() if k != "ipopt_message"} for p in r.passes]
+    return TopologyUnits(r.units, _report(CheckResult("frame.topology", fig, checks,
+                                                      _dict_rows(rows))))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -701,8 +701,9 @@ class FrameProblem:
             bars = self.frame.bars
             Pi, Pj = P[bars[:, 0]], P[bars[:, 1]]
             b = len(bars)
-            dKp = np.zeros((b, 6, 12, 12))
-            for c in range(6):
+            # fixed nodes (fix_nodes): no derivative wrt the node coordinates is needed
+            dKp = None if self.fixed_nodes else np.zeros((b, 6, 12, 12))
+            for c in range(0 if self.fixed_nodes else 6):
                 Pic, Pjc = Pi.astype(complex), Pj.astype(complex)
                 (Pic if c < 3 else Pjc)[:, c % 3] += 1j * H_CS
                 K1, K2, _, _ = element_matrices(Pic, Pjc, self.E, self.frame.material["G"])
@@ -719,12 +720,13 @@ class FrameProblem:
         dofs = bar_dofs(bars)
         ue = st["sol"].u[dofs]  # (b, 12)
         le = lam[dofs]  # (b, 12, r)
-        vp = np.einsum("bcij,bj->bci", dKp, ue)  # (b, 6, 12)
-        gp = -np.einsum("bir,bci->rbc", le, vp)  # (r, b, 6)
         r = lam.shape[1]
         G = np.zeros((r, self.k, 3))
-        np.add.at(G.transpose(1, 0, 2), bars[:, 0], gp[:, :, :3].transpose(1, 0, 2))
-        np.add.at(G.transpose(1, 0, 2), bars[:, 1], gp[:, :, 3:].transpose(1, 0, 2))
+        if dKp is not None:  # (fixed nodes: zero, IPOPT drops those columns)
+            vp = np.einsum("bcij,bj->bci", dKp, ue)  # (b, 6, 12)
+            gp = -np.einsum("bir,bci->rbc", le, vp)  # (r, b, 6)
+            np.add.at(G.transpose(1, 0, 2), bars[:, 0], gp[:, :, :3].transpose(1, 0, 2))
+            np.add.at(G.transpose(1, 0, 2), bars[:, 1], gp[:, :, 3:].transpose(1, 0, 2))
         va = np.einsum("bij,bj->bi", dKa[self.s_idx], ue[self.s_idx])  # (s, 12)
         ga = -np.einsum("sir,si->rs", le[self.s_idx], va)  # (r, s)
         return np.concatenate([G.reshape(r, -1) * self.s_p, ga * self.a_max], axis=1)
@@ -774,7 +776,7 @@ class FrameProblem:
                 gP += 2 * c * (w * r)[:, None] * n
         # regularity
         for name, term in zip(("reg_length", "reg_sine", "reg_cosine"), self.terms, strict=True):
-            v, g = term.value_grad(P) if grad else (term.value_grad(P)[0], None)
+            v, g = self._fixed(name, lambda term=term: term.value_grad(P))
             terms[name] = v
             if grad:
                 gP += g
@@ -1079,10 +1081,11 @@ class FrameProblem:
         dKp, dKa = self._dK(st)
         bars = self.frame.bars
         ve = v[bar_dofs(bars)]
-        gp = np.einsum("bi,bcij,bj->bc", ve, dKp, ve)
         G = np.zeros((self.k, 3))
-        np.add.at(G, bars[:, 0], gp[:, :3])
-        np.add.at(G, bars[:, 1], gp[:, 3:])
+        if dKp is not None:
+            gp = np.einsum("bi,bcij,bj->bc", ve, dKp, ve)
+            np.add.at(G, bars[:, 0], gp[:, :3])
+            np.add.at(G, bars[:, 1], gp[:, 3:])
         s = self.s_idx
         ga = np.einsum("si,sij,sj->s", ve[s], dKa[s], ve[s])
         return np.r_[G.reshape(-1) * self.s_p, ga * self.a_max]
@@ -1120,11 +1123,31 @@ class FrameProblem:
         lam = st["sol"].solve(R)
         return self._adjoint_grad(st, lam)
 
+    def _fixed(self, key: str, fn):
+        """fn() once while the nodes are fixed (fix_nodes: the fabrication rows, their
+        Jacobian and the regularity terms depend on the nodes only), else every call."""
+        if not self.fixed_nodes:
+            return fn()
+        cache = self.__dict__.setdefault("_fixed_cache", {})
+        if key not in cache:
+            cache[key] = fn()
+        return cache[key]
+
+    def _fab_rows(self, P):
+        g = self.fab.evaluate(P)
+        if self.m_xks:
+            g = np.r_[g, self._xks(P, grad=False)[0]]
+        return g
+
+    def _fab_jacobian(self, P):
+        parts = [self.fab.jacobian(P) * self.s_p]
+        if self.m_xks:
+            parts.append(self._xks(P)[1])
+        return np.concatenate(parts)
+
     def constraints(self, z):
         st = self._solve(z)
-        g = self.fab.evaluate(st["P"])
-        if self.m_xks:
-            g = np.r_[g, self._xks(st["P"], grad=False)[0]]
+        g = self._fixed("fab", lambda: self._fab_rows(st["P"]))
         if self.prm.stress:
             g = np.r_[g, self._stress_rows(z)]
         if self.m_iface:
@@ -1140,10 +1163,7 @@ class FrameProblem:
 
     def jacobian(self, z):
         st = self._solve(z)
-        jf = self.fab.jacobian(st["P"]) * self.s_p
-        parts = [jf]
-        if self.m_xks:
-            parts.append(self._xks(st["P"])[1])
+        parts = [self._fixed("fab_jac", lambda: self._fab_jacobian(st["P"]))]
         if self.prm.stress:
             parts.append(self.stress_jacobian(z).reshape(-1))
         if self.m_iface:

@@ -38,7 +38,7 @@ from .strength import combined_stress
 from .types import Frame
 from .unit_loads import reassemble
 
-__all__ = ["Pruned", "prune_straight_bars"]
+__all__ = ["Pruned", "drop_bars", "prune_straight_bars"]
 
 
 @dataclasses.dataclass
@@ -67,13 +67,15 @@ def _utilization(u: Frame) -> np.ndarray:
     return np.max(np.asarray(st.von_mises, float), axis=1) / float(u.material["sigma_yield"])
 
 
-def _remove(u: Frame, drop: np.ndarray) -> Frame:
+def drop_bars(u: Frame, drop: np.ndarray, key: str = "pruned_bars") -> Frame:
+    """u without the bars ``drop`` (those whose removal would cut a part of u loose stay,
+    :func:`optimize.keep_connected`); attrs[key]: the removed bars' end nodes."""
     keep = np.ones(u.n_bars, bool)
     keep[drop] = False
     keep = keep_connected(u, keep, np.where(keep, 1.0, 0.0) + 0.0)
     removed = u.bars[~keep]
     attrs = {k: v for k, v in u.attrs.items() if k not in ("bar_values", "violations")}
-    attrs["pruned_bars"] = removed.tolist()
+    attrs[key] = removed.tolist()
     return u.replace(bars=u.bars[keep], bar_kind=u.bar_kind[keep], area=u.area[keep],
                      diameter=u.diameter[keep], attrs=attrs)
 
@@ -110,7 +112,7 @@ def prune_straight_bars(units: list[Frame], *, safety_factor: float = 1.5,
         drop: dict[int, list[int]] = {}
         for _, i, b in cand[:k]:
             drop.setdefault(i, []).append(b)
-        return [_remove(u, np.asarray(drop.get(i, []), np.int64)) for i, u in enumerate(units)]
+        return [drop_bars(u, np.asarray(drop.get(i, []), np.int64)) for i, u in enumerate(units)]
 
     lo, hi = 0, len(cand)  # lo: known to hold
     best = (units, lam0, mode0)

@@ -105,6 +105,12 @@ def test_stool_and_table_end_to_end(name):
         pytest.skip(f"{name} has no FrameForm II stage yet")
     assert len(out["report"]) == 3
     _assert_holds(out)
+    if name == "frameform_stool.yaml":
+        # topology by the optimizer on the whole (frame.topology), not only by frame.prune:
+        # measured 33 of 77 straight bars (2.936 -> 2.430 kg), frame.prune 1 more
+        tp = out["topology"].figures
+        assert tp["enabled"] and tp["removed_bars"] >= 15, tp["removed_per_pass"]
+        assert tp["removed_bars"] > out["pruning"].figures["removed_bars"]
 
 
 def _assert_holds(out, safety_factor=1.5):
@@ -120,7 +126,13 @@ def _assert_holds(out, safety_factor=1.5):
         f = rep.figures
         assert all(v == 0 for v in f["violations_after"].values()), f["violations_after"]
         assert f["max_stress_ratio_after"] < 1.0
-        assert f["weight_kg_after"] < f["weight_kg_before"]
+        if "topology" not in out or not out["topology"].figures["enabled"]:
+            assert f["weight_kg_after"] < f["weight_kg_before"]
+    # with frame.topology a unit's report starts after the topology step, and the shape stage
+    # may add a little length (stool: +0.8 % on one unit): the weight falls against the sized
+    # units as a whole
+    assert (sum(u.weight() for u in out["optimized"])
+            < out["sizing"].figures["weight_after_kg"])
     assert out["sizing"].figures["holds"]
     assert collapse_load(out["whole_optimized"]).factor >= safety_factor
 

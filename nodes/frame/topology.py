@@ -1,0 +1,212 @@
+"""Topology by the optimization on the whole structure (issue #13, "topology as in the
+thesis"): which straight bars a decomposed structure does not need is decided on the
+reassembled whole, not unit by unit.
+
+Why not per unit: ``frame.optimize``'s area stage on a unit works under its handed-over
+(frozen) interface forces and with the interface rows, which bound the force the neighbours
+would answer a change of the unit's cut displacements with (1 % of the largest interface
+force). Thinning any straight bar changes those displacements, so on the stool the rows
+held every straight bar at a_max (unit 0: 15 of 84 interface rows at their bound, multipliers
+up to 0.87, the stress rows' KS value −0.54, far from active) and the optimizer removed 0 bars.
+Without the interface rows a unit knows nothing of its neighbours' need of it.
+
+Here IPOPT runs on the straight-bar areas of ALL units at once, on the whole structure
+(:func:`unit_loads.assemble_units`, the user's load on it), the nodes fixed at their
+positions (``FrameProblem.fix_nodes``), with the thesis's objective (strength to weight,
+``w_sparse`` · the approximate L0 term with γ), the whole's combined stress rows (von Mises
+with bending, member buckling, KS row; global buckling where it could matter) at the
+required factor, in vanishing form (a bar's rows (a/a_max)·g ≤ 0). A bar's upper bound is its
+own area (units may have different diameters after ``frame.size_rebar``). Then, as in
+``frame.optimize``'s finalize: the bars below ``area_threshold`` of their own area are removed
+(never cutting a part loose, :func:`optimize.keep_connected`) and the fewest of them are put
+back, thickest first, with which the whole's governing collapse factor
+(:func:`collapse.collapse_load`) reaches the required one (:func:`optimize._restore_strength`:
+the kept bars go back to their full section, and the relaxed design's thin bars then carry
+less than in the relaxation). The kept bars keep their sections.
+
+That is one *pass*. The relaxed design of a pass is judged with every other bar thin; once
+bars are gone the remaining ones are ranked differently, so the next pass runs IPOPT again on
+the kept bars (from their full sections), until a pass removes nothing or ``passes`` are done.
+Every pass's decision is checked on the real (full-section) whole, so a pass whose IPOPT run
+ends at its iteration cap or infeasible can still only remove bars the whole does not need.
+
+``required`` is the safety factor when the whole holds it before, else the whole's own
+factor (the step never weakens a frame that is already short), as in :mod:`prune`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from fabflow.nodes.errors import KernelError
+
+from .collapse import collapse_load
+from .optimize import (
+    FrameProblem,
+    OptParams,
+    _restore_strength,
+    blas_threads,
+    keep_connected,
+)
+from .prune import drop_bars
+from .types import Frame
+from .unit_loads import assemble_units, user_loads
+
+__all__ = ["WholeTopology", "whole_topology"]
+
+
+@dataclasses.dataclass
+class WholeTopology:
+    """units: the unit frames without the removed straight bars (attrs['topology_removed_bars']:
+    their end nodes); removed: per unit; candidates: straight bars of the whole; required: the
+    factor the whole keeps; factor/mode before and after: the whole's governing collapse factor;
+    passes: per pass IPOPT's status, iterations, time, the bars removed and the factor."""
+
+    units: list[Frame]
+    removed: list[int]
+    candidates: int
+    required: float
+    factor_before: float
+    mode_before: str
+    factor_after: float
+    mode_after: str
+    weight_before_kg: float
+    weight_after_kg: float
+    passes: list[dict]
+    time_s: float
+
+
+def _whole(units: list[Frame], force, load_at, load_axis, support, support_axis):
+    asm = assemble_units(units, support=support, support_axis=support_axis)
+    W = asm.frame
+    return asm, W.replace(loads=user_loads(W.nodes, force, load_at=load_at, load_axis=load_axis))
+
+
+def _sub(W: Frame, alive: np.ndarray) -> Frame:
+    """W with the bars `alive` only (all nodes kept; chains are the continuous bars')."""
+    return W.replace(bars=W.bars[alive], bar_kind=W.bar_kind[alive], area=W.area[alive],
+                     diameter=W.diameter[alive])
+
+
+def _factor(f: Frame) -> tuple[float, str]:
+    try:
+        c = collapse_load(f)
+    except (KernelError, ValueError, np.linalg.LinAlgError) as e:
+        return -np.inf, f"unstable ({e})"
+    return float(c.factor), str(c.mode)
+
+
+def _connect(W: Frame, ids: np.ndarray, keep: np.ndarray, a: np.ndarray, units: list[Frame],
+             asm, alive: np.ndarray) -> np.ndarray:
+    """keep (over W's bars, W's bar i being the whole's ids[i]) with bars put back, thickest
+    first, until no part is loose: in the whole, and in every unit alone with its own supports
+    (frame.unit_loads analyses each unit alone; a part of a unit held only through a
+    neighbouring unit would be a mechanism there)."""
+    keep = keep_connected(W, keep, a)
+    pos = np.full(len(alive), -1, np.int64)
+    pos[ids] = np.arange(len(ids))
+    for u, bm in zip(units, asm.bar_map, strict=True):
+        j = pos[bm]  # position in W of every bar of u (-1: removed before)
+        ku = alive[bm].copy()
+        ku[j >= 0] = keep[j[j >= 0]]
+        au = np.zeros(u.n_bars)
+        au[j >= 0] = a[j[j >= 0]]
+        ku = keep_connected(u, ku, au)
+        keep[j[j >= 0]] = ku[j >= 0]
+    return keep
+
+
+def _area_pass(W: Frame, prm: OptParams, cancel, connect) -> tuple[np.ndarray, dict]:
+    """One pass on W: IPOPT on the straight-bar areas (nodes fixed), threshold, ``connect``
+    (keep, a) -> keep (no part cut loose), restore. Returns the kept bars (b,) and the pass's
+    figures."""
+    t0 = time.perf_counter()
+    prob = FrameProblem(W, prm)
+    prob.fix_nodes()
+    nn = 3 * prob.k
+    # a bar's area may not grow past its own section (units of different diameters)
+    own = prob.z0[nn:].copy()
+    prob.ub[nn:] = own
+    prob.extra_options.update({"acceptable_tol": float(prm.areas_acceptable_tol),
+                               "acceptable_iter": 5})
+    z, info = prob.solve(prob.z0, cancel)
+    status = int(info["status"])
+    msg = info["status_msg"].decode() if isinstance(info["status_msg"], bytes) \
+        else str(info["status_msg"])
+    if not np.all(np.isfinite(z)):
+        z = prob.last_feasible if prob.last_feasible is not None else prob.z0
+    P, a = prob.design(z)
+    s = prob.s_idx
+    keep = np.ones(W.n_bars, bool)
+    keep[s] = z[nn:] >= prm.area_threshold * own
+    keep = connect(keep, a)
+    if not keep.all():
+        keep = _restore_strength(prob, P, W.area.copy(), W.diameter.copy(), keep, a)
+    hist = prob.history
+    fig = {"ipopt_status": status, "ipopt_message": msg, "ipopt_iterations": len(hist),
+           "time_s": time.perf_counter() - t0,
+           "kkt_dual_inf": float(hist[-1]["inf_du"]) if hist else float("nan"),
+           "kkt_constr_viol": float(hist[-1]["inf_pr"]) if hist else float("nan"),
+           "straight_before": int(prob.ns), "below_threshold": int(
+               np.sum(z[nn:] < prm.area_threshold * own)),
+           "removed": int((~keep).sum()), "load_factor": float(prob.lf)}
+    return keep, fig
+
+
+def whole_topology(units: list[Frame], *, force=(0.0, 0.0, -1500.0), load_at: str = "highest",
+                   load_axis: str = "z", support: str = "frame", support_axis: str = "z",
+                   safety_factor: float = 1.5, params: OptParams | None = None,
+                   passes: int = 3, cancel=None, progress=None) -> WholeTopology:
+    """Remove the straight bars the whole structure does not need by IPOPT on all units'
+    straight-bar areas on the reassembled whole (see the module docstring). ``params``: the
+    objective's weights (w_sparse, gamma, alpha, ...), area_threshold, max_iter per pass,
+    areas_acceptable_tol, stress_screen; the rows' load factor, topology and interface
+    settings are set here."""
+    units = list(units)
+    if not units:
+        raise KernelError("frame.topology: no unit frames given")
+    if passes < 1:
+        raise KernelError(f"frame.topology: passes must be at least 1, got {passes}")
+    t0 = time.perf_counter()
+    asm, W0 = _whole(units, force, load_at, load_axis, support, support_axis)
+    lam0, mode0 = _factor(W0)
+    if not np.isfinite(lam0) or lam0 <= 0:
+        raise KernelError(f"frame.topology: the whole structure cannot be analysed ({mode0})")
+    required = float(safety_factor) if lam0 >= safety_factor else lam0
+    prm = dataclasses.replace(params or OptParams(), fixed_topology=False, staged=False,
+                              load_factor=required, keep_collapse=False, whole_target=0.0,
+                              interface_tol=0.0, stress=True, outer_iterations=1)
+    alive = np.ones(W0.n_bars, bool)
+    figs: list[dict] = []
+    with blas_threads(1):
+        for i in range(int(passes)):
+            if cancel is not None and cancel():
+                break
+            ids = np.flatnonzero(alive)
+            W = _sub(W0, alive)
+            if not W.straight.any():
+                break
+            keep, fig = _area_pass(W, prm, cancel,
+                                   lambda kp, a, W=W, ids=ids: _connect(W, ids, kp, a, units,
+                                                                        asm, alive))
+            alive[ids[~keep]] = False
+            fig["pass"] = i
+            fig["factor"], fig["mode"] = _factor(_sub(W0, alive))
+            figs.append(fig)
+            if progress:
+                progress((i + 1) / passes)
+            if fig["removed"] == 0:
+                break
+    out = []
+    for u, bm in zip(units, asm.bar_map, strict=True):
+        out.append(drop_bars(u, np.flatnonzero(~alive[bm]), key="topology_removed_bars"))
+    removed = [u.n_bars - o.n_bars for u, o in zip(units, out, strict=True)]
+    # (a bar a unit alone needs to hold a part stays in that unit: drop_bars)
+    lam, mode = _factor(_whole(out, force, load_at, load_axis, support, support_axis)[1])
+    return WholeTopology(out, removed, int(W0.straight.sum()), required, lam0, mode0, lam, mode,
+                         float(sum(u.weight() for u in units)),
+                         float(sum(u.weight() for u in out)), figs,
+                         time.perf_counter() - t0)
