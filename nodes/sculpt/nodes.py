@@ -956,10 +956,33 @@ def initial_check(robot: RobotCell, poses: list[ToolPoses], trajectories: list[T
     return Report(f"initial vs planned, patch {int(poses.patch_id[0])}", figs, checks)
 
 
-@node("sculpt.select", version=2)
+def _thin_path(frames: np.ndarray, ix: np.ndarray, step: int, max_turn: float) -> np.ndarray:
+    """Every step-th sample of one toolpath (indices ix, its first and last always), and more
+    where the tool frame turns by more than max_turn degrees between two kept samples: from
+    each kept sample the next is the one ``step`` on, or the last before the turn from the
+    kept one exceeds max_turn (at least the next sample)."""
+    ix = np.asarray(ix)
+    if max_turn <= 0:
+        k = ix[::step]
+        return k if k[-1] == ix[-1] else np.append(k, ix[-1])
+    F = np.asarray(frames, float)[ix]
+    cmin = np.cos(np.deg2rad(max_turn))
+    out = [0]
+    i = 0
+    while i < len(ix) - 1:
+        hi = min(i + step, len(ix) - 1)
+        c = (np.einsum("nij,ij->n", F[i + 1:hi + 1], F[i]) - 1) / 2  # cos of the turn
+        over = np.flatnonzero(c < cmin)
+        i = hi if not len(over) else i + max(int(over[0]), 1)
+        out.append(i)
+    return ix[np.asarray(out)]
+
+
+@node("sculpt.select", version=3)
 def select(poses: list[ToolPoses], *, patches: list | str = None,
            stride: Annotated[int, Range(1, 20)] = 1,
            max_samples: Annotated[int, Range(0, 100000)] = 0,
+           max_turn: Annotated[float, Range(0.0, 180.0)] = 45.0,
            ctx: Context | None = None) -> list[ToolPoses]:
     """Pick the patches to plan (in the given order: the planning sequence) and thin their
     samples, to bound the planning time.
@@ -971,6 +994,12 @@ def select(poses: list[ToolPoses], *, patches: list | str = None,
     stride: keep every stride-th sample of each toolpath (its first and last always)
     max_samples: 0 = no cap; else a larger stride per patch where needed so that about this
         many samples remain (bounds the time on large scans)
+    max_turn: degrees; where the tool frame turns faster, samples in between are kept too, so
+        that the frame turns at most this much between two kept samples (where the input's
+        own neighbours allow; 0 = off). The program moves joint-linearly between samples: a
+        thinned cut that skips a quick turn of the frame sweeps the tool handle through the
+        clay between its samples (the Nefertiti scan's crown, every 11th pose: up to 112 deg
+        between kept samples and a 7.5 mm dip of the handle into the blank)
     """
     from .plan import order_patches
 
@@ -999,12 +1028,7 @@ def select(poses: list[ToolPoses], *, patches: list | str = None,
         if max_samples and len(tp) > max_samples * stride:
             step = int(np.ceil(len(tp) / max_samples))
         if step > 1:
-            keep = []
-            for ix in tp.paths():
-                k = ix[::step]
-                if k[-1] != ix[-1]:
-                    k = np.append(k, ix[-1])
-                keep.append(k)
+            keep = [_thin_path(tp.frames, ix, step, max_turn) for ix in tp.paths()]
             keep = np.concatenate(keep)
             n = len(tp)
             tp = tp.subset(keep)

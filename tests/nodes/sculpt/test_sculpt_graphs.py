@@ -161,3 +161,36 @@ def test_bust_graph_on_the_scanned_nefertiti():
     assert out["trajectory"].safe.all()
     _check_program(out["program"])
     _check_reports(out["report"], out["simulate_report"], len(out["plan_trajectories"]))
+
+
+def _turn_deg(F):
+    c = (np.einsum("nij,nij->n", F[1:], F[:-1]) - 1) / 2
+    return np.rad2deg(np.arccos(np.clip(c, -1, 1)))
+
+
+def test_select_keeps_samples_where_the_tool_frame_turns_quickly():
+    """A straight toolpath whose tool frame turns about the normal by 2 deg per sample, then
+    by 30 deg per sample over four samples: thinned to every 6th sample the frames between
+    kept samples turn up to 120 deg (max_turn 0, the plain stride); with the default 45 deg
+    the quick turn keeps a sample on every step it needs (at most 45 deg apart where the
+    input's neighbours allow), and the slow part keeps the stride."""
+    from fabflow.nodes.sculpt.nodes import select
+    from fabflow.nodes.sculpt.types import ToolPoses
+
+    ang = np.deg2rad(np.concatenate([np.arange(20) * 2.0, 38 + 30.0 * np.arange(1, 5),
+                                     158 + 2.0 * np.arange(1, 21)]))
+    n = len(ang)
+    c, s = np.cos(ang), np.sin(ang)
+    F = np.zeros((n, 3, 3))  # rows: normal z, facing and the third axis turning about it
+    F[:, 0, 2] = 1.0
+    F[:, 1, 0], F[:, 1, 1] = c, s
+    F[:, 2, 0], F[:, 2, 1] = -s, c
+    P = np.column_stack([np.linspace(0, 0.2, n), np.zeros(n), np.zeros(n)])
+    tp = ToolPoses(P, F, np.zeros(n, int), np.zeros(n, int))
+    plain = select([tp], stride=6, max_turn=0.0)[0]
+    assert len(plain) == len(range(0, n, 6)) + 1 and _turn_deg(plain.frames).max() > 100
+    out = select([tp], stride=6)[0]
+    kept = np.flatnonzero(np.isin(np.arange(n), np.searchsorted(P[:, 0], out.positions[:, 0])))
+    assert kept[0] == 0 and kept[-1] == n - 1
+    assert _turn_deg(out.frames).max() <= 45 + 1e-9
+    assert np.diff(kept).max() == 6 and len(out) < n / 2  # still thinned where it is slow
