@@ -1,11 +1,12 @@
 """FrameForm against the thesis's Table 4.1 (issue #13): for the stool and the table, with the
 current dense grids and with the thesis's grids (and the letter walls S and I when their graphs
-exist), run the whole example graph (FrameForm I, frame.size_rebar, frame.unit_loads,
-frame.optimize per unit, frame.prune, collapse loads) and print
+exist), run the whole example graph (FrameForm I, frame.size_rebar, frame.topology where the
+graph uses it, frame.unit_loads, frame.optimize per unit, frame.prune, collapse loads) and print
 
 - grid per unit (continuous bars x straight bars),
 - weight: initial (4.5 mm B500A) -> sized -> optimized and pruned (kg),
-- straight bars removed and the weight they saved,
+- straight bars removed (by frame.topology on the whole, by frame.optimize per unit, by
+  frame.prune) and the weight they saved,
 - the whole structure's collapse load factors on the design load by criterion (combined first
   yield, member buckling, global buckling, governing, and the thesis's axial-only one): initial
   -> final,
