@@ -495,6 +495,10 @@ def _plan_report(res, title="plan") -> Report:
                  if (res.problem.labels == 2).any() else 0.0})
     figs["blade"] = r.get("blade", "bottom")
     figs["blade_angle_deg"] = r.get("blade_angle_deg", 0.0)
+    # free transitions the optimiser left unsafe and the planner planned again with the
+    # export's checks (retract, clearance pose, RRT-Connect): tried / found
+    tr = r.get("transitions", [])
+    figs["transitions_replanned"] = [int(sum(t["found"] for t in tr)), len(tr)]
     # scallop height / RMS of the loop's profile at the patch's measured path spacing: the
     # physical floor of the carved deviation (sculpt.plan_sequence)
     figs.update({k: float(v) for k, v in r.get("scallop", {}).items()})
@@ -525,7 +529,7 @@ def _plan_report(res, title="plan") -> Report:
     return Report(title, figs, checks)
 
 
-@node("sculpt.plan", version=4)
+@node("sculpt.plan", version=5)
 def plan(robot: RobotCell, poses: ToolPoses, target: Mesh = None, workpiece: Mesh = None,
          obstacles: Mesh = None, *,
          margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -797,7 +801,7 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=7)
+@node("sculpt.plan_sequence", version=8)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,

@@ -13,10 +13,16 @@ fails), solving the banded normal equations with a sparse LU (scipy.sparse.linal
 Stage 1 matches the input poses (quadratic penalty on tool position and the inclining/facing
 axes); stage 2 fades that term out over a few rounds while the surface-matching term E_prime
 (smooth step, quadratic near zero, constant beyond tau) fades in. The result is checked, not
-trusted: every sample's clearances and joint margins are recomputed, offending toolpaths are
-reported and left out (the remaining ones are planned again); a free transition that still
-collides after one denser re-plan leaves out the path it leads into. :func:`plan_patch` tries
-the fallbacks on every path left out; a patch with no safe path is refused at its rest pose.
+trusted: every sample's clearances and joint margins are recomputed and the export's checks
+run on the moves between them (:func:`move_check`). A free transition they fail is planned
+again without the optimiser, move by move with the export's own checks
+(:func:`plan_transition`: joint-linear, a retreat along the tool axis to a clearance height,
+the clearance pose above the rest pose, RRT-Connect). Offending toolpaths are reported and
+left out: each with its transitions is bridged by one such certified transition, the other
+paths' samples kept (:func:`bridge_paths`); only when no bridge is found are the remaining
+paths planned again (a free transition that still collides after one denser re-plan leaves
+out the path it leads into). :func:`plan_patch` tries the fallbacks on every path left out; a
+patch with no safe path is refused at its rest pose.
 
 Terms (residual blocks, names as in the reports):
   match_pos, match_axis0/1   stage-1 pose matching (tool origin; inclining and facing axes),
@@ -76,7 +82,8 @@ from .types import ToolPoses, Trajectory
 LOG = logging.getLogger(__name__)
 
 __all__ = ["PlanSettings", "Problem", "build_problem", "evaluate", "optimize", "plan",
-           "check_trajectory", "PlanResult", "plan_patch", "plan_sequence", "merge_results",
+           "check_trajectory", "PlanResult", "plan_transition", "reach_figures", "plan_patch",
+           "plan_sequence", "merge_results",
            "blade_angle", "FALLBACKS", "transition_paths", "refused_result", "order_patches"]
 
 FREE, INTER, CUT = 0, 1, 2
@@ -125,6 +132,15 @@ class PlanSettings:
     # margin: the samples keep headroom for the moves between them, which the export (and the
     # final move check) verifies against margin - 1 mm (m)
     plan_slack: float = 0.003
+    # the export's reach check (|sin q3|, |sin q5|, wrist centre off the base axis >= singular)
+    # as a penalty aiming reach_slack above it, signed: the elbow and wrist stay on the rest
+    # pose's side (a sample on the other side would be joined to its neighbours through
+    # sin = 0, which the export refuses)
+    singular: float = 0.05
+    reach_slack: float = 0.02
+    # free transitions still unsafe after the optimisation are planned again with the
+    # export's checks (plan_transition: retract, rest pose, RRT-Connect)
+    plan_transitions: bool = True
 
 
 @dataclasses.dataclass
@@ -193,7 +209,8 @@ def _turntable_key(robot, pos_o, frames_o, st, obstacles, wp) -> str:
               robot.spheres_r, robot.spheres_c, getattr(obstacles, "values", np.zeros(0)),
               wp.vertices, wp.faces):
         h.update(np.ascontiguousarray(np.asarray(a, float)).tobytes())
-    h.update(repr((st.margin, st.self_margin, id(obstacles.values) if hasattr(
+    h.update(repr((st.margin, st.self_margin, st.singular, st.reach_slack,
+                   id(obstacles.values) if hasattr(
         obstacles, "values") else id(obstacles))).encode())
     return h.hexdigest()
 
@@ -311,7 +328,8 @@ def _path_by_ik(robot, poses, ix, st, obstacles, wp, prev_th, last_q, unreachabl
 
     def pen_at(th):
         def pen(QQ):
-            return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
+            return config_violation(robot, QQ, th, obstacles, wp, st.margin,
+                                    st.self_margin) + reach_shortfall(robot, QQ, st)
         return pen
 
     th, feas = choose_turntable(robot, pos_o, fr_o, st, prev_th, pen_at,
@@ -330,7 +348,8 @@ def _path_by_ik(robot, poses, ix, st, obstacles, wp, prev_th, last_q, unreachabl
                            np.repeat(F[-1:], st.n_inter, 0)])
 
     def pen(QQ, th=th):
-        return config_violation(robot, QQ, th, obstacles, wp, st.margin, st.self_margin)
+        return config_violation(robot, QQ, th, obstacles, wp, st.margin,
+                                st.self_margin) + reach_shortfall(robot, QQ, st)
 
     qp, feas2 = robot.ik_path(allP, allF, q_start=last_q, penalty=pen)
     if not feas2.all():
@@ -590,6 +609,55 @@ def _joint_blocks(rb, st, X) -> list:
     return blocks
 
 
+def reach_figures(rb, X: np.ndarray, k=None, jac: bool = True):
+    """The export's singularity distances per sample (n, 3): elbow and wrist sines signed
+    towards the rest pose's side (negative: the other branch), wrist centre's distance from
+    the base axis (m); with their Jacobians (n, 3, 6) w.r.t. the six arm joints (None without
+    ``jac``)."""
+    k = rb.kin(X) if k is None else k
+    if not jac:
+        side = np.sign(np.sin(np.asarray(rb.q_rest, float)[[2, 4]]))
+        side = np.where(side == 0, 1.0, side)
+        wc = k.o[:, 4]
+        return np.column_stack([side[0] * np.sin(X[:, 2]), side[1] * np.sin(X[:, 4]),
+                                np.linalg.norm(wc[:, :2] - k.o[:, 0, :2], axis=1)]), None
+    side = np.sign(np.sin(np.asarray(rb.q_rest, float)[[2, 4]]))
+    side = np.where(side == 0, 1.0, side)
+    n = len(X)
+    F = np.empty((n, 3))
+    J = np.zeros((n, 3, 6))
+    for c, (j, sg) in enumerate(((2, side[0]), (4, side[1]))):
+        F[:, c] = sg * np.sin(X[:, j])
+        J[:, c, j] = sg * np.cos(X[:, j])
+    wc, Jw = rb.points(k, np.array([5]), np.zeros((1, 3)))
+    d = wc[:, 0, :2] - k.o[:, 0, :2]  # the base joint's origin is fixed
+    rad = np.linalg.norm(d, axis=1)
+    F[:, 2] = rad
+    J[:, 2] = np.einsum("na,nak->nk", d / np.maximum(rad, 1e-12)[:, None], Jw[:, 0, :2])
+    return F, J
+
+
+def reach_shortfall(rb, Q: np.ndarray, st: PlanSettings) -> np.ndarray:
+    """Per configuration (Q (n, 6)), how far its singularity distances (:func:`reach_figures`)
+    fall short of singular + reach_slack, summed: part of the IK initialisation's and the
+    turntable search's penalty, so that toolpaths start away from the singularities the
+    export refuses (0: clear)."""
+    F = reach_figures(rb, np.asarray(Q, float), jac=False)[0]
+    return np.maximum(st.singular + st.reach_slack - F, 0.0).sum(axis=1)
+
+
+def _reach_block(rb, st, X, k) -> list:
+    """The export's reach check as a one-sided penalty at singular + reach_slack."""
+    F, JF = reach_figures(rb, X, k)
+    lam = st.singular + st.reach_slack
+    act = F < lam
+    if not act.any():
+        return []
+    n_i, c_i = np.nonzero(act)
+    r, dr = one_sided(F[act], lam, st.w_constr)
+    return [Block("reach", r, [(n_i, dr[:, None] * JF[n_i, c_i])])]
+
+
 def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False):
     """Residual blocks of E at arm joints X (N, 6). With detail, also the clearances."""
     st, rb, w, tm = pr.settings, pr.robot, pr.w, pr.timers
@@ -615,6 +683,7 @@ def evaluate(pr: Problem, X: np.ndarray, jac: bool = True, detail: bool = False)
     sphere_blocks, c_obs, c_wp, sidx = _sphere_blocks(pr, Ps, Js, detail)
     tool_blocks, d_to = _tool_blocks(pr, Pt, Jt, detail)
     blocks += self_blocks + sphere_blocks + tool_blocks + _joint_blocks(rb, st, X)
+    blocks += _reach_block(rb, st, X, k)
     tm.distance += pr.dtimer.seconds - td0
     # -- E_sec ----------------------------------------------------------------------------------
     blocks += _sec_blocks(pr, X, X0, J0, U, dU)
@@ -889,21 +958,27 @@ def check_trajectory(pr: Problem, X: np.ndarray) -> dict:
     tool_lam = np.where(lab == FREE, st.margin, st.tool_margin)
     pos_err = np.linalg.norm(info["tool_pos"] - pr.match_pos, axis=1)
     far = (lab == CUT) & (np.nan_to_num(pos_err) > st.max_deviation)
-    failures = sample_failures(st, self_min, sob, tob, swp_arm, swp_tool, jl, tool_lam, far)
+    reach = np.abs(reach_figures(rb, X, jac=False)[0]).min(axis=1)
+    failures = sample_failures(st, self_min, sob, tob, swp_arm, swp_tool, jl, tool_lam, far,
+                               reach)
     ok = ~np.any(list(failures.values()), axis=0)
-    return {"ok": ok, "deviates": far, "failures": failures, "self": self_min,
+    return {"ok": ok, "deviates": far, "failures": failures, "self": self_min, "reach": reach,
             "spheres_obstacles": sob, "arm_workpiece": swp_arm, "tool_workpiece": swp_tool,
             "tool_obstacles": tob, "joint_margin": jl, "pos_err": pos_err,
             "energy": {b.name: float(b.r @ b.r) for b in blocks}}
 
 
 def sample_failures(st, self_min, obstacles, tool_obstacles, arm_workpiece, tool_workpiece,
-                    joint_margin, tool_lam, deviates) -> dict:
+                    joint_margin, tool_lam, deviates, reach=None) -> dict:
     """Per check, the samples (bool (N,)) that fail it: clearances (m) against their margins
     less the 1 mm tolerance, joint margins (rad) below 0, cut samples moved beyond
-    max_deviation. Written as "not at least the bound", so a NaN distance fails."""
+    max_deviation, the export's singularity distance (``reach``: |sin q3|, |sin q5|, wrist
+    centre radius, the smallest) below ``singular``. Written as "not at least the bound", so
+    a NaN distance fails."""
     lam = 1e-3
-    return {"self-collision": ~(self_min >= st.self_margin - lam),
+    reach = np.full(len(self_min), np.inf) if reach is None else np.asarray(reach)
+    return {"reach (singularity)": ~(reach >= st.singular),
+            "self-collision": ~(self_min >= st.self_margin - lam),
             "arm-obstacle clearance": ~((obstacles >= st.margin - lam)
                                         & (tool_obstacles >= st.margin - lam)),
             "arm-workpiece clearance": ~(arm_workpiece >= st.margin - lam),
@@ -926,24 +1001,15 @@ def failed_checks(fin: dict, samples) -> str:
             "samples, reach/singularity or joint speed: see export_check_reasons)")
 
 
-def move_check(pr: Problem, X: np.ndarray, extra_obstacles=None) -> tuple[np.ndarray, list]:
-    """The export-time verification's checks (:mod:`.verify`, exact mesh distances, the same
-    margins and tolerance) on the planned samples *and the moves between them* (joint-space
-    interpolation certified by conservative advancement, turntable turns with the arm at
-    rest), against the obstacles and this problem's workpiece. Returns (ok per sample: False
-    at every sample the verification reported a failure near, the verification's reasons).
-
-    The planner's own check sees the samples only; with this one a plan it calls safe is a
-    plan the export accepts (on the same workpiece)."""
-    from .verify import VerifySettings, _Dist, _merge, _reason, _segment_checks, move_times
+def export_checker(pr: Problem, extra_obstacles=None) -> tuple:
+    """The export-time verification's check objects for this problem (:mod:`.verify`: its
+    settings with the planner's margins, exact obstacle and workpiece distances, the tool's
+    profile points): (settings, obstacles, workpiece, profile)."""
+    from .verify import VerifySettings, _Dist
 
     st, rb = pr.settings, pr.robot
     vs = VerifySettings(margin=st.margin, self_margin=st.self_margin,
-                        tool_margin=st.tool_margin)
-    N = len(X)
-    ok = np.ones(N, bool)
-    if N == 0:
-        return ok, []
+                        tool_margin=st.tool_margin, singular=st.singular)
     cutoff = vs.margin + float(rb.spheres_r.max()) + 0.02
     obst = _Dist([], cutoff)
     grid = pr.obstacles
@@ -955,15 +1021,411 @@ def move_check(pr: Problem, X: np.ndarray, extra_obstacles=None) -> tuple[np.nda
         obst = _Dist(obstacle_meshes(rb) + list(extra_obstacles or []), cutoff)
     wp = _Dist([], cutoff)
     wp.md = [pr.workpiece]
-    q = np.column_stack([X, pr.theta])
-    xyz = rb.kin(X).tool[:, :3, 3]
-    dt = move_times(q, pr.labels, pr.path_id, xyz, None, vs.cut_speed, vs.free_speed,
+    return vs, obst, wp, _profile_points(rb)
+
+
+def _export_failures(rb, checker, q, labels, path_id) -> list:
+    """The export's failures (:func:`.verify._segment_checks`) on samples q (n, 7) and the
+    moves between them, with the program's move times."""
+    from .verify import _segment_checks, move_times
+
+    vs, obst, wp, prof = checker
+    xyz = rb.kin(q[:, :6]).tool[:, :3, 3]
+    dt = move_times(q, labels, path_id, xyz, None, vs.cut_speed, vs.free_speed,
                     vs.joint_speed_limit)
-    fails, _ = _segment_checks(rb, vs, q, pr.labels, pr.path_id, dt, obst, wp,
-                               _profile_points(rb), 0)
+    fails, _ = _segment_checks(rb, vs, q, labels, path_id, dt, obst, wp, prof, 0)
+    return fails
+
+
+def move_check(pr: Problem, X: np.ndarray, extra_obstacles=None,
+               checker=None) -> tuple[np.ndarray, list]:
+    """The export-time verification's checks (:mod:`.verify`, exact mesh distances, the same
+    margins and tolerance) on the planned samples *and the moves between them* (joint-space
+    interpolation certified by conservative advancement, turntable turns with the arm at
+    rest), against the obstacles and this problem's workpiece. Returns (ok per sample: False
+    at every sample the verification reported a failure near, the verification's reasons).
+
+    The planner's own check sees the samples only; with this one a plan it calls safe is a
+    plan the export accepts (on the same workpiece)."""
+    from .verify import _merge, _reason
+
+    N = len(X)
+    ok = np.ones(N, bool)
+    if N == 0:
+        return ok, []
+    checker = checker or export_checker(pr, extra_obstacles)
+    q = np.column_stack([X, pr.theta])
+    fails = _export_failures(pr.robot, checker, q, pr.labels, pr.path_id)
     for f in fails:
         ok[min(max(int(f[3]), 0), N - 1)] = False
     return ok, [_reason(f) for f in _merge(fails)]
+
+
+# ---------------------------------------------------------------------------------------------
+# planned free transitions
+def _densify(W: np.ndarray, step: float) -> np.ndarray:
+    """Waypoints W (m, 7) with samples inserted on every arm move so that no joint moves more
+    than ``step`` (rad) between two samples (the same joint-linear path; a turntable turn, an
+    arm standing still, stays one move). The first waypoint is left out (it is the sample
+    before the transition)."""
+    out = []
+    for a, b in zip(W[:-1], W[1:], strict=True):
+        n = max(1, int(np.ceil(np.abs(b[:6] - a[:6]).max() / step)))
+        s = np.arange(1, n + 1)[:, None] / n
+        seg = a[None] + s * (b - a)[None]
+        seg[:, 6] = b[6]
+        out.append(seg)
+    return np.vstack(out) if out else np.zeros((0, 7))
+
+
+def _retract(rb, q: np.ndarray, heights, direction=None) -> list:
+    """Configurations (7,) lifting the tool from configuration q (arm joints + turntable)
+    to each of ``heights`` (m) along ``direction`` (world; default the tool's inclining axis,
+    tool x, away from the surface as the approach/retreat), the tool's orientation kept, by
+    IK on q's branch; stops at the first height it cannot reach."""
+    k = rb.kin(q[None, :6])
+    T = k.tool[0]
+    d = T[:3, 0] if direction is None else np.asarray(direction, float)
+    out = []
+    prev = q[:6]
+    for h in heights:
+        P = T[:3, 3] + h * d
+        qq, ok = rb.ik_path(P[None], T[None, :3, :3], q_start=prev)
+        if not ok.all():
+            break
+        qn = prev + (qq[0] - prev + np.pi) % (2 * np.pi) - np.pi
+        if np.abs(qn - prev).max() > 1.0 or np.any(qn < rb.q_lo[:6]) or \
+                np.any(qn > rb.q_hi[:6]):
+            break
+        out.append(np.append(qn, q[6]))
+        prev = qn
+    return out
+
+
+def _clear_retract(rb, checker, q: np.ndarray, heights) -> list:
+    """The longest retreat from q (:func:`_retract`) whose configurations all pass the
+    export's checks, along the tool's inclining axis, the turntable axis (up) or half-way
+    between (the chest of a figure facing the robot retracts into the arm along its tool
+    axis; up is clear)."""
+    x = rb.kin(q[None, :6]).tool[0, :3, 0]
+    up = np.asarray(rb.turntable_axis, float)
+    best: list = []
+    for d in (x, up, (x + up) / max(np.linalg.norm(x + up), 1e-9)):
+        ch = _retract(rb, q, heights, d)
+        if ch:
+            ok = _config_ok(rb, checker, np.vstack(ch))
+            n = int(np.argmin(ok)) if not ok.all() else len(ch)
+            ch = ch[:n]
+        if len(ch) > len(best):
+            best = ch
+        if len(best) == len(heights):
+            break
+    return best
+
+
+def _hub(rb, height: float = 0.15) -> np.ndarray:
+    """The transitions' clearance pose: the rest pose with the tool raised by ``height`` (m)
+    along the turntable axis (orientation kept; the rest pose itself when unreachable)."""
+    rest = np.asarray(rb.q_rest[:6], float)
+    got = _retract(rb, np.append(rest, 0.0), [height / 3, 2 * height / 3, height],
+                   rb.turntable_axis)
+    return got[-1][:6] if len(got) == 3 else rest
+
+
+def _config_ok(rb, checker, Q: np.ndarray, label: int = FREE) -> np.ndarray:
+    """The export's checks at configurations Q (m, 7) (every clearance and the singularity
+    distance, joint limits): ok per configuration."""
+    from .verify import _evaluate
+
+    vs, obst, wp, prof = checker
+    m = len(Q)
+    slack = _evaluate(rb, vs, Q, np.full(m, label), obst, wp, prof, np.arange(m), [], {})
+    inside = np.all((Q[:, :6] >= rb.q_lo[:6]) & (Q[:, :6] <= rb.q_hi[:6]), axis=1)
+    return (slack >= 0) & inside
+
+
+def _edge_ok(rb, checker, a: np.ndarray, b: np.ndarray, label: int = FREE) -> bool:
+    """The export's certification of the joint-linear move a -> b (7,)."""
+    from .verify import _certify
+
+    vs, obst, wp, prof = checker
+    fails: list = []
+    _certify(rb, vs, a[None], b[None], np.full(1, label), np.zeros(1, int), obst, wp, prof,
+             fails, {})
+    return not fails
+
+
+def _rrt_connect(rb, checker, qa: np.ndarray, qb: np.ndarray, rng, iters: int = 150,
+                 step: float = 0.35, spread: float = 1.0) -> list | None:
+    """RRT-Connect between configurations qa and qb (7,, one turntable angle) in the arm's
+    joint space, every node and edge passed by the export's own checks; random samples in
+    the box around qa and qb widened by ``spread`` rad, elbow and wrist kept on the rest
+    pose's side. Returns the waypoints from qa to qb (shortcut greedily) or None."""
+    side = np.sign(np.sin(np.asarray(rb.q_rest, float)[[2, 4]]))
+    lo = np.maximum(np.minimum(qa[:6], qb[:6]) - spread, rb.q_lo[:6])
+    hi = np.minimum(np.maximum(qa[:6], qb[:6]) + spread, rb.q_hi[:6])
+    th = qa[6]
+    trees = [[qa[:6]], [qb[:6]]]
+    parents = [[-1], [-1]]
+
+    def extend(t, target):
+        nodes = np.asarray(trees[t])
+        j = int(np.argmin(np.abs(nodes - target).sum(1)))
+        d = target - nodes[j]
+        n = np.abs(d).max()
+        new = target if n <= step else nodes[j] + d * (step / n)
+        a, b = np.append(nodes[j], th), np.append(new, th)
+        if not _config_ok(rb, checker, b[None])[0] or not _edge_ok(rb, checker, a, b):
+            return None
+        trees[t].append(new)
+        parents[t].append(j)
+        return len(trees[t]) - 1
+
+    def chain(t, i):
+        out = []
+        while i >= 0:
+            out.append(trees[t][i])
+            i = parents[t][i]
+        return out
+
+    for it in range(iters):
+        x = lo + rng.random(6) * (hi - lo)
+        if np.sign(np.sin(x[2])) != side[0] or np.sign(np.sin(x[4])) != side[1]:
+            continue
+        a = it % 2  # grow both trees in turn
+        i = extend(a, x)
+        if i is None:
+            continue
+        # connect the other tree towards the new node
+        other = 1 - a
+        target = trees[a][i]
+        j = None
+        for _ in range(40):
+            jn = extend(other, target)
+            if jn is None:
+                break
+            j = jn
+            if np.abs(trees[other][j] - target).max() < 1e-12:
+                pa, pb = chain(a, i), chain(other, j)
+                path = pa[::-1] + pb[1:] if a == 0 else pb[::-1] + pa[1:]
+                path = [np.append(p, th) for p in path]
+                return _shortcut(rb, checker, path)
+    return None
+
+
+def _shortcut(rb, checker, path: list) -> list:
+    """Greedy shortcut of a waypoint path: from each kept waypoint, the farthest later one
+    the export's check lets it reach directly."""
+    out = [path[0]]
+    i = 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and not _edge_ok(rb, checker, path[i], path[j]):
+            j -= 1
+        out.append(path[j])
+        i = j
+    return out
+
+
+def plan_transition(pr: Problem, checker, qa: np.ndarray, qb: np.ndarray, ends=(FREE, FREE),
+                    pids=(-1, -1), heights=(0.03, 0.06, 0.1), rng=None, rrt_iters: int = 400
+                    ) -> tuple[np.ndarray | None, str]:
+    """A free transition from configuration qa to qb (arm joints + turntable, (7,)) that the
+    export's checks pass, found without the optimiser (the planner's samples only see the
+    moves between them through a sagitta bound; this is certified move by move):
+
+    1. joint-linear, the table turning at the start or at the end;
+    2. retract along the tool's inclining axis to a clearance height (``heights``) at both
+       ends, the table turning at the top of one of them, joint-linear between the tops;
+    3. the same through the clearance pose (:func:`_hub`: the rest pose with the tool 15 cm
+       higher) or the rest pose, the table turning there;
+    4. RRT-Connect (:func:`_rrt_connect`) from the top of the retreat to the clearance pose
+       and from there to the top of the approach.
+
+    ``ends`` (labels) and ``pids`` (toolpaths) of qa and qb as in the trajectory (the export
+    takes the margins of a move's half from its nearer sample). Returns (the samples strictly
+    between qa and qb (m, 7), no joint moving more than free_joint_step between two, and the
+    name of the way found) or (None, reason)."""
+    rb, st = pr.robot, pr.settings
+    rng = np.random.default_rng(0) if rng is None else rng
+    tha, thb = float(qa[6]), float(qb[6])
+    rest = np.asarray(rb.q_rest[:6], float)
+
+    def at(q, th):
+        return np.append(np.asarray(q, float)[:6], th)
+
+    def tried(W):
+        inner = _densify(np.vstack([qa[None]] + [np.atleast_2d(w) for w in W] + [qb[None]]),
+                         st.free_joint_step)[:-1]
+        seq = np.vstack([qa[None], inner, qb[None]])
+        lab = np.concatenate([[ends[0]], np.full(len(inner), FREE), [ends[1]]])
+        pid = np.concatenate([[pids[0]], np.full(len(inner), -1), [pids[1]]])
+        if not len(inner):
+            return None
+        return inner if not _export_failures(rb, checker, seq, lab, pid) else None
+
+    for q, lab in ((qa, ends[0]), (qb, ends[1])):
+        if not _config_ok(rb, checker, q[None], lab)[0]:
+            return None, "an end of the transition fails the export's checks itself"
+    up_a = _clear_retract(rb, checker, qa, heights)
+    up_b = _clear_retract(rb, checker, qb, heights)
+    hub = _hub(rb)
+    cands = [("joint-linear, turn at the start", [at(qa, thb)]),
+             ("joint-linear, turn at the end", [at(qb, tha)])]
+    for h in range(min(len(up_a), len(up_b))):
+        A, B = up_a[: h + 1], up_b[: h + 1]
+        hb = [at(b, thb) for b in B[::-1]]
+        cands.append((f"retract {heights[h] * 1000:.0f} mm, turn at the top of the retreat",
+                      A + [at(A[-1], thb)] + hb))
+        cands.append((f"retract {heights[h] * 1000:.0f} mm, turn at the top of the approach",
+                      A + [at(B[-1], tha)] + hb))
+    A = up_a
+    B = [at(b, thb) for b in up_b[::-1]]
+    for nm, q_h in (("the clearance pose", hub), ("the rest pose", rest)):
+        cands.append((f"through {nm}", [at(q_h, tha), at(q_h, thb)]))
+        if A or B:
+            cands.append((f"retract {len(A)}/{len(B)} heights, through {nm}",
+                          A + [at(q_h, tha), at(q_h, thb)] + B))
+    for name, W in cands:
+        got = tried(W)
+        if got is not None:
+            return got, name
+    # 4. sampled: retreat top -> clearance pose (table at tha), clearance pose -> approach top
+    A_top = up_a[-1] if up_a else qa
+    B_top = at(up_b[-1], thb) if up_b else qb
+    p1 = _rrt_connect(rb, checker, A_top, at(hub, tha), rng, rrt_iters)
+    if p1 is not None:
+        p2 = _rrt_connect(rb, checker, at(hub, thb), B_top, rng, rrt_iters)
+        if p2 is not None:
+            W = up_a + p1[1:] + p2 + B[1:]
+            got = tried(W)
+            if got is not None:
+                return got, "retract, RRT-Connect through the clearance pose"
+    return None, "no transition found (joint-linear, retract, clearance pose, RRT-Connect)"
+
+
+def _free_runs(labels: np.ndarray) -> list[tuple[int, int]]:
+    """(first, stop) of every run of consecutive free samples."""
+    fr = np.asarray(labels) == FREE
+    d = np.diff(np.concatenate([[0], fr.astype(int), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(),
+                    strict=True))
+
+
+def splice_transition(pr: Problem, X: np.ndarray, lo: int, hi: int, W: np.ndarray
+                      ) -> tuple[Problem, np.ndarray]:
+    """The problem and joints with the samples lo..hi-1 replaced by free samples W (m, 7)
+    (not fixed, no pose to match): the cut pairs/triples inside the range are dropped (with
+    their input spacing), the later ones shifted."""
+    m = len(W)
+    shift = m - (hi - lo)
+
+    def cat(a, mid):
+        return np.concatenate([a[:lo], mid, a[hi:]])
+
+    def remap(ix):
+        ix = np.asarray(ix, int)
+        return np.where(ix >= hi, ix + shift, ix)
+
+    def outside(ix):
+        return ~((ix >= lo) & (ix < hi)).any(axis=1)
+
+    assert not pr.fixed[lo:hi].any()
+    labels = cat(pr.labels, np.full(m, FREE))
+    kp, kt = outside(pr.cut_pairs), outside(pr.cut_triples)
+    lbar = pr.lbar[kp]
+    new = dataclasses.replace(
+        pr, q0=cat(pr.q0, W[:, :6]), theta=cat(pr.theta, W[:, 6]), labels=labels,
+        path_id=cat(pr.path_id, np.full(m, -1)), fixed=cat(pr.fixed, np.zeros(m, bool)),
+        match_pos=cat(pr.match_pos, np.full((m, 3), np.nan)),
+        match_axes=cat(pr.match_axes, np.full((m, 3, 3), np.nan)),
+        cut_pairs=remap(pr.cut_pairs[kp]).reshape(-1, 2),
+        cut_triples=remap(pr.cut_triples[kt]).reshape(-1, 3), lbar=lbar,
+        delta=_step_bounds(pr.settings, labels, lbar),
+        pose_index=cat(pr.pose_index, np.full(m, -1)))
+    return new, cat(X, W[:, :6])
+
+
+def bridge_paths(pr: Problem, X: np.ndarray, pids, checker, report: dict):
+    """The trajectory without toolpaths ``pids``: each one, with the free transitions into
+    and out of it, replaced by one transition from the sample before to the sample after
+    (:func:`plan_transition`, certified by the export's checks), the other paths' optimised
+    samples kept as they are. Returns (problem, joints) or None when a bridge is not found."""
+    log = report.setdefault("transitions", [])
+    rng = np.random.default_rng(1)
+    for p in sorted(pids, key=lambda p: -int(np.flatnonzero(pr.path_id == p)[0])):
+        ix = np.flatnonzero(pr.path_id == p)
+        s, e = int(ix[0]), int(ix[-1]) + 1
+        fr = pr.labels == FREE
+        f0 = s
+        while f0 > 0 and fr[f0 - 1] and not pr.fixed[f0 - 1]:
+            f0 -= 1
+        f1 = e
+        while f1 < len(X) and fr[f1] and not pr.fixed[f1]:
+            f1 += 1
+        a, b = f0 - 1, min(f1, len(X) - 1)
+        t0 = time.perf_counter()
+        qa, qb = np.append(X[a], pr.theta[a]), np.append(X[b], pr.theta[b])
+        W, how = plan_transition(pr, checker, qa, qb, (int(pr.labels[a]), int(pr.labels[b])),
+                                 (int(pr.path_id[a]), int(pr.path_id[b])), rng=rng)
+        log.append({"samples": [a + 1, b], "bridges_path": int(p), "found": W is not None,
+                    "how": how, "seconds": round(time.perf_counter() - t0, 2)})
+        LOG.info("bridge over path %s: %s (%.1f s)", int(p), how, time.perf_counter() - t0)
+        if W is None:
+            return None
+        pr, X = splice_transition(pr, X, a + 1, b, W)
+    return pr, X
+
+
+def repair_transitions(pr: Problem, X: np.ndarray, ok: np.ndarray, checker, report: dict
+                       ) -> tuple[Problem, np.ndarray]:
+    """Every free transition with a sample the checks failed near (``ok`` False), replaced by
+    :func:`plan_transition`'s certified one when it finds one (report "transitions": one
+    entry per transition tried: samples, way found or reason, seconds)."""
+    log = report.setdefault("transitions", [])
+    rng = np.random.default_rng(0)
+    # later runs first: a splice shifts only the samples after it
+    for first, stop in reversed(_free_runs(pr.labels)):
+        t0 = time.perf_counter()
+        a = first - 1 if first > 0 else 0  # the sample before (the rest pose at the start)
+        b = stop if stop < len(X) else len(X) - 1
+        lo, hi = a + 1, b
+        if hi <= lo:
+            continue
+        run = np.arange(a, b + 1)
+        q_run = np.column_stack([X[run], pr.theta[run]])
+        # the whole-trajectory check names the worst configuration per check only: each
+        # transition is checked on its own (the export's checks on its samples and moves)
+        if ok[first:stop].all() and not _export_failures(pr.robot, checker, q_run,
+                                                         pr.labels[run], pr.path_id[run]):
+            continue
+        qa = np.append(X[a], pr.theta[a])
+        qb = np.append(X[b], pr.theta[b])
+        W, how = plan_transition(pr, checker, qa, qb, (int(pr.labels[a]), int(pr.labels[b])),
+                                 (int(pr.path_id[a]), int(pr.path_id[b])), rng=rng)
+        log.append({"samples": [int(lo), int(hi)], "into_path": int(pr.path_id[b]),
+                    "found": W is not None, "how": how,
+                    "seconds": round(time.perf_counter() - t0, 2)})
+        LOG.info("transition into path %s: %s (%.1f s)", int(pr.path_id[b]), how,
+                 time.perf_counter() - t0)
+        if W is not None:
+            pr, X = splice_transition(pr, X, lo, hi, W)
+    return pr, X
+
+
+def _exclusions(pr: Problem, fin: dict, paths, into: dict) -> dict:
+    """Report entries of the paths a plan leaves out: their failing samples and why."""
+    out = {}
+    for p in paths:
+        bad = np.flatnonzero((~fin["ok"]) & (pr.path_id == p))
+        if p in into and not len(bad):
+            out[p] = {"samples": [], "trajectory_samples": into[p],
+                      "reason": "the free move into it fails: " + failed_checks(fin, into[p])}
+            continue
+        out[p] = {"samples": sorted({int(i) for i in pr.pose_index[bad] if i >= 0}),
+                  "trajectory_samples": bad.tolist(),
+                  "reason": failed_checks(fin, bad)}
+    return out
 
 
 @dataclasses.dataclass
@@ -1015,7 +1477,14 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             X = optimize(pr, X, st.iters_stage2, ctx, log=log)
         fin = check_trajectory(pr, X)
         # the export's checks, moves between the samples included: planned safe = exportable
-        mv_ok, mv_reasons = move_check(pr, X, extra_obstacles)
+        checker = export_checker(pr, extra_obstacles)
+        mv_ok, mv_reasons = move_check(pr, X, checker=checker)
+        if st.plan_transitions and not (fin["ok"] & mv_ok)[pr.labels == FREE].all():
+            # free transitions the optimiser left unsafe: planned again move by move with the
+            # export's own checks (retract, rest pose, RRT-Connect), then everything checked
+            pr, X = repair_transitions(pr, X, fin["ok"] & mv_ok, checker, report)
+            fin = check_trajectory(pr, X)
+            mv_ok, mv_reasons = move_check(pr, X, checker=checker)
         fin["moves_ok"], fin["move_reasons"] = mv_ok, mv_reasons
         sample_ok = fin["ok"]
         fin["ok"] = fin["ok"] & mv_ok
@@ -1028,6 +1497,23 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             for p in transition_paths(pr.path_id, [i]):
                 into.setdefault(p, []).append(int(i))
         moves_only = bool((sample_ok & ~mv_ok).any())
+        drop = sorted(set(bad_paths) | set(into))
+        if drop and st.replan and st.plan_transitions and len(drop) < len(report["kept_paths"]):
+            # leave the failing paths out without planning the others again: the transitions
+            # around each become one certified transition, the others' samples stay
+            got = bridge_paths(pr, X, drop, checker, report)
+            if got is not None:
+                fin2 = check_trajectory(pr2 := got[0], got[1])
+                mv2, mvr2 = move_check(pr2, got[1], checker=checker)
+                if (fin2["ok"] & mv2).all():
+                    report["excluded"].update(_exclusions(pr, fin, drop, into))
+                    report["bridged_paths"] = list(drop)
+                    report["kept_paths"] = [k for k in report["kept_paths"] if k not in drop]
+                    pr, X = got
+                    fin2["moves_ok"], fin2["move_reasons"] = mv2, mvr2
+                    fin = fin2
+                    bad_free = np.zeros(0, int)
+                    break
         if (len(bad_free) or moves_only) and st.replan and attempt == 0:
             # a free move collides (at or between samples), or a move between two safe samples
             # does (the optimiser sees only the samples: the tool can pass through a thin
@@ -1045,19 +1531,7 @@ def plan(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             # (plan_patch's fallbacks plan them again, e.g. alone: from and back to rest)
             bad_paths = sorted(set(bad_paths) | set(into))
         if bad_paths and st.replan and attempt < 2:
-            for p in bad_paths:
-                bad = np.flatnonzero((~fin["ok"]) & (pr.path_id == p))
-                if p in into and not len(bad):
-                    report["excluded"][p] = {
-                        "samples": [], "trajectory_samples": into[p],
-                        "reason": "the free move into it fails: "
-                                  + failed_checks(fin, into[p])}
-                    continue
-                report["excluded"][p] = {
-                    "samples": sorted({int(i) for i in pr.pose_index[bad] if i >= 0}),
-                    "trajectory_samples": bad.tolist(),
-                    "reason": "collision/limits" if not fin["deviates"][bad].any() else
-                    "collision/limits, or cut moved more than max_deviation from the input"}
+            report["excluded"].update(_exclusions(pr, fin, bad_paths, into))
             paths = [ix for ix in paths if int(poses.path_id[ix[0]]) not in bad_paths]
             if paths:
                 continue
@@ -1358,6 +1832,7 @@ def merge_results(results: list) -> PlanResult:
     for k in ("excluded", "unreachable"):
         rep[k] = {p: v for r in results for p, v in r.report.get(k, {}).items()
                   if int(p) not in planned}
+    rep["transitions"] = [t for r in results for t in r.report.get("transitions", [])]
     rep["unsafe_samples"] = np.flatnonzero(~safe).tolist()
     fin = {}
     for k in ("ok", "deviates", "self", "spheres_obstacles", "arm_workpiece",
