@@ -409,3 +409,28 @@ def test_certificate_against_dense_brute_force_on_random_moves(robot):
     assert not verdicts[dense_min < -2.0].any()  # clearly failing: refused
     assert (dense_min[~verdicts] < 2.0).all()  # refused: a real failure (1 mm sampling)
     assert n_cert < n_dense / 10
+
+
+def test_screened_workpiece_distance_is_exact_within_the_cutoff_and_a_lower_bound_beyond():
+    """The verifier's workpiece distance behind its 12 mm grid screen, against the same
+    distance queried exactly everywhere (open3d) on points around a bumpy block: equal
+    wherever either is within the cutoff, a lower bound above it elsewhere."""
+    from fabflow.nodes.sculpt.distance import MeshDistance
+    from fabflow.nodes.sculpt.verify import _Dist
+
+    from ._sculpt_scenes import heightfield_mesh
+
+    m = heightfield_mesh(lambda x, y: 0.03 + 0.008 * np.sin(60 * x) * np.cos(45 * y), n=41)
+    cutoff = 0.03
+    scr = _Dist([m], cutoff)
+    md = MeshDistance(m.vertices, m.faces)
+    rng = np.random.default_rng(1)
+    X = rng.uniform([-0.15, -0.15, -0.08], [0.15, 0.15, 0.15], (20000, 3))
+    d = scr(X)
+    ex = md._exact(X)[0]
+    assert isinstance(scr.md[0], MeshDistance) and 0 < (ex < cutoff).mean() < 0.5
+    within = (ex <= cutoff) | (d <= cutoff)
+    np.testing.assert_allclose(d[within], ex[within], atol=1e-12)
+    # open3d's closest points are float32: 1e-7 m is its rounding at these distances
+    assert (d[~within] > cutoff).all() and (d[~within] <= ex[~within] + 1e-7).all()
+    assert (d[~within] < ex[~within] - 1e-3).any()  # the screen answered these itself
