@@ -2,8 +2,9 @@ fabflow: 1
 name: sculpt-torso
 description: >
   RobotSculptor's torso (thesis Table 5.1: 5 patches): a procedural torso 0.24 m tall standing
-  on the turntable (mesh.primitive shape torso: hips, waist, chest with pectorals, shoulders,
-  a neck stub; chest towards -y). Five strokes (chest, abdomen, back, left and right flank with
+  on a stand on the turntable (sculpt.robot: 7 cm radius, its top 10 cm above the default
+  drum's, so that the arm reaches the abdomen; mesh.primitive shape torso: hips, waist, chest
+  with pectorals, shoulders, a neck stub; chest towards -y). Five strokes (chest, abdomen, back, left and right flank with
   the shoulder) divide what the loop can reach (faces leaning up to max_tilt from +z; the flat
   base stays uncarved) into five patches; every patch gets Laplace-field toolpaths along its
   long axis and loop-tool frames with the bottom blade. RobotSculptor II: sculpt.select picks
@@ -64,9 +65,14 @@ nodes:
     params: {title: "torso: five stroke patches, paths along each patch's long axis",
              elevation: 15.0, azimuth: -70.0}
   # --- RobotSculptor II: plan, program, carved preview, reports ----------------------------
+  # the torso stands on a stand of its own base's size (radius 7 cm; the base is 6.7 cm) with
+  # its top 10 cm above the default drum's: on the 0.2 m drum the arm reaching the abdomen,
+  # 6 cm above the drum, hit the drum at every IK-initialised sample
   robot:
     type: sculpt.robot
     in: {tool: tool}
+    params: {turntable_center: [0.45, 0.0, 0.16], turntable_radius: 0.07,
+             turntable_height: 0.21}
   stock:
     type: sculpt.stock
     in: {target: patches.target}
