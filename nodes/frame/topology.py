@@ -12,7 +12,8 @@ Without the interface rows a unit knows nothing of its neighbours' need of it.
 
 Here IPOPT runs on the straight-bar areas of ALL units at once, on the whole structure
 (:func:`unit_loads.assemble_units`, the user's load on it), the nodes fixed at their
-positions (``FrameProblem.fix_nodes``), with the thesis's objective (strength to weight,
+positions (``FrameProblem.fix_nodes``; the fabrication rows are then constants and are left
+out), with the thesis's objective (strength to weight,
 ``w_sparse`` · the approximate L0 term with γ), the whole's combined stress rows (von Mises
 with bending, member buckling, KS row; global buckling where it could matter) at the
 required factor, in vanishing form (a bar's rows (a/a_max)·g ≤ 0). A bar's upper bound is its
@@ -44,6 +45,7 @@ import numpy as np
 from fabflow.nodes.errors import KernelError
 
 from .collapse import collapse_load
+from .fabrication import FabConstraints
 from .optimize import (
     FrameProblem,
     OptParams,
@@ -119,6 +121,23 @@ def _connect(W: Frame, ids: np.ndarray, keep: np.ndarray, a: np.ndarray, units: 
     return keep
 
 
+def _drop_fabrication_rows(prob: FrameProblem) -> None:
+    """The nodes are fixed, so the fabrication rows are constants, which fix_nodes bounds at
+    no less than their start values: they cannot bind. Leave them out of the NLP. On the
+    wall of frameform_wall_topology.yaml (2017 bars) they were 13,787 of 13,788 rows, and
+    IPOPT spent more than 10 min in MUMPS factorizations of that KKT system; without them
+    80 iterations take 32 s."""
+    mf = prob.m_fab
+    prob.fab = FabConstraints(prob.frame, prob.prm.fab, pairs=np.zeros((0, 2), np.int64),
+                              include=())
+    prob.m_xks = 0
+    prob.m_fab = 0
+    prob.cl, prob.cu = prob.cl[mf:], prob.cu[mf:]
+    prob.m -= mf
+    prob.__dict__.pop("_fixed_cache", None)
+    prob._init_jacobian_structure()
+
+
 def _area_pass(W: Frame, prm: OptParams, cancel, connect) -> tuple[np.ndarray, dict]:
     """One pass on W: IPOPT on the straight-bar areas (nodes fixed), threshold, ``connect``
     (keep, a) -> keep (no part cut loose), restore. Returns the kept bars (b,) and the pass's
@@ -126,6 +145,7 @@ def _area_pass(W: Frame, prm: OptParams, cancel, connect) -> tuple[np.ndarray, d
     t0 = time.perf_counter()
     prob = FrameProblem(W, prm)
     prob.fix_nodes()
+    _drop_fabrication_rows(prob)
     nn = 3 * prob.k
     # a bar's area may not grow past its own section (units of different diameters)
     own = prob.z0[nn:].copy()
