@@ -6,6 +6,7 @@ import pytest
 import trimesh
 
 from fabflow.nodes.sculpt import plan as P
+from fabflow.nodes.sculpt import transitions as T
 from fabflow.nodes.sculpt.distance import obstacle_grid
 from fabflow.nodes.sculpt.robot import make_robot
 from fabflow.nodes.sculpt.tool import make_loop_tool
@@ -95,7 +96,7 @@ def test_plan_transition_finds_a_certified_way_where_joint_linear_fails(rb):
     z = np.zeros(2, int)
     direct = P._export_failures(rb, ck, np.vstack([qa, qb]), z, np.full(2, -1))
     assert any(f[0] in ("obstacles", "tool_obstacles") for f in direct)
-    W, how = P.plan_transition(pr, ck, qa, qb)
+    W, how = T.plan_transition(pr, ck, qa, qb)
     assert W is not None, how
     assert not how.startswith("joint-linear")
     seq = np.vstack([qa, W, qb])
@@ -108,12 +109,12 @@ def test_rrt_connect_edges_pass_the_exports_checks(rb):
     every edge of its shortcut path is certified by the export's check."""
     pr, qa, qb = _box_scene(rb)
     ck = P.export_checker(pr)
-    path = P._rrt_connect(rb, ck, qa, qb, np.random.default_rng(1), iters=400)
+    path = T._rrt_connect(rb, ck, qa, qb, np.random.default_rng(1), iters=400)
     assert path is not None
     np.testing.assert_allclose(path[0], qa)
     np.testing.assert_allclose(path[-1], qb)
     assert len(path) >= 3  # the direct edge fails, so the path has a via configuration
-    assert all(P._edge_ok(rb, ck, a, b) for a, b in zip(path[:-1], path[1:], strict=True))
+    assert all(T._edge_ok(rb, ck, a, b) for a, b in zip(path[:-1], path[1:], strict=True))
 
 
 def test_splice_transition_keeps_the_problem_consistent(rb):
@@ -121,11 +122,11 @@ def test_splice_transition_keeps_the_problem_consistent(rb):
     they index, keeps every per-sample array the same length, and the energy evaluates."""
     pr = _small_problem(rb)
     X = pr.q0.copy()
-    first, stop = P._free_runs(pr.labels)[0]
+    first, stop = T._free_runs(pr.labels)[0]
     lo, hi = first + 1, stop
     m = hi - lo + 5
     W = np.column_stack([np.linspace(X[lo - 1], X[hi], m + 2)[1:-1], np.zeros(m)])
-    pr2, X2 = P.splice_transition(pr, X, lo, hi, W)
+    pr2, X2 = T.splice_transition(pr, X, lo, hi, W)
     shift = len(W) - (hi - lo)
     N2 = len(X) + shift
     for a in (pr2.q0, pr2.theta, pr2.labels, pr2.path_id, pr2.fixed, pr2.match_pos,
@@ -151,7 +152,7 @@ def test_bridge_leaves_a_path_out_and_keeps_the_others_samples(rb):
     X = pr.q0.copy()
     ck = P.export_checker(pr)
     rep: dict = {}
-    got = P.bridge_paths(pr, X, [1], ck, rep)
+    got = T.bridge_paths(pr, X, [1], ck, rep)
     assert got is not None, rep
     pr2, X2 = got
     assert 1 not in set(pr2.path_id.tolist()) and 0 in set(pr2.path_id.tolist())
