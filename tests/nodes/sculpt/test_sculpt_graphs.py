@@ -140,11 +140,13 @@ def test_bust_graph_default():
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(3600)
+@pytest.mark.timeout(3600)  # 4.4 min at a load average of 3-5 on the 2-core machine
 @pytest.mark.skipif(not NEFERTITI.exists(), reason="../shared/data/meshes is absent")
 def test_bust_graph_on_the_scanned_nefertiti():
-    """The scan end to end on its crown (where the unsafe free transitions were): strokes
-    snapped onto it, toolpaths, the plan, a verified program and the carved preview."""
+    """The scan end to end on its crown (where the unsafe transitions were: cut moves between
+    thinned samples whose tool frames turned up to 112 deg, fixed by sculpt.select max_turn):
+    strokes snapped onto it, toolpaths, the plan with every toolpath in it, a verified
+    program and the carved preview."""
     import open3d as o3d
 
     from fabflow.nodes.mesh.nodes import load
@@ -160,7 +162,9 @@ def test_bust_graph_on_the_scanned_nefertiti():
                                            "plan_patches": [3]})
     assert out["trajectory"].safe.all()
     _check_program(out["program"])
-    _check_reports(out["report"], out["simulate_report"], len(out["plan_trajectories"]))
+    _check_reports(out["report"], out["simulate_report"], 1)
+    assert _planned(out) == 1
+    assert out["plan_reports"][0].checks["no_refused_paths"]["passed"]
 
 
 def _turn_deg(F):
