@@ -27,7 +27,7 @@ inputs:
   art_gain: {type: float, default: 2.0}
   move_limit: {type: float, default: 0.05}
   surface_tol: {type: float, default: 0.003}
-  max_iter: {type: int, default: 300}
+  max_iter: {type: int, default: 400}  # I stopped at IPOPT's acceptable level after 265 (frame.optimize v10)
 nodes:
   supports:
     type: fem.supports

@@ -27,7 +27,7 @@ inputs:
   art_gain: {type: float, default: 2.0}
   move_limit: {type: float, default: 0.05}
   surface_tol: {type: float, default: 0.003}
-  max_iter: {type: int, default: 400}  # S stopped at IPOPT's acceptable level after 292 (2026-12-22)
+  max_iter: {type: int, default: 400}  # S stopped at IPOPT's acceptable level after 229 (frame.optimize v10; 292 with v9)
 nodes:
   supports:
     type: fem.supports

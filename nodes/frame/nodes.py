@@ -155,7 +155,7 @@ class Optimized:
     history: OptHistory
 
 
-@node("frame.optimize", version=9)
+@node("frame.optimize", version=10)
 def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *,
              w_s_to_w: Annotated[float, Range(0.0, None)] = 1.0,
              alpha: Annotated[float, Range(0.0, None)] = 1.0,
@@ -185,6 +185,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              whole_target: Annotated[float, Range(0.0, None)] = 0.0,
              interface_tol: Annotated[float, Range(0.0, None)] = 0.01,
              crossing_near: Annotated[float, Range(0.0, None)] = 0.01,
+             crossing_repartition: Annotated[int, Range(0, 100)] = 8,
+             crossing_lbfgs_min: Annotated[float, Range(0.0, None)] = 0.1,
              max_iter: Annotated[int, Range(1, None)] = 150,
              tol: Annotated[float, Range(0.0, None)] = 1e-6,
              outer_iterations: Annotated[int, Range(1, 20)] = 1,
@@ -248,6 +250,12 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
         load fall)
     crossing_near: crossing candidates whose initial gap is below 2√3·min(move_limit, this)
         (m) get a row each, the farther ones share one KS row (cheap with large move limits)
+    crossing_repartition: with far pairs in the KS row: at most this many times per IPOPT run,
+        when one of them comes within half the near gap, the rows are chosen again at that
+        iterate and IPOPT continues warm (0: the rows chosen at the start hold for the run)
+    crossing_lbfgs_min: with far pairs in the KS row (move_limit above crossing_near): the
+        least initial curvature of IPOPT's L-BFGS in the scaled variables (0: IPOPT's 1e-8),
+        which keeps its steps from spanning several cm of the move box
     max_iter: IPOPT iteration limit (per stage with free topology)
     tol: IPOPT convergence tolerance
     outer_iterations: IPOPT runs, recomputing the target tangent planes in between
@@ -276,6 +284,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
                    load_factor=load_factor, keep_collapse=keep_collapse,
                    vanishing=vanishing, whole_target=whole_target,
                    interface_tol=interface_tol, crossing_near=crossing_near,
+                   crossing_repartition=int(crossing_repartition),
+                   crossing_lbfgs_min=crossing_lbfgs_min,
                    max_iter=int(max_iter), tol=tol,
                    outer_iterations=int(outer_iterations), fab=prm)
     field = None if art_field is None else np.asarray(art_field.values, float)

@@ -49,7 +49,16 @@ so no far pair can cross either; its gradient in closed form,
 crossing rows, 94 % of them more than 3.5 cm from touching, and IPOPT's sparse factorization of
 that KKT system took ~60 s per iteration; with the KS row IPOPT's own work is ~0.2 s and a
 whole iteration (analysis, adjoints, density term) ~1 s. With move_limit ≤
-crossing_near (the 1 cm default) every candidate keeps its own row, as before. Then the stress
+crossing_near (the 1 cm default) every candidate keeps its own row, as before. The split is
+chosen again when it goes stale (``crossing_repartition``): when a pair of the KS row comes
+within half the near gap, IPOPT is stopped, the pairs near at that iterate get rows of their
+own and IPOPT continues warm (iterate, multipliers, barrier parameter) on the iterations left
+(:func:`_crossing_rounds`; on the letter wall I the zigzag had pushed neighbouring
+continuous bars, 3.8 cm apart at the start, into the one KS row, violated at every iterate
+from the 52nd). With the split, IPOPT's L-BFGS gets a least initial curvature
+(``crossing_lbfgs_min``, scaled variables) so that its steps stop spanning several cm of the
+box; both together made I stop at IPOPT's acceptable level (265 iterations, was the
+301 cap). Then the stress
 bounds ``|σ| ≤ σ_y`` and buckling
 ``(−σ − σ_cr(l))/σ_y ≤ 0`` (σ the linearized axial stress, σ_cr with K = 1.2 and I at a_max).
 Stress rows: exact per-bar rows ``−1 ≤ σ/σ_y ≤ 1`` and ``(−σ − σ_cr)/σ_y ≤ 0`` for the bars whose
@@ -115,6 +124,7 @@ from .fabrication import (
     CheckResult,
     FabConstraints,
     FabParams,
+    _crossing_block,
     buckling_stress,
     chain_triples,
     check_report,
@@ -174,6 +184,11 @@ class OptParams:
     interface_tol: float = 0.01  # |S Δu_cut| ≤ this × the largest interface force
     crossing_near: float = 0.01  # m: pairs with initial gap < 2√3·min(move_limit, this) get
     # their own crossing row, the farther candidates one KS row
+    crossing_cell: float = 0.0  # m: the far pairs' KS rows, one per cell of this size (0: one)
+    crossing_repartition: int = 8  # at most this many times per IPOPT run: when a pair of the
+    # KS row comes within half that gap, stop, choose the rows again there, continue warm
+    crossing_lbfgs_min: float = 0.1  # with far pairs in KS rows (a move limit above
+    # crossing_near): the least initial curvature of IPOPT's L-BFGS (scaled variables; 0: IPOPT's)
     max_iter: int = 150
     tol: float = 1e-6
     outer_iterations: int = 1
@@ -364,7 +379,6 @@ class FrameProblem:
         reach_lo, reach_hi = self._init_fabrication_rows()
         sol0 = self._init_objective(target, art_field)
         self._init_bounds(reach_lo, reach_hi)
-        self.m_fab = self.fab.m + self.m_xks
         self.nb = frame.n_bars
         cl, cu = self._init_stress_rows(sol0)
         cl, cu = self._init_interface_rows(sol0, cl, cu)
@@ -403,59 +417,148 @@ class FrameProblem:
         returns the reach box as node bounds."""
         frame, prm = self.frame, self.prm
         margin = 2 * np.sqrt(3) * self.s_p
-        pairs = crossing_pairs(frame, self.P0, margin=margin, factor=prm.fab.crossing_factor)
-        near = 2 * np.sqrt(3) * min(self.s_p, float(prm.crossing_near))
-        far = np.zeros(len(pairs), bool)
-        if near < margin and len(pairs):
-            b, p, q = frame.bars, pairs[:, 0], pairs[:, 1]
-            gap = (segment_distance(self.P0[b[p, 0]], self.P0[b[p, 1]], self.P0[b[q, 0]],
-                                    self.P0[b[q, 1]])
-                   - prm.fab.crossing_factor * (frame.diameter[p] + frame.diameter[q]))
-            far = gap >= near
-        self._init_far_crossings(pairs[far])
+        # every candidate that could come within reach inside the move limit (fixed for the
+        # whole run); which of them get a row of their own is chosen from the positions
+        self.cross_pairs = crossing_pairs(frame, self.P0, margin=margin,
+                                          factor=prm.fab.crossing_factor)
+        self.cross_near = 2 * np.sqrt(3) * min(self.s_p, float(prm.crossing_near))
+        self.cross_split = self.cross_near < margin
         # the reach rows are linear in p: the optimizer imposes them as the equivalent variable
         # bounds (reach_bounds, same centres and box) instead of 6k constraint rows
-        self.fab = FabConstraints(frame, prm.fab, pairs=pairs[~far],
+        self.fab = FabConstraints(frame, prm.fab, pairs=np.zeros((0, 2), np.int64),
                                   include=tuple(n for n in FAB_BLOCKS if n != "reach"))
+        self._partition_crossings(self.P0)
         return reach_bounds(frame, prm.fab)
 
-    def _init_far_crossings(self, pairs: np.ndarray) -> None:
-        """The far crossing pairs (m, 2) bar ids: their end nodes (m, 4), clearances, and the
-        KS row's sparsity (the coordinates of every node they touch) and bound."""
-        frame = self.frame
-        self.m_xks = int(len(pairs) > 0)
+    def _far_mask(self, P: np.ndarray) -> np.ndarray:
+        """Which crossing candidates are far at positions P: gap (distance less the
+        clearance) at least ``cross_near``."""
+        pairs = self.cross_pairs
+        far = np.zeros(len(pairs), bool)
+        if self.cross_split and len(pairs):
+            b, p, q = self.frame.bars, pairs[:, 0], pairs[:, 1]
+            gap = (segment_distance(P[b[p, 0]], P[b[p, 1]], P[b[q, 0]], P[b[q, 1]])
+                   - self.prm.fab.crossing_factor * (self.frame.diameter[p]
+                                                     + self.frame.diameter[q]))
+            far = gap >= self.cross_near
+        return far
+
+    def _partition_crossings(self, P: np.ndarray) -> None:
+        """Rows of their own for the candidates near at P (the crossing block, the last of
+        the fabrication rows), one KS row over the far ones (:meth:`_init_far_crossings`)."""
+        far = self._far_mask(P)
+        self.cross_far = far
+        self._init_far_crossings(self.cross_pairs[far], P)
+        blocks = [b for b in self.fab.blocks if b.name != "crossing"]
+        blocks.append(_crossing_block(self.frame, self.prm.fab, P, self.cross_pairs[~far]))
+        self.fab.blocks = blocks
+        self.fab._index(blocks)
+        self.m_fab = self.fab.m + self.m_xks
+
+    def _crossing_rows_pairs(self) -> np.ndarray:
+        """The (m, 2) bar pairs of the crossing block's rows, in row order."""
+        return next(b for b in self.fab.blocks if b.name == "crossing").data["pairs"]
+
+    def repartition_crossings(self, z) -> dict:
+        """Choose the crossing rows again at the design z (between outer IPOPT runs): pairs
+        whose current gap is below ``cross_near`` get a row of their own, the rest share the KS
+        row, its ρ set from their current gaps. The candidates and the move box stay those
+        of the initial frame. Returns the old → new row map of the constraint vector
+        ({"keep_old", "keep_new"}: indices of the rows present in both), for warm starts."""
+        P, _ = self.design(z)
+        old_pairs = self._crossing_rows_pairs()
+        old_cs = self.fab.slices["crossing"]
+        m_old, mf_old = self.m, self.m_fab
+        self._partition_crossings(P)
+        new_cs = self.fab.slices["crossing"]
+        new_pairs = self._crossing_rows_pairs()
+        # the rows before the crossing block and after the fabrication rows stay
+        tail_old = np.arange(mf_old, m_old)
+        tail_new = np.arange(self.m_fab, self.m_fab + len(tail_old))
+        key = np.int64(self.frame.n_bars)
+        ko = old_pairs[:, 0] * key + old_pairs[:, 1]
+        kn = new_pairs[:, 0] * key + new_pairs[:, 1]
+        _, io, inew = np.intersect1d(ko, kn, return_indices=True)
+        keep_old = np.r_[np.arange(old_cs.start), old_cs.start + io, tail_old]
+        keep_new = np.r_[np.arange(new_cs.start), new_cs.start + inew, tail_new]
+        self.cl = np.r_[self.cl[:old_cs.start], np.full(self.m_fab - old_cs.start, -2e19),
+                        self.cl[mf_old:]]
+        self.cu = np.r_[self.cu[:old_cs.start], np.zeros(self.m_fab - old_cs.start),
+                        self.cu[mf_old:]]
+        self.m = len(self.cl)
+        self._init_jacobian_structure()
+        self._last_eval = None
+        return {"keep_old": keep_old, "keep_new": keep_new,
+                "near_rows": int(new_cs.stop - new_cs.start),
+                "far_pairs": int(self.cross_far.sum())}
+
+    def crossing_stale(self, z) -> bool:
+        """Whether a pair of the KS row has come within half the near gap at the design z
+        (the partition chosen at the run's start no longer separates the pairs that may
+        touch from those that cannot)."""
+        if not self.m_xks:
+            return False
+        P, _ = self.design(z)
+        d = segment_distance(*np.moveaxis(P[self.xks_pts], 1, 0))
+        return bool(np.any(d - self.xks_clear < 0.5 * self.cross_near))
+
+    def _init_far_crossings(self, pairs: np.ndarray, P: np.ndarray) -> None:
+        """The far crossing pairs (m, 2) bar ids: their end nodes (m, 4), clearances, their KS
+        rows (one, or with ``crossing_cell`` > 0 one per cell of that size holding the pairs'
+        midpoints at P), each row's sparsity (the coordinates of the nodes its pairs touch)
+        and ρ (from its pairs' gaps at the positions P)."""
+        frame, k = self.frame, self.k
         self.xks_pts = np.c_[frame.bars[pairs[:, 0]], frame.bars[pairs[:, 1]]].astype(np.int64)
         self.xks_clear = self.prm.fab.crossing_factor * (frame.diameter[pairs[:, 0]]
                                                          + frame.diameter[pairs[:, 1]])
-        nodes = np.unique(self.xks_pts)
-        self.xks_cols = (3 * nodes[:, None] + np.arange(3)).reshape(-1)
-        self.xks_rho = float(self.prm.ks_rho)
+        cell = float(self.prm.crossing_cell)
+        if cell > 0 and len(pairs):
+            key = np.floor(P[self.xks_pts].mean(axis=1) / cell).astype(np.int64)
+            _, grp = np.unique(key, axis=0, return_inverse=True)
+            self.xks_group = grp.reshape(-1)
+        else:
+            self.xks_group = np.zeros(len(pairs), np.int64)
+        self.m_xks = int(self.xks_group.max()) + 1 if len(pairs) else 0
+        # the rows' sparsity: (group, coordinate) of every pair's 4 ends × 3 axes
+        coord = 3 * self.xks_pts[:, :, None] + np.arange(3)
+        keys = (self.xks_group[:, None, None] * (3 * k) + coord).reshape(-1)
+        uk, self.xks_inv = np.unique(keys, return_inverse=True)
+        self.xks_inv = self.xks_inv.reshape(-1)
+        self.xks_rows, self.xks_cols = uk // (3 * k), uk % (3 * k)
+        self.xks_rho = np.full(self.m_xks, float(self.prm.ks_rho))
         if self.m_xks:
-            # every far pair is at least `near` from touching (g⁰ ≤ g⁰_max < 0); KS exceeds the
-            # max by at most log(m)/ρ, so with ρ ≥ 2 log(m)/|g⁰_max| the start has KS ≤ g⁰_max/2
-            g0 = 1.0 - segment_distance(*np.moveaxis(self.P0[self.xks_pts], 1, 0)) / self.xks_clear
-            self.xks_rho = max(self.xks_rho, 2 * np.log(len(g0)) / max(-g0.max(), 1e-12))
+            # every far pair is at least `near` from touching (g ≤ g_max < 0); KS exceeds the
+            # max by at most log(m)/ρ, so with ρ ≥ 2 log(m)/|g_max| KS ≤ g_max/2 there
+            g0 = 1.0 - segment_distance(*np.moveaxis(P[self.xks_pts], 1, 0)) / self.xks_clear
+            gmax = np.full(self.m_xks, -np.inf)
+            np.maximum.at(gmax, self.xks_group, g0)
+            cnt = np.bincount(self.xks_group, minlength=self.m_xks)
+            self.xks_rho = np.maximum(self.xks_rho,
+                                      2 * np.log(cnt) / np.maximum(-gmax, 1e-12))
 
     def _xks(self, P: np.ndarray, grad: bool = True):
-        """KS over the far pairs' crossing rows 1 − dist/clear: (ks, gradient wrt the
-        coordinates xks_cols (scaled by the move limit) or None, the rows)."""
+        """KS per row over its far pairs' crossing rows 1 − dist/clear: (ks (m_xks,), the
+        Jacobian values in the order of (xks_rows, xks_cols) (scaled by the move limit) or
+        None, the pairs' rows)."""
         X = P[self.xks_pts]
         if grad:
             d, D = segment_distance_grad(X[:, 0], X[:, 1], X[:, 2], X[:, 3])
         else:
             d, D = segment_distance(X[:, 0], X[:, 1], X[:, 2], X[:, 3]), None
         g = 1.0 - d / self.xks_clear
-        rho = self.xks_rho
-        gm = g.max()
-        e = np.exp(rho * (g - gm))
-        ks = gm + np.log(e.sum()) / rho
+        grp = self.xks_group
+        rho = self.xks_rho[grp]
+        gm = np.full(self.m_xks, -np.inf)
+        np.maximum.at(gm, grp, g)
+        e = np.exp(rho * (g - gm[grp]))
+        S = np.bincount(grp, weights=e, minlength=self.m_xks)
+        ks = gm + np.log(S) / self.xks_rho
         if not grad:
             return ks, None, g
-        w = -(e / e.sum()) / self.xks_clear  # dKS/d dist per pair
-        cols = 3 * self.xks_pts[:, :, None] + np.arange(3)  # (m, 4, 3) coordinate ids
-        G = np.bincount(cols.ravel(), weights=(w[:, None, None] * D).ravel(),
-                        minlength=3 * self.k)
-        return ks, G[self.xks_cols] * self.s_p, g
+        w = -(e / S[grp]) / self.xks_clear  # dKS/d dist per pair
+        V = np.bincount(self.xks_inv, weights=(w[:, None, None] * D).reshape(-1),
+                        minlength=len(self.xks_cols))
+        return ks, V * self.s_p, g
 
     def _init_objective(self, target, art_field):
         """Start point, reference volume and compliance, regularity terms, target planes and
@@ -653,7 +756,7 @@ class FrameProblem:
         n = self.n = 3 * self.k + self.ns
         fr, fcol = self.fab.structure
         if self.m_xks:
-            fr = np.r_[fr, np.full(len(self.xks_cols), self.fab.m)]
+            fr = np.r_[fr, self.fab.m + self.xks_rows]
             fcol = np.r_[fcol, self.xks_cols]
         md = self.m_stress + self.m_iface
         if md:
@@ -1179,7 +1282,7 @@ class FrameProblem:
     def intermediate(self, alg_mod, iter_count, obj_value, inf_pr, inf_du, mu, d_norm,
                      regularization_size, alpha_du, alpha_pr, ls_trials):
         self.history.append({"iter": int(iter_count), "objective": float(obj_value),
-                             "inf_pr": float(inf_pr), "inf_du": float(inf_du),
+                             "inf_pr": float(inf_pr), "inf_du": float(inf_du), "mu": float(mu),
                              "time": time.perf_counter() - self._t0})
         # IPOPT 3.11 has no get_current_iterate: the last constraint evaluation before this
         # callback is (normally) the accepted iterate
@@ -1192,7 +1295,9 @@ class FrameProblem:
         return True
 
     # -- run ---------------------------------------------------------------------------------
-    def solve(self, z0=None, cancel=None):
+    def solve(self, z0=None, cancel=None, warm: dict | None = None):
+        """IPOPT from z0 (default the start); ``warm``: multipliers {lagrange, zl, zu} for
+        a warm start (with the warm_start options in extra_options)."""
         import cyipopt
 
         self._cancel = cancel
@@ -1219,7 +1324,7 @@ class FrameProblem:
                      ("limited_memory_max_history", 25),
                      *self.extra_options.items()):
             nlp.add_option(k, v)
-        z, info = nlp.solve(np.asarray(self.z0 if z0 is None else z0, float))
+        z, info = nlp.solve(np.asarray(self.z0 if z0 is None else z0, float), **(warm or {}))
         return np.asarray(z, float), info
 
 
@@ -1391,23 +1496,83 @@ def optimize_frame(frame: Frame, params: OptParams | None = None, target=None, a
         return _optimize_frame(frame, params, target, art_field, cancel, progress)
 
 
+# warm restart after a crossing re-partition: the iterate and its multipliers as they were
+# (IPOPT's default push of 1e-2 off the bounds and a fresh barrier of 0.1 undid the run: a
+# restart so from 600 iterations on the letter wall I went back to the objective of iteration 10)
+WARM_START = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
+              "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
+              "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
+
+
+def _crossing_rounds(prob: FrameProblem, z: np.ndarray, prm: OptParams, cancel):
+    """One IPOPT run of at most ``max_iter`` iterations on prob from z. With far crossing
+    pairs in a KS row the run is stopped when one of them comes within half the near gap
+    (:meth:`FrameProblem.crossing_stale`); the rows are then chosen again at that iterate
+    (:meth:`FrameProblem.repartition_crossings`) and IPOPT continues warm from it, with its
+    multipliers and barrier parameter, on the iterations left, at most
+    ``crossing_repartition`` times. Returns (z, info, history, rounds)."""
+    left = int(prm.max_iter)
+    opts0 = dict(prob.extra_options)
+    if prob.cross_split and prm.crossing_lbfgs_min > 0 and not prob.fixed_nodes:
+        opts0.setdefault("limited_memory_init_val_min", float(prm.crossing_lbfgs_min))
+    warm: dict | None = None
+    history: list = []
+    rounds: list = []
+    mu = {"last": None}
+
+    def stop() -> bool:
+        if cancel is not None and cancel():
+            return True
+        if (len(rounds) < int(prm.crossing_repartition) and prob._last_eval is not None
+                and prob.crossing_stale(prob._last_eval[0])):
+            stop.stale = True
+            return True
+        return False
+
+    while True:
+        stop.stale = False
+        prob.extra_options = {**opts0, "max_iter": left}
+        if warm is not None:
+            prob.extra_options.update({**WARM_START, "mu_init": mu["last"]})
+        z_new, info = (prob.solve(z, stop) if warm is None
+                       else prob.solve(z, stop, warm=warm))
+        history += [dict(h, crossing_round=len(rounds)) for h in prob.history]
+        n_it = len(prob.history)
+        if prob.history:
+            mu["last"] = float(prob.history[-1].get("mu", 1e-4))
+        prob.history = []
+        left -= max(n_it - 1, 1)
+        if not stop.stale or left <= 0 or not np.all(np.isfinite(z_new)):
+            prob.extra_options = opts0
+            return z_new, info, history, rounds
+        mp = prob.repartition_crossings(z_new)
+        lam = np.zeros(prob.m)
+        lam[mp["keep_new"]] = np.asarray(info["mult_g"])[mp["keep_old"]]
+        warm = {"lagrange": lam, "zl": np.asarray(info["mult_x_L"]),
+                "zu": np.asarray(info["mult_x_U"])}
+        rounds.append({"iteration": len(history), "near_rows": mp["near_rows"],
+                       "far_pairs": mp["far_pairs"]})
+        z = z_new
+
+
 def _ipopt_runs(prob: FrameProblem, z: np.ndarray, prm: OptParams, target, cancel,
                 progress, stage: str, done: float = 0.0, share: float = 1.0):
     """``outer_iterations`` IPOPT runs on prob from z (refreshing the target planes between
-    them); on a failed run the last feasible iterate. Returns (z, status, message, history,
-    used_last)."""
+    them), each with its crossing re-partitions (:func:`_crossing_rounds`); on a failed run
+    the last feasible iterate. Returns (z, status, message, history, used_last)."""
     status, msg = 0, ""
     history = []
     used_last = False
     n_outer = 1 if prob.fixed_nodes else max(1, prm.outer_iterations)
+    prob.crossing_rounds = []
     for outer in range(n_outer):
         if outer > 0 and prob.planes is not None:
             P, _ = prob.design(z)
             prob.planes = target_planes(target, P, prob.h)
             prob._cache_key = None
-        z_new, info = prob.solve(z, cancel)
-        history += [dict(h, outer=outer, stage=stage) for h in prob.history]
-        prob.history = []
+        z_new, info, hist, rounds = _crossing_rounds(prob, z, prm, cancel)
+        history += [dict(h, outer=outer, stage=stage) for h in hist]
+        prob.crossing_rounds += [dict(r, outer=outer, stage=stage) for r in rounds]
         status, msg = int(info["status"]), info["status_msg"]
         if isinstance(msg, bytes):
             msg = msg.decode()

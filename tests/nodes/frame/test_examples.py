@@ -138,18 +138,12 @@ def _assert_holds(out, safety_factor=1.5):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)  # a thesis-grid wall: 7-9 min at load 3 on the 2 cores
-@pytest.mark.parametrize("letter", [
-    "S",
-    # measured (art_gain 2, 5 cm move limit, bars counted with their current lengths): the
-    # letter shows (contrast 1.60, Pearson 0.93; frame.check passes, collapse factor 20) but
-    # IPOPT stops at the iteration cap (301; with 600: the cap again, 1.62 / 0.93, dual inf
-    # 0.010, constraint viol 0.042). Most infeasible iterates violate the one KS row of the far
-    # crossing pairs: neighbouring continuous bars 5 cm apart, pushed together by the zigzag.
-    # Issue #13 is not met for I (convergence; also 8.5 min > 5 min).
-    pytest.param("I", marks=pytest.mark.xfail(strict=True, reason="I: IPOPT at the iteration "
-                                              "cap (letter shows: 1.60 / 0.93; see the README)")),
-])
+@pytest.mark.timeout(1800)  # a thesis-grid wall: 6-11 min at load 4-6 on the 2 cores
+# measured (art_gain 2, 5 cm move limit, the crossing rows chosen again when a KS pair comes
+# near, L-BFGS curvature floor 0.1): S acceptable stop after 229 iterations, 1.50 / 0.86; I
+# acceptable stop after 265 (was the 301 cap: the one KS row of the far pairs violated after
+# most steps), 1.64 / 0.93
+@pytest.mark.parametrize("letter", ["S", "I"])
 def test_letter_wall(letter):
     """Issue #13 item 4 on the thesis's grids (15 x 19 for S, 15 x 21 for I): the letter shows
     in the straight-bar density (contrast >= 1.3, Pearson >= 0.5), every unit passes
