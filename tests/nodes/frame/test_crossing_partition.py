@@ -156,3 +156,26 @@ def test_ipopt_continues_after_a_repartition():
     assert not p1.cross_split and p1.m_xks == 0
     _crossing_rounds(p1, p1.z0, p1.prm, None)
     assert "limited_memory_init_val_min" not in p1.extra_options
+
+
+def test_ks_rows_per_cell_have_the_finite_difference_jacobian(small):
+    """With ``crossing_cell`` the far pairs are split into one KS row per cell of the wall:
+    several rows, each the soft maximum of its own pairs (never below their largest row),
+    and the sparse Jacobian (scaled by the move limit) matches central differences."""
+    prm = OptParams(move_limit=ML, stress=False, crossing_near=0.01, crossing_cell=0.04)
+    pr = FrameProblem(small, prm)
+    assert pr.m_xks > 1
+    P = pr.P0 + np.random.default_rng(3).normal(0, 0.002, pr.P0.shape)
+    ks, V, g = pr._xks(P)
+    gmax = np.full(pr.m_xks, -np.inf)
+    np.maximum.at(gmax, pr.xks_group, g)
+    assert np.all(ks >= gmax - 1e-12)
+    J = np.zeros((pr.m_xks, P.size))
+    np.add.at(J, (pr.xks_rows, pr.xks_cols), V)
+    h = 1e-7
+    for c in np.unique(pr.xks_cols)[::7]:
+        Pp, Pm = P.copy(), P.copy()
+        Pp.flat[c] += h
+        Pm.flat[c] -= h
+        fd = (pr._xks(Pp, grad=False)[0] - pr._xks(Pm, grad=False)[0]) / (2 * h) * pr.s_p
+        assert np.allclose(J[:, c], fd, rtol=1e-5, atol=1e-6)
