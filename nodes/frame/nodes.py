@@ -442,7 +442,7 @@ _Side = Literal["highest", "lowest"]
 _Axis = Literal["x", "y", "z"]
 
 
-@node("frame.unit_loads", version=2)
+@node("frame.unit_loads", version=3)
 def unit_loads(units: list[Frame], *, force: list = (0.0, 0.0, -1500.0),
                load_at: _Side = "highest", load_axis: _Axis = "z",
                load_tol: Annotated[float, Range(0.0, None)] = 0.01,

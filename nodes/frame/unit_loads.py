@@ -72,6 +72,7 @@ from fabflow.nodes.errors import KernelError
 
 from .analysis import analyze, assemble, bar_dofs, solve_frame
 from .fabrication import CheckResult
+from .strength import coloured
 from .types import CONTINUOUS, Frame
 
 __all__ = ["Assembly", "assemble_units", "unit_loads", "UnitLoadsResult", "reassemble",
@@ -330,7 +331,8 @@ def _hand_over(ui, u, nm, bm, asm, W, res, sol, fg, F, force, support, support_a
            "max_interface_force_N": float(np.linalg.norm(interface[:, :3], axis=1).max()
                                           if cut.any() else 0.0),
            "bar_force_rel_error": err, "snap_m": snap}
-    return uf.replace(attrs=col), row, rc
+    # pictures: the unit's bars by their stress ratio under the loads handed over here
+    return coloured(uf.replace(attrs=col)), row, rc
 
 
 def _unit_table(per_unit) -> list:

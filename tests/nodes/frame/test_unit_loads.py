@@ -88,6 +88,9 @@ def test_stacked_units_reproduce_the_whole_structure():
                                 | ((g.bars[:, 0] == gj) & (g.bars[:, 1] == gi)))[0]
             assert abs(ra.axial_force[b] - whole.axial_force[gb]) <= TOL * scale
         assert u.attrs["bar_force_error"] < TOL
+        # pictures colour each unit by its own bars' stress ratio under the handed-over loads
+        vals, name = u.bar_values()
+        assert len(vals) == u.n_bars and "stress ratio" in name and np.all(vals >= 0)
     # the neighbour's forces carry the user load: the upper unit's loads (user share plus
     # interface forces, the clamp node's included) are self-equilibrated, and the clamp's
     # reaction is exactly the neighbour's force at that node
