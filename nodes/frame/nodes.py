@@ -647,12 +647,7 @@ def prune(units: list[Frame], *, enabled: bool = True,
         p = _pr.prune_straight_bars(units, safety_factor=safety_factor,
                                     reassemble_kwargs={"support": support,
                                                        "support_axis": support_axis})
-    fig = {"enabled": True, "removed_bars": int(sum(p.removed)), "removed_per_unit": p.removed,
-           "candidates": p.candidates, "required_factor": p.required,
-           "factor_before": p.factor_before, "mode_before": p.mode_before,
-           "factor_after": p.factor_after, "mode_after": p.mode_after,
-           "weight_before_kg": p.weight_before_kg, "weight_after_kg": p.weight_after_kg,
-           "weight_saved_kg": p.weight_before_kg - p.weight_after_kg}
+    fig = p.figures()
     checks = {"collapse_factor": {"passed": bool(p.factor_after >= p.required),
                                   "value": p.factor_after, "limit": p.required}}
     return PrunedUnits(p.units, _report(CheckResult("frame.prune", fig, checks,
@@ -730,13 +725,7 @@ def topology(units: list[Frame], *, enabled: bool = True,
         ctx.warn(f"frame.topology: IPOPT did not converge in pass(es) {capped} (status "
                  f"{[p['ipopt_status'] for p in r.passes if p['pass'] in capped]}); their "
                  "removals are checked on the whole all the same")
-    fig = {"enabled": True, "removed_bars": int(sum(r.removed)), "removed_per_unit": r.removed,
-           "candidates": r.candidates, "required_factor": r.required,
-           "factor_before": r.factor_before, "mode_before": r.mode_before,
-           "factor_after": r.factor_after, "mode_after": r.mode_after,
-           "weight_before_kg": r.weight_before_kg, "weight_after_kg": r.weight_after_kg,
-           "weight_saved_kg": r.weight_before_kg - r.weight_after_kg,
-           "passes": len(r.passes),
+    fig = {**r.figures(), "passes": len(r.passes),
            "ipopt_iterations": [p["ipopt_iterations"] for p in r.passes],
            "ipopt_status": [p["ipopt_status"] for p in r.passes],
            "removed_per_pass": [p["removed"] for p in r.passes], "time_s": r.time_s}

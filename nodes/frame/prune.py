@@ -38,14 +38,15 @@ from .strength import combined_stress
 from .types import Frame
 from .unit_loads import reassemble
 
-__all__ = ["Pruned", "drop_bars", "prune_straight_bars"]
+__all__ = ["BarRemoval", "Pruned", "drop_bars", "prune_straight_bars"]
 
 
 @dataclasses.dataclass
-class Pruned:
-    """units: the pruned unit frames (attrs['pruned_bars']: the removed bars' end nodes);
-    removed: per unit; factor_before/after: the whole's governing collapse factor; trials:
-    (k, factor, mode) per bisection step."""
+class BarRemoval:
+    """What a step that removes straight bars from unit frames reports: units: the unit frames
+    without them; removed: per unit; candidates: straight bars considered; required: the
+    factor the whole keeps; factor/mode before and after: the whole's governing collapse
+    factor; weights in kg."""
 
     units: list[Frame]
     removed: list[int]
@@ -57,6 +58,24 @@ class Pruned:
     mode_after: str
     weight_before_kg: float
     weight_after_kg: float
+
+    def figures(self) -> dict:
+        """The report figures frame.prune and frame.topology share."""
+        return {"enabled": True, "removed_bars": int(sum(self.removed)),
+                "removed_per_unit": self.removed, "candidates": self.candidates,
+                "required_factor": self.required,
+                "factor_before": self.factor_before, "mode_before": self.mode_before,
+                "factor_after": self.factor_after, "mode_after": self.mode_after,
+                "weight_before_kg": self.weight_before_kg,
+                "weight_after_kg": self.weight_after_kg,
+                "weight_saved_kg": self.weight_before_kg - self.weight_after_kg}
+
+
+@dataclasses.dataclass
+class Pruned(BarRemoval):
+    """frame.prune's result (attrs['pruned_bars'] of each unit: the removed bars' end nodes);
+    trials: (k, factor, mode) per bisection step."""
+
     trials: list[dict]
 
 

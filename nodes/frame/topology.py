@@ -53,7 +53,7 @@ from .optimize import (
     blas_threads,
     keep_connected,
 )
-from .prune import drop_bars
+from .prune import BarRemoval, drop_bars
 from .types import Frame
 from .unit_loads import assemble_units, user_loads
 
@@ -61,22 +61,11 @@ __all__ = ["WholeTopology", "whole_topology"]
 
 
 @dataclasses.dataclass
-class WholeTopology:
-    """units: the unit frames without the removed straight bars (attrs['topology_removed_bars']:
-    their end nodes); removed: per unit; candidates: straight bars of the whole; required: the
-    factor the whole keeps; factor/mode before and after: the whole's governing collapse factor;
-    passes: per pass IPOPT's status, iterations, time, the bars removed and the factor."""
+class WholeTopology(BarRemoval):
+    """frame.topology's result (attrs['topology_removed_bars'] of each unit: the removed bars'
+    end nodes; candidates: the whole's straight bars); passes: per pass IPOPT's status,
+    iterations, time, the bars removed and the factor; time_s: the whole step."""
 
-    units: list[Frame]
-    removed: list[int]
-    candidates: int
-    required: float
-    factor_before: float
-    mode_before: str
-    factor_after: float
-    mode_after: str
-    weight_before_kg: float
-    weight_after_kg: float
     passes: list[dict]
     time_s: float
 
