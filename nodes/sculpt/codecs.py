@@ -21,8 +21,9 @@ reading a written file gives a value equal to the one written (the round-trip te
 * ``StylePreview``: JSON summary, the full value beside it (``<name>.value.npz``, its wire
   encoding); picture: the style (PNG).
 * ``DeviationField`` (sculpt.simulate's ``deviation``): ``.npz`` like a ScalarField plus its
-  tolerance; pictures: the carved surface coloured by the signed deviation in a diverging
-  colour map over a symmetric range with a legend in mm (over-/under-cut labelled), and a PLY
+  tolerance; pictures: the carved clay as it is beside the same clay coloured by the signed
+  deviation in a diverging colour map over a symmetric range with a legend in mm (over-/
+  under-cut labelled, uncarved walls grey; :func:`.preview.carved_clay_png`), and a PLY
   of the carved surface with the same vertex colours and the deviation (mm) as each vertex's
   ``quality`` (MeshLab, CloudCompare, Rhino read both).
 """
@@ -393,14 +394,6 @@ def deviation_limit(d_mm: np.ndarray, tol_mm: float) -> float:
     return next((v for v in _NICE_MM if v >= need - 1e-9), float(np.ceil(need)))
 
 
-def _vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    a = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-    w = np.zeros(len(V))
-    for k in range(3):
-        np.add.at(w, F[:, k], a / 3)
-    return w
-
-
 def _deviation_pictures(f: DeviationField, stem: Path) -> list[Path]:
     """The carved surface coloured by the signed deviation (mm) over a symmetric range, with
     the legend; the PLY with the same vertex colours and the deviation as vertex quality."""
@@ -416,26 +409,19 @@ def _deviation_pictures(f: DeviationField, stem: Path) -> list[Path]:
         return []
     tol = float(f.tolerance) * 1000.0
     L = deviation_limit(d, tol)
-    w = _vertex_areas(V, F)
     ok = np.isfinite(d)
-    within = float(w[ok & (np.abs(d) <= tol)].sum() / max(w[ok].sum(), 1e-300))
     ticks = sorted({-L, -L / 2, 0.0, L / 2, L} | ({-tol, tol} if 0 < tol < L / 2 else set()))
-    title = (f"carved clay vs target: {100 * within:.0f} % of the surface within "
-             f"\u00b1{tol:g} mm; deviation {np.nanmin(d):+.1f} .. {np.nanmax(d):+.1f} mm"
-             ).replace("-", "\u2212")
     bar = {"label": "signed deviation from the target (mm)", "ticks": ticks,
            "ticklabels": [f"{t:+g}".replace("-", "\u2212") if t else "0" for t in ticks],
            "extend": "both" if np.nanmax(np.abs(d)) > L else "neither",
            "ends": ("over-cut\n(cut into the target)", "under-cut\n(clay left)")}
     png, ply = stem.with_suffix(".png"), stem.with_suffix(".ply")
-    ext = np.ptp(V, axis=0)
-    # a flat model (a relief) seen from higher up, like the style previews; others as usual
-    view = (50.0, -70.0) if ext[2] < 0.5 * max(ext[0], ext[1]) else None
     out = []
     try:
-        out.append(render.mesh_png(png, V, F, vertex_values=d, cmap=_DEVIATION_CMAP,
-                                   clim=(-L, L), title=title, colorbar=bar, view=view,
-                                   shading=0.6))
+        # the clay as it is beside the clay coloured by the deviation, one camera
+        from .preview import carved_clay_png
+
+        out.append(carved_clay_png(png, V, F, d, tol, L, _DEVIATION_CMAP, colorbar=bar))
     except Exception:  # a picture must never break writing the data
         log.warning("DeviationField: could not draw %s", png, exc_info=True)
     try:

@@ -9,7 +9,7 @@ from fabflow.nodes.types import Mesh
 
 from .types import StylePreview
 
-__all__ = ["StylePreview", "make_preview"]
+__all__ = ["StylePreview", "make_preview", "carved_clay_png", "carved_figures"]
 
 def make_preview(poses: list, mesh: Mesh, labels=None, every: int = 25,
                  axis_length: float = 0.006, title: str = "",
@@ -39,3 +39,161 @@ def make_preview(poses: list, mesh: Mesh, labels=None, every: int = 25,
                         paths, pp, np.vstack(O) if O else np.zeros((0, 3)),
                         np.concatenate(Fr) if Fr else np.zeros((0, 3, 3)), axis_length,
                         title, tuple(view), summary)
+
+
+# ---------------------------------------------------------------------------------------------
+# the carved clay (sculpt.simulate's deviation picture)
+_CLAY = np.array([0.80, 0.62, 0.47])     # terracotta clay
+_WALL_GREY = np.array([0.72, 0.71, 0.69])
+
+
+def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals (unit; zero where undefined)."""
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    vn = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(vn, F[:, k], fn)
+    ln = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.divide(vn, ln, out=np.zeros_like(vn), where=ln > 0)
+
+
+def carved_figures(V, F, d_mm, tol_mm: float, max_tilt: float = 60.0) -> dict:
+    """Area-weighted figures of the signed deviation (mm, one value per vertex of the carved
+    surface V, F), the face's value being its vertices' mean: over the ``top`` (faces whose
+    normal leans at most ``max_tilt`` degrees from +z, what sculpt.decompose carves), RMS,
+    the share within +-tol_mm, the extremes; over the ``walls`` (steeper, but not facing down
+    like the base: never carved), the median; the shares of top and walls in their area."""
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    d = np.asarray(d_mm, float)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    area = 0.5 * np.linalg.norm(fn, axis=1)
+    nz = np.divide(fn[:, 2], 2 * area, out=np.zeros(len(F)), where=area > 0)
+    fd = d[F].mean(axis=1)
+    ok = np.isfinite(fd) & (area > 0)
+    top = ok & (nz >= np.cos(np.radians(max_tilt)))
+    walls = ok & ~top & (nz > -np.cos(np.radians(max_tilt)))   # the base, facing down: neither
+    seen = area[top].sum() + area[walls].sum()
+    out = {"top_area_share": float(area[top].sum() / max(seen, 1e-300)),
+           "walls_area_share": float(area[walls].sum() / max(seen, 1e-300))}
+    if top.any():
+        w = area[top] / area[top].sum()
+        out.update({"top_rms": float(np.sqrt(np.sum(w * fd[top] ** 2))),
+                    "top_within": float(np.sum(w[np.abs(fd[top]) <= tol_mm])),
+                    "top_min": float(fd[top].min()), "top_max": float(fd[top].max())})
+    if walls.any():
+        o = np.argsort(fd[walls])
+        c = np.cumsum(area[walls][o])
+        out["walls_median"] = float(fd[walls][o][np.searchsorted(c, 0.5 * c[-1])])
+    return out
+
+
+def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
+                    cmap: str = "RdBu_r", max_tilt: float = 60.0, colorbar=None):
+    """Two views of the carved surface (V, F; metres) side by side, from the same camera:
+    the clay as it is (terracotta, raking light from the upper left, smooth vertex normals:
+    the shape reads as in a photograph) and the same clay coloured by the signed deviation
+    ``d_mm`` (one value per vertex, mm) over the symmetric range +-limit_mm with its legend,
+    shaded by the same light at half strength. Walls steeper than ``max_tilt`` from +z (never
+    carved) are grey in the deviation view, their median deviation in the title; the title
+    states the top's RMS, share within +-tol_mm and extremes (:func:`carved_figures`).
+    ``colorbar``: ticks / ticklabels / extend / ends / label as for
+    :func:`fabflow.nodes.viz.render.mesh_png`. Returns the PNG's path."""
+    from pathlib import Path
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from fabflow.nodes.viz.render import plain_label, values_to_rgba
+
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    d = np.asarray(d_mm, float)
+    figs = carved_figures(V, F, d, tol_mm, max_tilt)
+    lo, hi = V.min(0), V.max(0)
+    ext = hi - lo
+    flat = ext[2] < 0.5 * max(ext[0], ext[1])
+    elev, azim = (58.0, -78.0) if flat else (22.0, -60.0)
+    e, a = np.radians(elev), np.radians(azim)
+    eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    le, la = np.radians(45.0), np.radians(azim + 210.0)   # from the picture's upper left
+    light = np.array([np.cos(le) * np.cos(la), np.cos(le) * np.sin(la), np.sin(le)])
+
+    vn = _vertex_normals(V, F)
+    fn_flat = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    front = fn_flat @ eye > 0          # a closed outward surface: the back faces are hidden
+    Ff = F[front]
+    n = vn[Ff].mean(axis=1)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    # a key light from the upper left and a weaker fill from the camera (no wall goes black)
+    lam = np.clip(0.75 * np.clip(n @ light, 0.0, 1.0) + 0.3 * np.clip(n @ eye, 0.0, 1.0),
+                  0.0, 1.0)
+    half = (light + eye) / np.linalg.norm(light + eye)
+    spec = 0.10 * np.clip(n @ half, 0.0, 1.0) ** 24
+    nzf = fn_flat[front, 2] / np.maximum(np.linalg.norm(fn_flat[front], axis=1), 1e-300)
+    wall = nzf < np.cos(np.radians(max_tilt))
+    tri = V[Ff]
+
+    clay = np.clip(_CLAY[None] * (0.2 + 0.8 * lam[:, None]) + spec[:, None], 0, 1)
+    fd = d[Ff].mean(axis=1)
+    rgba, _ = values_to_rgba(fd, cmap, (-limit_mm, limit_mm))
+    dev = rgba[:, :3].copy()
+    dev[wall] = _WALL_GREY
+    dev = np.clip(dev * (0.55 + 0.45 * lam[:, None]), 0, 1)
+
+    fig = Figure(figsize=(14.0, 7.2), dpi=100)
+    FigureCanvasAgg(fig)
+    axes = [fig.add_axes([0.0, 0.0, 0.45, 0.82], projection="3d"),
+            fig.add_axes([0.43, 0.0, 0.45, 0.82], projection="3d")]
+    c = 0.5 * (lo + hi)
+    r = 0.5 * float(ext.max()) * 1.02
+    for ax, col, sub in zip(axes, (clay, dev), (
+            f"the carved clay ({1000 * ext[0]:.0f} x {1000 * ext[1]:.0f} x "
+            f"{1000 * ext[2]:.0f} mm)", "signed deviation from the target"), strict=True):
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_proj_type("ortho")
+        ax.add_collection3d(Poly3DCollection(tri, facecolors=col, edgecolors=col,
+                                             linewidths=0.0, antialiased=False))
+        ax.set_xlim(c[0] - r, c[0] + r)
+        ax.set_ylim(c[1] - r, c[1] + r)
+        ax.set_zlim(c[2] - r, c[2] + r)
+        ax.set_box_aspect((1, 1, 1), zoom=1.3 if flat else 1.15)
+        ax.set_axis_off()
+        fig.text(ax.get_position().x0 + 0.225, 0.86, plain_label(sub), ha="center",
+                 fontsize=11, parse_math=False)
+    opts = dict(colorbar or {})
+    cax = fig.add_axes([0.905, 0.14, 0.018, 0.62])
+    cb = fig.colorbar(ScalarMappable(Normalize(-limit_mm, limit_mm), cmap), cax=cax,
+                      extend=opts.get("extend", "neither"))
+    if "ticks" in opts:
+        cb.set_ticks(list(opts["ticks"]))
+        if "ticklabels" in opts:
+            cb.set_ticklabels([plain_label(t) for t in opts["ticklabels"]], parse_math=False)
+    cb.set_label(plain_label(opts.get("label", "signed deviation (mm)")), parse_math=False)
+    for y, text in zip((-0.1, 1.1), opts.get("ends", ()), strict=False):
+        cb.ax.text(0.5, y, plain_label(text), transform=cb.ax.transAxes, ha="center",
+                   va="center", fontsize=9, parse_math=False)
+
+    def mm(x):
+        return f"{x:+.1f}".replace("-", "\u2212")
+
+    line1 = "carved clay vs target"
+    if "top_rms" in figs:
+        line1 += (f": top (faces within {max_tilt:g}\u00b0 of up) RMS {figs['top_rms']:.2f} mm, "
+                  f"{100 * figs['top_within']:.0f} % within \u00b1{tol_mm:g} mm, "
+                  f"{mm(figs['top_min'])} .. {mm(figs['top_max'])} mm")
+    line2 = ""
+    if "walls_median" in figs:
+        line2 = (f"grey: walls steeper than {max_tilt:g}\u00b0, not carved "
+                 f"({100 * figs['walls_area_share']:.0f} % of top and walls; the blank left "
+                 f"on them: {mm(figs['walls_median'])} mm, median)")
+    fig.text(0.02, 0.965, plain_label(line1), fontsize=12, parse_math=False)
+    if line2:
+        fig.text(0.02, 0.93, plain_label(line2), fontsize=10, color="0.3", parse_math=False)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100, format="png")
+    return path

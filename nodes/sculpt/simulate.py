@@ -8,7 +8,12 @@ y_T = f . (x - o) changes sign — and, at the crossing, its in-plane coordinate
 The carved surface (:func:`surface_mesh`) is the marching-cubes surface (scikit-image) of the
 smoothed occupancy; where the stock is untouched it follows the stock's own surface through a
 sub-voxel field of its signed distance (:func:`stock_field`), so the blank shows no voxel
-terraces. :func:`boundary_mesh` gives the voxel faces themselves (exact for the voxel model).
+terraces. Where the loop cut, a stock that records its cut (:meth:`VoxelStock.track_cut`,
+started by :func:`stock_field`) keeps per voxel the signed distance, in the loop's plane at the
+crossing, from the voxel centre to the loop polygon (negative inside: removed), the smallest of
+every crossing: its zero level is the swept surface itself, so the carved clay shows no voxel
+terraces either (at 1 mm voxels a gently sloped cut was a staircase of 1 mm steps).
+:func:`boundary_mesh` gives the voxel faces themselves (exact for the voxel model).
 Deviation from the target: RMS and Hausdorff both ways, signed over-/under-cut (distances and
 volumes), coverage.
 """
@@ -33,6 +38,15 @@ class VoxelStock:
     occ: np.ndarray      # (nx, ny, nz) bool
     origin: np.ndarray   # centre of voxel (0,0,0)
     h: float
+    # (nx, ny, nz) float32 or None: signed in-plane distance (m) of each voxel centre to the
+    # loop polygon at its crossings (smallest; negative: inside, removed), +inf if never crossed
+    cut: np.ndarray | None = None
+
+    def track_cut(self) -> VoxelStock:
+        """Start recording the cut's sub-voxel distance (:attr:`cut`); returns self."""
+        if self.cut is None:
+            self.cut = np.full(self.occ.shape, np.inf, np.float32)
+        return self
 
     def centres(self, idx=None) -> np.ndarray:
         if idx is None:
@@ -44,7 +58,8 @@ class VoxelStock:
         return float(self.occ.sum()) * self.h ** 3
 
     def copy(self) -> VoxelStock:
-        return VoxelStock(self.occ.copy(), self.origin.copy(), self.h)
+        return VoxelStock(self.occ.copy(), self.origin.copy(), self.h,
+                          None if self.cut is None else self.cut.copy())
 
 
 def voxelize(vertices, faces, h: float, pad: int = 2) -> VoxelStock:
@@ -62,15 +77,35 @@ def voxelize(vertices, faces, h: float, pad: int = 2) -> VoxelStock:
     return VoxelStock(occ.reshape(n), lo, h)
 
 
+def _polygon_distance(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Unsigned distance of the points p (n, 2) to the closed polygon's edges (k, 2)."""
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    ab = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-30)
+    best = np.full(len(p), np.inf)
+    for s in range(0, len(p), 4096):
+        q = p[s:s + 4096, None, :] - a[None]
+        t = np.clip(np.einsum("nkj,kj->nk", q, ab) / L2, 0.0, 1.0)
+        d = q - t[..., None] * ab[None]
+        best[s:s + 4096] = np.sqrt(np.einsum("nkj,nkj->nk", d, d).min(axis=1))
+    return best
+
+
 def carve_poses(stock: VoxelStock, origins, frames, loop_xz, active=None) -> int:
     """Remove (in place) the voxels swept by the loop between consecutive poses.
 
     origins (T, 3), frames (T, 3, 3) (columns = tool axes x, y, z) in the stock's frame;
     loop_xz (k, 2): closed loop polygon in the tool's (x, z) plane; active (T-1,) bool: which
-    pairs cut. Returns the number of voxels removed.
+    pairs cut. Returns the number of voxels removed. A stock recording its cut
+    (``stock.cut``, :meth:`VoxelStock.track_cut`) also gets, for every voxel the loop plane
+    crosses (kept, or removed less than 1.5 voxels deep), the smallest signed distance of its
+    crossing point to the loop polygon.
     """
+    loop_xz = np.asarray(loop_xz, float)
     poly = MplPath(np.vstack([loop_xz, loop_xz[:1]]))
     h = stock.h
+    track = stock.cut is not None
     L3 = np.column_stack([loop_xz[:, 0], np.zeros(len(loop_xz)), loop_xz[:, 1]])
     removed = 0
     T = len(origins)
@@ -87,7 +122,12 @@ def carve_poses(stock: VoxelStock, origins, frames, loop_xz, active=None) -> int
         if np.any(hi <= lo):
             continue
         sub = stock.occ[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
-        idx = np.argwhere(sub)
+        if track:
+            csub = stock.cut[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            # removed voxels near the cut's surface still take a smaller distance
+            idx = np.argwhere(sub | (np.isfinite(csub) & (csub > -1.5 * h)))
+        else:
+            idx = np.argwhere(sub)
         if len(idx) == 0:
             continue
         x = stock.origin + h * (idx + lo)
@@ -100,7 +140,14 @@ def carve_poses(stock: VoxelStock, origins, frames, loop_xz, active=None) -> int
         t = ya[cross] / (ya[cross] - yb[cross])
         p = (1 - t)[:, None] * ta[cross][:, [0, 2]] + t[:, None] * tb[cross][:, [0, 2]]
         inside = poly.contains_points(p)
-        kill = idx[np.flatnonzero(cross)[inside]]
+        ci = idx[np.flatnonzero(cross)]
+        if track:
+            c = _polygon_distance(p, loop_xz)
+            c[inside] *= -1.0
+            prev = csub[ci[:, 0], ci[:, 1], ci[:, 2]]
+            csub[ci[:, 0], ci[:, 1], ci[:, 2]] = np.minimum(prev, c).astype(np.float32)
+        kill = ci[inside]
+        kill = kill[sub[kill[:, 0], kill[:, 1], kill[:, 2]]]
         sub[kill[:, 0], kill[:, 1], kill[:, 2]] = False
         removed += len(kill)
     return removed
@@ -302,9 +349,11 @@ def stock_field(stock: VoxelStock, vertices, faces) -> np.ndarray:
     its surface the ramp clip(1/2 - sd / (3 h), 0, 1) of the signed distance sd to the stock
     mesh (negative inside), 1 / 0 farther inside / outside. Its half level is the stock's
     surface itself (exact for planes under marching cubes' linear interpolation), not the
-    voxel staircase; see :func:`surface_mesh`."""
+    voxel staircase; see :func:`surface_mesh`. Also starts the stock's record of the cut
+    (:meth:`VoxelStock.track_cut`), so that the carved surface is sub-voxel too."""
     from scipy import ndimage
 
+    stock.track_cut()
     occ = stock.occ
     f = occ.astype(np.float32)
     st = np.ones((3, 3, 3), bool)
@@ -322,7 +371,11 @@ def surface_mesh(stock: VoxelStock, sigma: float = 0.8, base: np.ndarray | None 
     half level sits on the voxel boundary for flat walls, within about a voxel elsewhere).
     ``base``: the uncut stock's :func:`stock_field` on the same grid: where no voxel was
     removed near it, the surface is the stock's own (no voxel terraces on the untouched blank);
-    removed voxels count 0. Outward oriented, closed where the model is."""
+    removed voxels count 0, unless the stock recorded its cut (``stock.cut``): then every
+    voxel the loop crossed takes the ramp clip(1/2 + c / (3 h), 0, 1) of its signed distance c
+    to the loop (the smaller of it and the stock's), so the cut's half level is the swept
+    surface, not the voxel staircase; pieces that fell off (removed, never cut) count 0.
+    Outward oriented, closed where the model is."""
     from scipy import ndimage
     from skimage import measure
 
@@ -332,6 +385,11 @@ def surface_mesh(stock: VoxelStock, sigma: float = 0.8, base: np.ndarray | None 
     if base is not None:
         # kept voxels and voxels never inside keep the stock's ramp; removed ones are empty
         occ = np.where(stock.occ | (base < 0.5), base, 0.0).astype(np.float32)
+    if stock.cut is not None:
+        c = stock.cut
+        g = np.clip(0.5 + c / (3.0 * stock.h), 0.0, 1.0).astype(np.float32)  # inf -> 1
+        b = base if base is not None else np.where(stock.occ | np.isfinite(c), 1.0, 0.0)
+        occ = np.where(stock.occ | (c < 0), np.minimum(b, g), occ).astype(np.float32)
     f = np.pad(occ, 2)
     if sigma > 0:
         f = ndimage.gaussian_filter(f, sigma)

@@ -169,3 +169,38 @@ def test_untouched_blank_has_no_voxel_terraces():
     m = trimesh.Trimesh(Vc, Fc)
     assert m.is_watertight
     assert m.volume == pytest.approx(st.volume, rel=0.01)
+
+
+def test_carved_floor_follows_the_swept_loop_not_the_voxel_staircase():
+    """A flat-bottomed loop swept along y, tilted so that its floor rises 0.1 per unit x,
+    through a block at 1 mm voxels: the binary occupancy leaves 1 mm terraces (the floor
+    off the swept plane by about half a voxel); with the cut recorded (the signed in-plane
+    distance to the loop, VoxelStock.track_cut) the floor is the swept plane within a
+    twentieth of a voxel. Recording removes exactly the same voxels."""
+    from fabflow.nodes.sculpt.simulate import surface_mesh
+
+    tool = make_loop_tool("rectangular", 0.03, 0.012)
+    box = trimesh.creation.box(extents=[0.05, 0.05, 0.02])
+    box.apply_translation([0, 0, -0.01])  # top at z = 0
+    a = np.arctan(0.1)
+    n = np.array([-np.sin(a), 0.0, np.cos(a)])
+    ys = np.linspace(-0.04, 0.04, 81)
+    O = np.stack([0 * ys, ys, np.full_like(ys, -0.0043)], 1)
+    fr = _frames(len(ys), n, [0, 1, 0])
+    plain = voxelize(box.vertices, box.faces, 0.001)
+    tracked = voxelize(box.vertices, box.faces, 0.001).track_cut()
+    r0 = carve_poses(plain, O, fr, tool.loop[:, [0, 2]])
+    r1 = carve_poses(tracked, O, fr, tool.loop[:, [0, 2]])
+    assert r0 == r1 > 0
+    np.testing.assert_array_equal(plain.occ, tracked.occ)
+
+    def floor_dev(st):
+        V, F = surface_mesh(st, 0.8)
+        m = (np.abs(V[:, 0]) < 0.009) & (np.abs(V[:, 1]) < 0.015) \
+            & (V[:, 2] < -0.0015) & (V[:, 2] > -0.01)  # the floor, not the walls or bottom
+        assert m.sum() > 300
+        return np.abs((V[m] - O[0]) @ n).max()
+
+    assert floor_dev(plain) > 0.25e-3
+    assert floor_dev(tracked) < 0.05e-3
+    assert plain.copy().cut is None and tracked.copy().cut is not tracked.cut
