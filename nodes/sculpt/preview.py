@@ -81,6 +81,14 @@ def carved_figures(V, F, d_mm, tol_mm: float, max_tilt: float = 60.0) -> dict:
         out.update({"top_rms": float(np.sqrt(np.sum(w * fd[top] ** 2))),
                     "top_within": float(np.sum(w[np.abs(fd[top]) <= tol_mm])),
                     "top_min": float(fd[top].min()), "top_max": float(fd[top].max())})
+    if len(F):
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]]])
+        g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(V), len(V)))
+        _, lab = connected_components(g, directed=False)
+        out["pieces"] = len(np.unique(lab[F[:, 0]]))
     if walls.any():
         o = np.argsort(fd[walls])
         c = np.cumsum(area[walls][o])
@@ -150,9 +158,12 @@ def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
             fig.add_axes([0.43, 0.0, 0.45, 0.82], projection="3d")]
     c = 0.5 * (lo + hi)
     r = 0.5 * float(ext.max()) * 1.02
+    pieces = figs.get("pieces", 1)
     for ax, col, sub in zip(axes, (clay, dev), (
             f"the carved clay ({1000 * ext[0]:.0f} x {1000 * ext[1]:.0f} x "
-            f"{1000 * ext[2]:.0f} mm)", "signed deviation from the target"), strict=True):
+            f"{1000 * ext[2]:.0f} mm), "
+            + ("one piece" if pieces == 1 else f"{pieces} separate pieces"),
+            "signed deviation from the target"), strict=True):
         ax.view_init(elev=elev, azim=azim)
         ax.set_proj_type("ortho")
         ax.add_collection3d(Poly3DCollection(tri, facecolors=col, edgecolors=col,
@@ -160,7 +171,7 @@ def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
         ax.set_xlim(c[0] - r, c[0] + r)
         ax.set_ylim(c[1] - r, c[1] + r)
         ax.set_zlim(c[2] - r, c[2] + r)
-        ax.set_box_aspect((1, 1, 1), zoom=1.3 if flat else 1.15)
+        ax.set_box_aspect((1, 1, 1), zoom=1.45 if flat else 1.15)
         ax.set_axis_off()
         fig.text(ax.get_position().x0 + 0.225, 0.86, plain_label(sub), ha="center",
                  fontsize=11, parse_math=False)
@@ -187,9 +198,9 @@ def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
                   f"{mm(figs['top_min'])} .. {mm(figs['top_max'])} mm")
     line2 = ""
     if "walls_median" in figs:
-        line2 = (f"grey: walls steeper than {max_tilt:g}\u00b0, not carved "
-                 f"({100 * figs['walls_area_share']:.0f} % of top and walls; the blank left "
-                 f"on them: {mm(figs['walls_median'])} mm, median)")
+        line2 = (f"grey: walls steeper than {max_tilt:g}\u00b0, not carved: "
+                 f"{100 * figs['walls_area_share']:.0f} % of top and walls, "
+                 f"{mm(figs['walls_median'])} mm of blank left on them (median)")
     fig.text(0.02, 0.965, plain_label(line1), fontsize=12, parse_math=False)
     if line2:
         fig.text(0.02, 0.93, plain_label(line2), fontsize=10, color="0.3", parse_math=False)

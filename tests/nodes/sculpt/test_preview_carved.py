@@ -31,6 +31,11 @@ def test_carved_figures_split_top_walls_and_base():
     assert f["walls_median"] == pytest.approx(3.0)
     assert f["top_area_share"] == pytest.approx(0.01 / 0.018, rel=1e-6)
     assert f["walls_area_share"] == pytest.approx(0.008 / 0.018, rel=1e-6)
+    assert f["pieces"] == 1
+    s = trimesh.creation.icosphere(2, radius=0.002)   # a loose crumb beside the slab
+    V2 = np.vstack([V, s.vertices + [0.08, 0, 0.01]])
+    F2 = np.vstack([F, s.faces + len(V)])
+    assert carved_figures(V2, F2, np.r_[d, np.zeros(len(s.vertices))], 1.0)["pieces"] == 2
     # a steeper limit: walls still walls; every face within 89 deg of up but the base
     assert carved_figures(V, F, d, 1.0, max_tilt=89.0)["walls_median"] == 3.0
 
