@@ -387,11 +387,12 @@ def _read_deviation(path: Path) -> DeviationField:
 
 def deviation_limit(d_mm: np.ndarray, tol_mm: float) -> float:
     """Half-range (mm) of the symmetric colour scale: the smallest of 0.5, 1, 2, 3, 4, 5, 10, ...
-    mm covering 98 % of |deviation| and at least twice the tolerance (beyond it the bar's
+    mm covering 98 % of |deviation| (to a micron: a blank 3 mm off the target, measured
+    3.0000024 mm, keeps the 3 mm scale) and at least twice the tolerance (beyond it the bar's
     arrows)."""
     a = np.abs(d_mm[np.isfinite(d_mm)])
     need = max(float(np.percentile(a, 98)) if a.size else 0.0, 2.0 * tol_mm, 0.5)
-    return next((v for v in _NICE_MM if v >= need - 1e-9), float(np.ceil(need)))
+    return next((v for v in _NICE_MM if v >= need - 1e-3), float(np.ceil(need)))
 
 
 def _deviation_pictures(f: DeviationField, stem: Path) -> list[Path]:

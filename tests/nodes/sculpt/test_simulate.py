@@ -138,6 +138,8 @@ def test_deviation_picture_and_coloured_ply(tmp_path):
     assert deviation_limit(np.linspace(-2.6, 2.6, 1001), 1.0) == 3.0
     assert deviation_limit(np.linspace(-3.3, 3.3, 1001), 1.0) == 4.0
     assert deviation_limit(np.array([40.0, -1.0, 0.0]), 0.5) == 50.0
+    assert deviation_limit(np.full(10, 3.0000024), 1.0) == 3.0  # a micron over: still 3
+    assert deviation_limit(np.full(10, 3.002), 1.0) == 4.0
 
 
 def test_untouched_blank_has_no_voxel_terraces():
