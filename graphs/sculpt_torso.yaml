@@ -2,8 +2,9 @@ fabflow: 1
 name: sculpt-torso
 description: >
   RobotSculptor's torso (thesis Table 5.1: 5 patches): a procedural torso 0.24 m tall standing
-  on a stand on the turntable (sculpt.robot: 7 cm radius, its top 10 cm above the default
-  drum's, so that the arm reaches the abdomen; mesh.primitive shape torso: hips, waist, chest
+  on a stand on the turntable (sculpt.robot: 7 cm radius, its top 15 cm above the default
+  drum's, so that the arm reaches the abdomen and, below the hips' undercut at the foot,
+  clears the table; mesh.primitive shape torso: hips, waist, chest
   with pectorals, shoulders, a neck stub; chest towards -y). Five strokes (chest, abdomen, back, left and right flank with
   the shoulder) divide what the loop can reach (faces leaning up to max_tilt from +z; the flat
   base stays uncarved) into five patches; every patch gets Laplace-field toolpaths along its
@@ -12,7 +13,8 @@ description: >
   `plan_max_samples`; sculpt.plan_sequence plans them one after another against a clay blank
   (sculpt.stock auto: the torso grown by `stock_margin`), with turntable turns between patches
   and the planner's fallbacks (turntable, reorient, other blade, split) before a toolpath is
-  refused; sculpt.join + sculpt.urscript write the program of the safe trajectories only;
+  refused (at most 30 attempts and 300 s of fallbacks per patch: plan_fallback_time);
+  sculpt.join + sculpt.urscript write the program of the safe trajectories only;
   sculpt.simulate carves the blank as that program would (PNG + PLY of the signed deviation);
   sculpt.report gives one report per patch (clearances, joint margins, coverage and deviation
   in the patch, refused paths with their reasons).
@@ -30,6 +32,10 @@ inputs:
   plan_stride: {type: int, default: 3, description: "plan every n-th sample of each toolpath"}
   plan_max_samples: {type: int, default: 300, description: "per patch, thin further to about this many samples (0: off)"}
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
+  plan_fallback_time:
+    type: float
+    default: 300.0
+    description: "per patch, no fallback attempt starts after this many seconds of fallbacks (0: no limit; the paths still missing are refused, the reason naming the budget)"
   stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset) | offset (target grown by stock_margin) | box"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
   sim_voxel: {type: float, default: 0.0015, description: "voxel of the carved preview, metres"}
@@ -66,13 +72,18 @@ nodes:
              elevation: 15.0, azimuth: -70.0}
   # --- RobotSculptor II: plan, program, carved preview, reports ----------------------------
   # the torso stands on a stand of its own base's size (radius 7 cm; the base is 6.7 cm) with
-  # its top 10 cm above the default drum's: on the 0.2 m drum the arm reaching the abdomen,
-  # 6 cm above the drum, hit the drum at every IK-initialised sample
+  # its top 15 cm above the default drum's (26 cm above the table): on the 0.2 m drum the arm
+  # reaching the abdomen, 6 cm above the drum, hit the drum at every IK-initialised sample;
+  # with the top 10 cm above it (21 cm above the table) the hips' undercut at the foot (the
+  # surface 2 mm above the stand leans 37 deg below horizontal, so the loop cuts it from
+  # below) put the wrist_2 link 17 cm below the cut, into the table's 10 mm margin (IK
+  # initialisation: -11 to +10 mm at the lowest sample of 12 of the 19 back paths and 11-12
+  # of 15 per flank); 5 cm more leaves those samples 17-18 mm from the stand and the table
   robot:
     type: sculpt.robot
     in: {tool: tool}
-    params: {turntable_center: [0.45, 0.0, 0.16], turntable_radius: 0.07,
-             turntable_height: 0.21}
+    params: {turntable_center: [0.45, 0.0, 0.21], turntable_radius: 0.07,
+             turntable_height: 0.26}
   stock:
     type: sculpt.stock
     in: {target: patches.target}
@@ -84,7 +95,8 @@ nodes:
   plan:
     type: sculpt.plan_sequence
     in: {robot: robot, patches: plan_poses, target: patches.target, stock: stock}
-    params: {margin: 0.01, voxel: 0.002, iters_stage1: $plan_iters, iters_stage2: 10}
+    params: {margin: 0.01, voxel: 0.002, iters_stage1: $plan_iters, iters_stage2: 10,
+             fallback_time: $plan_fallback_time}
   trajectory:
     type: sculpt.join
     in: {trajectories: plan.trajectories}

@@ -514,6 +514,10 @@ def _plan_report(res, title="plan") -> Report:
             # attempts allowed after the first plan, and used
             figs["fallback_budget"] = int(r["fallback_budget"])
             figs["fallback_attempts"] = len(r["fallbacks"]) - 1
+        if "fallback_time" in r:
+            # wall-time budget of the fallbacks (0: none) and their wall time, s
+            figs["fallback_time"] = float(r["fallback_time"])
+            figs["fallback_seconds"] = float(r.get("fallback_seconds", 0.0))
     checks = {
         "all_samples_safe": {"passed": bool(res.trajectory.safe.all()),
                              "unsafe": r["unsafe_samples"][:50]},
@@ -801,7 +805,7 @@ class PlanSequenceOutput:
     workpiece: Mesh
 
 
-@node("sculpt.plan_sequence", version=8)
+@node("sculpt.plan_sequence", version=9)
 def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stock: Mesh,
                   obstacles: Mesh = None, *,
                   margin: Annotated[float, Range(0.0, 0.1)] = 0.01,
@@ -811,6 +815,7 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
                   fallbacks: list = None,
                   reorient_tol: Annotated[float, Range(0.0, 45.0)] = 15.0,
                   fallback_attempts: Annotated[int, Range(0, 1000)] = 30,
+                  fallback_time: Annotated[float, Range(0.0, 86400.0)] = 0.0,
                   ctx: Context | None = None) -> PlanSequenceOutput:
     """Plan the patches of one model in order, updating the workpiece after each patch by the
     material its safe trajectory removed (voxel carving), so later patches see the carved clay.
@@ -821,10 +826,12 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
     +-reorient_tol about its facing axis (reorient), with the other blade (blade), then in
     halves (split); only the paths still missing then, if two or more, are planned together
     with turntable, reorient and blade. At most fallback_attempts attempts per patch after its
-    first plan (the report gives fallback_budget). The patch's report lists every attempt
-    (fallbacks), the recovered paths and the refused ones (check no_refused_paths). A patch
-    none of whose toolpaths can be made safe is refused whole: its trajectory is the rest pose
-    alone (nothing cut, the stock stays as the robot leaves it), its report keeps the reasons.
+    first plan (the report gives fallback_budget), and none started after fallback_time
+    seconds of fallbacks (the report gives fallback_time and fallback_seconds). The patch's
+    report lists every attempt (fallbacks), the recovered paths and the refused ones (check
+    no_refused_paths). A patch none of whose toolpaths can be made safe is refused whole: its
+    trajectory is the rest pose alone (nothing cut, the stock stays as the robot leaves it),
+    its report keeps the reasons.
 
     voxel: voxel size of the stock model, metres
     fallbacks: which of turntable, reorient, blade, split to try (default all, in that order;
@@ -832,6 +839,9 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
     reorient_tol: degrees
     fallback_attempts: planner attempts per patch after its first plan; what is still
         missing then is refused (its reason says the budget was spent)
+    fallback_time: wall-time budget of each patch's fallbacks, seconds (0 = none): no attempt
+        starts once the patch's fallbacks have run this long (one under way finishes); what
+        is still missing is refused, its reason naming the time budget
     """
     from .plan import PlanSettings
     from .plan import plan_sequence as run
@@ -851,7 +861,7 @@ def plan_sequence(robot: RobotCell, patches: list[ToolPoses], target: Mesh, stoc
     with kernel_errors():
         results, vs = run(cell_model(robot), list(patches), target, stock, st, voxel, extra, ctx,
                           fallbacks=fbs, reorient_tol=np.deg2rad(reorient_tol),
-                          max_attempts=fallback_attempts)
+                          max_attempts=fallback_attempts, max_time=fallback_time)
         from .simulate import boundary_mesh
 
         V, F = boundary_mesh(vs)

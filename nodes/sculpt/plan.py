@@ -1313,7 +1313,7 @@ FALLBACK_ATTEMPTS = 30
 def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
                settings: PlanSettings | None = None, obstacles=None, ctx=None,
                fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0),
-               max_attempts: int = FALLBACK_ATTEMPTS):
+               max_attempts: int = FALLBACK_ATTEMPTS, max_time: float = 0.0):
     """Plan one patch; toolpaths that cannot be made safe go through the fallbacks, the cheap
     per-path ones first, before they are refused:
 
@@ -1326,11 +1326,15 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
     2. only for what is still missing and only if two or more paths are: those paths together
        with each changed-settings fallback (a whole-group plan: minutes on a large patch).
 
-    At most ``max_attempts`` attempts after the first plan (the patch's budget; the refused
-    paths then say so). An attempt whose plan leaves some of its paths unsafe is planned once
-    more with the paths it made safe (only safe plans are kept). Returns (results: the first
-    plan and every safe recovery plan, log: one entry per attempt {fallback, paths, recovered,
-    failed, seconds}, refused: {path id: reason})."""
+    At most ``max_attempts`` attempts after the first plan, and with ``max_time`` > 0 no
+    attempt is started once the fallbacks have run for ``max_time`` seconds of wall time
+    (counted from the end of the first plan; an attempt under way is not cut short, so the
+    fallbacks may overrun by one attempt). These are the patch's budget: the paths still
+    missing then are refused with a reason that names the budget spent. An attempt whose
+    plan leaves some of its paths unsafe is planned once more with the paths it made safe
+    (only safe plans are kept). Returns (results: the first plan and every safe recovery
+    plan, log: one entry per attempt {fallback, paths, recovered, failed, seconds}, refused:
+    {path id: reason})."""
     st = settings or PlanSettings()
     t0 = time.perf_counter()
     first = plan(robot, poses, target, workpiece, st, obstacles=obstacles, ctx=ctx)
@@ -1389,8 +1393,17 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
         entry["recovered"] = []
         return []
 
+    t_fb = time.perf_counter()
+    spent = []  # which budget stopped the fallbacks: "attempts" / "time"
+
     def budget_left() -> bool:
-        return len(log) - 1 < max_attempts
+        if len(log) - 1 >= max_attempts:
+            spent.append("attempts")
+            return False
+        if max_time > 0 and time.perf_counter() - t_fb >= max_time:
+            spent.append("time")
+            return False
+        return True
 
     changed = _fallback_attempts(st, poses, fallbacks, reorient_tol)
     rungs = ([("alone", st)] if "split" in fallbacks else []) + changed
@@ -1420,10 +1433,13 @@ def plan_patch(robot: RobotModel, poses: ToolPoses, target, workpiece=None,
             break
         got = attempt(f"{name}: paths {todo} together", _only_paths(poses, todo), s_st)
         todo = [p for p in todo if p not in got]
-    if todo and not budget_left():
+    if todo and spent:
+        what = (f"fallback time budget ({max_time:g} s; {time.perf_counter() - t_fb:.0f} s "
+                f"of fallbacks)" if spent[-1] == "time" else
+                f"fallback budget ({max_attempts} attempts)")
         for p in todo:
-            reasons[p] = (reasons.get(p, "unsafe") + f"; the patch's fallback budget "
-                          f"({max_attempts} attempts) was spent")
+            reasons[p] = reasons.get(p, "unsafe") + f"; the patch's {what} was spent"
+        LOG.info("patch %s: the %s was spent, refused %s", patch, what, todo)
     refused = {int(p): reasons.get(p, "unsafe") for p in todo}
     if not results:  # nothing safe: the patch is refused, the robot stays at rest
         results = [refused_result(first, refused)]
@@ -1500,7 +1516,7 @@ def merge_results(results: list) -> PlanResult:
 def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None,
                   voxel: float = 0.002, extra_obstacles=None, ctx=None,
                   fallbacks=FALLBACKS, reorient_tol: float = np.deg2rad(15.0),
-                  max_attempts: int = FALLBACK_ATTEMPTS):
+                  max_attempts: int = FALLBACK_ATTEMPTS, max_time: float = 0.0):
     """Plan patches one after another (:func:`plan_patch`: with the fallbacks): after each
     patch the voxel stock is carved by the safe part of that patch's trajectory (what the robot
     really leaves: refused toolpaths and unsafe samples are not cut) and its boundary becomes
@@ -1519,7 +1535,7 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
     results = []
     for tp in patches:
         rs, log, refused = plan_patch(robot, tp, target, wp, settings, obstacles, ctx,
-                                      fallbacks, reorient_tol, max_attempts)
+                                      fallbacks, reorient_tol, max_attempts, max_time)
         carved = False
         for r in rs:
             if r.trajectory.safe.all():
@@ -1531,6 +1547,8 @@ def plan_sequence(robot: RobotModel, patches: list, target, stock, settings=None
         res = merge_results(rs)
         res.report["fallbacks"] = log
         res.report["fallback_budget"] = int(max_attempts)
+        res.report["fallback_time"] = float(max_time)
+        res.report["fallback_seconds"] = float(sum(e["seconds"] for e in log[1:]))
         res.report["refused"] = refused
         # the physical floor of the deviation: the scallops the loop's profile leaves between
         # this patch's toolpaths (measured spacing)

@@ -301,3 +301,35 @@ def test_a_refused_path_names_the_check_that_failed():
     c["arm_workpiece"][2] = st.margin - 0.005
     assert P.failed_checks(fin(), [2]) == "arm-workpiece clearance"
     assert P.failed_checks(fin(), [3]) == "joint limits"
+
+
+def test_a_tiny_fallback_time_budget_refuses_and_the_program_is_still_verified():
+    """sculpt.plan_sequence with a fallback time budget of 1 ns: a path out of reach gets no
+    fallback attempt and is refused with the time budget named in its reason; the reachable
+    path is planned, and the program passes the export's verification (the patch accepted,
+    only path 0 cut, nothing unsafe)."""
+    import trimesh
+
+    from fabflow.nodes.sculpt import nodes as RN
+    from fabflow.nodes.types import Mesh
+
+    cell = RN.robot(RN.tool(profile="semicircular", width=0.02, depth=0.01))
+    target = slab(height=0.04)
+    b = trimesh.creation.box(extents=[0.16, 0.16, 0.046])
+    b.apply_translation([0, 0, 0.023])
+    stock = Mesh(b.vertices, b.faces)
+    tp = concat(line_poses(target, n=8, path=0), line_poses(target, x0=1.5, x1=1.6, n=4, path=1))
+    out = RN.plan_sequence(cell, [tp], target, stock, iters_stage1=10, iters_stage2=4,
+                           fallback_time=1e-9)
+    rep = out.reports[0]
+    f, ref = rep.figures, rep.checks["no_refused_paths"]
+    assert f["fallback_attempts"] == 0 and f["fallback_seconds"] == 0.0
+    assert f["fallback_time"] == 1e-9 and f["fallback_budget"] == 30
+    assert not ref["passed"] and list(ref["paths"]) == ["1"]
+    assert ref["paths"]["1"].startswith("unreachable; the patch's fallback time budget (1e-09 s")
+    tr = out.trajectories[0]
+    assert tr.safe.all() and set(np.unique(tr.path_id[tr.labels == 2])) == {0}
+    assert rep.checks["all_samples_safe"]["passed"]
+    prog = RN.urscript(RN.join([tr]), cell, stock, name="budget")
+    assert prog.verification["accepted"] == 1 and not prog.verification["refused"]
+    assert prog.programs[0].startswith("def budget():")

@@ -236,3 +236,34 @@ def test_a_fallback_keeps_the_paths_it_made_safe(monkeypatch):
     assert [sorted({int(p) for p in r.trajectory.path_id if p >= 0}) for r in rs] == \
         [[0, 1], [3]]
     assert all(r.trajectory.safe.all() for r in rs)
+
+
+def test_the_fallback_time_budget_stops_the_attempts_and_the_refusals_say_so(monkeypatch):
+    """Five paths never safe, every plan 10 s on a stand-in clock, a 25 s time budget: the
+    attempts started at 0, 10 and 20 s of fallbacks run, none after, and each refused path's
+    reason names the time budget (not the attempts budget, which is far from spent)."""
+    clock = [0.0]
+
+    def unsafe(pids, st):
+        clock[0] += 10.0
+        return set(range(1, 6))
+
+    calls = _stand_in(monkeypatch, unsafe)
+    monkeypatch.setattr(P, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+    rs, log, refused = P.plan_patch(None, _poses(6), None, settings=P.PlanSettings(),
+                                    max_attempts=1000, max_time=25.0)
+    assert len(log) - 1 == 3 and len(calls) == 2 + 3
+    assert [e["seconds"] for e in log[1:]] == [10.0, 10.0, 10.0]
+    assert sorted(refused) == [1, 2, 3, 4, 5]
+    assert all("fallback time budget (25 s; 30 s of fallbacks) was spent" in v
+               for v in refused.values()), refused
+    assert not any("attempts) was spent" in v for v in refused.values())
+    # the first plan's safe re-plan (paths 0) is kept
+    assert [sorted({int(p) for p in r.trajectory.path_id if p >= 0}) for r in rs] == [[0]]
+    # max_time 0: no time budget, every rung tried (as without one)
+    clock[0] = 0.0
+    calls.clear()
+    rs, log, refused = P.plan_patch(None, _poses(6), None, settings=P.PlanSettings(),
+                                    max_attempts=1000, max_time=0.0)
+    assert len(log) - 1 == 5 * 5 + 4
+    assert not any("budget" in v for v in refused.values())
