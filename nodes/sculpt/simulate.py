@@ -153,19 +153,50 @@ def carve_poses(stock: VoxelStock, origins, frames, loop_xz, active=None) -> int
     return removed
 
 
-def carve(stock: VoxelStock, robot, traj, tool=None) -> int:
-    """Carve the stock (object frame) along a Trajectory: cut and inter samples, the
-    turntable angle of each sample mapping world poses into the object frame."""
-    tool = tool or robot.tool
-    X = traj.q[:, :6]
-    k = robot.kin(X)
-    th = traj.q[:, 6]
-    o = robot.to_object(k.tool[:, None, :3, 3], th)[:, 0] if len(th) else np.zeros((0, 3))
+def _object_poses(robot, q):
+    """Tool origins (n, 3) and frames (n, 3, 3) in the object frame of the joint states q."""
     from .kinematics import rot_axis
 
+    k = robot.kin(q[:, :6])
+    th = q[:, 6]
+    o = robot.to_object(k.tool[:, None, :3, 3], th)[:, 0] if len(th) else np.zeros((0, 3))
     F = np.einsum("nab,nbc->nac", rot_axis(robot.turntable_axis, -th), k.tool[:, :3, :3])
+    return o, F
+
+
+def carve(stock: VoxelStock, robot, traj, tool=None, step: float | None = None) -> int:
+    """Carve the stock (object frame) along a Trajectory: cut and inter samples, the
+    turntable angle of each sample mapping world poses into the object frame.
+
+    step (metres): between two consecutive samples of a toolpath the arm moves in joint space
+    (movej); with a step, that motion is sampled (joints interpolated linearly) so that no
+    point of the loop moves more than ``step`` between two carved poses: what the loop really
+    sweeps, where a tool turning or swinging between sparse samples cuts off the chord of the
+    two poses alone (the face's nose: 4 mm deeper at 1 mm steps). Default: the stock's voxel
+    when it records its cut (:meth:`VoxelStock.track_cut`, the carved preview), else none
+    (the planner's and the export check's workpiece state, carved at the samples only)."""
+    tool = tool or robot.tool
+    if step is None and stock.cut is not None:
+        step = stock.h
+    q = np.asarray(traj.q, float)
     lab = traj.labels
     act = (lab[:-1] != 0) & (lab[1:] != 0) & (traj.path_id[:-1] == traj.path_id[1:])
+    o, F = _object_poses(robot, q)
+    if step and len(q) > 1:
+        r = float(np.linalg.norm(tool.loop, axis=1).max())
+        dr = np.linalg.norm(np.diff(o, axis=0), axis=1)
+        c = np.einsum("nab,nab->n", F[:-1], F[1:])      # trace(Fa^T Fb)
+        ang = np.arccos(np.clip(0.5 * (c - 1.0), -1.0, 1.0))
+        n = np.where(act, np.maximum(1, np.ceil((dr + r * ang) / step)), 1).astype(int)
+        if n.max() > 1:
+            rows, acts = [q[:1]], []
+            for i in range(len(q) - 1):
+                t = (np.arange(1, n[i] + 1) / n[i])[:, None]
+                rows.append(q[i] + t * (q[i + 1] - q[i]))
+                acts.append(np.full(n[i], act[i]))
+            q = np.vstack(rows)
+            act = np.concatenate(acts)
+            o, F = _object_poses(robot, q)
     return carve_poses(stock, o, F, tool.loop[:, [0, 2]], act)
 
 

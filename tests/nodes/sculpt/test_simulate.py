@@ -206,3 +206,67 @@ def test_carved_floor_follows_the_swept_loop_not_the_voxel_staircase():
     assert floor_dev(plain) > 0.25e-3
     assert floor_dev(tracked) < 0.05e-3
     assert plain.copy().cut is None and tracked.copy().cut is not tracked.cut
+
+
+class _Swing:
+    """A stand-in robot whose loop swings like a pendulum: joint 0 is the angle a about the
+    world x axis through the pivot (0, 0, P), the tool origin at radius L below it, the
+    facing axis along the swing, the inclining axis towards the pivot; object frame = world."""
+
+    turntable_axis = np.array([0.0, 0.0, 1.0])
+
+    def __init__(self, tool, pivot, radius):
+        self.tool, self.P, self.L = tool, pivot, radius
+
+    def kin(self, X):
+        a = np.asarray(X, float)[:, 0]
+        s, c = np.sin(a), np.cos(a)
+        T = np.tile(np.eye(4), (len(a), 1, 1))
+        T[:, :3, 0] = np.stack([0 * a, -s, c], 1)         # inclining: towards the pivot
+        T[:, :3, 1] = np.stack([0 * a, c, s], 1)          # facing: along the swing
+        T[:, :3, 2] = [-1.0, 0.0, 0.0]                     # aligning = inclining x facing
+        T[:, :3, 3] = np.stack([0 * a, self.L * s, self.P - self.L * c], 1)
+
+        class K:
+            tool = T
+        return K
+
+    def to_object(self, P, th):
+        return P
+
+
+def test_carve_follows_the_joint_motion_between_samples():
+    """Two samples of a loop swinging 0.4 rad on a 0.1 m pendulum, its lowest point 3 mm
+    into a block: the loop's path between them is the arc, 3 mm deep at the middle. Carved
+    at the two poses alone the middle is cut less than 2 mm deep (the poses' loops reach
+    1 mm, L (1 - cos 0.2) above the arc's bottom, and only their box is swept); with the joint
+    motion sampled every voxel (step, the default of a stock recording its cut) it is 3 mm,
+    within a voxel."""
+    from fabflow.nodes.sculpt.simulate import carve
+    from fabflow.nodes.sculpt.types import Trajectory
+
+    h = 0.0005
+    tool = make_loop_tool("rectangular", 0.01, 0.004)
+    box = trimesh.creation.box(extents=[0.03, 0.06, 0.02])
+    box.apply_translation([0, 0, -0.01])
+    rb = _Swing(tool, 0.097, 0.1)
+    q = np.zeros((2, 7))
+    q[:, 0] = [-0.2, 0.2]
+    traj = Trajectory(q, [2, 2], [0, 0], [0.0, 1.0], [True, True], {})
+
+    def depth(st):
+        full = voxelize(box.vertices, box.faces, h)
+        gone = full.occ & ~st.occ
+        c = full.centres(np.argwhere(gone))
+        mid = c[(np.abs(c[:, 0]) < 0.002) & (np.abs(c[:, 1]) < 0.001)]
+        return -mid[:, 2].min()
+
+    pairs = voxelize(box.vertices, box.faces, h)
+    carve(pairs, rb, traj)
+    assert depth(pairs) < 0.002
+    swept = voxelize(box.vertices, box.faces, h).track_cut()
+    carve(swept, rb, traj)
+    assert depth(swept) == pytest.approx(0.003, abs=1.5 * h)
+    explicit = voxelize(box.vertices, box.faces, h)
+    carve(explicit, rb, traj, step=h)
+    np.testing.assert_array_equal(explicit.occ, swept.occ)
