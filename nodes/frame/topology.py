@@ -15,8 +15,10 @@ Here IPOPT runs on the straight-bar areas of ALL units at once, on the whole str
 positions (``FrameProblem.fix_nodes``; the fabrication rows are then constants and are left
 out), with the thesis's objective (strength to weight,
 ``w_sparse`` · the approximate L0 term with γ), the whole's combined stress rows (von Mises
-with bending, member buckling, KS row; global buckling where it could matter) at the
-required factor, in vanishing form (a bar's rows (a/a_max)·g ≤ 0). A bar's upper bound is its
+with bending, member buckling; global buckling where it could matter) at the required
+factor, in vanishing form: every straight bar has its own rows (a/a_max)·g ≤ 0, the KS row
+aggregates the continuous bars (:class:`_AreaProblem`: with the straight bars in the KS row
+passes 1 and 2 ended at their iteration cap, infeasible). A bar's upper bound is its
 own area (units may have different diameters after ``frame.size_rebar``). Then, as in
 ``frame.optimize``'s finalize: the bars below ``area_threshold`` of their own area are removed
 (never cutting a part loose, :func:`optimize.keep_connected`) and the fewest of them are put
@@ -28,8 +30,16 @@ less than in the relaxation). The kept bars keep their sections.
 That is one *pass*. The relaxed design of a pass is judged with every other bar thin; once
 bars are gone the remaining ones are ranked differently, so the next pass runs IPOPT again on
 the kept bars (from their full sections), until a pass removes nothing or ``passes`` are done.
-Every pass's decision is checked on the real (full-section) whole, so a pass whose IPOPT run
-ends at its iteration cap or infeasible can still only remove bars the whole does not need.
+Every pass's decision is checked on the real (full-section) whole, so even a pass whose IPOPT
+run ended at its iteration cap could only remove bars the whole does not need.
+
+Reproducible: the same units give the same bits (one process or several; OpenBLAS on one
+thread for the whole step, the global buckling row's ARPACK solve from a fixed start).
+Measured on the stool (issue #13): before, passes 1-2 stopped at their cap, and their designs
+changed with any change in the last digits: the constant fabrication rows in the KKT system
+(left out since) gave 7 + 2 bars in passes 1-2 instead of 10 + 3; with stress_screen 0.5 a
+start perturbed by 1e-12 removed 4 bars in pass 2 instead of 0, and four runs in one process
+gave four designs (pass 2 had the global buckling row, whose ARPACK start was random).
 
 ``required`` is the safety factor when the whole holds it before, else the whole's own
 factor (the step never weakens a frame that is already short), as in :mod:`prune`.
@@ -44,6 +54,7 @@ import numpy as np
 
 from fabflow.nodes.errors import KernelError
 
+from .analysis import assemble
 from .collapse import collapse_load
 from .fabrication import FabConstraints
 from .optimize import (
@@ -64,10 +75,12 @@ __all__ = ["WholeTopology", "whole_topology"]
 class WholeTopology(BarRemoval):
     """frame.topology's result (attrs['topology_removed_bars'] of each unit: the removed bars'
     end nodes; candidates: the whole's straight bars); passes: per pass IPOPT's status,
-    iterations, time, the bars removed and the factor; time_s: the whole step."""
+    iterations, time, the bars removed and the factor; time_s: the whole step; relaxed: per
+    pass IPOPT's areas (m²) of that pass's straight bars, in the whole's bar order."""
 
     passes: list[dict]
     time_s: float
+    relaxed: list[np.ndarray] = dataclasses.field(default_factory=list)
 
 
 def _whole(units: list[Frame], force, load_at, load_axis, support, support_axis):
@@ -110,6 +123,90 @@ def _connect(W: Frame, ids: np.ndarray, keep: np.ndarray, a: np.ndarray, units: 
     return keep
 
 
+class _AreaProblem(FrameProblem):
+    """The area problem of a pass: every straight bar has its own three combined rows in
+    vanishing form, (a/a_max)·g ≤ 0, and the KS row aggregates the other bars only (the
+    continuous bars below ``stress_screen``; those above it have their own rows as before).
+
+    Why (issue #13, measured on the stool): with the straight bars in the KS row, a bar enters
+    it as g + log(t)/ρ (:meth:`FrameProblem._ks_vanish`), which sheds only 0.14 at t = 10⁻³.
+    A thin straight bar that its neighbours squeeze (its strain is theirs, its Euler stress
+    that of the reference section) has g in the thousands (stool, pass 2: σ_N = −3.4 σ_y,
+    N/N_cr = 2.95, amplification 4,400): the KS row was then violated by 1-7,000 at iterates
+    with t ≈ 10⁻³ and IPOPT ended passes 1 and 2 at the 80-iteration cap with the row still
+    violated by 1.7 (primal infeasibility), 300 iterations did not help. Its own row t·g
+    vanishes linearly in t, so the bar can leave; passes 1 and 2 then stop at IPOPT's
+    optimum. A straight bar's rows are exactly the KS row's arguments (no bound is dropped:
+    the per-bar rows are the stricter form)."""
+
+    def _init_combined_rows(self, sol0):
+        cl, cu = super()._init_combined_rows(sol0)
+        if self.prm.keep_collapse or self._ks_slack:  # pragma: no cover - not used here
+            raise KernelError("frame.topology: the area problem runs without keep_collapse")
+        self.crit = np.union1d(self.crit, self.s_idx).astype(np.int64)
+        self.m_stress = 3 * len(self.crit) + 1 + int(self.gb_row)
+        return (np.r_[cl[:self.m_fab], np.full(self.m_stress, -2e19)],
+                np.r_[cu[:self.m_fab], np.zeros(self.m_stress)])
+
+    def _ks_vanish(self, G, t):
+        A = super()._ks_vanish(G, t).copy()
+        # the bars with their own rows leave the KS row (weight e^(ρ(−10³ − max)) = 0)
+        A[self.crit] = -1e3
+        return A
+
+    def _global_state(self, st):
+        """:meth:`FrameProblem._global_state` with a fixed ARPACK start vector: eigsh's
+        default start is random (SciPy 1.17: a generator seeded from the OS for every call),
+        so the global buckling row differed in its last digits from run to run and, through
+        IPOPT's iterates, the bars a pass removed (stool, pass 2: two runs in one process
+        differed from the first iterate on)."""
+        if st.get("gb") is None:
+            from .buckling import axial_forces, geometric_matrices, interface_stiffness
+
+            P, bars = st["P"], self.frame.bars
+            N = axial_forces(self.frame, st["sol"], P)
+            Gm = geometric_matrices(P[bars[:, 0]], P[bars[:, 1]], st["ae"])
+            Kg = assemble(N[:, None, None] * Gm, bars, self.k)
+            if not hasattr(self, "_S_iface"):
+                self._S_iface = interface_stiffness(self.frame)
+            S = self._S_iface
+            K, lu = (st["sol"].K, st["sol"].lu) if S is None else (st["sol"].K + S, None)
+            mu, ph, _ = _buckling_eigen(K, Kg, st["sol"].free, lu)
+            st["gb"] = (mu, ph)
+        return st["gb"]
+
+
+def _buckling_eigen(K, Kg, free, lu):
+    """:func:`buckling.buckling_eigen`, the ARPACK path started from a fixed vector (the same
+    eigenproblem, tolerance and normalization; the dense and no-compression paths are its)."""
+    import scipy.sparse.linalg as spla
+
+    from .buckling import DENSE_BELOW, buckling_eigen
+
+    nf = int(free.sum())
+    Kff = K[free][:, free]
+    A = -(Kg[free][:, free])
+    a_max = float(abs(A).max()) if A.nnz else 0.0
+    if nf < DENSE_BELOW or a_max <= 1e-14 * float(abs(Kff).max()):
+        return buckling_eigen(K, Kg, free, lu)
+    if lu is None:
+        lu = spla.splu(Kff.tocsc())
+    Minv = spla.LinearOperator((nf, nf), matvec=lambda x: lu.solve(np.asarray(x, float)),
+                               dtype=float)
+    v0 = np.random.default_rng(0).uniform(-1.0, 1.0, nf)
+    try:
+        w, V = spla.eigsh(A.tocsr(), k=min(4, nf - 1), M=Kff.tocsr(), Minv=Minv, which="LA",
+                          tol=1e-12, maxiter=20 * nf, v0=v0)
+    except spla.ArpackError as e:  # ArpackNoConvergence is one
+        raise KernelError(f"frame.topology: the global buckling eigenproblem failed ({e})") \
+            from None
+    i = int(np.argmax(w))
+    ph = V[:, i] / np.sqrt(V[:, i] @ (Kff @ V[:, i]))
+    full = np.zeros(len(free))
+    full[free] = ph
+    return float(w[i]), full, "arpack"
+
+
 def _drop_fabrication_rows(prob: FrameProblem) -> None:
     """The nodes are fixed, so the fabrication rows are constants, which fix_nodes bounds at
     no less than their start values: they cannot bind. Leave them out of the NLP. On the
@@ -127,12 +224,13 @@ def _drop_fabrication_rows(prob: FrameProblem) -> None:
     prob._init_jacobian_structure()
 
 
-def _area_pass(W: Frame, prm: OptParams, cancel, connect) -> tuple[np.ndarray, dict]:
+def _area_pass(W: Frame, prm: OptParams, cancel,
+               connect) -> tuple[np.ndarray, dict, np.ndarray]:
     """One pass on W: IPOPT on the straight-bar areas (nodes fixed), threshold, ``connect``
-    (keep, a) -> keep (no part cut loose), restore. Returns the kept bars (b,) and the pass's
-    figures."""
+    (keep, a) -> keep (no part cut loose), restore. Returns the kept bars (b,), the pass's
+    figures and IPOPT's areas of W's straight bars."""
     t0 = time.perf_counter()
-    prob = FrameProblem(W, prm)
+    prob = _AreaProblem(W, prm)
     prob.fix_nodes()
     _drop_fabrication_rows(prob)
     nn = 3 * prob.k
@@ -162,7 +260,7 @@ def _area_pass(W: Frame, prm: OptParams, cancel, connect) -> tuple[np.ndarray, d
            "straight_before": int(prob.ns), "below_threshold": int(
                np.sum(z[nn:] < prm.area_threshold * own)),
            "removed": int((~keep).sum()), "load_factor": float(prob.lf)}
-    return keep, fig
+    return keep, fig, a[s]
 
 
 def whole_topology(units: list[Frame], *, force=(0.0, 0.0, -1500.0), load_at: str = "highest",
@@ -179,6 +277,15 @@ def whole_topology(units: list[Frame], *, force=(0.0, 0.0, -1500.0), load_at: st
         raise KernelError("frame.topology: no unit frames given")
     if passes < 1:
         raise KernelError(f"frame.topology: passes must be at least 1, got {passes}")
+    # every analysis of the step (the collapse factors too, not only IPOPT's passes) with
+    # OpenBLAS on one thread: a threaded reduction sums in another order
+    with blas_threads(1):
+        return _whole_topology(units, force, load_at, load_axis, support, support_axis,
+                               safety_factor, params, passes, cancel, progress)
+
+
+def _whole_topology(units, force, load_at, load_axis, support, support_axis, safety_factor,
+                    params, passes, cancel, progress) -> WholeTopology:
     t0 = time.perf_counter()
     asm, W0 = _whole(units, force, load_at, load_axis, support, support_axis)
     lam0, mode0 = _factor(W0)
@@ -190,25 +297,26 @@ def whole_topology(units: list[Frame], *, force=(0.0, 0.0, -1500.0), load_at: st
                               interface_tol=0.0, stress=True, outer_iterations=1)
     alive = np.ones(W0.n_bars, bool)
     figs: list[dict] = []
-    with blas_threads(1):
-        for i in range(int(passes)):
-            if cancel is not None and cancel():
-                break
-            ids = np.flatnonzero(alive)
-            W = _sub(W0, alive)
-            if not W.straight.any():
-                break
-            keep, fig = _area_pass(W, prm, cancel,
-                                   lambda kp, a, W=W, ids=ids: _connect(W, ids, kp, a, units,
-                                                                        asm, alive))
-            alive[ids[~keep]] = False
-            fig["pass"] = i
-            fig["factor"], fig["mode"] = _factor(_sub(W0, alive))
-            figs.append(fig)
-            if progress:
-                progress((i + 1) / passes)
-            if fig["removed"] == 0:
-                break
+    relaxed: list[np.ndarray] = []
+    for i in range(int(passes)):
+        if cancel is not None and cancel():
+            break
+        ids = np.flatnonzero(alive)
+        W = _sub(W0, alive)
+        if not W.straight.any():
+            break
+        keep, fig, relaxed_i = _area_pass(W, prm, cancel,
+                                          lambda kp, a, W=W, ids=ids: _connect(
+                                              W, ids, kp, a, units, asm, alive))
+        relaxed.append(relaxed_i)
+        alive[ids[~keep]] = False
+        fig["pass"] = i
+        fig["factor"], fig["mode"] = _factor(_sub(W0, alive))
+        figs.append(fig)
+        if progress:
+            progress((i + 1) / passes)
+        if fig["removed"] == 0:
+            break
     out = []
     for u, bm in zip(units, asm.bar_map, strict=True):
         out.append(drop_bars(u, np.flatnonzero(~alive[bm]), key="topology_removed_bars"))
@@ -218,4 +326,4 @@ def whole_topology(units: list[Frame], *, force=(0.0, 0.0, -1500.0), load_at: st
     return WholeTopology(out, removed, int(W0.straight.sum()), required, lam0, mode0, lam, mode,
                          float(sum(u.weight() for u in units)),
                          float(sum(u.weight() for u in out)), figs,
-                         time.perf_counter() - t0)
+                         time.perf_counter() - t0, relaxed)

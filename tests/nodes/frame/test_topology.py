@@ -1,17 +1,32 @@
 """frame.topology: the straight bars a decomposed structure does not need, removed by IPOPT on
 all units' straight-bar areas at once on the reassembled whole."""
 
-import numpy as np
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
 
+import numpy as np
+import pytest
+
+from fabflow.nodes.frame.analysis import assemble, solve_frame
+from fabflow.nodes.frame.buckling import (
+    DENSE_BELOW,
+    axial_forces,
+    buckling_eigen,
+    geometric_matrices,
+)
 from fabflow.nodes.frame.collapse import collapse_load
 from fabflow.nodes.frame.nodes import topology as topology_node
 from fabflow.nodes.frame.optimize import OptParams, optimize_frame
 from fabflow.nodes.frame.sizing import with_diameter
-from fabflow.nodes.frame.topology import whole_topology
+from fabflow.nodes.frame.topology import _buckling_eigen, whole_topology
 from fabflow.nodes.frame.types import grid_frame
 from fabflow.nodes.frame.unit_loads import unit_loads
 from tests.nodes.frame.test_unit_loads import _split
 
+REPO = Path(__file__).resolve().parents[3]
 NX, NY = 5, 4
 FORCE = [0.0, 0.0, -40.0]
 # the load on the column at the largest x (a cantilever plate clamped along y = 0)
@@ -66,3 +81,62 @@ def test_topology_node_reports_and_passes_through_when_disabled():
     assert fig["weight_saved_kg"] > 0
     assert [u.n_bars for u in out.units] == [u.n_bars - k for u, k in
                                              zip(units, fig["removed_per_unit"], strict=True)]
+
+
+def _fingerprint() -> str:
+    """sha1 of everything frame.topology decides on the small fixture (3 passes): IPOPT's
+    relaxed areas of every pass, the kept bars and areas of every unit, each pass's figures
+    (its time left out)."""
+    _, units = _units()
+    r = whole_topology(units, force=FORCE, params=OptParams(w_sparse=3.0, max_iter=80),
+                       passes=3, **LOAD)
+    h = hashlib.sha1()
+    for a in r.relaxed:
+        h.update(np.ascontiguousarray(a).tobytes())
+    for u in r.units:
+        h.update(np.ascontiguousarray(u.bars).tobytes())
+        h.update(np.ascontiguousarray(u.area).tobytes())
+    for p in r.passes:
+        h.update(repr(sorted((k, v) for k, v in p.items() if k != "time_s")).encode())
+    h.update(repr((r.removed, r.factor_after, r.weight_after_kg)).encode())
+    return h.hexdigest()
+
+
+def test_whole_topology_is_bit_identical_run_to_run_and_across_processes():
+    # issue #13: the same code gave different stool designs run to run; the same inputs must
+    # give the same bits, in one process (whatever ran before: an ARPACK solve with its
+    # random start in between) and in another one with threaded OpenBLAS
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    first = _fingerprint()
+    A = sp.random(300, 300, density=0.02, random_state=1)
+    spla.eigsh((A + A.T).tocsr(), k=3, which="LA")
+    assert _fingerprint() == first
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2",
+           "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-c", "from tests.nodes.frame.test_topology import "
+                          "_fingerprint; print(_fingerprint())"], cwd=REPO, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-1] == first
+
+
+def test_area_problem_global_buckling_eigen_is_deterministic():
+    # the global buckling row's eigenproblem on the ARPACK path (at least DENSE_BELOW free
+    # DOFs) from a fixed start: the same bits every call, the eigenpair buckling_eigen finds
+    f = grid_frame(8, 6, spacing=0.05, load=2000.0, z_wave=0.02)
+    sol = solve_frame(f)
+    assert int(sol.free.sum()) >= DENSE_BELOW
+    N = axial_forces(f, sol)
+    Gm = geometric_matrices(f.nodes[f.bars[:, 0]], f.nodes[f.bars[:, 1]], sol.area)
+    Kg = assemble(N[:, None, None] * Gm, f.bars, f.n_nodes)
+    mu1, ph1, m1 = _buckling_eigen(sol.K, Kg, sol.free, sol.lu)
+    mu2, ph2, _ = _buckling_eigen(sol.K, Kg, sol.free, sol.lu)
+    assert m1 == "arpack" and mu1 > 0
+    assert mu1 == mu2 and np.array_equal(ph1, ph2)
+    mu, ph, method = buckling_eigen(sol.K, Kg, sol.free, sol.lu)
+    assert method == "arpack"
+    assert mu1 == pytest.approx(mu, rel=1e-9)
+    # both K-normalized: the same mode up to its sign
+    assert abs(ph1 @ (sol.K @ ph)) == pytest.approx(1.0, abs=1e-6)
