@@ -33,7 +33,7 @@ pick frameform_stool/history_0.png frameform_stool_history.png
 pick frameform_stool/whole_optimized.png frameform_stool_whole.png
 run frameform_wall_topology
 pick frameform_wall_topology/optimized_0.png frameform_wall_topology.png
-# the relief with its defaults: all six patches planned (about 2.5 min on 2 cores)
+# the relief with its defaults: all six patches planned (about 2-4 min on 2 shared cores)
 run sculpt_relief
 pick sculpt_relief/crossing_preview.png sculpt_relief_crossing.png
 pick sculpt_relief/parallel_preview.png sculpt_relief_parallel.png
@@ -42,15 +42,15 @@ pick sculpt_relief/trajectory.png sculpt_relief_trajectory.png
 pick sculpt_relief/deviation.png sculpt_relief_deviation.png
 pick sculpt_relief/tool.png sculpt_tool.png
 # the thesis's models: strokes -> patches -> toolpaths -> tool frames; the eye and the face in
-# its 6- and 7-patch styles also planned (every patch, the graphs' defaults: 0.5-2 min each) and
-# carved: the clay beside its signed deviation (sculpt.simulate); the others plan for longer
-# (bench/bench_sculpt_models.py measures them)
-for m in sculpt_eye sculpt_face sculpt_face_7; do
+# its three styles also planned (every patch, the graphs' defaults: 1.5-4 min each on 2 shared
+# cores) and carved: the clay beside its signed deviation (sculpt.simulate); the torso and the
+# Moebius ring plan for longer (bench/bench_sculpt_models.py measures them)
+for m in sculpt_eye sculpt_face sculpt_face_7 sculpt_face_9; do
   run "$m"
   pick "$m/preview.png" "${m}_preview.png"
   pick "$m/deviation.png" "${m}_carved.png"
 done
-for m in sculpt_torso sculpt_face_9 sculpt_mobius; do
+for m in sculpt_torso sculpt_mobius; do
   run "$m" --output preview
   pick "$m/preview.png" "${m}_preview.png"
 done
