@@ -163,6 +163,28 @@ def front_png(out: dict, path: Path, title: str) -> Path:
     return path
 
 
+def seen_contrast(out: dict) -> dict:
+    """How the letter shows in the optimized straight bars alone (what panel 3 of
+    :func:`front_png` shades): their length per area ρ (the measure's Gaussian) at the wall's
+    vertices, with no reference to the initial frame, inside the letter (texture > 0.5) against
+    outside (< 0.05), and the Pearson correlation of the texture with log ρ; the same for the
+    initial frame (a letter the initial layout already hints at). Vertices where the initial
+    density is below 0.25 x its median are left out, as in frame.letter_density."""
+    from fabflow.nodes.frame.density import density_ratio
+
+    fld = out["letter_field"]
+    V, s = np.asarray(fld.mesh.vertices, float), np.asarray(fld.values, float)
+    sigma = float(out["density"][0].figures.get("sigma", 0.05))
+    ratio, r0, r1 = density_ratio(V, out["initial"][0], out["optimized"][0], sigma)
+    ok = np.isfinite(ratio)
+    ins, outs = ok & (s > 0.5), ok & (s < 0.05)
+    res = {}
+    for key, r in (("initial", r0), ("optimized", r1)):
+        res[key] = (float(np.mean(r[ins]) / np.mean(r[outs])),
+                    float(np.corrcoef(s[ok], np.log(np.maximum(r[ok], 1e-12)))[0, 1]))
+    return res
+
+
 CRITERIA = (("factor_yield", "first yield"), ("factor_member_buckling", "member buckling"),
             ("factor_global_buckling", "global buckling"), ("factor_axial", "axial (thesis)"))
 THESIS = {"S": "thesis: 15 x 19, 67-119 min", "I": "thesis: 15 x 21, 67-119 min"}
@@ -246,6 +268,10 @@ def main() -> None:
               f"{m['ratio_inside']:.3f}, outside {m['ratio_outside']:.3f}: contrast "
               f"{m['contrast']:.2f} (target >= 1.3), Pearson(texture, log ratio) "
               f"{m['pearson_log_ratio']:.2f} (target >= 0.5)")
+        sc = seen_contrast(out)
+        print(f"  in the straight bars alone (no initial frame): density inside / outside "
+              f"{sc['optimized'][0]:.2f}, Pearson(texture, log density) {sc['optimized'][1]:.2f}"
+              f" (initial frame {sc['initial'][0]:.2f} / {sc['initial'][1]:.2f})")
         print(collapse_rows(fr0, fr1))
         if a.pictures:
             p = front_png(out, Path(a.pictures) / f"frameform_wall_letter_{L}.png",
