@@ -57,30 +57,58 @@ def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.divide(vn, ln, out=np.zeros_like(vn), where=ln > 0)
 
 
-def carved_figures(V, F, d_mm, tol_mm: float, max_tilt: float = 60.0) -> dict:
-    """Area-weighted figures of the signed deviation (mm, one value per vertex of the carved
-    surface V, F), the face's value being its vertices' mean: over the ``top`` (faces whose
-    normal leans at most ``max_tilt`` degrees from +z, what sculpt.decompose carves), RMS,
-    the share within +-tol_mm, the extremes; over the ``walls`` (steeper, but not facing down
-    like the base: never carved), the median; the shares of top and walls in their area."""
-    V = np.asarray(V, float)
-    F = np.asarray(F, np.int64)
-    d = np.asarray(d_mm, float)
+def _classes(V, F, d, tol_mm: float, steep: float = 60.0):
+    """Per face: area, value (its vertices' mean), and the masks ``base`` (facing down at the
+    model's lowest level: it stands on the turntable), ``blank`` (faces leaning more than
+    ``steep`` degrees from +z with more than ``tol_mm`` of clay left, when those faces' area-
+    median is clay left beyond tol_mm too: the sides of a blank the loop did not cut, their
+    rounded foot and rim included; a model whose steep sides were cut has none) and
+    ``surface`` (the rest)."""
     fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     area = 0.5 * np.linalg.norm(fn, axis=1)
     nz = np.divide(fn[:, 2], 2 * area, out=np.zeros(len(F)), where=area > 0)
     fd = d[F].mean(axis=1)
     ok = np.isfinite(fd) & (area > 0)
-    top = ok & (nz >= np.cos(np.radians(max_tilt)))
-    walls = ok & ~top & (nz > -np.cos(np.radians(max_tilt)))   # the base, facing down: neither
-    seen = area[top].sum() + area[walls].sum()
-    out = {"top_area_share": float(area[top].sum() / max(seen, 1e-300)),
-           "walls_area_share": float(area[walls].sum() / max(seen, 1e-300))}
-    if top.any():
-        w = area[top] / area[top].sum()
-        out.update({"top_rms": float(np.sqrt(np.sum(w * fd[top] ** 2))),
-                    "top_within": float(np.sum(w[np.abs(fd[top]) <= tol_mm])),
-                    "top_min": float(fd[top].min()), "top_max": float(fd[top].max())})
+    zf = V[F, 2].max(axis=1)
+    base = ok & (nz < -0.9) & (zf <= V[:, 2].min() + 2e-3)
+    steep_f = ok & ~base & (nz < np.cos(np.radians(steep)))
+    median = np.nan
+    blank = np.zeros(len(F), bool)
+    if steep_f.any():
+        o = np.argsort(fd[steep_f])
+        c = np.cumsum(area[steep_f][o])
+        median = float(fd[steep_f][o][np.searchsorted(c, 0.5 * c[-1])])
+        if median > tol_mm:
+            blank = steep_f & (fd > tol_mm)
+    return area, fd, base, blank, ok & ~base & ~blank, median
+
+
+def carved_figures(V, F, d_mm, tol_mm: float, steep: float = 60.0) -> dict:
+    """Area-weighted figures of the signed deviation (mm, one value per vertex of the carved
+    surface V, F; a face's value is its vertices' mean). The faces split into the base
+    (facing down at the lowest level), the ``blank`` (steep sides, leaning more than ``steep``
+    degrees from +z, with more than tol_mm of clay left, when the steep sides' median is clay
+    left beyond tol_mm: the blank's sides the loop did not cut) and the ``surface`` (the rest:
+    what was cut, or should have been). Over the surface: RMS, share within +-tol_mm, extremes;
+    the blank's median; the shares of surface and blank in their sum; ``pieces``: how many
+    separate pieces the mesh makes (1: nothing loose)."""
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    d = np.asarray(d_mm, float)
+    area, fd, base, blank, surf, _ = _classes(V, F, d, tol_mm, steep)
+    seen = area[surf].sum() + area[blank].sum()
+    out = {"surface_area_share": float(area[surf].sum() / max(seen, 1e-300)),
+           "blank_area_share": float(area[blank].sum() / max(seen, 1e-300))}
+    if surf.any():
+        w = area[surf] / area[surf].sum()
+        out.update({"surface_rms": float(np.sqrt(np.sum(w * fd[surf] ** 2))),
+                    "surface_within": float(np.sum(w[np.abs(fd[surf]) <= tol_mm])),
+                    "surface_min": float(fd[surf].min()),
+                    "surface_max": float(fd[surf].max())})
+    if blank.any():
+        o = np.argsort(fd[blank])
+        c = np.cumsum(area[blank][o])
+        out["blank_median"] = float(fd[blank][o][np.searchsorted(c, 0.5 * c[-1])])
     if len(F):
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
@@ -89,22 +117,18 @@ def carved_figures(V, F, d_mm, tol_mm: float, max_tilt: float = 60.0) -> dict:
         g = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(V), len(V)))
         _, lab = connected_components(g, directed=False)
         out["pieces"] = len(np.unique(lab[F[:, 0]]))
-    if walls.any():
-        o = np.argsort(fd[walls])
-        c = np.cumsum(area[walls][o])
-        out["walls_median"] = float(fd[walls][o][np.searchsorted(c, 0.5 * c[-1])])
     return out
 
 
 def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
-                    cmap: str = "RdBu_r", max_tilt: float = 60.0, colorbar=None):
+                    cmap: str = "RdBu_r", steep: float = 60.0, colorbar=None):
     """Two views of the carved surface (V, F; metres) side by side, from the same camera:
     the clay as it is (terracotta, raking light from the upper left, smooth vertex normals:
     the shape reads as in a photograph) and the same clay coloured by the signed deviation
     ``d_mm`` (one value per vertex, mm) over the symmetric range +-limit_mm with its legend,
-    shaded by the same light at half strength. Walls steeper than ``max_tilt`` from +z (never
-    carved) are grey in the deviation view, their median deviation in the title; the title
-    states the top's RMS, share within +-tol_mm and extremes (:func:`carved_figures`).
+    shaded by the same light at half strength. Steep sides still wearing the blank's layer
+    are grey in the deviation view, its thickness in the title; the title states the rest's
+    RMS, share within +-tol_mm and extremes (:func:`carved_figures`).
     ``colorbar``: ticks / ticklabels / extend / ends / label as for
     :func:`fabflow.nodes.viz.render.mesh_png`. Returns the PNG's path."""
     from pathlib import Path
@@ -120,14 +144,16 @@ def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
     d = np.asarray(d_mm, float)
-    figs = carved_figures(V, F, d, tol_mm, max_tilt)
+    figs = carved_figures(V, F, d, tol_mm, steep)
     lo, hi = V.min(0), V.max(0)
     ext = hi - lo
     flat = ext[2] < 0.5 * max(ext[0], ext[1])
     elev, azim = (58.0, -78.0) if flat else (22.0, -60.0)
     e, a = np.radians(elev), np.radians(azim)
     eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-    le, la = np.radians(45.0), np.radians(azim + 210.0)   # from the picture's upper left
+    # the key light from the picture's upper left: behind a flat model seen from above,
+    # in front of a standing one
+    le, la = np.radians(45.0), np.radians(azim + (210.0 if flat else -50.0))
     light = np.array([np.cos(le) * np.cos(la), np.cos(le) * np.sin(la), np.sin(le)])
 
     vn = _vertex_normals(V, F)
@@ -141,8 +167,7 @@ def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
                   0.0, 1.0)
     half = (light + eye) / np.linalg.norm(light + eye)
     spec = 0.10 * np.clip(n @ half, 0.0, 1.0) ** 24
-    nzf = fn_flat[front, 2] / np.maximum(np.linalg.norm(fn_flat[front], axis=1), 1e-300)
-    wall = nzf < np.cos(np.radians(max_tilt))
+    wall = _classes(V, F, d, tol_mm, steep)[3][front]
     tri = V[Ff]
 
     clay = np.clip(_CLAY[None] * (0.2 + 0.8 * lam[:, None]) + spec[:, None], 0, 1)
@@ -192,15 +217,15 @@ def carved_clay_png(path, V, F, d_mm, tol_mm: float, limit_mm: float,
         return f"{x:+.1f}".replace("-", "\u2212")
 
     line1 = "carved clay vs target"
-    if "top_rms" in figs:
-        line1 += (f": top (faces within {max_tilt:g}\u00b0 of up) RMS {figs['top_rms']:.2f} mm, "
-                  f"{100 * figs['top_within']:.0f} % within \u00b1{tol_mm:g} mm, "
-                  f"{mm(figs['top_min'])} .. {mm(figs['top_max'])} mm")
+    if "surface_rms" in figs:
+        line1 += (f" (all but the base and the grey sides): RMS {figs['surface_rms']:.2f} mm, "
+                  f"{100 * figs['surface_within']:.0f} % within \u00b1{tol_mm:g} mm, "
+                  f"{mm(figs['surface_min'])} .. {mm(figs['surface_max'])} mm")
     line2 = ""
-    if "walls_median" in figs:
-        line2 = (f"grey: walls steeper than {max_tilt:g}\u00b0, not carved: "
-                 f"{100 * figs['walls_area_share']:.0f} % of top and walls, "
-                 f"{mm(figs['walls_median'])} mm of blank left on them (median)")
+    if "blank_median" in figs:
+        line2 = (f"grey: the uncut blank, sides steeper than {steep:g}\u00b0 with over "
+                 f"{tol_mm:g} mm of clay left ({mm(figs['blank_median'])} mm median, "
+                 f"{100 * figs['blank_area_share']:.0f} % of the surface)")
     fig.text(0.02, 0.965, plain_label(line1), fontsize=12, parse_math=False)
     if line2:
         fig.text(0.02, 0.93, plain_label(line2), fontsize=10, color="0.3", parse_math=False)

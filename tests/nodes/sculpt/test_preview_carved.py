@@ -17,27 +17,41 @@ def _slab():
     return np.asarray(V), np.asarray(F), d
 
 
-def test_carved_figures_split_top_walls_and_base():
-    """Top: area-weighted RMS of a uniform ramp over [-2, 2] mm is 2 / sqrt(3), half of it
-    within +-1 mm; the walls' median is their +3 mm (the top row of wall faces, which shares
-    the top's edge, is a tenth of them); the base, facing down, counts in neither: the top is
-    0.01 m^2 of 0.018 m^2 of top and walls."""
+def test_carved_figures_split_surface_blank_and_base():
+    """The walls (all +3 mm: more than the 1 mm tolerance of clay left) are the blank; the
+    base, facing down at the bottom, counts in neither; the surface is the top plus those of
+    the top row of wall faces (sharing the top's edge, valued between the edge's and 3) within
+    1 mm. Over the top alone the area-weighted RMS of a uniform ramp over [-2, 2] mm would be
+    2 / sqrt(3) and half of it within +-1 mm: the row moves both by a few per cent."""
     V, F, d = _slab()
     f = carved_figures(V, F, d, 1.0)
-    assert f["top_rms"] == pytest.approx(2 / np.sqrt(3), rel=0.01)
-    assert f["top_within"] == pytest.approx(0.5, abs=0.03)
-    assert f["top_min"] == pytest.approx(-2.0, abs=0.05)
-    assert f["top_max"] == pytest.approx(2.0, abs=0.05)
-    assert f["walls_median"] == pytest.approx(3.0)
-    assert f["top_area_share"] == pytest.approx(0.01 / 0.018, rel=1e-6)
-    assert f["walls_area_share"] == pytest.approx(0.008 / 0.018, rel=1e-6)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    area = 0.5 * np.linalg.norm(fn, axis=1)
+    fd = d[F].mean(axis=1)
+    top = fn[:, 2] > 0.5 * np.linalg.norm(fn, axis=1)
+    side = np.abs(fn[:, 2]) < 1e-12
+    row = side & (fd <= 1.0)                     # by construction: at the top's edge
+    surf = top | row
+    w = area[surf] / area[surf].sum()
+    assert f["surface_rms"] == pytest.approx(np.sqrt(np.sum(w * fd[surf] ** 2)), rel=1e-9)
+    assert f["surface_rms"] == pytest.approx(2 / np.sqrt(3), rel=0.1)
+    assert f["surface_within"] == pytest.approx(np.sum(w[np.abs(fd[surf]) <= 1.0]), rel=1e-9)
+    assert f["surface_within"] == pytest.approx(0.5, abs=0.05)
+    assert f["surface_min"] == pytest.approx(-2.0, abs=0.05)
+    assert f["surface_max"] <= 2.0 + 1e-9
+    assert f["blank_median"] == pytest.approx(3.0)
+    blank_area = area[side & ~row].sum()
+    assert f["blank_area_share"] == pytest.approx(blank_area / (blank_area + area[surf].sum()))
+    assert 0.3 < f["blank_area_share"] < 0.45    # walls 0.008 m^2 beside a 0.01 m^2 top
     assert f["pieces"] == 1
     s = trimesh.creation.icosphere(2, radius=0.002)   # a loose crumb beside the slab
     V2 = np.vstack([V, s.vertices + [0.08, 0, 0.01]])
     F2 = np.vstack([F, s.faces + len(V)])
     assert carved_figures(V2, F2, np.r_[d, np.zeros(len(s.vertices))], 1.0)["pieces"] == 2
-    # a steeper limit: walls still walls; every face within 89 deg of up but the base
-    assert carved_figures(V, F, d, 1.0, max_tilt=89.0)["walls_median"] == 3.0
+    # sides that were cut (their deviation varies about 0): no blank, all surface
+    d2 = np.where(V[:, 2] > 0.02 - 1e-9, 40.0 * V[:, 0], 0.5 * np.sin(200 * V[:, 2]))
+    f2 = carved_figures(V, F, d2, 1.0)
+    assert "blank_median" not in f2 and f2["surface_area_share"] == 1.0
 
 
 def test_carved_clay_png_two_views(tmp_path):
