@@ -602,7 +602,7 @@ class SimulateOutput:
     report: Report
 
 
-@node("sculpt.simulate", version=4)
+@node("sculpt.simulate", version=5)
 def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh = None,
              program: URScriptPrograms = None, *,
              voxel: Annotated[float, Range(1e-4, 0.02)] = 0.001,
@@ -619,7 +619,11 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
     removed and their volume reported (falls_off_volume). The carved surface is the marching
     cubes surface of the voxel occupancy smoothed by a Gaussian of `smooth` voxels; where the
     stock is untouched the occupancy is a sub-voxel ramp of the distance to the stock mesh, so
-    the surface is the blank's own there (no voxel terraces).
+    the surface is the blank's own there (no voxel terraces). Where the loop cut, the stock
+    records per voxel the signed distance to the loop polygon at its crossings, so the carved
+    surface follows the swept loop below the voxel size. Between two samples the loop is swept
+    along the arm's joint-linear motion (what movej does), in steps of at most one voxel of
+    loop travel, not along the straight line between the samples' poses.
 
     program: sculpt.urscript's result for this trajectory: only the samples it exported are
         carved (what the robot really does; refused patches leave their clay)
@@ -648,7 +652,7 @@ def simulate(robot: RobotCell, trajectory: Trajectory, stock: Mesh, target: Mesh
         base = stock_field(vs, stock.vertices, stock.faces)
         full = vs.copy()
         v0 = vs.volume
-        carve(vs, cell_model(robot), trajectory)
+        carve(vs, cell_model(robot), trajectory, step=voxel)  # vs records its cut
         falls = remove_islands(vs)
         V, F = surface_mesh(vs, smooth, base)
         carved = Mesh(V, F, name="carved")
