@@ -54,7 +54,7 @@ import numpy as np
 
 from fabflow.nodes.errors import KernelError
 
-from .analysis import assemble
+from .analysis import assemble, bar_dofs
 from .collapse import collapse_load
 from .fabrication import FabConstraints
 from .optimize import (
@@ -153,6 +153,60 @@ class _AreaProblem(FrameProblem):
         # the bars with their own rows leave the KS row (weight e^(ρ(−10³ − max)) = 0)
         A[self.crit] = -1e3
         return A
+
+    # -- the Jacobian on the area columns only, by forward sensitivities ---------------------
+    # The nodes are fixed (fix_nodes) and the fabrication rows left out, so only the ns area
+    # columns are nonzero, and with a row per straight bar (m ≈ 3 ns) ns forward solves
+    # K du/dz_s = −(dK/dz_s) u are a third of the m adjoint solves of
+    # FrameProblem._combined_jacobian, which also fills the 3k node columns.
+    def _check_area_only(self) -> None:
+        if not (self.fixed_nodes and self.m_fab == 0 and self.m_iface == 0
+                and self.m_surf == 0 and self._vanish_on()):  # pragma: no cover - guard
+            raise KernelError("frame.topology: the area problem needs fixed nodes, no "
+                              "fabrication, interface or surface rows and vanishing rows")
+
+    def _vanish_on(self) -> bool:
+        return (not self.prm.fixed_topology) and bool(self.prm.vanishing) and self.ns > 0
+
+    def jacobianstructure(self):
+        self._check_area_only()
+        return (np.repeat(np.arange(self.m), self.ns),
+                np.tile(3 * self.k + np.arange(self.ns), self.m))
+
+    def jacobian(self, z):
+        return self.area_jacobian(z).reshape(-1)
+
+    def area_jacobian(self, z) -> np.ndarray:
+        """(m, ns) d rows / d z over the area variables (the same derivatives as
+        FrameProblem._combined_jacobian's area columns)."""
+        self._check_area_only()
+        st = self._solve(z)
+        q, _, _, dA, dU = self._combined_state(st)
+        G = self._combined_g(np.real(q))
+        t = self._vanish(st)
+        s, ns, am = self.s_idx, self.ns, self.a_max
+        dofs = bar_dofs(self.frame.bars)
+        _, dKa = self._dK(st)
+        ue = st["sol"].u[dofs]
+        va = np.einsum("sij,sj->si", dKa[s], ue[s])  # (dK/da_s) u on bar s's 12 DOFs
+        R = np.zeros((6 * self.k, ns))
+        np.add.at(R, (dofs[s], np.arange(ns)[:, None]), -va * am)
+        D = st["sol"].solve(R)  # (6k, ns): du/dz_s
+        dq = np.einsum("bcj,bjs->bcs", dU * self.lf, D[dofs])  # (b, 3, ns) through u
+        dq[s, :, np.arange(ns)] += dA[s] * am  # each straight bar's own analysed area
+        c = self.crit
+        pos = np.full(self.nb, -1, np.int64)
+        pos[s] = np.arange(ns)
+        Jc = t[c, None, None] * dq[c]  # d(t g) = t dg + g dt, dt/dz = 1 for the own area
+        ic = np.flatnonzero(pos[c] >= 0)
+        Jc[ic, :, pos[c[ic]]] += G[c[ic]]
+        p = self._ks_rows(self._ks_vanish(G, t))[1]
+        ks = np.einsum("bc,bcs->s", p, dq) + p[s].sum(axis=1) / (
+            self.prm.ks_rho * np.maximum(t[s], 1e-300))
+        rows = [Jc[:, 0], Jc[:, 1], Jc[:, 2], ks[None]]
+        if self.gb_row:
+            rows.append(self.lf * self._mu_grad(st)[None, 3 * self.k:])
+        return np.concatenate(rows)
 
     def _global_state(self, st):
         """:meth:`FrameProblem._global_state` with a fixed ARPACK start vector: eigsh's

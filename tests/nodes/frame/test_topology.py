@@ -140,3 +140,32 @@ def test_area_problem_global_buckling_eigen_is_deterministic():
     assert mu1 == pytest.approx(mu, rel=1e-9)
     # both K-normalized: the same mode up to its sign
     assert abs(ph1 @ (sol.K @ ph)) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_area_problem_jacobian_equals_the_full_one_on_the_area_columns():
+    # frame.topology's forward-sensitivity Jacobian (area columns only) against
+    # FrameProblem's adjoint Jacobian of the same rows (per-bar rows of every straight bar,
+    # KS row over the rest, the global buckling row forced on), at thin and thick areas
+    import dataclasses
+
+    from fabflow.nodes.frame.optimize import FrameProblem
+    from fabflow.nodes.frame.topology import _AreaProblem, _drop_fabrication_rows, _whole
+
+    _, units = _units()
+    _, W = _whole(units, FORCE, LOAD["load_at"], LOAD["load_axis"], "frame", "z")
+    prm = dataclasses.replace(OptParams(w_sparse=3.0, global_screen=0.0), fixed_topology=False,
+                              staged=False, load_factor=1.5, keep_collapse=False,
+                              whole_target=0.0, interface_tol=0.0, stress=True)
+    p = _AreaProblem(W, prm)
+    p.fix_nodes()
+    _drop_fabrication_rows(p)
+    assert p.gb_row and len(p.crit) >= p.ns
+    nn = 3 * p.k
+    z = p.z0.copy()
+    z[nn:] = np.random.default_rng(0).uniform(0.02, 1.0, p.ns)
+    Ja = p.area_jacobian(z)
+    Jf = FrameProblem.jacobian(p, z).reshape(p.m, p.n)
+    assert np.all(p.lb[:nn] == p.ub[:nn])  # the node columns belong to fixed variables
+    assert np.allclose(Ja, Jf[:, nn:], rtol=1e-9, atol=1e-10 * np.abs(Jf).max())
+    rows, cols = p.jacobianstructure()
+    assert len(rows) == len(cols) == p.jacobian(z).size == p.m * p.ns
