@@ -53,12 +53,12 @@ nodes:
     # unit the shape of the kept bars (fixed topology, interface rows); frame.prune afterwards
     # removes what the whole still does not need. Per unit under the interface rows the area
     # stage removed no bar (the rows held every area at a_max). Three passes, each with every
-    # straight bar's own vanishing rows; measured (2026-12-24, two runs, load 4.4-5.5, the
+    # straight bar's own vanishing rows; measured (2026-12-24, four runs, load 4.4-7.2, the
     # same bits but the global buckling figures' last digits): IPOPT stops by itself in every
     # pass (acceptable after 62 and 56 iterations, optimal after 45; before: passes 1-2 at the
-    # 80 cap, infeasible), 18 + 8 + 2 of 77 straight bars by frame.topology (16.8-17.0 s) and
+    # 80 cap, infeasible), 18 + 8 + 2 of 77 straight bars by frame.topology (13-19 s) and
     # 4 by frame.prune: 45 straight bars, 2.427 kg, whole factor 1.727 (yield; member
-    # buckling 24.5, global buckling 10.5), every unit passes frame.check; 55-77 s in all.
+    # buckling 24.5, global buckling 10.5), every unit passes frame.check; 55-93 s in all.
     params: {prune: true, whole_topology: true, w_sparse: 3.0}
 outputs:
   stripes: stripes.stripes
