@@ -13,7 +13,7 @@ description: >
   `plan_max_samples`; sculpt.plan_sequence plans them one after another against a clay blank
   (sculpt.stock auto: the torso grown by `stock_margin`), with turntable turns between patches
   and the planner's fallbacks (turntable, reorient, other blade, split) before a toolpath is
-  refused (at most 30 attempts and 300 s of fallbacks per patch: plan_fallback_time);
+  refused (at most 30 attempts and 600 s of fallbacks per patch: plan_fallback_time);
   sculpt.join + sculpt.urscript write the program of the safe trajectories only;
   sculpt.simulate carves the blank as that program would (PNG + PLY of the signed deviation);
   sculpt.report gives one report per patch (clearances, joint margins, coverage and deviation
@@ -34,7 +34,7 @@ inputs:
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
   plan_fallback_time:
     type: float
-    default: 300.0
+    default: 600.0
     description: "per patch, no fallback attempt starts after this many seconds of fallbacks (0: no limit; the paths still missing are refused, the reason naming the budget)"
   stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset) | offset (target grown by stock_margin) | box"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
