@@ -77,8 +77,8 @@ nodes:
   # with the top 10 cm above it (21 cm above the table) the hips' undercut at the foot (the
   # surface 2 mm above the stand leans 37 deg below horizontal, so the loop cuts it from
   # below) put the wrist_2 link 17 cm below the cut, into the table's 10 mm margin (IK
-  # initialisation: -11 to +10 mm at the lowest sample of 12 of the 19 back paths and 11-12
-  # of 15 per flank); 5 cm more leaves those samples 17-18 mm from the stand and the table
+  # initialisation: -11 to +10 mm at the lowest sample of 12 of the 19 back paths and 11 of
+  # 15 per flank); 5 cm more leaves those samples 17-18 mm from the stand and the table
   robot:
     type: sculpt.robot
     in: {tool: tool}
