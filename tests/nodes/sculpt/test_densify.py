@@ -149,3 +149,15 @@ def test_inserted_samples_are_verified_and_exported(robot):
     exported = np.asarray(ver.trajectory.attrs["source_sample"])
     assert set(np.flatnonzero(res.inserted)) <= set(exported[exported >= 0])
     assert ver.figures["samples_in"] == len(res.trajectory)
+
+
+def test_far_ik_solution_refused_and_reported(robot):
+    """An IK solution further from the joint-linear midpoint than max_joint_step (a branch
+    flip) is not inserted: the move stays as it is and is reported with the reason."""
+    tr = _cut_trajectory(robot, [0, 30, -10])
+    res = densify(robot, tr, tol=5e-4, max_joint_step=1e-6)
+    assert res.figures["samples_added"] == 0
+    assert res.figures["moves_left_above_tol"] == 2
+    assert all("rad from the joint-linear motion" in x["reason"] for x in res.left)
+    np.testing.assert_array_equal(res.trajectory.q, tr.q)
+    assert res.figures["max_deviation_after"] == res.figures["max_deviation_before"]
