@@ -14,7 +14,7 @@ description: >
   IPOPT on the 645 straight-bar areas with the nodes fixed (w_sparse 3, every straight bar's
   own vanishing rows at the safety factor 1.5), three passes, each removal checked on the
   collapse factor; then the shape of the kept bars (fixed topology) and frame.prune. Measured
-  (one run, load 4-6.5, 7.7 min in all, frame.topology 401 s: its three passes at the
+  (one run, load 3.4-6.5, 7.7 min in all, frame.topology 401 s: its three passes at the
   80-iteration cap, primal infeasibility 1e-3..1e-2, every removal checked): 451 + 118 + 22 bars
   by frame.topology, none by frame.prune, 645 -> 54 straight bars, 17.75 -> 10.15 kg, collapse
   factor 19.1 -> 2.39 (global buckling, >= 1.5), frame.check passes. The per-unit free topology
