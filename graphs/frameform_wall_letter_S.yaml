@@ -11,9 +11,12 @@ description: >
   squares), so straight bars slide along the continuous bars into the strokes and the continuous
   bars inside a stroke zigzag so that its straight bars run diagonally (longer bars per area).
   art_gain 2 (3 x the initial density asked for in the letter): the fabrication rules and the
-  move limit let the letter reach far less than asked (measured inside / outside: S 1.50, I 1.60;
+  move limit let the letter reach far less than asked (measured inside / outside: S 1.58, I 1.64;
   I with art_gain 1: 1.48), so the ask is set high; the nodes slide along the wall (surface_tol: at most 3 mm from
-  its tangent planes) within a 5 cm move limit. The stress rows hold at 1.5 x the design load
+  its tangent planes) within an 8 cm move limit (the S's strokes run across the continuous bars:
+  with 5 cm, 226 IPOPT iterations, contrast 1.50, Pearson 0.86, the straight bars alone 1.75 x
+  as dense inside the letter as outside; with 8 cm, 313 iterations, 1.58 / 0.88 / 1.85 and the
+  bowls of the S fuller; 6.5 cm: 306, 1.56 / 0.88). The stress rows hold at 1.5 x the design load
   (load_factor; keep_collapse off: the initial wall's collapse factor, about 16 by global
   buckling, would otherwise hold every design at 16 x the load). letter_density
   measures it: the straight-bar density (length per area, Gaussian 5 cm) optimized / initial,
@@ -25,9 +28,9 @@ inputs:
   art_sigma: {type: float, default: 0.05}
   art_mode: {type: str, default: density}
   art_gain: {type: float, default: 2.0}
-  move_limit: {type: float, default: 0.05}
+  move_limit: {type: float, default: 0.08}
   surface_tol: {type: float, default: 0.003}
-  max_iter: {type: int, default: 400}  # S stopped at IPOPT's acceptable level after 229 (frame.optimize v10; 292 with v9)
+  max_iter: {type: int, default: 400}  # acceptable stop after 313 (move_limit 0.08; 0.05: 226-251, frame.optimize v10; 292 with v9)
 nodes:
   supports:
     type: fem.supports
