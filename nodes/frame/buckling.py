@@ -110,8 +110,11 @@ def buckling_eigen(K: sp.spmatrix, Kg: sp.spmatrix, free: np.ndarray, lu=None,
         Minv = spla.LinearOperator((nf, nf), matvec=lambda x: lu.solve(np.asarray(x, float)),
                                    dtype=float)
         try:
+            # a fixed start vector: ARPACK's default start is random on every call (SciPy
+            # 1.17), which made the figures differ in their last digits from run to run
+            v0 = np.random.default_rng(0).uniform(-1.0, 1.0, nf)
             w, V = spla.eigsh(A.tocsr(), k=min(4, nf - 1), M=Kff.tocsr(), Minv=Minv,
-                              which="LA", tol=1e-12, maxiter=20 * nf)
+                              which="LA", tol=1e-12, maxiter=20 * nf, v0=v0)
         except spla.ArpackNoConvergence as e:  # pragma: no cover - rare
             raise KernelError(f"the global buckling eigenproblem did not converge ({e}); "
                               f"report the frame") from None
