@@ -107,7 +107,8 @@ def test_stool_and_table_end_to_end(name):
     _assert_holds(out)
     if name == "frameform_stool.yaml":
         # topology by the optimizer on the whole (frame.topology), not only by frame.prune:
-        # measured 33 of 77 straight bars (2.936 -> 2.430 kg), frame.prune 1 more
+        # measured 18 + 8 + 2 of 77 straight bars in three converged passes, frame.prune 4
+        # more (2.936 -> 2.427 kg)
         tp = out["topology"].figures
         assert tp["enabled"] and tp["removed_bars"] >= 15, tp["removed_per_pass"]
         assert tp["removed_bars"] > out["pruning"].figures["removed_bars"]
@@ -167,11 +168,12 @@ def test_letter_wall(letter):
 def test_wall_topology_removes_bars():
     out = _run(GRAPHS / "frameform_wall_topology.yaml")
     _assert_improved(out, reach_box=(2.0, 2.0, 2.0))
-    (rep,) = out["report"]
-    f = rep.figures
-    # most horizontal straight bars go under the top load (measured 645 -> 239)
-    assert f["straight_bars_after"] < 0.6 * f["straight_bars_before"]
-    assert f["weight_kg_after"] < 0.85 * f["weight_kg_before"]
+    # topology by the optimizer on the whole (frame.topology) before the shape stage: most
+    # straight bars go under the top load (measured 591 of 645 removed, 15.09 -> 10.15 kg)
+    tp = out["topology"].figures
+    assert tp["removed_bars"] > 0.4 * tp["candidates"], tp["removed_per_pass"]
+    sized_kg = out["sizing"].figures["weight_after_kg"]
+    assert sum(u.weight() for u in out["optimized"]) < 0.85 * sized_kg
 
 
 @pytest.mark.slow
