@@ -24,6 +24,9 @@ description: >
   the normals of the hollow's walls, enters the blank - and the planned ones do not; the offset
   blank (the default) keeps 3 mm off the walls and the drawn ones clear it too. Any other style can be planned by connecting its
   *_poses to `plan_poses` (or `plan_patches` indices into (d)).
+  Between two cut samples sculpt.densify inserts movej targets where the arm's joint-linear
+  motion would take the loop more than densify_tol off the planned tool path (the export
+  verifies the inserted targets like every other).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: relief}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -39,6 +42,7 @@ inputs:
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
   stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset; here: offset) | box (bounding-box block) | offset (target grown by stock_margin)"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
+  densify_tol: {type: float, default: 0.0005, description: "largest distance of the loop's cutting profile from the planned tool path between two movej targets (sculpt.densify inserts targets), metres"}
   sim_voxel: {type: float, default: 0.001, description: "voxel of the carved preview, metres"}
 nodes:
   # --- style (a): one patch, parallel paths ------------------------------------------------
@@ -140,13 +144,17 @@ nodes:
     type: sculpt.join
     in: {trajectories: plan.trajectories}
     params: {name: sculpt_relief}
+  dense:
+    type: sculpt.densify
+    in: {robot: robot, trajectory: trajectory}
+    params: {tol: $densify_tol}
   program:
     type: sculpt.urscript
-    in: {trajectory: trajectory, robot: robot, stock: stock}
+    in: {trajectory: dense.trajectory, robot: robot, stock: stock}
     params: {name: sculpt_relief, cut_speed: 0.05}
   carved:
     type: sculpt.simulate
-    in: {robot: robot, trajectory: trajectory, stock: stock, target: eye_patches.target,
+    in: {robot: robot, trajectory: dense.trajectory, stock: stock, target: eye_patches.target,
          program: program}
     params: {voxel: $sim_voxel}
   patch_deviation:
@@ -209,7 +217,8 @@ outputs:
   plan_trajectories: plan.trajectories
   plan_reports: plan.reports
   carved_workpiece: plan.workpiece
-  trajectory: trajectory
+  trajectory: dense.trajectory
+  densify_report: dense.report
   program: program
   carved: carved.carved
   deviation: carved.deviation

@@ -40,7 +40,7 @@ from .types import DeviationField, LoopTool, RobotCell, ToolPoses, Trajectory, U
 __all__ = ["decompose", "toolpaths", "tool_frames", "DecomposeOutput", "ToolpathsOutput",
            "PatchLayout", "StylePreview", "preview", "PATH_ID_STRIDE", "tool", "robot", "plan",
            "simulate", "urscript", "report", "plan_sequence", "stock", "initial_check",
-           "select", "join", "patch_deviation"]
+           "select", "join", "patch_deviation", "densify", "DensifyOutput"]
 
 #: path ids are ``patch index * PATH_ID_STRIDE + k`` (unique over all patches of a model)
 PATH_ID_STRIDE = 1000
@@ -1102,6 +1102,48 @@ def join(trajectories: list[Trajectory], *, name: str = "fabflow_sculpt",
         attrs["tool_xyz"] = np.vstack(xyz)
     return Trajectory(np.vstack(q), np.concatenate(lab), np.concatenate(pid),
                       np.concatenate(t), np.concatenate(safe), attrs)
+
+
+@dataclasses.dataclass
+class DensifyOutput:
+    trajectory: Trajectory
+    report: Report
+
+
+@node("sculpt.densify", version=1)
+def densify(robot: RobotCell, trajectory: Trajectory, *,
+            tol: Annotated[float, Range(1e-5, 0.01)] = 5e-4,
+            max_depth: Annotated[int, Range(0, 12)] = 6,
+            ctx: Context | None = None) -> DensifyOutput:
+    """Insert samples into the cutting moves (consecutive non-free samples of one toolpath)
+    whose joint-linear motion (what movej does between two targets) takes any point of the
+    loop's cutting profile more than `tol` from the intended motion (tool position linear,
+    rotation slerp, in the object frame): the intended pose at the move's middle by the
+    analytic IK on the branch of the joint-linear midpoint, halved recursively up to
+    `max_depth` times (kernel :mod:`.densify`). Inserted samples carry `safe` False
+    (attrs `densified` marks them): sculpt.urscript verifies every sample and move again
+    before anything is exported. The report gives the moves checked and densified, the
+    samples added, the largest deviation before and after, and the moves left above tol with
+    their reason.
+
+    tol: metres
+    max_depth: halvings per move at most
+    """
+    from .densify import densify as run
+
+    ctx = ctx or Context()
+    with kernel_errors():
+        res = run(cell_model(robot), trajectory, tol=tol, max_depth=max_depth)
+    figs = dict(res.figures)
+    figs["left"] = res.left[:50]
+    if res.left:
+        worst = max(res.left, key=lambda x: x["deviation"])
+        ctx.warn(f"sculpt.densify: {figs['moves_left_above_tol']} cutting moves stay above "
+                 f"tol {tol * 1e3:.2f} mm (worst {worst['deviation'] * 1e3:.2f} mm at sample "
+                 f"{worst['sample']}: {worst['reason']})")
+    checks = {"within_tol": {"passed": not res.left, "moves_left": figs["moves_left_above_tol"],
+                             "max_deviation_after": figs["max_deviation_after"], "tol": tol}}
+    return DensifyOutput(res.trajectory, Report("densify", figs, checks))
 
 
 @node("sculpt.patch_deviation", version=2)
