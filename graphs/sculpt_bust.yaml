@@ -22,9 +22,6 @@ description: >
   toolpath the planner cannot make safe (after its fallbacks) is refused with its reason; a
   patch with no safe toolpath leaves the robot at rest (nothing cut) and the program holds the
   safe patches.
-  Between two cut samples sculpt.densify inserts movej targets where the arm's joint-linear
-  motion would take the loop more than densify_tol off the planned tool path (the export
-  verifies the inserted targets like every other).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: bust}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -42,7 +39,6 @@ inputs:
   plan_iters: {type: int, default: 25, description: "planner stage-1 iterations (stage 2: 10 per fade round)"}
   stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset; here: offset) | offset (target grown by stock_margin) | box"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
-  densify_tol: {type: float, default: 0.0005, description: "largest distance of the loop's cutting profile from the planned tool path between two movej targets (sculpt.densify inserts targets), metres"}
   sim_voxel: {type: float, default: 0.0015, description: "voxel of the carved preview, metres"}
   strokes:
     type: list
@@ -95,21 +91,20 @@ nodes:
     type: sculpt.plan_sequence
     in: {robot: robot, patches: plan_poses, target: patches.target, stock: stock}
     params: {margin: 0.01, voxel: 0.002, iters_stage1: $plan_iters, iters_stage2: 10}
+  # sculpt.densify (relief, eye, face graphs) is not wired here: on the torso its inserted targets
+  # made the export refuse 3 of 5 patches (2026-12-24: self-collision 1.4 mm < 4 mm, obstacles
+  # 7.9 < 9 mm, arm-workpiece 8.5 < 9 mm); the bust and the Moebius ring were not run with it
   trajectory:
     type: sculpt.join
     in: {trajectories: plan.trajectories}
     params: {name: sculpt_bust}
-  dense:
-    type: sculpt.densify
-    in: {robot: robot, trajectory: trajectory}
-    params: {tol: $densify_tol}
   program:
     type: sculpt.urscript
-    in: {trajectory: dense.trajectory, robot: robot, stock: stock}
+    in: {trajectory: trajectory, robot: robot, stock: stock}
     params: {name: sculpt_bust, cut_speed: 0.05}
   carved:
     type: sculpt.simulate
-    in: {robot: robot, trajectory: dense.trajectory, stock: stock, target: patches.target,
+    in: {robot: robot, trajectory: trajectory, stock: stock, target: patches.target,
          program: program}
     params: {voxel: $sim_voxel}
   patch_deviation:
@@ -141,8 +136,7 @@ outputs:
   plan_trajectories: plan.trajectories
   plan_reports: plan.reports
   carved_workpiece: plan.workpiece
-  trajectory: dense.trajectory
-  densify_report: dense.report
+  trajectory: trajectory
   program: program
   carved: carved.carved
   deviation: carved.deviation

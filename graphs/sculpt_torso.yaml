@@ -13,14 +13,12 @@ description: >
   `plan_max_samples`; sculpt.plan_sequence plans them one after another against a clay blank
   (sculpt.stock auto: the torso grown by `stock_margin`), with turntable turns between patches
   and the planner's fallbacks (turntable, reorient, other blade, split) before a toolpath is
-  refused (at most 30 attempts and 600 s of fallbacks per patch: plan_fallback_time);
+  refused (at most 40 attempts and 600 s of fallbacks per patch: plan_fallback_time; with 30 the
+  back kept 16 of its 19 paths);
   sculpt.join + sculpt.urscript write the program of the safe trajectories only;
   sculpt.simulate carves the blank as that program would (PNG + PLY of the signed deviation);
   sculpt.report gives one report per patch (clearances, joint margins, coverage and deviation
   in the patch, refused paths with their reasons).
-  Between two cut samples sculpt.densify inserts movej targets where the arm's joint-linear
-  motion would take the loop more than densify_tol off the planned tool path (the export
-  verifies the inserted targets like every other).
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: torso}}}
   unit_scale: {type: float, default: 1.0, description: "mesh units -> metres (0.001 for mm)"}
@@ -41,7 +39,6 @@ inputs:
     description: "per patch, no fallback attempt starts after this many seconds of fallbacks (0: no limit; the paths still missing are refused, the reason naming the budget)"
   stock_shape: {type: str, default: auto, description: "auto (a block when it leaves at most the loop depth of clay over the target, else offset) | offset (target grown by stock_margin) | box"}
   stock_margin: {type: float, default: 0.003, description: "clay blank beyond the target, metres"}
-  densify_tol: {type: float, default: 0.0005, description: "largest distance of the loop's cutting profile from the planned tool path between two movej targets (sculpt.densify inserts targets), metres"}
   sim_voxel: {type: float, default: 0.0015, description: "voxel of the carved preview, metres"}
   strokes:
     type: list
@@ -100,22 +97,21 @@ nodes:
     type: sculpt.plan_sequence
     in: {robot: robot, patches: plan_poses, target: patches.target, stock: stock}
     params: {margin: 0.01, voxel: 0.002, iters_stage1: $plan_iters, iters_stage2: 10,
-             fallback_time: $plan_fallback_time}
+             fallback_time: $plan_fallback_time, fallback_attempts: 40}
+  # sculpt.densify (relief, eye, face graphs) is not wired here: on the torso its inserted targets
+  # made the export refuse 3 of 5 patches (2026-12-24: self-collision 1.4 mm < 4 mm, obstacles
+  # 7.9 < 9 mm, arm-workpiece 8.5 < 9 mm); the bust and the Moebius ring were not run with it
   trajectory:
     type: sculpt.join
     in: {trajectories: plan.trajectories}
     params: {name: sculpt_torso}
-  dense:
-    type: sculpt.densify
-    in: {robot: robot, trajectory: trajectory}
-    params: {tol: $densify_tol}
   program:
     type: sculpt.urscript
-    in: {trajectory: dense.trajectory, robot: robot, stock: stock}
+    in: {trajectory: trajectory, robot: robot, stock: stock}
     params: {name: sculpt_torso, cut_speed: 0.05}
   carved:
     type: sculpt.simulate
-    in: {robot: robot, trajectory: dense.trajectory, stock: stock, target: patches.target,
+    in: {robot: robot, trajectory: trajectory, stock: stock, target: patches.target,
          program: program}
     params: {voxel: $sim_voxel}
   patch_deviation:
@@ -142,8 +138,7 @@ outputs:
   plan_trajectories: plan.trajectories
   plan_reports: plan.reports
   carved_workpiece: plan.workpiece
-  trajectory: dense.trajectory
-  densify_report: dense.report
+  trajectory: trajectory
   program: program
   carved: carved.carved
   deviation: carved.deviation
