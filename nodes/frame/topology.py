@@ -34,7 +34,8 @@ Every pass's decision is checked on the real (full-section) whole, so even a pas
 run ended at its iteration cap could only remove bars the whole does not need.
 
 Reproducible: the same units give the same bits (one process or several; OpenBLAS on one
-thread for the whole step, the global buckling row's ARPACK solve from a fixed start).
+thread for the whole step; the global buckling row's :func:`buckling.buckling_eigen` starts
+ARPACK from a fixed vector).
 Measured on the stool (issue #13): before, passes 1-2 stopped at their cap, and their designs
 changed with any change in the last digits: the constant fabrication rows in the KKT system
 (left out since) gave 7 + 2 bars in passes 1-2 instead of 10 + 3; with stress_screen 0.5 a
@@ -54,7 +55,7 @@ import numpy as np
 
 from fabflow.nodes.errors import KernelError
 
-from .analysis import assemble, bar_dofs
+from .analysis import bar_dofs
 from .collapse import collapse_load
 from .fabrication import FabConstraints
 from .optimize import (
@@ -207,58 +208,6 @@ class _AreaProblem(FrameProblem):
         if self.gb_row:
             rows.append(self.lf * self._mu_grad(st)[None, 3 * self.k:])
         return np.concatenate(rows)
-
-    def _global_state(self, st):
-        """:meth:`FrameProblem._global_state` with a fixed ARPACK start vector: eigsh's
-        default start is random (SciPy 1.17: a generator seeded from the OS for every call),
-        so the global buckling row differed in its last digits from run to run and, through
-        IPOPT's iterates, the bars a pass removed (stool, pass 2: two runs in one process
-        differed from the first iterate on)."""
-        if st.get("gb") is None:
-            from .buckling import axial_forces, geometric_matrices, interface_stiffness
-
-            P, bars = st["P"], self.frame.bars
-            N = axial_forces(self.frame, st["sol"], P)
-            Gm = geometric_matrices(P[bars[:, 0]], P[bars[:, 1]], st["ae"])
-            Kg = assemble(N[:, None, None] * Gm, bars, self.k)
-            if not hasattr(self, "_S_iface"):
-                self._S_iface = interface_stiffness(self.frame)
-            S = self._S_iface
-            K, lu = (st["sol"].K, st["sol"].lu) if S is None else (st["sol"].K + S, None)
-            mu, ph, _ = _buckling_eigen(K, Kg, st["sol"].free, lu)
-            st["gb"] = (mu, ph)
-        return st["gb"]
-
-
-def _buckling_eigen(K, Kg, free, lu):
-    """:func:`buckling.buckling_eigen`, the ARPACK path started from a fixed vector (the same
-    eigenproblem, tolerance and normalization; the dense and no-compression paths are its)."""
-    import scipy.sparse.linalg as spla
-
-    from .buckling import DENSE_BELOW, buckling_eigen
-
-    nf = int(free.sum())
-    Kff = K[free][:, free]
-    A = -(Kg[free][:, free])
-    a_max = float(abs(A).max()) if A.nnz else 0.0
-    if nf < DENSE_BELOW or a_max <= 1e-14 * float(abs(Kff).max()):
-        return buckling_eigen(K, Kg, free, lu)
-    if lu is None:
-        lu = spla.splu(Kff.tocsc())
-    Minv = spla.LinearOperator((nf, nf), matvec=lambda x: lu.solve(np.asarray(x, float)),
-                               dtype=float)
-    v0 = np.random.default_rng(0).uniform(-1.0, 1.0, nf)
-    try:
-        w, V = spla.eigsh(A.tocsr(), k=min(4, nf - 1), M=Kff.tocsr(), Minv=Minv, which="LA",
-                          tol=1e-12, maxiter=20 * nf, v0=v0)
-    except spla.ArpackError as e:  # ArpackNoConvergence is one
-        raise KernelError(f"frame.topology: the global buckling eigenproblem failed ({e})") \
-            from None
-    i = int(np.argmax(w))
-    ph = V[:, i] / np.sqrt(V[:, i] @ (Kff @ V[:, i]))
-    full = np.zeros(len(free))
-    full[free] = ph
-    return float(w[i]), full, "arpack"
 
 
 def _drop_fabrication_rows(prob: FrameProblem) -> None:

@@ -21,7 +21,7 @@ from fabflow.nodes.frame.collapse import collapse_load
 from fabflow.nodes.frame.nodes import topology as topology_node
 from fabflow.nodes.frame.optimize import OptParams, optimize_frame
 from fabflow.nodes.frame.sizing import with_diameter
-from fabflow.nodes.frame.topology import _buckling_eigen, whole_topology
+from fabflow.nodes.frame.topology import whole_topology
 from fabflow.nodes.frame.types import grid_frame
 from fabflow.nodes.frame.unit_loads import unit_loads
 from tests.nodes.frame.test_unit_loads import _split
@@ -123,16 +123,17 @@ def test_whole_topology_is_bit_identical_run_to_run_and_across_processes():
 
 
 def test_area_problem_global_buckling_eigen_is_deterministic():
-    # the global buckling row's eigenproblem on the ARPACK path (at least DENSE_BELOW free
-    # DOFs) from a fixed start: the same bits every call, the eigenpair buckling_eigen finds
+    # the global buckling row's eigenproblem (buckling_eigen, which FrameProblem's global
+    # state calls) on the ARPACK path (at least DENSE_BELOW free DOFs) from a fixed start:
+    # the same bits every call
     f = grid_frame(8, 6, spacing=0.05, load=2000.0, z_wave=0.02)
     sol = solve_frame(f)
     assert int(sol.free.sum()) >= DENSE_BELOW
     N = axial_forces(f, sol)
     Gm = geometric_matrices(f.nodes[f.bars[:, 0]], f.nodes[f.bars[:, 1]], sol.area)
     Kg = assemble(N[:, None, None] * Gm, f.bars, f.n_nodes)
-    mu1, ph1, m1 = _buckling_eigen(sol.K, Kg, sol.free, sol.lu)
-    mu2, ph2, _ = _buckling_eigen(sol.K, Kg, sol.free, sol.lu)
+    mu1, ph1, m1 = buckling_eigen(sol.K, Kg, sol.free, sol.lu)
+    mu2, ph2, _ = buckling_eigen(sol.K, Kg, sol.free, sol.lu)
     assert m1 == "arpack" and mu1 > 0
     assert mu1 == mu2 and np.array_equal(ph1, ph2)
     mu, ph, method = buckling_eigen(sol.K, Kg, sol.free, sol.lu)
