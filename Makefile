@@ -13,6 +13,9 @@ STAMP  := $(VENV)/.fabflow-installed
 PKG_FILES := $(VENV)/.fabflow-files
 SYS_PKGS := coinor-libipopt-dev liblapack-dev libblas-dev pkg-config libusb-1.0-0 libgl1 \
             libgomp1 build-essential
+# The editor's browser tests drive Debian's Chromium headless (Playwright with the system
+# browser; nothing is downloaded). Installed by `make test` only.
+TEST_SYS_PKGS := chromium fonts-dejavu-core
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 PYTEST_ARGS ?=
 # FULL=1 also runs the slow end-to-end tests.
@@ -22,12 +25,18 @@ else
   MARKERS := -m "not slow"
 endif
 
-.PHONY: all setup system demo test test-all bench serve lint clean FORCE
+.PHONY: all setup system system-test apt demo test test-all bench serve lint clean FORCE
 
 all: test
 
 system:
-	@missing=""; for p in $(SYS_PKGS); do \
+	@$(MAKE) --no-print-directory apt PKGS="$(SYS_PKGS)"
+
+system-test:
+	@$(MAKE) --no-print-directory apt PKGS="$(TEST_SYS_PKGS)"
+
+apt:
+	@missing=""; for p in $(PKGS); do \
 	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
 	done; \
 	if [ -n "$$missing" ]; then \
@@ -38,7 +47,7 @@ system:
 
 $(PKG_FILES): FORCE
 	@mkdir -p $(VENV)
-	@find fabflow engine nodes server \( -name '*.py' -o -name '*.json' \) \
+	@find fabflow engine nodes server \( -name '*.py' -o -name '*.json' -o -path 'server/static/*' \) \
 	  -not -path '*/__pycache__/*' | LC_ALL=C sort > $@.new
 	@if cmp -s $@.new $@; then rm -f $@.new; else mv $@.new $@; fi
 
@@ -53,7 +62,7 @@ setup: system $(STAMP)
 demo: setup
 	$(BIN)/fabflow run graphs/frameform_stool.yaml --out out/frameform_stool --progress
 
-test: setup
+test: setup system-test
 	$(BIN)/python -m pytest -q $(MARKERS) $(PYTEST_ARGS)
 
 test-all:
