@@ -30,7 +30,9 @@ from typing import Any
 
 import websockets
 from websockets.asyncio.server import Server, ServerConnection, serve
+from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
 
 from fabflow.engine.executors import Executor, make_executor
 from fabflow.engine.graph import GraphError
@@ -53,6 +55,7 @@ from .machine import (
     encode_result,
 )
 from .session import RunState, Session
+from .static_files import HttpReply, StaticSite, check_origin
 
 log = logging.getLogger("fabflow.server")
 
@@ -112,6 +115,7 @@ class BridgeServer:
         self._server: Server | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self.port: int | None = None
+        self.site = StaticSite(self.config.static_root, self.config.token)
 
     # -- the machine's state, for embedding and tests ----------------------------------------------
     @property
@@ -150,7 +154,8 @@ class BridgeServer:
         self._server = await serve(
             self._handler, c.host, c.port, max_size=c.max_message_size,
             close_timeout=c.close_timeout, ping_interval=c.ping_interval,
-            max_queue=64, compression=None, logger=logging.getLogger("fabflow.server.ws"))
+            max_queue=64, compression=None, logger=logging.getLogger("fabflow.server.ws"),
+            process_request=self._process_request)
         sock = next(iter(self._server.sockets))
         self.port = sock.getsockname()[1]
         log.info("fabflow bridge on ws://%s:%s", c.host, self.port)
@@ -161,6 +166,17 @@ class BridgeServer:
         host = self.config.host
         host = f"[{host}]" if ":" in host else host
         return f"ws://{host}:{self.port}"
+
+    @property
+    def http_url(self) -> str:
+        """The editor's address (with ``?token=`` when the server has a token)."""
+        import urllib.parse
+
+        host = self.config.host
+        host = f"[{host}]" if ":" in host else host
+        q = f"?token={urllib.parse.quote(self.config.token, safe='')}" if self.config.token \
+            else ""
+        return f"http://{host}:{self.port}/{q}"
 
     async def serve_forever(self) -> None:
         await self._server.serve_forever()
@@ -192,6 +208,22 @@ class BridgeServer:
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
+
+    # -- plain HTTP (the editor's files) and the upgrade's origin ---------------------------------
+    async def _process_request(self, connection: ServerConnection,
+                               request: Request) -> Response | None:
+        h = request.headers
+        upgrade = "websocket" in h.get("Upgrade", "").lower()
+        why = check_origin(h, self.config.host in LOOPBACK and not self.config.allow_remote)
+        if why is not None:
+            self.stats["http_refused_origin"] += 1
+            reply = self.site.text_reply(403, f"refused: {why}\n")
+            return _response(reply)
+        if upgrade:
+            return None  # the WebSocket handshake goes on
+        reply = await asyncio.to_thread(self.site.respond, request.method, request.path, h)
+        self.stats[f"http_{reply.status}"] += 1
+        return _response(reply)
 
     # -- connections -------------------------------------------------------------------------------
     async def _handler(self, ws: ServerConnection) -> None:
@@ -347,6 +379,10 @@ class BridgeServer:
 
     def _done(self, run: RunState, outcome: tuple) -> None:
         self._act_all(self.machine.run_done(run, outcome))
+
+
+def _response(reply: HttpReply) -> Response:
+    return Response(reply.status, reply.reason, Headers(reply.headers), reply.body)
 
 
 class _Malloc:

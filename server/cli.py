@@ -61,6 +61,9 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--allow-inline", action="store_true",
                    help="accept inline YAML graphs from clients (safe YAML; files still "
                         "restricted to the allowed folders)")
+    p.add_argument("--allow-edit", action="store_true",
+                   help="let the browser editor save graphs below the --graphs folders and run "
+                        "edited graphs (protocol 1.1 save_graph, run with model)")
     p.add_argument("--max-message-size", type=_size, default=256 * 2**20, metavar="BYTES",
                    help="largest incoming message (default 256MiB)")
     p.add_argument("--executor", choices=("serial", "process", "dask"), default="process",
@@ -124,6 +127,7 @@ def serve_main(args: argparse.Namespace) -> int:
     graphs = args.graphs or (["graphs"] if Path("graphs").is_dir() else [])
     cfg = ServerConfig(host=args.host, port=args.port, token=token, graphs=graphs,
                        allow_read=list(args.allow_read), allow_inline=args.allow_inline,
+                       allow_edit=args.allow_edit,
                        allow_remote=args.allow_remote, max_message_size=args.max_message_size,
                        executor=args.executor, workers=args.workers, scheduler=args.scheduler,
                        max_concurrent_runs=args.max_runs, session_cache_bytes=args.session_cache,
@@ -141,8 +145,9 @@ def serve_main(args: argparse.Namespace) -> int:
         await server.start()
         print(f"fabflow bridge listening on {server.url} (graphs: "
               f"{', '.join(graphs) or 'none'}; token {'required' if token else 'off'}; "
-              f"inline YAML {'allowed' if cfg.allow_inline else 'off'})", file=sys.stderr,
-              flush=True)
+              f"inline YAML {'allowed' if cfg.allow_inline else 'off'}; editing "
+              f"{'allowed' if cfg.allow_edit else 'off'})", file=sys.stderr, flush=True)
+        print(f"editor: {server.http_url}", file=sys.stderr, flush=True)
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):

@@ -55,7 +55,9 @@ class ServerConfig:
     graphs: list[str] = dataclasses.field(default_factory=list)  # folders of offered graphs
     allow_read: list[str] = dataclasses.field(default_factory=list)  # extra readable folders
     allow_inline: bool = False
+    allow_edit: bool = False           # the editor may save graphs and run edited ones
     allow_remote: bool = False
+    static_root: str | None = None     # the HTTP side's files (None: the package's static/)
     max_message_size: int = 256 * 2**20
     executor: str = "process"          # serial | process | dask
     workers: int | None = None         # executor workers

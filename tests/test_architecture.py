@@ -9,6 +9,7 @@ A failure names the file, the line, the import and the rule it breaks. The rules
 - in ``nodes/``, the node layer (a domain's ``nodes.py`` or ``nodes/`` package, and
   ``nodes/nodekit.py``) is the only one importing fabflow.engine; types and codecs modules may
   import ``fabflow.engine.types`` (the type protocol and codec registry) and nothing else of it;
+  codecs modules may also import ``fabflow.engine.assets`` (they register the editor's assets);
   every other module (kernels, ``errors.py``, ``__init__.py``) imports no engine at all;
 - ``nodes/geometry/`` imports only the standard library, numpy, scipy, trimesh and
   fabflow.nodes.errors;
@@ -177,9 +178,12 @@ def test_only_the_node_layer_imports_the_engine():
             continue
         if (is_types(i.module) or is_codecs(i.module)) and i.under("fabflow.engine.types"):
             continue
+        if is_codecs(i.module) and i.under("fabflow.engine.assets"):
+            continue  # codecs register the editor's assets (the UR5's link meshes)
         bad.append(i)
     _fail("in nodes/, only node wrappers (nodes.py / nodes/ package, nodekit.py) import "
-          "fabflow.engine; types and codecs may import fabflow.engine.types only; kernels "
+          "fabflow.engine; types and codecs may import fabflow.engine.types (codecs also "
+          "fabflow.engine.assets) only; kernels "
           "raise KernelError/ValueError instead of importing NodeError", bad,
           lambda i: f"{kind(i.module)} module")
 
