@@ -14,8 +14,10 @@ This module is tested against the real server in ``tests/server/test_grasshopper
 """
 
 import array
+import collections
 import itertools
 import json
+import socket
 import struct
 import sys
 import threading
@@ -104,6 +106,50 @@ def pack_mesh(vertices, faces, name=""):
     value = {"$port": {"type": "Mesh", "fields": {"$dict": {
         "vertices": {"$array": 0, "dtype": "<f8", "shape": [len(vertices), 3]},
         "faces": {"$array": 1, "dtype": "<i8", "shape": [len(faces), 3]},
+        "name": str(name)}}}}
+    return value, bufs
+
+
+def _as_array(data, typecode):
+    """``data`` (an ``array.array``, bytes-like in machine order, or a sequence) as an
+    ``array.array`` of ``typecode``; bytes are taken as they are (no per-item Python loop)."""
+    if isinstance(data, array.array):
+        return data if data.typecode == typecode else array.array(typecode, data)
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        a = array.array(typecode)
+        a.frombytes(bytes(data))
+        return a
+    return array.array(typecode, data)
+
+
+def pack_mesh_arrays(vertices, faces, name="", face_typecode="q"):
+    """A Mesh wire value from FLAT arrays: ``vertices`` 3n doubles (``array('d')`` or their
+    bytes, e.g. a pinned ``Point3d[]`` copied as it is), ``faces`` 3m vertex indices
+    (``face_typecode``: "q" int64, "i" int32 as ``Mesh.Faces.ToIntArray(True)`` gives).
+
+    No per-vertex Python loop: the arrays go into the buffers as they are (int32 indices are
+    widened to int64 by ``array``'s C loop). Returns ``(value, buffers)`` like
+    :func:`pack_mesh`.
+    """
+    v = _as_array(vertices, "d")
+    f = _as_array(faces, face_typecode)
+    if f.typecode != "q":
+        f = array.array("q", f)
+    if len(v) % 3 or len(f) % 3:
+        raise ValueError("vertices must be 3n doubles and faces 3m indices (triangles)")
+    n, m = len(v) // 3, len(f) // 3
+    if m and (min(f) < 0 or max(f) >= n):
+        raise ValueError("a face refers to a vertex outside 0..%d" % (n - 1))
+    if not _LITTLE:
+        v = array.array("d", v)
+        v.byteswap()
+        f = array.array("q", f)
+        f.byteswap()
+    bufs = [{"dtype": "<f8", "shape": [n, 3], "data": v.tobytes()},
+            {"dtype": "<i8", "shape": [m, 3], "data": f.tobytes()}]
+    value = {"$port": {"type": "Mesh", "fields": {"$dict": {
+        "vertices": {"$array": 0, "dtype": "<f8", "shape": [n, 3]},
+        "faces": {"$array": 1, "dtype": "<i8", "shape": [m, 3]},
         "name": str(name)}}}}
     return value, bufs
 
@@ -302,34 +348,120 @@ def numbers(value):
 
 # ---------------------------------------------------------------------------------------------
 # connection
-class BridgeClient(object):
-    """A blocking connection to a fabflow server (websockets' sync client)."""
+def connection_lost(exc):
+    """Whether ``exc`` means "the connection is gone" (a closed WebSocket, a reset socket), as
+    opposed to a timeout or an answer of the server."""
+    from websockets.exceptions import ConnectionClosed
 
-    def __init__(self, url="ws://127.0.0.1:8765", token=None, timeout=10.0, session=None):
+    if isinstance(exc, TimeoutError):  # an OSError too, but the connection is fine
+        return False
+    return isinstance(exc, (ConnectionClosed, OSError, EOFError))
+
+
+class BridgeClient(object):
+    """A blocking connection to a fabflow server (websockets' sync client) that survives a
+    dropped connection.
+
+    It remembers its ``session`` and the highest event ``seq`` it processed (``last_seq``).
+    When the connection drops while :meth:`run` waits, it reconnects (``reconnect_delays``),
+    says hello with ``session`` + ``last_seq``, and the server replays the events it missed
+    (docs/protocol.md, "Sessions, sequence numbers, resume"); replayed events it had already
+    seen are skipped. If the run request itself never reached the server, it is sent again; if
+    the session expired (``resumed: false``: the grace period passed), the run is sent again on
+    the new session. ``reconnects`` counts the reconnections, ``resumed`` the resumed ones.
+
+    A connection can also die without anyone closing it (a laptop's Wi-Fi changes, a router
+    forgets it): when nothing arrives for ``heartbeat`` seconds while a run is going, it pings
+    the server; no answer within another ``heartbeat`` counts as a drop.
+    """
+
+    def __init__(self, url="ws://127.0.0.1:8765", token=None, timeout=10.0, session=None,
+                 last_seq=0, reconnect_delays=(0.1, 0.3, 1.0, 2.0, 4.0, 8.0),
+                 client_name="fabflow-grasshopper", heartbeat=15.0):
+        self.heartbeat = heartbeat
+        self.url = url
+        self.token = token
+        self.timeout = timeout
+        self.session = session
+        self.last_seq = int(last_seq or 0)
+        self.reconnect_delays = tuple(reconnect_delays)
+        self.client_name = client_name
+        self.reconnects = 0
+        self.resumed = 0
+        self.hello = {}
+        self._ws = None
+        self._ids = itertools.count(1)
+        self._lock = threading.RLock()
+        self._cancel_wanted = set()  # run ids whose cancel must (still) reach the server
+        self.pending = collections.deque(maxlen=1000)  # messages nobody waited for
+        self._backlog = collections.deque()  # replayed events read during a resume
+        self._open()
+
+    # -- connection ---------------------------------------------------------------------------
+    def _open(self):
         from websockets.sync.client import connect
 
-        ws = connect(url, max_size=None, open_timeout=timeout, compression=None)
-        self._ws = ws.__enter__()  # the connection itself (websockets 13 to 17 alike)
-        self._ids = itertools.count(1)
-        self._lock = threading.Lock()
-        hello = {"type": "hello", "version": PROTOCOL_VERSION, "client": "fabflow-grasshopper",
+        ws = connect(self.url, max_size=None, open_timeout=self.timeout, compression=None)
+        ws = ws.__enter__()  # the connection itself (websockets 13 to 17 alike)
+        hello = {"type": "hello", "version": PROTOCOL_VERSION, "client": self.client_name,
                  "capabilities": ["binary_frames", "resume"]}
-        if token:
-            hello["token"] = token
-        if session:
-            hello["session"] = session
-        self._send(hello)
-        reply, _ = decode_message(self._ws.recv(timeout))
+        if self.token:
+            hello["token"] = self.token
+        if self.session:
+            hello["session"] = self.session
+            hello["last_seq"] = self.last_seq
+        ws.send(encode_message(hello))
+        reply, _ = decode_message(ws.recv(self.timeout))
         if reply.get("type") == "error":
-            self._ws.close()
+            ws.close()
             raise BridgeError(reply["code"], reply["message"], reply.get("path"))
-        self.hello = reply
-        self.session = reply.get("session")
-        self.pending = []  # messages received while waiting for something else
+        if reply.get("type") != "hello":
+            ws.close()
+            raise BridgeError("bad_message", "expected the server's hello, got %r"
+                              % (reply,))
+        with self._lock:
+            self._ws = ws
+            self.hello = reply
+            if not reply.get("resumed"):
+                self.last_seq = 0  # a new session numbers its events from 1
+            self.session = reply.get("session")
+        return reply
+
+    def reconnect(self):
+        """Close this connection (if still open) and open a new one resuming the session,
+        retrying with ``reconnect_delays``. Returns the server's hello (``resumed``,
+        ``replayed``: that many missed events follow, ``lost``)."""
+        with self._lock:
+            old, self._ws = self._ws, None
+        if old is not None:
+            try:  # no closing handshake on a dead connection: that would wait for a timeout
+                old.socket.shutdown(socket.SHUT_RDWR)
+            except Exception:  # noqa: BLE001 - already closed
+                pass
+            try:
+                old.close()
+            except Exception:  # noqa: BLE001 - it is gone anyway
+                pass
+        last = None
+        for delay in (0.0,) + self.reconnect_delays:
+            if delay:
+                time.sleep(delay)
+            try:
+                hello = self._open()
+            except BridgeError:
+                raise  # the server answered and refused (token, version): no point retrying
+            except Exception as exc:  # noqa: BLE001 - server restarting, network down
+                last = exc
+                continue
+            self.reconnects += 1
+            if hello.get("resumed"):
+                self.resumed += 1
+            return hello
+        raise BridgeError("closed", "could not reconnect to %s: %s" % (self.url, last))
 
     def _send(self, msg, buffers=None):
         payload = encode_message(msg, buffers)
-        limit = getattr(self, "hello", {}).get("max_message_size")
+        limit = self.hello.get("max_message_size")
         if limit and len(payload) > limit:
             raise BridgeError("too_large", "message of %d bytes exceeds the server's limit of %d"
                               % (len(payload), limit))
@@ -338,10 +470,33 @@ class BridgeClient(object):
             mv = memoryview(payload)
             payload = [mv[i:i + (1 << 20)] for i in range(0, len(payload), 1 << 20)]
         with self._lock:
-            self._ws.send(payload)
+            ws = self._ws
+            if ws is None:
+                raise BridgeError("closed", "not connected (reconnecting)")
+            ws.send(payload)
 
     def _recv(self, timeout=None):
-        return decode_message(self._ws.recv(timeout))
+        """The next message that is not a replayed event already processed; event ``seq``s
+        update :attr:`last_seq`. A lost connection raises one of :func:`_connection_errors`,
+        a timeout ``TimeoutError``."""
+        if self._backlog:
+            return self._backlog.popleft()
+        while True:
+            ws = self._ws
+            if ws is None:
+                raise EOFError("not connected")
+            msg, arrays = decode_message(ws.recv(timeout))
+            if self._fresh(msg):
+                return msg, arrays
+
+    def _fresh(self, msg):
+        """False for a replayed event seen before (its ``seq`` <= :attr:`last_seq`)."""
+        seq = msg.get("seq")
+        if isinstance(seq, int) and not isinstance(seq, bool):
+            if seq <= self.last_seq:
+                return False
+            self.last_seq = seq
+        return True
 
     def request(self, msg, timeout=30.0):
         rid = "gh%d" % next(self._ids)
@@ -370,52 +525,140 @@ class BridgeClient(object):
         return self.request({"type": "describe_graph", "graph": name})["graph"]
 
     def cancel(self, run_id):
-        """Cancel a run (callable from another thread while :meth:`run` waits)."""
-        self._send({"type": "cancel", "run_id": run_id})
+        """Cancel a run (callable from another thread while :meth:`run` waits). If the
+        connection is down, the cancel is sent as soon as :meth:`run` has reconnected."""
+        self._cancel_wanted.add(run_id)
+        try:
+            self._send({"type": "cancel", "run_id": run_id})
+        except Exception:  # noqa: BLE001 - resent after the reconnect
+            pass
 
     def run(self, graph=None, inputs=None, overrides=None, run_id=None, yaml=None,
-            outputs=None, on_event=None, timeout=None):
+            outputs=None, on_event=None, timeout=None, resume=True):
         """Run and wait for the end. Returns a dict: ok, cancelled, outputs (plain Python),
-        missing, nodes, counts, error, events. ``on_event(msg)`` sees every event."""
+        missing, nodes, counts, error, events, reconnects. ``on_event(msg)`` sees every event
+        (and ``{"type": "reconnected", "local": True, ...}`` after a dropped connection).
+        ``resume``: reconnect and resume the session when the connection drops."""
         msg, buffers = run_message(graph, inputs, overrides, run_id, yaml, outputs)
         rid = "gh%d" % next(self._ids)
         msg["id"] = rid
-        self._send(msg, buffers)
         run_id = msg["run_id"]
         res = {"run_id": run_id, "ok": False, "cancelled": False, "outputs": {}, "missing": [],
-               "nodes": {}, "counts": {}, "error": None, "events": []}
+               "nodes": {}, "counts": {}, "error": None, "events": [], "reconnects": 0}
+        accepted = False
+        try:
+            self._send(msg, buffers)
+        except Exception as exc:  # noqa: BLE001 - re-raised unless the connection dropped
+            if not (resume and connection_lost(exc)):
+                raise
+            accepted = self._resume_run(msg, buffers, res, on_event, accepted)
         deadline = None if timeout is None else time.time() + timeout
-        while True:
-            left = None if deadline is None else max(0.01, deadline - time.time())
-            m, arrays = self._recv(left)
-            if m.get("type") == "error" and (m.get("re") == rid or m.get("run_id") == run_id):
-                if m.get("re") == rid and m.get("run_id") is None:
-                    raise BridgeError(m["code"], m["message"], m.get("path"), m.get("details"))
-                res["error"] = "%s: %s" % (m["code"], m["message"])
-                continue
-            if m.get("run_id") != run_id:
-                self.pending.append((m, arrays))
-                continue
-            t = m.get("type")
-            if t == "result":
-                res["outputs"] = dict((k, unpack_value(v, arrays))
-                                      for k, v in m.get("outputs", {}).items())
-                res["missing"] = m.get("missing", [])
-                res["events"].append({"type": "result", "seq": m.get("seq")})
-            else:
-                res["events"].append(m)
+        hb = self.heartbeat if resume else None
+        pinged = False
+        try:
+            while True:
+                left = None if deadline is None else max(0.01, deadline - time.time())
+                wait = left if hb is None else (hb if left is None else min(left, hb))
+                try:
+                    m, arrays = self._recv(wait)
+                except Exception as exc:  # noqa: BLE001 - re-raised unless it dropped
+                    if isinstance(exc, TimeoutError) and hb is not None and (
+                            deadline is None or time.time() < deadline):
+                        if not pinged:
+                            try:
+                                self._send({"type": "ping", "id": "heartbeat"})
+                                pinged = True
+                                continue
+                            except Exception as exc2:  # noqa: BLE001
+                                exc = exc2
+                        else:  # no answer to the ping either: the connection is dead
+                            exc = EOFError("no answer from the server in %.0f s" % (2 * hb))
+                    if not (resume and connection_lost(exc)):
+                        raise
+                    accepted = self._resume_run(msg, buffers, res, on_event, accepted)
+                    pinged = False
+                    continue
+                pinged = False
+                if m.get("type") == "pong" and m.get("re") == "heartbeat":
+                    continue
+                if m.get("type") == "error" and (m.get("re") == rid or
+                                                 m.get("run_id") == run_id):
+                    if m.get("code") == "duplicate_run_id" and m.get("re") == rid:
+                        continue  # our re-sent run after a resume: the server has it already
+                    if m.get("re") == rid and m.get("run_id") is None:
+                        raise BridgeError(m["code"], m["message"], m.get("path"),
+                                          m.get("details"))
+                    if m.get("code") != "unknown_run":  # a late cancel
+                        res["error"] = "%s: %s" % (m["code"], m["message"])
+                    continue
+                if m.get("run_id") != run_id:
+                    self.pending.append((m, arrays))
+                    continue
+                t = m.get("type")
+                if t == "accepted":
+                    accepted = True
+                if t == "result":
+                    res["outputs"] = dict((k, unpack_value(v, arrays))
+                                          for k, v in m.get("outputs", {}).items())
+                    res["missing"] = m.get("missing", [])
+                    res["events"].append({"type": "result", "seq": m.get("seq")})
+                else:
+                    res["events"].append(m)
+                if on_event is not None:
+                    on_event(m)
+                if t == "run_finished":
+                    res["ok"] = bool(m.get("ok"))
+                    res["cancelled"] = bool(m.get("cancelled"))
+                    res["nodes"] = m.get("nodes", {})
+                    res["counts"] = m.get("counts", {})
+                    res["error"] = m.get("error") or res["error"]
+                    return res
+        finally:
+            self._cancel_wanted.discard(run_id)
+
+    def _resume_run(self, msg, buffers, res, on_event, accepted):
+        """After a drop inside :meth:`run`: reconnect, read the replay, send the run again if
+        the server never accepted it (or the session is new), resend a wanted cancel.
+        Returns whether the run is known to be accepted."""
+        run_id = msg["run_id"]
+        attempts = len(self.reconnect_delays) + 1
+        for _ in range(attempts):
+            hello = self.reconnect()  # retries itself; BridgeError when it gives up
+            res["reconnects"] += 1
+            note = {"type": "reconnected", "local": True, "run_id": run_id,
+                    "resumed": bool(hello.get("resumed")), "replayed": hello.get("replayed", 0),
+                    "lost": hello.get("lost", 0), "session": hello.get("session")}
+            res["events"].append(note)
             if on_event is not None:
-                on_event(m)
-            if t == "run_finished":
-                res["ok"] = bool(m.get("ok"))
-                res["cancelled"] = bool(m.get("cancelled"))
-                res["nodes"] = m.get("nodes", {})
-                res["counts"] = m.get("counts", {})
-                res["error"] = m.get("error") or res["error"]
-                return res
+                on_event(note)
+            if not hello.get("resumed"):
+                accepted = False  # a new session: the run (and its cache) are gone
+            try:
+                # the replay comes first, in order: keep what is new for run()'s loop and look
+                # for our run's "accepted" in it
+                self._backlog.clear()
+                for _ in range(int(hello.get("replayed") or 0)):
+                    m, arrays = decode_message(self._ws.recv(self.timeout))
+                    if self._fresh(m):
+                        self._backlog.append((m, arrays))
+                        if m.get("run_id") == run_id and m.get("type") == "accepted":
+                            accepted = True
+                if not accepted:
+                    self._send(msg, buffers)  # duplicate_run_id would mean it was there
+                if run_id in self._cancel_wanted:
+                    self._send({"type": "cancel", "run_id": run_id})
+                return accepted
+            except Exception as exc:  # noqa: BLE001 - re-raised unless it dropped again
+                if not connection_lost(exc):
+                    raise
+                continue  # dropped again during the resume: once more
+        raise BridgeError("closed", "the connection keeps dropping (%d attempts)" % attempts)
 
     def close(self):
-        self._ws.close()
+        with self._lock:
+            ws, self._ws = self._ws, None
+        if ws is not None:
+            ws.close()
 
     def __enter__(self):
         return self

@@ -1,11 +1,15 @@
 """The Rhino-free Grasshopper module (clients/grasshopper/fabflow_bridge.py) against the real
-server. The Rhino adapter (fabflow_gh.py) is not tested here: it needs Rhino; only its syntax
-is checked."""
+server, and what can be checked of the Rhino script (fabflow_gh.py) without Rhino: that it and
+the Rhino-free modules need nothing newer than Rhino 8's CPython 3.9 (vermin). The component's
+decisions (fabflow_component.py) are tested in test_grasshopper_component.py."""
 
 from __future__ import annotations
 
 import ast
 import importlib.util
+import shutil
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -16,6 +20,7 @@ import pytest
 from fabflow.server import protocol as P
 
 GH = Path(__file__).resolve().parents[2] / "clients" / "grasshopper"
+SCRIPTS = ["fabflow_bridge.py", "fabflow_component.py", "fabflow_gh.py"]
 
 
 @pytest.fixture(scope="module")
@@ -26,15 +31,57 @@ def fb():
     return mod
 
 
-def test_module_is_rhino_and_numpy_free():
-    src = (GH / "fabflow_bridge.py").read_text()
-    tree = ast.parse(src)
-    imported = {a.name.split(".")[0] for n in ast.walk(tree)
-                if isinstance(n, (ast.Import, ast.ImportFrom))
-                for a in (n.names if isinstance(n, ast.Import) else [ast.alias(n.module or "")])}
-    assert imported <= {"array", "itertools", "json", "struct", "sys", "threading", "time",
-                        "uuid", "websockets"}, imported
-    ast.parse((GH / "fabflow_gh.py").read_text())  # the Rhino adapter at least parses
+def _imports(name):
+    tree = ast.parse((GH / name).read_text())
+    return {a.name.split(".")[0] for n in ast.walk(tree)
+            if isinstance(n, (ast.Import, ast.ImportFrom))
+            for a in (n.names if isinstance(n, ast.Import) else [ast.alias(n.module or "")])}
+
+
+def test_modules_are_rhino_and_numpy_free():
+    stdlib = {"array", "collections", "hashlib", "itertools", "json", "math", "socket",
+              "struct", "sys", "threading", "time", "uuid"}
+    assert _imports("fabflow_bridge.py") <= stdlib | {"websockets"}
+    assert _imports("fabflow_component.py") <= stdlib | {"fabflow_bridge"}
+    # the Rhino script is where Rhino is, and only there
+    assert {"Rhino", "Grasshopper", "System", "clr"} <= _imports("fabflow_gh.py")
+
+
+def _vermin():
+    exe = Path(sys.executable).with_name("vermin")
+    exe = str(exe) if exe.exists() else shutil.which("vermin")
+    if exe is None:
+        pytest.fail("vermin is a test dependency (pip install -e '.[test]')")
+    return exe
+
+
+def _vermin_39(path):
+    """vermin's verdict: exit code 0 and no violations if ``path`` runs on Python <= 3.9.
+    Annotations are evaluated when a function is defined (no ``from __future__ import
+    annotations`` in these scripts), so ``X | Y`` in one fails on 3.9: vermin checks that
+    only with --eval-annotations and its union-types feature."""
+    return subprocess.run([_vermin(), "--target=3.9-", "--violations", "--eval-annotations",
+                           "--feature", "union-types", "--no-tips", "-q",
+                           "--no-parse-comments", str(path)],
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_scripts_run_on_rhinos_python_39(name):
+    r = _vermin_39(GH / name)
+    assert r.returncode == 0 and r.stdout.strip() == "", r.stdout + r.stderr
+
+
+def test_vermin_catches_what_39_lacks(tmp_path):
+    # the check above can fail: vermin flags syntax and library use newer than 3.9
+    for src in ["def f(x):\n    match x:\n        case 1:\n            return 2\n",
+                "def f(a: int | None):\n    return a\n",
+                "print(list(zip([1], [2], strict=True)))\n",
+                "print((5).bit_count())\n"]:
+        p = tmp_path / "new.py"
+        p.write_text(src)
+        r = _vermin_39(p)
+        assert r.returncode != 0 and "3.10" in r.stdout, (src, r.stdout)
 
 
 def test_framing_agrees_with_the_server(fb):
@@ -70,7 +117,7 @@ def test_against_the_real_server(server, fb):
     verts = [(float(i), float(i % 3), 0.0) for i in range(30)]
     faces = [(i, i + 1, i + 2) for i in range(28)]
     with fb.BridgeClient(server.url) as c:
-        assert c.hello["version"] == "1.0"
+        assert c.hello["version"].split(".")[0] == "1"  # any minor version of major 1
         assert c.ping() < 1.0
         assert any(g["name"] == "pipeline" for g in c.list_graphs())
         assert c.describe_graph("pipeline")["inputs"][0]["name"] == "mesh"
