@@ -6,14 +6,19 @@ real server (tests/server/conftest.py)."""
 from __future__ import annotations
 
 import array
+import ctypes
 import importlib.util
 import itertools
 import math
+import queue
 import random
 import socket
+import struct
 import sys
 import threading
 import time
+import types
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -475,3 +480,287 @@ def test_outputs_of_polylines_frames_patches_fields(fc):
     assert got["numbers"] == [("field", [1.0, 2.0, 3.0])]
     assert got["summary"] == ["field: 1 2 3", "frame: 2 bar lines", "lines: 2 polylines",
                               "name: 'text'", "patches: 2 meshes"]
+
+
+# ---------------------------------------------------------------------------------------------
+# the Rhino script itself, on stand-ins for the RhinoCommon / .NET members it uses
+#
+# Rhino is not available here. These stand-ins behave like the members fabflow_gh.py calls, as
+# RhinoCommon documents them: .NET arrays are blocks of memory (Point3d 24 bytes, MeshFace 16,
+# int 4) that GCHandle pins and ctypes copies, a mesh without UseDoublePrecisionVertices keeps
+# single-precision vertices, ToIntArray(True) splits quads, Weld(pi) merges coincident vertices,
+# ExpireSolution must happen on the UI thread. So the script's glue (bulk copies, units, the
+# UI-thread hop, the outputs) runs for real; what Rhino itself does is not tested.
+
+
+class _NetType:
+    def __init__(self, name, size):
+        self.name, self.itemsize = name, size
+
+
+class _NetArray:
+    def __init__(self, net_type, n):
+        self.type, self.Length = net_type, n
+        self.buf = ctypes.create_string_buffer(max(1, net_type.itemsize * n))
+        self.pinned = 0
+        _NET_ARRAYS.append(self)
+
+    def raw(self):
+        return self.buf.raw[:self.type.itemsize * self.Length]
+
+
+class _Handle:
+    def __init__(self, arr):
+        self.arr = arr
+        arr.pinned += 1
+
+    def AddrOfPinnedObject(self):  # noqa: N802 - .NET names
+        return types.SimpleNamespace(ToInt64=lambda: ctypes.addressof(self.arr.buf))
+
+    def Free(self):  # noqa: N802
+        self.arr.pinned -= 1
+
+
+_NET_ARRAYS = []
+POINT3D, MESHFACE, INT32 = _NetType("Point3d", 24), _NetType("MeshFace", 16), _NetType("int", 4)
+
+
+def _net_array_of(net_type, fmt, values):
+    a = _NetArray(net_type, len(values) * struct.calcsize(fmt) // net_type.itemsize)
+    ctypes.memmove(a.buf, struct.pack(f"<{len(values)}{fmt}", *values),
+                   len(values) * struct.calcsize(fmt))
+    return a
+
+
+class _Vertices:
+    def __init__(self):
+        self.points, self.UseDoublePrecisionVertices = [], False
+
+    def _store(self, p):
+        if self.UseDoublePrecisionVertices:
+            return tuple(p)
+        return struct.unpack("<3f", struct.pack("<3f", *p))  # Point3f: what Rhino keeps
+
+    def AddVertices(self, arr):  # noqa: N802
+        assert arr.type is POINT3D
+        flat = struct.unpack(f"<{3 * arr.Length}d", arr.raw())
+        self.points += [self._store(flat[i:i + 3]) for i in range(0, len(flat), 3)]
+
+    def ToPoint3dArray(self):  # noqa: N802
+        return _net_array_of(POINT3D, "d", [c for p in self.points for c in p])
+
+
+class _Faces:
+    def __init__(self):
+        self.faces = []  # (a, b, c, d), d == c for triangles
+
+    def AddFaces(self, arr):  # noqa: N802
+        assert arr.type is MESHFACE
+        q = struct.unpack(f"<{4 * arr.Length}i", arr.raw())
+        self.faces += [q[i:i + 4] for i in range(0, len(q), 4)]
+
+    def ToIntArray(self, as_triangles):  # noqa: N802
+        assert as_triangles
+        out = []
+        for a, b, c, d in self.faces:
+            out += [a, b, c] if c == d else [a, b, c, a, c, d]
+        return _net_array_of(INT32, "i", out)
+
+
+class FakeRhinoMesh:
+    def __init__(self, points=(), faces=(), double=False):  # rg.Mesh(): single precision
+        self.Vertices, self.Faces = _Vertices(), _Faces()
+        self.Vertices.UseDoublePrecisionVertices = double
+        self.Vertices.points = [self.Vertices._store(p) for p in points]
+        self.Faces.faces = [tuple(f) + ((f[2],) if len(f) == 3 else ()) for f in faces]
+        self.Normals = types.SimpleNamespace(ComputeNormals=lambda: True)
+        self.welded = False
+
+    def DuplicateMesh(self):  # noqa: N802
+        m = FakeRhinoMesh()
+        m.Vertices.UseDoublePrecisionVertices = self.Vertices.UseDoublePrecisionVertices
+        m.Vertices.points = list(self.Vertices.points)
+        m.Faces.faces = list(self.Faces.faces)
+        return m
+
+    def Transform(self, xf):  # noqa: N802
+        self.Vertices.points = [self.Vertices._store([c * xf.s for c in p])
+                                for p in self.Vertices.points]
+
+    def Weld(self, angle):  # noqa: N802
+        assert angle >= math.pi - 1e-12  # every coincident vertex merged
+        first, remap, pts = {}, [], []
+        for p in self.Vertices.points:
+            if p not in first:
+                first[p] = len(pts)
+                pts.append(p)
+            remap.append(first[p])
+        self.Vertices.points = pts
+        self.Faces.faces = [tuple(remap[i] for i in f) for f in self.Faces.faces]
+        self.welded = True
+
+    def Compact(self):  # noqa: N802
+        return True
+
+
+class FakePolylineCurve:
+    def __init__(self, arr):
+        assert arr.type is POINT3D
+        flat = struct.unpack(f"<{3 * arr.Length}d", arr.raw())
+        self.points = [flat[i:i + 3] for i in range(0, len(flat), 3)]
+
+    def Transform(self, xf):  # noqa: N802
+        self.points = [tuple(c * xf.s for c in p) for p in self.points]
+
+
+class FakeTree:
+    def __init__(self):
+        self.branches = {}
+
+    def __class_getitem__(cls, item):
+        return cls
+
+    def AddRange(self, items, path):  # noqa: N802
+        self.branches.setdefault(path, []).extend(items)
+
+
+class FakeGrasshopper:
+    """Grasshopper + Rhino as the script sees them, and the canvas the test plays on."""
+
+    UNITS = {"Meters": 1.0, "Millimeters": 0.001}
+
+    def __init__(self, monkeypatch, units="Meters"):
+        self.ui = queue.Queue()
+        self.main = threading.current_thread()
+        self.expired = 0
+        self.sticky = {}
+        self.units = units
+        comp = types.SimpleNamespace(InstanceGuid=uuid.uuid4(), Message="")
+        doc = types.SimpleNamespace(SolutionState="Idle",
+                                    ScheduleSolution=lambda ms, cb: cb(doc))
+
+        def expire(recompute):
+            assert threading.current_thread() is self.main, "ExpireSolution off the UI thread"
+            self.expired += 1
+        comp.ExpireSolution = expire
+        comp.OnPingDocument = lambda: doc
+        self.component = comp
+        m = {name: types.ModuleType(name) for name in [
+            "Grasshopper", "Grasshopper.Kernel", "Grasshopper.Kernel.Data", "Rhino",
+            "Rhino.Geometry", "scriptcontext", "System", "System.Runtime",
+            "System.Runtime.InteropServices", "clr"]}
+        m["Grasshopper"].Kernel = m["Grasshopper.Kernel"]
+        m["Grasshopper"].DataTree = FakeTree
+        m["Grasshopper.Kernel"].GH_ProcessStep = types.SimpleNamespace(Process="Process")
+        m["Grasshopper.Kernel"].Data = m["Grasshopper.Kernel.Data"]
+        m["Grasshopper.Kernel.Data"].GH_Path = lambda i: f"{{{i}}}"
+        rg = m["Rhino.Geometry"]
+        rg.Point3d = types.SimpleNamespace(_net=POINT3D, Origin=(0.0, 0.0, 0.0))
+        rg.MeshFace = types.SimpleNamespace(_net=MESHFACE)
+        rg.Mesh = FakeRhinoMesh
+        rg.PolylineCurve = FakePolylineCurve
+        rg.Transform = types.SimpleNamespace(
+            Scale=lambda origin, s: types.SimpleNamespace(s=s))
+        rh = m["Rhino"]
+        rh.Geometry = rg
+        rh.RhinoDoc = types.SimpleNamespace(
+            ActiveDoc=types.SimpleNamespace(ModelUnitSystem=units))
+        rh.UnitSystem = types.SimpleNamespace(Meters="Meters")
+        rh.RhinoMath = types.SimpleNamespace(
+            UnitScale=lambda a, b: self.UNITS[a] / self.UNITS[b])
+        rh.RhinoApp = types.SimpleNamespace(InvokeOnUiThread=self.ui.put)
+        m["scriptcontext"].sticky = self.sticky
+        system = m["System"]
+        system.Action = lambda fn: fn
+        system.Array = types.SimpleNamespace(CreateInstance=_NetArray)
+        system.Runtime = m["System.Runtime"]
+        m["System.Runtime"].InteropServices = m["System.Runtime.InteropServices"]
+        m["System.Runtime.InteropServices"].GCHandle = types.SimpleNamespace(
+            Alloc=lambda arr, kind: (kind == "Pinned" or pytest.fail(kind)) and _Handle(arr))
+        m["System.Runtime.InteropServices"].GCHandleType = types.SimpleNamespace(
+            Pinned="Pinned")
+        m["clr"].GetClrType = lambda t: t._net
+        for name, mod in m.items():
+            monkeypatch.setitem(sys.modules, name, mod)
+        # the script loads its modules itself, from FABFLOW_GH_DIR
+        monkeypatch.setenv("FABFLOW_GH_DIR", str(GH))
+        for name in ("fabflow_bridge", "fabflow_component"):
+            monkeypatch.delitem(sys.modules, name, raising=False)
+        self.code = compile((GH / "fabflow_gh.py").read_text(), "fabflow_gh.py", "exec")
+
+    def solve(self, **inputs):
+        """One solution of the script component: its inputs as globals, its outputs back."""
+        g = {"__name__": "__main__", "ghenv": types.SimpleNamespace(Component=self.component)}
+        g.update(inputs)
+        exec(self.code, g)
+        return g
+
+    def pump(self, until, timeout=30.0, **inputs):
+        """Run the UI thread: the worker's InvokeOnUiThread calls, each followed by the
+        solution Grasshopper then makes."""
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            try:
+                action = self.ui.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            before = self.expired
+            action()
+            if self.expired > before:
+                g = self.solve(**inputs)
+                if until(g):
+                    return g
+        raise AssertionError("timed out")
+
+
+def test_the_rhino_script_on_stand_ins(server, monkeypatch):
+    gh = FakeGrasshopper(monkeypatch, units="Millimeters")
+    # two triangles of a 1000 mm square, meshed apart (the diagonal's vertices twice) plus a
+    # quad, with coordinates float32 would round
+    pts = [(0.0, 0.0, 0.0), (1000.0, 0.0, 0.0), (1000.0, 1000.0, 0.1 + 1e-9),
+           (1000.0, 1000.0, 0.1 + 1e-9), (0.0, 1000.0, 0.0), (0.0, 0.0, 0.0),
+           (2000.0, 0.0, 0.0), (2000.0, 1000.0, 0.0)]
+    rmesh = FakeRhinoMesh(pts, [(0, 1, 2), (3, 4, 5), (1, 6, 7, 2)], double=True)
+    inputs = dict(url=server.url, graph="mesh_identity", mesh=rmesh, run=True)
+    g = gh.solve(**inputs)
+    assert g["status"] == "running"
+    g = gh.pump(lambda g: g["status"] != "running", **inputs)
+    assert g["status"] == "ok", g["status"]
+    (out,) = g["meshes"]
+    # welded (6 distinct points of 8), quads split, back in millimetres, float64 kept
+    assert out.Vertices.UseDoublePrecisionVertices
+    uniq = list(dict.fromkeys(pts))
+    np.testing.assert_allclose(out.Vertices.points, uniq, rtol=0, atol=1e-9)
+    assert out.Vertices.points[2][2] == pytest.approx(0.1 + 1e-9, abs=1e-12)
+    assert [f[:3] for f in out.Faces.faces] == [(0, 1, 2), (2, 3, 0), (1, 4, 5), (1, 5, 2)]
+    assert all(f[3] == f[2] for f in out.Faces.faces)
+    assert g["outputs"] == ["mesh: 1 mesh"] and gh.component.Message.startswith("ok")
+    # the server got metres: ask the controller what it sent
+    ctrl = gh.sticky["fabflow_component_" + str(gh.component.InstanceGuid)]
+    key, packed, _ = ctrl._weld_cache
+    sent = array.array("d")
+    sent.frombytes(packed[1][0]["data"])
+    assert max(sent) == pytest.approx(2.0) and len(sent) == 18
+    # the Toggle stays on; Grasshopper re-solves: nothing restarts, the same meshes are shown
+    g2 = gh.solve(**inputs)
+    assert g2["status"] == "ok" and g2["meshes"][0] is out and ctrl.runs_started == 1
+    assert gh.expired >= 1  # every expiry went through InvokeOnUiThread (asserted there)
+
+
+def test_the_rhino_script_auto_and_numbers(server, monkeypatch):
+    gh = FakeGrasshopper(monkeypatch)
+    verts = [(float(i), float(i % 3), 0.0) for i in range(6)]
+    rmesh = FakeRhinoMesh(verts, [(i, i + 1, i + 2) for i in range(4)], double=True)
+    inputs = dict(url=server.url, graph="pipeline", mesh=rmesh, auto=True,
+                  params=["scaled.k=0.5"])
+    gh.solve(**inputs)
+    g = gh.pump(lambda g: g["status"] != "running", **inputs)
+    assert g["status"] == "ok" and g["outputs"] == ["scaled: 1 mesh", "total: 5"]
+    assert g["numbers"].branches == {"{1}": [5.0]}  # branch {i}: the i-th line of outputs
+    # a slider moves (auto): a rerun, cached upstream
+    inputs["params"] = ["scaled.k=0.5", "plus.b=2"]
+    g = gh.solve(**inputs)
+    g = gh.pump(lambda g: g["status"] != "running", **inputs)
+    assert g["numbers"].branches == {"{1}": [6.0]}
+    assert "cached 2 computed 1" in g["progress"]
+    assert _NET_ARRAYS and all(a.pinned == 0 for a in _NET_ARRAYS)  # every handle freed
