@@ -27,6 +27,7 @@ from typing import Annotated, Literal
 import numpy as np
 
 from fabflow.engine import Context, NodeError, Range, Report, node
+from fabflow.engine.assets import register_asset
 from fabflow.nodes.nodekit import kernel_errors
 from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField
 
@@ -1185,3 +1186,83 @@ def patch_deviation(carved: Mesh, target: Mesh, poses: list[ToolPoses],
         figs.update(model)
         out.append(Report(f"deviation, patch {int(tp.patch_id[0])}", figs, {}))
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the editor's robot asset (served as /assets/robot/ur5.json, drawn by the 3D viewer)
+def _ur5_asset(max_faces: int = 2500) -> bytes:
+    """The UR5 for the browser: each link's collision mesh from example-robot-data (decimated to
+    at most ``max_faces`` triangles, float32 vertices / uint32 faces in base64, in its joint's
+    frame), the kinematic chain (joint placements in the parent joint's frame and rotation
+    axes, as pinocchio reads the URDF), ``base`` = base_T_universe (the planner's world is the
+    controller's ``base`` frame), tool0 in joint 6's frame, the default loop tool, and the
+    default turntable and table of :func:`.robot.make_robot`. Row-major 4x4 matrices."""
+    import base64
+    import inspect
+    import json
+
+    import open3d as o3d
+    import pinocchio as pin
+    import trimesh
+
+    from .robot import load_ur5, make_robot
+    from .tool import make_loop_tool
+
+    model, collision = load_ur5()
+
+    def mat(M) -> list:
+        return np.asarray(M, float).reshape(4, 4).ravel().tolist()
+
+    def mesh_b64(V, F) -> dict:
+        return {"vertices": base64.b64encode(np.asarray(V, "<f4").tobytes()).decode(),
+                "faces": base64.b64encode(np.asarray(F, "<u4").tobytes()).decode(),
+                "n_vertices": int(len(V)), "n_faces": int(len(F))}
+
+    joints = []
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        short = jm.shortname()
+        if short[-1] in "XYZ" and short.startswith("JointModelR"):
+            axis = np.eye(3)["XYZ".index(short[-1])]
+        else:  # revolute about an arbitrary axis
+            axis = np.asarray(jm.extract().axis, float)
+        joints.append({"name": model.names[j], "parent": int(model.parents[j]),
+                       "placement": mat(model.jointPlacements[j].homogeneous),
+                       "axis": axis.tolist()})
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.zeros(model.nq))
+    base = data.oMf[model.getFrameId("base")].inverse().homogeneous
+    links = []
+    for g in collision.geometryObjects:
+        if not str(g.meshPath).lower().endswith(".stl"):
+            continue
+        tm = trimesh.load(g.meshPath, force="mesh", process=True)
+        V = np.asarray(tm.vertices, float) * np.asarray(g.meshScale, float)
+        F = np.asarray(tm.faces, np.int64)
+        if len(F) > max_faces:
+            om = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
+                                           o3d.utility.Vector3iVector(F.astype(np.int32)))
+            om = om.simplify_quadric_decimation(max_faces)
+            V, F = np.asarray(om.vertices), np.asarray(om.triangles)
+        links.append({"name": g.name, "joint": int(g.parentJoint),
+                      "placement": mat(g.placement.homogeneous), "mesh": mesh_b64(V, F)})
+    tool = make_loop_tool()
+    tool0 = model.frames[model.getFrameId("tool0")]
+    defaults = {k: p.default for k, p in inspect.signature(make_robot).parameters.items()
+                if p.default is not inspect.Parameter.empty}
+    cell = {"turntable_center": list(map(float, defaults["turntable_center"])),
+            "turntable_axis": list(map(float, defaults["turntable_axis"])),
+            "turntable_radius": float(defaults["turntable_radius"]),
+            "turntable_height": float(defaults["turntable_height"]),
+            "table_z": float(defaults["table_z"])}
+    asset = {"format": "fabflow-robot/1", "name": "ur5", "units": "m, rad",
+             "source": "example-robot-data ur_description/urdf/ur5_robot.urdf (collision STLs)",
+             "joints": joints, "base": mat(base), "links": links,
+             "tool0": mat(tool0.placement.homogeneous), "tool0_joint": int(tool0.parentJoint),
+             "tool": {"offset": mat(tool.offset),
+                      "mesh": mesh_b64(tool.mesh.vertices, tool.mesh.faces)},
+             "cell": cell}
+    return json.dumps(asset, separators=(",", ":")).encode()
+
+
+register_asset("robot/ur5.json", "application/json", _ur5_asset)

@@ -12,6 +12,7 @@ import base64
 import io
 
 import numpy as np
+import pytest
 
 from fabflow.engine.types import to_wire
 
@@ -21,13 +22,14 @@ VIEWER_JS = "/static/editor/viewer/viewer.js"
 # ---------------------------------------------------------------------------------------------
 # helpers
 def frame_b64(values: dict) -> str:
-    """A binary result frame carrying ``values`` (bridge codec), base64 for page.evaluate."""
+    """A result message carrying ``values`` (bridge codec: a binary frame, or text when there
+    are no arrays), base64 for page.evaluate; text is prefixed with "T:"."""
     from fabflow.server.protocol import encode_message, pack_values
 
     packed, arrays = pack_values(values, to_wire=to_wire)
     data = encode_message({"type": "result", "run_id": "t", "outputs": packed}, arrays)
     if isinstance(data, str):
-        data = data.encode()
+        return "T:" + data
     return base64.b64encode(data).decode()
 
 
@@ -56,11 +58,15 @@ SETUP = """async (url) => {
 }"""
 
 SHOW = """([b64, names]) => {
-  const bin = atob(b64);
-  const bytes = new Uint8Array(bin.length);
-  for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+  let payload = b64.startsWith('T:') ? b64.slice(2) : null;
+  if (payload === null) {
+    const bin = atob(b64);
+    const bytes = new Uint8Array(bin.length);
+    for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+    payload = bytes.buffer;
+  }
   const t0 = performance.now();
-  const msg = window.__ffv.decodeFrame(bytes.buffer);
+  const msg = window.__ffv.decodeFrame(payload);
   const tDecode = performance.now() - t0;
   const out = {};
   for (const [key, type] of names) {
@@ -117,3 +123,249 @@ def test_mesh_shows_in_the_centre(page):
     assert res["stats"]["triangles"] == mesh.n_faces
     img = viewer_canvas_png(page)
     assert centre_coverage(img) > 0.95, centre_coverage(img)
+
+
+def run_yaml(text: str, outputs: list[str] | None = None, inputs: dict | None = None) -> dict:
+    """Run an inline graph with the installed nodes (Python side, the figures to compare)."""
+    from fabflow.engine.graph import parse_graph
+    from fabflow.engine.registry import default_registry
+    from fabflow.engine.run import Engine
+
+    reg = default_registry()
+    g = parse_graph(text, registry=reg)
+    r = Engine(registry=reg).run(g, outputs=outputs, inputs=inputs or {})
+    assert r.ok, r
+    return r.outputs
+
+
+STOOL_FEM = """\
+fabflow: 1
+name: viewer-stool-fem
+nodes:
+  mesh: {type: mesh.primitive, params: {shape: stool, resolution: 32}}
+  supports: {type: fem.supports, in: {mesh: mesh}, params: {preset: stool}}
+  loads: {type: fem.loads, in: {mesh: mesh}, params: {preset: stool}}
+  fem: {type: fem.shell, in: {mesh: mesh, supports: supports, loads: loads},
+        params: {thickness: 0.005}}
+outputs:
+  surface: mesh
+  von_mises: fem.von_mises
+  von_mises_faces: fem.von_mises_faces
+  directions: fem.principal_directions
+"""
+
+
+@pytest.fixture(scope="module")
+def stool_fem():
+    return run_yaml(STOOL_FEM)
+
+
+def test_colour_bar_range_is_the_fields_min_max(page, stool_fem):
+    setup_viewer(page)
+    vm, vmf = stool_fem["von_mises"], stool_fem["von_mises_faces"]
+    res = show(page, {"vm": vm}, {"vm": "ScalarField"})
+    assert res["out"]["vm"]["ok"], res
+    cb = res["stats"]["colorbar"]
+    lo, hi = float(np.min(vm.values)), float(np.max(vm.values))
+    assert lo < hi
+    # the page holds the field as float32 (WebGL): min/max agree to float32 rounding
+    assert cb["min"] == pytest.approx(lo, rel=1e-6) and cb["max"] == pytest.approx(hi, rel=1e-6)
+    bar = page.locator('#ffv-test .ffv-bar[data-key="vm"]')
+    assert float(bar.get_attribute("data-min")) == pytest.approx(lo, rel=1e-6)
+    assert float(bar.get_attribute("data-max")) == pytest.approx(hi, rel=1e-6)
+    assert centre_coverage(viewer_canvas_png(page)) > 0.3
+    # a face field overlaid: two colour bars, the newest is reported, each its own range
+    res = show(page, {"vmf": vmf}, {"vmf": "ScalarField"})
+    bars = res["stats"]["colorbars"]
+    assert set(bars) == {"vm", "vmf"} and res["stats"]["objects"] == 2
+    assert bars["vmf"]["max"] == pytest.approx(float(np.max(vmf.values)), rel=1e-6)
+    assert res["stats"]["colorbar"]["max"] == pytest.approx(float(np.max(vmf.values)), rel=1e-6)
+    page.evaluate("window.__ffv.viewer.hide('vmf')")
+    st = page.evaluate("window.__ffv.viewer.stats()")
+    assert st["objects"] == 1 and st["colorbar"]["max"] == pytest.approx(hi, rel=1e-6)
+
+
+def test_surface_from_a_server_run_fills_the_view(page):
+    """The stool surface run through the page's own bridge (graph input `$surface`, 1.1)."""
+    setup_viewer(page)
+    out = page.evaluate("""async () => {
+      const r = window.fabflow.bridge.run({graph: 'frameform_stool', outputs: ['$surface']});
+      const done = await r.done;
+      if (!done.ok) return {ok: false, error: JSON.stringify(done.error || done.finished)};
+      const v = done.result.outputs['$surface'].value;
+      const s = window.__ffv.viewer.show('surface', v, {type: 'Mesh', label: 'surface'});
+      return {ok: s.ok, stats: window.__ffv.viewer.stats(), nf: v.faces.shape[0]};
+    }""")
+    if not out["ok"] and "$surface" in out.get("error", ""):
+        pytest.skip(f"the server does not offer graph inputs as outputs yet: {out['error']}")
+    assert out["ok"], out
+    assert out["stats"]["triangles"] == out["nf"] > 1000
+    assert centre_coverage(viewer_canvas_png(page)) > 0.5
+
+
+def test_no_picture_types_say_so(page):
+    from fabflow.engine.types import Report
+
+    setup_viewer(page)
+    res = show(page, {"r": Report("x", {"a": 1.0}, {})}, {"r": "Report"})
+    assert res["out"]["r"]["ok"] is False and "no 3D picture" in res["out"]["r"]["note"]
+    assert res["stats"]["objects"] == 0
+
+
+def mesh_distance(mesh, points) -> np.ndarray:
+    """Distance of each point to the triangle mesh (trimesh's exact closest point on every
+    triangle; no spatial index needed)."""
+    from trimesh.triangles import closest_point
+
+    tris = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
+    out = []
+    for p in np.asarray(points, float):
+        c = closest_point(tris, np.repeat(p[None], len(tris), axis=0))
+        out.append(float(np.min(np.linalg.norm(c - p, axis=1))))
+    return np.asarray(out)
+
+
+def _project(page, p):
+    return page.evaluate("""(p) => {
+      const v = window.__ffv.viewer;
+      const THREE_v = v.camera.position.clone().set(p[0], p[1], p[2]).project(v.camera);
+      const r = v.renderer.domElement.getBoundingClientRect();
+      return [r.left + (THREE_v.x + 1) / 2 * r.width, r.top + (1 - THREE_v.y) / 2 * r.height];
+    }""", list(map(float, p)))
+
+
+def _front_waist_points(mesh, cam_pos, z=0.225, angles=(-50.0, 0.0, 50.0)):
+    """Vertices of the stool's waist facing the camera, at angles around its view direction."""
+    V = np.asarray(mesh.vertices)
+    near = V[np.abs(V[:, 2] - z) < 0.02]
+    az = np.degrees(np.arctan2(cam_pos[1], cam_pos[0]))
+    out = []
+    for a in angles:
+        want = np.radians(az + a)
+        d = np.arctan2(near[:, 1], near[:, 0]) - want
+        out.append(near[np.argmin(np.abs(np.angle(np.exp(1j * d))))])
+    return out
+
+
+def test_seed_clicks_lie_on_the_mesh_and_give_three_units(page):
+    setup_viewer(page)
+    surface = run_yaml("fabflow: 1\nname: s\nnodes:\n  m: {type: mesh.primitive, params: "
+                       "{shape: stool, resolution: 64}}\noutputs:\n  m: m\n")["m"]
+    show(page, {"surface": surface}, {"surface": "Mesh"})
+    page.evaluate("window.__ffv.viewer.setPickMode('seeds')")
+    cam = page.evaluate("window.__ffv.viewer.getCamera()")
+    for p in _front_waist_points(surface, cam["position"]):
+        x, y = _project(page, p)
+        page.mouse.click(x, y)
+    seeds = page.evaluate("window.__ffv.seeds")
+    assert seeds is not None and len(seeds) == 3, seeds
+    dist = mesh_distance(surface, seeds)
+    size = float(np.linalg.norm(np.ptp(surface.vertices, axis=0)))
+    assert float(np.max(dist)) < 1e-6 * size, dist
+    # drag the middle seed along the surface: it stays on the mesh
+    a = _project(page, seeds[1])
+    page.mouse.move(*a)
+    page.mouse.down()
+    for k in range(1, 6):
+        page.mouse.move(a[0] + 4 * k, a[1] - 3 * k)
+    page.mouse.up()
+    moved = page.evaluate("window.__ffv.seeds")
+    assert len(moved) == 3 and np.linalg.norm(np.subtract(moved[1], seeds[1])) > 1e-3
+    dist = mesh_distance(surface, moved)
+    assert float(np.max(dist)) < 1e-6 * size, dist
+    # the decomposition reruns with the picked seeds through the server: three units
+    out = page.evaluate("""async (seeds) => {
+      const r = window.fabflow.bridge.run({graph: 'frameform_stool', outputs: ['layout'],
+                                           inputs: {seeds: {value: seeds}}});
+      const done = await r.done;
+      if (!done.ok) return {ok: false, error: JSON.stringify(done.error || done.finished)};
+      const lay = done.result.outputs.layout.value;
+      const units = new Set(lay.face_unit.data);
+      window.__ffv.viewer.show('layout', lay, {type: 'Decomposition', label: 'units'});
+      return {ok: true, units: units.size, seeds: lay.seeds};
+    }""", moved)
+    assert out["ok"], out
+    assert out["units"] == 3
+    np.testing.assert_allclose(np.asarray(out["seeds"], float), np.asarray(moved), atol=1e-12)
+    # deleting the selected seed (key Delete) leaves two
+    page.evaluate("document.querySelector('#ffv-test .ffv').focus()")
+    page.keyboard.press("Delete")
+    assert len(page.evaluate("window.__ffv.seeds")) == 2
+
+
+def _drag(page, a, b, steps=20, bulge=0.0):
+    page.mouse.move(*a)
+    page.mouse.down()
+    for t in np.linspace(0, 1, steps)[1:]:
+        page.mouse.move(a[0] + t * (b[0] - a[0]),
+                        a[1] + t * (b[1] - a[1]) - bulge * np.sin(np.pi * t))
+    page.mouse.up()
+
+
+def test_drawn_strokes_are_accepted_by_sculpt_decompose(page):
+    from fabflow.nodes.sculpt.nodes import decompose
+
+    setup_viewer(page)
+    surface = run_yaml("fabflow: 1\nname: s\nnodes:\n  m: {type: mesh.primitive, params: "
+                       "{shape: stool, resolution: 32}}\noutputs:\n  m: m\n")["m"]
+    show(page, {"surface": surface}, {"surface": "Mesh"})
+    page.evaluate("window.__ffv.viewer.setPickMode('strokes', {style: 'short'})")
+    cam = page.evaluate("window.__ffv.viewer.getCamera()")
+    # two strokes across the front: one above the waist, one below
+    for z, style in ((0.33, "short"), (0.12, "long")):
+        page.select_option("#ffv-test select.ffv-style", style)
+        p0, _, p1 = _front_waist_points(surface, cam["position"], z=z, angles=(-40.0, 0.0, 40.0))
+        _drag(page, _project(page, p0), _project(page, p1), bulge=15.0)
+    strokes = page.evaluate("window.__ffv.strokes")
+    styles = page.evaluate("window.__ffv.styles")
+    assert strokes is not None and len(strokes) == 2 and min(map(len, strokes)) >= 5, strokes
+    assert styles == ["short", "long"]
+    # plain JSON: a list of [[x, y, z], ...] per stroke, as sculpt.decompose's strokes port takes
+    assert all(len(p) == 3 and all(isinstance(c, float | int) for c in p)
+               for s in strokes for p in s)
+    # the drawn points lie on the surface
+    size = float(np.linalg.norm(np.ptp(surface.vertices, axis=0)))
+    assert float(np.max(mesh_distance(surface, [p for s in strokes for p in s]))) < 1e-6 * size
+    out = decompose(surface, strokes, rings=2)
+    assert len(out.strokes.lines) == 2
+    assert len(out.patches) == 2, [p.attrs.get("strokes") for p in out.patches]
+    # one stroke: click on it to select, "delete selected" removes it
+    last = strokes[1][len(strokes[1]) // 2]
+    page.mouse.click(*_project(page, last))
+    page.locator("#ffv-test .ffv-delete").click()
+    left = page.evaluate("window.__ffv.strokes")
+    assert len(left) == 1 and left[0] == strokes[0]
+    assert page.evaluate("window.__ffv.styles") == ["short"]
+
+
+def test_ur5_forward_kinematics_matches_pinocchio(page):
+    from fabflow.nodes.sculpt.robot import make_robot
+    from fabflow.nodes.sculpt.tool import make_loop_tool
+
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(-np.pi, np.pi, size=(5, 6))
+    out = page.evaluate("""async (Q) => {
+      const m = await import('/static/editor/viewer/robot.js');
+      const a = await m.loadUR5();
+      return {W: Q.map((q) => m.fk(a, q)), links: a.links.length};
+    }""", Q.tolist())
+    assert out["links"] == 7
+    k = make_robot(make_loop_tool()).kin(Q, use_pinocchio=True)
+    W = np.asarray(out["W"]).reshape(5, 7, 4, 4)
+    np.testing.assert_allclose(W[:, :, :3, 3], k.pl, atol=1e-6)
+    np.testing.assert_allclose(W[:, :, :3, :3], k.Rl, atol=1e-6)
+    # and the picture: a trajectory plays with the robot posed at the slider's time
+    from fabflow.nodes.sculpt.types import Trajectory
+
+    q = np.zeros((3, 7))
+    q[:, :6] = Q[:3]
+    tr = Trajectory(q, np.array([0, 2, 2]), np.array([-1, 0, 0]), np.array([0.0, 1.0, 2.0]),
+                    attrs={"tool_xyz": np.array([[0.4, 0, 0.2], [0.45, 0.05, 0.2],
+                                                 [0.5, 0, 0.2]])})
+    setup_viewer(page)
+    res = show(page, {"traj": tr}, {"traj": "Trajectory"})
+    assert res["out"]["traj"]["ok"], res
+    page.wait_for_function("window.__ffv.viewer.stats().robot.loaded === true")
+    page.evaluate("window.__ffv.viewer.seek(1.5)")
+    assert page.evaluate("window.__ffv.viewer.stats().robot.t") == pytest.approx(1.5)
+    assert page.locator("#ffv-test .ffv-play input[type=range]").count() == 1

@@ -474,20 +474,20 @@ export function createViewer(root, hooks = {}) {
         updatePickMarkers();
       }
     } else if (pickMode === "strokes") {
-      const p = hitSurface(ev);
-      if (p) {
+      // on a stroke: select it (delete, restyle); elsewhere on the surface: draw a new one
+      const i = nearestStroke(ev, 6);
+      const p = i >= 0 ? null : hitSurface(ev);
+      if (i >= 0) {
+        selected = { kind: "stroke", index: i };
+        strokeStyle = strokes[i].style;
+        ev.stopImmediatePropagation();
+        updatePickMarkers();
+        refreshPickPanel();
+      } else if (p) {
         liveStroke = { points: [p], style: strokeStyle };
         selected = null;
         ev.stopImmediatePropagation();
         canvas.setPointerCapture(ev.pointerId);
-      } else {
-        const i = nearestStroke(ev);
-        if (i >= 0) {
-          selected = { kind: "stroke", index: i };
-          ev.stopImmediatePropagation();
-          updatePickMarkers();
-          refreshPickPanel();
-        }
       }
     }
   }, { capture: true });
@@ -524,7 +524,7 @@ export function createViewer(root, hooks = {}) {
       liveStroke = null;
       if (s.points.length >= 2) {
         strokes.push(s);
-        selected = { kind: "stroke", index: strokes.length - 1 };
+        selected = null; // the style selector stays on the next stroke's style
         emitStrokes();
       }
       updatePickMarkers();
