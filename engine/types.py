@@ -64,6 +64,11 @@ __all__ = [
     "CODECS",
     "PICTURES",
     "EXAMPLES",
+    "Interop",
+    "InteropContext",
+    "register_interop",
+    "interop_for",
+    "INTEROPS",
 ]
 
 TYPE_REGISTRY: dict[str, type] = {}
@@ -485,6 +490,91 @@ register_codec(Report, ".json", _write_report, _read_report)
 register_example(Report, lambda: Report("checks", {"n": 3, "span": 1.5},
                                           {"fits": {"passed": True, "margin": 0.25}},
                                           [["unit", "ok"], [0, True]]))
+
+
+# ---------------------------------------------------------------------------------------------
+# interop: how a port type crosses into another program's own data (e.g. Rhino's geometry)
+@dataclasses.dataclass(frozen=True)
+class InteropContext:
+    """What a conversion needs to know about the other side.
+
+    ``unit``: metres per model unit of the host (a Rhino model in millimetres: 0.001);
+    encoders divide lengths by it, decoders multiply. ``tolerance``: the host's absolute
+    tolerance in model units (0: unknown). ``warn``: where a decoder reports what it repaired.
+    """
+
+    unit: float = 1.0
+    tolerance: float = 0.0
+    warn: Callable[[str], None] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Interop:
+    """How values of one port type are handed to and taken from a host program ``target``.
+
+    The engine knows no geometry: it keeps "(target, type name) -> conversion" and nothing
+    more; the node library registers the conversions beside its file codecs.
+
+    ``param``: the host's parameter type for such values (for Grasshopper's Hops, the
+    parameter's type name: ``Mesh``, ``Curve``, ``Plane``, ``Text``, ``Geometry``...).
+    ``encode(value, ctx) -> branches``: a list of branches, each a list of ``(type, payload)``
+    items where ``type`` is the host's type name (``Rhino.Geometry.Mesh``) and ``payload`` any
+    JSON-able value (the bridge serialises it). ``decode(items, ctx) -> value``: the inverse,
+    from the ``(type, payload)`` items of one input (``None``: the type cannot be an input).
+    Both raise ``ValueError``/``TypeError`` with a message for the user on bad data.
+    """
+
+    target: str
+    type_name: str
+    param: str
+    encode: Callable[[Any, InteropContext], list[list[tuple[str, Any]]]]
+    decode: Callable[[list[tuple[str, Any]], InteropContext], Any] | None = None
+    description: str = ""
+
+
+INTEROPS: dict[tuple[str, str], Interop] = {}
+
+
+def register_interop(target: str, tp: str | type, param: str,
+                     encode: Callable[[Any, InteropContext], list[list[tuple[str, Any]]]],
+                     decode: Callable[[list[tuple[str, Any]], InteropContext], Any] | None = None,
+                     description: str = "") -> Interop:
+    """Register how port type ``tp`` (a class or its type name) crosses into host ``target``
+    (also for subclasses that register none of their own)."""
+    it = Interop(target, _key(tp), param, encode, decode, description)
+    INTEROPS[(target, it.type_name)] = it
+    return it
+
+
+def interop_for(target: str, tp: str | type) -> Interop | None:
+    """The conversion of a port type (or of its nearest base with one) for ``target``."""
+    for name in _mro_names(tp):
+        it = INTEROPS.get((target, name))
+        if it is not None:
+            return it
+    return None
+
+
+def _report_lines(r: Report) -> list[str]:
+    """A report as lines of text: title and verdict, figures, then checks (failed first)."""
+    lines = [f"{r.title or 'report'}: {'PASS' if r.passed else 'FAIL'}"]
+    for k, v in r.figures.items():
+        lines.append(f"{k} = {json.dumps(jsonable(v, 'repr'), ensure_ascii=False)}")
+    checks = sorted(r.checks.items(), key=lambda kv: bool(kv[1].get("passed", True)))
+    for k, c in checks:
+        detail = ", ".join(f"{a}={jsonable(b, 'repr')}" for a, b in c.items()
+                           if a != "passed" and not isinstance(b, (list, dict)))
+        lines.append(f"{'ok' if c.get('passed', True) else 'FAIL'} {k}"
+                     + (f": {detail}" if detail else ""))
+    return lines
+
+
+def _report_to_text(r: Report, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
+    return [[("System.String", line) for line in _report_lines(r)]]
+
+
+register_interop("rhino", Report, "Text", _report_to_text,
+                 description="one line of text per figure and check")
 
 
 # file codec for any value

@@ -1,4 +1,4 @@
-"""The ``fabflow`` command line: run, validate, nodes, graph, serve, send.
+"""The ``fabflow`` command line: run, validate, nodes, graph, serve, send, hops.
 
 Errors are one clear line per problem and a non-zero exit code, never a bare traceback:
 2 for an invalid graph or command line, 1 when a node failed, 130 when interrupted.
@@ -309,6 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("send", help="run a graph on a fabflow server")
     server_cli.add_send_arguments(c)
     c.set_defaults(func=server_cli.send_main)
+    from fabflow.server import hops_cli
+
+    h = sub.add_parser("hops", help="serve the graphs to Grasshopper's Hops component (HTTP)")
+    hops_cli.add_hops_arguments(h)
+    h.set_defaults(func=hops_cli.hops_main)
     return p
 
 

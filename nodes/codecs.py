@@ -10,6 +10,13 @@ Registered with :func:`fabflow.engine.types.register_codec` (and ``register_pict
 * ``Polylines``: JSON (lines, flags, faces, barycentric coordinates, values, name, mesh); PLY
   and PNG pictures beside it.
 * ``Patch``: the sub-mesh as PLY plus a JSON of the maps and attributes.
+
+Rhino interop (:func:`fabflow.engine.types.register_interop` with target ``"rhino"``, used by
+the Hops endpoints, :mod:`fabflow.server.hops`): a ``Mesh`` is a ``Rhino.Geometry.Mesh`` (double
+precision vertices, ``rhino3dm``'s ``Encode()``/``Decode()`` JSON; quads split, coincident
+vertices welded on the way in), ``Polylines`` are ``PolylineCurve`` curves, a ``Patch`` its
+sub-mesh, a ``ScalarField`` its values as numbers, a ``VectorField`` its vectors. Lengths are
+converted between metres and the model's units (:class:`~fabflow.engine.types.InteropContext`).
 """
 
 from __future__ import annotations
@@ -21,12 +28,19 @@ from typing import Any
 
 import numpy as np
 
-from fabflow.engine.types import register_codec, register_example, register_picture
+from fabflow.engine.types import (
+    InteropContext,
+    register_codec,
+    register_example,
+    register_interop,
+    register_picture,
+)
 from fabflow.nodes.mesh.io import MeshRepaired, load_mesh
 from fabflow.nodes.types import Mesh, Patch, Polylines, ScalarField, VectorField
 
 __all__ = ["write_mesh", "read_mesh", "mesh_arrays", "mesh_from_arrays", "text_array",
-           "array_text"]
+           "array_text", "rhino_mesh", "mesh_from_rhino", "rhino_polyline", "rhino_point",
+           "rhino_vector", "rhino_plane", "rhino_points", "RHINO_MESH", "RHINO_CURVE"]
 
 _NAME_TAG = "comment fabflow-name "
 
@@ -213,3 +227,216 @@ register_example(Polylines, lambda: Polylines(
     [0.5, 1.5], _example_mesh(), "cuts"))
 register_example(Patch, lambda: Patch(_example_mesh(), np.array([4, 7]), np.array([0, 2, 3, 9]),
                                       2, {"cut": np.array([True, False]), "label": "a"}))
+
+
+# -- Rhino interop (Hops) -------------------------------------------------------------------------
+RHINO_MESH = "Rhino.Geometry.Mesh"
+RHINO_CURVE = "Rhino.Geometry.PolylineCurve"
+RHINO_POINT = "Rhino.Geometry.Point3d"
+RHINO_VECTOR = "Rhino.Geometry.Vector3d"
+RHINO_PLANE = "Rhino.Geometry.Plane"
+_MAX_RHINO_VERTICES = 20_000_000
+
+
+def _xyz(p: Any) -> dict:
+    return {"X": float(p[0]), "Y": float(p[1]), "Z": float(p[2])}
+
+
+def rhino_point(p: Any, unit: float = 1.0) -> tuple[str, dict]:
+    """A point (metres) as a ``Rhino.Geometry.Point3d`` item in model units."""
+    return RHINO_POINT, _xyz(np.asarray(p, float) / unit)
+
+
+def rhino_points(P: Any, unit: float = 1.0) -> list[tuple[str, dict]]:
+    return [(RHINO_POINT, _xyz(p)) for p in np.asarray(P, float).reshape(-1, 3) / unit]
+
+
+def rhino_vector(v: Any) -> tuple[str, dict]:
+    """A vector (no unit: directions, forces) as a ``Rhino.Geometry.Vector3d`` item."""
+    return RHINO_VECTOR, _xyz(np.asarray(v, float))
+
+
+def rhino_plane(origin: Any, x_axis: Any, y_axis: Any, unit: float = 1.0) -> tuple[str, dict]:
+    """A plane (origin in metres, axes unit vectors) as a ``Rhino.Geometry.Plane`` item: the
+    JSON RhinoCommon's ``Plane`` has (Origin, XAxis, YAxis, ZAxis)."""
+    x = np.asarray(x_axis, float)
+    y = np.asarray(y_axis, float)
+    x = x / (np.linalg.norm(x) or 1.0)
+    y = y - x * float(x @ y)
+    y = y / (np.linalg.norm(y) or 1.0)
+    return RHINO_PLANE, {"Origin": _xyz(np.asarray(origin, float) / unit), "XAxis": _xyz(x),
+                         "YAxis": _xyz(y), "ZAxis": _xyz(np.cross(x, y))}
+
+
+def rhino_mesh(vertices: Any, faces: Any, unit: float = 1.0) -> tuple[str, dict]:
+    """A triangle mesh (metres) as a ``Rhino.Geometry.Mesh`` item: ``rhino3dm``'s ``Encode()``
+    (version, archive3dm, opennurbs, data) with double-precision vertices in model units."""
+    import rhino3dm
+
+    V = np.asarray(vertices, float).reshape(-1, 3) / unit
+    F = np.asarray(faces, np.int64).reshape(-1, 3)
+    m = rhino3dm.Mesh()
+    m.Vertices.UseDoublePrecisionVertices = True
+    add = m.Vertices.AddPoint3d  # (x, y, z) doubles; Add() would round to floats
+    for x, y, z in V.tolist():
+        add(x, y, z)
+    face = m.Faces.AddFace
+    for a, b, c in F.tolist():
+        face(a, b, c)
+    m.Normals.ComputeNormals()
+    return RHINO_MESH, m.Encode()
+
+
+def _weld(V: np.ndarray, F: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Merge vertices closer than about ``tol`` (same cell of a ``tol`` grid); faces that
+    collapse are dropped. Returns vertices, faces and how many vertices were merged."""
+    if len(V) == 0 or tol <= 0:
+        return V, F, 0
+    key = np.floor(V / tol).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inv = inv.reshape(-1)
+    if len(first) == len(V):
+        return V, F, 0
+    order = np.argsort(first)  # keep the first occurrence's position and the original order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    W = V[first[order]]
+    G = rank[inv][F]
+    keep = (G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 0] != G[:, 2])
+    return W, G[keep], len(V) - len(W)
+
+
+def mesh_from_rhino(payload: Any, ctx: InteropContext | None = None, name: str = "") -> Mesh:
+    """A ``Rhino.Geometry.Mesh`` item's payload (the JSON of ``ToJSON()``/``Encode()``) as a
+    triangle mesh in metres: quads split along their first diagonal, vertices closer than the
+    model's absolute tolerance (or 1e-7 of the diagonal) welded (Rhino meshes of Breps come
+    with one vertex per face corner along the seams). Raises ``ValueError``."""
+    import rhino3dm
+
+    ctx = ctx or InteropContext()
+    if isinstance(payload, str):
+        try:
+            payload = json.loads(payload)
+        except ValueError:
+            raise ValueError("the mesh data is not the JSON of a Rhino object") from None
+    if not isinstance(payload, dict) or not isinstance(payload.get("data"), str):
+        raise ValueError("the mesh data is not the JSON of a Rhino object (expected "
+                         "{version, archive3dm, opennurbs, data})")
+    try:
+        obj = rhino3dm.CommonObject.Decode(
+            {"version": int(payload.get("version", 10000)),
+             "archive3dm": int(payload.get("archive3dm", 70)),
+             "opennurbs": int(payload.get("opennurbs", 0)), "data": payload["data"]})
+    except Exception as exc:  # noqa: BLE001 - rhino3dm raises anything on bad bytes
+        raise ValueError(f"rhino3dm cannot decode the mesh: {type(exc).__name__}: {exc}") \
+            from None
+    if obj is None:
+        raise ValueError("rhino3dm cannot decode the mesh (corrupt or not a Rhino object)")
+    if not isinstance(obj, rhino3dm.Mesh):
+        raise ValueError(f"expected a Rhino mesh, got a {type(obj).__name__}; mesh it first "
+                         "(Grasshopper: Mesh Brep)")
+    n = len(obj.Vertices)
+    if n > _MAX_RHINO_VERTICES:
+        raise ValueError(f"the mesh has {n} vertices, more than {_MAX_RHINO_VERTICES}")
+    V = np.array([(p.X, p.Y, p.Z) for p in obj.Vertices.ToPoint3dArray()], float).reshape(-1, 3)
+    fl = obj.Faces
+    Q = np.array([fl[i] for i in range(fl.Count)], np.int64).reshape(-1, 4)
+    quad = Q[:, 2] != Q[:, 3]
+    F = np.concatenate([Q[:, :3], Q[quad][:, [0, 2, 3]]])
+    if F.size and (F.min() < 0 or F.max() >= len(V)):
+        raise ValueError("the mesh has faces referring to missing vertices")
+    if not np.all(np.isfinite(V)):
+        raise ValueError("the mesh has non-finite vertex coordinates")
+    V = V * ctx.unit
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0))) if len(V) else 0.0
+    tol = ctx.tolerance * ctx.unit if ctx.tolerance > 0 else 1e-7 * diag
+    tol = min(tol, 1e-3 * diag)
+    V, F, merged = _weld(V, F, tol)
+    if merged and ctx.warn is not None:
+        ctx.warn(f"mesh{' ' + name if name else ''}: welded {merged} coincident vertices "
+                 f"(within {tol:.3g} m) into their neighbours")
+    if quad.any() and ctx.warn is not None:
+        ctx.warn(f"mesh{' ' + name if name else ''}: {int(quad.sum())} quads split into "
+                 "triangles")
+    return Mesh(V, F, name)
+
+
+def rhino_polyline(points: Any, closed: bool = False, unit: float = 1.0) -> tuple[str, dict]:
+    """A polyline (metres) as a ``Rhino.Geometry.PolylineCurve`` item in model units."""
+    import rhino3dm
+
+    P = np.asarray(points, float).reshape(-1, 3) / unit
+    if closed and len(P) > 2 and not np.array_equal(P[0], P[-1]):
+        P = np.vstack([P, P[:1]])
+    pc = rhino3dm.PolylineCurve([rhino3dm.Point3d(*p) for p in P.tolist()])
+    return RHINO_CURVE, pc.Encode()
+
+
+def _curve_points(payload: Any) -> np.ndarray:
+    import rhino3dm
+
+    if isinstance(payload, str):
+        payload = json.loads(payload)
+    obj = rhino3dm.CommonObject.Decode(payload) if isinstance(payload, dict) else None
+    if obj is None or not isinstance(obj, rhino3dm.Curve):
+        raise ValueError("expected a Rhino curve")
+    if isinstance(obj, rhino3dm.PolylineCurve):
+        return np.array([(p.X, p.Y, p.Z) for p in (obj.Point(i) for i in range(obj.PointCount))])
+    nc = obj.ToNurbsCurve()
+    t0, t1 = nc.Domain.T0, nc.Domain.T1
+    ts = np.linspace(t0, t1, max(2, 8 * nc.Points.Count))
+    return np.array([(p.X, p.Y, p.Z) for p in (obj.PointAt(float(t)) for t in ts)])
+
+
+def _mesh_to_rhino(m: Mesh, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
+    return [[rhino_mesh(m.vertices, m.faces, ctx.unit)]]
+
+
+def _mesh_from_rhino_items(items: list[tuple[str, Any]], ctx: InteropContext) -> Mesh:
+    meshes = [(t, p) for t, p in items if t == RHINO_MESH]
+    if len(meshes) != 1 or len(items) != 1:
+        kinds = sorted({t for t, _ in items})
+        raise ValueError(f"expected one {RHINO_MESH}, got {len(items)} item(s) "
+                         f"({', '.join(kinds) or 'none'})")
+    return mesh_from_rhino(meshes[0][1], ctx)
+
+
+def _polylines_to_rhino(pl: Polylines, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
+    closed = list(pl.closed) + [False] * (len(pl.lines) - len(pl.closed))
+    return [[rhino_polyline(line, bool(c), ctx.unit)
+             for line, c in zip(pl.lines, closed, strict=False) if len(line) >= 2]]
+
+
+def _polylines_from_rhino(items: list[tuple[str, Any]], ctx: InteropContext) -> Polylines:
+    lines, closed = [], []
+    for t, p in items:
+        if not t.startswith("Rhino.Geometry.") or "Curve" not in t:
+            raise ValueError(f"expected curves, got {t}")
+        P = _curve_points(p) * ctx.unit
+        c = len(P) > 2 and bool(np.allclose(P[0], P[-1]))
+        lines.append(P[:-1] if c else P)
+        closed.append(c)
+    return Polylines(lines, closed)
+
+
+def _field_to_numbers(f: ScalarField, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
+    return [[("System.Double", float(v)) for v in np.asarray(f.values, float).reshape(-1)]]
+
+
+def _vectors_to_rhino(f: VectorField, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
+    return [[rhino_vector(v) for v in np.asarray(f.values, float).reshape(-1, 3)]]
+
+
+def _patch_to_rhino(p: Patch, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
+    return [[rhino_mesh(p.mesh.vertices, p.mesh.faces, ctx.unit)]]
+
+
+register_interop("rhino", Mesh, "Mesh", _mesh_to_rhino, _mesh_from_rhino_items,
+                 "a triangle mesh (quads are split, coincident vertices welded)")
+register_interop("rhino", Polylines, "Curve", _polylines_to_rhino, _polylines_from_rhino,
+                 "polylines")
+register_interop("rhino", ScalarField, "Number", _field_to_numbers,
+                 description="one number per vertex, face or corner of its mesh")
+register_interop("rhino", VectorField, "Vector", _vectors_to_rhino,
+                 description="one vector per vertex or face of its mesh")
+register_interop("rhino", Patch, "Mesh", _patch_to_rhino, description="the patch's sub-mesh")

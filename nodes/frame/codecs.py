@@ -14,6 +14,10 @@ reading a written file gives a value equal to the one written (the round-trip te
 * ``FrameStripes``, ``UnitParameterization``: ``.npz`` holding the value's wire encoding
   (header and arrays: every field, nested meshes included); pictures: both stripe families on
   the surface / the u and v parameterizations with their isolines (PNG).
+
+Rhino interop (target ``"rhino"``, for the Hops endpoints): a ``Frame`` is Grasshopper
+geometry in two branches: ``{0}`` its bars as ``PolylineCurve`` curves (one per continuous bar,
+one per straight bar), ``{1}`` one mesh of tubes (the bars at their diameters).
 """
 
 from __future__ import annotations
@@ -30,13 +34,15 @@ from matplotlib.figure import Figure
 
 from fabflow.engine.types import (
     EXAMPLES,
+    InteropContext,
     from_wire,
     register_codec,
     register_example,
+    register_interop,
     register_picture,
     to_wire,
 )
-from fabflow.nodes.codecs import read_mesh, write_mesh
+from fabflow.nodes.codecs import read_mesh, rhino_mesh, rhino_polyline, write_mesh
 from fabflow.nodes.field import isolines as ik
 from fabflow.nodes.types import Mesh, Patch
 from fabflow.nodes.viz import render
@@ -367,3 +373,24 @@ register_example(FabSequence, _example_sequence)
 register_example(Decomposition, _example_decomposition)
 register_example(FrameStripes, _example_stripes)
 register_example(UnitParameterization, _example_parameterization)
+
+
+# ---------------------------------------------------------------------------------------------
+# Rhino interop (Hops)
+def frame_polylines(frame: Frame) -> list[np.ndarray]:
+    """The frame's bars as polylines (metres): each continuous bar along its chain, each
+    straight bar as a segment."""
+    out = [frame.nodes[np.asarray(c, np.int64)] for c in frame.chains if len(c) >= 2]
+    straight = np.asarray(frame.bar_kind) != 0
+    out += [frame.nodes[[a, b]] for a, b in np.asarray(frame.bars)[straight]]
+    return out
+
+
+def _frame_to_rhino(frame: Frame, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
+    curves = [rhino_polyline(P, False, ctx.unit) for P in frame_polylines(frame)]
+    V, F, _ = frame.tube_mesh()
+    return [curves, [rhino_mesh(V, F, ctx.unit)]]
+
+
+register_interop("rhino", Frame, "Geometry", _frame_to_rhino,
+                 description="branch {0}: the bars as polylines, {1}: a mesh of tubes")

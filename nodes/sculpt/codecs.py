@@ -26,6 +26,13 @@ reading a written file gives a value equal to the one written (the round-trip te
   under-cut labelled, uncarved walls grey; :func:`.preview.carved_clay_png`), and a PLY
   of the carved surface with the same vertex colours and the deviation (mm) as each vertex's
   ``quality`` (MeshLab, CloudCompare, Rhino read both).
+
+Rhino interop (target ``"rhino"``, for the Hops endpoints): ``ToolPoses`` are planes (origin the
+tool centre, X the facing direction, Y the aligning one, Z the surface normal), one branch per
+toolpath; a ``Trajectory`` is its tool path (``attrs['tool_xyz']``) as polylines, one per run of
+samples of one segment label; ``URScriptPrograms`` are text, one item per program; a
+``LoopTool`` is its mesh in the tool frame; a ``StylePreview`` its paths as polylines; a
+``PatchLayout`` one mesh per patch (faces by label).
 """
 
 from __future__ import annotations
@@ -38,10 +45,12 @@ from typing import Any
 import numpy as np
 
 from fabflow.engine.types import (
+    InteropContext,
     from_wire,
     jsonable,
     register_codec,
     register_example,
+    register_interop,
     register_picture,
     to_wire,
 )
@@ -50,6 +59,9 @@ from fabflow.nodes.codecs import (
     mesh_arrays,
     mesh_from_arrays,
     read_mesh,
+    rhino_mesh,
+    rhino_plane,
+    rhino_polyline,
     text_array,
     write_mesh,
 )
@@ -515,3 +527,80 @@ register_picture(DeviationField, _deviation_pictures)
 register_example(DeviationField, lambda: DeviationField(
     np.array([0.001, -0.002, 0.0, 0.0005]), "vertex", _example_mesh(), "signed deviation (m)",
     0.001))
+
+
+# ---------------------------------------------------------------------------------------------
+# Rhino interop (Hops)
+Branches = list[list[tuple[str, Any]]]
+
+
+def _poses_to_rhino(tp: ToolPoses, ctx: InteropContext) -> Branches:
+    pid = np.asarray(tp.path_id).reshape(-1)
+    out: Branches = []
+    order = list(dict.fromkeys(pid.tolist()))
+    for p in order:
+        idx = np.flatnonzero(pid == p)
+        out.append([rhino_plane(tp.positions[i], tp.frames[i][:, 1], tp.frames[i][:, 2],
+                                ctx.unit) for i in idx])
+    return out or [[]]
+
+
+def _runs(labels: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) of the runs of equal labels; neighbouring runs share their end sample."""
+    if len(labels) == 0:
+        return []
+    cuts = np.flatnonzero(np.diff(labels)) + 1
+    starts = np.concatenate([[0], cuts])
+    stops = np.concatenate([cuts + 1, [len(labels)]])
+    return [(int(a), int(min(b, len(labels)))) for a, b in zip(starts, stops, strict=True)]
+
+
+def _trajectory_to_rhino(tr: Trajectory, ctx: InteropContext) -> Branches:
+    xyz = _tool_xyz(tr)
+    if xyz is None:
+        if ctx.warn is not None:
+            ctx.warn("trajectory without tool positions (attrs['tool_xyz']): no curve")
+        return [[]]
+    labels = np.asarray(tr.labels).reshape(-1)
+    return [[rhino_polyline(xyz[a:b], False, ctx.unit) for a, b in _runs(labels) if b - a >= 2]]
+
+
+def _programs_to_rhino(up: URScriptPrograms, ctx: InteropContext) -> Branches:
+    return [[("System.String", str(t)) for t in up.programs]]
+
+
+def _tool_to_rhino(t: LoopTool, ctx: InteropContext) -> Branches:
+    if t.mesh is None:
+        return [[]]
+    return [[rhino_mesh(t.mesh.vertices, t.mesh.faces, ctx.unit)]]
+
+
+def _preview_to_rhino(pv: StylePreview, ctx: InteropContext) -> Branches:
+    return [[rhino_polyline(P, False, ctx.unit) for P in pv.paths if len(P) >= 2]]
+
+
+def _layout_to_rhino(lay: PatchLayout, ctx: InteropContext) -> Branches:
+    labels = np.asarray(lay.labels).reshape(-1)
+    items = []
+    for k in sorted(set(labels.tolist()) - {-1}):
+        F = lay.mesh.faces[labels == k]
+        used = np.unique(F)
+        remap = np.full(lay.mesh.n_vertices, -1, np.int64)
+        remap[used] = np.arange(len(used))
+        items.append(rhino_mesh(lay.mesh.vertices[used], remap[F], ctx.unit))
+    return [items]
+
+
+register_interop("rhino", ToolPoses, "Plane", _poses_to_rhino,
+                 description="tool frames as planes (X facing, Y aligning, Z the surface "
+                             "normal), one branch per toolpath")
+register_interop("rhino", Trajectory, "Curve", _trajectory_to_rhino,
+                 description="the tool path, one polyline per segment (free, transition, cut)")
+register_interop("rhino", URScriptPrograms, "Text", _programs_to_rhino,
+                 description="the URScript programs, one text per program")
+register_interop("rhino", LoopTool, "Mesh", _tool_to_rhino,
+                 description="the loop tool's mesh in its tool frame")
+register_interop("rhino", StylePreview, "Curve", _preview_to_rhino,
+                 description="the toolpaths of every patch")
+register_interop("rhino", PatchLayout, "Mesh", _layout_to_rhino,
+                 description="one mesh per patch")

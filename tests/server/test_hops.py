@@ -1,0 +1,344 @@
+"""The Hops protocol, sans I/O: descriptions of every graph, Hops-shaped requests, rhino3dm
+geometry both ways, units, and refusals (fabflow.server.hops).
+
+Request bodies come from :mod:`.hops_requests` (built as McNeel's RemoteDefinition.cs does)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fabflow.engine.graph import load_graph
+from fabflow.engine.registry import default_registry
+from fabflow.engine.types import InteropContext, Report, interop_for
+from fabflow.server import hops as H
+
+from . import hops_requests as R
+
+ROOT = Path(__file__).resolve().parents[2]
+GRAPHS = sorted((ROOT / "graphs").glob("*.yaml"))
+
+# IGH_Param.TypeName of the params Hops can create (RemoteDefinition.ParamFromIoResponseSchema)
+HOPS_PARAM_TYPES = {"Arc", "Boolean", "Box", "Brep", "Circle", "Colour", "Complex", "Culture",
+                    "Curve", "Field", "Geometry", "Group", "Guid", "Integer", "Interval",
+                    "Interval2D", "LatLonLocation", "Line", "Matrix", "Mesh", "MeshFace",
+                    "MeshParameters", "Number", "Plane", "Point", "Rectangle", "Text",
+                    "StructurePath", "SubD", "Surface", "Time", "Transform", "Vector"}
+
+
+@pytest.fixture(scope="module")
+def registry():
+    return default_registry()
+
+
+def _comp(name: str, registry=None):
+    g = load_graph(ROOT / "graphs" / f"{name}.yaml", registry=registry)
+    return g, H.component(g, name)
+
+
+# ---- descriptions ---------------------------------------------------------------------------
+@pytest.mark.parametrize("path", GRAPHS, ids=[p.stem for p in GRAPHS])
+def test_description_of_every_graph_is_valid(path, registry):
+    g = load_graph(path, registry=registry)
+    comp = H.component(g, path.stem)
+    d = H.describe(comp)
+    json.dumps(d, allow_nan=False)  # strict JSON: what Newtonsoft reads
+    names = [i["Name"] for i in d["Inputs"]]
+    assert len(names) == len(set(names)), "input names must be unique"
+    assert names == d["InputNames"]
+    desc = g.describe()
+    # every graph input Hops can set, and every tunable param of a settable type, is offered
+    offered = set(names)
+    for gi in desc["inputs"]:
+        assert gi["name"] in offered or gi["name"] in comp.skipped
+    assert {f"{p['node']}.{p['name']}" for p in desc["params"]} <= offered
+    for i in d["Inputs"]:
+        assert i["ParamType"] in HOPS_PARAM_TYPES, i
+        access = (i["AtLeast"], i["AtMost"])
+        assert i["AtLeast"] in (0, 1) and i["AtMost"] in (1, H.LIST_MAX), i
+        assert access != (-1, -1) and not i["TreeAccess"]
+        if "Default" in i:
+            dv = i["Default"]
+            if isinstance(dv, dict):  # a list default: the DataTree JSON Hops parses
+                assert i["AtMost"] == H.LIST_MAX and set(dv) == {"ParamName", "InnerTree"}
+                items = dv["InnerTree"]["{0}"]
+                vals = [float(x["data"]) for x in items]
+            elif i["ParamType"] == "Number":
+                assert isinstance(dv, (int, float)) and not isinstance(dv, bool)
+                assert math.isfinite(dv)
+                vals = [dv]
+            elif i["ParamType"] == "Integer":
+                assert isinstance(dv, int) and not isinstance(dv, bool)
+                assert -2**31 <= dv < 2**31
+                vals = [dv]
+            elif i["ParamType"] == "Boolean":
+                assert isinstance(dv, bool)
+                vals = []
+            else:
+                assert i["ParamType"] == "Text" and isinstance(dv, str), i
+                vals = []
+            for v in vals:  # Hops refuses a value outside [Minimum, Maximum] (CheckMinMax)
+                if "Minimum" in i:
+                    assert v >= i["Minimum"], i
+                if "Maximum" in i:
+                    assert v <= i["Maximum"], i
+        if "Minimum" in i and "Maximum" in i:
+            assert i["Minimum"] <= i["Maximum"]
+    for o in d["Outputs"]:
+        assert o["ParamType"] in HOPS_PARAM_TYPES, o
+    assert [o["Name"] for o in d["Outputs"]] == list(g.outputs)
+
+
+def test_function_list_names_every_graph(registry):
+    entries = []
+    for p in GRAPHS:
+        g = load_graph(p, registry=registry)
+        entries.append((p.stem, H.component(g, p.stem), ""))
+    entries.append(("broken", None, "line 3: bad"))
+    lst = H.function_list(entries)
+    assert [e["Uri"] for e in lst] == [f"/{p.stem}" for p in GRAPHS] + ["/broken"]
+    assert all(isinstance(e["Name"], str) and "Inputs" in e for e in lst)
+    assert "bad" in lst[-1]["Description"]
+
+
+def test_fem_shell_description_maps_types_defaults_and_ranges(registry):
+    _, comp = _comp("fem_shell", registry)
+    d = {i["Name"]: i for i in H.describe(comp)["Inputs"]}
+    assert d["surface"]["ParamType"] == "Mesh" and d["surface"]["AtLeast"] == 0
+    t = d["fem.thickness"]
+    assert (t["ParamType"], t["Default"], t["Minimum"], t["AtLeast"], t["AtMost"]) == \
+        ("Number", 0.005, 1e-09, 0, 1)
+    assert "Maximum" not in t  # Range(1e-9, None)
+    m = d["fem.membrane"]
+    assert m["ParamType"] == "Text" and m["Default"] == "cst" and "one of: cst, opt" in \
+        m["Description"]
+    assert d["fem.allow_nonmanifold"]["ParamType"] == "Boolean"
+    outs = {o["Name"]: o["ParamType"] for o in H.describe(comp)["Outputs"]}
+    assert outs == {"result": "Text", "von_mises": "Number", "principal_directions": "Vector",
+                    "report": "Text"}
+
+
+# ---- requests -------------------------------------------------------------------------------
+def test_numbers_are_parsed_culture_independently(registry):
+    _, comp = _comp("fem_shell", registry)
+    desc = H.describe(comp)
+    for x in (0.004, 1e-05, 210e9, 2.5e-07, 1.0):
+        body = R.solve_body(desc, "fem_shell", {"fem.thickness": [R.item_double(x)]})
+        _, ov = H.translate(comp, H.parse_solve(json.dumps(body)))
+        assert ov == {"fem.thickness": x} and isinstance(ov["fem.thickness"], float)
+    body = R.solve_body(desc, "fem_shell",
+                        {"fem.thickness": [{"type": "System.Double", "data": "0,004"}]})
+    with pytest.raises(H.HopsError) as e:
+        H.translate(comp, H.parse_solve(json.dumps(body)))
+    assert e.value.status == 400 and "decimal point" in e.value.messages[0]
+    assert "fem.thickness" in e.value.messages[0]
+
+
+def test_booleans_text_and_empty_inputs(registry):
+    _, comp = _comp("fem_shell", registry)
+    desc = H.describe(comp)
+    body = R.solve_body(desc, "fem_shell", {"fem.allow_nonmanifold": [R.item_bool(True)],
+                                            "fem.membrane": [R.item_text("opt")]})
+    inputs, ov = H.translate(comp, H.parse_solve(json.dumps(body)))
+    assert inputs == {} and ov == {"fem.allow_nonmanifold": True, "fem.membrane": "opt"}
+    body = R.solve_body(desc, "fem_shell")  # nothing connected: every default kept
+    assert H.translate(comp, H.parse_solve(json.dumps(body))) == ({}, {})
+
+
+def test_list_and_yaml_params(registry):
+    _, comp = _comp("frameform_stool", registry)
+    desc = {i["Name"]: i for i in H.describe(comp)["Inputs"]}
+    assert desc["seeds"]["ParamType"] == "Text"  # a list of lists: YAML/JSON text
+    assert json.loads(desc["seeds"]["Default"])[0] == [0.12, 0.0, 0.225]
+    body = R.solve_body(H.describe(comp), "frameform_stool",
+                        {"seeds": [R.item_text("[[0.1, 0, 0.2], [0, 0.1, 0.2]]")],
+                         "unit_load": [R.item_text("[0, 0, -400]")]})
+    _, ov = H.translate(comp, H.parse_solve(json.dumps(body)))
+    assert ov == {"seeds": [[0.1, 0, 0.2], [0, 0.1, 0.2]], "unit_load": [0, 0, -400]}
+
+
+def test_refusals_name_the_problem(registry):
+    _, comp = _comp("fem_shell", registry)
+    desc = H.describe(comp)
+    cases = [
+        (b"{not json", 400, "bad request JSON"),
+        (b"[1, 2]", 400, "JSON object"),
+        (b"\xff\xfe", 400, "UTF-8"),
+        (json.dumps({"values": "x"}).encode(), 400, "values must be a list"),
+        (json.dumps({"values": [{"ParamName": "a", "InnerTree": []}]}).encode(), 400,
+         "InnerTree"),
+        (json.dumps({"values": [{"ParamName": 3}]}).encode(), 400, "ParamName"),
+        (b'{"values": [], "absolutetolerance": NaN}', 400, "NaN"),
+        (b'{"values": [], "absolutetolerance": 1e999}', 400, "range of a double"),
+        (b"[" * 200 + b"]" * 200, 400, "nested deeper"),
+        (json.dumps({"values": [], "modelunits": "Furlongs"}).encode(), 400, "model units"),
+    ]
+    for body, status, text in cases:
+        with pytest.raises(H.HopsError) as e:
+            H.parse_solve(body)
+        assert e.value.status == status and text in " ".join(e.value.messages), (body, e.value)
+    # unknown input: Hops' "Bad inputs" (status 500 makes it re-read the description)
+    body = R.solve_body(desc, "fem_shell")
+    body["values"].append({"ParamName": "no_such", "InnerTree": {}})
+    with pytest.raises(H.HopsError) as e:
+        H.translate(comp, H.parse_solve(json.dumps(body)))
+    assert e.value.status == 500 and e.value.messages[0] == "Bad inputs"
+    # wrong types
+    for name, item, text in [
+        ("fem.thickness", R.item_text("thick"), "expects a number"),
+        ("fem.allow_nonmanifold", R.item_text("yes"), "true or false"),
+        ("surface", R.item_point((0, 0, 0)), "Rhino.Geometry.Mesh"),
+        ("surface", {"type": "Rhino.Geometry.Mesh", "data": json.dumps(
+            {"version": 10000, "archive3dm": 70, "opennurbs": 0, "data": "AAAAnotamesh"})},
+         "cannot read the mesh"),
+        ("surface", {"type": "Rhino.Geometry.Mesh", "data": "{}"}, "cannot read the mesh"),
+    ]:
+        body = R.solve_body(desc, "fem_shell", {name: [item]})
+        with pytest.raises(H.HopsError) as e:
+            H.translate(comp, H.parse_solve(json.dumps(body)))
+        assert e.value.status == 400 and text in e.value.messages[0], (name, e.value.messages)
+        assert name in e.value.messages[0]
+    body = R.solve_body(desc, "fem_shell", {"fem.thickness": [R.item_double(0.1),
+                                                              R.item_double(0.2)]})
+    with pytest.raises(H.HopsError, match="expects one value"):
+        H.translate(comp, H.parse_solve(json.dumps(body)))
+
+
+def test_token_path_prefix():
+    assert H.split_token_path("/t/abc/fem_shell") == ("abc", "/fem_shell")
+    assert H.split_token_path("t/abc/sub/x") == ("abc", "/sub/x")
+    assert H.split_token_path("/t/abc") == ("abc", "/")
+    assert H.split_token_path("fem_shell") == (None, "/fem_shell")
+
+
+# ---- geometry through rhino3dm ----------------------------------------------------------------
+def _stool():
+    from fabflow.nodes.mesh.primitives import stool
+
+    m = stool(resolution=24)
+    return m.vertices, m.faces
+
+
+def test_mesh_round_trip_through_rhino3dm_is_exact():
+    import rhino3dm
+
+    import fabflow.nodes  # noqa: F401 - registers the interop
+    from fabflow.nodes.types import Mesh
+
+    V, F = _stool()
+    m = Mesh(V, F)
+    it = interop_for("rhino", Mesh)
+    (t, payload), = it.encode(m, InteropContext())[0]
+    assert t == "Rhino.Geometry.Mesh" and set(payload) == {"version", "archive3dm",
+                                                           "opennurbs", "data"}
+    obj = rhino3dm.CommonObject.Decode(payload)  # what Rhino gets, double precision
+    W, G = R.mesh_arrays(obj)
+    assert np.array_equal(W, m.vertices) and np.array_equal(G[:, :3], m.faces)
+    back = it.decode([(t, json.loads(json.dumps(payload)))], InteropContext())
+    assert np.array_equal(back.vertices, m.vertices) and np.array_equal(back.faces, m.faces)
+    # millimetres: coordinates 1000x on the Rhino side, back to metres on ours
+    (t, payload), = it.encode(m, InteropContext(unit=1e-3))[0]
+    W, _ = R.mesh_arrays(rhino3dm.CommonObject.Decode(payload))
+    np.testing.assert_allclose(W, m.vertices * 1000, rtol=1e-15, atol=1e-12)
+    back = it.decode([(t, payload)], InteropContext(unit=1e-3))
+    np.testing.assert_allclose(back.vertices, m.vertices, rtol=1e-15, atol=1e-15)
+
+
+def test_mesh_from_hops_quads_split_and_seams_welded():
+    import fabflow.nodes  # noqa: F401
+    from fabflow.nodes.types import Mesh
+
+    # two quads side by side, as a Brep mesh comes: each face with its own corner vertices
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
+                  [1, 0, 0], [2, 0, 0], [2, 1, 0], [1, 1, 0]], float) * 1000  # mm
+    F = np.array([[0, 1, 2, 3], [4, 5, 6, 7]])
+    item = R.item_mesh(V, F)
+    warnings = []
+    payload = H._payload(item["type"], item["data"])
+    m = interop_for("rhino", Mesh).decode([(item["type"], payload)],
+                                          InteropContext(unit=1e-3, tolerance=0.001,
+                                                         warn=warnings.append))
+    assert m.n_faces == 4 and m.n_vertices == 6  # 2 seam vertices welded, quads split
+    np.testing.assert_allclose(m.vertices.max(axis=0), [2, 1, 0])
+    assert any("welded 2" in w for w in warnings) and any("2 quads" in w for w in warnings)
+    # the welded mesh is one connected sheet: 7 edges... interior edge shared by 2 faces
+    edges = np.sort(np.concatenate([m.faces[:, [0, 1]], m.faces[:, [1, 2]],
+                                    m.faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert (counts == 2).sum() == 3  # two quad diagonals and the seam
+
+
+def test_outputs_frame_planes_report_and_lists():
+    import rhino3dm
+
+    import fabflow.nodes  # noqa: F401
+    from fabflow.nodes.frame.types import cantilever
+    from fabflow.nodes.sculpt.types import ToolPoses
+
+    fr = cantilever(1.0, 3)
+    ctx = InteropContext(unit=1e-3)
+    branches = interop_for("rhino", type(fr)).encode(fr, ctx)
+    assert len(branches) == 2 and len(branches[1]) == 1
+    curves = [rhino3dm.CommonObject.Decode(p) for _, p in branches[0]]
+    assert all(isinstance(c, rhino3dm.PolylineCurve) for c in curves)
+    n_seg = sum(c.PointCount - 1 for c in curves)
+    assert n_seg == fr.n_bars  # every bar drawn once
+    tubes = rhino3dm.CommonObject.Decode(branches[1][0][1])
+    W, _ = R.mesh_arrays(tubes)
+    lo = fr.nodes.min(axis=0) * 1000
+    assert W.min(axis=0)[0] <= lo[0] + 1e-6  # in millimetres
+    # tool poses: planes, Z = the surface normal, one branch per path
+    fr3 = np.stack([np.eye(3)[:, [2, 0, 1]]] * 3)  # columns n=z, f=x, a=y
+    tp = ToolPoses(np.array([[0, 0, 0.1], [0.01, 0, 0.1], [0, 0.02, 0.1]]), fr3,
+                   np.array([0, 0, 1]), np.array([0, 0, 0]))
+    b = interop_for("rhino", ToolPoses).encode(tp, ctx)
+    assert [len(x) for x in b] == [2, 1]
+    t, plane = b[0][1]
+    assert t == "Rhino.Geometry.Plane"
+    assert plane["Origin"] == {"X": 10.0, "Y": 0.0, "Z": 100.0}
+    assert plane["ZAxis"] == {"X": 0.0, "Y": 0.0, "Z": 1.0}
+    assert plane["XAxis"] == {"X": 1.0, "Y": 0.0, "Z": 0.0}
+    # a report as lines of text
+    rep = Report("check", {"mass_kg": 2.5}, {"reach": {"passed": False, "margin": -0.1}})
+    lines = [p for _, p in interop_for("rhino", Report).encode(rep, ctx)[0]]
+    assert lines[0] == "check: FAIL" and "mass_kg = 2.5" in lines
+    assert "FAIL reach: margin=-0.1" in lines
+
+
+def test_response_shapes_and_missing_outputs(registry):
+    g, comp = _comp("fem_shell", registry)
+    rep = Report("r", {"a": 1})
+    out = H.build_response(comp, {"report": rep, "von_mises": None}, 1.0,
+                           errors=["node 'fem' failed: x"], extra={"cache": "1 of 2"})
+    assert [v["ParamName"] for v in out["values"]] == list(g.outputs)
+    trees = {v["ParamName"]: v["InnerTree"] for v in out["values"]}
+    assert trees["result"] == {} and trees["principal_directions"] == {}
+    assert trees["report"]["{0}"][0] == {"type": "System.String", "data": "r: PASS"}
+    assert out["errors"] == ["node 'fem' failed: x"] and out["fabflow"] == {"cache": "1 of 2"}
+    json.dumps(out, allow_nan=False)
+
+
+def test_list_outputs_are_branches():
+    comp = H.Component("x", "x", "", [], [H.HopsOutput("reports", "list[Report]", "Text", ""),
+                                          H.HopsOutput("xs", "list[float]", "Number", ""),
+                                          H.HopsOutput("n", "int", "Integer", "")], [])
+    out = H.build_response(comp, {"reports": [Report("a"), Report("b")], "xs": [0.1, 2.0],
+                                  "n": 3}, 1.0)
+    t = {v["ParamName"]: v["InnerTree"] for v in out["values"]}
+    assert list(t["reports"]) == ["{0}", "{1}"] and t["reports"]["{1}"][0]["data"] == "b: PASS"
+    assert t["xs"] == {"{0}": [R.item_double(0.1), R.item_double(2.0)]}
+    assert t["n"] == {"{0}": [{"type": "System.Int32", "data": "3"}]}
+
+
+def test_units():
+    assert H.unit_scale("Millimeters") == (1e-3, None)
+    assert H.unit_scale("Inches") == (0.0254, None)
+    assert H.unit_scale(None) == (1.0, None)
+    s, w = H.unit_scale("None")
+    assert s == 1.0 and "metres" in w
+    with pytest.raises(H.HopsError):
+        H.unit_scale("Cubits")
