@@ -122,34 +122,46 @@ def _as_array(data, typecode):
     return array.array(typecode, data)
 
 
+def _has_negative(a):
+    """Whether an int32/int64 ``array`` holds a negative value, without a Python loop over it
+    (the sign bit of every little-endian item's top byte)."""
+    if not _LITTLE:
+        return len(a) > 0 and min(a) < 0
+    top = memoryview(a.tobytes())[a.itemsize - 1::a.itemsize].tobytes()
+    return len(top.translate(None, bytes(range(128)))) > 0
+
+
 def pack_mesh_arrays(vertices, faces, name="", face_typecode="q"):
     """A Mesh wire value from FLAT arrays: ``vertices`` 3n doubles (``array('d')`` or their
     bytes, e.g. a pinned ``Point3d[]`` copied as it is), ``faces`` 3m vertex indices
-    (``face_typecode``: "q" int64, "i" int32 as ``Mesh.Faces.ToIntArray(True)`` gives).
+    (``face_typecode``: "q" int64, or "i" int32 as ``Mesh.Faces.ToIntArray(True)`` gives,
+    sent as they are: the protocol takes ``<i4`` and the server's Mesh widens them).
 
-    No per-vertex Python loop: the arrays go into the buffers as they are (int32 indices are
-    widened to int64 by ``array``'s C loop). Returns ``(value, buffers)`` like
+    No per-vertex Python loop: the arrays go into the buffers as they are. Negative indices
+    are refused here; indices beyond the vertex count are the server's to report (the run
+    fails with "faces use vertex indices outside 0..n-1"). Returns ``(value, buffers)`` like
     :func:`pack_mesh`.
     """
     v = _as_array(vertices, "d")
     f = _as_array(faces, face_typecode)
-    if f.typecode != "q":
+    if f.typecode not in ("i", "q") or f.itemsize not in (4, 8):
         f = array.array("q", f)
+    dtype = "<i4" if f.itemsize == 4 else "<i8"
     if len(v) % 3 or len(f) % 3:
         raise ValueError("vertices must be 3n doubles and faces 3m indices (triangles)")
     n, m = len(v) // 3, len(f) // 3
-    if m and (min(f) < 0 or max(f) >= n):
-        raise ValueError("a face refers to a vertex outside 0..%d" % (n - 1))
+    if _has_negative(f):
+        raise ValueError("a face has a negative vertex index")
     if not _LITTLE:
         v = array.array("d", v)
         v.byteswap()
-        f = array.array("q", f)
+        f = array.array(f.typecode, f)
         f.byteswap()
     bufs = [{"dtype": "<f8", "shape": [n, 3], "data": v.tobytes()},
-            {"dtype": "<i8", "shape": [m, 3], "data": f.tobytes()}]
+            {"dtype": dtype, "shape": [m, 3], "data": f.tobytes()}]
     value = {"$port": {"type": "Mesh", "fields": {"$dict": {
         "vertices": {"$array": 0, "dtype": "<f8", "shape": [n, 3]},
-        "faces": {"$array": 1, "dtype": "<i8", "shape": [m, 3]},
+        "faces": {"$array": 1, "dtype": dtype, "shape": [m, 3]},
         "name": str(name)}}}}
     return value, bufs
 

@@ -122,8 +122,8 @@ class MeshData(object):
         if self._digest is None:
             h = hashlib.sha1()
             h.update(self.vertices.tobytes())
-            h.update(array.array("q", self.faces).tobytes() if self.faces.typecode != "q"
-                     else self.faces.tobytes())
+            h.update(self.faces.typecode.encode("ascii"))
+            h.update(self.faces.tobytes())  # as they are (no int32 -> int64 widening here)
             self._digest = h.hexdigest()
         return self._digest
 
@@ -228,7 +228,12 @@ def _le_bytes(a):
 def mesh_face_bytes(faces):
     """Triangles (flat indices, any integer ``array``) as the bytes of a ``MeshFace[]``: four
     int32 per face, the last repeating the third (Rhino's triangle). C-level slices only."""
-    f = array.array("i", faces)
+    if isinstance(faces, array.array) and faces.typecode == "q" and _LITTLE:
+        # int64 -> int32 by taking every low word (indices are < 2**31): C-level copies only
+        f = array.array("i")
+        f.frombytes(memoryview(faces.tobytes()).cast("i")[0::2].tobytes())
+    else:
+        f = array.array("i", faces)
     m = len(f) // 3
     q = array.array("i", bytes(16 * m))
     q[0::4] = f[0::3]
@@ -521,8 +526,8 @@ class Controller(object):
                                      on_event=lambda m, req=req: self._on_event(req, m))
             except Exception as exc:  # noqa: BLE001 - shown on the component
                 err = "%s: %s" % (type(exc).__name__, exc)
-                if not isinstance(exc, fb.BridgeError) or exc.code in ("closed", "too_large"):
-                    self._drop_client()
+                if not isinstance(exc, fb.BridgeError) or exc.code == "closed":
+                    self._drop_client()  # an answer of the server keeps the connection
             view = None
             if res is not None:
                 try:

@@ -436,11 +436,24 @@ def test_bulk_arrays_keep_double_precision(server, fc):
     # bytes in machine order, as a pinned Point3d[] / int[] copied in one block
     m = fc.MeshData(flat.tobytes(), faces32.tobytes())
     assert m.faces.typecode == "i" and m.n_vertices == 4 and m.n_faces == 2
-    a = fb.pack_mesh_arrays(m.vertices, m.faces, face_typecode="i")
     b = fb.pack_mesh(verts, [(0, 1, 2), (1, 3, 2)])
-    assert a == b  # the same wire value and buffers as the list route
-    with pytest.raises(ValueError):
-        fb.pack_mesh_arrays(flat, array.array("q", [0, 1, 4]))
+    # int64 indices: the same wire value and buffers as the list route
+    assert fb.pack_mesh_arrays(m.vertices, array.array("q", m.faces)) == b
+    # int32 indices go out as they are ("<i4"); the server's Mesh is the same
+    a = fb.pack_mesh_arrays(m.vertices, m.faces, face_typecode="i")
+    assert a[1][1]["dtype"] == "<i4" and a[1][1]["data"] == faces32.tobytes()
+    got = []
+    for value in (a, b):
+        msg, bufs = fb.run_message("mesh_identity", {"mesh": value})
+        parsed = P.parse_message(fb.encode_message(msg, bufs))
+        got.append(P.unpack_values(parsed.data["inputs"], parsed.arrays, path="/inputs")["mesh"])
+    assert got[0].faces.dtype == np.int64
+    np.testing.assert_array_equal(got[0].faces, got[1].faces)
+    np.testing.assert_array_equal(got[0].vertices, got[1].vertices)
+    with pytest.raises(ValueError, match="negative"):
+        fb.pack_mesh_arrays(flat, array.array("i", [0, 1, -1]))
+    with pytest.raises(ValueError, match="3n doubles"):
+        fb.pack_mesh_arrays(flat[:-1], faces32)
     gh = FakeComponent(fc, url=server.url, graph="mesh_identity", run=True, mesh=m)
     gh.solve()
     view = gh.pump()
@@ -451,6 +464,12 @@ def test_bulk_arrays_keep_double_precision(server, fc):
     q = array.array("i")
     q.frombytes(fb16)
     assert list(q) == [0, 1, 2, 2, 1, 3, 2, 2]
+    # an index beyond the vertices: the server's message on the component
+    bad = fc.MeshData(flat.tobytes(), array.array("i", [0, 1, 9]).tobytes())
+    view = gh.solve(mesh=bad, run=False)
+    view = gh.solve(run=True)
+    view = gh.pump()
+    assert view["status"].startswith("failed") and "outside 0..3" in "\n".join(view["log"])
 
 
 def test_outputs_of_polylines_frames_patches_fields(fc):
