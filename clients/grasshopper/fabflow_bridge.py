@@ -407,6 +407,7 @@ class BridgeClient(object):
         self._cancel_wanted = set()  # run ids whose cancel must (still) reach the server
         self.pending = collections.deque(maxlen=1000)  # messages nobody waited for
         self._backlog = collections.deque()  # replayed events read during a resume
+        self._closed = False
         self._open()
 
     # -- connection ---------------------------------------------------------------------------
@@ -443,6 +444,8 @@ class BridgeClient(object):
         """Close this connection (if still open) and open a new one resuming the session,
         retrying with ``reconnect_delays``. Returns the server's hello (``resumed``,
         ``replayed``: that many missed events follow, ``lost``)."""
+        if self._closed:
+            raise BridgeError("closed", "the client was closed")
         with self._lock:
             old, self._ws = self._ws, None
         if old is not None:
@@ -458,6 +461,8 @@ class BridgeClient(object):
         for delay in (0.0,) + self.reconnect_delays:
             if delay:
                 time.sleep(delay)
+            if self._closed:
+                raise BridgeError("closed", "the client was closed")
             try:
                 hello = self._open()
             except BridgeError:
@@ -667,6 +672,9 @@ class BridgeClient(object):
         raise BridgeError("closed", "the connection keeps dropping (%d attempts)" % attempts)
 
     def close(self):
+        """Close the connection for good (a :meth:`run` waiting in another thread ends with
+        ``BridgeError("closed")`` instead of reconnecting)."""
+        self._closed = True
         with self._lock:
             ws, self._ws = self._ws, None
         if ws is not None:

@@ -149,12 +149,32 @@ def _notifier(comp):
     return notify
 
 
+def _on_removal(comp, key, ctrl):
+    """When the component is deleted from the canvas: cancel its run on the server (a long
+    optimisation would otherwise go on) and close the connection."""
+    doc = comp.OnPingDocument()
+    if doc is None:
+        return False
+    guid = comp.InstanceGuid
+
+    def deleted(sender, e):
+        if any(o.InstanceGuid == guid for o in e.Objects):
+            ctrl.close()
+            sc.sticky.pop(key, None)
+            sc.sticky.pop(key + "_built", None)
+    doc.ObjectsDeleted += deleted
+    return True
+
+
 # -- the solution --------------------------------------------------------------------------------
 KEY = "fabflow_component_" + str(ghenv.Component.InstanceGuid)  # noqa: F821 (GhPython)
 ctrl = sc.sticky.get(KEY)
 if ctrl is None or not isinstance(ctrl, fc.Controller):
     ctrl = fc.Controller(notify=_notifier(ghenv.Component))  # noqa: F821
+    ctrl.watched = False
     sc.sticky[KEY] = ctrl
+if not getattr(ctrl, "watched", True):
+    ctrl.watched = _on_removal(ghenv.Component, KEY, ctrl)  # noqa: F821
 
 _in = globals().get  # an input the user did not add is simply absent
 _mesh = _in("mesh")

@@ -643,6 +643,21 @@ class FakeTree:
         self.branches.setdefault(path, []).extend(items)
 
 
+class _Event:
+    """A .NET event as pythonnet shows it: ``+=`` subscribes."""
+
+    def __init__(self):
+        self.handlers = []
+
+    def __iadd__(self, handler):
+        self.handlers.append(handler)
+        return self
+
+    def fire(self, sender, args):
+        for h in list(self.handlers):
+            h(sender, args)
+
+
 class FakeGrasshopper:
     """Grasshopper + Rhino as the script sees them, and the canvas the test plays on."""
 
@@ -656,7 +671,9 @@ class FakeGrasshopper:
         self.units = units
         comp = types.SimpleNamespace(InstanceGuid=uuid.uuid4(), Message="")
         doc = types.SimpleNamespace(SolutionState="Idle",
-                                    ScheduleSolution=lambda ms, cb: cb(doc))
+                                    ScheduleSolution=lambda ms, cb: cb(doc),
+                                    ObjectsDeleted=_Event())
+        self.doc = doc
 
         def expire(recompute):
             assert threading.current_thread() is self.main, "ExpireSolution off the UI thread"
@@ -783,3 +800,25 @@ def test_the_rhino_script_auto_and_numbers(server, monkeypatch):
     assert g["numbers"].branches == {"{1}": [6.0]}
     assert "cached 2 computed 1" in g["progress"]
     assert _NET_ARRAYS and all(a.pinned == 0 for a in _NET_ARRAYS)  # every handle freed
+
+
+def test_the_rhino_script_cancels_when_the_component_is_deleted(server, monkeypatch):
+    gh = FakeGrasshopper(monkeypatch)
+    inputs = dict(url=server.url, graph="sleep", params=["nap.seconds=20"], run=True)
+    gh.solve(**inputs)
+    gh.pump(lambda g: g["progress"].startswith("nap"), **inputs)
+    gh.solve(**inputs)
+    assert len(gh.doc.ObjectsDeleted.handlers) == 1  # subscribed once, not per solution
+    key = "fabflow_component_" + str(gh.component.InstanceGuid)
+    ctrl = gh.sticky[key]
+    client = ctrl._client
+    other = types.SimpleNamespace(InstanceGuid=uuid.uuid4())
+    gh.doc.ObjectsDeleted.fire(gh.doc, types.SimpleNamespace(Objects=[other]))
+    assert ctrl.busy() and key in gh.sticky  # another object: nothing happens
+    t0 = time.time()
+    gh.doc.ObjectsDeleted.fire(gh.doc, types.SimpleNamespace(Objects=[gh.component]))
+    assert key not in gh.sticky
+    while ctrl.busy() and time.time() - t0 < 10:
+        time.sleep(0.02)
+    assert not ctrl.busy() and time.time() - t0 < 10 and ctrl._client is None
+    assert client._ws is None  # the connection is closed
