@@ -26,7 +26,9 @@ Everything that decides (rising edges, the auto-rerun fingerprint, the weld by p
 resuming the session after a dropped connection, results to flat arrays) is in the Rhino-free
 fabflow_component.py / fabflow_bridge.py next to this file, tested against the real server.
 This script only moves geometry between Rhino and flat arrays in bulk (no per-vertex Python
-loop) and asks Grasshopper for a new solution on the UI thread.
+loop), asks Grasshopper for a new solution on the UI thread, and cancels its run when the
+component is deleted. The tests run it on stand-ins for the RhinoCommon members it calls
+(tests/server/test_grasshopper_component.py), not in Rhino.
 """
 
 import ctypes
@@ -52,7 +54,11 @@ def _load(name):
     re-solving reuses its classes and the state kept in sticky)."""
     mod = sys.modules.get(name)
     if mod is None:
-        spec = importlib.util.spec_from_file_location(name, os.path.join(_HERE, name + ".py"))
+        path = os.path.join(_HERE, name + ".py")
+        if not os.path.isfile(path):
+            raise ImportError("%s not found in %s: copy clients/grasshopper there or set "
+                              "FABFLOW_GH_DIR to its folder" % (name + ".py", _HERE))
+        spec = importlib.util.spec_from_file_location(name, path)
         mod = importlib.util.module_from_spec(spec)
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
