@@ -32,7 +32,7 @@ import re
 from collections.abc import Callable
 from typing import Any
 
-from fabflow.engine.graph import Graph
+from fabflow.engine.graph import Graph, Ref
 from fabflow.engine.types import (
     TYPE_REGISTRY,
     InteropContext,
@@ -265,6 +265,9 @@ def component(graph: Graph, name: str) -> Component:
                             + (f" ({dtext})" if dtext else "")))
         inputs.append(h)
     for p in desc["params"]:
+        inst = graph.nodes.get(p["node"])
+        if inst is not None and isinstance(inst.params.get(p["name"]), Ref):
+            continue  # set from a graph input ($name), which is offered itself
         t = str(p.get("type") or "Any")
         ptype, access, yaml_text, port = _kind(t)
         if not ptype:

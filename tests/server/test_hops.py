@@ -55,7 +55,11 @@ def test_description_of_every_graph_is_valid(path, registry):
     offered = set(names)
     for gi in desc["inputs"]:
         assert gi["name"] in offered or gi["name"] in comp.skipped
-    assert {f"{p['node']}.{p['name']}" for p in desc["params"]} <= offered
+    from fabflow.engine.graph import Ref
+
+    for p in desc["params"]:
+        bound = isinstance(g.nodes[p["node"]].params.get(p["name"]), Ref)
+        assert (f"{p['node']}.{p['name']}" in offered) != bound, p  # $input-bound: the input
     for i in d["Inputs"]:
         assert i["ParamType"] in HOPS_PARAM_TYPES, i
         access = (i["AtLeast"], i["AtMost"])
