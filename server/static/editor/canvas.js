@@ -181,8 +181,6 @@ export class GraphView {
     node.onDrawForeground = (ctx) => this._drawNode(node, ctx);
     node.onConnectInput = (slot, type, output, srcNode, srcSlot) => this._connectInput(node, slot, srcNode, srcSlot);
     node.onConnectionsChange = (side, slot, connected, link) => this._connectionChange(node, side, slot, connected, link);
-    node.onOutputClick = (i, e) => { this.pendingClick = { node, side: "out", i, x: e.clientX, y: e.clientY }; };
-    node.onInputClick = (i, e) => { this.pendingClick = { node, side: "in", i, x: e.clientX, y: e.clientY }; };
     node.onDblClick = () => { if (kind === "sub" && this.hooks.onOpenSubgraph) this.hooks.onOpenSubgraph(id); };
     node.onRemoved = () => this._removed(node);
     return node;
@@ -725,29 +723,65 @@ export class GraphView {
   }
 
   // -- pointer --------------------------------------------------------------------------------
+  // The slot under a screen point: {node, side: "in" | "out", i} or null.
+  slotAt(clientX, clientY) {
+    const [x, y] = this.toCanvas(clientX, clientY);
+    const nodes = this.graph._nodes;
+    for (let k = nodes.length - 1; k >= 0; k--) {
+      const n = nodes[k];
+      for (const [side, list] of [["out", n.outputs], ["in", n.inputs]]) {
+        for (let i = 0; i < (list || []).length; i++) {
+          const p = n.getConnectionPos(side === "in", i);
+          if (Math.abs(x - p[0]) <= 12 && Math.abs(y - p[1]) <= 9) return { node: n, side, i };
+        }
+      }
+    }
+    return null;
+  }
+
   _installHandlers() {
-    const el = this.el;
-    el.addEventListener("pointerup", (e) => {
+    const el = this.el, box = el.parentElement;
+    // Clicks on slots, seen before litegraph's own handlers (capture on the parent): a click
+    // on an output slot shows that output (a drag still makes a link); a click on a row of the
+    // outputs node shows that graph output (litegraph would pick the link up instead).
+    box.addEventListener("pointerdown", (e) => {
+      if (e.button !== 0) return;
+      const hit = this.slotAt(e.clientX, e.clientY);
+      this.pendingClick = null;
+      if (!hit) return;
+      if (hit.side === "out" || hit.node.ff.kind === "outputs") {
+        this.pendingClick = { ...hit, x: e.clientX, y: e.clientY };
+      }
+      if (hit.side === "in" && hit.node.ff.kind === "outputs") {
+        e.stopPropagation();
+        e.preventDefault();
+      }
+    }, true);
+    box.addEventListener("pointerup", (e) => {
       const pc = this.pendingClick;
       this.pendingClick = null;
       if (!pc) return;
+      const ours = pc.side === "in";
+      if (ours) { e.stopPropagation(); e.preventDefault(); }
       if (Math.hypot(e.clientX - pc.x, e.clientY - pc.y) > 5) return;
       const node = pc.node;
-      let info = null;
+      let info;
       if (pc.side === "out") {
         const out = node.outputs[pc.i];
         info = { ref: this.refOf(node, pc.i), type: out.ff_type || out.type, label: this.refOf(node, pc.i) };
-      } else if (node.ff.kind === "outputs") {
+        // litegraph started dragging a link on the press: drop it
+        const c = this.canvas;
+        c.connecting_node = null;
+        c.connecting_output = null;
+        c.connecting_input = null;
+        c.connecting_pos = null;
+        c.connecting_slot = -1;
+        c.setDirty(true, true);
+      } else {
         const name = node.inputs[pc.i].name;
         info = { ref: name, output: name, type: node.inputs[pc.i].ff_type, label: `output ${name}` };
       }
-      if (info && this.hooks.onOutputClick) {
-        // litegraph starts dragging a link on the press: drop it
-        this.canvas.connecting_node = null;
-        this.canvas.connecting_output = null;
-        this.canvas.connecting_input = null;
-        this.hooks.onOutputClick(info);
-      }
+      if (this.hooks.onOutputClick) this.hooks.onOutputClick(info);
     }, true);
     el.addEventListener("pointermove", (e) => {
       const tip = this.tooltipAt(e.clientX, e.clientY);

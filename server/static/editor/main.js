@@ -176,6 +176,8 @@ async function open(name) {
   state.lastRun = null;
   if (fabflow.viewer) fabflow.viewer.clear();
   view.load(src);
+  const cam = src.model && src.model.ui && src.model.ui.camera;
+  if (cam && fabflow.viewer && typeof fabflow.viewer.setCamera === "function") fabflow.viewer.setCamera(cam);
   showProblems([]);
   paintStates();
   for (const li of $("graphs").children) li.classList.toggle("active", li.dataset.graph === name);
@@ -560,7 +562,8 @@ function modelToSave() {
   const m = JSON.parse(JSON.stringify(view.model));
   const ui = (m.ui && typeof m.ui === "object") ? m.ui : {};
   ui.nodes = view.positions();
-  const cam = fabflow.viewer && typeof fabflow.viewer.camera === "function" ? fabflow.viewer.camera() : null;
+  const v = fabflow.viewer;
+  const cam = v && typeof v.getCamera === "function" ? v.getCamera() : null;
   if (cam) ui.camera = cam;
   m.ui = ui;
   return m;

@@ -1,10 +1,12 @@
 """The editor's browser tests: a real server and the system Chromium driven by Playwright.
 
-- ``editor_server`` (session): a real :class:`BridgeServer` in a thread on port 0, over a tmp
+- ``editor_server`` (package): a real :class:`BridgeServer` in a thread on port 0, over a tmp
   copy of ``graphs/`` (plus the small graphs in ``EXTRA_GRAPHS``) with ``allow_edit``, the
   installed nodes plus the bridge tests' tiny nodes (``bt.fail`` for a failing node), the serial
-  executor. Its HTTP side serves the editor (``editor_server.page_url``).
-- ``browser`` (session): headless system Chromium (``/usr/bin/chromium``; never downloaded).
+  executor. Its own HTTP side serves the editor (``editor_server.page_url``).
+- ``browser`` (package): headless system Chromium (``/usr/bin/chromium``; never downloaded),
+  closed when the browser tests end: Playwright's sync API keeps an event loop running on the
+  main thread while it lives, which would break later tests that call ``asyncio.run``.
 - ``page``: a fresh page on the editor, connected and with its graph list loaded; the test
   fails on any console error or uncaught page error.
 
@@ -15,10 +17,8 @@ when Playwright or Chromium is missing (``make test`` installs Chromium).
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import shutil
 import threading
-import urllib.request
 from pathlib import Path
 
 import pytest
@@ -47,6 +47,16 @@ outputs:
   good: good
   after: after
   also: also
+""",
+    "editor_sleep.yaml": """\
+fabflow: 1
+name: editor-sleep
+description: A node that takes a while (bt.sleep), for cancel and resume.
+nodes:
+  nap: {type: bt.sleep, params: {seconds: 1.5, steps: 15}}
+  after: {type: bt.identity, in: {x: nap}}
+outputs:
+  after: after
 """,
     "editor_small.yaml": """\
 fabflow: 1
@@ -84,51 +94,17 @@ def _registry():
     return reg
 
 
-class _StaticFallback:
-    """Serves server/static over plain HTTP while the bridge's own HTTP side is missing."""
-
-    def __init__(self) -> None:
-        import functools
-        import http.server
-
-        static = ROOT / "server" / "static"
-
-        class Handler(http.server.SimpleHTTPRequestHandler):
-            def translate_path(self, path):  # noqa: N802 - the stdlib's name
-                p = path.split("?", 1)[0]
-                if p in ("", "/"):
-                    return str(static / "editor" / "index.html")
-                if p.startswith("/static/"):
-                    return super().translate_path(p[len("/static"):])
-                return str(static / "missing")
-
-            def log_message(self, *a):
-                pass
-
-        Handler.extensions_map = {**Handler.extensions_map, ".js": "text/javascript"}
-        self.httpd = http.server.ThreadingHTTPServer(
-            ("127.0.0.1", 0), functools.partial(Handler, directory=str(static)))
-        self.port = self.httpd.server_address[1]
-        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
-        self.thread.start()
-
-    def stop(self) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
-
-
 class EditorServer:
     """A BridgeServer on its own event loop in a background thread, over ``graphs_dir``."""
 
-    def __init__(self, graphs_dir: Path) -> None:
+    def __init__(self, graphs_dir: Path, allow_edit: bool = True) -> None:
         from fabflow.server.app import BridgeServer, ServerConfig
 
         self.graphs_dir = graphs_dir
-        wanted = dict(host="127.0.0.1", port=0, graphs=[str(graphs_dir)], allow_edit=True,
-                      executor="serial", grace=5.0, max_concurrent_runs=4, hello_timeout=10.0,
-                      ping_interval=None)
-        names = {f.name for f in dataclasses.fields(ServerConfig)}
-        self.config = ServerConfig(**{k: v for k, v in wanted.items() if k in names})
+        self.config = ServerConfig(host="127.0.0.1", port=0, graphs=[str(graphs_dir)],
+                                   allow_edit=allow_edit, executor="serial", grace=5.0,
+                                   max_concurrent_runs=4, hello_timeout=10.0,
+                                   ping_interval=None)
         self.loop = asyncio.new_event_loop()
         self.thread = threading.Thread(target=self.loop.run_forever, daemon=True,
                                        name="editor-test-server")
@@ -137,49 +113,48 @@ class EditorServer:
         self.call(self.server.start())
         self.ws_url = self.server.url
         self.http_url = f"http://127.0.0.1:{self.server.port}"
-        self.fallback = None
-        if not self._serves_http():
-            self.fallback = _StaticFallback()
-            self.http_url = f"http://127.0.0.1:{self.fallback.port}"
-        self.page_url = self.http_url + "/" + (
-            f"?ws={self.ws_url}/" if self.fallback is not None else "")
-
-    def _serves_http(self) -> bool:
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{self.server.port}/", timeout=5) as r:
-                return r.status == 200 and b"main.js" in r.read()
-        except Exception:  # noqa: BLE001 - no HTTP side yet
-            return False
+        self.page_url = self.http_url + "/"
 
     def call(self, coro, timeout: float = 60.0):
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout)
 
     def stop(self) -> None:
-        if self.fallback is not None:
-            self.fallback.stop()
         self.call(self.server.close())
         self.loop.call_soon_threadsafe(self.loop.stop)
         self.thread.join(10)
         self.loop.close()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def editor_graphs(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("editor") / "graphs"
     shutil.copytree(ROOT / "graphs", d)
     for name, text in EXTRA_GRAPHS.items():
         (d / name).write_text(text)
+    # a copy of the stool for the save tests (the other tests keep the file as it is)
+    stool = (d / "frameform_stool.yaml").read_text()
+    assert "name: frameform-stool\n" in stool
+    (d / "editor_save_stool.yaml").write_text(
+        stool.replace("name: frameform-stool\n", "name: editor-save-stool\n"))
     return d
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def editor_server(editor_graphs):
     s = EditorServer(editor_graphs)
     yield s
     s.stop()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
+def readonly_server(editor_graphs):
+    """The same graphs on a server without allow_edit (save refused, "Save as" downloads)."""
+    s = EditorServer(editor_graphs, allow_edit=False)
+    yield s
+    s.stop()
+
+
+@pytest.fixture(scope="package")
 def browser():
     sync_api = pytest.importorskip("playwright.sync_api")
     if not Path(CHROMIUM).exists():

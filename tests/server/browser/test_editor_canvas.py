@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,7 +185,16 @@ def test_open_stool_shows_its_nodes_links_and_widgets(page, editor_graphs):
     assert tip.startswith("thickness: shell thickness")
 
 
-def test_thickness_slider_reruns_downstream_only(page):
+def picture_path(tmp_path, name: str) -> Path:
+    """docs/img/<name> when docs/pictures.sh asks for the README's pictures, else tmp."""
+    import os
+
+    d = os.environ.get("FABFLOW_PICTURES")
+    return (Path(d) if d else tmp_path) / name
+
+
+def test_thickness_slider_reruns_downstream_only(page, tmp_path):
+    page.set_viewport_size({"width": 1920, "height": 1080})
     open_graph(page, "frameform_stool")
     before = n_history(page)
     # show the stripes (graph output): computes what they need, nothing else
@@ -221,6 +231,13 @@ def test_thickness_slider_reruns_downstream_only(page):
     st = page.evaluate("window.fabflow.state.nodes")
     assert st["supports"]["state"] == "cached" and st["fem"]["state"] == "done"
     assert st["fem"]["seconds"] > 0
+    # the README's picture: the stool's canvas after the rerun, the stripes in the viewer
+    if page.evaluate("window.fabflow.viewer !== null"):
+        assert "stripes" in page.evaluate("window.fabflow.viewer.keys()")
+    page.evaluate("window.fabflow.view.canvas.deselectAllNodes()")
+    page.mouse.move(5, 1075)
+    page.wait_for_timeout(300)
+    page.screenshot(path=str(picture_path(tmp_path, "editor_canvas_stool.png")))
 
 
 def drag(page, a, b):
@@ -306,3 +323,242 @@ def test_failing_node_shows_its_message_and_the_rest_finishes(page):
     tip = page.evaluate("([x, y]) => { const v = window.fabflow.view; const p = v.toScreen(x, y);"
                         " return v.tooltipAt(p[0], p[1]); }", [n[0] + 20, n[1] - 10])
     assert "deliberately broken" in tip
+
+
+def test_subgraph_opens_into_its_own_canvas_and_back(page):
+    open_graph(page, "frameform_stool")
+    n = page.evaluate("(() => { const n = window.fabflow.view.byId.get('ff2');"
+                      " return window.fabflow.view.toScreen(n.pos[0] + 40, n.pos[1] - 12); })()")
+    page.mouse.dblclick(*n)
+    page.wait_for_function("window.fabflow.session.stack.length === 2", timeout=10000)
+    crumbs = page.inner_text("#crumbs")
+    assert "frameform_stool" in crumbs and "frameform_optimize" in crumbs
+    sub = page.evaluate("window.fabflow.view.summary()")
+    assert "optimize" in " ".join(v["type"] or "" for v in sub["nodes"].values())
+    assert "$frames" in sub["nodes"]
+    page.click('#crumbs a[data-level="0"]')
+    page.wait_for_function("window.fabflow.session.stack.length === 1")
+    assert len(page.evaluate("window.fabflow.view.summary()")["nodes"]) == 14
+
+
+def test_palette_search_adds_a_node(page):
+    open_graph(page, "editor_small")
+    page.fill("#palette-search", "frame.opt")
+    items = page.eval_on_selector_all("#palette li", "els => els.map(e => e.dataset.type)")
+    assert "frame.optimize" in items and all("opt" in i for i in items)
+    page.click('#palette li[data-type="frame.optimize"]')
+    summ = page.evaluate("window.fabflow.view.summary()")
+    assert summ["nodes"]["optimize"]["type"] == "frame.optimize"
+    assert "frame" in summ["nodes"]["optimize"]["inputs"]
+    assert page.evaluate("window.fabflow.view.model.nodes.optimize.type") == "frame.optimize"
+
+
+def test_clicking_an_output_slot_runs_it_and_shows_it(page):
+    open_graph(page, "frameform_stool")
+    before = n_history(page)
+    page.mouse.click(*page.evaluate("window.fabflow.view.slotPos('$surface', 'out', 'surface')"))
+    run = wait_idle(page, before)
+    assert run["ok"] and run["request"]["outputs"] == ["$surface"]
+    assert list(run["outputs"]) == ["$surface"]
+    assert set(run["nodes"]) == {"$surface"}  # nothing else computed
+    assert page.evaluate("window.fabflow.state.displayed") == ["$surface"]
+    if page.evaluate("window.fabflow.viewer !== null"):
+        assert "$surface" in page.evaluate("window.fabflow.viewer.keys()")
+        assert page.evaluate("window.fabflow.viewer.stats().triangles") > 1000
+    # a graph output from the outputs node's row
+    before = n_history(page)
+    page.mouse.click(*page.evaluate("window.fabflow.view.slotPos('@outputs', 'in', 'cuts')"))
+    run = wait_idle(page, before)
+    assert run["ok"] and set(run["request"]["outputs"]) == {"$surface", "cuts"}
+    assert run["nodes"]["$surface"]["cached"] is True and "decompose" in run["computed"]
+    assert "optimize" not in " ".join(run["nodes"])  # the optimizer was not asked for
+
+
+def test_newer_change_cancels_the_run_in_progress(page):
+    open_graph(page, "editor_sleep")
+    page.evaluate("window.fabflow.showOutput('after')")
+    page.wait_for_function("window.fabflow.state.nodes.nap && "
+                           "window.fabflow.state.nodes.nap.state === 'running'", timeout=20000)
+    before = n_history(page)
+    page.evaluate("window.fabflow.view._paramChanged('nap', 'seconds', 0.2)")
+    run = wait_idle(page, before)
+    hist = page.evaluate("window.fabflow.state.history")
+    assert hist[0]["cancelled"] is True
+    assert run["ok"] and run["request"]["overrides"] == {"nap.seconds": 0.2}
+    assert page.evaluate("window.fabflow.state.nodes.nap.state") == "done"
+
+
+def test_resume_after_a_dropped_connection(page):
+    open_graph(page, "editor_sleep")
+    before = n_history(page)
+    page.evaluate("window.fabflow.showOutput('after')")
+    page.wait_for_function("window.fabflow.state.nodes.nap && "
+                           "window.fabflow.state.nodes.nap.state === 'running'", timeout=20000)
+    session = page.evaluate("window.fabflow.bridge.session")
+    page.evaluate("window.fabflow.bridge.drop()")
+    run = wait_idle(page, before, timeout=30000)
+    assert run["ok"], run
+    assert page.evaluate("window.fabflow.bridge.drops") == 1
+    assert page.evaluate("window.fabflow.bridge.session") == session
+    assert page.evaluate("window.fabflow.bridge.hello.resumed") is True
+    assert run["transitions"]["after"][-1] == "done"
+
+
+def _cli(*args: str) -> str:
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("fabflow")
+    res = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return res.stdout + res.stderr
+
+
+def test_save_and_reload_give_the_same_graph(page, browser, editor_server, editor_graphs,
+                                             tmp_path):
+    import json
+
+    import yaml
+
+    from .conftest import open_editor
+
+    path = editor_graphs / "editor_save_stool.yaml"
+    original = path.read_text()
+    open_graph(page, "editor_save_stool")
+    # move a node with the mouse (its title bar) and edit a param through its widget
+    n = page.evaluate("(() => { const n = window.fabflow.view.byId.get('check');"
+                      " return [n.pos[0], n.pos[1]]; })()")
+    a = page.evaluate("([x, y]) => window.fabflow.view.toScreen(x + 60, y - 12)", n)
+    drag(page, a, (a[0] + 80, a[1] + 40))
+    moved = page.evaluate("window.fabflow.view.byId.get('check').pos")
+    assert moved != n
+    page.evaluate("window.fabflow.view._paramChanged('fem', 'thickness', 0.006)")
+    assert not page.is_disabled("#save")
+    page.click("#save")
+    page.wait_for_function("window.fabflow.lastSaved", timeout=10000)
+    saved_model = page.evaluate("window.fabflow.view.model")
+    positions = page.evaluate("window.fabflow.view.positions()")
+    text = path.read_text()
+    assert text != original
+    doc = yaml.safe_load(text)
+    assert doc["nodes"]["fem"]["params"]["thickness"] == pytest.approx(0.006)
+    assert doc["ui"]["nodes"]["check"] == [round(moved[0]), round(moved[1])]
+    # comments and the untouched lines survive (ruamel round trip)
+    kept = [ln for ln in original.splitlines() if "thickness" not in ln]
+    lines = text.splitlines()
+    assert all(ln in lines for ln in kept), [ln for ln in kept if ln not in lines][:3]
+    # reload the page: the same graph, the same places
+    ctx, page2, errors = open_editor(browser, editor_server)
+    try:
+        summ = open_graph(page2, "editor_save_stool")
+        model2 = page2.evaluate("window.fabflow.view.model")
+        assert {k: v for k, v in model2.items() if k != "ui"} == \
+            {k: v for k, v in saved_model.items() if k != "ui"}
+        for nid, p in positions.items():
+            assert summ["nodes"][nid]["pos"] == p, nid
+        assert not errors.errors, errors.errors
+    finally:
+        ctx.close()
+    # the file validates and runs with the CLI (up to the stripes: the optimizer takes minutes)
+    _cli("validate", str(path))
+    out = tmp_path / "run"
+    _cli("run", str(path), "--output", "stripes", "--out", str(out), "--no-progress",
+         "--executor", "serial")
+    assert json.loads((out / "run.json").read_text())["ok"] is True
+
+
+def test_save_as_downloads_the_yaml_without_allow_edit(browser, readonly_server, editor_graphs):
+    from fabflow.engine.graph import parse_graph
+
+    from .conftest import open_editor
+
+    ctx, page, errors = open_editor(browser, readonly_server)
+    try:
+        assert page.evaluate("window.fabflow.bridge.hello.capabilities").count("edit") == 0
+        open_graph(page, "editor_small")
+        assert page.is_disabled("#save")
+        reply = page.evaluate("window.fabflow.bridge.request({type: 'save_graph', "
+                              "graph: 'editor_small', model: window.fabflow.view.model})")
+        assert reply["type"] == "error" and reply["code"] == "edit_not_allowed"
+        with page.expect_download() as dl:
+            page.click("#save-as")
+        text = Path(dl.value.path()).read_text()
+        assert dl.value.suggested_filename == "editor_small.yaml"
+        g = parse_graph(text, str(editor_graphs / "editor_small_copy.yaml"),
+                        base_dir=editor_graphs)
+        assert set(g.nodes) == {"info"} and set(g.outputs) == {"info"}
+        assert not errors.errors, errors.errors
+    finally:
+        ctx.close()
+
+
+SYNTHETIC_JS = """(n) => {
+  // a 200-node DAG of bt.add nodes (each adds one or two earlier nodes), as get_graph would
+  // describe it, loaded into the page's canvas
+  let seed = 7;
+  const rnd = () => (seed = (seed * 16807) % 2147483647) / 2147483647;
+  const nodes = {}, ports = {};
+  for (let i = 0; i < n; i++) {
+    const id = `n${i}`;
+    const e = {type: 'bt.add', in: {}, params: {b: Math.round(rnd() * 100) / 10}};
+    if (i === 0) e.in.a = '$x';
+    else e.in.a = `n${Math.max(0, i - 1 - Math.floor(rnd() * 6))}`;
+    nodes[id] = e;
+    ports[id] = {inputs: {a: 'float'}, outputs: {out: 'float'}};
+  }
+  const model = {fabflow: 1, name: 'synthetic', inputs: {x: {type: 'float', default: 1.0}},
+                 nodes, outputs: {last: `n${n - 1}`}};
+  const t0 = performance.now();
+  window.fabflow.view.load({type: 'graph_source', name: 'synthetic', model, ports,
+                            subgraphs: {}, editable: false});
+  return {loadMs: performance.now() - t0, summary: window.fabflow.view.summary()};
+}"""
+
+FRAMES_JS = """async (frames) => {
+  // pan and zoom like a user does: one step per animation frame, the canvas drawn each time;
+  // the draw time of each frame and the interval between frames
+  const c = window.fabflow.view.canvas;
+  const draw = [], gap = [];
+  let last = performance.now();
+  for (let k = 0; k < frames; k++) {
+    await new Promise((r) => requestAnimationFrame(r));
+    const t = performance.now();
+    gap.push(t - last);
+    last = t;
+    const phase = k / frames * 2 * Math.PI;
+    c.ds.offset[0] += 12 * Math.cos(phase);
+    c.ds.offset[1] += 8 * Math.sin(phase);
+    c.ds.changeScale(c.ds.scale * (k % 40 < 20 ? 1.03 : 1 / 1.03), [400, 300]);
+    c.setDirty(true, true);
+    const t1 = performance.now();
+    c.draw(true, true);
+    draw.push(performance.now() - t1);
+  }
+  const q = (a, p) => a.slice().sort((x, y) => x - y)[Math.floor(p * (a.length - 1))];
+  return {frames, scaleEnd: c.ds.scale, visible: c.visible_nodes.length,
+          drawMean: draw.reduce((a, b) => a + b, 0) / draw.length, drawP95: q(draw, 0.95),
+          drawMax: Math.max(...draw), gapMedian: q(gap, 0.5), gapP95: q(gap, 0.95)};
+}"""
+
+
+def test_200_node_graph_pans_and_zooms_smoothly(page, record_property):
+    import os
+
+    res = page.evaluate(SYNTHETIC_JS, 200)
+    summ = res["summary"]
+    assert len(summ["nodes"]) == 202 and len(summ["links"]) == 201
+    page.evaluate("window.fabflow.view.fit()")
+    # zoomed to fit every node (all visible), then zoomed in over part of it
+    stats = page.evaluate(FRAMES_JS, 120)
+    page.evaluate("window.fabflow.view.canvas.ds.changeScale(1.0, [400, 300])")
+    near = page.evaluate(FRAMES_JS, 60)
+    load = os.getloadavg()[0]
+    msg = (f"200-node canvas: load {res['loadMs']:.0f} ms; fitted ({stats['visible']} visible): "
+           f"draw mean {stats['drawMean']:.1f} ms, p95 {stats['drawP95']:.1f} ms, "
+           f"frame interval median {stats['gapMedian']:.1f} ms p95 {stats['gapP95']:.1f} ms; "
+           f"zoomed in ({near['visible']} visible): draw mean {near['drawMean']:.1f} ms, "
+           f"p95 {near['drawP95']:.1f} ms (load average {load:.1f})")
+    print(msg)
+    record_property("canvas_200", msg)
+    # smooth: a frame drawn well within 1/30 s (software rendering on a loaded 2-core machine)
+    assert stats["drawP95"] < 33 and near["drawP95"] < 33, msg
