@@ -47,7 +47,8 @@ from .types import (
 
 __all__ = [
     "Problem", "GraphError", "Ref", "NodeInst", "GraphInput", "Graph", "FlatNode", "Source",
-    "load_graph", "parse_graph", "flatten",
+    "load_graph", "parse_graph", "flatten", "check_graph", "node_ports", "resolve_output",
+    "with_outputs",
 ]
 
 GRAPH_VERSION = 1
@@ -61,7 +62,8 @@ MAX_ALIAS_EXPANSION = 10_000
 """Most values the aliases of one graph file may stand for, all expansions counted: enough for
 shared parameter blocks (``<<: *defaults``), far below a billion-laughs file."""
 _ID = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
-_TOP_KEYS = ("fabflow", "name", "description", "inputs", "nodes", "outputs")
+_TOP_KEYS = ("fabflow", "name", "description", "inputs", "nodes", "outputs", "ui")
+"""``ui`` is the editor's layout (node positions, the viewer's camera): accepted, ignored."""
 _NODE_KEYS = ("type", "in", "params", "description")
 
 
@@ -75,6 +77,8 @@ class Problem:
     message: str
     name: str | None = None
     severity: str = "error"
+    node: str | None = None    # the node it belongs to ("$input" for a graph input's default)
+    field: str | None = None   # the node's param or input port it belongs to
 
     def __str__(self) -> str:
         return f"{self.file}:{self.line}:{self.col}: {self.severity}: {self.message}"
@@ -322,11 +326,15 @@ class _Parser:
         self.problems: list[Problem] = []
         self.warnings: list[Problem] = []
 
-    def err(self, pos: tuple[int, int], msg: str, name: str | None = None) -> None:
-        self.problems.append(Problem(self.source, pos[0], pos[1], msg, name))
+    def err(self, pos: tuple[int, int], msg: str, name: str | None = None,
+            node: str | None = None, field: str | None = None) -> None:
+        self.problems.append(Problem(self.source, pos[0], pos[1], msg, name, "error", node,
+                                     field))
 
-    def warn(self, pos: tuple[int, int], msg: str, name: str | None = None) -> None:
-        self.warnings.append(Problem(self.source, pos[0], pos[1], msg, name, "warning"))
+    def warn(self, pos: tuple[int, int], msg: str, name: str | None = None,
+             node: str | None = None, field: str | None = None) -> None:
+        self.warnings.append(Problem(self.source, pos[0], pos[1], msg, name, "warning", node,
+                                     field))
 
     # -- entry ---------------------------------------------------------------------------------
     def parse(self, text: str) -> Graph | None:
@@ -391,14 +399,16 @@ class _Parser:
         for name, spec in raw.items():
             pos = _pos(raw.key_marks.get(name)) if isinstance(raw, _Map) else (1, 1)
             if not isinstance(name, str) or not _ID.match(name):
-                self.err(pos, f"graph input name {name!r} is not a valid identifier", str(name))
+                self.err(pos, f"graph input name {name!r} is not a valid identifier",
+                         str(name), node=f"${name}")
                 continue
             if not isinstance(spec, dict):
                 spec = {"type": type_name_of(type(spec)), "default": spec}
             tname = str(spec.get("type", "Any"))
             if not _known_type(tname):
                 self.err(pos, f"graph input {name!r}: unknown type {tname!r}"
-                         f"{_suggest(tname, list(TYPE_REGISTRY) + list(BUILTIN_TYPE_NAMES))}", name)
+                         f"{_suggest(tname, list(TYPE_REGISTRY) + list(BUILTIN_TYPE_NAMES))}",
+                         name, node=f"${name}")
             default: Any = None
             if "default" in spec:
                 d = spec["default"]
@@ -426,16 +436,16 @@ class _Parser:
             pos = _pos(raw.key_marks.get(nid)) if isinstance(raw, _Map) else (1, 1)
             if not isinstance(nid, str) or not _ID.match(nid):
                 self.err(pos, f"node id {nid!r} must start with a letter and use letters, "
-                         "digits, '_' or '-'", str(nid))
+                         "digits, '_' or '-'", str(nid), node=str(nid))
                 continue
             if not isinstance(body, dict):
-                self.err(pos, f"node {nid!r} must be a mapping with 'type:'", nid)
+                self.err(pos, f"node {nid!r} must be a mapping with 'type:'", nid, node=nid)
                 continue
             for k in body:
                 if k not in _NODE_KEYS:
                     kp = _pos(body.key_marks.get(k)) if isinstance(body, _Map) else pos
                     self.err(kp, f"node {nid!r}: unknown key {k!r}{_suggest(k, _NODE_KEYS)}",
-                             str(k))
+                             str(k), node=nid)
             inst = self._node_inst(nid, body, pos, body if isinstance(body, _Map) else None)
             if inst is not None:
                 out[nid] = inst
@@ -445,7 +455,7 @@ class _Parser:
                    marks: _Map | None) -> NodeInst | None:
         tname = body.get("type")
         if not isinstance(tname, str) or not tname:
-            self.err(pos, f"node {nid!r} has no 'type:'", nid)
+            self.err(pos, f"node {nid!r} has no 'type:'", nid, node=nid)
             return None
         ins_raw = body.get("in") or {}
         params_raw = body.get("params") or {}
@@ -453,7 +463,7 @@ class _Parser:
                                                 if marks else pos}
         inputs: dict[str, Ref | Lit] = {}
         if not isinstance(ins_raw, dict):
-            self.err(pos, f"node {nid!r}: 'in' must be a mapping of port: reference", nid)
+            self.err(pos, f"node {nid!r}: 'in' must be a mapping of port: reference", nid, node=nid)
             ins_raw = {}
         for port, v in ins_raw.items():
             key_pos[f"in.{port}"] = _pos(ins_raw.key_marks.get(port)) \
@@ -461,7 +471,7 @@ class _Parser:
             inputs[str(port)] = _parse_ref(v)
         params: dict[str, Any] = {}
         if not isinstance(params_raw, dict):
-            self.err(pos, f"node {nid!r}: 'params' must be a mapping", nid)
+            self.err(pos, f"node {nid!r}: 'params' must be a mapping", nid, node=nid)
             params_raw = {}
         for k, v in params_raw.items():
             key_pos[f"params.{k}"] = _pos(params_raw.key_marks.get(k)) \
@@ -477,22 +487,22 @@ class _Parser:
             inst.spec = self.registry.get(tname)
             if inst.spec is None:
                 self.err(key_pos["type"], f"unknown node type {tname!r}"
-                         f"{_suggest(tname, self.registry.names())}", tname)
+                         f"{_suggest(tname, self.registry.names())}", tname, node=nid)
         return inst
 
     def _subgraph(self, tname: str, pos: tuple[int, int], nid: str) -> Graph | None:
         path = Path(self.paths.locate(tname, self.base_dir, cwd_fallback=False))
         if not self.paths.allows(path):  # decided before the file is looked at
             self.err(pos, f"node {nid!r}: subgraph {tname!r} lies outside the folders this "
-                     "server allows", tname)
+                     "server allows", tname, node=nid)
             return None
         key = str(path.resolve())
         if key in self.stack:
             self.err(pos, f"subgraph {tname!r} includes itself: "
-                     f"{' -> '.join(Path(s).name for s in (*self.stack, key))}", tname)
+                     f"{' -> '.join(Path(s).name for s in (*self.stack, key))}", tname, node=nid)
             return None
         if not path.is_file():
-            self.err(pos, f"subgraph file {tname!r} not found (looked at {path})", tname)
+            self.err(pos, f"subgraph file {tname!r} not found (looked at {path})", tname, node=nid)
             return None
         sub = _Parser(str(path), self.registry, path.parent, (*self.stack, key), self.paths)
         try:
@@ -501,7 +511,8 @@ class _Parser:
             self.problems += exc.problems
             return None
         g = sub.parse(text)
-        self.problems += sub.problems
+        # the including graph sees a subgraph's problems on the subgraph's node
+        self.problems += [dataclasses.replace(q, node=nid, field=None) for q in sub.problems]
         return g
 
     def _outputs(self, raw: Any) -> tuple[dict[str, Ref], dict[str, tuple[int, int]]]:
@@ -539,25 +550,28 @@ class _Parser:
                     dg.add_edge(r.node, n.id)
         for cycle in nx.simple_cycles(dg):
             first = g.nodes[cycle[0]]
-            self.err(first.pos, "cycle: " + " -> ".join([*cycle, cycle[0]]), cycle[0])
+            self.err(first.pos, "cycle: " + " -> ".join([*cycle, cycle[0]]), cycle[0],
+                     node=cycle[0])
         # unused outputs (warnings)
         used = {r.node for n in g.nodes.values() for r in n.inputs.values()
                 if isinstance(r, Ref)} | {r.node for r in g.outputs.values()}
         for n in g.nodes.values():
             if n.id not in used:
-                self.warn(n.pos, f"the outputs of node {n.id!r} are not used", n.id)
+                self.warn(n.pos, f"the outputs of node {n.id!r} are not used", n.id, node=n.id)
 
-    def _check_ref(self, g: Graph, ref: Ref, pos: tuple[int, int], where: str) -> str | None:
+    def _check_ref(self, g: Graph, ref: Ref, pos: tuple[int, int], where: str,
+                   node: str | None = None, field: str | None = None) -> str | None:
+        at = {"node": node, "field": field}
         if ref.input is not None:
             if ref.input not in g.inputs:
                 self.err(pos, f"{where}: unknown graph input ${ref.input}"
-                         f"{_suggest(ref.input, g.inputs)}", ref.input)
+                         f"{_suggest(ref.input, g.inputs)}", ref.input, **at)
                 return None
             return g.inputs[ref.input].type
         if ref.node not in g.nodes:
             self.err(pos, f"{where}: unknown node {ref.node!r}"
                      f"{_suggest(ref.node, list(g.nodes) + ['$' + i for i in g.inputs])}",
-                     ref.node)
+                     ref.node, **at)
             return None
         src = g.nodes[ref.node]
         ports = _output_ports(src)
@@ -566,12 +580,13 @@ class _Parser:
         if ref.port is None:
             if len(ports) != 1:
                 self.err(pos, f"{where}: node {ref.node!r} has several outputs "
-                         f"({', '.join(ports)}); name one as '{ref.node}.<port>'", ref.node)
+                         f"({', '.join(ports)}); name one as '{ref.node}.<port>'", ref.node,
+                         **at)
                 return None
             return _ref_type(g, ref)
         if ref.port not in ports:
             self.err(pos, f"{where}: node {ref.node!r} ({src.type}) has no output "
-                     f"{ref.port!r}{_suggest(ref.port, ports)}", ref.port)
+                     f"{ref.port!r}{_suggest(ref.port, ports)}", ref.port, **at)
             return None
         return _ref_type(g, ref)
 
@@ -579,7 +594,7 @@ class _Parser:
         if n.subgraph is None and n.spec is None:
             for r in n.inputs.values():
                 if isinstance(r, Ref):
-                    self._check_ref(g, r, n.pos, f"node {n.id!r}")
+                    self._check_ref(g, r, n.pos, f"node {n.id!r}", n.id)
             return
         in_ports = _input_ports(n)
         if in_ports is None:
@@ -588,11 +603,11 @@ class _Parser:
             pos = n.key_pos.get(f"in.{port}", n.pos)
             if port not in in_ports:
                 self.err(pos, f"node {n.id!r} ({n.type}) has no input {port!r}"
-                         f"{_suggest(port, in_ports)}", port)
+                         f"{_suggest(port, in_ports)}", port, node=n.id, field=port)
                 continue
             want = in_ports[port][0]
             if isinstance(r, Ref):
-                got = self._check_ref(g, r, pos, f"node {n.id!r} input {port!r}")
+                got = self._check_ref(g, r, pos, f"node {n.id!r} input {port!r}", n.id, port)
             else:
                 got = type_name_of(type(r.value))
             if got is None:
@@ -600,37 +615,39 @@ class _Parser:
             if not (type_accepts(want, got) or
                     (is_list_type(got) and type_accepts(want, list_item_type(got)))):
                 self.err(pos, f"node {n.id!r} input {port!r} expects {want}, but {r} gives "
-                         f"{got}", port)
+                         f"{got}", port, node=n.id, field=port)
         for port, (_t, required) in in_ports.items():
             if required and port not in n.inputs and not (n.subgraph and port in n.params):
                 self.err(n.pos, f"node {n.id!r} ({n.type}) is missing its required input "
-                         f"{port!r}", port)
+                         f"{port!r}", port, node=n.id, field=port)
         if n.spec is not None:
             for k, v in n.params.items():
                 pos = n.key_pos.get(f"params.{k}", n.pos)
                 ps = n.spec.param(k)
                 if ps is None:
                     self.err(pos, f"node {n.id!r} ({n.type}) has no param {k!r}"
-                             f"{_suggest(k, [p.name for p in n.spec.params])}", k)
+                             f"{_suggest(k, [p.name for p in n.spec.params])}", k, node=n.id,
+                             field=k)
                     continue
                 if isinstance(v, Ref):
                     if v.input not in g.inputs:
                         self.err(pos, f"node {n.id!r} param {k!r}: unknown graph input "
-                                 f"${v.input}{_suggest(v.input, g.inputs)}", v.input)
+                                 f"${v.input}{_suggest(v.input, g.inputs)}", v.input,
+                                 node=n.id, field=k)
                     continue
                 problem = ps.check(v)
                 if problem:
-                    self.err(pos, f"node {n.id!r} param {k!r} {problem}", k)
+                    self.err(pos, f"node {n.id!r} param {k!r} {problem}", k, node=n.id, field=k)
             for ps in n.spec.params:
                 if ps.required and ps.name not in n.params:
                     self.err(n.pos, f"node {n.id!r} ({n.type}) needs param {ps.name!r}",
-                             ps.name)
+                             ps.name, node=n.id, field=ps.name)
         elif n.subgraph is not None:
             for k in n.params:
                 if k not in n.subgraph.inputs:
                     self.err(n.key_pos.get(f"params.{k}", n.pos),
                              f"subgraph node {n.id!r} has no input {k!r}"
-                             f"{_suggest(k, n.subgraph.inputs)}", k)
+                             f"{_suggest(k, n.subgraph.inputs)}", k, node=n.id, field=k)
 
 
 def _known_type(t: str) -> bool:
@@ -740,6 +757,87 @@ def parse_graph(text: str, source: str = "<inline>", base_dir: str | Path | None
     if p.problems or g is None:
         raise GraphError(sorted(p.problems, key=lambda q: (q.file, q.line, q.col)))
     return g
+
+
+def check_graph(text: str, source: str = "<inline>", base_dir: str | Path | None = None,
+                registry: Registry | None = None, paths: PathPolicy = UNRESTRICTED
+                ) -> tuple[Graph | None, list[Problem], list[Problem]]:
+    """Parse and validate like :func:`parse_graph`, without raising: ``(graph, problems,
+    warnings)``. The graph is there whenever the YAML could be read, problems or not (its
+    nodes of unknown types have neither spec nor subgraph): the editor draws it and shows each
+    problem on its node (``Problem.node``) and field (``Problem.field``)."""
+    reg = registry or default_registry()
+    p = _Parser(source, reg, Path(base_dir) if base_dir else None, (), paths)
+    g = p.parse(text)
+    return g, sorted(p.problems, key=lambda q: (q.file, q.line, q.col)), p.warnings
+
+
+def node_ports(g: Graph) -> dict[str, dict]:
+    """Per node of ``g``: ``{"inputs": {port: type}, "outputs": {port: type}, "mapped": bool}``
+    (a subgraph node's ports are its graph's inputs and outputs; ``mapped``: the node maps
+    over a list, so each output delivers ``list[type]``). Nodes of unknown types are left out."""
+    delivered = _delivered(g)
+    out: dict[str, dict] = {}
+    for nid, n in g.nodes.items():
+        ins = _input_ports(n)
+        outs = _output_ports(n)
+        if ins is None or outs is None:
+            continue
+        out[nid] = {"inputs": {k: t for k, (t, _req) in ins.items()},
+                    "outputs": dict(outs),
+                    "mapped": bool(delivered.get("__mapped__", {}).get(nid))}
+    return out
+
+
+def resolve_output(g: Graph, name: str) -> Ref:
+    """What an output name asks for: a graph output, a graph input (``$surface``: the value
+    it resolved to), a node port (``fem.von_mises``) or a node (its only/first output).
+    Raises :class:`GraphError` (one problem, naming what exists)."""
+    if name in g.outputs:
+        return g.outputs[name]
+    if name.startswith("$"):
+        if name[1:] in g.inputs:
+            return Ref(input=name[1:])
+        raise GraphError([Problem(g.source, 1, 1, f"no graph input {name!r}"
+                                  f"{_suggest(name[1:], g.inputs)}", name)])
+    node, _, port = name.partition(".")
+    n = g.nodes.get(node)
+    if n is None:
+        raise GraphError([Problem(g.source, 1, 1, (
+            f"no graph output {name!r}; the graph has: {', '.join(g.outputs) or 'none'} (or "
+            f"name a node port as 'node.port'{_suggest(node, g.nodes)})"), name)])
+    ports = _output_ports(n) or {}
+    if not port:
+        if not ports:
+            raise GraphError([Problem(g.source, 1, 1, f"node {node!r} has no outputs", name,
+                                      node=node)])
+        return Ref(node=node, port=next(iter(ports)))
+    if port not in ports:
+        raise GraphError([Problem(g.source, 1, 1, (
+            f"node {node!r} ({n.type}) has no output {port!r} (outputs: "
+            f"{', '.join(ports) or 'none'})"), name, node=node, field=port)])
+    return Ref(node=node, port=port)
+
+
+def with_outputs(g: Graph, names: list[str]) -> Graph:
+    """``g`` with every name of ``names`` that is not a graph output added as one (see
+    :func:`resolve_output`), so a run can return any node port or input. ``g`` itself when
+    nothing is added. Raises :class:`GraphError` listing the unknown names."""
+    extra: dict[str, Ref] = {}
+    problems: list[Problem] = []
+    for name in names:
+        if name in g.outputs or name in extra:
+            continue
+        try:
+            extra[name] = resolve_output(g, name)
+        except GraphError as exc:
+            problems += exc.problems
+    if problems:
+        raise GraphError(problems)
+    if not extra:
+        return g
+    return dataclasses.replace(g, outputs={**g.outputs, **extra},
+                               output_pos={**g.output_pos, **{k: (1, 1) for k in extra}})
 
 
 def load_graph(path: str | Path, registry: Registry | None = None,

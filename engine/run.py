@@ -28,7 +28,7 @@ import networkx as nx
 
 from .cache import Cache
 from .executors import Executor, Task, TaskFailed, TaskResult, make_executor
-from .graph import FlatNode, Graph, GraphError, Problem, Source, flatten
+from .graph import FlatNode, Graph, GraphError, Problem, Source, flatten, with_outputs
 from .node import Cancelled
 from .registry import Registry, default_registry
 from .types import fingerprint, freeze, jsonable
@@ -107,10 +107,13 @@ class NodeStatus:
     warnings: list[str] = dataclasses.field(default_factory=list)
     items: int | None = None
     items_cached: int = 0
+    unchanged: bool = False  # recomputed to the same outputs as its previous run (early cutoff)
 
     def to_dict(self) -> dict:
         d = {"status": self.state, "cached": self.cached, "seconds": round(self.seconds, 6),
              "error": self.error}
+        if self.unchanged:
+            d["unchanged"] = True
         if self.warnings:
             d["warnings"] = self.warnings
         if self.items is not None:
@@ -272,6 +275,8 @@ class Engine:
     def explain(self, graph: Graph, inputs: dict | None = None,
                 overrides: dict | None = None, outputs: list[str] | None = None) -> list[dict]:
         """What a run would recompute, and why, without running anything."""
+        if outputs:
+            graph = with_outputs(graph, outputs)
         flat, outs = flatten(graph, inputs, overrides)
         flat, _ = self._prune(graph, flat, outs, outputs)
         order = self._order(flat)
@@ -332,12 +337,17 @@ class Engine:
             scheduler: str | None = None, outputs: list[str] | None = None) -> RunResult:
         """Run a graph (blocking). Raises GraphError for bad inputs/overrides, nothing else.
 
-        ``outputs`` names the graph outputs wanted (default: all); only the nodes they need run.
+        ``outputs`` names the outputs wanted (default: all graph outputs); only the nodes they
+        need run. Besides graph outputs a name may be a node port (``fem.von_mises``), a node
+        (its only or first output) or a graph input (``$surface``: the value it resolved to);
+        the result's ``outputs`` are keyed by the names as given.
         ``allowed_roots`` limits the files nodes may read (default: the graph's own
         :class:`~fabflow.engine.paths.PathPolicy`).
         """
         if allowed_roots is None:
             allowed_roots = graph.paths.roots
+        if outputs:
+            graph = with_outputs(graph, outputs)
         flat, outs = flatten(graph, inputs, overrides)
         flat, outs = self._prune(graph, flat, outs, outputs)
         own_executor = isinstance(executor, str)
@@ -649,13 +659,18 @@ class _Run:
         if all_cached:
             st.seconds = time.perf_counter() - nr.t0
         self.e.cache.put_meta(nr.skey, {"items": nr.item_keys, "n_items": nr.n_items})
-        self._record(fn)
+        out_fps = {p.name: self.fps[(fid, p.name)] for p in fn.spec.outputs}
+        prev = self.e.cache.get_record(f"{self.graph.name}::{fid}")
+        # recomputed (its inputs or params changed) to exactly what it gave last time: the
+        # nodes downstream are then cache hits by content key (early cutoff)
+        st.unchanged = (not all_cached and prev is not None and prev.get("fps") == out_fps)
+        self._record(fn, out_fps)
         self.emit(EventKind.NODE_FINISHED, fid, cached=all_cached, seconds=st.seconds,
-                  items=nr.n_items, items_cached=st.items_cached)
+                  items=nr.n_items, items_cached=st.items_cached, unchanged=st.unchanged)
         self._release_inputs(fid)
         self._settled.append(fid)
 
-    def _record(self, fn: FlatNode) -> None:
+    def _record(self, fn: FlatNode, out_fps: dict[str, str] | None = None) -> None:
         skeys = {}
         for port, s in fn.inputs.items():
             if s.is_value:
@@ -664,7 +679,7 @@ class _Run:
                 skeys[port] = "n" + self._skeys[s.node]
         self.e.cache.put_record(f"{self.graph.name}::{fn.id}", {
             "type": fn.spec.name, "version": fn.spec.version,
-            "params": jsonable(fn.params, "keep"), "inputs": skeys})
+            "params": jsonable(fn.params, "keep"), "inputs": skeys, "fps": out_fps})
 
     def _fail(self, fid: str, msg: str, tb: str | None) -> None:
         st = self.status[fid]

@@ -342,14 +342,20 @@ class AsyncClient:
                   inputs: dict[str, Any] | None = None, overrides: dict | None = None,
                   outputs: list[str] | None = None, run_id: str | None = None,
                   array_encoding: str = "binary", on_event: Callable[[dict], Any] | None = None,
-                  decode: bool = True, timeout: float | None = 120.0) -> RunHandle:
-        """Start a run; returns once the server accepted it (errors raise BridgeError)."""
+                  decode: bool = True, timeout: float | None = 120.0,
+                  model: dict | None = None) -> RunHandle:
+        """Start a run; returns once the server accepted it (errors raise BridgeError).
+
+        ``model`` (protocol 1.1): an edited graph as JSON, run as if it were the file
+        ``graph``; ``outputs`` may name node ports (``fem.von_mises``) and inputs (``$mesh``)."""
         run_id = run_id or uuid.uuid4().hex[:16]
         msg: dict = {"type": "run", "run_id": run_id}
         if yaml is not None:
             msg["yaml"] = yaml
         else:
             msg["graph"] = graph
+        if model is not None:
+            msg["model"] = model
         arrays: list = []
         if inputs:
             msg["inputs"], arrays = P.pack_values(inputs, array_encoding)

@@ -30,7 +30,7 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
-from fabflow.engine.graph import Graph, GraphError, parse_graph
+from fabflow.engine.graph import Graph, GraphError, parse_graph, with_outputs
 from fabflow.engine.node import ParamSpec
 from fabflow.engine.paths import PathPolicy
 from fabflow.engine.registry import Registry
@@ -38,6 +38,7 @@ from fabflow.engine.run import Engine, Event, EventKind, RunResult
 from fabflow.engine.types import TYPE_REGISTRY, from_wire, jsonable, remap_array_refs
 
 from . import protocol as P
+from .graph_edit import EditError, model_to_yaml
 from .library import GraphLibrary
 from .session import RunState, Session, payload_size
 
@@ -435,14 +436,17 @@ class Bridge:
         conn.session = sess
         self._do(CancelTimer(("grace", sess.id)))
         sess.conn = conn
-        caps = ["binary_frames", "json_arrays", "resume", "cancel"]
+        caps = ["binary_frames", "json_arrays", "resume", "cancel", "graph_source",
+                "node_outputs"]
         if c.allow_inline:
             caps.append("inline_yaml")
+        if c.allow_edit:
+            caps.append("edit")
         hello = {"type": "hello", "version": P.PROTOCOL_VERSION, "server": self.server_name,
                  "capabilities": caps, "session": sess.id, "resumed": resumed,
                  "replayed": len(replay), "lost": lost, "last_seq": sess.log.last_seq,
                  "max_message_size": c.max_message_size, "allow_inline": c.allow_inline,
-                 "grace_seconds": c.grace}
+                 "allow_edit": c.allow_edit, "grace_seconds": c.grace}
         if msg.id is not None:
             hello["re"] = msg.id
         self._reply(conn, hello)
@@ -506,6 +510,71 @@ class Bridge:
 
         self._do(Offload(conn, lambda: self._load_named(name, msg.id, "/graph"), then, msg.id))
 
+    # -- the editor (1.1) ------------------------------------------------------------------------
+    def _lookup(self, name: str, re_id: Any, path: str):
+        p = self.graphs.lookup(name)
+        if p is None:
+            names = sorted(self.graphs.files())
+            raise P.ProtocolError(P.ErrorCode.UNKNOWN_GRAPH,
+                                  f"no graph {name!r} on this server (offered: "
+                                  f"{', '.join(names[:50]) or 'none'})", path, re_id)
+        return p
+
+    def _get_graph(self, conn: Conn, msg: P.Message) -> None:
+        name = msg.data["graph"]
+
+        def job() -> dict:
+            p = self._lookup(name, msg.id, "/graph")
+            try:
+                return self.graphs.source(p, self.config.allow_edit)
+            except GraphError as exc:
+                raise graph_error(exc, msg.id, "/graph") from None
+
+        self._do(Offload(conn, job, lambda d: self._reply(
+            conn, self._re(msg, {"type": "graph_source", **jsonable(d, "null")})), msg.id))
+
+    def _validate_graph(self, conn: Conn, msg: P.Message) -> None:
+        d = msg.data
+
+        def job() -> dict:
+            p = self._lookup(d["graph"], msg.id, "/graph") if "graph" in d else None
+            try:
+                return self.graphs.validate(p, d.get("model"))
+            except GraphError as exc:
+                raise graph_error(exc, msg.id, "/graph") from None
+
+        self._do(Offload(conn, job, lambda out: self._reply(
+            conn, self._re(msg, {"type": "validation", **jsonable(out, "null")})), msg.id))
+
+    def _save_graph(self, conn: Conn, msg: P.Message) -> None:
+        d = msg.data
+        if not self.config.allow_edit:
+            raise P.ProtocolError(P.ErrorCode.EDIT_NOT_ALLOWED,
+                                  "this server does not save graphs (start it with "
+                                  "--allow-edit); download the YAML instead", None, msg.id)
+
+        def job() -> dict:
+            p = self._lookup(d["graph"], msg.id, "/graph")
+            try:
+                return self.graphs.save(p, d["model"])
+            except PermissionError as exc:
+                raise P.ProtocolError(P.ErrorCode.EDIT_NOT_ALLOWED,
+                                      f"cannot save {d['graph']!r}: {exc}", "/graph",
+                                      msg.id) from None
+            except GraphError as exc:
+                raise graph_error(exc, msg.id, "/model") from None
+            except EditError as exc:
+                raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID, str(exc), "/model",
+                                      msg.id) from None
+
+        def then(out: dict) -> None:
+            if out["changed"]:
+                self.stats["graphs_saved"] += 1
+                log.info("saved graph %s (%s)", out["name"], out["file"])
+            self._reply(conn, self._re(msg, {"type": "saved", **out}))
+
+        self._do(Offload(conn, job, then, msg.id))
+
     def _list_nodes(self, conn: Conn, msg: P.Message) -> None:
         cat = jsonable(self.registry.catalogue(), "null")
         self._reply(conn, self._re(msg, {"type": "nodes", "nodes": cat}))
@@ -564,6 +633,16 @@ class Bridge:
                                   "this server does not run inline graphs (start it with "
                                   "--allow-inline); run a graph by name instead", "/yaml",
                                   msg.id)
+        if "model" in d:
+            if not (c.allow_edit or c.allow_inline):
+                raise P.ProtocolError(P.ErrorCode.EDIT_NOT_ALLOWED,
+                                      "this server does not run edited graphs (start it with "
+                                      "--allow-edit); run the graph by name instead",
+                                      "/model", msg.id)
+            if "graph" not in d:
+                raise P.ProtocolError(P.ErrorCode.INVALID_FIELD,
+                                      "run: a 'model' needs 'graph', the file it was opened "
+                                      "from", "/graph", msg.id)
 
         def then(prepared: tuple[Graph, dict, str]) -> None:
             graph, inputs, name = prepared
@@ -592,7 +671,19 @@ class Bridge:
     def prepare(self, msg: P.Message) -> tuple[Graph, dict, str]:
         """Load the graph and decode the inputs (a blocking job). Raises ProtocolError."""
         d = msg.data
-        if "yaml" in d:
+        if "model" in d:
+            name = d["graph"]
+            path = self._lookup(name, msg.id, "/graph")
+            try:
+                text = model_to_yaml(d["model"])
+                graph = parse_graph(text, source=str(path), base_dir=path.parent,
+                                    registry=self.registry, paths=self.paths)
+            except EditError as exc:
+                raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID, str(exc), "/model",
+                                      msg.id) from None
+            except GraphError as exc:
+                raise graph_error(exc, msg.id, "/model") from None
+        elif "yaml" in d:
             text = d["yaml"]
             check_inline(text, msg.id)
             try:
@@ -638,10 +729,14 @@ class Bridge:
                                       f"{type(value).__name__}", path, msg.id)
             inputs[iname] = value
         for i, o in enumerate(d.get("outputs") or []):
-            if o not in graph.outputs:
+            if o in graph.outputs:
+                continue
+            try:  # 1.1: a node port, a node, a graph input
+                with_outputs(graph, [o])
+            except GraphError as exc:
                 raise P.ProtocolError(P.ErrorCode.INVALID_FIELD,
-                                      f"graph {name!r} has no output {o!r} (outputs: "
-                                      f"{', '.join(graph.outputs)})", f"/outputs/{i}", msg.id)
+                                      f"graph {name!r}: {exc.problems[0].message}",
+                                      f"/outputs/{i}", msg.id) from None
         return graph, inputs, name
 
     def _schedule(self) -> None:
@@ -715,6 +810,9 @@ _HANDLERS: dict[str, Callable[[Bridge, Conn, P.Message], None]] = {
     "ping": Bridge._ping,
     "cancel": Bridge._cancel_msg,
     "run": Bridge._run,
+    "get_graph": Bridge._get_graph,
+    "validate_graph": Bridge._validate_graph,
+    "save_graph": Bridge._save_graph,
 }
 
 
@@ -745,6 +843,8 @@ def _event_message(run: RunState, ev: Event) -> dict | None:
         msg["cached"] = bool(data.get("cached", False))
         s = data.get("seconds")
         msg["seconds"] = float(s) if isinstance(s, (int, float)) else None
+        if data.get("unchanged"):
+            msg["unchanged"] = True
     elif kind == EventKind.NODE_FAILED:
         if data.get("cancelled"):
             return None  # reported by the run's own 'cancelled' event
@@ -798,6 +898,8 @@ def run_status(res: RunResult) -> dict:
         nodes[str(nid)] = {"state": state, "cached": bool(st.cached),
                            "seconds": float(st.seconds),
                            "error": None if st.error is None else str(st.error)}
+        if getattr(st, "unchanged", False):
+            nodes[str(nid)]["unchanged"] = True
     return {"nodes": nodes, "counts": dict(counts)}
 
 

@@ -1,4 +1,4 @@
-"""fabflow bridge protocol v1: messages, framing, schemas, parsing.
+"""fabflow bridge protocol v1 (1.1: the editor's messages): messages, framing, schemas, parsing.
 
 Everything here is pure (no sockets, no engine runs) so it is shared by the server, the Python
 client and the tests, and fuzzed with hypothesis. ``docs/protocol.md`` is the prose version; the
@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 PROTOCOL_MAJOR = 1
-PROTOCOL_MINOR = 0
+PROTOCOL_MINOR = 1  # 1.1: get_graph, validate_graph, save_graph, run with model / node outputs
 PROTOCOL_VERSION = f"{PROTOCOL_MAJOR}.{PROTOCOL_MINOR}"
 MAGIC = b"FFW1"
 _HEAD = struct.Struct("<4sI")
@@ -80,6 +80,7 @@ class ErrorCode:
     UNKNOWN_RUN = "unknown_run"
     TOO_MANY_RUNS = "too_many_runs"
     UNKNOWN_SESSION = "unknown_session"      # resume of an expired session (a new one is made)
+    EDIT_NOT_ALLOWED = "edit_not_allowed"    # 1.1: save / run an edited model without the flag
     SLOW_CLIENT = "slow_client"              # events not read fast enough: the server closes
     TOO_DEEP = "too_deep"                    # objects/arrays nested beyond MAX_DEPTH
     NUMBER_TOO_LARGE = "number_too_large"    # an integer beyond MAX_INT_DIGITS, a float > 1e308
@@ -89,7 +90,8 @@ class ErrorCode:
            "too_deep", "number_too_large",
            "hello_required", "version_mismatch", "unauthorized", "unknown_graph",
            "graph_invalid", "inline_not_allowed", "bad_input", "duplicate_run_id",
-           "unknown_run", "too_many_runs", "unknown_session", "slow_client", "internal")
+           "unknown_run", "too_many_runs", "unknown_session", "slow_client", "internal",
+           "edit_not_allowed")
 
 
 class CloseCode:
@@ -175,6 +177,10 @@ _WIRE_VALUE = {
                    "'buffers'; {'$data': [numbers], 'dtype', 'shape'} is an inline JSON array",
     "properties": {"value": {}},
 }
+_MODEL = {"type": "object", "maxProperties": 64,
+          "description": "1.1: a graph as plain JSON, the YAML file parsed as written: fabflow, "
+                         "name, description, inputs, nodes {id: {type, in, params}}, outputs, "
+                         "ui {nodes: {id: [x, y]}, camera: {position, target}}"}
 
 
 def _obj(type_: str, props: dict, required: tuple = (), title: str = "", extra: bool = False,
@@ -209,14 +215,32 @@ CLIENT_SCHEMAS: dict[str, dict] = {
         "inputs": {"type": "object", "additionalProperties": _WIRE_VALUE,
                    "propertyNames": {"pattern": r"^[A-Za-z_][A-Za-z0-9_\-]{0,127}$"}},
         "overrides": {"type": "object", "propertyNames": {"maxLength": 300}},
-        "outputs": {"type": "array", "items": _NAME, "maxItems": 1000},
+        "model": _MODEL,
+        "outputs": {"type": "array", "items": _NAME, "maxItems": 1000,
+                    "description": "graph outputs, node ports (node.port), nodes (their "
+                                   "first output) or graph inputs ($name)"},
         "array_encoding": {"enum": ["binary", "json"]},
         "buffers": _BUFFERS,
     }, (), "start a run", oneOf=[{"required": ["graph"]}, {"required": ["yaml"]}]),
+    "get_graph": _obj("get_graph", {"id": _ID, "graph": _NAME}, ("graph",),
+                      "1.1: a graph file's source, its model and every node's ports"),
+    "validate_graph": _obj("validate_graph", {"id": _ID, "graph": _NAME, "model": _MODEL}, (),
+                           "1.1: the engine's problems of an edited graph, per node and field",
+                           anyOf=[{"required": ["graph"]}, {"required": ["model"]}]),
+    "save_graph": _obj("save_graph", {"id": _ID, "graph": _NAME, "model": _MODEL},
+                       ("graph", "model"), "1.1: write an edited graph back to its file"),
     "cancel": _obj("cancel", {"id": _ID, "run_id": _RUN_ID}, ("run_id",)),
     "ping": _obj("ping", {"id": _ID, "data": {}}),
 }
 
+_PORTS = {"type": "object", "required": ["inputs", "outputs"], "properties": {
+    "inputs": {"type": "object", "additionalProperties": {"type": "string"}},
+    "outputs": {"type": "object", "additionalProperties": {"type": "string"}},
+    "mapped": {"type": "boolean"}}}
+_PROBLEM = {"type": "object", "required": ["node", "field", "message"], "properties": {
+    "node": {"type": ["string", "null"]}, "field": {"type": ["string", "null"]},
+    "message": {"type": "string"}, "severity": {"enum": ["error", "warning"]},
+    "line": {"type": "integer"}, "column": {"type": "integer"}, "file": {"type": "string"}}}
 _EVENT = {"seq": {"type": "integer", "minimum": 1}, "run_id": _RUN_ID, "time": {"type": "number"}}
 _EV_REQ = ("seq", "run_id", "time")
 _NODE = {"type": "string"}
@@ -230,7 +254,7 @@ SERVER_SCHEMAS: dict[str, dict] = {
         "replayed": {"type": "integer", "minimum": 0}, "lost": {"type": "integer", "minimum": 0},
         "last_seq": {"type": "integer", "minimum": 0},
         "max_message_size": {"type": "integer"}, "allow_inline": {"type": "boolean"},
-        "grace_seconds": {"type": "number"},
+        "allow_edit": {"type": "boolean"}, "grace_seconds": {"type": "number"},
     }, ("version", "server", "capabilities", "session", "resumed", "max_message_size",
         "allow_inline"), "server hello: the reply to the client's hello"),
     "graphs": _obj("graphs", {"re": _RE, "graphs": {"type": "array", "items": {
@@ -250,6 +274,25 @@ SERVER_SCHEMAS: dict[str, dict] = {
     "nodes": _obj("nodes", {"re": _RE, "nodes": {"type": "array", "items": {
         "type": "object", "required": ["name", "version", "inputs", "params", "outputs"]}}},
         ("nodes",)),
+    "graph_source": _obj("graph_source", {
+        "re": _RE, "name": {"type": "string"}, "file": {"type": "string"},
+        "yaml": {"type": "string"}, "model": {"type": ["object", "null"]},
+        "editable": {"type": "boolean"},
+        "ports": {"type": "object", "additionalProperties": _PORTS},
+        "subgraphs": {"type": "object", "additionalProperties": {"type": "string"}},
+        "problems": {"type": "array", "items": _PROBLEM},
+        "warnings": {"type": "array", "items": _PROBLEM}},
+        ("name", "file", "yaml", "model", "editable", "ports", "subgraphs"),
+        "1.1: the reply to get_graph"),
+    "validation": _obj("validation", {
+        "re": _RE, "ok": {"type": "boolean"},
+        "problems": {"type": "array", "items": _PROBLEM},
+        "warnings": {"type": "array", "items": _PROBLEM},
+        "ports": {"type": "object", "additionalProperties": _PORTS}},
+        ("ok", "problems"), "1.1: the reply to validate_graph"),
+    "saved": _obj("saved", {"re": _RE, "name": {"type": "string"}, "file": {"type": "string"},
+                            "yaml": {"type": "string"}, "changed": {"type": "boolean"}},
+                  ("name", "file", "yaml"), "1.1: the reply to save_graph"),
     "pong": _obj("pong", {"re": _RE, "time": {"type": "number"}, "data": {}}, ("time",)),
     "ack": _obj("ack", {"re": _RE, "of": {"enum": ["cancel"]}, "run_id": _RUN_ID},
                 ("of", "run_id")),
@@ -266,7 +309,9 @@ SERVER_SCHEMAS: dict[str, dict] = {
         **_EVENT, "node": _NODE, "fraction": {"type": "number", "minimum": 0, "maximum": 1},
         "message": {"type": ["string", "null"]}}, _EV_REQ + ("node", "fraction")),
     "node_finished": _obj("node_finished", {
-        **_EVENT, "node": _NODE, "cached": {"type": "boolean"}, "seconds": _NUM_OR_NULL},
+        **_EVENT, "node": _NODE, "cached": {"type": "boolean"}, "seconds": _NUM_OR_NULL,
+        "unchanged": {"type": "boolean", "description": "1.1: recomputed to the same outputs "
+                                                        "as its previous run (early cutoff)"}},
         _EV_REQ + ("node", "cached")),
     "node_failed": _obj("node_failed", {**_EVENT, "node": _NODE, "error": {"type": "string"}},
                         _EV_REQ + ("node", "error")),
@@ -287,6 +332,7 @@ SERVER_SCHEMAS: dict[str, dict] = {
         "nodes": {"type": "object", "additionalProperties": {
             "type": "object", "required": ["state"], "properties": {
                 "state": {"type": "string"}, "cached": {"type": ["boolean", "null"]},
+                "unchanged": {"type": "boolean"},
                 "seconds": _NUM_OR_NULL, "error": {"type": ["string", "null"]}}}},
         "counts": {"type": "object", "additionalProperties": {"type": "integer"}}},
         _EV_REQ + ("ok", "cancelled")),

@@ -395,3 +395,542 @@ def test_serve_prints_the_editor_address(token):
     finally:
         p.terminate()
         p.wait(20)
+
+
+# ---------------------------------------------------------------------------------------------
+# protocol 1.1: the editor's messages
+from fabflow.server import protocol as P  # noqa: E402
+from fabflow.server.client import BridgeError  # noqa: E402
+
+MAIN_YAML = """\
+# an editable graph: comments and order must survive a save
+fabflow: 1
+name: editable
+description: Scale a mesh, count its faces, add a number, pass it through a subgraph.
+inputs:
+  mesh: {type: Mesh, default: {node: mesh.primitive, params: {shape: grid, resolution: 4}}}
+  b: {type: float, default: 1.0}   # the addend
+nodes:
+  scaled: {type: bt.scale, in: {mesh: $mesh}, params: {k: 2.0}}  # doubled
+  faces: {type: bt.count_faces, in: {mesh: scaled}}
+  plus:
+    type: bt.add
+    in: {a: faces}
+    params: {b: $b}
+  sub: {type: parts/sub.yaml, in: {x: plus}}
+outputs:
+  total: plus
+  same: sub.y
+"""
+SUB_YAML = """\
+fabflow: 1
+name: sub
+inputs:
+  x: {type: float}
+nodes:
+  same: {type: bt.identity, in: {x: $x}}
+outputs:
+  y: same
+"""
+
+
+@pytest.fixture()
+def edit_graphs(tmp_path):
+    g = tmp_path / "graphs"
+    (g / "parts").mkdir(parents=True)
+    (g / "editable.yaml").write_text(MAIN_YAML)
+    (g / "parts" / "sub.yaml").write_text(SUB_YAML)
+    (g / "broken.yaml").write_text(MAIN_YAML.replace("bt.count_faces", "bt.count_facez")
+                                   .replace("k: 2.0", "k: 5000.0"))
+    return g
+
+
+@pytest.fixture()
+def edit_server(edit_graphs):
+    s = ServerThread(config(graphs=[str(edit_graphs)], allow_edit=True, allow_inline=False))
+    yield s
+    s.stop()
+
+
+@pytest.fixture()
+def ro_server(edit_graphs):
+    s = ServerThread(config(graphs=[str(edit_graphs)], allow_edit=False, allow_inline=False))
+    yield s
+    s.stop()
+
+
+def _session(server, fn):
+    async def go():
+        c = await connect(server)
+        try:
+            return await fn(c)
+        finally:
+            assert c.schema_problems == [], c.schema_problems
+            await c.close()
+    return arun(go())
+
+
+def test_hello_1_1_capabilities(edit_server, ro_server):
+    assert P.PROTOCOL_VERSION == "1.1"
+
+    async def hello(c):
+        return c.server_hello
+
+    h = _session(edit_server, hello)
+    assert h["version"] == "1.1" and h["allow_edit"] is True
+    assert {"graph_source", "node_outputs", "edit"} <= set(h["capabilities"])
+    h = _session(ro_server, hello)
+    assert h["allow_edit"] is False and "edit" not in h["capabilities"]
+    assert "graph_source" in h["capabilities"]
+
+
+def test_a_1_0_client_still_works(edit_server):
+    async def go():
+        async with websockets.connect(edit_server.url) as ws:
+            await ws.send('{"type": "hello", "version": "1.0"}')
+            import json
+
+            h = json.loads(await ws.recv())
+            await ws.send('{"type": "list_graphs", "id": 1}')
+            g = json.loads(await ws.recv())
+            return h, g
+
+    h, g = arun(go())
+    assert h["type"] == "hello" and g["type"] == "graphs"
+
+
+def test_get_graph_gives_source_model_ports_and_subgraphs(edit_server, edit_graphs):
+    async def go(c):
+        return await c.request({"type": "get_graph", "graph": "editable"})
+
+    r = _session(edit_server, go)
+    assert r["type"] == "graph_source" and r["name"] == "editable"
+    assert r["file"] == "editable.yaml" and r["yaml"] == MAIN_YAML
+    m = r["model"]
+    assert list(m) == ["fabflow", "name", "description", "inputs", "nodes", "outputs"]
+    assert m["nodes"]["scaled"] == {"type": "bt.scale", "in": {"mesh": "$mesh"},
+                                    "params": {"k": 2.0}}
+    assert m["nodes"]["plus"]["params"] == {"b": "$b"}
+    assert r["editable"] is True
+    ports = r["ports"]
+    assert set(ports) == {"scaled", "faces", "plus", "sub"}
+    assert ports["scaled"]["inputs"] == {"mesh": "Mesh"}
+    assert ports["scaled"]["outputs"] == {"out": "Mesh"}
+    assert ports["faces"]["outputs"] == {"out": "int"}
+    assert ports["sub"] == {"inputs": {"x": "float"}, "outputs": {"y": "Any"},
+                            "mapped": False}
+    assert r["subgraphs"] == {"sub": "parts/sub"}
+    assert r["problems"] == []
+
+
+def test_get_graph_of_the_real_stool():
+    from fabflow.engine.registry import default_registry
+
+    root = Path(__file__).resolve().parents[2] / "graphs"
+    s = ServerThread(config(graphs=[str(root)], allow_edit=False), registry=default_registry())
+    try:
+        async def go(c):
+            return (await c.request({"type": "get_graph", "graph": "frameform_stool"}),
+                    await c.describe_graph("frameform_stool"))
+
+        r, desc = _session(s, go)
+    finally:
+        s.stop()
+    assert r["editable"] is False  # no --allow-edit
+    assert set(r["ports"]) == set(r["model"]["nodes"])
+    assert r["ports"]["fem"]["outputs"]["von_mises"] == "ScalarField"
+    assert r["ports"]["parameterize"]["mapped"] is True
+    assert r["subgraphs"] == {"ff2": "frameform_optimize"}
+    ff2_in = set(r["ports"]["ff2"]["inputs"])
+    assert {"frames", "target"} <= ff2_in
+    assert r["model"]["inputs"]["seeds"]["default"][0] == [0.12, 0.0, 0.225]
+    assert {p["node"] for p in desc["params"]} <= set(r["model"]["nodes"]) | {"$surface"}
+
+
+def test_get_graph_of_an_invalid_graph_names_node_and_field(edit_server):
+    async def go(c):
+        return await c.request({"type": "get_graph", "graph": "broken"})
+
+    r = _session(edit_server, go)
+    probs = {(p["node"], p["field"]) for p in r["problems"]}
+    assert ("faces", None) in probs          # unknown node type
+    assert ("scaled", "k") in probs          # out of range
+    assert "faces" not in r["ports"] and "scaled" in r["ports"]
+    assert all(p["line"] >= 1 for p in r["problems"])
+
+
+def test_get_graph_unknown(edit_server):
+    async def go(c):
+        with pytest.raises(BridgeError) as ei:
+            await c.request({"type": "get_graph", "graph": "../etc/passwd"})
+        return ei.value
+
+    e = _session(edit_server, go)
+    assert e.code == "unknown_graph" and e.path == "/graph"
+
+
+def _model(server, name="editable"):
+    async def go(c):
+        return (await c.request({"type": "get_graph", "graph": name}))["model"]
+    return _session(server, go)
+
+
+def test_validate_graph_problems_on_node_and_field(edit_server):
+    m = _model(edit_server)
+
+    async def validate(c, model, graph="editable"):
+        msg = {"type": "validate_graph", "model": model}
+        if graph:
+            msg["graph"] = graph
+        return await c.request(msg)
+
+    def run(model, graph="editable"):
+        return _session(edit_server, lambda c: validate(c, model, graph))
+
+    ok = run(m)
+    assert ok["type"] == "validation" and ok["ok"] is True and ok["problems"] == []
+    assert set(ok["ports"]) == {"scaled", "faces", "plus", "sub"}
+    # a param out of range
+    import copy
+
+    bad = copy.deepcopy(m)
+    bad["nodes"]["scaled"]["params"]["k"] = 5000.0
+    r = run(bad)
+    assert not r["ok"]
+    [p] = r["problems"]
+    assert (p["node"], p["field"]) == ("scaled", "k") and "1000" in p["message"]
+    assert "line" not in p  # positions in the generated YAML would mislead
+    # an incompatible link: a Mesh into a float port, with the engine's reason
+    bad = copy.deepcopy(m)
+    bad["nodes"]["plus"]["in"]["a"] = "scaled"
+    [p] = run(bad)["problems"]
+    assert (p["node"], p["field"]) == ("plus", "a")
+    assert "expects float" in p["message"] and "Mesh" in p["message"]
+    # an unknown port, an unknown output port, an unknown node type, an unknown param
+    bad = copy.deepcopy(m)
+    bad["nodes"]["faces"]["in"] = {"mesh": "scaled", "mush": "scaled"}
+    bad["nodes"]["plus"]["in"]["a"] = "faces.nope"
+    bad["nodes"]["new"] = {"type": "bt.nosuch"}
+    bad["nodes"]["scaled"]["params"]["q"] = 1
+    probs = {(p["node"], p["field"]) for p in run(bad)["problems"]}
+    assert {("faces", "mush"), ("plus", "a"), ("new", None), ("scaled", "q")} <= probs
+    # a subgraph's missing required input is on the subgraph node
+    bad = copy.deepcopy(m)
+    del bad["nodes"]["sub"]["in"]
+    assert ("sub", "x") in {(p["node"], p["field"]) for p in run(bad)["problems"]}
+    # the ui section is accepted
+    withui = copy.deepcopy(m)
+    withui["ui"] = {"nodes": {"scaled": [10, 20]}, "camera": {"position": [1, 2, 3],
+                                                              "target": [0, 0, 0]}}
+    assert run(withui)["ok"]
+    # a subgraph outside the allowed folders is refused, on its node
+    bad = copy.deepcopy(m)
+    bad["nodes"]["sub"]["type"] = "../../outside.yaml"
+    [p] = [p for p in run(bad)["problems"] if p["node"] == "sub"]
+    assert "outside" in p["message"]
+    # the file itself (no model): with positions
+    r = _session(edit_server, lambda c: c.request({"type": "validate_graph",
+                                                     "graph": "broken"}))
+    assert not r["ok"] and all("line" in p for p in r["problems"])
+
+
+def test_validate_graph_refusals(edit_server):
+    async def go(c):
+        out = []
+        for msg in ({"type": "validate_graph"},
+                    {"type": "validate_graph", "model": []},
+                    {"type": "validate_graph", "graph": "nope", "model": {}}):
+            with pytest.raises(BridgeError) as ei:
+                await c.request(msg)
+            out.append(ei.value.code)
+        r = await c.request({"type": "validate_graph", "model": {"nodes": "x"}})
+        return out, r
+
+    codes, r = _session(edit_server, go)
+    assert codes == ["invalid_field", "invalid_field", "unknown_graph"]
+    assert r["ok"] is False and r["problems"]
+
+
+def test_engine_problems_carry_node_and_field():
+    from fabflow.engine.graph import GraphError, parse_graph
+
+    from .conftest import make_registry
+
+    with pytest.raises(GraphError) as ei:
+        parse_graph(MAIN_YAML.replace("k: 2.0", "k: -5000").replace("parts/sub.yaml",
+                                                                    "bt.identity"),
+                    registry=make_registry())
+    probs = {(p.node, p.field) for p in ei.value.problems}
+    assert ("scaled", "k") in probs
+    # every problem of a node names it; the graph output's problem names no node
+    for p in ei.value.problems:
+        assert (p.to_dict()["node"] is None) == p.message.startswith("output "), p
+
+
+# ---------------------------------------------------------------------------------------------
+# 1.1 runs: edited models, node ports and inputs as outputs, early cutoff in the node states
+def test_run_with_outputs_naming_node_ports_and_inputs(edit_server):
+    import numpy as np
+
+    async def go(c):
+        full = await (await c.run("editable")).result(60)
+        part = await (await c.run("editable", outputs=[
+            "faces", "scaled.out", "$mesh", "$b", "sub", "sub.y", "total"])).result(60)
+        errs = []
+        for bad in (["faces.nope"], ["$nope"], ["nonode"], ["total", "nonode.x"]):
+            with pytest.raises(BridgeError) as ei:
+                await c.run("editable", outputs=bad)
+            errs.append((ei.value.code, ei.value.path, ei.value.message))
+        return full, part, errs
+
+    full, part, errs = _session(edit_server, go)
+    assert full.ok and full.outputs["total"] == full.outputs["same"]
+    o = part.outputs
+    assert set(o) == {"faces", "scaled.out", "$mesh", "$b", "sub", "sub.y", "total"}
+    assert o["$b"] == 1.0
+    mesh, scaled = o["$mesh"], o["scaled.out"]
+    assert np.allclose(scaled.vertices, 2.0 * mesh.vertices)
+    assert o["faces"] == len(mesh.faces) and o["total"] == o["faces"] + 1.0
+    assert o["sub"] == o["sub.y"] == o["total"]
+    assert part.missing == []
+    # everything came from the session's cache after the full run
+    assert all(n["state"] == "cached" for n in part.nodes.values()), part.nodes
+    assert [e[:2] for e in errs] == [("invalid_field", "/outputs/0")] * 3 + [
+        ("invalid_field", "/outputs/1")]
+    assert "no output 'nope'" in errs[0][2]
+
+
+def test_only_what_the_requested_port_needs_runs(edit_server):
+    async def go(c):
+        return await (await c.run("editable", outputs=["scaled"])).result(60)
+
+    r = _session(edit_server, go)
+    assert set(r.nodes) == {"$mesh", "scaled"}
+
+
+def test_node_finished_unchanged_is_early_cutoff(edit_server):
+    async def go(c):
+        first: list = []
+        await (await c.run("editable", on_event=first.append)).result(60)
+        second: list = []
+        r = await (await c.run("editable", overrides={"scaled.k": 3.0},
+                               on_event=second.append)).result(60)
+        return first, second, r
+
+    first, second, r = _session(edit_server, go)
+    fin1 = {e["node"]: e for e in first if e["type"] == "node_finished"}
+    fin2 = {e["node"]: e for e in second if e["type"] == "node_finished"}
+    assert not any(e.get("unchanged") for e in fin1.values())
+    # scaled recomputed to a new mesh; faces recomputed to the same count (unchanged);
+    # plus and the subgraph below it are then cache hits by content
+    assert not fin2["scaled"]["cached"] and "unchanged" not in fin2["scaled"]
+    assert not fin2["faces"]["cached"] and fin2["faces"]["unchanged"] is True
+    assert fin2["plus"]["cached"] and fin2["sub/same"]["cached"]
+    assert fin2["$mesh"]["cached"]
+    assert r.nodes["faces"].get("unchanged") is True
+    assert "unchanged" not in r.nodes["scaled"]
+
+
+def test_run_an_edited_model(edit_server, ro_server):
+    m = _model(edit_server)
+    m["nodes"]["scaled"]["params"]["k"] = 10.0
+    m["nodes"]["plus"]["params"]["b"] = 100.0
+    m["ui"] = {"nodes": {"plus": [1, 2]}}
+
+    async def go(c):
+        r = await (await c.run("editable", model=m, outputs=["total", "scaled"])).result(60)
+        errs = []
+        bad = {**m, "nodes": {**m["nodes"], "plus": {**m["nodes"]["plus"],
+                                                       "in": {"a": "scaled"}}}}
+        for msg in ({"type": "run", "model": m},
+                    {"type": "run", "graph": "editable", "model": bad},
+                    {"type": "run", "graph": "nope", "model": m},
+                    {"type": "run", "graph": "editable", "model": m, "yaml": "x: 1"}):
+            with pytest.raises(BridgeError) as ei:
+                await c.request(msg)
+            errs.append((ei.value.code, ei.value.path))
+        return r, errs
+
+    r, errs = _session(edit_server, go)
+    assert r.ok and r.outputs["total"] == len(r.outputs["scaled"].faces) + 100.0
+    assert errs[0] == ("invalid_field", "/graph")
+    assert errs[1][0] == "graph_invalid"
+    assert errs[2] == ("unknown_graph", "/graph")
+    assert errs[3][0] == "invalid_field"
+
+    async def refused(c):
+        with pytest.raises(BridgeError) as ei:
+            await c.run("editable", model=m)
+        return ei.value
+
+    e = _session(ro_server, refused)
+    assert e.code == "edit_not_allowed" and e.path == "/model"
+
+
+# ---------------------------------------------------------------------------------------------
+# saving
+def test_save_graph_round_trip(edit_server, edit_graphs):
+    import copy
+
+    m = _model(edit_server)
+
+    async def save(c, model, graph="editable"):
+        return await c.request({"type": "save_graph", "graph": graph, "model": model})
+
+    # unchanged: byte for byte
+    r = _session(edit_server, lambda c: save(c, m))
+    assert r["type"] == "saved" and r["changed"] is False and r["yaml"] == MAIN_YAML
+    assert (edit_graphs / "editable.yaml").read_text() == MAIN_YAML
+    # one param: one line changes, comments stay
+    m2 = copy.deepcopy(m)
+    m2["nodes"]["scaled"]["params"]["k"] = 3.5
+    m2["ui"] = {"nodes": {"scaled": [100, 50], "plus": [300, 50]},
+                "camera": {"position": [1.0, 1.0, 1.0], "target": [0.0, 0.0, 0.0]}}
+    r = _session(edit_server, lambda c: save(c, m2))
+    text = (edit_graphs / "editable.yaml").read_text()
+    assert r["changed"] is True and r["yaml"] == text
+    old, new = MAIN_YAML.splitlines(), text.splitlines()
+    assert new[:len(old)] != old
+    diff = [(a, b) for a, b in zip(old, new[:len(old)], strict=True) if a != b]
+    assert diff == [("  scaled: {type: bt.scale, in: {mesh: $mesh}, params: {k: 2.0}}  # doubled",
+                     "  scaled: {type: bt.scale, in: {mesh: $mesh}, params: {k: 3.5}}  # doubled")]
+    assert new[len(old):] == ["ui:", "  nodes: {scaled: [100, 50], plus: [300, 50]}",
+                              "  camera: {position: [1.0, 1.0, 1.0], target: [0.0, 0.0, 0.0]}"]
+    # reloading gives the same model, and it runs with the new value
+    again = _model(edit_server)
+    assert again == m2
+
+    async def run(c):
+        return await (await c.run("editable", outputs=["scaled", "$mesh"])).result(60)
+
+    res = _session(edit_server, run)
+    import numpy as np
+
+    assert np.allclose(res.outputs["scaled"].vertices, 3.5 * res.outputs["$mesh"].vertices)
+    # no temporary files left behind
+    assert sorted(p.name for p in edit_graphs.iterdir()) == ["broken.yaml", "editable.yaml",
+                                                             "parts"]
+
+
+def test_save_graph_refusals(edit_server, ro_server, edit_graphs, tmp_path):
+    import copy
+
+    m = _model(edit_server)
+    outside = tmp_path / "outside.yaml"
+    outside.write_text(MAIN_YAML)
+    os.symlink(outside, edit_graphs / "linked.yaml")
+    bad = copy.deepcopy(m)
+    bad["nodes"]["scaled"]["params"]["k"] = 5000.0
+
+    async def go(c):
+        out = []
+        for graph, model in (("linked", m), ("editable", bad), ("nope", m),
+                             ("../outside", m)):
+            with pytest.raises(BridgeError) as ei:
+                await c.request({"type": "save_graph", "graph": graph, "model": model})
+            out.append((ei.value.code, ei.value.path, ei.value.details))
+        with pytest.raises(BridgeError) as ei:
+            await c.request({"type": "save_graph", "graph": "editable"})
+        out.append((ei.value.code, ei.value.path, None))
+        return out
+
+    out = _session(edit_server, go)
+    assert out[0][0] == "edit_not_allowed"          # a symlink pointing out of --graphs
+    assert out[1][0] == "graph_invalid"
+    assert {(p["node"], p["field"]) for p in out[1][2]["problems"]} == {("scaled", "k")}
+    assert out[2][0] == "unknown_graph" and out[3][0] == "unknown_graph"
+    assert out[4][:2] == ("invalid_field", "/model")
+    assert outside.read_text() == MAIN_YAML
+    assert (edit_graphs / "editable.yaml").read_text() == MAIN_YAML
+
+    async def refused(c):
+        with pytest.raises(BridgeError) as ei:
+            await c.request({"type": "save_graph", "graph": "editable", "model": m})
+        return ei.value
+
+    e = _session(ro_server, refused)
+    assert e.code == "edit_not_allowed"
+    assert (edit_graphs / "editable.yaml").read_text() == MAIN_YAML
+
+
+# ---------------------------------------------------------------------------------------------
+# graph_edit on the real stool graph
+STOOL = Path(__file__).resolve().parents[2] / "graphs" / "frameform_stool.yaml"
+
+
+def _task_keys(path: Path) -> dict[str, str]:
+    """The structural task keys of every flat node: equal keys, identical runs."""
+    from fabflow.engine.graph import flatten, load_graph
+    from fabflow.engine.registry import default_registry
+    from fabflow.engine.run import Engine
+
+    g = load_graph(path, registry=default_registry())
+    flat, _outs = flatten(g)
+    e = Engine(registry=default_registry())
+    return e._structural_keys(flat, e._order(flat))
+
+
+def test_apply_model_on_the_stool(tmp_path):
+    import copy
+    import difflib
+
+    from fabflow.server.graph_edit import apply_model, text_to_model
+
+    text = STOOL.read_text()
+    m = text_to_model(text)
+    assert apply_model(text, m) == text  # unchanged model: byte for byte
+    m2 = copy.deepcopy(m)
+    m2["nodes"]["fem"]["params"]["thickness"] = 0.006
+    new = apply_model(text, m2)
+    diff = [ln for ln in difflib.unified_diff(text.splitlines(), new.splitlines(), n=0,
+                                              lineterm="") if ln[:1] in "+-"][2:]
+    assert diff == ["-    params: {thickness: 0.005}", "+    params: {thickness: 0.006}"]
+    m3 = copy.deepcopy(m)
+    m3["ui"] = {"nodes": {n: [40 * i, 20 * i] for i, n in enumerate(m["nodes"])},
+                "camera": {"position": [0.8, -0.8, 0.6], "target": [0.0, 0.0, 0.22]}}
+    with_ui = apply_model(text, m3)
+    assert with_ui.startswith(text)  # the ui section is appended, nothing else moves
+    tail = with_ui[len(text):]
+    assert tail.startswith("ui:\n") and "camera:" in tail
+    assert text_to_model(with_ui) == m3
+    # the saved files load with the engine and run identically (same task keys)
+    (tmp_path / "frameform_optimize.yaml").write_text(
+        (STOOL.parent / "frameform_optimize.yaml").read_text())
+    p_ui = tmp_path / "frameform_stool.yaml"
+    p_ui.write_text(with_ui)
+    assert _task_keys(p_ui) == _task_keys(STOOL)
+    p2 = tmp_path / "thicker.yaml"
+    p2.write_text(new)
+    k0, k2 = _task_keys(STOOL), _task_keys(p2)
+    assert set(k0) == set(k2)
+    changed = {n for n in k0 if k0[n] != k2[n]}
+    assert "fem" in changed and "supports" not in changed and "$surface" not in changed
+    # and `fabflow validate` accepts the ui section
+    out = subprocess.run([sys.executable, "-m", "fabflow.cli", "validate", str(p_ui)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_apply_model_edits_keep_comments_and_order():
+    import copy
+
+    from fabflow.server.graph_edit import apply_model, text_to_model
+
+    m = text_to_model(MAIN_YAML)
+    m2 = copy.deepcopy(m)
+    del m2["nodes"]["sub"]
+    del m2["outputs"]["same"]
+    m2["nodes"]["extra"] = {"type": "bt.add", "in": {"a": "plus"}, "params": {"b": 2.0}}
+    m2["nodes"]["plus"]["in"]["a"] = "faces.out"
+    m2["inputs"]["b"]["default"] = 4.0
+    m2["description"] = "on: yes"  # reads as a mapping/bool unquoted: must be quoted
+    new = apply_model(MAIN_YAML, m2)
+    assert text_to_model(new) == m2
+    lines = new.splitlines()
+    assert lines[0] == "# an editable graph: comments and order must survive a save"
+    assert "  b: {type: float, default: 4.0}   # the addend" in lines
+    assert "  scaled: {type: bt.scale, in: {mesh: $mesh}, params: {k: 2.0}}  # doubled" in lines
+    assert [ln.split(":")[0].strip() for ln in lines if ln.startswith("  ") and
+            not ln.startswith("   ")][:7] == ["mesh", "b", "scaled", "faces", "plus", "extra",
+                                              "total"]
+    assert "sub" not in new

@@ -220,7 +220,7 @@ def test_hello_phase():
     expect_error(h, ws, '{"type": "ping"}', "hello_required", "/type")
     expect_error(h, ws, "garbage", "bad_json")
     m = h.send(ws, {"type": "hello", "version": "2.0"})[0]
-    assert m["code"] == "version_mismatch" and m["details"]["server_version"] == "1.0"
+    assert m["code"] == "version_mismatch" and m["details"]["server_version"] == "1.1"
     assert h.closed[ws][0] == P.CloseCode.VERSION_MISMATCH
     assert h.send(ws, {"type": "ping"}) == []  # nothing more on a closing connection
     # a v2 hello with fields this server does not know: still told and closed
@@ -406,3 +406,53 @@ def test_inline_graphs_open_nothing_outside_the_roots(canary):
         err = fin["nodes"]["m"]["error"]
         assert "outside the folders" in err and "canary" not in err, err
     assert h.m.stats["internal"] == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# protocol 1.1 (the editor): refusals are decided before any file is touched
+def test_editor_messages_refused_without_allow_edit(tmp_path):
+    g = tmp_path / "g"
+    g.mkdir()
+    (g / "one.yaml").write_text("fabflow: 1\nname: one\ninputs:\n  x: {type: float, default: 1}"
+                                "\nnodes:\n  a: {type: bt.add, in: {a: $x}}\noutputs:\n  y: a\n")
+    h = Harness(graphs=[str(g)], allow_edit=False, allow_inline=False)
+    ws, hello = h.open({})
+    assert hello["version"] == "1.1" and hello["allow_edit"] is False
+    assert "edit" not in hello["capabilities"] and "graph_source" in hello["capabilities"]
+    model = {"nodes": {"a": {"type": "bt.add", "params": {"b": 2}}}}
+    with never_opened([g / "one.yaml"]):
+        [m] = h.send(ws, {"type": "save_graph", "id": 1, "graph": "one", "model": model})
+        assert m["code"] == "edit_not_allowed" and m["re"] == 1
+        [m] = h.send(ws, {"type": "run", "id": 2, "graph": "one", "model": model})
+        assert m["code"] == "edit_not_allowed" and m["path"] == "/model"
+    assert h.starts == []
+    # reading is allowed: the source, the model and the ports
+    [m] = h.send(ws, {"type": "get_graph", "id": 3, "graph": "one"})
+    assert m["type"] == "graph_source" and m["re"] == 3 and m["editable"] is False
+    assert m["ports"]["a"] == {"inputs": {"a": "float"}, "outputs": {"out": "float"},
+                               "mapped": False}
+    [m] = h.send(ws, {"type": "validate_graph", "id": 4, "graph": "one", "model": model})
+    assert m["type"] == "validation" and m["ok"] is False
+    assert {(p["node"], p["field"]) for p in m["problems"]} == {("a", "a")}
+
+
+def test_editor_run_with_model_and_node_outputs(tmp_path):
+    g = tmp_path / "g"
+    g.mkdir()
+    (g / "one.yaml").write_text("fabflow: 1\nname: one\ninputs:\n  x: {type: float, default: 1}"
+                                "\nnodes:\n  a: {type: bt.add, in: {a: $x}}\noutputs:\n  y: a\n")
+    h = Harness(graphs=[str(g)], allow_edit=True, allow_inline=False)
+    ws, hello = h.open({})
+    assert hello["allow_edit"] is True and "edit" in hello["capabilities"]
+    model = {"fabflow": 1, "name": "one", "inputs": {"x": {"type": "float", "default": 1}},
+             "nodes": {"a": {"type": "bt.add", "in": {"a": "$x"}, "params": {"b": 5.0}}},
+             "outputs": {"y": "a"}}
+    [acc] = h.send(ws, {"type": "run", "id": 1, "graph": "one", "model": model,
+                        "outputs": ["a.out", "$x", "y"]})
+    assert acc["type"] == "accepted"
+    h.run_next()
+    [res] = [m for m, _ in h.inbox[ws] if m["type"] == "result"]
+    assert {k: v["value"] for k, v in res["outputs"].items()} == {"a.out": 6.0, "$x": 1,
+                                                                  "y": 6.0}
+    [m] = h.send(ws, {"type": "run", "id": 2, "graph": "one", "outputs": ["a.nope"]})
+    assert m["code"] == "invalid_field" and m["path"] == "/outputs/0"
