@@ -54,4 +54,8 @@ for m in sculpt_torso sculpt_mobius; do
   run "$m" --output preview
   pick "$m/preview.png" "${m}_preview.png"
 done
+# the editor (issue #15): screenshots the browser tests take in headless Chromium (a real
+# server, the stool's stripes computed in the page's session; about 1 min)
+FABFLOW_PICTURES="$img" .venv/bin/python -m pytest -q -p no:cacheprovider \
+  tests/server/browser/test_editor_canvas.py -k test_thickness_slider_reruns_downstream_only
 ls -l "$img"

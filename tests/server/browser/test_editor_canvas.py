@@ -235,6 +235,7 @@ def test_thickness_slider_reruns_downstream_only(page, tmp_path):
     if page.evaluate("window.fabflow.viewer !== null"):
         assert "stripes" in page.evaluate("window.fabflow.viewer.keys()")
     page.evaluate("window.fabflow.view.canvas.deselectAllNodes()")
+    page.fill("#palette-search", "frame.")  # the palette searched (not the tests' bt.* nodes)
     page.mouse.move(5, 1075)
     page.wait_for_timeout(300)
     page.screenshot(path=str(picture_path(tmp_path, "editor_canvas_stool.png")))
