@@ -169,6 +169,18 @@ class GraphLibrary:
         return {"ok": not problems, "problems": [problem_json(p, positions) for p in problems],
                 "warnings": [problem_json(p, positions) for p in warnings], "ports": ports}
 
+    def render(self, path: Path, model: dict) -> dict:
+        """The text :meth:`save` would write for ``model`` (nothing is written), with the
+        model's problems (a graph with problems is rendered too: "save as" keeps work)."""
+        original = read_graph_text(path)
+        text = apply_model(original, model)
+        if text != original and text_to_model(text) != plain_json(model):
+            raise EditError("the edited graph does not survive the YAML round trip")
+        _g, problems, _w = self.check(model_to_yaml(model), path)
+        return {"name": self.name_of(path) or path.stem, "file": path.name, "yaml": text,
+                "changed": text != original,
+                "problems": [problem_json(p, positions=False) for p in problems]}
+
     def save(self, path: Path, model: dict) -> dict:
         """Write ``model`` into the graph file ``path`` (the ``saved`` reply's content).
 

@@ -575,6 +575,24 @@ class Bridge:
 
         self._do(Offload(conn, job, then, msg.id))
 
+    def _render_graph(self, conn: Conn, msg: P.Message) -> None:
+        """What save_graph would write, without writing (allowed without --allow-edit: the
+        editor's "save as" downloads it)."""
+        d = msg.data
+
+        def job() -> dict:
+            p = self._lookup(d["graph"], msg.id, "/graph")
+            try:
+                return self.graphs.render(p, d["model"])
+            except GraphError as exc:
+                raise graph_error(exc, msg.id, "/graph") from None
+            except EditError as exc:
+                raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID, str(exc), "/model",
+                                      msg.id) from None
+
+        self._do(Offload(conn, job, lambda out: self._reply(
+            conn, self._re(msg, {"type": "rendered", **jsonable(out, "null")})), msg.id))
+
     def _list_nodes(self, conn: Conn, msg: P.Message) -> None:
         cat = jsonable(self.registry.catalogue(), "null")
         self._reply(conn, self._re(msg, {"type": "nodes", "nodes": cat}))
@@ -813,6 +831,7 @@ _HANDLERS: dict[str, Callable[[Bridge, Conn, P.Message], None]] = {
     "get_graph": Bridge._get_graph,
     "validate_graph": Bridge._validate_graph,
     "save_graph": Bridge._save_graph,
+    "render_graph": Bridge._render_graph,
 }
 
 
@@ -845,6 +864,11 @@ def _event_message(run: RunState, ev: Event) -> dict | None:
         msg["seconds"] = float(s) if isinstance(s, (int, float)) else None
         if data.get("unchanged"):
             msg["unchanged"] = True
+        items = data.get("items")
+        if isinstance(items, int) and not isinstance(items, bool):  # a mapped node
+            msg["items"] = items
+            ic = data.get("items_cached")
+            msg["items_cached"] = int(ic) if isinstance(ic, int) else 0
     elif kind == EventKind.NODE_FAILED:
         if data.get("cancelled"):
             return None  # reported by the run's own 'cancelled' event
@@ -900,6 +924,9 @@ def run_status(res: RunResult) -> dict:
                            "error": None if st.error is None else str(st.error)}
         if getattr(st, "unchanged", False):
             nodes[str(nid)]["unchanged"] = True
+        if st.items is not None:
+            nodes[str(nid)]["items"] = int(st.items)
+            nodes[str(nid)]["items_cached"] = int(st.items_cached)
     return {"nodes": nodes, "counts": dict(counts)}
 
 

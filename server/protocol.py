@@ -229,6 +229,8 @@ CLIENT_SCHEMAS: dict[str, dict] = {
                            anyOf=[{"required": ["graph"]}, {"required": ["model"]}]),
     "save_graph": _obj("save_graph", {"id": _ID, "graph": _NAME, "model": _MODEL},
                        ("graph", "model"), "1.1: write an edited graph back to its file"),
+    "render_graph": _obj("render_graph", {"id": _ID, "graph": _NAME, "model": _MODEL},
+                         ("graph", "model"), "1.1: the text save_graph would write, unwritten"),
     "cancel": _obj("cancel", {"id": _ID, "run_id": _RUN_ID}, ("run_id",)),
     "ping": _obj("ping", {"id": _ID, "data": {}}),
 }
@@ -293,6 +295,11 @@ SERVER_SCHEMAS: dict[str, dict] = {
     "saved": _obj("saved", {"re": _RE, "name": {"type": "string"}, "file": {"type": "string"},
                             "yaml": {"type": "string"}, "changed": {"type": "boolean"}},
                   ("name", "file", "yaml"), "1.1: the reply to save_graph"),
+    "rendered": _obj("rendered", {"re": _RE, "name": {"type": "string"},
+                                  "file": {"type": "string"}, "yaml": {"type": "string"},
+                                  "changed": {"type": "boolean"},
+                                  "problems": {"type": "array", "items": _PROBLEM}},
+                     ("name", "file", "yaml"), "1.1: the reply to render_graph"),
     "pong": _obj("pong", {"re": _RE, "time": {"type": "number"}, "data": {}}, ("time",)),
     "ack": _obj("ack", {"re": _RE, "of": {"enum": ["cancel"]}, "run_id": _RUN_ID},
                 ("of", "run_id")),
@@ -311,7 +318,10 @@ SERVER_SCHEMAS: dict[str, dict] = {
     "node_finished": _obj("node_finished", {
         **_EVENT, "node": _NODE, "cached": {"type": "boolean"}, "seconds": _NUM_OR_NULL,
         "unchanged": {"type": "boolean", "description": "1.1: recomputed to the same outputs "
-                                                        "as its previous run (early cutoff)"}},
+                                                        "as its previous run (early cutoff)"},
+        "items": {"type": "integer", "minimum": 0,
+                  "description": "1.1: a mapped node's number of items"},
+        "items_cached": {"type": "integer", "minimum": 0}},
         _EV_REQ + ("node", "cached")),
     "node_failed": _obj("node_failed", {**_EVENT, "node": _NODE, "error": {"type": "string"}},
                         _EV_REQ + ("node", "error")),
@@ -332,8 +342,9 @@ SERVER_SCHEMAS: dict[str, dict] = {
         "nodes": {"type": "object", "additionalProperties": {
             "type": "object", "required": ["state"], "properties": {
                 "state": {"type": "string"}, "cached": {"type": ["boolean", "null"]},
-                "unchanged": {"type": "boolean"},
-                "seconds": _NUM_OR_NULL, "error": {"type": ["string", "null"]}}}},
+                "unchanged": {"type": "boolean"}, "items": {"type": "integer"},
+                "items_cached": {"type": "integer"}, "seconds": _NUM_OR_NULL,
+                "error": {"type": ["string", "null"]}}}},
         "counts": {"type": "object", "additionalProperties": {"type": "integer"}}},
         _EV_REQ + ("ok", "cancelled")),
 }

@@ -5,7 +5,8 @@ ones, and ``importlib.import_module("...")`` / ``__import__("...")`` with a lite
 A failure names the file, the line, the import and the rule it breaks. The rules:
 
 - ``engine/`` (fabflow.engine) imports neither fabflow.nodes nor fabflow.server;
-- ``server/`` (fabflow.server) never imports fabflow.nodes;
+- ``server/`` (fabflow.server) never imports fabflow.nodes, and of third-party code only
+  numpy, websockets, jsonschema, PyYAML and ruamel.yaml;
 - in ``nodes/``, the node layer (a domain's ``nodes.py`` or ``nodes/`` package, and
   ``nodes/nodekit.py``) is the only one importing fabflow.engine; types and codecs modules may
   import ``fabflow.engine.types`` (the type protocol and codec registry) and nothing else of it;
@@ -169,6 +170,19 @@ def test_engine_imports_neither_nodes_nor_server():
 def test_server_never_imports_nodes():
     bad = [i for i in _in("server") if i.under("fabflow.nodes")]
     _fail("server/ talks to the engine only, never to fabflow.nodes", bad)
+
+
+SERVER_THIRD_PARTY = frozenset({"numpy", "websockets", "jsonschema", "yaml", "ruamel"})
+
+
+def test_server_third_party_imports():
+    """The bridge needs websockets and jsonschema, numpy for the wire's arrays, PyYAML (the
+    engine's graphs) and ruamel.yaml (the editor's round-trip saves); no geometry library."""
+    bad = [i for i in _in("server") if not i.target.startswith("fabflow")
+           and i.target.partition(".")[0] not in sys.stdlib_module_names
+           and i.target.partition(".")[0] not in SERVER_THIRD_PARTY]
+    _fail("server/ imports the standard library, fabflow.engine and "
+          + ", ".join(sorted(SERVER_THIRD_PARTY)) + " only", bad)
 
 
 def test_only_the_node_layer_imports_the_engine():

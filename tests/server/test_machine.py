@@ -456,3 +456,36 @@ def test_editor_run_with_model_and_node_outputs(tmp_path):
                                                                   "y": 6.0}
     [m] = h.send(ws, {"type": "run", "id": 2, "graph": "one", "outputs": ["a.nope"]})
     assert m["code"] == "invalid_field" and m["path"] == "/outputs/0"
+
+
+def test_editor_mapped_items_and_render_graph(tmp_path):
+    g = tmp_path / "g"
+    g.mkdir()
+    text = ("fabflow: 1\nname: many  # mapped\ninputs:\n"
+            "  xs: {type: list, default: [1.0, 2.0, 3.0]}\nnodes:\n"
+            "  each: {type: bt.add, in: {a: $xs}, params: {b: 1.0}}\n"
+            "outputs:\n  ys: each\n")
+    (g / "many.yaml").write_text(text)
+    h = Harness(graphs=[str(g)], allow_edit=False, allow_inline=False)
+    ws, _ = h.open({})
+    [src] = h.send(ws, {"type": "get_graph", "graph": "many"})
+    assert src["ports"]["each"]["mapped"] is True
+    h.send(ws, {"type": "run", "graph": "many"})
+    h.run_next()
+    msgs = [m for m, _ in h.inbox[ws]]
+    [fin] = [m for m in msgs if m["type"] == "node_finished"]
+    assert fin["items"] == 3 and fin["items_cached"] == 0
+    [done] = [m for m in msgs if m["type"] == "run_finished"]
+    assert done["nodes"]["each"]["items"] == 3
+    # render_graph: the text a save would write, allowed without --allow-edit, nothing written
+    model = src["model"]
+    model["nodes"]["each"]["params"]["b"] = 2.5
+    with never_opened([]):
+        [r] = h.send(ws, {"type": "render_graph", "id": 9, "graph": "many", "model": model})
+    assert r["type"] == "rendered" and r["re"] == 9 and r["changed"] is True
+    assert r["yaml"] == text.replace("b: 1.0", "b: 2.5") and r["problems"] == []
+    assert (g / "many.yaml").read_text() == text
+    model["nodes"]["each"]["params"]["q"] = 1
+    [r] = h.send(ws, {"type": "render_graph", "graph": "many", "model": model})
+    assert [(p["node"], p["field"]) for p in r["problems"]] == [("each", "q")]
+    assert "q: 1" in r["yaml"]
