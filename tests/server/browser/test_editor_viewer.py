@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 
 import numpy as np
 import pytest
@@ -96,6 +97,26 @@ def viewer_canvas_png(page):
     loc = page.locator("#ffv-test canvas").first
     png = loc.screenshot()
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+
+@pytest.fixture(scope="module")
+def vpage(browser, editor_server):
+    """One editor page for this module's tests (opening one costs ~4 s): each test sets the
+    viewer up afresh; any console or page error fails the test during which it happened."""
+    from .conftest import open_editor
+
+    ctx, pg, errors = open_editor(browser, editor_server)
+    pg.fabflow_errors = errors
+    yield pg
+    ctx.close()
+
+
+@pytest.fixture
+def page(vpage):
+    vpage.fabflow_errors.errors.clear()
+    yield vpage
+    problems = list(vpage.fabflow_errors.errors)
+    assert not problems, "\n".join(problems)
 
 
 BACKGROUND = np.array([0xF4, 0xF4, 0xF2])
@@ -369,3 +390,80 @@ def test_ur5_forward_kinematics_matches_pinocchio(page):
     page.evaluate("window.__ffv.viewer.seek(1.5)")
     assert page.evaluate("window.__ffv.viewer.stats().robot.t") == pytest.approx(1.5)
     assert page.locator("#ffv-test .ffv-play input[type=range]").count() == 1
+
+
+def grid_mesh(n: int):
+    """A wavy (n x n)-vertex grid: 2 (n - 1)² triangles."""
+    from fabflow.nodes.types import Mesh
+
+    x = np.linspace(0.0, 1.0, n)
+    X, Y = np.meshgrid(x, x)
+    Z = 0.05 * np.sin(6 * X) * np.cos(5 * Y)
+    V = np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+    idx = np.arange(n * n).reshape(n, n)
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    F = np.concatenate([np.c_[a, b, c], np.c_[a, c, d]])
+    return Mesh(V, F)
+
+
+def serve_bytes(data: bytes) -> str:
+    """A one-file HTTP server on a free port (CORS open) serving ``data``; its URL. (Playwright's
+    request interception would carry the 36 MB through the DevTools protocol for a minute.)"""
+    import http.server
+    import threading
+
+    class Handler(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - the stdlib's name
+            self.send_response(200)
+            self.send_header("Content-Type", "application/octet-stream")
+            self.send_header("Content-Length", str(len(data)))
+            self.send_header("Access-Control-Allow-Origin", "*")
+            self.end_headers()
+            self.wfile.write(data)
+
+        def log_message(self, *a):
+            pass
+
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return f"http://127.0.0.1:{httpd.server_address[1]}/big.bin"
+
+
+def test_million_triangles_within_two_seconds(page):
+    """A 1,000,000-triangle mesh appears within 2 s of its result message arriving: the
+    message's bytes are in the page (fetched), then decodeFrame + viewer.show + the first frame
+    drawn (a pixel read waits for the GPU) are timed in the page."""
+    import os
+    import time
+
+    from fabflow.server.protocol import encode_message, pack_values
+
+    mesh = grid_mesh(709)
+    assert mesh.n_faces >= 1_000_000
+    packed, arrays = pack_values({"big": mesh}, to_wire=to_wire)
+    data = encode_message({"type": "result", "run_id": "t", "outputs": packed}, arrays)
+    url = serve_bytes(data)
+    setup_viewer(page)
+    times = []
+    for _ in range(2):  # the first includes compiling the shader; both must pass
+        out = page.evaluate("""async (url) => {
+          const buf = await (await fetch(url)).arrayBuffer();
+          const t0 = performance.now();
+          const msg = window.__ffv.decodeFrame(buf);
+          const t1 = performance.now();
+          const s = window.__ffv.viewer.show('big', msg.outputs.big.value, {type: 'Mesh'});
+          const t2 = performance.now();
+          return {ok: s.ok, decode: t1 - t0, show: t2 - t1, total: t2 - t0,
+                  stats: window.__ffv.viewer.stats()};
+        }""", url)
+        assert out["ok"] and out["stats"]["triangles"] == mesh.n_faces
+        times.append(out)
+    load = os.getloadavg()[0]
+    report = ", ".join(f"decode {t['decode']:.0f} + show {t['show']:.0f} = {t['total']:.0f} ms "
+                       f"(show: {json.dumps(t['stats']['lastShowMarks'])})" for t in times)
+    aa = times[0]["stats"]["antialias"]
+    print(f"\n1M triangles ({mesh.n_faces}, antialias {aa}): {report}; load {load:.1f} at "
+          f"{time.strftime('%H:%M')}")
+    assert centre_coverage(viewer_canvas_png(page)) > 0.5
+    assert max(t["total"] for t in times) < 2000.0, (times, load)

@@ -12,18 +12,30 @@ import { cmapTexture, sample, unitColor } from "./colormap.js";
 //   0 solid, 1 colour map of `value` (+ isolines), 2 stripe phase (`value` in turns),
 //   3 vertex colours, 4 line families: isolines of value*scale1 and value2*scale2
 const VERT = `
+#ifdef USE_VALUE
 attribute float value;
-attribute float value2;
-attribute vec3 vcolor;
 varying float vValue;
+#endif
+#ifdef USE_VALUE2
+attribute float value2;
 varying float vValue2;
+#endif
+#ifdef USE_VCOLOR
+attribute vec3 vcolor;
 varying vec3 vColor;
+#endif
 varying vec3 vNormal;
 varying vec3 vView;
 void main() {
+#ifdef USE_VALUE
   vValue = value;
+#endif
+#ifdef USE_VALUE2
   vValue2 = value2;
+#endif
+#ifdef USE_VCOLOR
   vColor = vcolor;
+#endif
   vec4 mv = modelViewMatrix * vec4(position, 1.0);
   vView = -mv.xyz;
   vNormal = normalMatrix * normal;
@@ -45,9 +57,21 @@ uniform float opacity;
 uniform int diverging;
 uniform float dlim;
 uniform int useVColor;
+#ifdef USE_VALUE
 varying float vValue;
+#else
+const float vValue = 0.0;
+#endif
+#ifdef USE_VALUE2
 varying float vValue2;
+#else
+const float vValue2 = 0.0;
+#endif
+#ifdef USE_VCOLOR
 varying vec3 vColor;
+#else
+const vec3 vColor = vec3(0.8);
+#endif
 varying vec3 vNormal;
 varying vec3 vView;
 float gridLine(float x, float px) {
@@ -80,7 +104,7 @@ void main() {
   gl_FragColor = vec4(c * shade, opacity);
 }`;
 
-function surfaceMaterial(opts = {}) {
+export function surfaceMaterial(opts = {}) {
   const m = new THREE.ShaderMaterial({
     vertexShader: VERT,
     fragmentShader: FRAG,
@@ -125,11 +149,33 @@ export function meshArrays(mesh) {
   return { P: f32(mesh.vertices), F: u32(mesh.faces) };
 }
 
+/** Area-weighted vertex normals straight on the typed arrays (three's computeVertexNormals
+ *  goes through Vector3 objects per corner: several times slower on big meshes). */
+export function vertexNormals(P, F) {
+  const N = new Float32Array(P.length);
+  for (let f = 0; f < F.length; f += 3) {
+    const a = 3 * F[f];
+    const b = 3 * F[f + 1];
+    const c = 3 * F[f + 2];
+    const ux = P[b] - P[a], uy = P[b + 1] - P[a + 1], uz = P[b + 2] - P[a + 2];
+    const vx = P[c] - P[a], vy = P[c + 1] - P[a + 1], vz = P[c + 2] - P[a + 2];
+    const nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+    N[a] += nx; N[a + 1] += ny; N[a + 2] += nz;
+    N[b] += nx; N[b + 1] += ny; N[b + 2] += nz;
+    N[c] += nx; N[c + 1] += ny; N[c + 2] += nz;
+  }
+  for (let i = 0; i < N.length; i += 3) {
+    const l = Math.hypot(N[i], N[i + 1], N[i + 2]) || 1;
+    N[i] /= l; N[i + 1] /= l; N[i + 2] /= l;
+  }
+  return N;
+}
+
 function indexedGeometry(P, F) {
   const g = new THREE.BufferGeometry();
   g.setAttribute("position", new THREE.BufferAttribute(P, 3));
   g.setIndex(new THREE.BufferAttribute(F, 1));
-  g.computeVertexNormals();
+  g.setAttribute("normal", new THREE.BufferAttribute(vertexNormals(P, F), 3));
   return g;
 }
 
@@ -197,7 +243,12 @@ export function surface(mesh, opt = {}) {
   }
   g.computeBoundingSphere();
   g.computeBoundingBox();
-  const obj = new THREE.Mesh(g, surfaceMaterial(opt));
+  const mat = surfaceMaterial(opt);
+  // only the varyings the colouring needs (fewer per-triangle set-ups in a software rasterizer)
+  if (g.getAttribute("value")) mat.defines.USE_VALUE = "";
+  if (g.getAttribute("value2")) mat.defines.USE_VALUE2 = "";
+  if (g.getAttribute("vcolor")) mat.defines.USE_VCOLOR = "";
+  const obj = new THREE.Mesh(g, mat);
   obj.userData.fabflowSurface = true;
   obj.userData.nVertices = nv;
   return obj;

@@ -5,7 +5,7 @@
 // Rendering is on demand (after a change, a camera move or while a trajectory plays).
 import * as THREE from "three";
 import { OrbitControls } from "/static/vendor/three/OrbitControls.js";
-import { build } from "./build.js";
+import { build, surfaceMaterial } from "./build.js";
 import { cssGradient, sample } from "./colormap.js";
 import { loadUR5, makeRobot, qAt } from "./robot.js";
 
@@ -63,7 +63,27 @@ function rgbCss(c) {
   return `rgb(${c.map((x) => Math.round(255 * x)).join(",")})`;
 }
 
+/** True when WebGL runs on a software rasterizer (SwiftShader, llvmpipe): there 4x MSAA costs
+ *  four times the fill and triangle work (a 1M-triangle mesh: ~3-4 s instead of ~0.4-1 s in
+ *  headless Chromium), so the viewer draws without it; on a GPU it is free and stays on. */
+export function softwareRenderer() {
+  try {
+    const c = document.createElement("canvas");
+    const gl = c.getContext("webgl2") || c.getContext("webgl");
+    if (!gl) return false;
+    const ext = gl.getExtension("WEBGL_debug_renderer_info");
+    const name = String(ext ? gl.getParameter(ext.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER));
+    const lose = gl.getExtension("WEBGL_lose_context");
+    if (lose) lose.loseContext();
+    return /swiftshader|llvmpipe|software|softpipe/i.test(name);
+  } catch (err) {
+    return false;
+  }
+}
+
 export function createViewer(root, hooks = {}) {
+  const aaParam = new URLSearchParams(location.search).get("aa");
+  const AA = hooks.antialias ?? (aaParam !== null ? aaParam !== "0" : !softwareRenderer());
   if (!document.getElementById("ffv-style")) {
     const st = document.createElement("style");
     st.id = "ffv-style";
@@ -72,7 +92,7 @@ export function createViewer(root, hooks = {}) {
   }
   const box = el("div", "ffv", root);
   box.tabIndex = 0;
-  const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+  const renderer = new THREE.WebGLRenderer({ antialias: AA, preserveDrawingBuffer: true });
   renderer.setPixelRatio(1);
   renderer.setClearColor(0xf4f4f2, 1);
   box.appendChild(renderer.domElement);
@@ -99,6 +119,7 @@ export function createViewer(root, hooks = {}) {
   const items = new Map(); // key -> {drawing, meta, order}
   let order = 0;
   let lastShowMs = null;
+  let lastMarks = null; // cumulative ms after build, scene, render, drawn
   let pickMode = "none";
   let strokeStyle = STROKE_STYLES[0].value;
   let seeds = []; // [[x, y, z]]
@@ -117,7 +138,9 @@ export function createViewer(root, hooks = {}) {
   function requestRender() {
     if (!pending) {
       pending = true;
-      requestAnimationFrame(renderNow);
+      requestAnimationFrame(() => {
+        if (pending) renderNow(); // not when show() has drawn meanwhile
+      });
     }
   }
   controls.addEventListener("change", requestRender);
@@ -134,6 +157,20 @@ export function createViewer(root, hooks = {}) {
   }
   new ResizeObserver(resize).observe(box);
   resize();
+
+  // compile the surface shader now (one triangle drawn once), not when the first result of a
+  // million triangles arrives
+  {
+    const g = new THREE.BufferGeometry();
+    g.setAttribute("position", new THREE.BufferAttribute(new Float32Array([0, 0, 0, 1, 0, 0, 0, 1, 0]), 3));
+    g.setAttribute("normal", new THREE.BufferAttribute(new Float32Array([0, 0, 1, 0, 0, 1, 0, 0, 1]), 3));
+    const warm = new THREE.Mesh(g, surfaceMaterial({}));
+    scene.add(warm);
+    renderer.render(scene, camera);
+    scene.remove(warm);
+    g.dispose();
+    warm.material.dispose();
+  }
 
   // -- camera ----------------------------------------------------------------------------
   function sceneBox() {
@@ -236,8 +273,10 @@ export function createViewer(root, hooks = {}) {
     const wasEmpty = items.size === 0 || ![...items.values()].some((i) => i.drawing.object);
     const replacing = items.has(key);
     let drawing;
+    const marks = {};
     try {
       drawing = build(value, meta.type || "");
+      marks.build = performance.now() - t0;
     } catch (err) {
       console.warn("viewer: could not draw", key, err);
       return { ok: false, kind: "error", note: String(err && err.message || err) };
@@ -260,11 +299,15 @@ export function createViewer(root, hooks = {}) {
     refreshOverlays();
     if (wasEmpty && !replacing) fit();
     updatePickMarkers();
+    marks.scene = performance.now() - t0;
     renderNow();
+    marks.render = performance.now() - t0;
     // wait for the GPU: a one-pixel read blocks until the frame is drawn
     const gl = renderer.getContext();
     gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
     lastShowMs = performance.now() - t0;
+    marks.drawn = lastShowMs;
+    lastMarks = marks;
     return { ok: true, kind: drawing.kind, note: drawing.note };
   }
 
@@ -640,7 +683,7 @@ export function createViewer(root, hooks = {}) {
         }
       }
     }
-    return { objects: items.size, triangles: tri, colorbar: cb, colorbars, lastShowMs,
+    return { antialias: AA, objects: items.size, triangles: tri, colorbar: cb, colorbars, lastShowMs, lastShowMarks: lastMarks,
       pickMode, seeds: seeds.length, strokes: strokes.length,
       robot: player ? { loaded: Boolean(player.robot), error: player.error, t: player.t } : null };
   }
