@@ -150,7 +150,9 @@ export function makeRobot(asset, cell = null) {
     turn.matrix.copy(T(R));
     group.updateMatrixWorld(true);
   };
-  return { group, setQ, turntable: turn, cell: c };
+  // what "fit" frames: the arm, its tool and the turntable (not the table)
+  const fitObjects = [...links.map((l) => l.mesh), ...(tool ? [tool] : []), turn];
+  return { group, setQ, turntable: turn, cell: c, fitObjects };
 }
 
 /** Joint vector (7) at time t, linear between the samples of q (T x 7) at `times`. */

@@ -42,6 +42,7 @@ const CSS = `
 .ffv-play input { flex: 1; }
 .ffv-tools { position: absolute; right: 8px; bottom: 8px; }
 .ffv-tools button { font: inherit; }
+button.ffv-mode[aria-pressed="true"] { background: #3d6fb5; color: #fff; }
 `;
 
 function fmt(x) {
@@ -176,6 +177,7 @@ export function createViewer(root, hooks = {}) {
   function sceneBox() {
     const b = new THREE.Box3();
     for (const it of items.values()) if (it.drawing.object && it.drawing.object.visible) b.expandByObject(it.drawing.object);
+    if (player && player.robot) for (const o of player.robot.fitObjects) b.expandByObject(o);
     return b;
   }
   function fit() {
@@ -641,13 +643,35 @@ export function createViewer(root, hooks = {}) {
     del.addEventListener("click", deleteSelected);
   }
 
+  // the page's toolbar (hooks.tools): view / pick seeds / draw strokes, fit
+  const modeButtons = [];
+  if (hooks.tools instanceof HTMLElement) {
+    const MODES = [["none", "view", "orbit, pan, zoom"],
+      ["seeds", "pick seeds", "click the surface: seeds of frame.decompose (drag to move, Delete to remove)"],
+      ["strokes", "draw strokes", "press and drag on the surface: strokes of sculpt.decompose"]];
+    for (const [mode, label, tip] of MODES) {
+      const b = el("button", "ffv-mode", hooks.tools, label);
+      b.type = "button";
+      b.dataset.mode = mode;
+      b.title = tip;
+      b.addEventListener("click", () => setPickMode(mode));
+      modeButtons.push(b);
+    }
+    const f = el("button", "ffv-fit", hooks.tools, "fit");
+    f.type = "button";
+    f.title = "fit to view (key F)";
+    f.addEventListener("click", fit);
+  }
+
   function setPickMode(mode, opts = {}) {
     pickMode = ["seeds", "strokes"].includes(mode) ? mode : "none";
     if (opts.style && STROKE_STYLES.some((s) => s.value === opts.style)) strokeStyle = opts.style;
     selected = null;
+    for (const b of modeButtons) b.setAttribute("aria-pressed", String(b.dataset.mode === pickMode));
     refreshPickPanel();
     updatePickMarkers();
   }
+  setPickMode("none");
 
   function setSeeds(points) {
     seeds = (points || []).map((p) => [Number(p[0]), Number(p[1]), Number(p[2])]);
