@@ -241,7 +241,7 @@ export class GraphView {
     const category = isSub ? "sub" : type.split(".")[0];
     const node = this._newNode(id, isSub ? "sub" : "node", id, category);
     node.ff.type = type;
-    node.ff.mapped = !!entry.map;
+    node.ff.mapped = !!entry.map || !!(portInfo && portInfo.mapped);
     const ins = (portInfo && portInfo.inputs) || Object.fromEntries((spec ? spec.inputs : []).map((p) => [p.name, p.type]));
     const outs = (portInfo && portInfo.outputs) || Object.fromEntries((spec ? spec.outputs : []).map((p) => [p.name, p.type]));
     const params = entry.params || {};

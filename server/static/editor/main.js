@@ -176,9 +176,12 @@ async function open(name) {
   state.lastRun = null;
   if (fabflow.viewer) fabflow.viewer.clear();
   view.load(src);
+  // a graph with problems opens too: they are shown on their nodes
+  const probs = (src.problems || []).map((p) => ({ node: p.node ?? null, field: p.field ?? null, message: p.message }));
+  view.setProblems(probs);
+  showProblems(probs);
   const cam = src.model && src.model.ui && src.model.ui.camera;
   if (cam && fabflow.viewer && typeof fabflow.viewer.setCamera === "function") fabflow.viewer.setCamera(cam);
-  showProblems([]);
   paintStates();
   for (const li of $("graphs").children) li.classList.toggle("active", li.dataset.graph === name);
   renderCrumbs();
@@ -317,7 +320,16 @@ async function rerun({ reason = "", extra = [], all = false } = {}) {
   if (Object.keys(session.inputs).length) {
     msg.inputs = Object.fromEntries(Object.entries(session.inputs).map(([k, v]) => [k, { value: v }]));
   }
-  if (!all) msg.outputs = requestedOutputs(extra);
+  if (!all) {
+    msg.outputs = requestedOutputs(extra);
+    // nothing on display and no param changed: nothing to compute (an empty list would mean
+    // every output to the server, the optimizers included)
+    if (!msg.outputs.length) {
+      updateOutputsNote();
+      setStatus("edited (nothing on display to recompute)");
+      return null;
+    }
+  }
   updateOutputsNote();
   return startRun(msg, reason);
 }
@@ -470,14 +482,17 @@ function aggregate(members) {
 }
 
 // -- viewer --------------------------------------------------------------------------------------
+// what the viewer calls when the designer picks seeds or draws strokes
+fabflow.hooks = {
+  onSeeds: (points) => pickedSeeds(points),
+  onStrokes: (strokes) => pickedStrokes(strokes),
+  tools: document.getElementById("viewer-tools"),
+};
+
 async function createViewerGuarded() {
   try {
     const mod = await import("./viewer/viewer.js");
-    fabflow.viewer = mod.createViewer($("viewer"), {
-      onSeeds: (points) => pickedSeeds(points),
-      onStrokes: (strokes) => pickedStrokes(strokes),
-      tools: $("viewer-tools"),
-    });
+    fabflow.viewer = mod.createViewer($("viewer"), fabflow.hooks);
   } catch (err) {
     fabflow.viewerError = String(err);
     console.warn("viewer unavailable:", err); // eslint-disable-line no-console
@@ -613,18 +628,21 @@ async function saveAs() {
   const model = modelToSave();
   let text = null;
   let file = `${lv.name.split("/").pop()}.yaml`;
-  if (cap("render_graph")) {
+  let how = "server";
+  if (hasSource()) {
+    // the server's own rendering (its round trip keeps the file's comments); a server
+    // without render_graph answers unknown_type and the page writes plain YAML itself
     const reply = await bridge.request({ type: "render_graph", graph: lv.name, model });
     if (reply.type !== "error") { text = reply.yaml; if (reply.file) file = reply.file.split("/").pop(); }
   }
-  if (text === null) text = toYaml(model);
+  if (text === null) { text = toYaml(model); how = "page"; }
   const a = document.createElement("a");
   a.href = URL.createObjectURL(new Blob([text], { type: "application/x-yaml" }));
   a.download = file;
   document.body.appendChild(a);
   a.click();
   a.remove();
-  fabflow.lastDownload = { file, text };
+  fabflow.lastDownload = { file, text, how };
   return fabflow.lastDownload;
 }
 fabflow.saveAs = saveAs;

@@ -8,7 +8,8 @@
   closed when the browser tests end: Playwright's sync API keeps an event loop running on the
   main thread while it lives, which would break later tests that call ``asyncio.run``.
 - ``page``: a fresh page on the editor, connected and with its graph list loaded; the test
-  fails on any console error or uncaught page error.
+  fails on any console error or uncaught page error. ``shared_page``: the same, one page for
+  the tests that need no fresh session (saves the page start, 2-4 s each on a loaded machine).
 
 All tests here are marked ``browser`` (pyproject registers the marker). They are skipped
 when Playwright or Chromium is missing (``make test`` installs Chromium).
@@ -97,12 +98,14 @@ def _registry():
 class EditorServer:
     """A BridgeServer on its own event loop in a background thread, over ``graphs_dir``."""
 
-    def __init__(self, graphs_dir: Path, allow_edit: bool = True) -> None:
+    def __init__(self, graphs_dir: Path, allow_edit: bool = True, token: str | None = None
+                 ) -> None:
         from fabflow.server.app import BridgeServer, ServerConfig
 
         self.graphs_dir = graphs_dir
         self.config = ServerConfig(host="127.0.0.1", port=0, graphs=[str(graphs_dir)],
-                                   allow_edit=allow_edit, executor="serial", grace=5.0,
+                                   allow_edit=allow_edit, token=token, executor="serial",
+                                   grace=5.0,
                                    max_concurrent_runs=4, hello_timeout=10.0,
                                    ping_interval=None)
         self.loop = asyncio.new_event_loop()
@@ -113,7 +116,7 @@ class EditorServer:
         self.call(self.server.start())
         self.ws_url = self.server.url
         self.http_url = f"http://127.0.0.1:{self.server.port}"
-        self.page_url = self.http_url + "/"
+        self.page_url = self.http_url + "/" + (f"?token={token}" if token else "")
 
     def call(self, coro, timeout: float = 60.0):
         return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout)
@@ -210,4 +213,25 @@ def page(browser, editor_server):
         problems = list(errors.errors)
     finally:
         ctx.close()
+    assert not problems, "\n".join(problems)
+
+
+@pytest.fixture(scope="package")
+def _shared(browser, editor_server):
+    ctx, pg, errors = open_editor(browser, editor_server)
+    yield pg, errors
+    ctx.close()
+
+
+@pytest.fixture
+def shared_page(_shared):
+    """One editor page reused by the tests that need no fresh session (each opens its graph
+    again, which resets the page's edit state; the server's session cache is kept). Fails the
+    test on console errors like ``page``."""
+    pg, errors = _shared
+    errors.errors.clear()
+    errors.allowed.clear()
+    pg.fabflow_errors = errors
+    yield pg
+    problems = list(errors.errors)
     assert not problems, "\n".join(problems)

@@ -37,7 +37,8 @@ DECODE_JS = """(b64) => {
 }"""
 
 
-def test_page_loads_and_lists_graphs(page, editor_graphs):
+def test_page_loads_and_lists_graphs(shared_page, editor_graphs):
+    page = shared_page
     names = page.eval_on_selector_all("#graphs li", "els => els.map(e => e.dataset.graph)")
     expected = {p.stem for p in editor_graphs.glob("*.yaml")}
     assert expected <= set(names), expected - set(names)
@@ -45,7 +46,8 @@ def test_page_loads_and_lists_graphs(page, editor_graphs):
     assert page.evaluate("window.fabflow.bridge.hello.version").startswith("1.")
 
 
-def test_decode_frame_every_dtype(page):
+def test_decode_frame_every_dtype(shared_page):
+    page = shared_page
     arrays = [np.array([[0.5, -1.25, 3.0], [1e-3, 2.0, -0.0]], dtype="<f8"),
               np.array([[0, 1, 2], [2, 3, 4000000]], dtype="<i8"),
               np.array([-1, 5], dtype="<i8"),
@@ -78,8 +80,9 @@ def test_decode_frame_every_dtype(page):
     assert out["/type"] == "result"
 
 
-def test_decode_frame_real_mesh_result(page):
+def test_decode_frame_real_mesh_result(shared_page):
     """A Mesh result frame as the server sends it, decoded by the page's ws.js."""
+    page = shared_page
     from fabflow.nodes.mesh.nodes import primitive
 
     mesh = primitive(shape="stool", resolution=12)
@@ -95,8 +98,9 @@ def test_decode_frame_real_mesh_result(page):
     assert np.array_equal(np.reshape(f["data"], (-1, 3)), mesh.faces)
 
 
-def test_run_through_the_bridge_decodes_the_result(page):
+def test_run_through_the_bridge_decodes_the_result(shared_page):
     """A real run over the page's WebSocket: the binary result frame arrives decoded."""
+    page = shared_page
     res = page.evaluate("""async () => {
       const {done} = window.fabflow.bridge.run({graph: 'editor_failing'});
       const r = await done;
@@ -112,6 +116,7 @@ def test_run_through_the_bridge_decodes_the_result(page):
 
 # -- the canvas ---------------------------------------------------------------------------------
 def open_graph(page, name: str) -> dict:
+    page.evaluate("window.fabflow.state.graph = null")
     page.click(f'#graphs li[data-graph="{name}"]')
     page.wait_for_function(
         "(n) => window.fabflow.state.graph === n && window.fabflow.view.byId.size > 0", arg=name)
@@ -146,7 +151,8 @@ def expected_counts(path) -> tuple[int, int]:
     return len(doc.get("inputs") or {}) + len(nodes) + (1 if doc.get("outputs") else 0), links
 
 
-def test_open_stool_shows_its_nodes_links_and_widgets(page, editor_graphs):
+def test_open_stool_shows_its_nodes_links_and_widgets(shared_page, editor_graphs):
+    page = shared_page
     summ = open_graph(page, "frameform_stool")
     n_nodes, n_links = expected_counts(editor_graphs / "frameform_stool.yaml")
     assert len(summ["nodes"]) == n_nodes == 14
@@ -249,7 +255,8 @@ def drag(page, a, b):
     page.mouse.up()
 
 
-def test_incompatible_link_is_refused_with_the_engines_reason(page, editor_graphs):
+def test_incompatible_link_is_refused_with_the_engines_reason(shared_page, editor_graphs):
+    page = shared_page
     from fabflow.engine.graph import GraphError, parse_graph
 
     open_graph(page, "frameform_stool")
@@ -277,20 +284,26 @@ def test_incompatible_link_is_refused_with_the_engines_reason(page, editor_graph
         "stripes.stripes"
 
 
-def test_compatible_link_is_made_and_edits_the_model(page):
+def test_compatible_link_is_made_and_edits_the_model(shared_page):
+    page = shared_page
     open_graph(page, "frameform_stool")
-    # check's frame input from initialize -> rewire it to the same source again is a no-op;
-    # wire the graph output 'checks' to sequence instead (any type goes to a graph output)
+    before = n_history(page)
+    # wire the graph output 'checks' to the sequence instead (any type may be a graph output)
     a = page.evaluate("window.fabflow.view.slotPos('sequence', 'out', 'out')")
     b = page.evaluate("window.fabflow.view.slotPos('@outputs', 'in', 'checks')")
     drag(page, a, b)
     page.wait_for_function("window.fabflow.view.model.outputs.checks === 'sequence.out'",
                            timeout=10000)
     assert page.evaluate("window.fabflow.view.structureEdited") is True
+    # nothing on display: the edit runs nothing (not every output, the optimizer included)
+    page.wait_for_function("window.fabflow.idle()")
+    assert n_history(page) == before
 
 
-def test_invalid_param_shows_its_error_on_the_node_and_field(page):
+def test_invalid_param_shows_its_error_on_the_node_and_field(shared_page):
+    page = shared_page
     open_graph(page, "frameform_stool")
+    before = n_history(page)
     r = page.evaluate("window.fabflow.view.widgetRect('fem', 'thickness')")
     page.mouse.click(r["box"]["x"] + r["box"]["width"] / 2, r["y"] + r["height"] / 2)
     page.wait_for_selector(".graphdialog .value")
@@ -305,10 +318,11 @@ def test_invalid_param_shows_its_error_on_the_node_and_field(page):
     assert fem["problems"] and fem["problems"][0]["field"] == "thickness"
     assert "thickness" in page.inner_text("#problems")
     # nothing ran with the bad value
-    assert page.evaluate("(window.fabflow.state.history || []).length") == 0
+    assert n_history(page) == before
 
 
-def test_failing_node_shows_its_message_and_the_rest_finishes(page):
+def test_failing_node_shows_its_message_and_the_rest_finishes(shared_page):
+    page = shared_page
     open_graph(page, "editor_failing")
     before = n_history(page)
     page.click("#run-all")
@@ -326,7 +340,8 @@ def test_failing_node_shows_its_message_and_the_rest_finishes(page):
     assert "deliberately broken" in tip
 
 
-def test_subgraph_opens_into_its_own_canvas_and_back(page):
+def test_subgraph_opens_into_its_own_canvas_and_back(shared_page):
+    page = shared_page
     open_graph(page, "frameform_stool")
     n = page.evaluate("(() => { const n = window.fabflow.view.byId.get('ff2');"
                       " return window.fabflow.view.toScreen(n.pos[0] + 40, n.pos[1] - 12); })()")
@@ -342,7 +357,8 @@ def test_subgraph_opens_into_its_own_canvas_and_back(page):
     assert len(page.evaluate("window.fabflow.view.summary()")["nodes"]) == 14
 
 
-def test_palette_search_adds_a_node(page):
+def test_palette_search_adds_a_node(shared_page):
+    page = shared_page
     open_graph(page, "editor_small")
     page.fill("#palette-search", "frame.opt")
     items = page.eval_on_selector_all("#palette li", "els => els.map(e => e.dataset.type)")
@@ -373,6 +389,25 @@ def test_clicking_an_output_slot_runs_it_and_shows_it(page):
     assert run["ok"] and set(run["request"]["outputs"]) == {"$surface", "cuts"}
     assert run["nodes"]["$surface"]["cached"] is True and "decompose" in run["computed"]
     assert "optimize" not in " ".join(run["nodes"])  # the optimizer was not asked for
+    # the mapped node shows its item count: three seeds, three units parameterized
+    before = n_history(page)
+    page.mouse.click(*page.evaluate(
+        "window.fabflow.view.slotPos('@outputs', 'in', 'parameterizations')"))
+    run = wait_idle(page, before)
+    assert run["ok"] and "parameterize" in run["computed"]
+    assert page.evaluate("window.fabflow.state.nodes.parameterize.items") == 3
+    assert page.evaluate("window.fabflow.view.itemCounts.parameterize") == 3
+    # seeds picked in the viewer (its onSeeds hook) become the graph input and rerun
+    seeds = [[0.12, 0.0, 0.225], [-0.06, 0.1039, 0.225]]
+    before = n_history(page)
+    page.evaluate("(s) => window.fabflow.hooks.onSeeds(s)", seeds)
+    run = wait_idle(page, before)
+    assert run["ok"], run
+    assert run["request"]["inputs"] == {"seeds": {"value": seeds}}
+    assert {"decompose", "parameterize"} <= set(run["computed"])
+    assert run["nodes"]["fem"]["cached"] is True
+    assert page.evaluate("window.fabflow.state.nodes.parameterize.items") == 2
+    assert page.evaluate("window.fabflow.view.model.inputs.seeds.default") == seeds
 
 
 def test_newer_change_cancels_the_run_in_progress(page):
@@ -485,6 +520,10 @@ def test_save_as_downloads_the_yaml_without_allow_edit(browser, readonly_server,
             page.click("#save-as")
         text = Path(dl.value.path()).read_text()
         assert dl.value.suggested_filename == "editor_small.yaml"
+        # the server's rendering (render_graph): the file as it is plus the layout section
+        assert page.evaluate("window.fabflow.lastDownload.how") == "server"
+        original = (editor_graphs / "editor_small.yaml").read_text()
+        assert text.startswith(original.rstrip("\n")) and "ui:" in text[len(original) - 1:]
         g = parse_graph(text, str(editor_graphs / "editor_small_copy.yaml"),
                         base_dir=editor_graphs)
         assert set(g.nodes) == {"info"} and set(g.outputs) == {"info"}
@@ -542,7 +581,8 @@ FRAMES_JS = """async (frames) => {
 }"""
 
 
-def test_200_node_graph_pans_and_zooms_smoothly(page, record_property):
+def test_200_node_graph_pans_and_zooms_smoothly(shared_page, record_property):
+    page = shared_page
     import os
 
     res = page.evaluate(SYNTHETIC_JS, 200)
@@ -563,3 +603,19 @@ def test_200_node_graph_pans_and_zooms_smoothly(page, record_property):
     record_property("canvas_200", msg)
     # smooth: a frame drawn well within 1/30 s (software rendering on a loaded 2-core machine)
     assert stats["drawP95"] < 33 and near["drawP95"] < 33, msg
+
+
+def test_page_with_a_token_connects(browser, editor_graphs):
+    from .conftest import EditorServer, open_editor
+
+    server = EditorServer(editor_graphs, allow_edit=False, token="s3cret-token")
+    try:
+        ctx, page, errors = open_editor(browser, server)
+        try:
+            assert page.evaluate("window.fabflow.bridge.hello.type") == "hello"
+            assert page.evaluate("window.fabflow.graphs.length") > 20
+            assert not errors.errors, errors.errors
+        finally:
+            ctx.close()
+    finally:
+        server.stop()
