@@ -558,8 +558,9 @@ def interop_for(target: str, tp: str | type) -> Interop | None:
 def _report_lines(r: Report) -> list[str]:
     """A report as lines of text: title and verdict, figures, then checks (failed first)."""
     lines = [f"{r.title or 'report'}: {'PASS' if r.passed else 'FAIL'}"]
-    for k, v in r.figures.items():
-        lines.append(f"{k} = {json.dumps(jsonable(v, 'repr'), ensure_ascii=False)}")
+    for k, v in r.figures.items():  # text unquoted: Hops trims quotes at either end of a text
+        text = v if isinstance(v, str) else json.dumps(jsonable(v, "repr"), ensure_ascii=False)
+        lines.append(f"{k} = {text}")
     checks = sorted(r.checks.items(), key=lambda kv: bool(kv[1].get("passed", True)))
     for k, c in checks:
         detail = ", ".join(f"{a}={jsonable(b, 'repr')}" for a, b in c.items()

@@ -592,6 +592,8 @@ def summary(v: Any, depth: int = 0) -> str:
 
 def _encode(v: Any, t: str, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
     """A value of fabflow type ``t`` as branches of (Hops type, payload) items."""
+    if hasattr(v, "item") and hasattr(v, "dtype") and getattr(v, "ndim", 1) == 0:
+        v = v.item()  # a numpy scalar
     if t in _BUILTIN:
         hops_type = _BUILTIN[t][1]
         if t == "float" and not (isinstance(v, (int, float)) and math.isfinite(float(v))):
@@ -609,6 +611,8 @@ def _encode(v: Any, t: str, ctx: InteropContext) -> list[list[tuple[str, Any]]]:
 
 def _output_tree(o: HopsOutput, value: Any, ctx: InteropContext) -> dict[str, list]:
     tree: dict[str, list] = {}
+    if is_list_type(o.type) and hasattr(value, "tolist") and hasattr(value, "dtype"):
+        value = value.tolist()  # a numpy array for a list[float] output
     if is_list_type(o.type) and isinstance(value, (list, tuple)):
         item = list_item_type(o.type)
         if item in _BUILTIN:  # a list of numbers: one branch

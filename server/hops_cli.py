@@ -76,14 +76,15 @@ def config_from_args(args: argparse.Namespace) -> Any:
                       session_cache_bytes=args.session_cache)
 
 
-def start_hops(cfg: Any, registry: Any = None) -> Any:
-    """Start a Hops listener in a background thread (for ``fabflow serve --hops PORT``);
-    returns the server (``.url``, ``.close()``). Raises ConfigError/OSError."""
+def start_hops(cfg: Any, registry: Any = None, executor: Any = None) -> Any:
+    """Start a Hops listener in a background thread (for ``fabflow serve --hops PORT``; pass
+    the bridge's executor to share its workers); returns the server (``.url``, ``.close()``).
+    Raises ConfigError/OSError."""
     from .hops_http import HopsHTTPServer, check_config
 
     for w in check_config(cfg):
         print(w, file=sys.stderr)
-    return HopsHTTPServer(cfg, registry=registry).start()
+    return HopsHTTPServer(cfg, registry=registry, executor=executor).start()
 
 
 def hops_main(args: argparse.Namespace) -> int:

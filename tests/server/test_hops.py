@@ -307,9 +307,11 @@ def test_outputs_frame_planes_report_and_lists():
     assert plane["ZAxis"] == {"X": 0.0, "Y": 0.0, "Z": 1.0}
     assert plane["XAxis"] == {"X": 1.0, "Y": 0.0, "Z": 0.0}
     # a report as lines of text
-    rep = Report("check", {"mass_kg": 2.5}, {"reach": {"passed": False, "margin": -0.1}})
+    rep = Report("check", {"mass_kg": 2.5, "mode": "yield"},
+                 {"reach": {"passed": False, "margin": -0.1}})
     lines = [p for _, p in interop_for("rhino", Report).encode(rep, ctx)[0]]
     assert lines[0] == "check: FAIL" and "mass_kg = 2.5" in lines
+    assert "mode = yield" in lines  # unquoted: Hops trims quotes at both ends of a text
     assert "FAIL reach: margin=-0.1" in lines
 
 
@@ -330,8 +332,8 @@ def test_list_outputs_are_branches():
     comp = H.Component("x", "x", "", [], [H.HopsOutput("reports", "list[Report]", "Text", ""),
                                           H.HopsOutput("xs", "list[float]", "Number", ""),
                                           H.HopsOutput("n", "int", "Integer", "")], [])
-    out = H.build_response(comp, {"reports": [Report("a"), Report("b")], "xs": [0.1, 2.0],
-                                  "n": 3}, 1.0)
+    out = H.build_response(comp, {"reports": [Report("a"), Report("b")],
+                                  "xs": np.array([0.1, 2.0]), "n": np.int64(3)}, 1.0)
     t = {v["ParamName"]: v["InnerTree"] for v in out["values"]}
     assert list(t["reports"]) == ["{0}", "{1}"] and t["reports"]["{1}"][0]["data"] == "b: PASS"
     assert t["xs"] == {"{0}": [R.item_double(0.1), R.item_double(2.0)]}

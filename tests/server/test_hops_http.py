@@ -101,8 +101,11 @@ def repo_server():
 
 def _no_timings(lines: list) -> list:
     """Report lines without wall-clock figures (they differ from run to run)."""
-    return [x for x in lines if not str(x).split(" = ")[0].startswith(("timing", "time"))
-            and "_s = " not in str(x) and "seconds" not in str(x).split(" = ")[0]]
+    def clock(line: str) -> bool:
+        key = line.split(" = ")[0]
+        return "time" in key or "seconds" in key or key.endswith("_s")
+
+    return [x for x in lines if not clock(str(x))]
 
 
 def _values(res: dict) -> dict[str, dict]:
@@ -164,14 +167,19 @@ def test_stool_through_solve_equals_the_engine_run(repo_server):
     direct = Engine().run(load_graph(ROOT / "graphs" / "frameform_stool.yaml"))
     assert direct.ok and res["fabflow"]["ok"]
     got = _values(res)
-    for name in ("checks", "optimized_checks", "report", "collapse_after"):
+    for name in ("collapse_before", "collapse_after"):  # list[float]: one branch, bit for bit
+        assert [x for _, x in got[name]["{0}"]] == [float(x) for x in direct.outputs[name]]
+    for name in ("checks", "optimized_checks", "report"):
         reps = direct.outputs[name]
         reps = reps if isinstance(reps, list) else [reps]
         lines = [[p for _, p in interop_for("rhino", type(r)).encode(r, InteropContext())[0]]
                  for r in reps]
         tree = got[name]
-        assert [_no_timings([x for _, x in tree[k]]) for k in sorted(tree, key=R_key)] == \
-            [_no_timings(x) for x in lines], name
+        got_lines = [_no_timings([x for _, x in tree[k]]) for k in sorted(tree, key=R_key)]
+        want = [_no_timings(x) for x in lines]
+        diff = [(a, b) for ga, wa in zip(got_lines, want, strict=True)
+                for a, b in zip(ga, wa, strict=True) if a != b]
+        assert not diff and len(got_lines) == len(want), (name, diff[:5])
     frames = direct.outputs["optimized"]
     for i, fr in enumerate(frames):
         curves = [c for _, c in got["optimized"][f"{{{i};0}}"]]
