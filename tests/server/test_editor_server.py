@@ -934,3 +934,28 @@ def test_apply_model_edits_keep_comments_and_order():
             not ln.startswith("   ")][:7] == ["mesh", "b", "scaled", "faces", "plus", "extra",
                                               "total"]
     assert "sub" not in new
+
+
+def test_render_graph_without_allow_edit_writes_nothing(ro_server, edit_graphs):
+    import copy
+
+    m = _model(ro_server)
+    m2 = copy.deepcopy(m)
+    m2["nodes"]["faces"]["in"]["mesh"] = "$mesh"
+    m2["ui"] = {"nodes": {"$mesh": [0, 0], "@outputs": [500, 0]}}
+
+    async def go(c):
+        same = await c.request({"type": "render_graph", "graph": "editable", "model": m})
+        edited = await c.request({"type": "render_graph", "graph": "editable", "model": m2})
+        with pytest.raises(BridgeError) as ei:
+            await c.request({"type": "render_graph", "graph": "nope", "model": m})
+        return same, edited, ei.value
+
+    same, edited, err = _session(ro_server, go)
+    assert same["yaml"] == MAIN_YAML and same["changed"] is False
+    assert edited["changed"] is True and edited["problems"] == []
+    assert "  faces: {type: bt.count_faces, in: {mesh: $mesh}}" in edited["yaml"]
+    assert '"@outputs": [500, 0]' in edited["yaml"]
+    assert "# doubled" in edited["yaml"] and "# the addend" in edited["yaml"]
+    assert err.code == "unknown_graph"
+    assert (edit_graphs / "editable.yaml").read_text() == MAIN_YAML
