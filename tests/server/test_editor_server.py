@@ -959,3 +959,67 @@ def test_render_graph_without_allow_edit_writes_nothing(ro_server, edit_graphs):
     assert "# doubled" in edited["yaml"] and "# the addend" in edited["yaml"]
     assert err.code == "unknown_graph"
     assert (edit_graphs / "editable.yaml").read_text() == MAIN_YAML
+
+
+def test_hostile_models_and_names(edit_server, edit_graphs, tmp_path):
+    """Odd models and names: every answer is a validation or a clean error, never internal;
+    nothing outside --graphs is read through a model, nothing is written by a refused save."""
+    secret = tmp_path / "secret.yaml"
+    secret.write_text(SUB_YAML)
+    deep: dict = {}
+    cur = deep
+    for _ in range(40):
+        cur["x"] = {}
+        cur = cur["x"]
+    models = [
+        {}, {"nodes": None}, {"nodes": []}, {"nodes": {"a": None}}, {"nodes": {"a": []}},
+        {"nodes": {"1bad id": {"type": "bt.add"}}}, {"nodes": {"a": {"type": 5}}},
+        {"nodes": {"a": {"type": "bt.add", "in": {"a": {"value": "x" * 10000}}}}},
+        {"nodes": {"a": {"type": "bt.add", "params": {"b": 1e308}}}},
+        {"nodes": {"a": {"type": "bt.add", "params": {"b": 10 ** 900}}}},
+        {"nodes": {"a": {"type": str(secret)}}},
+        {"nodes": {"a": {"type": "../" * 8 + "etc/passwd.yaml"}}},
+        {"nodes": {"a": {"type": "bt.read_text", "params": {"path": "/etc/passwd"}}},
+         "outputs": {"t": "a"}},
+        {"fabflow": 2, "nodes": {}}, {"ui": deep, "nodes": {}},
+        {"nodes": {"a": {"type": "bt.add", "in": {"a": "a"}}}},  # a cycle onto itself
+    ]
+
+    async def go(c):
+        answers = []
+        for m in models:
+            for t in ("validate_graph", "render_graph", "save_graph"):
+                try:
+                    answers.append((t, await c.request({"type": t, "graph": "editable",
+                                                        "model": m})))
+                except BridgeError as exc:
+                    answers.append((t, {"type": "error", "code": exc.code}))
+        for name in ("../editable", "/etc/passwd", "..\\editable", "editable/../../x",
+                     str(secret), "", "parts/../editable"):
+            try:
+                await c.request({"type": "get_graph", "graph": name})
+                answers.append(("get_graph", {"type": "graph_source", "name": name}))
+            except BridgeError as exc:
+                answers.append(("get_graph", {"type": "error", "code": exc.code}))
+        run = await c.run("editable", model=models[12], outputs=["t"])
+        res = await run.result(30)
+        return answers, res, await c.ping()
+
+    answers, res, ping = _session(edit_server, go)
+    assert ping < 5
+    for t, a in answers:
+        assert a["type"] != "error" or a["code"] in ("graph_invalid", "unknown_graph",
+                                                      "invalid_field", "number_too_large"), (t, a)
+    # only the valid ones are saved: the model reading /etc/passwd (a path is checked when the
+    # node runs, not when the graph is written) and the empty graph with a deep ui section
+    saves = [a["type"] for t, a in answers if t == "save_graph"]
+    assert [i for i, x in enumerate(saves) if x == "saved"] == [12, 14], saves
+    names = [a.get("name") for t, a in answers if t == "get_graph" and a["type"] != "error"]
+    assert all(n in ("parts/../editable",) for n in names), names
+    # the run of a model reading /etc/passwd: refused by the path rules when the node runs
+    assert not res.ok and "/etc/passwd" in (res.nodes["a"]["error"] or "")
+    from fabflow.server.graph_edit import text_to_model
+
+    assert text_to_model((edit_graphs / "editable.yaml").read_text()) == models[14]
+    assert sorted(p.name for p in edit_graphs.iterdir()) == ["broken.yaml", "editable.yaml",
+                                                             "parts"]
