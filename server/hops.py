@@ -395,9 +395,42 @@ def _payload(hops_type: str, data: Any) -> Any:
     if hops_type == "System.Double":
         return data  # parsed by _number, culture-independently
     try:
-        return json.loads(data)
-    except ValueError:
+        return strict_loads(data)
+    except HopsError:
         return data
+
+
+def _refuse_constant(s: str) -> float:
+    raise HopsError(400, f"bad request JSON: {s} is not JSON (standard JSON has no NaN or "
+                         "Infinity)")
+
+
+def _checked_float(s: str) -> float:
+    x = float(s)
+    if not math.isfinite(x):
+        raise HopsError(400, f"bad request JSON: the number {s[:40]} is beyond the range of a "
+                             "double (about 1.8e308)")
+    return x
+
+
+def _checked_int(s: str) -> int:
+    digits = len(s.lstrip("-"))
+    if digits > 1000:
+        raise HopsError(400, f"bad request JSON: an integer of {digits} digits (at most 1000)")
+    return int(s)
+
+
+def strict_loads(text: str) -> Any:
+    """Standard JSON with the bridge's number rules (finite doubles, integers of at most 1000
+    digits, no NaN/Infinity), checked by the parser's own hooks, so digits inside strings
+    (base64 geometry) are never mistaken for numbers; too deep a nesting is refused."""
+    try:
+        return json.loads(text, parse_constant=_refuse_constant, parse_float=_checked_float,
+                          parse_int=_checked_int)
+    except RecursionError:
+        raise HopsError(400, "bad request JSON: objects and arrays nested too deeply") from None
+    except ValueError as exc:
+        raise HopsError(400, f"bad request JSON: {P._short(exc)}") from None
 
 
 def parse_solve(body: bytes | str) -> SolveRequest:
@@ -406,13 +439,7 @@ def parse_solve(body: bytes | str) -> SolveRequest:
         text = body.decode("utf-8") if isinstance(body, (bytes, bytearray)) else body
     except UnicodeDecodeError as exc:
         raise HopsError(400, f"the request is not UTF-8 text: {exc}") from None
-    try:
-        data = P._loads(text)
-    except P.ProtocolError as exc:
-        raise HopsError(400, f"bad request JSON: {exc.message}"
-                        + (f" (at {exc.path})" if exc.path else "")) from None
-    except (ValueError, RecursionError) as exc:
-        raise HopsError(400, f"bad request JSON: {P._short(exc)}") from None
+    data = strict_loads(text)
     if not isinstance(data, dict):
         raise HopsError(400, "the request must be a JSON object (Hops' solve schema)")
     pointer = data.get("pointer")
@@ -505,8 +532,12 @@ def _convert(h: HopsInput, hops_type: str, payload: Any) -> Any:
         return text
     import yaml  # "yaml": a value written like --set NODE.PARAM=VALUE
 
+    if P._depth_exceeded(text):
+        raise HopsError(400, f"{h.name}: the value nests deeper than {P.MAX_DEPTH} levels")
     try:
         return yaml.safe_load(text)
+    except RecursionError:
+        raise HopsError(400, f"{h.name}: the value nests too deeply") from None
     except yaml.YAMLError as exc:
         raise HopsError(400, f"{h.name}: not a YAML/JSON value: {str(exc)[:200]}") from None
 

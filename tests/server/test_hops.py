@@ -178,7 +178,8 @@ def test_refusals_name_the_problem(registry):
         (json.dumps({"values": [{"ParamName": 3}]}).encode(), 400, "ParamName"),
         (b'{"values": [], "absolutetolerance": NaN}', 400, "NaN"),
         (b'{"values": [], "absolutetolerance": 1e999}', 400, "range of a double"),
-        (b"[" * 200 + b"]" * 200, 400, "nested deeper"),
+        (b"[" * 100000 + b"]" * 100000, 400, "nested too deeply"),
+        (b'{"values": [], "absolutetolerance": 1' + b"0" * 1200 + b"}", 400, "1201 digits"),
         (json.dumps({"values": [], "modelunits": "Furlongs"}).encode(), 400, "model units"),
     ]
     for body, status, text in cases:
@@ -209,6 +210,24 @@ def test_refusals_name_the_problem(registry):
     body = R.solve_body(desc, "fem_shell", {"fem.thickness": [R.item_double(0.1),
                                                               R.item_double(0.2)]})
     with pytest.raises(H.HopsError, match="expects one value"):
+        H.translate(comp, H.parse_solve(json.dumps(body)))
+
+
+def test_digits_inside_geometry_strings_are_not_numbers(registry):
+    """Base64 mesh data holds runs such as "9e317": text, not a number beyond a double."""
+    _, comp = _comp("fem_shell", registry)
+    body = R.solve_body(H.describe(comp), "fem_shell")
+    body["values"][0]["InnerTree"] = {"{0}": [{"type": "Rhino.Geometry.Mesh",
+                                               "data": "x9e317x" + "A" * (2 << 20)}]}
+    req = H.parse_solve(json.dumps(body).encode())  # a 2 MiB body: no false refusal
+    assert req.values["surface"][0][1][0][1].startswith("x9e317x")
+
+
+def test_yaml_values_are_bounded(registry):
+    _, comp = _comp("frameform_stool", registry)
+    body = R.solve_body(H.describe(comp), "frameform_stool",
+                        {"seeds": [R.item_text("[" * 500 + "]" * 500)]})
+    with pytest.raises(H.HopsError, match="seeds: the value nests deeper"):
         H.translate(comp, H.parse_solve(json.dumps(body)))
 
 

@@ -152,6 +152,33 @@ def test_fem_shell_with_a_millimetre_mesh_and_a_slider(repo_server):
     np.testing.assert_allclose(vm, ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
 
 
+def test_a_big_millimetre_mesh_in_and_out(repo_server):
+    """A 2 MB mesh item (base64 text full of digit runs) in millimetres: read whole, in
+    metres on our side, and back in millimetres, double precision both ways."""
+    from fabflow.nodes.mesh.primitives import stool
+
+    srv, h = repo_server
+    _, desc = h.get("/mesh_info")
+    m = stool(resolution=160)
+    item = R.item_mesh(m.vertices * 1000.0, m.faces)
+    assert len(item["data"]) > 1 << 20
+    t0 = time.perf_counter()
+    st, res = h.solve(R.solve_body(desc, "mesh_info", {"surface": [item]},
+                                   modelunits="Millimeters"))
+    seconds = time.perf_counter() - t0
+    assert st == 200 and res["errors"] == [], res["errors"]
+    got = _values(res)
+    lines = [x for _, x in got["info"]["{0}"]]
+    assert f"n_vertices = {m.n_vertices}" in lines and f"n_faces = {m.n_faces}" in lines
+    assert "components = 1" in lines
+    size = json.loads(next(x for x in lines if x.startswith("size = ")).split(" = ")[1])
+    np.testing.assert_allclose(size, np.ptp(m.vertices, axis=0), rtol=1e-12)  # metres
+    V, F = R.mesh_arrays(got["surface"]["{0}"][0][1])
+    np.testing.assert_allclose(V, m.vertices * 1000.0, rtol=1e-15, atol=1e-12)
+    assert np.array_equal(F[:, :3], m.faces)
+    assert seconds < 60
+
+
 @pytest.mark.slow
 def test_stool_through_solve_equals_the_engine_run(repo_server):
     """The whole FrameForm stool (about 1.5 min at load 2 for each of the two runs)."""
