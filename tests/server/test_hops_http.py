@@ -281,6 +281,24 @@ def test_a_run_longer_than_the_deadline_answers_in_time_and_finishes(bt_server):
     assert st == 200 and _values(r)["out"]["{0}"] == [("System.Int32", 7)]
 
 
+def test_a_run_nobody_waits_for_is_cancelled_by_a_newer_solve(bt_server):
+    srv, h = bt_server
+    _, desc = h.get("/nap")
+    slow = R.solve_body(desc, "nap", {"nap.seconds": [R.item_double(20.0)],
+                                      "x": [R.item_text("slow")]})
+    st, r = h.solve(slow)
+    assert st == 202  # Hops gave up waiting: nobody waits for that run any more
+    quick = R.solve_body(desc, "nap", {"nap.seconds": [R.item_double(0.1)],
+                                       "x": [R.item_text("quick")]})
+    t0 = time.perf_counter()
+    for _ in range(20):
+        st, r = h.solve(quick)
+        if st == 200:
+            break
+    assert st == 200 and _values(r)["out"]["{0}"] == [("System.String", "quick")]
+    assert time.perf_counter() - t0 < 10  # not after the 20 s run: it was cancelled
+
+
 # ---- hostile requests ---------------------------------------------------------------------------
 def test_hostile_requests_get_errors_and_the_server_keeps_serving(bt_server):
     srv, h = bt_server
