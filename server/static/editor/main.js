@@ -269,7 +269,6 @@ function requestedOutputs(extra = []) {
   const names = new Set();
   for (const d of session.displayed.values()) names.add(d.output || d.ref);
   for (const e of extra) names.add(e);
-  if (!names.size && session.changed) names.add(session.changed.split("/")[0]);
   return [...names];
 }
 
@@ -282,6 +281,9 @@ function updateOutputsNote() {
 
 async function rerun({ reason = "", extra = [], all = false } = {}) {
   if (!session.root) return null;
+  // this run includes every edit so far: a rerun still waiting for its debounce is not needed
+  clearTimeout(session.timer);
+  session.scheduled = false;
   const root = session.stack[0];
   const rootModel = session.stack.length === 1 ? view.model : root.model;
   const structure = session.stack.length === 1 ? view.structureEdited : root.structureEdited;
@@ -326,7 +328,7 @@ async function rerun({ reason = "", extra = [], all = false } = {}) {
     // every output to the server, the optimizers included)
     if (!msg.outputs.length) {
       updateOutputsNote();
-      setStatus("edited (nothing on display to recompute)");
+      setStatus("edited: click an output slot to compute it");
       return null;
     }
   }

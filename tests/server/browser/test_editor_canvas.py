@@ -619,3 +619,27 @@ def test_page_with_a_token_connects(browser, editor_graphs):
             ctx.close()
     finally:
         server.stop()
+
+
+def test_structure_edit_runs_the_edited_model(page):
+    """A node added from the palette and wired with the mouse: the rerun sends the model."""
+    open_graph(page, "editor_small")
+    page.fill("#palette-search", "mesh.prim")
+    page.click('#palette li[data-type="mesh.primitive"]')
+    summ = page.evaluate("window.fabflow.view.summary()")
+    out = summ["nodes"]["primitive"]["outputs"][0]
+    # the new node's mesh into info (replacing the graph input's link)
+    drag(page, page.evaluate(f"window.fabflow.view.slotPos('primitive', 'out', '{out}')"),
+         page.evaluate("window.fabflow.view.slotPos('info', 'in', 'mesh')"))
+    page.wait_for_function(f"window.fabflow.view.model.nodes.info.in.mesh === 'primitive.{out}'",
+                           timeout=10000)
+    before = n_history(page)
+    page.mouse.click(*page.evaluate("window.fabflow.view.slotPos('@outputs', 'in', 'info')"))
+    run = wait_idle(page, before)
+    assert run["ok"], run
+    assert run["request"]["model"]["nodes"]["primitive"] == {"type": "mesh.primitive", "in": {},
+                                                             "params": {}}
+    assert set(run["nodes"]) == {"primitive", "info"}, run["nodes"]
+    assert {"primitive", "info"} <= set(run["computed"])
+    # one run: the edit's own debounced rerun was folded into the click's
+    assert n_history(page) == before + 1
