@@ -300,15 +300,20 @@ def test_compatible_link_is_made_and_edits_the_model(shared_page):
     assert n_history(page) == before
 
 
+def set_number(page, node: str, param: str, text: str) -> None:
+    """Type a value into a slider widget's number box (litegraph's prompt)."""
+    r = page.evaluate("([n, p]) => window.fabflow.view.widgetRect(n, p)", [node, param])
+    page.mouse.click(r["box"]["x"] + r["box"]["width"] / 2, r["y"] + r["height"] / 2)
+    page.wait_for_selector(".graphdialog .value")
+    page.fill(".graphdialog .value", text)
+    page.press(".graphdialog .value", "Enter")
+
+
 def test_invalid_param_shows_its_error_on_the_node_and_field(shared_page):
     page = shared_page
     open_graph(page, "frameform_stool")
     before = n_history(page)
-    r = page.evaluate("window.fabflow.view.widgetRect('fem', 'thickness')")
-    page.mouse.click(r["box"]["x"] + r["box"]["width"] / 2, r["y"] + r["height"] / 2)
-    page.wait_for_selector(".graphdialog .value")
-    page.fill(".graphdialog .value", "-1")
-    page.press(".graphdialog .value", "Enter")
+    set_number(page, "fem", "thickness", "-1")
     page.wait_for_function("window.fabflow.state.problems.length > 0", timeout=10000)
     probs = page.evaluate("window.fabflow.state.problems")
     assert any(p["node"] == "fem" and p["field"] == "thickness" for p in probs), probs
@@ -372,6 +377,10 @@ def test_palette_search_adds_a_node(shared_page):
 
 def test_clicking_an_output_slot_runs_it_and_shows_it(page):
     open_graph(page, "frameform_stool")
+    # a coarser surface (resolution 32, an override of the input's default node) keeps the
+    # decomposition's reruns short
+    page.evaluate("window.fabflow.view.model.inputs.surface.default.params.resolution = 32;"
+                  "window.fabflow.view.hooks.onDefaultParam('surface', 'resolution', 32)")
     before = n_history(page)
     page.mouse.click(*page.evaluate("window.fabflow.view.slotPos('$surface', 'out', 'surface')"))
     run = wait_idle(page, before)
@@ -469,6 +478,11 @@ def test_save_and_reload_give_the_same_graph(page, browser, editor_server, edito
     moved = page.evaluate("window.fabflow.view.byId.get('check').pos")
     assert moved != n
     page.evaluate("window.fabflow.view._paramChanged('fem', 'thickness', 0.006)")
+    # the surface's resolution typed into its number box (a param of the input's default
+    # node; coarser, so that the CLI run below is short)
+    set_number(page, "$surface", "resolution", "24")
+    assert page.evaluate("window.fabflow.view.model.inputs.surface.default.params") == {
+        "shape": "stool", "resolution": 24}
     assert not page.is_disabled("#save")
     page.click("#save")
     page.wait_for_function("window.fabflow.lastSaved", timeout=10000)
@@ -478,9 +492,11 @@ def test_save_and_reload_give_the_same_graph(page, browser, editor_server, edito
     assert text != original
     doc = yaml.safe_load(text)
     assert doc["nodes"]["fem"]["params"]["thickness"] == pytest.approx(0.006)
+    assert doc["inputs"]["surface"]["default"]["params"]["resolution"] == 24
     assert doc["ui"]["nodes"]["check"] == [round(moved[0]), round(moved[1])]
     # comments and the untouched lines survive (ruamel round trip)
-    kept = [ln for ln in original.splitlines() if "thickness" not in ln]
+    kept = [ln for ln in original.splitlines()
+            if "thickness" not in ln and "resolution: 64" not in ln]
     lines = text.splitlines()
     assert all(ln in lines for ln in kept), [ln for ln in kept if ln not in lines][:3]
     # reload the page: the same graph, the same places
