@@ -518,6 +518,7 @@ class HopsHTTPServer:
         return f"http://{host}:{self.port}"
 
     def start(self) -> HopsHTTPServer:
+        _ = self.service.executor  # start worker processes before the first solve
         self._thread = threading.Thread(target=self.httpd.serve_forever, name="fabflow-hops",
                                         daemon=True)
         self._thread.start()
