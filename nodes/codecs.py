@@ -384,7 +384,7 @@ def _curve_points(payload: Any) -> np.ndarray:
         return np.array([(p.X, p.Y, p.Z) for p in (obj.Point(i) for i in range(obj.PointCount))])
     nc = obj.ToNurbsCurve()
     t0, t1 = nc.Domain.T0, nc.Domain.T1
-    ts = np.linspace(t0, t1, max(2, 8 * nc.Points.Count))
+    ts = np.linspace(t0, t1, max(2, 8 * len(nc.Points)))
     return np.array([(p.X, p.Y, p.Z) for p in (obj.PointAt(float(t)) for t in ts)])
 
 

@@ -278,7 +278,7 @@ class HopsService:
         req = H.parse_solve(body)
         name = path_name
         if name is None:
-            _, ptr = H.split_token_path(req.pointer)
+            _, ptr = H.split_token_path(urllib.parse.unquote(req.pointer))
             name = ptr.strip("/")
         if not name:
             raise H.HopsError(400, "no function named: the request's pointer is empty (solve "

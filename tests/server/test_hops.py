@@ -367,3 +367,27 @@ def test_units():
     assert s == 1.0 and "metres" in w
     with pytest.raises(H.HopsError):
         H.unit_scale("Cubits")
+
+
+def test_curves_in_and_out():
+    import rhino3dm
+
+    import fabflow.nodes  # noqa: F401
+    from fabflow.nodes.types import Polylines
+
+    it = interop_for("rhino", Polylines)
+    pl = Polylines([np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0]]),
+                    np.array([[0, 0, 1], [0.5, 0.25, 1]])], [True, False])
+    ctx = InteropContext(unit=1e-3)
+    items = it.encode(pl, ctx)[0]
+    c0 = rhino3dm.CommonObject.Decode(items[0][1])
+    assert c0.PointCount == 4 and c0.IsClosed  # closed: the first point repeated, in mm
+    assert (c0.Point(1).X, c0.Point(3).X) == (1000.0, 0.0)
+    circle = rhino3dm.Circle(rhino3dm.Point3d(0, 0, 0), 10.0).ToNurbsCurve()  # a 10 mm circle
+    back = it.decode(items + [("Rhino.Geometry.NurbsCurve", circle.Encode())], ctx)
+    assert back.closed == [True, False, True]
+    np.testing.assert_array_equal(back.lines[0], pl.lines[0])
+    np.testing.assert_array_equal(back.lines[1], pl.lines[1])
+    np.testing.assert_allclose(np.linalg.norm(back.lines[2], axis=1), 0.01, rtol=1e-12)
+    with pytest.raises(ValueError, match="expected curves"):
+        it.decode([("Rhino.Geometry.Mesh", {})], ctx)
