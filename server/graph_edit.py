@@ -9,8 +9,11 @@ Three pure functions, no I/O:
 * :func:`apply_model` -- a model written back *into the original text* with ruamel.yaml's
   round trip, changing only what differs, so comments, key order, quoting and flow style of
   every untouched part stay as they were (an unchanged model gives the text back byte for
-  byte). The editor's layout lives in the optional top-level ``ui:`` section, which the
-  engine ignores.
+  byte). ruamel re-emits a whole document (re-wrapping long lines and hand-wrapped flow
+  mappings), so the edit is carried over as a three-way merge: the lines ruamel changes for
+  the edit (its text of the original vs its text of the edited tree) replace the matching
+  lines of the original; every other line stays as written. The editor's layout lives in the
+  optional top-level ``ui:`` section, which the engine ignores.
 """
 
 from __future__ import annotations
@@ -98,10 +101,70 @@ def apply_model(original_text: str, model: dict) -> str:
         raise EditError("the original file is not a YAML mapping")
     if plain_json(_to_plain(doc)) == model:
         return original_text
+    base = _dump(y, doc)           # the original as ruamel writes it
     _merge_map(doc, model)
+    new = _dump(y, doc)            # the edited graph as ruamel writes it
+    # ruamel re-emits the whole document: long lines re-wrapped, hand-wrapped flow mappings
+    # re-flowed. Only what the edit changed should change, so the edit (base -> new) is
+    # applied to the original text as a three-way merge; the result is checked, and ruamel's
+    # own text is the fallback.
+    merged = "".join(_merge3(original_text.splitlines(keepends=True),
+                             base.splitlines(keepends=True), new.splitlines(keepends=True)))
+    try:
+        if text_to_model(merged) == model:
+            return merged
+    except (yaml.YAMLError, EditError):
+        pass
+    return new
+
+
+def _dump(y: Any, doc: Any) -> str:
     buf = io.StringIO()
     y.dump(doc, buf)
     return buf.getvalue()
+
+
+def _matches(x: list[str], y: list[str]) -> dict[int, int]:
+    import difflib
+
+    sm = difflib.SequenceMatcher(None, x, y, autojunk=False)
+    out = {}
+    for i, j, n in sm.get_matching_blocks():
+        for k in range(n):
+            out[i + k] = j + k
+    return out
+
+
+def _merge3(orig: list[str], base: list[str], new: list[str]) -> list[str]:
+    """diff3: ``orig`` and ``new`` both derive from ``base`` (``orig`` by formatting only,
+    ``new`` by the edit). Between lines all three share, a chunk the edit left alone keeps the
+    original's text; a chunk it changed takes the new text (trailing spaces of ruamel's wrapped
+    flow mappings stripped)."""
+    ma, mn = _matches(base, orig), _matches(base, new)
+    out: list[str] = []
+    ia = ib = inew = 0
+
+    def chunk(ja: int, jb: int, jn: int) -> None:
+        a, b, n = orig[ia:ja], base[ib:jb], new[inew:jn]
+        if n == b:
+            out.extend(a)
+        else:
+            out.extend(_rstrip(x) for x in n)
+
+    for jb in range(len(base)):
+        ja, jn = ma.get(jb), mn.get(jb)
+        if ja is None or jn is None or ja < ia or jn < inew:
+            continue
+        chunk(ja, jb, jn)
+        out.append(orig[ja])
+        ia, ib, inew = ja + 1, jb + 1, jn + 1
+    chunk(len(orig), len(base), len(new))
+    return out
+
+
+def _rstrip(line: str) -> str:
+    body = line.rstrip("\n").rstrip("\r")
+    return body.rstrip(" ") + line[len(body):]
 
 
 def _to_plain(v: Any) -> Any:

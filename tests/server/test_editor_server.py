@@ -1023,3 +1023,46 @@ def test_hostile_models_and_names(edit_server, edit_graphs, tmp_path):
     assert text_to_model((edit_graphs / "editable.yaml").read_text()) == models[14]
     assert sorted(p.name for p in edit_graphs.iterdir()) == ["broken.yaml", "editable.yaml",
                                                              "parts"]
+
+
+GRAPH_FILES = sorted((Path(__file__).resolve().parents[2] / "graphs").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", GRAPH_FILES, ids=[p.stem for p in GRAPH_FILES])
+def test_apply_model_changes_only_the_edited_lines_of_every_graph(path):
+    """For every graph: one numeric param edited and a layout added. Only the line(s) of that
+    param change (ruamel re-emits the whole file; the three-way merge keeps the rest as it was
+    written, long lines and hand-wrapped mappings included), and ui: is appended."""
+    import copy
+    import difflib
+
+    from fabflow.server.graph_edit import apply_model, text_to_model
+
+    text = path.read_text()
+    m = text_to_model(text)
+    m2 = copy.deepcopy(m)
+    hit = None
+    for n in m2["nodes"].values():
+        for k, v in (n.get("params") or {}).items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                n["params"][k] = v + 1
+                hit = k
+                break
+        if hit:
+            break
+    m2["ui"] = {"nodes": {n: [10 * i, 5 * i] for i, n in enumerate(m2["nodes"])}}
+    new = apply_model(text, m2)
+    assert text_to_model(new) == m2
+    body, sep, ui = new.partition("\nui:\n")
+    assert sep and ui.startswith("  nodes:") and "\nui:" not in text
+    removed = [ln for ln in difflib.unified_diff(text.splitlines(), body.splitlines(), n=0,
+                                                 lineterm="")
+               if ln.startswith("-") and not ln.startswith("---")]
+    added = [ln for ln in difflib.unified_diff(text.splitlines(), body.splitlines(), n=0,
+                                               lineterm="")
+             if ln.startswith("+") and not ln.startswith("+++")]
+    if hit is None:
+        assert removed == added == []
+    else:
+        assert 1 <= len(removed) <= 2 and 1 <= len(added) <= 2, (removed, added)
+        assert hit in "".join(removed) and hit in "".join(added)
