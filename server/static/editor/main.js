@@ -64,6 +64,7 @@ const level = () => session.stack[session.stack.length - 1];
 // -- canvas --------------------------------------------------------------------------------------
 const view = new GraphView($("canvas"), {
   onParam(id, param, value) {
+    session.editAt = performance.now();
     const lv = level();
     session.overrides[`${lv.prefix}${id}.${param}`] = value;
     session.changed = `${lv.prefix}${id}`;
@@ -516,6 +517,7 @@ fabflow.showOutput = (ref) => showOutput(ref.includes(".") || ref.startsWith("$"
 
 function onResult(ev) {
   const outs = ev.outputs || {};
+  const arrived = performance.now();
   state.lastResult = { keys: Object.keys(outs), missing: ev.missing || [] };
   for (const [key, info] of session.displayed) {
     const name = info.output || info.ref;
@@ -531,6 +533,11 @@ function onResult(ev) {
       }
     }
   }
+  // how long the designer waited: from the last widget change to the picture redrawn
+  const shown = performance.now();
+  state.lastShown = { keys: Object.keys(outs), resultToShownMs: shown - arrived,
+    editToShownMs: session.editAt ? shown - session.editAt : null };
+  session.editAt = null;
 }
 
 // seeds / strokes picked in the viewer become graph input values, then the graph reruns

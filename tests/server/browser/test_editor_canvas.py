@@ -659,3 +659,35 @@ def test_structure_edit_runs_the_edited_model(page):
     assert {"primitive", "info"} <= set(run["computed"])
     # one run: the edit's own debounced rerun was folded into the click's
     assert n_history(page) == before + 1
+
+
+def test_slider_to_picture_on_the_stripes_wall(page, record_property):
+    """The time from a slider change to the updated picture (the wall's stripes)."""
+    import os
+
+    open_graph(page, "field_stripes_wall")
+    before = n_history(page)
+    page.evaluate("window.fabflow.showOutput('stripes')")
+    first = wait_idle(page, before)
+    assert first["ok"], first
+    r = page.evaluate("window.fabflow.view.widgetRect('directions', 'alignment')")
+    before = n_history(page)
+    page.mouse.click(r["slider"]["x"] + 0.8 * r["slider"]["width"], r["y"] + r["height"] / 2)
+    run = wait_idle(page, before)
+    assert run["ok"], run
+    assert page.evaluate("window.fabflow.view.model.nodes.directions.params.alignment") == \
+        pytest.approx(0.8, abs=0.01)
+    assert {"directions", "stripes"} <= set(run["computed"])
+    assert run["nodes"]["curvature"]["cached"] is True
+    shown = page.evaluate("window.fabflow.state.lastShown")
+    assert shown["keys"] == ["stripes"] and shown["editToShownMs"] is not None
+    viewer = page.evaluate("window.fabflow.viewer && window.fabflow.viewer.stats()")
+    show = f", viewer show {viewer['lastShowMs']:.0f} ms" if viewer else ""
+    msg = (f"stripes wall, directions.alignment 0.5 -> 0.8: slider to picture "
+           f"{shown['editToShownMs'] / 1000:.2f} s (debounce 0.3 s, run {run['seconds']:.2f} s "
+           f"on the server, result to picture {shown['resultToShownMs']:.0f} ms"
+           f"{show}; "
+           f"load average {os.getloadavg()[0]:.1f})")
+    print(msg)
+    record_property("slider_to_picture", msg)
+    assert shown["editToShownMs"] > run["seconds"] * 1000
