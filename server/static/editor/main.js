@@ -576,7 +576,7 @@ function setInputValue(name, value) {
   else model.inputs[name] = value;
   const node = session.stack.length === 1 ? view.byId.get(`$${name}`) : null;
   const w = node && (node.widgets || []).find((x) => x.ff && x.ff.param === "value");
-  if (w) { w.value = JSON.stringify(value); view.canvas.setDirty(true, false); }
+  if (w) { w.value = w.ff.json ? JSON.stringify(value) : value; view.canvas.setDirty(true, false); }
   schedule("input");
 }
 fabflow.setInputValue = setInputValue;

@@ -343,6 +343,21 @@ def test_failing_node_shows_its_message_and_the_rest_finishes(shared_page):
     tip = page.evaluate("([x, y]) => { const v = window.fabflow.view; const p = v.toScreen(x, y);"
                         " return v.tooltipAt(p[0], p[1]); }", [n[0] + 20, n[1] - 10])
     assert "deliberately broken" in tip
+    # recomputed but unchanged: x 1 -> 2 and good.b 2 -> 1 in one run: good computes 3 again
+    # (early cutoff), so 'also' is served from the cache
+    before = n_history(page)
+    page.evaluate("window.fabflow.showOutput('also')")
+    wait_idle(page, before)
+    before = n_history(page)
+    page.evaluate("window.fabflow.setInputValue('x', 2.0);"
+                  "window.fabflow.view._paramChanged('good', 'b', 1.0)")
+    run = wait_idle(page, before)
+    assert run["request"]["inputs"] == {"x": {"value": 2.0}}
+    assert run["request"]["overrides"] == {"good.b": 1.0}
+    assert run["unchanged"] == ["good"] and run["transitions"]["good"][-1] == "unchanged"
+    assert run["transitions"]["also"][-1] == "cached"
+    assert run["outputs"]["also"]["value"] == pytest.approx(4.0)
+    assert page.evaluate("window.fabflow.state.nodes.good.unchanged") is True
 
 
 def test_subgraph_opens_into_its_own_canvas_and_back(shared_page):
