@@ -72,7 +72,7 @@ bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python -m bench.$$(basename $$b .py) || exit 1; done
 
 serve: setup
-	$(BIN)/fabflow serve --graphs graphs
+	$(BIN)/fabflow serve --graphs graphs --allow-edit  # loopback only; the editor may save below graphs/
 
 # ruff, then Pyright on import resolution only ([tool.pyright] in pyproject.toml): every
 # fabflow.* import resolves through the installed package
