@@ -656,7 +656,7 @@ export class GraphView {
       ctx.fillText(n ? `×${n}` : "mapped", 6, h + 14);
     }
     for (const wd of node.widgets || []) {
-      if (wd.ff && wd.ff.error && wd.type !== "ffrange") {
+      if (wd.ff && wd.ff.error && wd.type !== "ffrange" && wd.type !== "fftext") {
         ctx.save();
         ctx.strokeStyle = "#ff6b6b";
         ctx.lineWidth = 2;

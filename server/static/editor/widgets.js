@@ -116,6 +116,47 @@ function rangeWidget(name, value, spec, onChange) {
   return w;
 }
 
+// A text field (plain, or JSON parsed on commit): the label on the left, the value on the
+// right cut to the room left with an ellipsis; a click opens litegraph's prompt.
+function textWidget(name, text, doc, onCommit, multiline) {
+  return {
+    type: "fftext", name, value: text, options: {},
+    ff: { doc, error: null },
+    draw(ctx, node, width, y, H) {
+      const margin = 15;
+      ctx.fillStyle = LiteGraph.WIDGET_BGCOLOR;
+      ctx.beginPath();
+      ctx.roundRect(margin, y, width - 2 * margin, H, [H * 0.5]);
+      ctx.fill();
+      ctx.strokeStyle = this.ff.error ? ERR : LiteGraph.WIDGET_OUTLINE_COLOR;
+      ctx.lineWidth = this.ff.error ? 2 : 1;
+      ctx.stroke();
+      ctx.lineWidth = 1;
+      ctx.font = "12px Arial";
+      ctx.textAlign = "left";
+      ctx.fillStyle = this.ff.error ? ERR : LiteGraph.WIDGET_SECONDARY_TEXT_COLOR;
+      ctx.fillText(name, margin * 2, y + H * 0.7);
+      const room = width - 2 * margin - 2 * margin - ctx.measureText(name).width - 12;
+      let t = String(this.value);
+      if (ctx.measureText(t).width > room) {
+        while (t.length > 1 && ctx.measureText(`${t}…`).width > room) t = t.slice(0, -1);
+        t = `${t}…`;
+      }
+      ctx.textAlign = "right";
+      ctx.fillStyle = LiteGraph.WIDGET_TEXT_COLOR;
+      ctx.fillText(t, width - margin * 2, y + H * 0.7);
+    },
+    mouse(event, pos, node) {
+      const up = event.type === "pointerup" || event.type === "mouseup";
+      if (!up) return false;
+      const canvas = node.graph && node.graph.list_of_graphcanvas && node.graph.list_of_graphcanvas[0];
+      if (canvas) canvas.prompt(name, this.value, (v) => { onCommit(String(v), this); node.setDirtyCanvas(true, true); }, event, multiline);
+      return true;
+    },
+    computeSize(width) { return [width, LiteGraph.NODE_WIDGET_HEIGHT]; },
+  };
+}
+
 function jsonText(v) {
   try {
     return JSON.stringify(v);
@@ -144,36 +185,33 @@ export function addParamWidget(node, name, spec, value, onChange) {
     w = node.addWidget("number", name, value ?? spec.default, (v) => call(spec.type === "int" ? Math.round(v) : v, w),
       { precision: spec.type === "int" ? 0 : 4, step: spec.type === "int" ? 10 : 0.1 });
   } else if (spec.type === "str" && (value === undefined || value === null || typeof value === "string")) {
-    w = node.addWidget("text", name, value ?? spec.default ?? "", (v) => call(String(v), w), {});
+    w = node.addCustomWidget(textWidget(name, value ?? spec.default ?? "", doc, (v, wd) => {
+      wd.value = v;
+      call(v, wd);
+    }, false));
   } else {
     // list, Any, or a value of another shape: an editable JSON field
     const shown = jsonText(value === undefined ? spec.default : value);
-    w = node.addWidget("text", name, shown, (text) => {
+    w = node.addCustomWidget(textWidget(name, shown, doc, (text, wd) => {
       let v;
       try {
         v = JSON.parse(text);
       } catch (err) {
-        w.ff.error = `not JSON: ${err.message}`;
-        w.ff.localError = true;
+        wd.value = text;
+        wd.ff.error = `not JSON: ${err.message}`;
+        wd.ff.localError = true;
         node.setDirtyCanvas(true, true);
-        if (node.ffView) node.ffView.localProblem(node, name, w.ff.error);
+        if (node.ffView) node.ffView.localProblem(node, name, wd.ff.error);
         return;
       }
-      w.ff.localError = false;
-      w.ff.error = null;
-      w.value = jsonText(v);
-      call(v, w);
-    }, { multiline: true });
-    w.ff = { json: true };
+      wd.ff.localError = false;
+      wd.ff.error = null;
+      wd.value = jsonText(v);
+      call(v, wd);
+    }, true));
+    w.ff.json = true;
   }
   w.ff = { ...(w.ff || {}), doc, spec, error: null, param: name };
-  if (w.type !== "ffrange") {
-    const draw = w.draw;
-    if (!draw) {
-      // decorate built-in widgets with the error outline after litegraph draws them
-      w.ffDrawError = (ctx, width, H) => drawError(ctx, w, width, w.last_y, H);
-    }
-  }
   return w;
 }
 

@@ -171,7 +171,7 @@ def test_open_stool_shows_its_nodes_links_and_widgets(shared_page, editor_graphs
     assert any(w["type"] == "combo" and w["param"] == "principal"
                for w in summ["nodes"]["stripes"]["widgets"])
     assert {w["param"]: w["type"] for w in summ["nodes"]["ff2"]["widgets"]}["prune"] == "toggle"
-    assert summ["nodes"]["$unit_load"]["widgets"][0]["type"] == "text"
+    assert summ["nodes"]["$unit_load"]["widgets"][0]["type"] == "fftext"
     # the subgraph is one node with the subgraph's outputs; wires are coloured by type
     assert "optimized" in summ["nodes"]["ff2"]["outputs"]
     colors = {(lk["from"], lk["out"]): lk["color"] for lk in summ["links"]}
@@ -324,6 +324,15 @@ def test_invalid_param_shows_its_error_on_the_node_and_field(shared_page):
     assert "thickness" in page.inner_text("#problems")
     # nothing ran with the bad value
     assert n_history(page) == before
+    # a list param's JSON field: text that is not JSON is refused on the field itself
+    r = page.evaluate("window.fabflow.view.widgetRect('$unit_load', 'value')")
+    page.mouse.click(r["x"] + r["width"] / 2, r["y"] + r["height"] / 2)
+    page.wait_for_selector(".graphdialog textarea.value")
+    page.fill(".graphdialog textarea.value", "[0, 0, -500")
+    page.click(".graphdialog button")
+    w = page.evaluate("window.fabflow.view.summary().nodes['$unit_load'].widgets[0]")
+    assert w["error"].startswith("not JSON") and w["value"] == "[0, 0, -500"
+    assert page.evaluate("window.fabflow.view.model.inputs.unit_load.default") == [0, 0, -500]
 
 
 def test_failing_node_shows_its_message_and_the_rest_finishes(shared_page):
