@@ -368,13 +368,21 @@ def test_ur5_forward_kinematics_matches_pinocchio(page):
     out = page.evaluate("""async (Q) => {
       const m = await import('/static/editor/viewer/robot.js');
       const a = await m.loadUR5();
-      return {W: Q.map((q) => m.fk(a, q)), links: a.links.length};
+      const mul = (A, B) => A.map((_, i) => [0, 1, 2, 3].reduce(
+        (s, k) => s + A[4 * Math.floor(i / 4) + k] * B[4 * k + (i % 4)], 0));
+      return {W: Q.map((q) => m.fk(a, q)), links: a.links.length,
+              T: Q.map((q) => mul(mul(m.fk(a, q)[6], a.tool0), a.tool.offset))};
     }""", Q.tolist())
     assert out["links"] == 7
     k = make_robot(make_loop_tool()).kin(Q, use_pinocchio=True)
     W = np.asarray(out["W"]).reshape(5, 7, 4, 4)
+    print(f"\nUR5 FK, JS vs pinocchio: position {np.abs(W[:, :, :3, 3] - k.pl).max():.2e} m, "
+          f"rotation {np.abs(W[:, :, :3, :3] - k.Rl).max():.2e}")
     np.testing.assert_allclose(W[:, :, :3, 3], k.pl, atol=1e-6)
     np.testing.assert_allclose(W[:, :, :3, :3], k.Rl, atol=1e-6)
+    # the tool frame too (tool0 and the loop tool's offset on joint 6)
+    Tt = np.asarray(out["T"]).reshape(5, 4, 4)
+    np.testing.assert_allclose(Tt, k.tool, atol=1e-6)
     # and the picture: a trajectory plays with the robot posed at the slider's time
     from fabflow.nodes.sculpt.types import Trajectory
 
@@ -467,3 +475,101 @@ def test_million_triangles_within_two_seconds(page):
           f"{time.strftime('%H:%M')}")
     assert centre_coverage(viewer_canvas_png(page)) > 0.5
     assert max(t["total"] for t in times) < 2000.0, (times, load)
+
+
+# ---------------------------------------------------------------------------------------------
+# through the editor page itself (C's page creates the viewer as window.fabflow.viewer)
+def picture_path(name: str, tmp_path):
+    """docs/img/<name> when docs/pictures.sh asks for the README's pictures, else tmp."""
+    import os
+    from pathlib import Path
+
+    d = os.environ.get("FABFLOW_PICTURES")
+    return (Path(d) if d else tmp_path) / name
+
+
+def editor_page(browser, editor_server, graph: str, size=(1600, 1000)):
+    """A fresh editor page (antialiased viewer: ?aa=1, for pictures) with ``graph`` open."""
+    from .conftest import open_editor
+
+    ctx, pg, errors = open_editor(browser, editor_server, query="aa=1",
+                                  viewport={"width": size[0], "height": size[1]})
+    pg.wait_for_function("window.fabflow.viewer !== null && window.fabflow.viewer !== undefined")
+    pg.click(f'#graphs li[data-graph="{graph}"]')
+    pg.wait_for_function("(n) => window.fabflow.state.graph === n", arg=graph)
+    return ctx, pg, errors
+
+
+def show_output(pg, name: str, timeout: float = 90000):
+    pg.evaluate("(n) => { window.fabflow.viewer.clear(); window.fabflow.showOutput(n); }", name)
+    pg.wait_for_function("(n) => window.fabflow.viewer.keys().includes(n)", arg=name,
+                         timeout=timeout)
+    pg.wait_for_timeout(300)
+    return pg.evaluate("window.fabflow.viewer.stats()")
+
+
+@pytest.mark.slow
+def test_picture_optimized_stool_frame(browser, editor_server, tmp_path):
+    """docs/img/editor_viewer_frame.png: the stool's optimized unit frames (the whole graph
+    runs: FrameForm II, minutes), bars coloured by their von Mises stress ratio, removed bars
+    grey; the colour bar is the ratio's range."""
+    ctx, pg, errors = editor_page(browser, editor_server, "frameform_stool")
+    try:
+        st = show_output(pg, "optimized", timeout=15 * 60 * 1000)
+        pg.evaluate("""() => { const v = window.fabflow.viewer;
+          v.setCamera({position: [0.62, -0.95, 0.62], target: [0, 0, 0.2]}); v.fit(); }""")
+        pg.wait_for_timeout(500)
+        pg.locator("#viewer-box").screenshot(path=str(picture_path("editor_viewer_frame.png",
+                                                                    tmp_path)))
+        bars = st["colorbars"]["optimized"]
+        assert "stress ratio" in bars["label"] and 0 <= bars["min"] < bars["max"] < 1.0, bars
+        note = pg.locator('#viewer .ffv-legend .item[data-key="optimized"]').inner_text()
+        assert "3 frames" in note and "bars" in note, note
+        assert not errors.errors, errors.errors
+    finally:
+        ctx.close()
+
+
+def test_stroke_drawn_in_the_editor_reruns_sculpt_decompose(browser, editor_server, tmp_path):
+    """The bust's patches (sculpt_bust `layout`) in the page's viewer; "draw strokes" on the
+    toolbar, a stroke dragged across the cheek (docs/img/editor_stroke.png while it is drawn);
+    on release the page sets the graph's `strokes` input and sculpt.decompose reruns with the
+    seven strokes of the graph plus the new one."""
+    ctx, pg, errors = editor_page(browser, editor_server, "sculpt_bust")
+    try:
+        show_output(pg, "layout", timeout=180000)
+        before = pg.evaluate("window.fabflow.state.runs")
+        pg.evaluate("""() => window.fabflow.viewer.setCamera(
+          {position: [0.42, -0.5, 0.3], target: [0.0, 0.0, 0.15]})""")
+        pg.click('#viewer-tools button.ffv-mode[data-mode="strokes"]')
+        n0 = pg.evaluate("window.fabflow.viewer.getStrokes().length")
+        # across the left cheek (the bust faces -y): from below the eye towards the ear
+        pts = [[0.035, -0.055, 0.16], [0.05, -0.04, 0.15], [0.062, -0.02, 0.14]]
+        scr = [pg.evaluate("""(p) => { const v = window.fabflow.viewer;
+            const q = v.camera.position.clone().set(p[0], p[1], p[2]).project(v.camera);
+            const r = v.renderer.domElement.getBoundingClientRect();
+            return [r.left + (q.x + 1) / 2 * r.width, r.top + (1 - q.y) / 2 * r.height]; }""", p)
+               for p in pts]
+        pg.mouse.move(*scr[0])
+        pg.mouse.down()
+        path = [np.add(scr[0], t * np.subtract(scr[1], scr[0])) for t in np.linspace(0, 1, 12)]
+        path += [np.add(scr[1], t * np.subtract(scr[2], scr[1])) for t in np.linspace(0, 1, 12)]
+        for x, y in path[:18]:
+            pg.mouse.move(float(x), float(y))
+        pg.wait_for_timeout(200)
+        pg.locator("#viewer-box").screenshot(path=str(picture_path("editor_stroke.png", tmp_path)))
+        for x, y in path[18:]:
+            pg.mouse.move(float(x), float(y))
+        pg.mouse.up()
+        strokes = pg.evaluate("window.fabflow.viewer.getStrokes()")
+        assert len(strokes) == n0 + 1 and len(strokes[-1]["points"]) >= 5
+        # the page reran the graph with the strokes as its input
+        pg.wait_for_function("(n) => window.fabflow.state.runs > n && window.fabflow.idle()",
+                             arg=before, timeout=180000)
+        run = pg.evaluate("window.fabflow.state.lastRun")
+        assert run["ok"], run
+        lay = pg.evaluate("""() => { const v = window.fabflow.viewer; return v.stats(); }""")
+        assert lay["objects"] >= 1
+        assert not errors.errors, errors.errors
+    finally:
+        ctx.close()

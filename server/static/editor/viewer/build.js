@@ -379,18 +379,21 @@ function bar(d, label, cmap = "viridis", extra = {}) {
 function buildScalar(v, type) {
   const mesh = v.mesh;
   if (!mesh) return draw(null, "scalar", { note: "a ScalarField without its mesh" });
-  const d = f64(v.values);
+  const dev = type === "DeviationField";
+  let d = f64(v.values);
+  if (dev) d = d.map((x) => 1000 * x); // millimetres, as its PNG
   const nf = u32(mesh.faces).length / 3;
   const nv = f32(mesh.vertices).length / 3;
   const loc = v.location || "vertex";
-  const dev = type === "DeviationField";
-  const cb = bar(d, v.name || (dev ? "signed deviation (m)" : "value"), dev ? "RdBu_r" : "viridis");
+  const cb = bar(d, dev ? "signed deviation (mm): + clay left, − over-cut" : (v.name || "value"),
+    dev ? "RdBu_r" : "viridis");
+  if (dev) cb.scale = 1000;
   const opt = { mode: 1, vmin: cb.min, vmax: cb.max, nIso: dev ? 0 : 10, cmap: cb.cmap };
   if (dev) {
     // symmetric scale (as the PNG): the carved clay in a diverging map around zero
-    const L = Math.max(Math.abs(cb.min), Math.abs(cb.max), 2 * (v.tolerance || 0), 1e-12);
+    const L = Math.max(Math.abs(cb.min), Math.abs(cb.max), 2000 * (v.tolerance || 0), 1e-9);
     Object.assign(opt, { diverging: true, dlim: L });
-    Object.assign(cb, { diverging: true, limit: L, tolerance: v.tolerance });
+    Object.assign(cb, { diverging: true, limit: L, tolerance: 1000 * (v.tolerance || 0) });
   }
   if (loc === "face" && d.length === nf) opt.faceValues = d;
   else if (loc === "corner" && d.length === 3 * nf) opt.cornerValues = d;
@@ -468,7 +471,9 @@ function directionGlyphs(df, P, F) {
     const nx = nr[3 * i], ny = nr[3 * i + 1], nz = nr[3 * i + 2];
     // e2 = normal x e1
     const fx = ny * ez - nz * ey, fy = nz * ex - nx * ez, fz = nx * ey - ny * ex;
-    const c = mag ? sample("viridis", mag[i]) : [0.1, 0.1, 0.1];
+    // dark glyphs (readable on the light surface); faint where the solved field is weak
+    const w = mag ? 0.15 + 0.55 * (1 - Math.min(Math.max(mag[i], 0), 1)) : 0.15;
+    const c = [0.08 + 0.8 * w * 0.9, 0.1 + 0.8 * w * 0.9, 0.25 + 0.6 * w];
     for (let k = 0; k < dirs; k++) {
       const phi = phi0 + (k * Math.PI) / 2;
       const dx = Math.cos(phi) * ex + Math.sin(phi) * fx;
@@ -499,8 +504,8 @@ function buildDirection(v) {
   const g = new THREE.Group();
   const srf = surface(mesh, { mode: 0, color: [0.9, 0.9, 0.88] });
   g.add(srf, directionGlyphs(v, P, F));
-  const res = draw(g, "directions", { triangles: F.length / 3, pickables: [srf] });
-  if (v.magnitude) res.colorbar = bar(f64(v.magnitude), "field magnitude |u|/max|u|");
+  const res = draw(g, "directions", { triangles: F.length / 3, pickables: [srf],
+    note: `${Number(v.n) || 1}-direction field${v.magnitude ? " (faint where weak)" : ""}` });
   return res;
 }
 
@@ -566,7 +571,12 @@ function buildDecomposition(v) {
   g.add(res.object);
   const P = f32(mesh.vertices);
   if (v.cuts && v.cuts.length) g.add(polylineSegments(v.cuts, null, null, [0.05, 0.05, 0.05]));
-  if (v.seeds && rows(v.seeds)) g.add(spheres(f32(v.seeds), diag(P) / 90));
+  if (v.seeds && rows(v.seeds)) {
+    const S = f64(v.seeds);
+    g.add(spheres(new Float32Array(S), diag(P) / 90));
+    res.seeds = [];
+    for (let i = 0; i + 2 < S.length; i += 3) res.seeds.push([S[i], S[i + 1], S[i + 2]]);
+  }
   res.object = g;
   const units = new Set(lab);
   units.delete(-1);

@@ -13,8 +13,8 @@ import { loadUR5, makeRobot, qAt } from "./robot.js";
  *  (no style); the style is the toolpath axis sculpt.toolpaths offers for the patch a stroke
  *  makes (its `axis` param), passed beside the strokes in hooks.onStrokes(strokes, {styles}). */
 export const STROKE_STYLES = [
-  { value: "long", label: "paths along the patch", color: [0.05, 0.05, 0.05] },
-  { value: "short", label: "paths across the patch", color: [0.75, 0.1, 0.55] },
+  { value: "long", label: "paths along the patch", color: [1, 1, 1] },
+  { value: "short", label: "paths across the patch", color: [1, 0.25, 0.9] },
 ];
 
 const CSS = `
@@ -29,6 +29,7 @@ const CSS = `
 .ffv-legend .sw { display: inline-block; width: 10px; height: 10px; margin: 0 4px 0 8px;
   vertical-align: -1px; border-radius: 2px; }
 .ffv-legend .note { color: #666; }
+.ffv-legend .entry { white-space: nowrap; display: inline-block; }
 .ffv-bars { position: absolute; right: 8px; top: 8px; display: flex; gap: 6px; }
 .ffv-bar { background: rgba(255,255,255,.85); border-radius: 4px; padding: 4px 6px; width: 64px;
   box-shadow: 0 1px 2px rgba(0,0,0,.15); text-align: center; }
@@ -103,6 +104,7 @@ export function createViewer(root, hooks = {}) {
   const fitBtn = el("button", "", toolsEl, "fit");
   fitBtn.title = "fit to view (key F)";
   fitBtn.type = "button";
+  toolsEl.hidden = hooks.tools instanceof HTMLElement; // the page's toolbar has one
 
   const scene = new THREE.Scene();
   const camera = new THREE.PerspectiveCamera(35, 1, 0.001, 100);
@@ -225,9 +227,10 @@ export function createViewer(root, hooks = {}) {
       if (d.legend && d.legend.length) {
         const row = el("div", "", div);
         for (const [label, c] of d.legend) {
-          const sw = el("span", "sw", row);
+          const entry = el("span", "entry", row);
+          const sw = el("span", "sw", entry);
           sw.style.background = rgbCss(c);
-          el("span", "", row, label);
+          el("span", "", entry, label);
         }
       }
       if (d.colorbar) {
@@ -485,15 +488,18 @@ export function createViewer(root, hooks = {}) {
       const st = STROKE_STYLES.find((x) => x.value === s.style) || STROKE_STYLES[0];
       const g = new THREE.BufferGeometry();
       g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(s.points.flat()), 3));
-      const c = sel ? [1, 0.75, 0] : st.color;
-      const line = new THREE.Line(g, new THREE.LineBasicMaterial({
-        color: new THREE.Color().setRGB(...c, THREE.SRGBColorSpace), depthTest: false }));
-      line.renderOrder = 10;
-      pickGroup.add(line);
-      const dots = new THREE.Points(g, new THREE.PointsMaterial({ size: 5, sizeAttenuation: false,
-        color: new THREE.Color().setRGB(...c, THREE.SRGBColorSpace), depthTest: false }));
-      dots.renderOrder = 10;
-      pickGroup.add(dots);
+      const c = sel ? [1, 0.85, 0] : st.color;
+      const col = new THREE.Color().setRGB(...c, THREE.SRGBColorSpace);
+      // a dark outline under the stroke's colour: readable on every patch colour
+      const outline = new THREE.Points(g, new THREE.PointsMaterial({ size: 8, sizeAttenuation: false,
+        color: 0x111111, depthTest: false }));
+      outline.renderOrder = 10;
+      const line = new THREE.Line(g, new THREE.LineBasicMaterial({ color: col, depthTest: false }));
+      line.renderOrder = 11;
+      const dots = new THREE.Points(g, new THREE.PointsMaterial({ size: 4.5, sizeAttenuation: false,
+        color: col, depthTest: false }));
+      dots.renderOrder = 12;
+      pickGroup.add(outline, line, dots);
     });
     requestRender();
   }
@@ -668,6 +674,27 @@ export function createViewer(root, hooks = {}) {
     if (opts.style && STROKE_STYLES.some((s) => s.value === opts.style)) strokeStyle = opts.style;
     selected = null;
     for (const b of modeButtons) b.setAttribute("aria-pressed", String(b.dataset.mode === pickMode));
+    // start from the graph's current picks (its seeds / strokes input) when the page tells them
+    if (pickMode !== "none" && typeof hooks.picks === "function") {
+      const cur = hooks.picks() || {};
+      if (pickMode === "seeds" && !seeds.length && Array.isArray(cur.seeds)) {
+        seeds = cur.seeds.map((p) => [Number(p[0]), Number(p[1]), Number(p[2])]);
+      }
+    }
+    if (pickMode === "seeds" && !seeds.length) {
+      // else the seeds of a decomposition on view (frame.decompose's own seeds, same frame)
+      for (const it of items.values()) {
+        const sd = it.drawing.seeds;
+        if (sd && sd.length) {
+          seeds = sd.map((p) => p.slice());
+          break;
+        }
+      }
+      if (pickMode === "strokes" && !strokes.length && Array.isArray(cur.strokes)) {
+        strokes = cur.strokes.map((st, i) => ({ points: st.map((p) => [Number(p[0]), Number(p[1]), Number(p[2])]),
+          style: (cur.styles && cur.styles[i]) || STROKE_STYLES[0].value }));
+      }
+    }
     refreshPickPanel();
     updatePickMarkers();
   }
