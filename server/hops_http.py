@@ -344,8 +344,8 @@ class HopsService:
     def _run_job(self, sess: _Session, job: _Job, prev: _Job | None, graph: Any, inputs: dict,
                  overrides: dict, unit: float, warnings: list[str]) -> None:
         try:
-            if prev is not None and prev.thread is not None:
-                prev.thread.join()  # one run at a time per session (its engine and cache)
+            if prev is not None:  # one run at a time per session (its engine and cache)
+                prev.done.wait()  # (an event: the thread may not even be started yet)
             if job.cancel.cancelled:
                 job.result = (503, H.error_body("superseded by a newer solve"))
                 return

@@ -252,6 +252,27 @@ def test_a_slider_change_recomputes_only_downstream(bt_server):
     assert st == 200 and sorted(r4["fabflow"]["computed"]) == ["faces", "plus", "scaled"]
 
 
+def test_concurrent_solves_of_one_session_each_get_their_own_answer(bt_server):
+    """Grasshopper solving several Hops components (or iterations) of one graph at once: the
+    session runs them one after the other, each request gets the result of its inputs."""
+    import concurrent.futures
+
+    srv, h = bt_server
+    _, desc = h.get("/pipe")
+    mesh = [R.item_mesh(QUAD_V, QUAD_F)]
+
+    def one(b: float):
+        return h.solve(R.solve_body(desc, "pipe", {"mesh": mesh, "plus.b": [R.item_double(b)]}),
+                       headers={"X-Fabflow-Client": "concurrent"})
+
+    bs = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0]
+    with concurrent.futures.ThreadPoolExecutor(len(bs)) as pool:
+        answers = list(pool.map(one, bs))
+    for b, (st, r) in zip(bs, answers, strict=True):
+        assert st == 200, r
+        assert _values(r)["total"]["{0}"] == [("System.Double", 2.0 + b)]
+
+
 # ---- long runs --------------------------------------------------------------------------------
 def test_a_run_longer_than_the_deadline_answers_in_time_and_finishes(bt_server):
     srv, h = bt_server
