@@ -325,8 +325,8 @@ class HopsService:
             return job.result
         self.stats["deadline"] += 1
         waited = time.monotonic() - job.started
-        msg = (f"fabflow: {comp.name} is still running ({waited:.0f} s so far; Hops waits "
-               f"{self.config.deadline + 10:.0f} s at most). "
+        msg = (f"fabflow: {comp.name} is still running ({waited:.0f} s so far; this server "
+               f"answers after {self.config.deadline:.0f} s, before Hops' own timeout). "
                + ("The outputs are the last finished result; " if last else "")
                + "solve again with the same inputs (e.g. Recompute, F5) to get the result "
                "when it is done")
