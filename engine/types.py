@@ -522,6 +522,8 @@ class Interop:
     JSON-able value (the bridge serialises it). ``decode(items, ctx) -> value``: the inverse,
     from the ``(type, payload)`` items of one input (``None``: the type cannot be an input).
     Both raise ``ValueError``/``TypeError`` with a message for the user on bad data.
+    ``gather``: one value is made of all the items of an input (polylines from several curves:
+    the host's input takes a list); otherwise each item is one value.
     """
 
     target: str
@@ -530,6 +532,7 @@ class Interop:
     encode: Callable[[Any, InteropContext], list[list[tuple[str, Any]]]]
     decode: Callable[[list[tuple[str, Any]], InteropContext], Any] | None = None
     description: str = ""
+    gather: bool = False
 
 
 INTEROPS: dict[tuple[str, str], Interop] = {}
@@ -538,10 +541,10 @@ INTEROPS: dict[tuple[str, str], Interop] = {}
 def register_interop(target: str, tp: str | type, param: str,
                      encode: Callable[[Any, InteropContext], list[list[tuple[str, Any]]]],
                      decode: Callable[[list[tuple[str, Any]], InteropContext], Any] | None = None,
-                     description: str = "") -> Interop:
+                     description: str = "", gather: bool = False) -> Interop:
     """Register how port type ``tp`` (a class or its type name) crosses into host ``target``
     (also for subclasses that register none of their own)."""
-    it = Interop(target, _key(tp), param, encode, decode, description)
+    it = Interop(target, _key(tp), param, encode, decode, description, gather)
     INTEROPS[(target, it.type_name)] = it
     return it
 

@@ -434,7 +434,7 @@ def _patch_to_rhino(p: Patch, ctx: InteropContext) -> list[list[tuple[str, Any]]
 register_interop("rhino", Mesh, "Mesh", _mesh_to_rhino, _mesh_from_rhino_items,
                  "a triangle mesh (quads are split, coincident vertices welded)")
 register_interop("rhino", Polylines, "Curve", _polylines_to_rhino, _polylines_from_rhino,
-                 "polylines")
+                 "polylines, one curve each", gather=True)
 register_interop("rhino", ScalarField, "Number", _field_to_numbers,
                  description="one number per vertex, face or corner of its mesh")
 register_interop("rhino", VectorField, "Vector", _vectors_to_rhino,

@@ -222,7 +222,9 @@ def _kind(t: str) -> tuple[str, str, bool, str | None]:
     if item in TYPE_REGISTRY:
         it = interop_for(TARGET, item)
         if it is not None and it.decode is not None:
-            return it.param, "list" if is_list_type(t) else "item", False, item
+            if it.gather and is_list_type(t):
+                return "", "", False, None  # a list of lists of curves: no Hops form
+            return it.param, "list" if is_list_type(t) or it.gather else "item", False, item
         return "", "", False, None  # not settable from Hops
     return "Text", "item", True, None  # list, dict, Any, ndarray: YAML/JSON text like --set
 
@@ -566,7 +568,8 @@ def translate(comp: Component, req: SolveRequest,
         if h.port_item is not None:
             it = interop_for(TARGET, h.port_item)
             try:
-                vals = [it.decode([x], ctx) for x in items]
+                vals = [it.decode(items, ctx)] if it.gather else \
+                    [it.decode([x], ctx) for x in items]
             except (ValueError, TypeError, KeyError) as exc:
                 raise HopsError(400, f"{name}: cannot read the {h.param_type.lower()}: "
                                      f"{P._short(exc)}") from None
@@ -574,7 +577,7 @@ def translate(comp: Component, req: SolveRequest,
             bad = [type(v).__name__ for v in vals if not isinstance(v, cls)]
             if bad:
                 raise HopsError(400, f"{name}: expects {h.port_item}, got {bad[0]}")
-            value: Any = vals if h.access == "list" else vals[0]
+            value: Any = vals if h.access == "list" and not it.gather else vals[0]
         else:
             vals = [_convert(h, t, p) for t, p in items]
             value = vals if h.access == "list" else vals[0]

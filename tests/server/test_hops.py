@@ -391,3 +391,28 @@ def test_curves_in_and_out():
     np.testing.assert_allclose(np.linalg.norm(back.lines[2], axis=1), 0.01, rtol=1e-12)
     with pytest.raises(ValueError, match="expected curves"):
         it.decode([("Rhino.Geometry.Mesh", {})], ctx)
+
+
+def test_a_polylines_input_gathers_the_curves_of_its_list():
+    import fabflow.nodes  # noqa: F401
+    from fabflow.engine.graph import parse_graph
+    from fabflow.nodes.types import Polylines
+
+    from .conftest import make_registry
+
+    g = parse_graph("fabflow: 1\nname: cur\ninputs:\n  curves: {type: Polylines}\nnodes:\n"
+                    "  same: {type: bt.identity, in: {x: $curves}}\noutputs:\n  out: same\n",
+                    registry=make_registry())
+    comp = H.component(g, "cur")
+    d = H.describe(comp)["Inputs"][0]
+    assert (d["Name"], d["ParamType"], d["AtLeast"], d["AtMost"]) == ("curves", "Curve", 1,
+                                                                      H.LIST_MAX)
+    it = interop_for("rhino", Polylines)
+    lines = [np.array([[0, 0, 0], [1, 0, 0]]), np.array([[0, 1, 0], [1, 1, 0], [1, 2, 0]])]
+    items = [{"type": t, "data": json.dumps(p)}
+             for t, p in it.encode(Polylines(lines, [False, False]), InteropContext())[0]]
+    body = R.solve_body(H.describe(comp), "cur", {"curves": items})
+    inputs, ov = H.translate(comp, H.parse_solve(json.dumps(body)))
+    assert ov == {} and isinstance(inputs["curves"], Polylines)
+    assert len(inputs["curves"].lines) == 2
+    np.testing.assert_array_equal(inputs["curves"].lines[1], lines[1])
