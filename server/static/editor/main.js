@@ -305,6 +305,9 @@ async function rerun({ reason = "", extra = [], all = false } = {}) {
       return null;
     }
   }
+  if (session.stack.length > 1 && view.structureEdited) {
+    toast(`links or nodes edited inside ${level().name}: Save it, then the graph reruns with it`, "info");
+  }
   cancelCurrent();
   const msg = { graph: session.root };
   if (structure) {
