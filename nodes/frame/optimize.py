@@ -14,8 +14,10 @@ by complex step on :func:`analysis.element_matrices` (vectorized over bars, exac
 Objective (weights as in the thesis's Table 4.1):
 
 - ``w_s_to_w · (ΣV/V⁰ + alpha · C/C⁰)`` (volume over all bars, compliance fᵀu);
-- ``w_sparse · (1/|E_s|) Σ ((a/a_max)² + ε²)^(1/γ)`` (approximate L0; ε = 1e-3 keeps the
-  gradient finite at a = 0);
+- ``w_sparse · (1/|E_s|) Σ w_b ((a/a_max)² + ε²)^(1/γ)`` (approximate L0; ε = 1e-3 keeps the
+  gradient finite at a = 0; w_b = 1, except under a density-mode letter with free topology:
+  w_b = 1 − 2 s_b, s_b the letter at the bar's midpoint, so bars outside the letter go where
+  the structure does not need them and the letter keeps its own, :func:`_letter_sparsity`);
 - ``w_target · (1/k) Σ w_i (n_iᵀ(p_i − q_i))² / h²``: squared distance of node i to the tangent
   plane (q_i, n_i) at its nearest point on the target mesh, with weights
   ``w_i = 1/(1 + d⁰_i/h)`` decaying with the initial distance, h the mean initial bar length.
@@ -33,7 +35,12 @@ Objective (weights as in the thesis's Table 4.1):
   ∇φ, which is non-zero only within a few σ of the letter's edges, so the letter gathers the
   bars near it and the rest stays regular (the former linear term with w(d) = 1/(1 + d)
   pulled every node towards the letter from everywhere and pinned 89 % of the wall's
-  nodes at the move limit).
+  nodes at the move limit). ``art_mode: density`` instead asks a bar density for the letter
+  (:class:`density.DensityTarget`), of the straight bars (``art_bars: straight``, what
+  ``frame.letter_density`` measures) or of every bar (``all``: what a person sees of the
+  rebar; counting the straight bars alone, the continuous bars of the S wall spread apart in
+  the letter to make its straight bars longer, and the letter did not show at the bars' real
+  width).
 
 Move bounds: ``|p − p⁰| ≤ move_limit`` per coordinate; with ``surface_tol`` > 0 also
 ``|n_iᵀ(p_i − q_i)| ≤ surface_tol`` (the tangent planes of the target term, sparse linear rows),
@@ -162,6 +169,9 @@ class OptParams:
     art_sigma: float = 0.0  # m, width of the artistic attraction kernel (0: the mean bar length)
     art_mode: str = "attract"  # "attract" (ArtPotential on the nodes) or "density" (DensityTarget)
     art_gain: float = 0.5  # density mode: 1 + gain × the initial straight-bar density in the letter
+    # density mode: the bars the density counts, "straight" (the straight bars, as
+    # frame.letter_density measures) or "all" (every bar: what a person sees of the rebar)
+    art_bars: str = "straight"
     a_max: float | None = None  # default: the largest straight-bar area of the input
     move_limit: float = 0.01  # m, per coordinate
     surface_tol: float = 0.0  # m, |n·(p − q)| ≤ this to the target's tangent planes (0: off)
@@ -592,7 +602,10 @@ class FrameProblem:
             if target is None:
                 raise KernelError("the artistic field needs the target mesh it lives on")
             if prm.art_mode == "density":
-                ends = frame.bars[self.s_idx]
+                if prm.art_bars not in ("straight", "all"):
+                    raise KernelError(f"frame.optimize: unknown art_bars {prm.art_bars!r}: use "
+                                      "straight or all")
+                ends = frame.bars if prm.art_bars == "all" else frame.bars[self.s_idx]
                 self.art = DensityTarget(np.asarray(target.vertices, float), art_field, self.P0,
                                          ends, prm.art_sigma or self.h, gain=prm.art_gain)
             elif prm.art_mode == "attract":
@@ -601,6 +614,9 @@ class FrameProblem:
             else:
                 raise KernelError(f"frame.optimize: unknown art_mode {prm.art_mode!r}: use "
                                   "attract or density")
+        self.sparse_w = np.ones(self.ns)
+        if isinstance(self.art, DensityTarget) and not prm.fixed_topology and self.ns:
+            self.sparse_w = _letter_sparsity(frame, self.s_idx, target, art_field)
         return sol0
 
     def _init_bounds(self, reach_lo: np.ndarray, reach_hi: np.ndarray) -> None:
@@ -865,9 +881,10 @@ class FrameProblem:
         if self.ns and prm.w_sparse:
             t = a[self.s_idx] / self.a_max
             q = t * t + prm.sparse_eps**2
-            terms["sparsity"] = prm.w_sparse * float(np.sum(q ** (1 / prm.gamma))) / self.ns
+            sw = self.sparse_w
+            terms["sparsity"] = prm.w_sparse * float(np.sum(sw * q ** (1 / prm.gamma))) / self.ns
             if grad:
-                ga += (prm.w_sparse / self.ns * (1 / prm.gamma) * q ** (1 / prm.gamma - 1)
+                ga += (prm.w_sparse / self.ns * (1 / prm.gamma) * sw * q ** (1 / prm.gamma - 1)
                        * 2 * t / self.a_max)
         # target
         if self.planes is not None and prm.w_target > 0:
@@ -1368,6 +1385,23 @@ def keep_connected(frame: Frame, keep: np.ndarray, a: np.ndarray) -> np.ndarray:
             keep[b] = True
             lab, loose = parts()  # the parts change only when a bar goes back
     return keep
+
+
+def _letter_sparsity(frame: Frame, s_idx: np.ndarray, target, field) -> np.ndarray:
+    """Per straight bar, the weight of its sparsity term under a density-mode letter with free
+    topology: 1 − 2 s (s the artistic field at the target vertex nearest the bar's midpoint,
+    clipped to [0, 1]). Outside the letter (s = 0) the L0 term removes the bars the structure
+    does not need, as without a letter; inside it (s = 1) the same term rewards a bar's area,
+    so the letter keeps its bars: the letter shows by density through topology (the thesis's
+    "variations in densities" of bars), every removal held by the stress rows and
+    :func:`_restore_strength`."""
+    from scipy.spatial import cKDTree
+
+    b = frame.bars[s_idx]
+    mid = 0.5 * (frame.nodes[b[:, 0]] + frame.nodes[b[:, 1]])
+    _, iv = cKDTree(np.asarray(target.vertices, float)).query(mid)
+    sv = np.clip(np.asarray(field, float).reshape(-1)[iv], 0.0, 1.0)
+    return 1.0 - 2.0 * sv
 
 
 def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Frame, list]:
