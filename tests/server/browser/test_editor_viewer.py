@@ -513,7 +513,7 @@ def test_picture_optimized_stool_frame(browser, editor_server, tmp_path):
     """docs/img/editor_viewer_frame.png: the stool's optimized unit frames (the whole graph
     runs: FrameForm II, minutes), bars coloured by their von Mises stress ratio, removed bars
     grey; the colour bar is the ratio's range."""
-    ctx, pg, errors = editor_page(browser, editor_server, "frameform_stool")
+    ctx, pg, errors = editor_page(browser, editor_server, "frameform_stool", size=(1600, 860))
     try:
         st = show_output(pg, "optimized", timeout=15 * 60 * 1000)
         pg.evaluate("""() => { const v = window.fabflow.viewer;
@@ -570,6 +570,51 @@ def test_stroke_drawn_in_the_editor_reruns_sculpt_decompose(browser, editor_serv
         assert run["ok"], run
         lay = pg.evaluate("""() => { const v = window.fabflow.viewer; return v.stats(); }""")
         assert lay["objects"] >= 1
+        assert not errors.errors, errors.errors
+    finally:
+        ctx.close()
+
+
+def test_three_seeds_picked_in_the_editor_give_three_units(browser, editor_server):
+    """The issue's "done when": on the stool's decomposition (frameform_stool `layout`) the
+    designer picks three seed points; the page makes them the graph's `seeds` input, the graph
+    reruns, and the layout shows three units cut from those seeds."""
+    ctx, pg, errors = editor_page(browser, editor_server, "frameform_stool")
+    try:
+        show_output(pg, "layout", timeout=180000)
+        pg.click('#viewer-tools button.ffv-mode[data-mode="seeds"]')
+        # picking starts from the graph's three seeds; the designer starts afresh
+        assert pg.evaluate("window.fabflow.viewer.getSeeds().length") in (0, 3)
+        pg.evaluate("window.fabflow.viewer.setSeeds([])")
+        cam = pg.evaluate("window.fabflow.viewer.getCamera()")
+        V = np.asarray(pg.evaluate("""() => {
+          const v = window.fabflow.viewer; let P = null;
+          v.scene.traverse((o) => { if (!P && o.userData && o.userData.fabflowSurface)
+            P = Array.from(o.geometry.getAttribute('position').array); });
+          return P; }"""), float).reshape(-1, 3)
+        from types import SimpleNamespace
+
+        targets = _front_waist_points(SimpleNamespace(vertices=V), cam["position"],
+                                      angles=(-55.0, 0.0, 55.0))
+        before = pg.evaluate("window.fabflow.state.runs")
+        for p in targets:
+            xy = pg.evaluate("""(p) => { const v = window.fabflow.viewer;
+              const q = v.camera.position.clone().set(p[0], p[1], p[2]).project(v.camera);
+              const r = v.renderer.domElement.getBoundingClientRect();
+              return [r.left + (q.x + 1) / 2 * r.width, r.top + (1 - q.y) / 2 * r.height]; }""",
+                             list(map(float, p)))
+            pg.mouse.click(*xy)
+        seeds = pg.evaluate("window.fabflow.viewer.getSeeds()")
+        assert len(seeds) == 3
+        pg.wait_for_function("(n) => window.fabflow.state.runs > n && window.fabflow.idle()",
+                             arg=before, timeout=180000)
+        pg.wait_for_function("""(s) => { const st = window.fabflow.viewer.stats();
+            return st.objects >= 1; }""", arg=seeds)
+        note = pg.locator('#viewer .ffv-legend .item[data-key="layout"]').inner_text()
+        assert "3 units" in note, note
+        run = pg.evaluate("window.fabflow.state.lastRun")
+        assert run["ok"], run
+        np.testing.assert_allclose(run["request"]["inputs"]["seeds"]["value"], seeds, atol=1e-12)
         assert not errors.errors, errors.errors
     finally:
         ctx.close()

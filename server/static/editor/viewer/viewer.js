@@ -188,7 +188,7 @@ export function createViewer(root, hooks = {}) {
     const c = b.getCenter(new THREE.Vector3());
     const r = Math.max(b.getSize(new THREE.Vector3()).length() / 2, 1e-6);
     const fov = (camera.fov * Math.PI) / 180;
-    const dist = (1.15 * r) / Math.sin(Math.min(fov, fov * camera.aspect) / 2);
+    const dist = (1.02 * r) / Math.sin(Math.min(fov, fov * camera.aspect) / 2);
     const dir = camera.position.clone().sub(controls.target);
     if (dir.lengthSq() < 1e-20) dir.set(0.45, -0.78, 0.42);
     dir.normalize();
