@@ -121,6 +121,28 @@ export class GraphView {
     this.itemCounts = {};
     this.pendingClick = null;
     this.showAllParams = new Set();
+    // litegraph's own menus would add its demo node types, clone or paste nodes the model does
+    // not know: the editor's menus offer only what it keeps in the model
+    c.getCanvasMenuOptions = () => [
+      { content: "Fit to view", callback: () => this.fit() },
+      { content: "Auto layout", callback: () => { this.layout(true); this.fit(); } },
+    ];
+    c.getNodeMenuOptions = (node) => {
+      const opts = [];
+      if (node.ff.kind === "sub") opts.push({ content: "Open subgraph", callback: () => this.hooks.onOpenSubgraph && this.hooks.onOpenSubgraph(node.ff.id) });
+      if (node.ff.kind === "node" || node.ff.kind === "sub" || node.ff.kind === "input") {
+        const key = node.ff.id;
+        opts.push({ content: this.showAllParams.has(key) ? "Fewer params" : "All params", callback: () => {
+          if (this.showAllParams.has(key)) this.showAllParams.delete(key); else this.showAllParams.add(key);
+          this.rebuild();
+        } });
+      }
+      opts.push({ content: node.flags.collapsed ? "Expand" : "Collapse", callback: () => { node.collapse(); c.setDirty(true, true); } });
+      opts.push(null, { content: "Remove", callback: () => { this.graph.remove(node); c.setDirty(true, true); } });
+      return opts;
+    };
+    c.copyToClipboard = () => {};
+    c.pasteFromClipboard = () => {};
     this._installHandlers();
     this.resize();
     window.addEventListener("resize", () => this.resize());
@@ -183,6 +205,17 @@ export class GraphView {
     node.onConnectionsChange = (side, slot, connected, link) => this._connectionChange(node, side, slot, connected, link);
     node.onDblClick = () => { if (kind === "sub" && this.hooks.onOpenSubgraph) this.hooks.onOpenSubgraph(id); };
     node.onRemoved = () => this._removed(node);
+    node.getSlotMenuOptions = (slot) => {
+      if (slot.output) {
+        const i = node.outputs.indexOf(slot.output);
+        const opts = [{ content: "Show in viewer", callback: () => this.hooks.onOutputClick && this.hooks.onOutputClick({ ref: this.refOf(node, i), type: slot.output.ff_type, label: this.refOf(node, i) }) }];
+        if (slot.output.links && slot.output.links.length) opts.push({ content: "Disconnect Links", slot });
+        return opts;
+      }
+      const i = node.inputs.indexOf(slot.input);
+      return slot.input.link !== null && slot.input.link !== undefined
+        ? [{ content: "Disconnect", callback: () => { node.disconnectInput(i); this.canvas.setDirty(true, true); } }] : [];
+    };
     return node;
   }
 

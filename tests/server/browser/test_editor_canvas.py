@@ -397,6 +397,30 @@ def test_palette_search_adds_a_node(shared_page):
     assert summ["nodes"]["optimize"]["type"] == "frame.optimize"
     assert "frame" in summ["nodes"]["optimize"]["inputs"]
     assert page.evaluate("window.fabflow.view.model.nodes.optimize.type") == "frame.optimize"
+    # the canvas's own menu offers the editor's actions, not litegraph's demo node types
+    box = page.locator("#canvas").bounding_box()
+    empty = (box["x"] + box["width"] - 15, box["y"] + box["height"] - 15)
+    page.mouse.click(*empty, button="right")
+    entries = page.eval_on_selector_all(".litecontextmenu .litemenu-entry",
+                                        "els => els.map(e => e.textContent)")
+    assert "Auto layout" in entries and not any("Add Node" in e for e in entries), entries
+    page.keyboard.press("Escape")
+    page.mouse.click(*empty)
+    # a node's menu removes it from the model
+    xy = page.evaluate("(() => { const n = window.fabflow.view.byId.get('optimize');"
+                       " return window.fabflow.view.toScreen(n.pos[0] + 30, n.pos[1] - 12); })()")
+    page.mouse.click(*xy, button="right")
+    page.click(".litecontextmenu .litemenu-entry:has-text('Remove')")
+    assert page.evaluate("'optimize' in window.fabflow.view.model.nodes") is False
+    assert "optimize" not in page.evaluate("window.fabflow.view.summary()")["nodes"]
+    # copy and paste would make nodes the model does not have: they do nothing
+    page.mouse.click(*page.evaluate("(() => { const n = window.fabflow.view.byId.get('info');"
+                                    " return window.fabflow.view.toScreen(n.pos[0] + 30,"
+                                    " n.pos[1] - 12); })()"))
+    page.keyboard.press("Control+c")
+    page.keyboard.press("Control+v")
+    assert len(page.evaluate("window.fabflow.view.graph._nodes")) == \
+        len(page.evaluate("window.fabflow.view.summary()")["nodes"])
 
 
 def test_clicking_an_output_slot_runs_it_and_shows_it(page):
