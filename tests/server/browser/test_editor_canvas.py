@@ -657,16 +657,40 @@ def test_200_node_graph_pans_and_zooms_smoothly(shared_page, record_property):
     stats = page.evaluate(FRAMES_JS, 120)
     page.evaluate("window.fabflow.view.canvas.ds.changeScale(1.0, [400, 300])")
     near = page.evaluate(FRAMES_JS, 60)
+    # the same with real input: wheel zooms and a drag pan on the empty canvas through
+    # Chromium's input pipeline; the page records the time between the frames it draws
+    page.evaluate("window.fabflow.view.fit()")
+    page.evaluate("""() => { const c = window.fabflow.view.canvas, rec = window.__frames = [];
+      const draw = c.draw.bind(c);
+      c.draw = (a, b) => { const t = performance.now(); draw(a, b);
+                           rec.push([t, performance.now() - t]); }; }""")
+    box = page.locator("#canvas").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] - 30
+    page.mouse.move(cx, cy)
+    for k in range(20):
+        page.mouse.wheel(0, -120 if k < 10 else 120)
+    page.mouse.down()
+    page.mouse.move(cx - 200, cy - 100, steps=30)
+    page.mouse.up()
+    page.wait_for_timeout(100)
+    real = page.evaluate("""() => { const f = window.__frames, d = f.map((x) => x[1]);
+      const g = f.slice(1).map((x, i) => x[0] - f[i][0]);
+      const q = (a, p) => a.slice().sort((x, y) => x - y)[Math.floor(p * (a.length - 1))];
+      return {frames: f.length, drawP95: q(d, 0.95), gapMedian: q(g, 0.5),
+              gapP95: q(g, 0.95)}; }""")
     load = os.getloadavg()[0]
     msg = (f"200-node canvas: load {res['loadMs']:.0f} ms; fitted ({stats['visible']} visible): "
            f"draw mean {stats['drawMean']:.1f} ms, p95 {stats['drawP95']:.1f} ms, "
            f"frame interval median {stats['gapMedian']:.1f} ms p95 {stats['gapP95']:.1f} ms; "
            f"zoomed in ({near['visible']} visible): draw mean {near['drawMean']:.1f} ms, "
-           f"p95 {near['drawP95']:.1f} ms (load average {load:.1f})")
+           f"p95 {near['drawP95']:.1f} ms; real wheel + drag input: {real['frames']} frames, "
+           f"draw p95 {real['drawP95']:.1f} ms, frame interval median {real['gapMedian']:.1f} ms "
+           f"p95 {real['gapP95']:.1f} ms (load average {load:.1f})")
     print(msg)
     record_property("canvas_200", msg)
     # smooth: a frame drawn well within 1/30 s (software rendering on a loaded 2-core machine)
-    assert stats["drawP95"] < 33 and near["drawP95"] < 33, msg
+    assert stats["drawP95"] < 33 and near["drawP95"] < 33 and real["drawP95"] < 33, msg
+    assert real["frames"] > 20, msg
 
 
 def test_page_with_a_token_connects(browser, editor_graphs):
