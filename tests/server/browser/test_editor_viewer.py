@@ -388,16 +388,30 @@ def test_ur5_forward_kinematics_matches_pinocchio(page):
 
     q = np.zeros((3, 7))
     q[:, :6] = Q[:3]
+    q[:, 6] = [0.0, 0.4, 1.0]  # the turntable turns
     tr = Trajectory(q, np.array([0, 2, 2]), np.array([-1, 0, 0]), np.array([0.0, 1.0, 2.0]),
                     attrs={"tool_xyz": np.array([[0.4, 0, 0.2], [0.45, 0.05, 0.2],
                                                  [0.5, 0, 0.2]])})
+    from fabflow.nodes.sculpt.robot import make_cell
+
+    cell = make_cell(make_loop_tool())
     setup_viewer(page)
-    res = show(page, {"traj": tr}, {"traj": "Trajectory"})
+    target = grid_mesh(5)  # a workpiece in the object frame, shown with the trajectory
+    res = show(page, {"target": target, "traj": tr}, {"target": "Mesh", "traj": "Trajectory"})
     assert res["out"]["traj"]["ok"], res
     page.wait_for_function("window.__ffv.viewer.stats().robot.loaded === true")
     page.evaluate("window.__ffv.viewer.seek(1.5)")
     assert page.evaluate("window.__ffv.viewer.stats().robot.t") == pytest.approx(1.5)
     assert page.locator("#ffv-test .ffv-play input[type=range]").count() == 1
+    # the workpiece rides on the turntable: object frame -> c + R(z, q6(t)) x
+    M = np.asarray(page.evaluate("""() => { let m = null;
+      window.__ffv.viewer.scene.traverse((o) => {
+        if (o.userData && o.userData.key === 'target') m = o.matrixWorld.elements; });
+      return m; }""")).reshape(4, 4).T
+    th = 0.5 * (q[1, 6] + q[2, 6])  # q6 at t = 1.5 s, halfway between samples 1 and 2
+    c, s_ = np.cos(th), np.sin(th)
+    np.testing.assert_allclose(M[:3, 3], cell.turntable_center, atol=1e-6)
+    np.testing.assert_allclose(M[:3, :3], [[c, -s_, 0], [s_, c, 0], [0, 0, 1]], atol=1e-6)
 
 
 def grid_mesh(n: int):

@@ -301,6 +301,7 @@ export function createViewer(root, hooks = {}) {
     }
     items.set(key, { drawing, meta, order: replacing ? items.get(key)?.order ?? order++ : order++ });
     if (drawing.robot) startPlayer(key, drawing);
+    else placeWorkpiece();
     refreshOverlays();
     if (wasEmpty && !replacing) fit();
     updatePickMarkers();
@@ -331,8 +332,29 @@ export function createViewer(root, hooks = {}) {
 
   // -- trajectory player ------------------------------------------------------------------
   let playEl = null;
+  // values in the workpiece's object frame (targets, poses, the carved stock) ride on the
+  // turntable while a trajectory plays: x_base = c + R(axis, q6) x_object
+  function placeWorkpiece() {
+    const on = player && player.robot && player.onTable;
+    const objs = [...items.entries()].filter(([k]) => !(player && k === player.key))
+      .map(([, it]) => it.drawing.object);
+    for (const o of [...objs, pickGroup]) {
+      if (!o) continue;
+      if (on) {
+        o.matrixAutoUpdate = false;
+        o.matrix.copy(player.robot.turntable.matrix);
+      } else if (!o.matrixAutoUpdate) {
+        o.matrix.identity();
+        o.matrixAutoUpdate = true;
+      }
+      o.matrixWorldNeedsUpdate = true;
+    }
+  }
+
   function stopPlayer() {
     if (!player) return;
+    player.onTable = false;
+    placeWorkpiece();
     player.playing = false;
     if (player.robot) scene.remove(player.robot.group);
     dispose(player.robot && player.robot.group);
@@ -362,9 +384,22 @@ export function createViewer(root, hooks = {}) {
       btn.disabled = true;
       slider.disabled = true;
     }
+    const onTable = el("label", "", playEl);
+    const cb = el("input", "", onTable);
+    cb.type = "checkbox";
+    cb.checked = true;
+    el("span", "", onTable, " workpiece on turntable");
+    onTable.title = "values in the object frame (target, tool frames, carved stock) turn with the turntable";
+    state.onTable = true;
+    cb.addEventListener("change", () => {
+      state.onTable = cb.checked;
+      placeWorkpiece();
+      requestRender();
+    });
     const pose = () => {
       if (!state.robot) return;
       state.robot.setQ(qAt(state.q, state.times, state.t));
+      placeWorkpiece();
       lab.textContent = `t = ${state.t.toFixed(2)} / ${T.toFixed(2)} s`;
       requestRender();
     };
