@@ -255,10 +255,13 @@ export class GraphView {
       }
       if (spec) this._moreButton(node, `$${name}`, spec.params.length - Object.keys(params).length);
     } else if (dflt !== undefined) {
-      const spec = specFromValue(name, dflt, ["float", "int", "bool", "str"].includes(d.type) ? d.type : null);
+      // {value: X} is the file's way to write a literal default that is itself a mapping
+      const wrapped = isWrapped(dflt);
+      const value = wrapped ? dflt.value : dflt;
+      const spec = specFromValue(name, value, ["float", "int", "bool", "str"].includes(d.type) ? d.type : null);
       spec.doc = `graph input ${name} (${d.type || "Any"})`;
-      addParamWidget(node, "value", spec, dflt, (v) => {
-        d.default = v;
+      addParamWidget(node, "value", spec, value, (v) => {
+        d.default = wrapped ? { value: v } : v;
         if (this.hooks.onInputValue) this.hooks.onInputValue(name, v);
       });
     }
@@ -898,6 +901,10 @@ export class GraphView {
     }
     return { nodes, links };
   }
+}
+
+export function isWrapped(v) {
+  return !!v && typeof v === "object" && !Array.isArray(v) && Object.keys(v).length === 1 && "value" in v;
 }
 
 function mean(xs) {

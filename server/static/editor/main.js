@@ -5,7 +5,7 @@
 // state = {graph, nodes: {flatId: {state, cached, unchanged, seconds, error, progress}},
 //          runs, lastRun, problems, displayed}.
 import { Bridge, decodeFrame } from "./ws.js";
-import { GraphView } from "./canvas.js";
+import { GraphView, isWrapped } from "./canvas.js";
 
 const params = new URLSearchParams(location.search);
 const token = params.get("token");
@@ -48,7 +48,8 @@ const session = {
   current: null,       // {runId, done}
   timer: null,
   catalogue: [],
-  changed: null,       // the last node whose param changed (what to compute when nothing is shown)
+  changed: null,       // the last node whose param changed
+  strokeStyles: {},    // graph input -> the style of each stroke (kept in ui.stroke_styles)
 };
 
 // the server's capabilities: a list of names (or an object of flags)
@@ -170,6 +171,8 @@ async function open(name) {
   session.stack = [{ name, source: src, prefix: "", model: null }];
   session.overrides = {};
   session.inputs = {};
+  const ui = (src.model && src.model.ui) || {};
+  session.strokeStyles = (ui.stroke_styles && typeof ui.stroke_styles === "object") ? { ...ui.stroke_styles } : {};
   session.displayed.clear();
   state.displayed = [];
   state.graph = name;
@@ -491,9 +494,40 @@ function aggregate(members) {
 // what the viewer calls when the designer picks seeds or draws strokes
 fabflow.hooks = {
   onSeeds: (points) => pickedSeeds(points),
-  onStrokes: (strokes) => pickedStrokes(strokes),
+  onStrokes: (strokes, extra) => pickedStrokes(strokes, extra),
+  picks: () => currentPicks(),
   tools: document.getElementById("viewer-tools"),
 };
+
+function rootModel() {
+  return session.stack.length === 1 ? view.model : session.stack[0].model;
+}
+
+function inputValue(name) {
+  if (name in session.inputs) return session.inputs[name];
+  const decl = (rootModel().inputs || {})[name];
+  const d = decl && typeof decl === "object" && !Array.isArray(decl) ? decl.default : decl;
+  return isWrapped(d) ? d.value : d;
+}
+
+// the graph's current seeds / strokes (the viewer starts picking from them)
+function currentPicks() {
+  if (!session.root) return {};
+  const out = {};
+  const sb = bindingOf("frame.decompose", "seeds", "param");
+  if (sb) {
+    const v = sb.input ? inputValue(sb.input) : ((rootModel().nodes[sb.node] || {}).params || {}).seeds;
+    if (Array.isArray(v)) out.seeds = v;
+  }
+  const kb = bindingOf("sculpt.decompose", "strokes", "in");
+  if (kb && kb.input) {
+    const v = inputValue(kb.input);
+    if (Array.isArray(v)) out.strokes = v;
+    const styles = session.strokeStyles[kb.input];
+    if (Array.isArray(styles)) out.styles = styles;
+  }
+  return out;
+}
 
 async function createViewerGuarded() {
   try {
@@ -564,9 +598,13 @@ function pickedSeeds(points) {
   else { session.overrides[`${b.node}.seeds`] = value; schedule("seeds"); }
 }
 
-function pickedStrokes(strokes) {
+// The strokes become the input feeding sculpt.decompose's strokes. Their styles (the toolpath
+// direction the designer chose per stroke) have no place in sculpt.decompose, which takes bare
+// polylines: the page keeps them and saves them in the layout section (ui.stroke_styles).
+function pickedStrokes(strokes, extra = {}) {
   const b = bindingOf("sculpt.decompose", "strokes", "in");
   if (!b || !b.input) { toast("no graph input feeds sculpt.decompose's strokes", "info"); return; }
+  if (extra && Array.isArray(extra.styles)) session.strokeStyles[b.input] = extra.styles.slice();
   setInputValue(b.input, strokes);
 }
 
@@ -575,7 +613,7 @@ function setInputValue(name, value) {
   const root = session.stack[0];
   const model = session.stack.length === 1 ? view.model : root.model;
   const decl = model.inputs[name];
-  if (decl && typeof decl === "object" && !Array.isArray(decl)) decl.default = value;
+  if (decl && typeof decl === "object" && !Array.isArray(decl)) decl.default = isWrapped(decl.default) ? { value } : value;
   else model.inputs[name] = value;
   const node = session.stack.length === 1 ? view.byId.get(`$${name}`) : null;
   const w = node && (node.widgets || []).find((x) => x.ff && x.ff.param === "value");
@@ -589,6 +627,9 @@ function modelToSave() {
   const m = JSON.parse(JSON.stringify(view.model));
   const ui = (m.ui && typeof m.ui === "object") ? m.ui : {};
   ui.nodes = view.positions();
+  if (session.stack.length === 1 && Object.keys(session.strokeStyles).length) {
+    ui.stroke_styles = { ...(ui.stroke_styles || {}), ...session.strokeStyles };
+  }
   const v = fabflow.viewer;
   const cam = v && typeof v.getCamera === "function" ? v.getCamera() : null;
   if (cam) ui.camera = cam;

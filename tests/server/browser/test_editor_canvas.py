@@ -242,6 +242,9 @@ def test_thickness_slider_reruns_downstream_only(page, tmp_path):
         assert "stripes" in page.evaluate("window.fabflow.viewer.keys()")
     page.evaluate("window.fabflow.view.canvas.deselectAllNodes()")
     page.fill("#palette-search", "frame.")  # the palette searched (not the tests' bt.* nodes)
+    # the README shows the graphs of graphs/ only, not the tests' own (editor_*)
+    page.evaluate("document.querySelectorAll('#graphs li[data-graph^=\"editor_\"]')"
+                  ".forEach((li) => { li.hidden = true; })")
     page.mouse.move(5, 1075)
     page.wait_for_timeout(300)
     page.screenshot(path=str(picture_path(tmp_path, "editor_canvas_stool.png")))
@@ -763,3 +766,23 @@ def test_slider_to_picture_on_the_stripes_wall(page, record_property):
     print(msg)
     record_property("slider_to_picture", msg)
     assert shown["editToShownMs"] > run["seconds"] * 1000
+
+
+def test_strokes_hook_sets_the_input_and_keeps_the_styles(shared_page, editor_graphs):
+    import yaml
+
+    page = shared_page
+    open_graph(page, "sculpt_eye")
+    doc = yaml.safe_load((editor_graphs / "sculpt_eye.yaml").read_text())
+    picks = page.evaluate("window.fabflow.hooks.picks()")
+    assert picks["strokes"] == doc["inputs"]["strokes"]["default"]["value"]
+    two = picks["strokes"][:2]
+    page.evaluate("(s) => window.fabflow.hooks.onStrokes(s, {styles: ['long', 'short']})", two)
+    assert page.evaluate("window.fabflow.session.inputs.strokes") == two
+    assert page.evaluate("window.fabflow.view.model.inputs.strokes.default") == {"value": two}
+    assert page.evaluate("window.fabflow.hooks.picks().styles") == ["long", "short"]
+    with page.expect_download() as dl:
+        page.click("#save-as")
+    saved = yaml.safe_load(Path(dl.value.path()).read_text())
+    assert saved["inputs"]["strokes"]["default"] == {"value": two}
+    assert saved["ui"]["stroke_styles"] == {"strokes": ["long", "short"]}
