@@ -86,8 +86,8 @@ const view = new GraphView($("canvas"), {
     updateButtons();
     schedule("structure");
   },
-  onOutputClick(info) { showOutput(info); },
-  onOpenSubgraph(id) { openSubgraph(id); },
+  onOutputClick(info) { showOutput(info).catch((err) => toast(String(err.message || err), "error")); },
+  onOpenSubgraph(id) { openSubgraph(id).catch((err) => toast(`${id}: ${err.message || err}`, "error")); },
   validate: (model) => validate(model),
   onMessage: (text, kind) => toast(text, kind),
   onLocalProblem: (problems) => showProblems(problems),
@@ -125,7 +125,7 @@ async function listGraphs() {
     li.textContent = g.name;
     li.title = g.error ? g.error : (g.description || g.title || g.name);
     if (g.error) li.classList.add("error");
-    li.addEventListener("click", () => open(g.name));
+    li.addEventListener("click", () => open(g.name).catch((err) => toast(`${g.name}: ${err.message || err}`, "error")));
     ul.appendChild(li);
   }
   return reply.graphs || [];

@@ -10,6 +10,8 @@ import pytest
 
 from fabflow.server.protocol import encode_message, pack_values
 
+ROOT_GRAPHS = Path(__file__).resolve().parents[3] / "graphs"
+
 
 def _frame_b64(msg: dict, arrays: list[np.ndarray]) -> str:
     data = encode_message(msg, arrays)
@@ -786,3 +788,21 @@ def test_strokes_hook_sets_the_input_and_keeps_the_styles(shared_page, editor_gr
     saved = yaml.safe_load(Path(dl.value.path()).read_text())
     assert saved["inputs"]["strokes"]["default"] == {"value": two}
     assert saved["ui"]["stroke_styles"] == {"strokes": ["long", "short"]}
+
+
+def test_every_graph_opens_on_the_canvas(shared_page, editor_graphs):
+    """Each graph of graphs/ opens with all its nodes, inputs and outputs and no page error."""
+    import yaml
+
+    page = shared_page
+    names = sorted(p.stem for p in (ROOT_GRAPHS).glob("*.yaml"))
+    assert len(names) >= 20
+    for name in names:
+        summ = open_graph(page, name)
+        doc = yaml.safe_load((editor_graphs / f"{name}.yaml").read_text())
+        want = {*(doc.get("nodes") or {}), *(f"${i}" for i in doc.get("inputs") or {})}
+        if doc.get("outputs"):
+            want.add("@outputs")
+        assert set(summ["nodes"]) == want, name
+        assert not page.evaluate("window.fabflow.state.problems"), (name, page.evaluate(
+            "window.fabflow.state.problems"))
