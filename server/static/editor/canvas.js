@@ -68,7 +68,7 @@ export function parseRef(ref, nodeIds) {
 
 // litegraph drops all text below a zoom of 0.6 ("low quality"); the editor keeps text down to
 // LOW_QUALITY_BELOW so that a whole graph fitted to the canvas stays readable.
-const LOW_QUALITY_BELOW = 0.45;
+const LOW_QUALITY_BELOW = 0.3;
 
 let FF_TYPE_REGISTERED = false;
 function registerType() {
@@ -433,6 +433,15 @@ export class GraphView {
       return d;
     };
     ids.forEach((id) => visit(id));
+    // a graph input goes in the column just before its first consumer (not all in the first
+    // column: graphs with many inputs would make one very tall column)
+    const consumers = new Map(ids.map((id) => [id, []]));
+    for (const [b, ps] of preds) for (const a of ps) consumers.get(a).push(b);
+    for (const [id, n] of this.byId) {
+      if (n.ff.kind !== "input") continue;
+      const cs = consumers.get(id).filter((c) => c !== "@outputs").map((c) => depth.get(c));
+      if (cs.length) depth.set(id, Math.max(0, Math.min(...cs) - 1));
+    }
     let maxD = 0;
     for (const [id, d] of depth) if (id !== "@outputs") maxD = Math.max(maxD, d);
     if (this.byId.has("@outputs")) depth.set("@outputs", maxD + 1);
