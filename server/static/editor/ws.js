@@ -317,13 +317,19 @@ export class Bridge extends EventTarget {
     this.ws.send(JSON.stringify(msg));
   }
 
+  // Send now when the connection is up and greeted; otherwise the message waits in `pending`
+  // and goes out after the (re)connection's hello.
+  _sendIfOpen(msg) {
+    if (this.connected && this.ws && this.ws.readyState === WebSocket.OPEN) this.ws.send(JSON.stringify(msg));
+  }
+
   // A request with a reply: resolves with the reply (an `error` reply resolves too: check
   // reply.type). Sent again after a resume if the drop lost its reply.
   request(msg) {
     const id = this.nextId++;
     return new Promise((resolve, reject) => {
       this.pending.set(id, { msg, resolve, reject });
-      if (this.connected) this.ws.send(JSON.stringify({ ...msg, id }));
+      this._sendIfOpen({ ...msg, id });
     });
   }
 
@@ -337,7 +343,7 @@ export class Bridge extends EventTarget {
     this.runs.set(runId, { onEvent, resolve: resolveDone, result: null, error: null });
     const full = { ...msg, type: "run", run_id: runId };
     this.pending.set(id, { msg: full, run: runId, resolve: () => {}, reject: () => {} });
-    if (this.connected) this.ws.send(JSON.stringify({ ...full, id }));
+    this._sendIfOpen({ ...full, id });
     return { runId, done };
   }
 
@@ -348,6 +354,7 @@ export class Bridge extends EventTarget {
 
   // Drop the connection as a network failure would (for tests of resume).
   drop() {
+    this.connected = false;
     if (this.ws) this.ws.close(4000, "dropped by the page");
   }
 

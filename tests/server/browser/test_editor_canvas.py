@@ -493,7 +493,10 @@ def test_resume_after_a_dropped_connection(page):
     page.wait_for_function("window.fabflow.state.nodes.nap && "
                            "window.fabflow.state.nodes.nap.state === 'running'", timeout=20000)
     session = page.evaluate("window.fabflow.bridge.session")
-    page.evaluate("window.fabflow.bridge.drop()")
+    # a request made while the connection is down is sent once the session is resumed
+    pong = page.evaluate("""async () => { const b = window.fabflow.bridge; b.drop();
+        const r = await b.request({type: 'ping', data: {n: 7}}); return r; }""")
+    assert pong["type"] == "pong" and pong["data"] == {"n": 7}
     run = wait_idle(page, before, timeout=30000)
     assert run["ok"], run
     assert page.evaluate("window.fabflow.bridge.drops") == 1
