@@ -399,7 +399,7 @@ def test_ur5_forward_kinematics_matches_pinocchio(page):
     target = grid_mesh(5)  # a workpiece in the object frame, shown with the trajectory
     res = show(page, {"target": target, "traj": tr}, {"target": "Mesh", "traj": "Trajectory"})
     assert res["out"]["traj"]["ok"], res
-    page.wait_for_function("window.__ffv.viewer.stats().robot.loaded === true")
+    page.wait_for_function("(window.__ffv.viewer.stats().robot || {}).loaded === true")
     page.evaluate("window.__ffv.viewer.seek(1.5)")
     assert page.evaluate("window.__ffv.viewer.stats().robot.t") == pytest.approx(1.5)
     assert page.locator("#ffv-test .ffv-play input[type=range]").count() == 1

@@ -542,7 +542,9 @@ function buildPolylines(v) {
     const [lo, hi] = minMax(vals);
     if (hi > lo) {
       cb = { min: lo, max: hi, label: `${v.name || "polylines"} value`, cmap: "viridis" };
-      colorOf = (i) => sample("viridis", (vals[i] - lo) / (hi - lo));
+      // viridis without its palest end: lines stay visible on a light surface
+      colorOf = (i) => sample("viridis", 0.85 * (vals[i] - lo) / (hi - lo));
+      cb.t1 = 0.85;
     }
   }
   const g = new THREE.Group();

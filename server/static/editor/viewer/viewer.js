@@ -241,8 +241,8 @@ export function createViewer(root, hooks = {}) {
         b.dataset.max = String(cb.max);
         el("div", "max", b, fmt(cb.max));
         const g = el("div", "grad", b);
-        let t0 = 0;
-        let t1 = 1;
+        let t0 = cb.t0 ?? 0;
+        let t1 = cb.t1 ?? 1;
         if (cb.diverging) {
           t0 = 0.5 + 0.5 * cb.min / cb.limit;
           t1 = 0.5 + 0.5 * cb.max / cb.limit;
@@ -347,7 +347,7 @@ export function createViewer(root, hooks = {}) {
         o.matrix.identity();
         o.matrixAutoUpdate = true;
       }
-      o.matrixWorldNeedsUpdate = true;
+      o.updateMatrixWorld(true); // now, not at the next frame (picking, tests read it)
     }
   }
 
