@@ -539,16 +539,36 @@ async function createViewerGuarded() {
   }
 }
 
+// Inside an opened subgraph the run is still the top graph's: a port can be shown when the
+// subgraph exposes it as one of its outputs (then it is "<node>.<output>" up there); null else.
+function subgraphOutput(info) {
+  const lv = level();
+  const path = lv.prefix.slice(0, -1);
+  const outs = view.model.outputs || {};
+  const nodeId = info.ref.split(".")[0];
+  const single = view.byId.has(nodeId) && (view.byId.get(nodeId).outputs || []).length === 1;
+  const name = info.output || Object.keys(outs).find((k) => outs[k] === info.ref
+    || (single && outs[k] === nodeId));
+  if (!name || path.includes("/")) return null;
+  return { ...info, ref: `${path}.${name}`, output: undefined, label: `${path}.${name}` };
+}
+fabflow.subgraphOutput = subgraphOutput;
+
 function showOutput(info) {
+  const lv = level();
+  if (lv.prefix) {
+    const up = subgraphOutput(info);
+    if (!up) {
+      toast(`${info.ref} is inside ${lv.name}: only its outputs can be shown from here`, "info");
+      return Promise.resolve(null);
+    }
+    info = up;
+  }
   const key = info.output || info.ref;
   session.displayed.set(key, info);
   state.displayed = [...session.displayed.keys()];
-  const lv = level();
-  // a port inside an opened subgraph is requested by its flat name
-  if (lv.prefix && !info.output) info.ref = `${lv.prefix}${info.ref}`;
-  if (lv.prefix && !info.output) { session.displayed.delete(key); session.displayed.set(info.ref, info); state.displayed = [...session.displayed.keys()]; }
   updateOutputsNote();
-  return rerun({ reason: `show ${key}`, extra: [info.output || info.ref] });
+  return rerun({ reason: `show ${key}`, extra: [key] });
 }
 fabflow.showOutput = (ref) => showOutput(ref.includes(".") || ref.startsWith("$") ? { ref, label: ref } : { ref, output: ref, label: `output ${ref}` });
 

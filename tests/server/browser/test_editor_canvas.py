@@ -386,6 +386,12 @@ def test_subgraph_opens_into_its_own_canvas_and_back(shared_page):
     sub = page.evaluate("window.fabflow.view.summary()")
     assert "optimize" in " ".join(v["type"] or "" for v in sub["nodes"].values())
     assert "$frames" in sub["nodes"]
+    # a port of the subgraph is shown through the subgraph node's output that exposes it
+    up = page.evaluate("window.fabflow.subgraphOutput({ref: 'prune.report', label: 'x'})")
+    assert up["ref"] == "ff2.pruning"
+    assert page.evaluate("window.fabflow.subgraphOutput({ref: 'optimize.history', label: 'x'})"
+                         )["ref"] == "ff2.history"
+    assert page.evaluate("window.fabflow.subgraphOutput({ref: 'prune.units', label: 'x'})") is None
     page.click('#crumbs a[data-level="0"]')
     page.wait_for_function("window.fabflow.session.stack.length === 1")
     assert len(page.evaluate("window.fabflow.view.summary()")["nodes"]) == 14
