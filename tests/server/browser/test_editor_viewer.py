@@ -557,6 +557,7 @@ def test_stroke_drawn_in_the_editor_reruns_sculpt_decompose(browser, editor_serv
           {position: [0.42, -0.5, 0.3], target: [0.0, 0.0, 0.15]})""")
         pg.click('#viewer-tools button.ffv-mode[data-mode="strokes"]')
         n0 = pg.evaluate("window.fabflow.viewer.getStrokes().length")
+        assert n0 == 8  # drawing starts from the graph's eight strokes (hooks.picks)
         # across the left cheek (the bust faces -y): from below the eye towards the ear
         pts = [[0.035, -0.055, 0.16], [0.05, -0.04, 0.15], [0.062, -0.02, 0.14]]
         scr = [pg.evaluate("""(p) => { const v = window.fabflow.viewer;
@@ -598,7 +599,7 @@ def test_three_seeds_picked_in_the_editor_give_three_units(browser, editor_serve
         show_output(pg, "layout", timeout=180000)
         pg.click('#viewer-tools button.ffv-mode[data-mode="seeds"]')
         # picking starts from the graph's three seeds; the designer starts afresh
-        assert pg.evaluate("window.fabflow.viewer.getSeeds().length") in (0, 3)
+        assert pg.evaluate("window.fabflow.viewer.getSeeds().length") == 3
         pg.evaluate("window.fabflow.viewer.setSeeds([])")
         cam = pg.evaluate("window.fabflow.viewer.getCamera()")
         V = np.asarray(pg.evaluate("""() => {

@@ -61,6 +61,16 @@ function el(tag, cls, parent, text) {
   return e;
 }
 
+/** A material drawn a little in front of the surface it lies on (depth pulled towards the
+ *  camera in clip space): marks on the near side show whole, the far side stays hidden. */
+function inFront(mat) {
+  mat.onBeforeCompile = (sh) => {
+    sh.vertexShader = sh.vertexShader.replace("#include <project_vertex>",
+      "#include <project_vertex>\n  gl_Position.z -= 0.004 * gl_Position.w;");
+  };
+  return mat;
+}
+
 function rgbCss(c) {
   return `rgb(${c.map((x) => Math.round(255 * x)).join(",")})`;
 }
@@ -525,14 +535,15 @@ export function createViewer(root, hooks = {}) {
       g.setAttribute("position", new THREE.BufferAttribute(new Float32Array(s.points.flat()), 3));
       const c = sel ? [1, 0.85, 0] : st.color;
       const col = new THREE.Color().setRGB(...c, THREE.SRGBColorSpace);
-      // a dark outline under the stroke's colour: readable on every patch colour
-      const outline = new THREE.Points(g, new THREE.PointsMaterial({ size: 8, sizeAttenuation: false,
-        color: 0x111111, depthTest: false }));
+      // a dark outline under the stroke's colour: readable on every patch colour; depth-tested
+      // (the surface is offset behind its lines), so strokes on the far side stay hidden
+      const outline = new THREE.Points(g, inFront(new THREE.PointsMaterial({ size: 8, sizeAttenuation: false,
+        color: 0x111111 })));
       outline.renderOrder = 10;
-      const line = new THREE.Line(g, new THREE.LineBasicMaterial({ color: col, depthTest: false }));
+      const line = new THREE.Line(g, inFront(new THREE.LineBasicMaterial({ color: col })));
       line.renderOrder = 11;
-      const dots = new THREE.Points(g, new THREE.PointsMaterial({ size: 4.5, sizeAttenuation: false,
-        color: col, depthTest: false }));
+      const dots = new THREE.Points(g, inFront(new THREE.PointsMaterial({ size: 4.5, sizeAttenuation: false,
+        color: col })));
       dots.renderOrder = 12;
       pickGroup.add(outline, line, dots);
     });
@@ -710,11 +721,9 @@ export function createViewer(root, hooks = {}) {
     selected = null;
     for (const b of modeButtons) b.setAttribute("aria-pressed", String(b.dataset.mode === pickMode));
     // start from the graph's current picks (its seeds / strokes input) when the page tells them
-    if (pickMode !== "none" && typeof hooks.picks === "function") {
-      const cur = hooks.picks() || {};
-      if (pickMode === "seeds" && !seeds.length && Array.isArray(cur.seeds)) {
-        seeds = cur.seeds.map((p) => [Number(p[0]), Number(p[1]), Number(p[2])]);
-      }
+    const cur = (pickMode !== "none" && typeof hooks.picks === "function") ? (hooks.picks() || {}) : {};
+    if (pickMode === "seeds" && !seeds.length && Array.isArray(cur.seeds)) {
+      seeds = cur.seeds.map((p) => [Number(p[0]), Number(p[1]), Number(p[2])]);
     }
     if (pickMode === "seeds" && !seeds.length) {
       // else the seeds of a decomposition on view (frame.decompose's own seeds, same frame)
@@ -725,10 +734,10 @@ export function createViewer(root, hooks = {}) {
           break;
         }
       }
-      if (pickMode === "strokes" && !strokes.length && Array.isArray(cur.strokes)) {
-        strokes = cur.strokes.map((st, i) => ({ points: st.map((p) => [Number(p[0]), Number(p[1]), Number(p[2])]),
-          style: (cur.styles && cur.styles[i]) || STROKE_STYLES[0].value }));
-      }
+    }
+    if (pickMode === "strokes" && !strokes.length && Array.isArray(cur.strokes)) {
+      strokes = cur.strokes.map((st, i) => ({ points: st.map((p) => [Number(p[0]), Number(p[1]), Number(p[2])]),
+        style: (cur.styles && cur.styles[i]) || STROKE_STYLES[0].value }));
     }
     refreshPickPanel();
     updatePickMarkers();
