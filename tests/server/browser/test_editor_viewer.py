@@ -488,6 +488,13 @@ def test_million_triangles_within_two_seconds(page):
     print(f"\n1M triangles ({mesh.n_faces}, antialias {aa}): {report}; load {load:.1f} at "
           f"{time.strftime('%H:%M')}")
     assert centre_coverage(viewer_canvas_png(page)) > 0.5
+    # a pick on it (three.js's raycast visits every triangle: no spatial index)
+    pick = page.evaluate("""() => { const r = document.querySelector('#ffv-test canvas')
+        .getBoundingClientRect(); const t0 = performance.now();
+      const p = window.__ffv.viewer.pickAt(r.left + r.width / 2, r.top + r.height / 2);
+      return {p, ms: performance.now() - t0}; }""")
+    print(f"pick on 1M triangles: {pick['ms']:.0f} ms")
+    assert pick["p"] is not None
     assert max(t["total"] for t in times) < 2000.0, (times, load)
 
 

@@ -798,6 +798,8 @@ export function createViewer(root, hooks = {}) {
       controls.update();
       requestRender();
     },
+    /** the surface point under client pixel (x, y) (what a seed click would pick), or null */
+    pickAt: (x, y) => hitSurface({ clientX: x, clientY: y }),
     /** seek the trajectory player to time t (s) */
     seek: (t) => player && player.seek && player.seek(t),
     render: renderNow,
