@@ -1201,7 +1201,6 @@ def _ur5_asset(max_faces: int = 2500) -> bytes:
     import inspect
     import json
 
-    import open3d as o3d
     import pinocchio as pin
     import trimesh
 
@@ -1240,6 +1239,8 @@ def _ur5_asset(max_faces: int = 2500) -> bytes:
         V = np.asarray(tm.vertices, float) * np.asarray(g.meshScale, float)
         F = np.asarray(tm.faces, np.int64)
         if len(F) > max_faces:
+            import open3d as o3d
+
             om = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V),
                                            o3d.utility.Vector3iVector(F.astype(np.int32)))
             om = om.simplify_quadric_decimation(max_faces)
