@@ -53,16 +53,17 @@ inputs:
         - [[0.067, 0.0134, 0.1918], [0.0671, 0.0201, 0.1449]]
         - [[-0.067, 0.0134, 0.1918], [-0.0671, 0.0201, 0.1449]]
         - [[0.0175, -0.0291, 0.05], [0.0, -0.0339, 0.05], [-0.0175, -0.0291, 0.05]]
+  stroke_styles: {type: list, default: null, description: "one per stroke: long | short (its patch's toolpaths along the patch's long or short axis) or null (long); the editor's per-stroke style"}
 nodes:
   patches:
     type: sculpt.decompose
     in: {mesh: $surface, strokes: $strokes}
-    params: {unit_scale: $unit_scale, recenter: $recenter, snap_tolerance: $snap_tolerance,
+    params: {styles: $stroke_styles, unit_scale: $unit_scale, recenter: $recenter, snap_tolerance: $snap_tolerance,
              snap: $snap, stroke_units: target, max_tilt: 150.0, rings: $rings}
   paths:
     type: sculpt.toolpaths
     in: {patch: patches.patches}
-    params: {tool_width: $tool_width, overlap: 0.3, axis: long, direction: alternating}
+    params: {tool_width: $tool_width, overlap: 0.3, axis: stroke, direction: alternating}
   poses:
     type: sculpt.tool_frames
     in: {patch: patches.patches, paths: paths.paths, target: patches.target}

@@ -44,15 +44,16 @@ inputs:
         - [[-0.0250, 0.0120, 0.0260], [0.0000, 0.0210, 0.0253], [0.0250, 0.0120, 0.0260]]  # upper lid
         - [[-0.0120, 0.0020, 0.0294], [0.0000, 0.0020, 0.0300], [0.0120, 0.0020, 0.0294]]  # eyeball
         - [[-0.0250, -0.0100, 0.0260], [0.0000, -0.0160, 0.0263], [0.0250, -0.0100, 0.0260]]  # lower lid
+  stroke_styles: {type: list, default: null, description: "one per stroke: long | short (its patch's toolpaths along the patch's long or short axis) or null (long); the editor's per-stroke style"}
 nodes:
   patches:
     type: sculpt.decompose
     in: {mesh: $surface, strokes: $strokes}
-    params: {unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
+    params: {styles: $stroke_styles, unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
   paths:
     type: sculpt.toolpaths
     in: {patch: patches.patches}
-    params: {tool_width: $tool_width, overlap: 0.3, axis: long, direction: alternating}
+    params: {tool_width: $tool_width, overlap: 0.3, axis: stroke, direction: alternating}
   tool:
     type: sculpt.tool
     params: {profile: semicircular, width: $tool_width, depth: 0.01}

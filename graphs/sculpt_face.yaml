@@ -51,15 +51,16 @@ inputs:
         - [[0.0000, -0.0450, 0.0371], [0.0000, -0.0580, 0.0330], [0.0000, -0.0720, 0.0243]]  # mouth and chin
         - [[-0.0380, 0.0000, 0.0349], [-0.0360, -0.0300, 0.0328]]  # left cheek
         - [[0.0380, 0.0000, 0.0349], [0.0360, -0.0300, 0.0328]]  # right cheek
+  stroke_styles: {type: list, default: null, description: "one per stroke: long | short (its patch's toolpaths along the patch's long or short axis) or null (long); the editor's per-stroke style"}
 nodes:
   patches:
     type: sculpt.decompose
     in: {mesh: $surface, strokes: $strokes}
-    params: {unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
+    params: {styles: $stroke_styles, unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
   paths:
     type: sculpt.toolpaths
     in: {patch: patches.patches}
-    params: {tool_width: $tool_width, overlap: 0.3, axis: long, direction: alternating}
+    params: {tool_width: $tool_width, overlap: 0.3, axis: stroke, direction: alternating}
   tool:
     type: sculpt.tool
     params: {profile: semicircular, width: $tool_width, depth: 0.01}

@@ -57,15 +57,16 @@ inputs:
         - [[-0.0267, 0.0948, 0.0132], [-0.0417, 0.0903, 0.0162], [-0.0592, 0.0815, 0.0142], [-0.0720, 0.0720, 0.0128], [-0.0834, 0.0606, 0.0114], [-0.0951, 0.0439, 0.0144], [-0.1019, 0.0287, 0.0133]]  # inner patch around 135 deg
         - [[-0.1019, -0.0288, 0.0422], [-0.0951, -0.0439, 0.0457], [-0.0834, -0.0606, 0.0441], [-0.0720, -0.0720, 0.0427], [-0.0592, -0.0815, 0.0412], [-0.0417, -0.0904, 0.0393], [-0.0267, -0.0947, 0.0423]]  # inner patch around 225 deg
         - [[0.0259, -0.0918, 0.0359], [0.0396, -0.0860, 0.0385], [0.0551, -0.0759, 0.0360], [0.0659, -0.0659, 0.0339], [0.0751, -0.0546, 0.0318], [0.0841, -0.0388, 0.0291], [0.0888, -0.0250, 0.0316]]  # inner patch around 315 deg
+  stroke_styles: {type: list, default: null, description: "one per stroke: long | short (its patch's toolpaths along the patch's long or short axis) or null (long); the editor's per-stroke style"}
 nodes:
   patches:
     type: sculpt.decompose
     in: {mesh: $surface, strokes: $strokes}
-    params: {unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
+    params: {styles: $stroke_styles, unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
   paths:
     type: sculpt.toolpaths
     in: {patch: patches.patches}
-    params: {tool_width: $tool_width, overlap: 0.3, axis: long, direction: alternating}
+    params: {tool_width: $tool_width, overlap: 0.3, axis: stroke, direction: alternating}
   tool:
     type: sculpt.tool
     params: {profile: semicircular, width: $tool_width, depth: 0.01}

@@ -50,15 +50,16 @@ inputs:
         - [[0.0000, 0.0599, 0.0500], [0.0000, 0.0554, 0.1200], [0.0000, 0.0511, 0.1800]]
         - [[-0.0685, 0.0000, 0.0500], [-0.0810, 0.0000, 0.1100], [-0.1047, 0.0092, 0.1700]]
         - [[0.0685, 0.0000, 0.0500], [0.0810, 0.0000, 0.1100], [0.1047, 0.0092, 0.1700]]
+  stroke_styles: {type: list, default: null, description: "one per stroke: long | short (its patch's toolpaths along the patch's long or short axis) or null (long); the editor's per-stroke style"}
 nodes:
   patches:
     type: sculpt.decompose
     in: {mesh: $surface, strokes: $strokes}
-    params: {unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
+    params: {styles: $stroke_styles, unit_scale: $unit_scale, stroke_units: target, max_tilt: $max_tilt, rings: $rings}
   paths:
     type: sculpt.toolpaths
     in: {patch: patches.patches}
-    params: {tool_width: $tool_width, overlap: 0.3, axis: long, direction: alternating}
+    params: {tool_width: $tool_width, overlap: 0.3, axis: stroke, direction: alternating}
   tool:
     type: sculpt.tool
     params: {profile: semicircular, width: $tool_width, depth: 0.01}

@@ -55,7 +55,11 @@ class DecomposeOutput:
     strokes: Polylines  # the snapped strokes on the target
 
 
-@node("sculpt.decompose", version=1)
+#: the styles a stroke can carry: the direction of its patch's toolpaths (sculpt.toolpaths axis)
+STROKE_STYLES = ("long", "short")
+
+
+@node("sculpt.decompose", version=2)
 def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
               rings: Annotated[int, Range(0, 200)] = 15,
               unit_scale: Annotated[float, Range(1e-6, 1e6)] = 1.0,
@@ -66,6 +70,7 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
               snap: Literal["closest", "radial"] = "closest",
               stroke_units: Literal["mesh", "target"] = "mesh",
               t_factor: Annotated[float, Range(0.01, 100.0)] = 1.0,
+              styles: list = None,
               ctx: Context | None = None) -> DecomposeOutput:
     """Patches of a sculpting target from the designer's strokes.
 
@@ -90,6 +95,11 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
         scaled and moved with it) or target (metres, in the target's frame after unit_scale and
         recenter, e.g. strokes written for the demo shapes)
     t_factor: heat-method time factor of the geodesic distances (field.geodesic)
+    styles: one per stroke, the style the designer chose for it (the editor's per-stroke
+        selector): long | short (the direction of its patch's toolpaths along the patch's long or
+        short axis; sculpt.toolpaths follows it with axis: stroke) or null (no choice). Kept on
+        each patch as attrs["style"]; a patch whose strokes disagree takes its first stroke's
+        style, with a warning.
     """
     from . import decompose as dk
 
@@ -122,6 +132,7 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
         raise NodeError(f"sculpt.decompose: {e}") from None
     for nt in res.notes:
         ctx.warn(f"sculpt.decompose: {nt}")
+    patches = _styled_patches(res.patches, styles, len(lines), ctx)
     snapped = res.strokes.points if res.strokes is not None else []
     ctx.log.info("sculpt.decompose: %d strokes, %d groups, %d patches", len(lines),
                  len([g for g in res.groups if g]), len(res.patches))
@@ -130,7 +141,29 @@ def decompose(mesh: Mesh, strokes: Polylines | list = None, *,
                     faces=None if res.strokes is None else list(res.strokes.faces),
                     values=[float(i) for i in range(len(snapped))], mesh=target,
                     name="strokes")
-    return DecomposeOutput(res.patches, target, layout, spl)
+    return DecomposeOutput(patches, target, layout, spl)
+
+
+def _styled_patches(patches: list[Patch], styles: list | None, n_strokes: int,
+                    ctx: Context) -> list[Patch]:
+    """Each patch with attrs["style"]: the style of the strokes that made it (None if none)."""
+    if styles is None:
+        return list(patches)
+    if not isinstance(styles, (list, tuple)) or len(styles) != n_strokes:
+        raise NodeError(f"sculpt.decompose: styles must be a list with one entry per stroke "
+                        f"({n_strokes}), got {styles!r}")
+    for k, st in enumerate(styles):
+        if st is not None and st not in STROKE_STYLES:
+            raise NodeError(f"sculpt.decompose: styles[{k}] is {st!r}; a stroke's style is one "
+                            f"of {', '.join(STROKE_STYLES)} or null")
+    out = []
+    for p in patches:
+        own = [styles[k] for k in p.attrs.get("strokes", []) if styles[k] is not None]
+        if len(set(own)) > 1:
+            ctx.warn(f"sculpt.decompose: patch {p.index}'s strokes carry the styles "
+                     f"{', '.join(own)}; its toolpaths follow the first ({own[0]})")
+        out.append(dataclasses.replace(p, attrs={**p.attrs, "style": own[0] if own else None}))
+    return out
 
 
 @dataclasses.dataclass
@@ -160,7 +193,7 @@ def toolpaths(patch: Patch, *,
               tool_width: Annotated[float, Range(0.001, 0.2)] = 0.02,
               overlap: Annotated[float, Range(0.3, 0.95)] = 0.3,
               distribution: Annotated[float, Range(0.2, 5.0)] = 1.0,
-              axis: Literal["long", "short", "alternate", "given"] = "long",
+              axis: Literal["long", "short", "alternate", "given", "stroke"] = "long",
               path_direction: list | dict = None,
               corners: list | dict = None,
               direction: Literal["alternating", "constant"] = "alternating",
@@ -179,7 +212,8 @@ def toolpaths(patch: Patch, *,
         the paths towards the 1-side, < 1 towards the 0-side)
     axis: direction of the paths for automatic cutting points: long (along the patch's long
         axis: long paths), short, alternate (long on even, short on odd patches: crossing
-        directions between neighbours), given (path_direction)
+        directions between neighbours), given (path_direction), stroke (the style of the
+        strokes that made the patch, sculpt.decompose's styles; long where they carry none)
     path_direction: [x, y, z] wanted path direction (axis: given), or {patch index: [x, y, z]}
     corners: four [x, y, z] cutting points on the boundary (s0 from the first to the second
         gets 0, the opposite segment 1), or {patch index: four points}; default: automatic at
@@ -199,6 +233,8 @@ def toolpaths(patch: Patch, *,
     pdir = _per_patch(path_direction, idx, "path_direction")
     dvec = None
     ax = axis
+    if ax == "stroke":
+        ax = patch.attrs.get("style") or "long"
     if ax == "alternate":
         ax = "long" if idx % 2 == 0 else "short"
     if ax == "given":

@@ -618,13 +618,18 @@ function pickedSeeds(points) {
   else { session.overrides[`${b.node}.seeds`] = value; schedule("seeds"); }
 }
 
-// The strokes become the input feeding sculpt.decompose's strokes. Their styles (the toolpath
-// direction the designer chose per stroke) have no place in sculpt.decompose, which takes bare
-// polylines: the page keeps them and saves them in the layout section (ui.stroke_styles).
+// The strokes become the input feeding sculpt.decompose's strokes, their styles (the toolpath
+// direction the designer chose per stroke: long | short) the input feeding its styles param
+// (the sculpt graphs' stroke_styles; sculpt.toolpaths with axis: stroke follows them). The page
+// also keeps the styles in the layout section (ui.stroke_styles) for graphs without that input.
 function pickedStrokes(strokes, extra = {}) {
   const b = bindingOf("sculpt.decompose", "strokes", "in");
   if (!b || !b.input) { toast("no graph input feeds sculpt.decompose's strokes", "info"); return; }
-  if (extra && Array.isArray(extra.styles)) session.strokeStyles[b.input] = extra.styles.slice();
+  const styles = extra && Array.isArray(extra.styles) && extra.styles.length === strokes.length
+    ? extra.styles.map((s) => (s === "long" || s === "short" ? s : null)) : null;
+  if (styles) session.strokeStyles[b.input] = styles.slice();
+  const sb = bindingOf("sculpt.decompose", "styles", "param");
+  if (sb && sb.input) setInputValue(sb.input, styles);
   setInputValue(b.input, strokes);
 }
 

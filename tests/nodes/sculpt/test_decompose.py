@@ -187,3 +187,47 @@ def test_layout_pictures(relief, tmp_path):
     names = {f.name for f in files}
     assert {"layout.json", "layout.png", "layout.ply"} <= names
     assert (tmp_path / "layout.png").stat().st_size > 10_000
+
+
+def test_stroke_styles_reach_the_patches_and_their_toolpaths(relief):
+    """A style per stroke (the editor's selector) becomes its patch's toolpath direction."""
+    from fabflow.engine import Context
+    from fabflow.nodes.sculpt.nodes import toolpaths
+
+    strokes = _strokes(relief)
+    plain = decompose(relief, strokes, rings=2, max_tilt=60.0)
+    out = decompose(relief, strokes, rings=2, max_tilt=60.0, styles=["short", None, "long"])
+    assert len(out.patches) == len(plain.patches)
+    by_stroke = {tuple(p.attrs["strokes"]): p for p in out.patches}
+    assert by_stroke[(0,)].attrs["style"] == "short"
+    assert by_stroke[(1,)].attrs["style"] is None
+    assert by_stroke[(2,)].attrs["style"] == "long"
+    assert all("style" not in p.attrs for p in plain.patches)  # no styles: patches as before
+
+    def lines(patch, axis):
+        return [np.asarray(x) for x in toolpaths(patch, axis=axis, tool_width=0.01).paths.lines]
+
+    def same(a, b):
+        return len(a) == len(b) and all(x.shape == y.shape and np.allclose(x, y)
+                                        for x, y in zip(a, b, strict=True))
+
+    p = by_stroke[(0,)]
+    assert same(lines(p, "stroke"), lines(p, "short"))
+    assert not same(lines(p, "stroke"), lines(p, "long"))  # the two axes give other paths
+    q = by_stroke[(1,)]  # no style: long, as axis: long
+    assert same(lines(q, "stroke"), lines(q, "long"))
+
+    with pytest.raises(NodeError, match="one entry per stroke"):
+        decompose(relief, strokes, rings=2, max_tilt=60.0, styles=["short"])
+    with pytest.raises(NodeError, match=r"styles\[1\] is 'diagonal'"):
+        decompose(relief, strokes, rings=2, max_tilt=60.0, styles=["short", "diagonal", None])
+    # strokes that touch make one patch: different styles on it are reported, the first wins
+    a = _top(relief, np.linspace(-0.06, 0.0, 4), np.full(4, 0.0))
+    b = _top(relief, np.linspace(0.0, 0.06, 4), np.full(4, 0.0))
+    ctx = Context()
+    warned = []
+    ctx.warn = warned.append  # type: ignore[method-assign]
+    one = decompose(relief, [a, b], rings=0, max_tilt=60.0, styles=["long", "short"], ctx=ctx)
+    grouped = [p for p in one.patches if len(p.attrs["strokes"]) == 2]
+    assert grouped and grouped[0].attrs["style"] == "long"
+    assert any("carry the styles long, short" in w for w in warned)

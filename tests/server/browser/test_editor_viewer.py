@@ -590,6 +590,10 @@ def test_stroke_drawn_in_the_editor_reruns_sculpt_decompose(browser, editor_serv
                              arg=before, timeout=180000)
         run = pg.evaluate("window.fabflow.state.lastRun")
         assert run["ok"], run
+        # each stroke's style went into the graph's stroke_styles input (sculpt.decompose's
+        # styles; sculpt.toolpaths axis: stroke follows it), one per stroke
+        styles = pg.evaluate("window.fabflow.session.inputs.stroke_styles")
+        assert styles == [s["style"] for s in strokes] and set(styles) <= {"long", "short"}
         lay = pg.evaluate("""() => { const v = window.fabflow.viewer; return v.stats(); }""")
         assert lay["objects"] >= 1
         assert not errors.errors, errors.errors
