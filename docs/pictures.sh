@@ -58,4 +58,12 @@ done
 # server, the stool's stripes computed in the page's session; about 1 min)
 FABFLOW_PICTURES="$img" .venv/bin/python -m pytest -q -p no:cacheprovider \
   tests/server/browser/test_editor_canvas.py -k test_thickness_slider_reruns_downstream_only
+# the editor's 3D viewer (issue #15): the stool's optimized unit frames coloured by their von
+# Mises stress ratio (the whole stool graph runs in the page's session, FrameForm II included:
+# 82-106 s at load 5-8) and a stroke being drawn on the bust's patches (sculpt_bust layout, ~10 s)
+FABFLOW_PICTURES="$img" .venv/bin/python -m pytest -q -p no:cacheprovider -m "slow or not slow" \
+  tests/server/browser/test_editor_viewer.py \
+  -k "test_picture_optimized_stool_frame or test_stroke_drawn_in_the_editor_reruns_sculpt_decompose"
+# the stool as Grasshopper's Hops component, drawn from its description (GET /frameform_stool)
+.venv/bin/python docs/draw_hops_component.py graphs/frameform_stool.yaml "$img/hops_stool_component.png"
 ls -l "$img"

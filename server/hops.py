@@ -132,6 +132,7 @@ class HopsInput:
     maximum: float | None = None
     choices: tuple | None = None
     description: str = ""
+    points: bool = False       # a list of [x, y, z] (metres) given as Rhino points
 
     def schema(self) -> dict:
         d: dict = {"Name": self.name, "Nickname": self.name, "Description": self.description,
@@ -229,6 +230,35 @@ def _kind(t: str) -> tuple[str, str, bool, str | None]:
     return "Text", "item", True, None  # list, dict, Any, ndarray: YAML/JSON text like --set
 
 
+def _unwrap(v: Any) -> Any:
+    return v["value"] if isinstance(v, dict) and set(v) == {"value"} else v
+
+
+def _is_point_list(v: Any) -> bool:
+    """A non-empty list of [x, y, z] numbers (a graph input such as the stool's seeds)."""
+    v = _unwrap(v)
+    return (isinstance(v, list) and bool(v)
+            and all(isinstance(q, list) and len(q) == 3 and all(_finite(c) is not None for c in q)
+                    for q in v))
+
+
+def _point(name: str, hops_type: str, payload: Any, unit: float) -> list[float]:
+    """A Rhino point (``{"X": .., "Y": .., "Z": ..}``, model units) as [x, y, z] in metres."""
+    if hops_type not in ("Rhino.Geometry.Point3d", "Rhino.Geometry.Point") and \
+            not isinstance(payload, dict):
+        raise HopsError(400, f"{name}: expects points, got {hops_type}")
+    if isinstance(payload, dict) and "Location" in payload:  # a Rhino.Geometry.Point object
+        payload = payload["Location"]
+    try:
+        xyz = [float(payload[k]) for k in ("X", "Y", "Z")]
+    except (KeyError, TypeError, ValueError):
+        raise HopsError(400, f"{name}: cannot read a point from {str(payload)[:60]!r} "
+                             "(expected {\"X\": .., \"Y\": .., \"Z\": ..})") from None
+    if not all(math.isfinite(c) for c in xyz):
+        raise HopsError(400, f"{name}: a point has a non-finite coordinate")
+    return [c * unit for c in xyz]
+
+
 def _range_text(lo: Any, hi: Any) -> str:
     if lo is None and hi is None:
         return ""
@@ -253,6 +283,15 @@ def component(graph: Graph, name: str) -> Component:
         h = HopsInput(gi["name"], gi["name"], "input", t, ptype, access,
                       bool(gi.get("required")), yaml_text, port)
         d = gi.get("default")
+        if yaml_text and _is_point_list(d):
+            # points picked in Rhino (the seeds of frame.decompose): Point list, metres inside;
+            # no Default (Hops would show it in the model's units): empty keeps the graph's
+            h.param_type, h.access, h.yaml, h.points = "Point", "list", False, True
+            h.description = (f"graph input {gi['name']}: points, in the model's units"
+                             + (f": {doc}" if doc else "")
+                             + f". Empty: the graph's default ({len(_unwrap(d))} points)")
+            inputs.append(h)
+            continue
         if isinstance(d, dict) and "node" in d:
             dtext = f"made by {d['node']}"
         elif "default" in gi:
@@ -578,6 +617,8 @@ def translate(comp: Component, req: SolveRequest,
             if bad:
                 raise HopsError(400, f"{name}: expects {h.port_item}, got {bad[0]}")
             value: Any = vals if h.access == "list" and not it.gather else vals[0]
+        elif h.points:
+            value = [_point(name, t, p, req.unit) for t, p in items]
         else:
             vals = [_convert(h, t, p) for t, p in items]
             value = vals if h.access == "list" else vals[0]

@@ -156,13 +156,25 @@ def test_booleans_text_and_empty_inputs(registry):
 def test_list_and_yaml_params(registry):
     _, comp = _comp("frameform_stool", registry)
     desc = {i["Name"]: i for i in H.describe(comp)["Inputs"]}
-    assert desc["seeds"]["ParamType"] == "Text"  # a list of lists: YAML/JSON text
-    assert json.loads(desc["seeds"]["Default"])[0] == [0.12, 0.0, 0.225]
+    # a list of [x, y, z] (the seeds) is a Point list: picked in Rhino, model units outside
+    assert desc["seeds"]["ParamType"] == "Point" and desc["seeds"]["AtMost"] > 1
+    assert desc["seeds"]["AtLeast"] == 0 and "Default" not in desc["seeds"]
+    assert desc["unit_load"]["ParamType"] == "Text"  # one vector of forces: YAML/JSON text
     body = R.solve_body(H.describe(comp), "frameform_stool",
-                        {"seeds": [R.item_text("[[0.1, 0, 0.2], [0, 0.1, 0.2]]")],
+                        {"seeds": [R.item_point([0.1, 0, 0.2]), R.item_point([0, 0.1, 0.2])],
                          "unit_load": [R.item_text("[0, 0, -400]")]})
     _, ov = H.translate(comp, H.parse_solve(json.dumps(body)))
     assert ov == {"seeds": [[0.1, 0, 0.2], [0, 0.1, 0.2]], "unit_load": [0, 0, -400]}
+    body = R.solve_body(H.describe(comp), "frameform_stool",
+                        {"seeds": [R.item_point([120.0, 0, 225.0])]}, modelunits="Millimeters")
+    _, ov = H.translate(comp, H.parse_solve(json.dumps(body)))
+    assert np.allclose(ov["seeds"], [[0.12, 0.0, 0.225]], rtol=0, atol=1e-15)
+    no_z = {"type": "Rhino.Geometry.Point3d", "data": '{"X": 1, "Y": 2}'}
+    for bad, words in ([R.item_text("[1, 2, 3]")], "expects points"), \
+            ([no_z], "cannot read a point"):
+        body = R.solve_body(H.describe(comp), "frameform_stool", {"seeds": bad})
+        with pytest.raises(H.HopsError, match=words):
+            H.translate(comp, H.parse_solve(json.dumps(body)))
 
 
 def test_refusals_name_the_problem(registry):
@@ -226,8 +238,8 @@ def test_digits_inside_geometry_strings_are_not_numbers(registry):
 def test_yaml_values_are_bounded(registry):
     _, comp = _comp("frameform_stool", registry)
     body = R.solve_body(H.describe(comp), "frameform_stool",
-                        {"seeds": [R.item_text("[" * 500 + "]" * 500)]})
-    with pytest.raises(H.HopsError, match="seeds: the value nests deeper"):
+                        {"unit_load": [R.item_text("[" * 500 + "]" * 500)]})
+    with pytest.raises(H.HopsError, match="unit_load: the value nests deeper"):
         H.translate(comp, H.parse_solve(json.dumps(body)))
 
 
