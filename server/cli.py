@@ -77,6 +77,9 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--grace", type=float, default=30.0,
                    help="seconds a disconnected session keeps running and buffering events "
                         "for its client to reconnect (default 30)")
+    p.add_argument("--hops", type=int, default=None, metavar="PORT",
+                   help="also serve the graphs to Grasshopper's Hops component over HTTP on this "
+                        "port (the same host, token and folders; docs/grasshopper.md)")
     p.add_argument("--nodes-module", "--plugin", dest="nodes_module", action="append",
                    default=[], metavar="MODULE",
                    help="also register the nodes of this importable module (repeatable)")
@@ -148,6 +151,17 @@ def serve_main(args: argparse.Namespace) -> int:
               f"inline YAML {'allowed' if cfg.allow_inline else 'off'}; editing "
               f"{'allowed' if cfg.allow_edit else 'off'})", file=sys.stderr, flush=True)
         print(f"editor: {server.http_url}", file=sys.stderr, flush=True)
+        hops = None
+        if args.hops is not None:
+            from .hops_cli import start_hops
+            from .hops_http import HopsConfig
+
+            hops = start_hops(HopsConfig(host=args.host, port=args.hops, token=token,
+                                         graphs=graphs, allow_read=list(args.allow_read),
+                                         allow_remote=args.allow_remote,
+                                         session_cache_bytes=args.session_cache),
+                              registry, executor=server.executor)
+            print(f"Hops endpoints: {hops.url}/", file=sys.stderr, flush=True)
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -158,6 +172,8 @@ def serve_main(args: argparse.Namespace) -> int:
         try:
             await stop.wait()
         finally:
+            if hops is not None:
+                await asyncio.to_thread(hops.close)
             # cancels every run (process workers are ended), closes every connection (1001)
             await server.close()
         print("fabflow serve: stopped", file=sys.stderr)

@@ -367,6 +367,38 @@ def _serve(args: list[str]) -> tuple[subprocess.Popen, str]:
     raise AssertionError("no editor line:\n" + "".join(lines))
 
 
+def test_serve_with_hops_answers_both():
+    """fabflow serve --hops PORT: the editor, the bridge and Hops' HTTP side from one command."""
+    import json
+    import socket
+
+    with socket.socket() as so:  # a free port for the Hops listener
+        so.bind(("127.0.0.1", 0))
+        hops_port = so.getsockname()[1]
+    p, url = _serve(["--graphs", "graphs", "--hops", str(hops_port)])
+    try:
+        t0 = time.monotonic()
+        line = ""
+        while time.monotonic() - t0 < 30 and not line.startswith("Hops endpoints: "):
+            line = p.stderr.readline()
+        assert line.strip() == f"Hops endpoints: http://127.0.0.1:{hops_port}/", line
+        c = http.client.HTTPConnection("127.0.0.1", hops_port, timeout=10)
+        c.request("GET", "/")
+        r = c.getresponse()
+        functions = json.loads(r.read())
+        assert r.status == 200 and any(f["Uri"] == "/trivial" for f in functions), functions
+        import urllib.parse
+
+        u = urllib.parse.urlsplit(url)
+        c = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
+        c.request("GET", "/")
+        assert c.getresponse().status == 200
+    finally:
+        p.terminate()
+        p.wait(20)
+    assert p.returncode is not None
+
+
 @pytest.mark.parametrize("token", [None, "tok/en 1"])
 def test_serve_prints_the_editor_address(token):
     args = ["--graphs", "graphs", "--allow-edit"] + (["--token", token] if token else [])
