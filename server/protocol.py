@@ -696,6 +696,10 @@ def _loads(text: str) -> Any:
                     "range of a double (about 1.8e308)")
         if what is not None:
             where = _locate(text, token, partial=True)
+            if where == "" and len(text) > _LOCATE_MAX:
+                # too big to scan for where the candidate stands (it may lie inside a string,
+                # e.g. base64 text): the parser's own number hooks decide
+                return _loads_checking_numbers(text)
             if where is not None:  # a number, not digits inside a string
                 raise ProtocolError(ErrorCode.NUMBER_TOO_LARGE, f"not accepted: {what}",
                                     where or None)
@@ -704,6 +708,32 @@ def _loads(text: str) -> Any:
     except _Refused as r:
         raise ProtocolError(r.code, f"not accepted: {r.what}",
                             _locate(text, r.token) or None) from None
+
+
+def _checked_int(s: str) -> int:
+    if len(s.lstrip("-")) > MAX_INT_DIGITS:
+        raise _Refused(ErrorCode.NUMBER_TOO_LARGE, f"an integer of {len(s.lstrip('-'))} digits "
+                       f"(at most {MAX_INT_DIGITS})", s)
+    return int(s)
+
+
+def _checked_float(s: str) -> float:
+    x = float(s)
+    if not math.isfinite(x):
+        raise _Refused(ErrorCode.NUMBER_TOO_LARGE, f"the number {s[:40]}"
+                       f"{'...' if len(s) > 40 else ''} is beyond the range of a double (about "
+                       "1.8e308)", s)
+    return x
+
+
+def _loads_checking_numbers(text: str) -> Any:
+    """json.loads with a hook on every number literal (slower; for big texts whose suspect
+    digits could not be located): only real number literals are refused, with no pointer."""
+    try:
+        return json.loads(text, parse_constant=_parse_constant, parse_int=_checked_int,
+                          parse_float=_checked_float)
+    except _Refused as r:
+        raise ProtocolError(r.code, f"not accepted: {r.what}", None) from None
 
 
 def _short(exc: BaseException) -> str:

@@ -9,6 +9,7 @@ import struct
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -190,3 +191,18 @@ def test_protocol_doc_matches_the_code():
     assert re.search(r"FFW1", doc)
     for d in P.ALLOWED_DTYPES:
         assert d in doc, d
+
+
+def test_big_messages_with_number_like_strings_are_accepted():
+    """Over the pointer scan's limit (1 MiB), digit runs inside strings (base64 text such as
+    "x9e317x") are not numbers: the message parses; a real huge number is still refused."""
+    blob = "x9e317x" + "A" * (P._LOCATE_MAX + 10)
+    msg = P.parse_message(json.dumps({"type": "ping", "data": [blob]}))
+    assert msg.data["data"][0] == blob
+    for literal, words in (("1e400", "beyond the range of a double"),
+                           ("1" * (P.MAX_INT_DIGITS + 1), "digits")):
+        pad = "A" * (P._LOCATE_MAX + 10)
+        text = '{"type": "ping", "data": ["' + pad + '", ' + literal + "]}"
+        with pytest.raises(P.ProtocolError, match=words) as ei:
+            P.parse_message(text)
+        assert ei.value.code == "number_too_large"
