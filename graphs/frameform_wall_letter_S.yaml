@@ -20,7 +20,17 @@ description: >
   (load_factor; keep_collapse off: the initial wall's collapse factor, about 16 by global
   buckling, would otherwise hold every design at 16 x the load). letter_density
   measures it: the straight-bar density (length per area, Gaussian 5 cm) optimized / initial,
-  inside the letter against outside. Topology fixed (every bar kept), as frameform_wall_letter.
+  inside the letter against outside. Free topology (fixed_topology false): with a density-mode
+  letter frame.optimize optimizes the shape with every bar as above and then removes the
+  straight bars outside the letter (texture < 0.05) that the structure does not need
+  (letter_topology: one at a time, lowest texture first, each kept out only if no part comes
+  loose, the governing collapse factor stays >= 1.02 x the 1.5 load factor, and the
+  straight-bar density at every candidate stays >= 0.15 x the shaped frame's). With every
+  bar kept, the S showed in the straight bars (1.58 / 0.88) but not as built: its continuous
+  bars spread apart inside the letter so that its straight bars got longer, and with every
+  bar at its real width the wall covered 0.206 of itself inside the letter against 0.186
+  outside (1.11, Pearson 0.30; bench_letters's as-built measure). With the bars outside gone
+  the S reads in the rungs as built.
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 90}}}
   letter: {type: str, default: S}
@@ -68,7 +78,7 @@ nodes:
     in: {frames: initialize, target: $surface, art_field: letter_field}
     params: {force: [0.0, 0.0, -300.0], w_art: $w_art, art_sigma: $art_sigma,
              art_mode: $art_mode, art_gain: $art_gain, keep_collapse: false, load_factor: 1.5,
-             move_limit: $move_limit, surface_tol: $surface_tol, fixed_topology: true,
+             move_limit: $move_limit, surface_tol: $surface_tol, fixed_topology: false,
              reach_box: [2.0, 2.0, 2.0], max_iter: $max_iter}
   density:
     type: frame.letter_density

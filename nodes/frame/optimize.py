@@ -14,10 +14,8 @@ by complex step on :func:`analysis.element_matrices` (vectorized over bars, exac
 Objective (weights as in the thesis's Table 4.1):
 
 - ``w_s_to_w · (ΣV/V⁰ + alpha · C/C⁰)`` (volume over all bars, compliance fᵀu);
-- ``w_sparse · (1/|E_s|) Σ w_b ((a/a_max)² + ε²)^(1/γ)`` (approximate L0; ε = 1e-3 keeps the
-  gradient finite at a = 0; w_b = 1, except under a density-mode letter with free topology:
-  w_b = 1 − 2 s_b, s_b the letter at the bar's midpoint, so bars outside the letter go where
-  the structure does not need them and the letter keeps its own, :func:`_letter_sparsity`);
+- ``w_sparse · (1/|E_s|) Σ ((a/a_max)² + ε²)^(1/γ)`` (approximate L0; ε = 1e-3 keeps the
+  gradient finite at a = 0);
 - ``w_target · (1/k) Σ w_i (n_iᵀ(p_i − q_i))² / h²``: squared distance of node i to the tangent
   plane (q_i, n_i) at its nearest point on the target mesh, with weights
   ``w_i = 1/(1 + d⁰_i/h)`` decaying with the initial distance, h the mean initial bar length.
@@ -172,6 +170,13 @@ class OptParams:
     # density mode: the bars the density counts, "straight" (the straight bars, as
     # frame.letter_density measures) or "all" (every bar: what a person sees of the rebar)
     art_bars: str = "straight"
+    # density mode with free topology: the shape with every bar, then letter_topology removes
+    # straight bars outside the letter; the density kept at their midpoints (0: what the
+    # strength allows). On the S wall (measured on the 8 cm shape): 0 removed 370 of 376 and
+    # the S read best as built (ink 1.52 / 0.75) but Pearson(texture, log ratio) fell to 0.45
+    # (outside ratios 0.02-0.3); 0.15: 271 removed, 4.31 / 0.81, as built 1.38 / 0.66;
+    # 0.35: 188, 2.64 / 0.84, as built 1.27 / 0.58 (the S hardly reads)
+    letter_keep_density: float = 0.15
     a_max: float | None = None  # default: the largest straight-bar area of the input
     move_limit: float = 0.01  # m, per coordinate
     surface_tol: float = 0.0  # m, |n·(p − q)| ≤ this to the target's tangent planes (0: off)
@@ -614,9 +619,6 @@ class FrameProblem:
             else:
                 raise KernelError(f"frame.optimize: unknown art_mode {prm.art_mode!r}: use "
                                   "attract or density")
-        self.sparse_w = np.ones(self.ns)
-        if isinstance(self.art, DensityTarget) and not prm.fixed_topology and self.ns:
-            self.sparse_w = _letter_sparsity(frame, self.s_idx, target, art_field)
         return sol0
 
     def _init_bounds(self, reach_lo: np.ndarray, reach_hi: np.ndarray) -> None:
@@ -881,10 +883,9 @@ class FrameProblem:
         if self.ns and prm.w_sparse:
             t = a[self.s_idx] / self.a_max
             q = t * t + prm.sparse_eps**2
-            sw = self.sparse_w
-            terms["sparsity"] = prm.w_sparse * float(np.sum(sw * q ** (1 / prm.gamma))) / self.ns
+            terms["sparsity"] = prm.w_sparse * float(np.sum(q ** (1 / prm.gamma))) / self.ns
             if grad:
-                ga += (prm.w_sparse / self.ns * (1 / prm.gamma) * sw * q ** (1 / prm.gamma - 1)
+                ga += (prm.w_sparse / self.ns * (1 / prm.gamma) * q ** (1 / prm.gamma - 1)
                        * 2 * t / self.a_max)
         # target
         if self.planes is not None and prm.w_target > 0:
@@ -1387,21 +1388,77 @@ def keep_connected(frame: Frame, keep: np.ndarray, a: np.ndarray) -> np.ndarray:
     return keep
 
 
-def _letter_sparsity(frame: Frame, s_idx: np.ndarray, target, field) -> np.ndarray:
-    """Per straight bar, the weight of its sparsity term under a density-mode letter with free
-    topology: 1 − 2 s (s the artistic field at the target vertex nearest the bar's midpoint,
-    clipped to [0, 1]). Outside the letter (s = 0) the L0 term removes the bars the structure
-    does not need, as without a letter; inside it (s = 1) the same term rewards a bar's area,
-    so the letter keeps its bars: the letter shows by density through topology (the thesis's
-    "variations in densities" of bars), every removal held by the stress rows and
-    :func:`_restore_strength`."""
+def letter_topology(frame: Frame, target, field, load_factor: float, *,
+                    outside: float = 0.05, keep_density: float = 0.0, sigma: float = 0.05,
+                    strength: str = "combined", a_max: float | None = None) -> tuple[Frame, dict]:
+    """The letter by topology (issue #13, "letters a person sees"): remove the straight bars
+    outside the letter that the structure does not need, so that the letter shows by the
+    density of bars (the thesis's "variations in densities"), decided on the real frame.
+
+    Candidates: the straight bars whose midpoint's nearest target vertex has the letter
+    ``field`` below ``outside``, lowest first (stable: the frame's bar order on ties). Each is
+    removed in turn if (1) no part of the frame comes loose (:func:`keep_connected`), (2) the
+    governing collapse factor (:func:`collapse.collapse_load`, ``strength``) stays at least
+    ``load_factor`` × 1.02, and (3) the straight-bar length per area (Gaussian ``sigma``) at
+    every candidate's midpoint stays at least ``keep_density`` × that of ``frame`` (0: as many
+    as the strength allows; 0.35 keeps about half of them, spread out). Nothing else changes:
+    the fabrication rules hold as before (they are rules on the nodes and the bars left), so
+    the frame stays fabricable and holds its load factor. Returns the frame without the bars
+    (attrs['letter_removed_bars']: their end nodes) and figures."""
     from scipy.spatial import cKDTree
 
-    b = frame.bars[s_idx]
-    mid = 0.5 * (frame.nodes[b[:, 0]] + frame.nodes[b[:, 1]])
+    from .collapse import collapse_load
+    from .density import bar_density
+
+    t0 = time.perf_counter()
+    P = np.asarray(frame.nodes, float)
+    st = np.flatnonzero(frame.straight)
+    fig = {"letter_candidates": 0, "letter_removed": 0}
+    if frame.loads is None or not np.any(frame.loads) or len(st) == 0:
+        return frame, fig
+    mid = 0.5 * (P[frame.bars[st, 0]] + P[frame.bars[st, 1]])
     _, iv = cKDTree(np.asarray(target.vertices, float)).query(mid)
-    sv = np.clip(np.asarray(field, float).reshape(-1)[iv], 0.0, 1.0)
-    return 1.0 - 2.0 * sv
+    sb = np.asarray(field, float).reshape(-1)[iv]
+    sel = sb < outside
+    cand = st[sel][np.argsort(sb[sel], kind="stable")]
+    fig["letter_candidates"] = int(len(cand))
+    if len(cand) == 0:
+        return frame, fig
+
+    def sub(keep):
+        return frame.replace(bars=frame.bars[keep], bar_kind=frame.bar_kind[keep],
+                             area=frame.area[keep], diameter=frame.diameter[keep])
+
+    def factor(keep) -> float:
+        try:
+            return float(collapse_load(sub(keep), a_max, criterion=strength).factor)
+        except (KernelError, ValueError, np.linalg.LinAlgError):
+            return 0.0  # a mechanism
+
+    need = float(load_factor) * 1.02
+    cm = 0.5 * (P[frame.bars[cand, 0]] + P[frame.bars[cand, 1]])
+    rho0 = bar_density(cm, P[frame.bars[st, 0]], P[frame.bars[st, 1]], sigma)
+    rho = rho0.copy()
+    keep = np.ones(frame.n_bars, bool)
+    for b in cand:
+        contrib = bar_density(cm, P[frame.bars[[b], 0]], P[frame.bars[[b], 1]], sigma)
+        if keep_density > 0 and np.any((rho - contrib < keep_density * rho0)
+                                       & (contrib > 1e-3 * rho0)):
+            continue
+        kp = keep.copy()
+        kp[b] = False
+        if not np.array_equal(keep_connected(frame, kp, kp.astype(float)), kp):
+            continue
+        if factor(kp) >= need:
+            keep, rho = kp, rho - contrib
+    out = sub(keep)
+    attrs = {k: v for k, v in frame.attrs.items() if k not in ("bar_values", "violations")}
+    attrs["letter_removed_bars"] = frame.bars[~keep].tolist()
+    fig.update({"letter_removed": int((~keep).sum()), "letter_factor": factor(keep),
+                "letter_required": need, "letter_keep_density": float(keep_density),
+                "letter_weight_before_kg": frame.weight(), "letter_weight_after_kg": out.weight(),
+                "letter_time_s": time.perf_counter() - t0})
+    return out.replace(attrs=attrs), fig
 
 
 def _finalize(problem: FrameProblem, z: np.ndarray, prm: OptParams) -> tuple[Frame, list]:
@@ -1649,6 +1706,13 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
     1e-2..1e-1 under L-BFGS while the objective is flat to 1e-6)."""
     prm = params or OptParams()
     t0 = time.perf_counter()
+    # a density-mode letter with free topology: IPOPT on the shape with every bar, then the
+    # letter's topology on the real frame (letter_topology). The area stage on the S wall (532
+    # straight bars, each with its vanishing rows) had not finished its IPOPT run after 47 min
+    letter = (not prm.fixed_topology and prm.art_mode == "density" and prm.w_art > 0
+              and art_field is not None and target is not None)
+    if letter:
+        prm = dataclasses.replace(prm, fixed_topology=True)
     prob = FrameProblem(frame, prm, target, art_field)
     staged = bool(prm.staged) and not prm.fixed_topology and prob.ns > 0
     stage_fig: dict = {}
@@ -1687,6 +1751,14 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
     if removed_first is not None:  # the bars the area stage removed
         removed = removed_first
         out = out.replace(attrs={**out.attrs, "removed_bars": list(removed)})
+    letter_fig: dict = {}
+    if letter:
+        out, letter_fig = letter_topology(out, target, art_field, prob.lf,
+                                          keep_density=prm.letter_keep_density,
+                                          strength=prm.strength, a_max=prob.a_max)
+        removed = [*removed, *out.attrs.get("letter_removed_bars", [])]
+        out = out.replace(attrs={**out.attrs, "removed_bars": list(removed)})
+        prm = dataclasses.replace(prm, fixed_topology=False)
     rep = check_report(out, prm.fab, stress=prm.stress, a_max=prob.a_max,
                        strength=prm.strength, title="frame.optimize")
     out = coloured(out)  # bars by the von Mises ratio the checks use; unchanged if a mechanism
@@ -1705,7 +1777,7 @@ def _optimize_frame(frame: Frame, params: OptParams | None = None, target=None, 
         "initial_fabricable": init_rep.figures["fabricable"],
         "objective_terms": terms, "objective": float(sum(terms.values())),
         "last_feasible_used": used_last,
-        "staged": staged, **stage_fig,
+        "staged": staged, **stage_fig, "letter_topology": letter, **letter_fig,
     })
     report = CheckResult(title="frame.optimize", figures=fig, checks=rep.checks, table=rep.table)
     return OptResult(out, frame, report, history, z, status, msg)

@@ -1,18 +1,21 @@
 """The letter by topology (issue #13, "letters a person sees"): with a density-mode letter
-and free topology, frame.optimize's sparsity term removes straight bars outside the letter and
-keeps those inside it (per bar 1 − 2 s, :func:`optimize._letter_sparsity`); and the density
-target counting every bar (``art_bars: all``, what a person sees of the rebar)."""
+and free topology, frame.optimize optimizes the shape with every bar and then removes the
+straight bars outside the letter that the structure does not need
+(:func:`optimize.letter_topology`); and the density target counting every bar
+(``art_bars: all``, what a person sees of the rebar)."""
 
 import numpy as np
 import pytest
 
 from fabflow.nodes.errors import KernelError
-from fabflow.nodes.frame.optimize import FrameProblem, OptParams, _letter_sparsity
+from fabflow.nodes.frame.collapse import collapse_load
+from fabflow.nodes.frame.fabrication import FabParams, check_report
+from fabflow.nodes.frame.optimize import FrameProblem, OptParams, letter_topology, optimize_frame
 from tests.nodes.frame.test_letter_density import _wall_grid, _wall_plane
 
 
 def _stroke(f, tgt):
-    """A vertical stroke 10 cm wide in the wall grid's middle (1 within ±5 cm, 0 beyond ±7)."""
+    """A vertical stroke 10 cm wide in the wall grid's middle (1 within ±3 cm, 0 beyond ±7)."""
     V = np.asarray(tgt.vertices)
     xc = 0.5 * f.nodes[:, 0].max()
     return np.clip((0.07 - np.abs(V[:, 0] - xc)) / 0.04, 0, 1), xc
@@ -23,26 +26,30 @@ def _mids(f):
     return 0.5 * (f.nodes[b[:, 0]] + f.nodes[b[:, 1]])
 
 
-def test_letter_sparsity_weights():
+def test_letter_topology_on_the_real_frame():
+    """Only bars outside the stroke go, the frame stays connected and holds the factor; with
+    keep_density the removals spread out (fewer go); and the strength limits them: asked for
+    more than the frame holds, none goes."""
     f = _wall_grid(13, 6)
     tgt = _wall_plane(f.nodes)
     s, xc = _stroke(f, tgt)
-    s_idx = np.flatnonzero(f.straight)
-    w = _letter_sparsity(f, s_idx, tgt, s)
-    d = np.abs(_mids(f)[:, 0] - xc)
-    assert len(w) == len(s_idx)
-    # the midpoints lie on the target's 1 cm vertex grid: w = 1 − 2 s there exactly
-    assert np.allclose(w, 1.0 - 2.0 * np.clip((0.07 - d) / 0.04, 0, 1), atol=1e-9)
-    assert w.min() == -1.0 and w.max() == 1.0
-    assert np.all((w >= -1) & (w <= 1))
-    # only with free topology and the density mode; fixed topology or attract: all ones
-    for kw in ({"fixed_topology": True, "art_mode": "density"},
-               {"fixed_topology": False, "art_mode": "attract"}):
-        pr = FrameProblem(f, OptParams(w_art=1.0, max_iter=1, **kw), tgt, s)
-        assert np.all(pr.sparse_w == 1.0), kw
-    pr = FrameProblem(f, OptParams(w_art=1.0, art_mode="density", fixed_topology=False,
-                                   max_iter=1), tgt, s)
-    assert np.array_equal(pr.sparse_w, w)
+    d0 = np.abs(_mids(f)[:, 0] - xc)
+    g, fig = letter_topology(f, tgt, s, 1.5)
+    d1 = np.abs(_mids(g)[:, 0] - xc)
+    outside = d0 > 0.07  # s < 0.05 at the midpoint
+    assert fig["letter_candidates"] == outside.sum()
+    assert (d1 <= 0.07).sum() == (d0 <= 0.07).sum()  # every bar in and near the stroke kept
+    assert 0 < fig["letter_removed"] == f.n_bars - g.n_bars <= outside.sum()
+    assert len(g.attrs["letter_removed_bars"]) == fig["letter_removed"]
+    assert collapse_load(g).factor >= 1.5 * 1.02
+    assert fig["letter_factor"] == pytest.approx(collapse_load(g).factor)
+    chk = check_report(g, FabParams(reach_box=None), stress=True)
+    assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
+    g2, fig2 = letter_topology(f, tgt, s, 1.5, keep_density=0.5)
+    assert 0 < fig2["letter_removed"] < fig["letter_removed"]
+    f0 = collapse_load(f).factor
+    g3, fig3 = letter_topology(f, tgt, s, f0)  # 1.02 x the frame's own factor: none can go
+    assert fig3["letter_removed"] == 0 and g3.n_bars == f.n_bars
 
 
 def test_density_target_of_every_bar():
@@ -58,30 +65,33 @@ def test_density_target_of_every_bar():
         FrameProblem(f, OptParams(art_bars="continuous", **base), tgt, s)
 
 
-def test_letter_topology_removes_bars_outside_the_stroke():
-    """A 0.48 m × 0.25 m wall grid (6 continuous bars, 33 straight bars) and a vertical stroke
-    10 cm wide: with w_sparse 3 the area stage removes straight bars outside the stroke (measured
-    26 -> 16) and keeps every one inside it (7); the frame stays fabricable and holds 1.5 x its
-    load (measured 48.7 x); the straight-bar density ratio inside / outside rises (1.38)."""
-    from fabflow.nodes.frame.collapse import collapse_load
+def test_free_topology_letter_removes_bars_outside_the_stroke():
+    """A 0.48 m × 0.25 m wall grid (6 continuous bars, 33 straight bars) and a vertical stroke:
+    frame.optimize with free topology in density mode optimizes the shape (every bar), then
+    removes straight bars outside the stroke and none inside; fabricable, ≥ 1.5 × the load,
+    and the straight-bar density inside / outside rises against the fixed topology's."""
     from fabflow.nodes.frame.density import letter_density_metrics
-    from fabflow.nodes.frame.fabrication import FabParams, check_report
-    from fabflow.nodes.frame.optimize import optimize_frame
 
     f = _wall_grid(13, 6)
     tgt = _wall_plane(f.nodes)
     s, xc = _stroke(f, tgt)
-    fab = FabParams(reach_box=None)
-    prm = OptParams(w_art=1.0, art_mode="density", art_sigma=0.05, move_limit=0.05,
-                    surface_tol=0.002, fixed_topology=False, w_sparse=3.0, load_factor=1.5,
-                    keep_collapse=False, max_iter=40, fab=fab)
-    res = optimize_frame(f, prm, tgt, s)
-    d0, d1 = np.abs(_mids(f)[:, 0] - xc), np.abs(_mids(res.frame)[:, 0] - xc)
-    assert (d1 < 0.05).sum() >= (d0 < 0.05).sum()  # none inside removed
-    assert (d1 >= 0.05).sum() <= 0.75 * (d0 >= 0.05).sum()  # a quarter outside gone at least
     V = np.asarray(tgt.vertices)
-    m = letter_density_metrics(V, s, f, res.frame)
-    assert m["contrast"] > 1.2 and m["ratio_outside"] < 0.9, m
-    chk = check_report(res.frame, fab, stress=True)
+    fab = FabParams(reach_box=None)
+    kw = {"w_art": 1.0, "art_mode": "density", "art_sigma": 0.05, "move_limit": 0.05,
+          "surface_tol": 0.002, "load_factor": 1.5, "max_iter": 30, "fab": fab}
+    fixed = optimize_frame(f, OptParams(fixed_topology=True, **kw), tgt, s)
+    free = optimize_frame(f, OptParams(fixed_topology=False, **kw), tgt, s)
+    fig = free.report.figures
+    assert fig["letter_topology"] and not fixed.report.figures["letter_topology"]
+    assert fig["letter_removed"] > 0 and fig["removed_bars"] == fig["letter_removed"]
+    assert free.frame.n_bars == fixed.frame.n_bars - fig["letter_removed"]
+    d = np.abs(_mids(free.frame)[:, 0] - xc)
+    dfix = np.abs(_mids(fixed.frame)[:, 0] - xc)
+    assert (d < 0.05).sum() == (dfix < 0.05).sum()  # the same shape, none inside removed
+    m0 = letter_density_metrics(V, s, f, fixed.frame)
+    m1 = letter_density_metrics(V, s, f, free.frame)
+    assert m1["contrast"] > m0["contrast"] and m1["ratio_outside"] < m0["ratio_outside"]
+    chk = check_report(free.frame, fab, stress=True)
     assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
-    assert collapse_load(res.frame).factor >= 1.5
+    assert fig["fabricable"]
+    assert collapse_load(free.frame).factor >= 1.5
