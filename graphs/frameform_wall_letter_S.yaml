@@ -30,7 +30,12 @@ description: >
   bars spread apart inside the letter so that its straight bars got longer, and with every
   bar at its real width the wall covered 0.206 of itself inside the letter against 0.186
   outside (1.11, Pearson 0.30; bench_letters's as-built measure). With the bars outside gone
-  the S reads in the rungs as built.
+  the S reads in the rungs as built. Measured (load 1.6, 4.5 min): 272 of 376 straight bars
+  outside the letter removed, 16.31 -> 13.60 kg, straight-bar contrast 4.45 / Pearson 0.79, as
+  built 1.39 / 0.66; collapse factor 1.62 under the load as frame.optimize is handed it and
+  5.03 (global buckling) on the reloaded frame the graph outputs (frameform_optimize's reloads
+  place the 300 N on the optimized frame's highest nodes again). The same on I was not taken:
+  as built 1.34 -> 1.77, but its reloaded frame held only 1.2 x (global buckling), below 1.5.
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 90}}}
   letter: {type: str, default: S}
