@@ -44,6 +44,7 @@ inputs:
   art_sigma: {type: float, default: 0.0}
   art_mode: {type: str, default: attract}  # density: the letter as a straight-bar density target
   art_gain: {type: float, default: 0.5}  # density mode: 1 + gain x the initial density inside
+  art_bars: {type: str, default: straight}  # density mode: the bars counted (straight or all)
   w_sparse: {type: float, default: 0.1}
   fixed_topology: {type: bool, default: true}
   whole_topology: {type: bool, default: false}  # frame.topology: areas on the whole first
@@ -86,6 +87,7 @@ nodes:
     type: frame.optimize
     in: {frame: loads.units, target: $target, art_field: $art_field}
     params: {w_art: $w_art, art_sigma: $art_sigma, art_mode: $art_mode, art_gain: $art_gain,
+             art_bars: $art_bars,
              surface_tol: $surface_tol,
              w_sparse: $w_sparse, fixed_topology: $fixed_topology,
              keep_collapse: $keep_collapse, load_factor: $load_factor,

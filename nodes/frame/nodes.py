@@ -170,6 +170,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
              art_sigma: Annotated[float, Range(0.0, None)] = 0.0,
              art_mode: Literal["attract", "density"] = "attract",
              art_gain: Annotated[float, Range(0.0, None)] = 0.5,
+             art_bars: Literal["straight", "all"] = "straight",
+             letter_keep_density: Annotated[float, Range(0.0, 1.0)] = 0.15,
              a_max: Annotated[float, Range(0.0, None)] = 0.0,
              move_limit: Annotated[float, Range(1e-6, None)] = 0.01,
              surface_tol: Annotated[float, Range(0.0, None)] = 0.0,
@@ -223,6 +225,12 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
         (1 + art_gain × field) × the initial density, so the letter gathers straight bars and
         the rest of the frame keeps its density (frame.letter_density measures it)
     art_gain: density mode: the density asked for where the field is 1, over the initial, − 1
+    art_bars: density mode: the bars the density counts: straight (what frame.letter_density
+        measures) or all (every bar, continuous and straight: what a person sees of the rebar)
+    letter_keep_density: density mode with free topology: after the shape, straight bars
+        outside the letter (field < 0.05) are removed while the frame stays connected, holds
+        1.02 x load_factor and keeps this fraction of the straight-bar density at every
+        candidate (0: as many as the strength allows)
     a_max: largest straight-bar area (m²); 0: the largest straight-bar area of the input
     move_limit: max node displacement per coordinate (m)
     surface_tol: with a target: max distance of every free node from the target's tangent
@@ -276,7 +284,8 @@ def optimize(frame: Frame, target: Mesh = None, art_field: ScalarField = None, *
     op = OptParams(w_s_to_w=w_s_to_w, alpha=alpha, w_sparse=w_sparse, gamma=gamma,
                    w_target=w_target, w_reg_length=w_reg_length, w_reg_sine=w_reg_sine,
                    w_reg_cosine=w_reg_cosine, tau=tau, w_art=w_art, art_sigma=art_sigma,
-                   art_mode=art_mode, art_gain=art_gain,
+                   art_mode=art_mode, art_gain=art_gain, art_bars=art_bars,
+                   letter_keep_density=letter_keep_density,
                    a_max=a_max or None, move_limit=move_limit, surface_tol=surface_tol,
                    area_threshold=area_threshold,
                    fixed_topology=fixed_topology, stress=stress, strength=strength,

@@ -162,6 +162,9 @@ def test_letter_wall(letter):
         assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
         assert collapse_load(fr).factor >= 1.5
         assert opt.figures["ipopt_status"] in (0, 1), opt.figures["ipopt_message"]
+        if letter == "S":  # the S by topology (letter_topology): measured 272 of 376 removed
+            f = opt.figures
+            assert f["letter_topology"] and f["letter_removed"] > 0.5 * f["letter_candidates"]
 
 
 @pytest.mark.slow
