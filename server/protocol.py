@@ -216,9 +216,11 @@ CLIENT_SCHEMAS: dict[str, dict] = {
                    "propertyNames": {"pattern": r"^[A-Za-z_][A-Za-z0-9_\-]{0,127}$"}},
         "overrides": {"type": "object", "propertyNames": {"maxLength": 300}},
         "model": _MODEL,
-        "outputs": {"type": "array", "items": _NAME, "maxItems": 1000,
+        "outputs": {"type": "array", "items": _NAME, "minItems": 1, "maxItems": 1000,
                     "description": "graph outputs, node ports (node.port), nodes (their "
-                                   "first output) or graph inputs ($name)"},
+                                   "first output) or graph inputs ($name); at least one (omit "
+                                   "the field for every graph output: an empty list would "
+                                   "silently mean all, optimizers included)"},
         "array_encoding": {"enum": ["binary", "json"]},
         "buffers": _BUFFERS,
     }, (), "start a run", oneOf=[{"required": ["graph"]}, {"required": ["yaml"]}]),

@@ -206,3 +206,12 @@ def test_big_messages_with_number_like_strings_are_accepted():
         with pytest.raises(P.ProtocolError, match=words) as ei:
             P.parse_message(text)
         assert ei.value.code == "number_too_large"
+
+
+def test_a_run_with_an_empty_outputs_list_is_refused():
+    """outputs: [] is refused (it would otherwise mean every output, the optimizers too);
+    leaving the field out asks for every graph output."""
+    with pytest.raises(P.ProtocolError) as ei:
+        P.parse_message(json.dumps({"type": "run", "graph": "g", "outputs": []}))
+    assert ei.value.path == "/outputs"
+    assert P.parse_message(json.dumps({"type": "run", "graph": "g"})).type == "run"
