@@ -428,3 +428,86 @@ def test_a_polylines_input_gathers_the_curves_of_its_list():
     assert ov == {} and isinstance(inputs["curves"], Polylines)
     assert len(inputs["curves"].lines) == 2
     np.testing.assert_array_equal(inputs["curves"].lines[1], lines[1])
+
+
+# ---- every example graph, both directions, without running it ----------------------------
+def _example(t: str):
+    """A value of fabflow type ``t`` (its registered example; a list of two for list[X])."""
+    from fabflow.engine.graph import is_list_type, list_item_type
+    from fabflow.engine.types import EXAMPLES
+
+    if is_list_type(t):
+        one = _example(list_item_type(t))
+        return None if one is None else [one, _example(list_item_type(t))]
+    builtin = {"float": 0.25, "int": 3, "bool": True, "str": "text"}
+    if t in builtin:
+        return builtin[t]
+    return EXAMPLES[t]() if t in EXAMPLES else None
+
+
+@pytest.mark.parametrize("path", GRAPHS, ids=[p.stem for p in GRAPHS])
+def test_every_graph_solves_through_hops_shaped_bodies(path, registry):
+    """For every example graph, without the minutes a real run takes (fem_shell, mesh_info and
+    the stool run for real in test_hops_http): (1) Hops' body with nothing connected, and with
+    every offered input sent back at its Default (what an unconnected Hops input does), becomes
+    a run the engine accepts (Engine.explain: validated, keys made, nothing run) and keeps
+    every value the graph has; (2) a value of every output's type goes through build_response
+    as strict JSON whose geometry rhino3dm decodes again."""
+    import rhino3dm
+
+    from fabflow.engine.run import Engine
+
+    g = load_graph(path, registry=registry)
+    comp = H.component(g, path.stem)
+    d = H.describe(comp)
+    empty = H.parse_solve(json.dumps(R.solve_body(d, path.stem)))
+    assert H.translate(comp, empty) == ({}, {})
+    echoed = {}
+    for i in d["Inputs"]:
+        dv = i.get("Default")
+        if dv is None:
+            continue
+        if isinstance(dv, dict):
+            echoed[i["Name"]] = dv["InnerTree"]["{0}"]
+        else:
+            item = {"Number": R.item_double, "Integer": R.item_int, "Boolean": R.item_bool,
+                    "Text": R.item_text}[i["ParamType"]](dv)
+            echoed[i["Name"]] = [item]
+    inputs, overrides = H.translate(comp, H.parse_solve(json.dumps(
+        R.solve_body(d, path.stem, echoed))))
+    described = {f"{p['node']}.{p['name']}": p["default"] for p in g.describe()["params"]}
+    for k, v in overrides.items():
+        if k in described and not isinstance(described[k], (dict, list)):
+            assert v == described[k], (k, v, described[k])  # a Default echoed back is the same
+    required = [i["Name"] for i in d["Inputs"] if i["AtLeast"] == 1]
+    if required:  # a subgraph's own inputs (frameform_optimize): the engine names each one
+        from fabflow.engine.graph import GraphError
+
+        with pytest.raises(GraphError) as ei:
+            Engine().explain(g, inputs, overrides)
+        assert all(f"graph input {n!r}" in str(ei.value) for n in required), str(ei.value)
+    else:
+        assert Engine().explain(g, inputs, overrides), "the engine accepted the run"
+
+    outputs = {}
+    for o in g.describe()["outputs"]:
+        v = _example(str(o["type"]))
+        if v is not None:
+            outputs[o["name"]] = v
+    assert outputs or not g.outputs
+    out = H.build_response(comp, outputs, 1.0)
+    assert out["errors"] == [], out["errors"]
+    json.dumps(out, allow_nan=False)
+    n_geometry = 0
+    for entry in out["values"]:
+        for items in entry["InnerTree"].values():
+            for it in items:
+                assert isinstance(it["data"], str), it
+                if it["type"].startswith("Rhino.Geometry.") and it["type"] not in (
+                        "Rhino.Geometry.Point3d", "Rhino.Geometry.Vector3d",
+                        "Rhino.Geometry.Plane"):
+                    assert rhino3dm.CommonObject.Decode(json.loads(it["data"])) is not None, it
+                    n_geometry += 1
+    if any(o.param_type in ("Mesh", "Curve", "Geometry") for o in comp.outputs
+           if o.name in outputs):
+        assert n_geometry > 0
