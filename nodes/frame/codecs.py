@@ -154,11 +154,9 @@ def frame_png(frame: Frame, path: Path, title: str | None = None) -> Path:
     cols[viol] = (1.0, 0.0, 0.0, 1.0)
     lines = [frame.nodes[[a, b]] for a, b in frame.bars]
     colors = [tuple(c) for c in cols]
-    removed = np.asarray(frame.attrs.get("removed_bars", []), dtype=np.int64).reshape(-1, 2)
-    for a, b in removed:
-        if 0 <= a < frame.n_nodes and 0 <= b < frame.n_nodes:
-            lines.append(frame.nodes[[a, b]])
-            colors.append((0.7, 0.7, 0.7, 0.5))
+    for a, b in frame.removed_bar_pairs():
+        lines.append(frame.nodes[[a, b]])
+        colors.append((0.7, 0.7, 0.7, 0.5))
     return render.mesh_png(Path(path), np.zeros((0, 3)), np.zeros((0, 3), np.int64),
                            lines=lines, line_colors=colors,
                            points=frame.nodes[frame.support_mask.any(axis=1)],

@@ -61,6 +61,10 @@ def circle_area(diameter) -> np.ndarray:
     return np.pi * np.asarray(diameter, dtype=float) ** 2 / 4.0
 
 
+#: attrs keys holding the node pairs of removed bars (drawn grey in pictures and the editor)
+REMOVED_BAR_KEYS = ("removed_bars", "topology_removed_bars", "pruned_bars", "letter_removed_bars")
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Frame(PortType):
     """A welded bar frame.
@@ -79,7 +83,8 @@ class Frame(PortType):
     attrs: free per-frame data. Conventions: ``attrs["bar_values"]`` (b,) a scalar per bar to
         colour by (e.g. stress ratio), ``attrs["bar_values_name"]`` its name,
         ``attrs["violations"]`` bar indices to highlight, ``attrs["removed_bars"]`` (r, 2) node
-        pairs of bars removed by the optimizer (drawn grey).
+        pairs of bars removed by the optimizer (drawn grey; also ``topology_removed_bars``
+        from frame.topology and ``pruned_bars`` from frame.prune: :meth:`removed_bar_pairs`).
 
     Construct with :meth:`from_chains` unless you already have all per-bar arrays.
     """
@@ -291,6 +296,16 @@ class Frame(PortType):
                    loads=None if d.get("loads") is None else np.asarray(d["loads"], float),
                    material=d.get("material") or default_material(), attrs=d.get("attrs") or {},
                    name=d.get("name", ""))
+
+    def removed_bar_pairs(self) -> np.ndarray:
+        """(r, 2) node pairs of every bar the optimizer, frame.topology and frame.prune took
+        out (attrs ``removed_bars``, ``topology_removed_bars``, ``pruned_bars``,
+        ``letter_removed_bars``), each once; pairs naming no node of this frame are dropped."""
+        pairs = [np.asarray(self.attrs.get(k, []), dtype=np.int64).reshape(-1, 2)
+                 for k in REMOVED_BAR_KEYS]
+        P = np.sort(np.concatenate(pairs), axis=1)
+        P = P[(P >= 0).all(axis=1) & (P < self.n_nodes).all(axis=1)]
+        return np.unique(P, axis=0) if len(P) else P
 
     def bar_values(self) -> tuple[np.ndarray, str]:
         """The per-bar scalar pictures are coloured by: ``attrs['bar_values']`` or the kind."""

@@ -74,3 +74,12 @@ def test_frozen_inputs_are_not_mutated():
     out = N.optimize(f, max_iter=3)
     N.collapse_load(out.frame)
     assert f.fingerprint() == key
+
+
+def test_removed_bar_pairs_gather_every_stage_once():
+    f = grid_frame(3, 2)
+    f = f.replace(attrs={"topology_removed_bars": [[0, 1], [2, 3]], "pruned_bars": [[3, 2]],
+                         "removed_bars": [[1, 4]], "letter_removed_bars": [[0, 999]]})
+    P = f.removed_bar_pairs()
+    assert P.tolist() == [[0, 1], [1, 4], [2, 3]]  # [3, 2] is [2, 3]; node 999 does not exist
+    assert grid_frame(3, 2).removed_bar_pairs().shape == (0, 2)

@@ -644,3 +644,27 @@ def test_three_seeds_picked_in_the_editor_give_three_units(browser, editor_serve
         assert not errors.errors, errors.errors
     finally:
         ctx.close()
+
+
+def test_removed_bars_of_every_stage_are_greyed(page):
+    """Bars taken out by the optimizer (removed_bars), frame.topology (topology_removed_bars) and
+    frame.prune (pruned_bars) are drawn as grey tubes, each pair once (the stool's optimized
+    units carry the last two: 28 and 4 bars in the committed graph)."""
+    from fabflow.nodes.frame.types import grid_frame
+
+    f = grid_frame(4, 3)
+    pairs = f.bars[:5].tolist()
+    f = f.replace(bars=f.bars[5:], bar_kind=f.bar_kind[5:], area=f.area[5:],
+                  diameter=f.diameter[5:],
+                  attrs={"topology_removed_bars": pairs[:3], "pruned_bars": pairs[3:],
+                         "removed_bars": [pairs[0][::-1]]})  # the same bar again, reversed
+    assert len(f.removed_bar_pairs()) == 5
+    setup_viewer(page)
+    res = show(page, {"f": f}, {"f": "Frame"})
+    assert res["out"]["f"]["ok"], res
+    grey = page.evaluate("""() => { const out = [];
+      window.__ffv.viewer.scene.traverse((o) => {
+        if (o.isInstancedMesh && o.material.transparent && o.material.opacity < 0.5)
+          out.push(o.count); });
+      return out; }""")
+    assert grey == [5], grey

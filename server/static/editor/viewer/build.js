@@ -667,6 +667,29 @@ function tubes(P, bars, radius, colorOf, sides) {
   return im;
 }
 
+
+// Node pairs of every removed bar, each once: the optimizer's (removed_bars), frame.topology's
+// (topology_removed_bars), frame.prune's (pruned_bars) and the letter step's; drawn grey.
+const REMOVED_BAR_KEYS = ["removed_bars", "topology_removed_bars", "pruned_bars", "letter_removed_bars"];
+function removedBars(attrs, nNodes) {
+  const seen = new Set();
+  const out = [];
+  for (const key of REMOVED_BAR_KEYS) {
+    const v = attrs[key];
+    if (!v) continue;
+    const a = Array.isArray(v) ? v.flat() : Array.from(u32(v));
+    for (let i = 0; i + 1 < a.length; i += 2) {
+      const p = Math.min(a[i], a[i + 1]), q = Math.max(a[i], a[i + 1]);
+      if (!(p >= 0 && q < nNodes)) continue;
+      const id = `${p},${q}`;
+      if (seen.has(id)) continue;
+      seen.add(id);
+      out.push(p, q);
+    }
+  }
+  return new Uint32Array(out);
+}
+
 function frameParts(v, range) {
   const P = f32(v.nodes);
   const bars = u32(v.bars);
@@ -688,8 +711,8 @@ function frameParts(v, range) {
   const sides = nb > 5000 ? 4 : 10;
   const g = new THREE.Group();
   g.add(tubes(P, bars, (i) => Math.max(0.5 * (dia[i] || 0), rmin), colorOf, sides));
-  const removed = attrs.removed_bars ? u32(attrs.removed_bars) : null;
-  if (removed && removed.length) {
+  const removed = removedBars(attrs, P.length / 3);
+  if (removed.length) {
     const t = tubes(P, removed, rmin * 0.8, () => [0.65, 0.65, 0.65], 4);
     t.material.transparent = true;
     t.material.opacity = 0.45;
