@@ -56,6 +56,8 @@ __all__ = ["HopsConfig", "HopsService", "HopsHTTPServer", "DEFAULT_PORT"]
 
 DEFAULT_PORT = 6500
 LOOPBACK = ("127.0.0.1", "::1", "localhost")
+LINGER_BYTES = 64 * 2**20  # at most this much of a refused body is read (and dropped)
+LINGER_SECONDS = 3.0       # ... for at most this long
 
 
 @dataclasses.dataclass
@@ -468,9 +470,10 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(400, H.error_body(f"bad Content-Length {length[:40]!r}"))
             return
         if n > limit:
-            self.close_connection = True  # the body is not read
+            self.close_connection = True  # the body is not kept
             self._send(413, H.error_body(f"the request is {n} bytes, more than this server's "
                                          f"limit of {limit} bytes (--max-body)"))
+            self._linger(n)
             return
         body = self.rfile.read(n)
         if len(body) != n:
@@ -479,6 +482,23 @@ class _Handler(BaseHTTPRequestHandler):
         status, value = self.service.handle("POST", self.path, self.headers, body,
                                             self._client())
         self._send(status, value)
+
+    def _linger(self, n: int) -> None:
+        """After an early answer, read and drop (64 KiB at a time, nothing kept) what the
+        client is still sending, up to LINGER_BYTES or LINGER_SECONDS: closing at once would
+        reset the connection under a client still writing its body, which then sees a broken
+        pipe instead of the answer (the "lingering close" of HTTP servers)."""
+        left = min(n, LINGER_BYTES)
+        deadline = time.monotonic() + LINGER_SECONDS
+        try:
+            self.connection.settimeout(0.5)
+            while left > 0 and time.monotonic() < deadline:
+                chunk = self.rfile.read1(min(left, 65536))
+                if not chunk:
+                    break
+                left -= len(chunk)
+        except (OSError, ValueError):
+            pass
 
     def _other(self) -> None:
         self._send(405, H.error_body(f"{self.command} is not served here"))

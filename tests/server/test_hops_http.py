@@ -404,3 +404,14 @@ def test_cli_offers_hops():
     assert (cfg.port, cfg.deadline, cfg.token, cfg.host) == (0, 30.0, "t", "127.0.0.1")
     a = build_parser().parse_args(["hops", "--host", "0.0.0.0"])
     assert hops_main(a) == 2  # refuses a non-loopback interface without --allow-remote
+
+
+def test_an_oversized_body_gets_its_answer_not_a_broken_pipe(bt_server):
+    """The 413 comes before the body is read; the server then drops what the client is still
+    sending (lingering close), so the client reads the answer instead of a reset: this failed
+    now and then under load before (BrokenPipeError in the client's sendall)."""
+    _, h = bt_server
+    for size in (2 << 20, 8 << 20, 8 << 20, 16 << 20):
+        st, r = h.request("POST", "/solve", b"x" * size, {"Content-Type": "application/json"})
+        assert st == 413 and "more than this server's limit" in " ".join(r["errors"]), (size, r)
+    assert h.get("/")[0] == 200  # and it keeps serving
