@@ -25,7 +25,6 @@ import threading
 import traceback
 from collections.abc import Callable
 from importlib.metadata import version
-from pathlib import Path
 from typing import Any
 
 import websockets
@@ -40,6 +39,7 @@ from fabflow.engine.registry import Registry, default_registry
 from fabflow.engine.run import Engine, Event, EventKind
 
 from .library import GraphLibrary
+from .listen import LOOPBACK, ConfigError, check_listen
 from .machine import (
     Action,
     Bridge,
@@ -62,28 +62,11 @@ log = logging.getLogger("fabflow.server")
 __all__ = ["ServerConfig", "BridgeServer", "GraphLibrary", "run_server", "check_config",
            "ConfigError"]
 
-LOOPBACK = ("127.0.0.1", "::1", "localhost")
-
-
-class ConfigError(ValueError):
-    pass
-
 
 def check_config(cfg: ServerConfig) -> list[str]:
     """Raise ConfigError for unsafe settings; return warnings to print."""
-    warnings = []
-    if cfg.host not in LOOPBACK:
-        if not cfg.allow_remote:
-            raise ConfigError(
-                f"refusing to listen on {cfg.host!r}: the bridge runs graphs for whoever "
-                "connects. Use --allow-remote (and --token) to listen beyond this machine.")
-        warnings.append(
-            f"WARNING: listening on {cfg.host}:{cfg.port}, reachable from other machines. "
-            + ("A token is required." if cfg.token else
-               "No --token is set: anyone who can reach this port can run graphs."))
-    for d in cfg.graphs:
-        if not Path(d).is_dir():
-            raise ConfigError(f"--graphs {d!r}: not a folder")
+    warnings = check_listen(cfg.host, cfg.port, cfg.allow_remote, cfg.token, cfg.graphs,
+                            "the bridge runs")
     if cfg.max_message_size < 1024:
         raise ConfigError("--max-message-size must be at least 1024 bytes")
     return warnings

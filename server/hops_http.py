@@ -49,13 +49,13 @@ from fabflow.engine.types import fingerprint, jsonable
 
 from . import hops as H
 from .library import GraphLibrary
+from .listen import ConfigError, check_listen
 
 log = logging.getLogger("fabflow.server.hops")
 
 __all__ = ["HopsConfig", "HopsService", "HopsHTTPServer", "DEFAULT_PORT"]
 
 DEFAULT_PORT = 6500
-LOOPBACK = ("127.0.0.1", "::1", "localhost")
 LINGER_BYTES = 64 * 2**20  # at most this much of a refused body is read (and dropped)
 LINGER_SECONDS = 3.0       # ... for at most this long
 
@@ -78,23 +78,10 @@ class HopsConfig:
     max_jobs: int = 16                 # runs queued or running over all sessions
 
 
-class ConfigError(ValueError):
-    pass
-
-
 def check_config(cfg: HopsConfig) -> list[str]:
     """Raise ConfigError for unsafe settings; return warnings to print."""
-    out = []
-    if cfg.host not in LOOPBACK:
-        if not cfg.allow_remote:
-            raise ConfigError(f"refusing to listen on {cfg.host!r}: the Hops endpoints run "
-                              "graphs for whoever connects. Use --allow-remote (and --token).")
-        out.append(f"WARNING: listening on {cfg.host}:{cfg.port}, reachable from other machines."
-                   + (" A token is required." if cfg.token else
-                      " No --token is set: anyone who can reach this port can run graphs."))
-    for d in cfg.graphs:
-        if not Path(d).is_dir():
-            raise ConfigError(f"--graphs {d!r}: not a folder")
+    out = check_listen(cfg.host, cfg.port, cfg.allow_remote, cfg.token, cfg.graphs,
+                       "the Hops endpoints run")
     if cfg.deadline <= 0:
         raise ConfigError("--deadline must be positive")
     return out

@@ -34,6 +34,8 @@ from typing import Any
 
 from fabflow.engine import assets as _assets
 
+from .listen import LOOPBACK
+
 __all__ = ["StaticSite", "HttpReply", "DEFAULT_STATIC_ROOT", "CONTENT_TYPES", "TOKEN_COOKIE",
            "check_origin"]
 
@@ -41,7 +43,6 @@ DEFAULT_STATIC_ROOT = Path(__file__).resolve().parent / "static"
 TOKEN_COOKIE = "fabflow_token"
 MAX_TARGET = 2048          # characters of a request target (path and query)
 MAX_FILE = 64 * 2**20      # largest static file served
-LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
 
 CONTENT_TYPES = {
     ".html": "text/html; charset=utf-8",
@@ -113,7 +114,7 @@ def check_origin(headers: Any, loopback_only: bool) -> str | None:
     host = hosts[0].strip().lower() if hosts else ""
     if loopback_only and host:
         name = host.rsplit(":", 1)[0] if not host.startswith("[") else host[1:host.find("]")]
-        if name not in LOOPBACK_NAMES:
+        if name not in LOOPBACK:
             return f"host {host!r} is not this server's loopback address"
     origins = _header(headers, "Origin")
     if not origins:
