@@ -286,7 +286,16 @@ def ink_line(out: dict) -> str:
             f"5 cm): inside / outside {c0['contrast']:.2f} -> {c1['contrast']:.2f}, "
             f"Pearson(texture, ink) {c0['pearson']:.2f} -> {c1['pearson']:.2f} (initial -> "
             f"optimized; bars cover {c1['inside']:.3f} of the wall inside the letter, "
-            f"{c1['outside']:.3f} outside)")
+            f"{c1['outside']:.3f} outside){_built_line(out)}")
+
+
+def _built_line(out: dict) -> str:
+    """frame.letter_density's own as-built figures (rebar_coverage: welds count twice)."""
+    m = out["density"][0].figures
+    if "built_contrast" not in m:
+        return ""
+    return (f"; frame.letter_density as built {m['built_contrast_initial']:.2f} -> "
+            f"{m['built_contrast']:.2f}, Pearson {m['built_pearson']:.2f}")
 
 
 CRITERIA = (("factor_yield", "first yield"), ("factor_member_buckling", "member buckling"),

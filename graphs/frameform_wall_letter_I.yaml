@@ -4,30 +4,34 @@ description: >
   The letter I on the bulged wall with the thesis's grid (15 continuous bars x 21 straight-bar
   levels, 1.5 m, 300 N on the top edge, B500B 6 mm; FrameForm I adds branching continuous bars
   where the gaps between the 15 bars exceed the 10.5 cm longest straight bar, else most gaps
-  would get no straight bar). FrameForm II with the artistic term in density mode: the straight-bar
-  density (length per area with each bar's current length, as letter_density measures it;
-  Gaussian art_sigma = 5 cm) is asked to reach 1 + art_gain times the initial density where
-  field.texture's letter is 1 and to keep the initial density outside it (log-ratio least
-  squares), so straight bars slide along the continuous bars into the strokes and the continuous
-  bars inside a stroke zigzag so that its straight bars run diagonally (longer bars per area).
-  art_gain 2 (3 x the initial density asked for in the letter): the fabrication rules and the
-  move limit let the letter reach far less than asked (measured inside / outside: S 1.50, I 1.60;
-  I with art_gain 1: 1.48), so the ask is set high; the nodes slide along the wall (surface_tol: at most 3 mm from
-  its tangent planes) within a 5 cm move limit. The stress rows hold at 1.5 x the design load
-  (load_factor; keep_collapse off: the initial wall's collapse factor, about 16 by global
-  buckling, would otherwise hold every design at 16 x the load). letter_density
-  measures it: the straight-bar density (length per area, Gaussian 5 cm) optimized / initial,
-  inside the letter against outside. Topology fixed (every bar kept), as frameform_wall_letter.
+  would get no straight bar). FrameForm II with the artistic term in density mode: the density
+  of every bar, continuous and straight (art_bars all: what a person sees of the rebar; length
+  per area with each bar's current length, Gaussian art_sigma = 5 cm), is asked to reach
+  1 + art_gain times the initial density where field.texture's letter is 1 and to keep the
+  initial density outside it (log-ratio least squares). The continuous bars gather into the
+  stroke and zigzag there, so its straight bars run diagonally; the nodes slide along the wall
+  (surface_tol: at most 3 mm from its tangent planes) within a 5 cm move limit. The stress rows
+  hold at 1.5 x the design load (load_factor; keep_collapse off: the initial wall's collapse
+  factor, about 16 by global buckling, would otherwise hold every design at 16 x the load).
+  frame.letter_density measures it: the straight-bar density (length per area, Gaussian 5 cm)
+  optimized / initial, inside the letter against outside (the issue's measure), and the share
+  of the wall every bar covers as built. Measured (2026-12-24, load 0.7, 4.0 min, acceptable
+  stop after 290 iterations): straight-bar contrast 1.49, Pearson 0.73; as built 1.03 -> 1.49,
+  Pearson 0.88; collapse factor 18.6 (global buckling). Counting the straight bars alone
+  (art_bars straight, art_gain 2) gave 1.64 / 0.93 in the straight bars but 1.34 / 0.65 as
+  built: a fainter I. Topology fixed (every bar kept): the S's letter_topology left this
+  frame at 1.2 x the load, below 1.5.
 inputs:
   surface: {type: Mesh, default: {node: mesh.primitive, params: {shape: wall, resolution: 90}}}
   letter: {type: str, default: I}
   w_art: {type: float, default: 1.0}
   art_sigma: {type: float, default: 0.05}
   art_mode: {type: str, default: density}
-  art_gain: {type: float, default: 2.0}
+  art_gain: {type: float, default: 1.0}
+  art_bars: {type: str, default: all}
   move_limit: {type: float, default: 0.05}
   surface_tol: {type: float, default: 0.003}
-  max_iter: {type: int, default: 400}  # I stopped at IPOPT's acceptable level after 265 (frame.optimize v10)
+  max_iter: {type: int, default: 400}  # art_bars all, art_gain 1: acceptable stop after 290
 nodes:
   supports:
     type: fem.supports
@@ -64,7 +68,8 @@ nodes:
     type: frameform_optimize.yaml
     in: {frames: initialize, target: $surface, art_field: letter_field}
     params: {force: [0.0, 0.0, -300.0], w_art: $w_art, art_sigma: $art_sigma,
-             art_mode: $art_mode, art_gain: $art_gain, keep_collapse: false, load_factor: 1.5,
+             art_mode: $art_mode, art_gain: $art_gain, art_bars: $art_bars, keep_collapse: false,
+             load_factor: 1.5,
              move_limit: $move_limit, surface_tol: $surface_tol, fixed_topology: true,
              reach_box: [2.0, 2.0, 2.0], max_iter: $max_iter}
   density:

@@ -13,6 +13,11 @@ A letter "shows" when the density rises where the texture is high and not elsewh
 :func:`letter_density_metrics` samples ρ of the initial and the optimized frame at the
 surface's vertices and compares the ratio ρ_opt/ρ_init inside the letter (texture > 0.5) with
 the ratio outside it (texture < 0.05), and correlates the texture with log(ratio).
+
+As built a person sees every bar, continuous and straight: :func:`rebar_coverage` is the share
+of the surface the bars cover (diameter × length per area, the same kernel) and
+:func:`built_metrics` compares it inside and outside the letter, with no reference to the
+initial frame.
 """
 
 from __future__ import annotations
@@ -21,13 +26,16 @@ import numpy as np
 
 from fabflow.nodes.errors import KernelError
 
-__all__ = ["bar_density", "density_ratio", "letter_density_metrics", "DensityTarget"]
+__all__ = ["bar_density", "density_ratio", "letter_density_metrics", "rebar_coverage",
+           "kernel_mass", "built_metrics", "DensityTarget"]
 
 
 def bar_density(points: np.ndarray, ends_a: np.ndarray, ends_b: np.ndarray, sigma: float,
-                n_quad: int = 8, chunk: int = 2048) -> np.ndarray:
+                n_quad: int = 8, chunk: int = 2048,
+                weights: np.ndarray | None = None) -> np.ndarray:
     """ρ at ``points`` (n, 3) of the segments (ends_a[i], ends_b[i]) (m, 3): length per area
-    (1/m) with a 2D Gaussian kernel of standard deviation ``sigma`` (m)."""
+    (1/m) with a 2D Gaussian kernel of standard deviation ``sigma`` (m); with ``weights``
+    (m,) each segment's length counts that many times (its diameter: the area it covers)."""
     X = np.asarray(points, float).reshape(-1, 3)
     A = np.asarray(ends_a, float).reshape(-1, 3)
     B = np.asarray(ends_b, float).reshape(-1, 3)
@@ -42,6 +50,8 @@ def bar_density(points: np.ndarray, ends_a: np.ndarray, ends_b: np.ndarray, sigm
     t, w = np.polynomial.legendre.leggauss(n_q)
     t, w = 0.5 * (t + 1), 0.5 * w
     Q = (A[:, None] + t[None, :, None] * (B - A)[:, None]).reshape(-1, 3)  # (m n_q, 3)
+    if weights is not None:
+        L = L * np.broadcast_to(np.asarray(weights, float).reshape(-1), L.shape)
     W = (L[:, None] * w[None]).reshape(-1)
     c = 1.0 / (2 * np.pi * sigma**2)
     out = np.zeros(len(X))
@@ -120,6 +130,75 @@ def letter_density_metrics(vertices: np.ndarray, texture: np.ndarray, initial, o
             "n_outside": int(out.sum()), "n_sampled": int(ok.sum()), "sigma": float(sigma),
             "density_initial_median": float(np.median(r0[ok])),
             "density_optimized_median": float(np.median(r1[ok]))}
+
+
+def rebar_coverage(points: np.ndarray, frame, sigma: float) -> np.ndarray:
+    """The share of the surface the frame's bars cover as built, seen from the front, around
+    ``points`` (n, 3): every bar, continuous and straight alike, counted with the area it
+    covers (diameter × length), smoothed by the Gaussian of :func:`bar_density` (width
+    ``sigma``, m). Dimensionless, in [0, 1] while bars do not overlap (6 mm bars 5 cm apart:
+    0.12); rebar is rebar, so this is what a person sees of the frame from a few metres."""
+    P = np.asarray(frame.nodes, float)
+    b = np.asarray(frame.bars)
+    d = np.broadcast_to(np.asarray(frame.diameter, float).reshape(-1), (len(b),))
+    return bar_density(points, P[b[:, 0]], P[b[:, 1]], sigma, weights=d)
+
+
+def kernel_mass(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
+                sigma: float) -> np.ndarray:
+    """∫_S G_σ(|x − y|) dy over the surface (vertices, faces) at ``points``, by vertex areas
+    (a third of each adjacent triangle): 1 far inside, about 1/2 on a straight edge. Points
+    with a mass near 1 are at least about 2σ from the surface's border, where a smoothed
+    measure is not thinned by the kernel reaching past the edge."""
+    from scipy.spatial import cKDTree
+
+    V = np.asarray(vertices, float).reshape(-1, 3)
+    F = np.asarray(faces, np.int64).reshape(-1, 3)
+    X = np.asarray(points, float).reshape(-1, 3)
+    ar = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]),
+                              axis=1)
+    A = np.bincount(F.reshape(-1), weights=np.repeat(ar / 3.0, 3), minlength=len(V))
+    D = cKDTree(V).sparse_distance_matrix(cKDTree(X), 6.0 * sigma, output_type="coo_matrix")
+    g = A[D.row] * np.exp(-0.5 * (D.data / sigma) ** 2) / (2 * np.pi * sigma**2)
+    return np.bincount(D.col, weights=g, minlength=len(X))
+
+
+def built_metrics(vertices: np.ndarray, faces: np.ndarray, texture: np.ndarray, initial,
+                  optimized, sigma: float = 0.05, inside: float = 0.5, outside: float = 0.05,
+                  min_mass: float = 0.95) -> dict:
+    """How a letter shows in the frame as built (:func:`rebar_coverage`, every bar at its
+    real diameter), initial and optimized: the mean coverage inside the letter (texture >
+    ``inside``) over the mean outside it (< ``outside``), ``built_contrast``, and the Pearson
+    correlation of texture and coverage, ``built_pearson``, at the surface's vertices at
+    least about 2σ from its border (:func:`kernel_mass` ≥ ``min_mass``). Unlike
+    :func:`letter_density_metrics` this compares with nothing but the frame itself: a
+    letter that only the straight bars carry, while the continuous bars cover the wall
+    evenly, shows far less here. On the letter wall S (6 mm, σ 5 cm) an S that reads at
+    thumbnail size measured 1.93 / 0.91; one that read as rungs only, 1.48 / 0.71 (welds
+    overlap and count twice here: a raster of the bars, which unites them, gave 1.83 / 0.90
+    and 1.39 / 0.66)."""
+    X = np.asarray(vertices, float).reshape(-1, 3)
+    s = np.asarray(texture, float).reshape(-1)
+    if s.shape[0] != X.shape[0]:
+        raise KernelError(f"built_metrics: {s.shape[0]} texture values for {X.shape[0]} "
+                          f"vertices: give one value per vertex")
+    ok = kernel_mass(X, X, faces, sigma) >= min_mass
+    ins, out = ok & (s > inside), ok & (s < outside)
+    if not ins.any() or not out.any():
+        raise KernelError(f"built_metrics: {int(ins.sum())} vertices inside the letter and "
+                          f"{int(out.sum())} outside, away from the border: the texture must "
+                          f"have both")
+    res: dict = {}
+    for key, fr in (("initial", initial), ("optimized", optimized)):
+        c = rebar_coverage(X, fr, sigma)
+        sfx = "" if key == "optimized" else "_initial"
+        res[f"built_inside{sfx}"] = float(c[ins].mean())
+        res[f"built_outside{sfx}"] = float(c[out].mean())
+        res[f"built_contrast{sfx}"] = float(c[ins].mean() / c[out].mean())
+        res[f"built_pearson{sfx}"] = (float(np.corrcoef(s[ok], c[ok])[0, 1])
+                                      if np.std(c[ok]) > 0 and np.std(s[ok]) > 0 else 0.0)
+    res["built_n_sampled"] = int(ok.sum())
+    return res
 
 
 class DensityTarget:
@@ -238,18 +317,21 @@ class DensityTarget:
         if not grad:
             return f, None
         dv = 2.0 * r / (rho + self.eps) / self.f0  # ∂f/∂ρ_v
-        # ρ_v = Σ g(|x_v − y|), y = A + t (B − A): ∂g/∂y = g (x_v − y)/σ² (the truncation's
-        # constant has no gradient; pairs beyond the cut have g = 0)
-        R = (self.X[v] - Q[qi]) * (dv[v] * g / self.sigma**2)[:, None]
-        ts = self.t[iq]
-        m = len(self.ends)
-        gA = np.zeros((m, 3))
-        gB = np.zeros((m, 3))
-        for a in range(3):
-            gA[:, a] = np.bincount(b, weights=R[:, a] * (1 - ts), minlength=m)
-            gB[:, a] = np.bincount(b, weights=R[:, a] * ts, minlength=m)
+        # ρ_v = Σ g(|x_v − y_q|), y_q = A + t_q (B − A): ∂g/∂y_q = g (x_v − y_q)/σ² (the
+        # truncation's constant has no gradient; pairs beyond the cut have g = 0), so per
+        # quadrature point ∂f/∂y_q = (Σ_v w x_v − y_q Σ_v w)/σ² with w = dv_v g: four sums
+        # over the pairs (the wall S with every bar: 3.9 M pairs, 0.20 → 0.09 s)
+        m, nq = len(self.ends), len(self.t)
+        wd = g * dv[v]
+        s1 = np.bincount(qi, weights=wd, minlength=m * nq)
+        Xv = self.X[v]
+        sX = np.stack([np.bincount(qi, weights=wd * Xv[:, a], minlength=m * nq)
+                       for a in range(3)], axis=1)
+        dQ = ((sX - Q * s1[:, None]) / self.sigma**2).reshape(m, nq, 3)
+        gA = np.einsum("q,mqa->ma", 1.0 - self.t, dQ)
+        gB = np.einsum("q,mqa->ma", self.t, dQ)
         if self.current:  # g ∝ L: ∂L/∂B = −∂L/∂A = E/L
-            gl = np.bincount(b, weights=dv[v] * g, minlength=m) / np.maximum(L, 1e-300)
+            gl = s1.reshape(m, nq).sum(axis=1) / np.maximum(L, 1e-300)
             u = E / np.maximum(L, 1e-300)[:, None]
             gA -= gl[:, None] * u
             gB += gl[:, None] * u

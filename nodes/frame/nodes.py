@@ -348,13 +348,16 @@ class LetterDensity:
     ratio: ScalarField
 
 
-@node("frame.letter_density", version=1)
+@node("frame.letter_density", version=2)
 def letter_density(initial: Frame, optimized: Frame, field: ScalarField, *,
                    sigma: Annotated[float, Range(1e-4, None)] = 0.05,
                    inside: Annotated[float, Range(0.0, 1.0)] = 0.5,
                    outside: Annotated[float, Range(0.0, 1.0)] = 0.05,
                    ctx: Context | None = None) -> LetterDensity:
-    """How a letter shows in the optimized frame's straight-bar density.
+    """How a letter shows in the optimized frame's straight-bar density (the issue's measure:
+    the ratio optimized / initial inside the letter over outside, ``contrast``, and
+    ``pearson_log_ratio``), and as built (``built_contrast``, ``built_pearson``: the share of
+    the wall every bar covers at its real diameter, inside over outside, as a person sees it).
 
     initial: the frame before optimization (lists map over units)
     optimized: the optimized frame
@@ -370,6 +373,8 @@ def letter_density(initial: Frame, optimized: Frame, field: ScalarField, *,
     with kernel_errors():
         m = _density.letter_density_metrics(V, field.values, initial, optimized, sigma=sigma,
                                             inside=inside, outside=outside)
+        m.update(_density.built_metrics(V, field.mesh.faces, field.values, initial, optimized,
+                                        sigma=sigma, inside=inside, outside=outside))
         ratio = _density.density_ratio(V, initial, optimized, sigma)[0]
     ok = np.isfinite(ratio)
     rep = Report(title=f"frame.letter_density ({field.name or 'field'})", figures=m,

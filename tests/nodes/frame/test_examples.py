@@ -139,11 +139,13 @@ def _assert_holds(out, safety_factor=1.5):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)  # a thesis-grid wall: 6-11 min at load 4-6 on the 2 cores
-# measured (art_gain 2, 5 cm move limit, the crossing rows chosen again when a KS pair comes
-# near, L-BFGS curvature floor 0.1): S acceptable stop after 229 iterations, 1.50 / 0.86; I
-# acceptable stop after 265 (was the 301 cap: the one KS row of the far pairs violated after
-# most steps), 1.64 / 0.93
+@pytest.mark.timeout(1800)  # a thesis-grid wall: S and I together 15.5 min at load 1
+# measured 2026-12-24 (every bar counted, art_gain 1, 5 cm move limit): S acceptable stop
+# after 273 iterations, straight bars 4.09 / 0.79, as built (frame.letter_density's
+# built_*) 1.86 / 0.92, collapse 3.19; I after 290, 1.49 / 0.73, as built 1.55 / 0.88,
+# collapse 18.6. With the straight bars alone counted the straight-bar figures were as high
+# (S 4.45 / 0.79, I 1.64 / 0.93) but the walls as built showed rungs, not an S (1.48 / 0.71),
+# and a faint I (1.41 / 0.68): the as-built Pearson >= 0.8 tells the two apart
 @pytest.mark.parametrize("letter", ["S", "I"])
 def test_letter_wall(letter):
     """Issue #13 item 4 on the thesis's grids (15 x 19 for S, 15 x 21 for I): the letter shows
@@ -156,13 +158,16 @@ def test_letter_wall(letter):
     (den,) = out["density"]
     m = den.figures
     assert m["contrast"] >= 1.3 and m["pearson_log_ratio"] >= 0.5, m
+    # and as built, every bar at its real width: what a person sees
+    assert m["built_contrast"] >= 1.4 and m["built_pearson"] >= 0.8, m
+    assert m["built_contrast_initial"] < 1.1  # the initial wall shows no letter
     prm = FabParams(reach_box=(2.0, 2.0, 2.0))
     for fr, opt in zip(out["optimized"], out["optimization"], strict=True):
         chk = check_report(fr, prm, stress=True)
         assert chk.figures["fabricable"], [n for n, c in chk.checks.items() if not c["passed"]]
         assert collapse_load(fr).factor >= 1.5
         assert opt.figures["ipopt_status"] in (0, 1), opt.figures["ipopt_message"]
-        if letter == "S":  # the S by topology (letter_topology): measured 272 of 376 removed
+        if letter == "S":  # the S by topology (letter_topology): measured 238 of 327 removed
             f = opt.figures
             assert f["letter_topology"] and f["letter_removed"] > 0.5 * f["letter_candidates"]
 

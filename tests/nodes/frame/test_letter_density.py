@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from fabflow.nodes.errors import KernelError
-from fabflow.nodes.frame.density import bar_density, letter_density_metrics
+from fabflow.nodes.frame.density import (
+    bar_density,
+    built_metrics,
+    kernel_mass,
+    letter_density_metrics,
+    rebar_coverage,
+)
 from fabflow.nodes.frame.optimize import ArtPotential
 from fabflow.nodes.frame.types import Frame
 from fabflow.nodes.types import Mesh
@@ -92,6 +98,84 @@ def _plane(n: int = 31, half: float = 0.3) -> Mesh:
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), \
         idx[1:, 1:].ravel()
     return Mesh(V, np.r_[np.c_[a, b, d], np.c_[a, d, c]])
+
+
+def test_rebar_coverage_is_diameter_over_spacing():
+    # parallel 6 mm bars s apart cover d/s of the surface (as ρ = 1/s above, times d); the
+    # continuous bars at x = ±0.6 are 6σ from the nearest sample point (mass e^-18)
+    s = 0.05
+    fr = _frame(np.arange(-16, 17) * s)
+    X = _grid_points(0.2, 5)
+    assert np.allclose(rebar_coverage(X, fr, s), 0.006 / s, rtol=1e-6)
+    # a bar twice as thick covers twice as much
+    fr2 = fr.replace(diameter=np.full(fr.n_bars, 0.012))
+    assert np.allclose(rebar_coverage(X, fr2, s), 0.012 / s, rtol=1e-6)
+
+
+def test_kernel_mass_inside_on_an_edge_and_in_a_corner():
+    # the Gaussian's mass over a square (lumped vertex areas, h = 0.4σ): 1 in the middle,
+    # Φ(0) = 1/2 on a straight edge, 1/4 in a corner, Φ(2) = 0.97725 at 2σ from an edge.
+    # Across an edge the lumped areas are the trapezoid rule, error h²/12·|f'| at the cut
+    # (1.4e-3 at 2σ: f' = 2φ(2)/σ² there); a corner vertex has 1 or 2 triangles, not 1/4 of
+    # a square (2e-3): 3e-3 covers both
+    mesh = _plane(31, 0.3)
+    sig = 0.05
+    X = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.3, 0.3, 0.0], [0.2, 0.0, 0.0]])
+    m = kernel_mass(X, mesh.vertices, mesh.faces, sig)
+    assert m == pytest.approx([1.0, 0.5, 0.25, 0.97725], abs=3e-3)
+
+
+def test_built_metrics_see_every_bar():
+    # the top half with its straight bars twice as dense: coverage d/s → 2d/s, so the
+    # letter (y > 3σ) shows 2 × as built; the same frame twice shows nothing
+    s = 0.05
+    mesh = _plane(31, 0.3)
+    V = mesh.vertices
+    y0 = np.arange(-16, 17) * s
+    y1 = np.r_[y0[y0 <= 0], np.arange(1, 33) * s / 2]
+    tex = np.where(V[:, 1] > 3 * s, 1.0, np.where(V[:, 1] < -3 * s, 0.0, 0.3))
+    m = built_metrics(V, mesh.faces, tex, _frame(y0), _frame(y1), sigma=s)
+    assert m["built_contrast"] == pytest.approx(2.0, abs=2e-3)
+    assert m["built_inside"] == pytest.approx(2 * 0.006 / s, rel=2e-3)
+    assert m["built_contrast_initial"] == pytest.approx(1.0, abs=1e-6)
+    # the bars are long lines here: coverage d Σ_i φ((y − y_i)/σ)/σ (about d/s (1 + Φ(y/σ))):
+    # its Pearson with the texture over the sampled vertices, most of them in the 0.3 band
+    from scipy.stats import norm
+
+    ok = np.all(np.abs(V[:, :2]) <= 0.2 + 1e-9, axis=1)
+    lines = norm.pdf((V[ok, 1][:, None] - y1[None]) / s).sum(axis=1)
+    expect = np.corrcoef(tex[ok], lines)[0, 1]
+    assert m["built_pearson"] == pytest.approx(expect, abs=1e-6)
+    # only vertices about 2σ inside the border are sampled (|x|, |y| ≤ 0.2: 21 × 21)
+    assert m["built_n_sampled"] == 21 * 21
+    with pytest.raises(KernelError, match="texture values"):
+        built_metrics(V, mesh.faces, tex[:-1], _frame(y0), _frame(y1))
+    with pytest.raises(KernelError, match="inside the letter"):
+        built_metrics(V, mesh.faces, np.zeros(len(V)), _frame(y0), _frame(y1))
+
+
+def test_built_coverage_matches_a_raster_of_the_bars():
+    # independent: bench_letters's ink_image draws every bar at its real width into a 1.5 mm
+    # raster (welds united, antialiased), blurred by the same Gaussian; the two agree where
+    # bars do not overlap: straight bars at jittered heights (at least 1.6 cm apart) between
+    # two continuous bars
+    from scipy.ndimage import gaussian_filter, map_coordinates
+
+    from bench.bench_letters import INK_PX, ink_image
+    from bench.bench_letters import _plane as front_plane
+    from fabflow.nodes.types import ScalarField
+
+    rng = np.random.default_rng(3)
+    fr = _frame(np.arange(-14, 15) * 0.028 + rng.uniform(-0.006, 0.006, 29))
+    mesh = _plane(61, 0.6)
+    fld = ScalarField(np.zeros(len(mesh.vertices)), "vertex", mesh)
+    img, lo = ink_image(fr, fld, INK_PX)
+    _, _, u, v = front_plane(fld)
+    X = _grid_points(0.25, 11)
+    ink = map_coordinates(gaussian_filter(img, 0.05 / INK_PX, mode="constant"),
+                          [(X @ v - lo[1]) / INK_PX, (X @ u - lo[0]) / INK_PX], order=1)
+    # the raster's antialiasing and pixel rounding of a 4-pixel line: 3 % of d
+    assert rebar_coverage(X, fr, 0.05) == pytest.approx(ink, rel=0.03)
 
 
 def test_art_potential_is_a_local_smoothing_of_the_field():
