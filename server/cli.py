@@ -45,19 +45,45 @@ def _size(text: str) -> int:
         raise argparse.ArgumentTypeError(f"not a size: {text!r} (e.g. 256MiB)") from None
 
 
-def add_serve_arguments(p: argparse.ArgumentParser) -> None:
+def add_listener_arguments(p: argparse.ArgumentParser, *, port: int, port_help: str,
+                           token_help: str, graphs_help: str) -> None:
+    """The flags every fabflow listener shares (the bridge, ``fabflow hops``): where it
+    listens, its token, the folders it offers and reads (the rule is in listen.py)."""
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to listen on (default 127.0.0.1; others need --allow-remote)")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"default {DEFAULT_PORT}")
+    p.add_argument("--port", type=int, default=port, help=port_help)
     p.add_argument("--allow-remote", action="store_true",
                    help="allow listening on a non-loopback interface (prints a warning)")
-    p.add_argument("--token", default=None,
-                   help="shared secret every client must send in its hello "
-                        "(default: $FABFLOW_TOKEN)")
-    p.add_argument("--graphs", action="append", default=None, metavar="DIR",
-                   help="folder of graph files the server offers (repeatable; default graphs/)")
+    p.add_argument("--token", default=None, help=token_help)
+    p.add_argument("--graphs", action="append", default=None, metavar="DIR", help=graphs_help)
     p.add_argument("--allow-read", action="append", default=[], metavar="DIR",
                    help="extra folder nodes may read files from (the graphs folders always are)")
+
+
+def add_executor_arguments(p: argparse.ArgumentParser, *, cache_help: str) -> None:
+    """Where a listener's node functions run, and its sessions' memory cache."""
+    p.add_argument("--executor", choices=("serial", "process", "dask"), default="process",
+                   help="where node functions run (default process: cancellable workers)")
+    p.add_argument("--workers", type=int, default=None, help="executor workers (default: cores)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (--executor dask)")
+    p.add_argument("--session-cache", type=_size, default=512 * 2**20, metavar="BYTES",
+                   help=cache_help)
+
+
+def add_plugin_arguments(p: argparse.ArgumentParser) -> None:
+    """Extra node modules and the log level."""
+    p.add_argument("--nodes-module", "--plugin", dest="nodes_module", action="append",
+                   default=[], metavar="MODULE",
+                   help="also register the nodes of this importable module (repeatable)")
+    p.add_argument("--log-level", default="INFO")
+
+
+def add_serve_arguments(p: argparse.ArgumentParser) -> None:
+    add_listener_arguments(
+        p, port=DEFAULT_PORT, port_help=f"default {DEFAULT_PORT}",
+        token_help="shared secret every client must send in its hello (default: "
+                   "$FABFLOW_TOKEN)",
+        graphs_help="folder of graph files the server offers (repeatable; default graphs/)")
     p.add_argument("--allow-inline", action="store_true",
                    help="accept inline YAML graphs from clients (safe YAML; files still "
                         "restricted to the allowed folders)")
@@ -66,24 +92,16 @@ def add_serve_arguments(p: argparse.ArgumentParser) -> None:
                         "edited graphs (protocol 1.1 save_graph, run with model)")
     p.add_argument("--max-message-size", type=_size, default=256 * 2**20, metavar="BYTES",
                    help="largest incoming message (default 256MiB)")
-    p.add_argument("--executor", choices=("serial", "process", "dask"), default="process",
-                   help="where node functions run (default process: cancellable workers)")
-    p.add_argument("--workers", type=int, default=None, help="executor workers (default: cores)")
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address (--executor dask)")
+    add_executor_arguments(p, cache_help="memory cache of each session (default 512MiB)")
     p.add_argument("--max-runs", type=int, default=4,
                    help="runs executing at once over all clients (default 4)")
-    p.add_argument("--session-cache", type=_size, default=512 * 2**20, metavar="BYTES",
-                   help="memory cache of each session (default 512MiB)")
     p.add_argument("--grace", type=float, default=30.0,
                    help="seconds a disconnected session keeps running and buffering events "
                         "for its client to reconnect (default 30)")
     p.add_argument("--hops", type=int, default=None, metavar="PORT",
                    help="also serve the graphs to Grasshopper's Hops component over HTTP on this "
                         "port (the same host, token and folders; docs/grasshopper.md)")
-    p.add_argument("--nodes-module", "--plugin", dest="nodes_module", action="append",
-                   default=[], metavar="MODULE",
-                   help="also register the nodes of this importable module (repeatable)")
-    p.add_argument("--log-level", default="INFO")
+    add_plugin_arguments(p)
 
 
 def add_send_arguments(p: argparse.ArgumentParser) -> None:

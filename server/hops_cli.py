@@ -25,43 +25,23 @@ from typing import Any
 __all__ = ["add_hops_arguments", "hops_main", "start_hops", "config_from_args"]
 
 
-def _size(text: str) -> int:
-    from .cli import _size as size
-
-    return size(text)
-
-
 def add_hops_arguments(p: argparse.ArgumentParser) -> None:
+    from .cli import _size, add_executor_arguments, add_listener_arguments, add_plugin_arguments
     from .hops_http import DEFAULT_PORT
 
-    p.add_argument("--host", default="127.0.0.1",
-                   help="interface to listen on (default 127.0.0.1; others need --allow-remote)")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT,
-                   help=f"default {DEFAULT_PORT}; 0 picks a free port (printed)")
-    p.add_argument("--allow-remote", action="store_true",
-                   help="allow listening on a non-loopback interface (prints a warning)")
-    p.add_argument("--token", default=None,
-                   help="shared secret every request must carry (default: $FABFLOW_TOKEN): "
-                        "URL path /t/<token>/..., or Hops' API Key (header RhinoComputeKey)")
-    p.add_argument("--graphs", action="append", default=None, metavar="DIR",
-                   help="folder of graph files offered as functions (repeatable; default graphs/)")
-    p.add_argument("--allow-read", action="append", default=[], metavar="DIR",
-                   help="extra folder nodes may read files from (the graphs folders always are)")
+    add_listener_arguments(
+        p, port=DEFAULT_PORT, port_help=f"default {DEFAULT_PORT}; 0 picks a free port (printed)",
+        token_help="shared secret every request must carry (default: $FABFLOW_TOKEN): URL "
+                   "path /t/<token>/..., or Hops' API Key (header RhinoComputeKey)",
+        graphs_help="folder of graph files offered as functions (repeatable; default graphs/)")
     p.add_argument("--max-body", type=_size, default=256 * 2**20, metavar="BYTES",
                    help="largest request body (default 256MiB)")
     p.add_argument("--deadline", type=float, default=90.0,
                    help="seconds a solve waits for its run before answering with the last "
                         "finished result and a warning (Hops gives up after 100 s; default 90)")
-    p.add_argument("--executor", choices=("serial", "process", "dask"), default="process",
-                   help="where node functions run (default process: cancellable workers)")
-    p.add_argument("--workers", type=int, default=None, help="executor workers (default: cores)")
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address (--executor dask)")
-    p.add_argument("--session-cache", type=_size, default=512 * 2**20, metavar="BYTES",
-                   help="memory cache of each (graph, client) session (default 512MiB)")
-    p.add_argument("--plugin", "--nodes-module", dest="nodes_module", action="append",
-                   default=[], metavar="MODULE",
-                   help="also register the nodes of this importable module (repeatable)")
-    p.add_argument("--log-level", default="INFO")
+    add_executor_arguments(p, cache_help="memory cache of each (graph, client) session "
+                                         "(default 512MiB)")
+    add_plugin_arguments(p)
 
 
 def config_from_args(args: argparse.Namespace) -> Any:

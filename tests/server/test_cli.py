@@ -117,3 +117,19 @@ def test_send_failures(served, tmp_path, capsys):
     assert "graph_invalid" in err and "invalid.yaml:" in err
     assert send(served, "sleep", "--timeout", "0.3") == 1
     assert "timed out" in capsys.readouterr().err
+
+
+def test_serve_and_hops_read_their_shared_flags_alike():
+    # the listening, executor and plugin flags are defined once (server/cli.py) for both
+    from fabflow.server.hops_cli import add_hops_arguments
+
+    argv = ["--host", "0.0.0.0", "--allow-remote", "--token", "t0k", "--graphs", "g1",
+            "--graphs", "g2", "--allow-read", "r", "--executor", "serial", "--workers", "2",
+            "--scheduler", "tcp://x:1", "--session-cache", "1MiB", "--plugin", "m1",
+            "--nodes-module", "m2", "--log-level", "DEBUG"]
+    a, b = parse(add_serve_arguments, argv), parse(add_hops_arguments, argv)
+    shared = ("host", "allow_remote", "token", "graphs", "allow_read", "executor", "workers",
+              "scheduler", "session_cache", "nodes_module", "log_level")
+    assert {k: getattr(a, k) for k in shared} == {k: getattr(b, k) for k in shared}
+    assert a.session_cache == 2**20 and a.nodes_module == ["m1", "m2"]
+    assert (a.port, b.port) == (8765, 6500)  # each listener its own default port
