@@ -101,8 +101,8 @@ def frame_strength(frame: Frame, a_ref: np.ndarray | None = None, K: float = 1.2
     st.sigma_cr, st.phi = st_ref.sigma_cr, st_ref.phi  # N_c/N_cr with the buckling section
     with np.errstate(divide="ignore", invalid="ignore"):
         st.amp = np.where(st.phi < 1, 1.0 / (1.0 - st.phi), np.inf)
-    sig = np.abs(st.sigma_N)[:, None] + st.amp[:, None] * st.sigma_M
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"):  # past N_cr: inf × 0 where a bar has no moment
+        sig = np.abs(st.sigma_N)[:, None] + st.amp[:, None] * st.sigma_M
         st.sigma = np.where(np.isfinite(sig), sig, np.inf)
         st.von_mises = np.sqrt(st.sigma**2 + 3 * st.tau**2)
     gb = (global_buckling(frame, sol=sol) if global_stability else

@@ -684,7 +684,7 @@ def _strength_checks(frame: Frame, res, a_ref: np.ndarray, prm: FabParams, stren
         bad = r - 1.0 > prm.tol
         out["global_buckling"] = {"passed": not bad, "count": int(bad), "rows": 1,
                                   "worst": r, "bound": 1.0, "sense": "<=", "unit": "ratio",
-                                  "bars": [], "description": "design load / global elastic "
+                                  "bars": [], "description": "load checked / global elastic "
                                   "buckling load (lowest λ of K + λ K_g)"}
         figures["global_buckling_factor"] = lam
     return out
@@ -692,10 +692,13 @@ def _strength_checks(frame: Frame, res, a_ref: np.ndarray, prm: FabParams, stren
 
 def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool = True,
                  a_max: float | None = None, title: str = "frame.check",
-                 strength: str = "combined") -> CheckResult:
+                 strength: str = "combined", safety_factor: float = 1.0) -> CheckResult:
     """Evaluate every rule (and, with loads, the stress bounds) into a :class:`CheckResult`.
     ``strength``: the stress rules, ``combined`` (bending, amplification, torsion, global
-    buckling) or ``axial`` (the thesis's), see :func:`_strength_checks`.
+    buckling) or ``axial`` (the thesis's), see :func:`_strength_checks`. The stress rules hold
+    at ``safety_factor`` × the frame's loads (the frame analysed under the factored loads, so
+    the amplification of compression members' moments grows with it): they pass exactly when
+    :func:`collapse.collapse_load` of the same criterion is at least ``safety_factor``.
 
     checks: {rule: {passed, count, worst, bound, unit, bars | nodes}}; figures: totals;
     table: one row per rule. Stress rows are skipped when the frame has no loads.
@@ -711,7 +714,13 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
     figures = {"nodes": frame.n_nodes, "bars": frame.n_bars,
                "straight_bars": int(frame.straight.sum()), "chains": len(frame.chains),
                "weight_kg": frame.weight()}
+    if not (np.isfinite(safety_factor) and safety_factor >= 1.0):
+        raise KernelError(f"frame.check: safety_factor must be at least 1 (the stress rules "
+                          f"hold at that multiple of the design load), got {safety_factor}")
     if stress and frame.loads is not None and np.any(frame.loads):
+        figures["safety_factor"] = float(safety_factor)
+        if safety_factor != 1.0:
+            frame = frame.replace(loads=np.asarray(frame.loads, float) * safety_factor)
         try:
             res = analyze(frame)
         except KernelError as e:
@@ -721,6 +730,8 @@ def check_report(frame: Frame, params: FabParams | None = None, *, stress: bool 
             amax = float(a_max) if a_max is not None else float(frame.area.max())
             a_ref = np.where(frame.straight, amax, frame.area)
             checks.update(_strength_checks(frame, res, a_ref, prm, strength, figures))
+            if "global_buckling_factor" in figures:  # λ on the design load, not the factored
+                figures["global_buckling_factor"] *= float(safety_factor)
     table = [["rule", "passed", "count", "worst", "bound", "unit"]]
     for name, c in checks.items():
         w, bd = c.get("worst"), c.get("bound")

@@ -95,7 +95,7 @@ def analyze(frame: Frame, *, ctx: Context | None = None) -> _analysis.FrameAnaly
         return _analysis.analyze(frame)
 
 
-@node("frame.check", version=3)
+@node("frame.check", version=4)
 def check(frame: Frame, *,
           alpha_bend: _Degrees = FAB.alpha_bend,
           eps_plane: _PlaneDegrees = FAB.eps_plane,
@@ -110,6 +110,7 @@ def check(frame: Frame, *,
           a_max: Annotated[float, Range(0.0, None)] = 0.0,
           K_buckling: _KBuckling = FAB.K_buckling,
           strength: Literal["combined", "axial"] = "combined",
+          safety_factor: Annotated[float, Range(1.0, None)] = 1.0,
           ctx: Context | None = None) -> Report:
     """FrameForm fabrication rules (the optimizer's constraints, same implementation).
 
@@ -129,12 +130,15 @@ def check(frame: Frame, *,
     strength: combined = von Mises at both bar ends (axial + bending amplified in compression
         members, torsion) + Euler member buckling + global elastic buckling; axial = the
         thesis's |σ_axial| < σ_yield and Euler buckling only
+    safety_factor: the strength rules hold at this multiple of the design load (1: at the
+        design load; 1.5: passes exactly when frame.collapse_load is at least 1.5)
     """
     ctx = ctx or Context()
     prm = fab_params(alpha_bend, eps_plane, straight_min, straight_max, cont_min, alpha_back,
                      alpha_forw, crossing_factor, reach_box, K_buckling)
     with kernel_errors():
-        rep = check_report(frame, prm, stress=stress, a_max=a_max or None, strength=strength)
+        rep = check_report(frame, prm, stress=stress, a_max=a_max or None, strength=strength,
+                           safety_factor=safety_factor)
     if not rep.figures["fabricable"]:
         ctx.warn("frame.check: not fabricable: " + rep.violated())
     return _report(rep)
