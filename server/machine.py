@@ -520,31 +520,39 @@ class Bridge:
                                   f"{', '.join(names[:50]) or 'none'})", path, re_id)
         return p
 
+    def _graph_job(self, conn: Conn, msg: P.Message, call: Callable[[], dict],
+                   then: str | Callable[[dict], None], graph_at: str = "/graph") -> None:
+        """Run ``call`` (a lookup and a ``self.graphs`` method: file I/O) off the event loop,
+        its GraphError a protocol error at ``graph_at`` and its EditError one at /model;
+        ``then`` is the reply's type (the result merged into it) or a function of the
+        result."""
+        def job() -> dict:
+            try:
+                return call()
+            except GraphError as exc:
+                raise graph_error(exc, msg.id, graph_at) from None
+            except EditError as exc:
+                raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID, str(exc), "/model",
+                                      msg.id) from None
+
+        if isinstance(then, str):
+            kind = then
+
+            def then(out: dict) -> None:
+                self._reply(conn, self._re(msg, {"type": kind, **jsonable(out, "null")}))
+
+        self._do(Offload(conn, job, then, msg.id))
+
     def _get_graph(self, conn: Conn, msg: P.Message) -> None:
         name = msg.data["graph"]
-
-        def job() -> dict:
-            p = self._lookup(name, msg.id, "/graph")
-            try:
-                return self.graphs.source(p, self.config.allow_edit)
-            except GraphError as exc:
-                raise graph_error(exc, msg.id, "/graph") from None
-
-        self._do(Offload(conn, job, lambda d: self._reply(
-            conn, self._re(msg, {"type": "graph_source", **jsonable(d, "null")})), msg.id))
+        self._graph_job(conn, msg, lambda: self.graphs.source(
+            self._lookup(name, msg.id, "/graph"), self.config.allow_edit), "graph_source")
 
     def _validate_graph(self, conn: Conn, msg: P.Message) -> None:
         d = msg.data
-
-        def job() -> dict:
-            p = self._lookup(d["graph"], msg.id, "/graph") if "graph" in d else None
-            try:
-                return self.graphs.validate(p, d.get("model"))
-            except GraphError as exc:
-                raise graph_error(exc, msg.id, "/graph") from None
-
-        self._do(Offload(conn, job, lambda out: self._reply(
-            conn, self._re(msg, {"type": "validation", **jsonable(out, "null")})), msg.id))
+        self._graph_job(conn, msg, lambda: self.graphs.validate(
+            self._lookup(d["graph"], msg.id, "/graph") if "graph" in d else None,
+            d.get("model")), "validation")
 
     def _save_graph(self, conn: Conn, msg: P.Message) -> None:
         d = msg.data
@@ -553,18 +561,13 @@ class Bridge:
                                   "this server does not save graphs (start it with "
                                   "--allow-edit); download the YAML instead", None, msg.id)
 
-        def job() -> dict:
+        def call() -> dict:
             p = self._lookup(d["graph"], msg.id, "/graph")
             try:
                 return self.graphs.save(p, d["model"])
             except PermissionError as exc:
                 raise P.ProtocolError(P.ErrorCode.EDIT_NOT_ALLOWED,
                                       f"cannot save {d['graph']!r}: {exc}", "/graph",
-                                      msg.id) from None
-            except GraphError as exc:
-                raise graph_error(exc, msg.id, "/model") from None
-            except EditError as exc:
-                raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID, str(exc), "/model",
                                       msg.id) from None
 
         def then(out: dict) -> None:
@@ -573,25 +576,14 @@ class Bridge:
                 log.info("saved graph %s (%s)", out["name"], out["file"])
             self._reply(conn, self._re(msg, {"type": "saved", **out}))
 
-        self._do(Offload(conn, job, then, msg.id))
+        self._graph_job(conn, msg, call, then, graph_at="/model")
 
     def _render_graph(self, conn: Conn, msg: P.Message) -> None:
         """What save_graph would write, without writing (allowed without --allow-edit: the
         editor's "save as" downloads it)."""
         d = msg.data
-
-        def job() -> dict:
-            p = self._lookup(d["graph"], msg.id, "/graph")
-            try:
-                return self.graphs.render(p, d["model"])
-            except GraphError as exc:
-                raise graph_error(exc, msg.id, "/graph") from None
-            except EditError as exc:
-                raise P.ProtocolError(P.ErrorCode.GRAPH_INVALID, str(exc), "/model",
-                                      msg.id) from None
-
-        self._do(Offload(conn, job, lambda out: self._reply(
-            conn, self._re(msg, {"type": "rendered", **jsonable(out, "null")})), msg.id))
+        self._graph_job(conn, msg, lambda: self.graphs.render(
+            self._lookup(d["graph"], msg.id, "/graph"), d["model"]), "rendered")
 
     def _list_nodes(self, conn: Conn, msg: P.Message) -> None:
         cat = jsonable(self.registry.catalogue(), "null")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import threading
 from pathlib import Path
 
@@ -92,3 +93,14 @@ async def connect(server: ServerThread, **kw) -> AsyncClient:
 
 def assert_schema_clean(client: AsyncClient) -> None:
     assert client.schema_problems == [], client.schema_problems
+
+
+@contextlib.contextmanager
+def grace(server, seconds: float, after: float = 0.5):
+    """The shared server's reconnect grace set to ``seconds`` for a test (a dropped client
+    must find its session), and back to ``after`` (the module's short grace) afterwards."""
+    server.server.config.grace = seconds
+    try:
+        yield
+    finally:
+        server.server.config.grace = after

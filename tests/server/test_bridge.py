@@ -12,7 +12,7 @@ from fabflow.nodes.types import Mesh
 from fabflow.server import protocol as P
 from fabflow.server.client import BridgeError, Client
 
-from .conftest import arun, assert_schema_clean, connect
+from .conftest import arun, assert_schema_clean, connect, grace
 
 
 def grid_mesh(n: int = 10) -> Mesh:
@@ -249,11 +249,8 @@ def test_reconnect_replays_missed_events(server):
         assert any(e["seq"] > seen for e in h.events)
         assert_schema_clean(c)
         await c.close()
-    server.server.config.grace = 2.0
-    try:
+    with grace(server, 2.0):
         arun(main())
-    finally:
-        server.server.config.grace = 0.5
 
 
 def test_resume_unknown_session_gives_a_new_one(server):

@@ -26,6 +26,8 @@ import pytest
 
 from fabflow.server import protocol as P
 
+from .conftest import grace
+
 GH = Path(__file__).resolve().parents[2] / "clients" / "grasshopper"
 
 
@@ -216,8 +218,7 @@ def _drop(client):
 
 
 def test_dropped_connection_mid_run_resumes_the_session(server, fc):
-    server.server.config.grace = 5.0
-    try:
+    with grace(server, 5.0):
         gh = FakeComponent(fc, url=server.url, graph="sleep",
                            params=["nap.seconds=1.0", "nap.steps=20"], run=True)
         gh.solve()
@@ -237,14 +238,11 @@ def test_dropped_connection_mid_run_resumes_the_session(server, fc):
         gh.solve(run=True)
         view = gh.pump()
         assert view["result"]["counts"] == {"cached": 1}
-    finally:
-        server.server.config.grace = 0.5
 
 
 def test_bridge_client_resume_replays_without_duplicates(server, fc):
     fb = sys.modules["fabflow_bridge"]
-    server.server.config.grace = 5.0
-    try:
+    with grace(server, 5.0):
         with fb.BridgeClient(server.url) as c:
             events = []
             threading.Timer(0.25, _drop, args=(c,)).start()
@@ -259,16 +257,13 @@ def test_bridge_client_resume_replays_without_duplicates(server, fc):
             for e in events:
                 if e["type"] not in ("result", "reconnected"):
                     assert P.check_server_message(e) == [], e
-    finally:
-        server.server.config.grace = 0.5
 
 
 def test_a_silent_connection_counts_as_dropped(server, fc):
     # the server stops answering (its event loop is blocked for 1.2 s, as if the network had
     # gone without a FIN): two heartbeats without an answer, the client reconnects and resumes
     fb = sys.modules["fabflow_bridge"]
-    server.server.config.grace = 5.0
-    try:
+    with grace(server, 5.0):
         with fb.BridgeClient(server.url, heartbeat=0.2) as c:
             threading.Timer(0.15, server.loop.call_soon_threadsafe,
                             args=(time.sleep, 1.2)).start()
@@ -276,8 +271,6 @@ def test_a_silent_connection_counts_as_dropped(server, fc):
             res = c.run("sleep", overrides={"nap.seconds": 0.5, "nap.steps": 5})
             assert res["ok"] and res["outputs"] == {"out": 1}, res
             assert res["reconnects"] >= 1 and c.resumed >= 1 and time.time() - t0 < 10
-    finally:
-        server.server.config.grace = 0.5
 
 
 def test_expired_session_sends_the_run_again(server, fc):
@@ -295,8 +288,7 @@ def test_expired_session_sends_the_run_again(server, fc):
 
 def test_cancel_while_disconnected_reaches_the_server(server, fc):
     fb = sys.modules["fabflow_bridge"]
-    server.server.config.grace = 5.0
-    try:
+    with grace(server, 5.0):
         with fb.BridgeClient(server.url) as c:
             def drop_then_cancel():
                 _drop(c)
@@ -305,8 +297,6 @@ def test_cancel_while_disconnected_reaches_the_server(server, fc):
             t0 = time.time()
             res = c.run("sleep", run_id="gh-cancel-drop", overrides={"nap.seconds": 20})
             assert res["cancelled"] and time.time() - t0 < 8
-    finally:
-        server.server.config.grace = 0.5
 
 
 def test_unknown_graph_and_unreachable_server_show_errors(server, fc):

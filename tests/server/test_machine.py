@@ -410,11 +410,17 @@ def test_inline_graphs_open_nothing_outside_the_roots(canary):
 
 # ---------------------------------------------------------------------------------------------
 # protocol 1.1 (the editor): refusals are decided before any file is touched
-def test_editor_messages_refused_without_allow_edit(tmp_path):
+def _one_graph(tmp_path):
+    """A folder with the graph ``one``: y = bt.add(x = 1)."""
     g = tmp_path / "g"
     g.mkdir()
     (g / "one.yaml").write_text("fabflow: 1\nname: one\ninputs:\n  x: {type: float, default: 1}"
                                 "\nnodes:\n  a: {type: bt.add, in: {a: $x}}\noutputs:\n  y: a\n")
+    return g
+
+
+def test_editor_messages_refused_without_allow_edit(tmp_path):
+    g = _one_graph(tmp_path)
     h = Harness(graphs=[str(g)], allow_edit=False, allow_inline=False)
     ws, hello = h.open({})
     assert hello["version"] == "1.1" and hello["allow_edit"] is False
@@ -437,10 +443,7 @@ def test_editor_messages_refused_without_allow_edit(tmp_path):
 
 
 def test_editor_run_with_model_and_node_outputs(tmp_path):
-    g = tmp_path / "g"
-    g.mkdir()
-    (g / "one.yaml").write_text("fabflow: 1\nname: one\ninputs:\n  x: {type: float, default: 1}"
-                                "\nnodes:\n  a: {type: bt.add, in: {a: $x}}\noutputs:\n  y: a\n")
+    g = _one_graph(tmp_path)
     h = Harness(graphs=[str(g)], allow_edit=True, allow_inline=False)
     ws, hello = h.open({})
     assert hello["allow_edit"] is True and "edit" in hello["capabilities"]

@@ -268,11 +268,26 @@ def _front_waist_points(mesh, cam_pos, z=0.225, angles=(-50.0, 0.0, 50.0)):
     return out
 
 
-def test_seed_clicks_lie_on_the_mesh_and_give_three_units(page):
+def _stool_shown(page, resolution: int):
+    """The viewer on its test page showing the stool primitive; returns the Mesh."""
     setup_viewer(page)
     surface = run_yaml("fabflow: 1\nname: s\nnodes:\n  m: {type: mesh.primitive, params: "
-                       "{shape: stool, resolution: 64}}\noutputs:\n  m: m\n")["m"]
+                       f"{{shape: stool, resolution: {resolution}}}}}\noutputs:\n  m: m\n")["m"]
     show(page, {"surface": surface}, {"surface": "Mesh"})
+    return surface
+
+
+def _drag(page, a, b, steps=20, bulge=0.0):
+    page.mouse.move(*a)
+    page.mouse.down()
+    for t in np.linspace(0, 1, steps)[1:]:
+        page.mouse.move(a[0] + t * (b[0] - a[0]),
+                        a[1] + t * (b[1] - a[1]) - bulge * np.sin(np.pi * t))
+    page.mouse.up()
+
+
+def test_seed_clicks_lie_on_the_mesh_and_give_three_units(page):
+    surface = _stool_shown(page, 64)
     page.evaluate("window.__ffv.viewer.setPickMode('seeds')")
     cam = page.evaluate("window.__ffv.viewer.getCamera()")
     for p in _front_waist_points(surface, cam["position"]):
@@ -285,11 +300,7 @@ def test_seed_clicks_lie_on_the_mesh_and_give_three_units(page):
     assert float(np.max(dist)) < 1e-6 * size, dist
     # drag the middle seed along the surface: it stays on the mesh
     a = _project(page, seeds[1])
-    page.mouse.move(*a)
-    page.mouse.down()
-    for k in range(1, 6):
-        page.mouse.move(a[0] + 4 * k, a[1] - 3 * k)
-    page.mouse.up()
+    _drag(page, a, (a[0] + 20, a[1] - 15), steps=6)  # five moves of (4, -3) px
     moved = page.evaluate("window.__ffv.seeds")
     assert len(moved) == 3 and np.linalg.norm(np.subtract(moved[1], seeds[1])) > 1e-3
     dist = mesh_distance(surface, moved)
@@ -314,22 +325,10 @@ def test_seed_clicks_lie_on_the_mesh_and_give_three_units(page):
     assert len(page.evaluate("window.__ffv.seeds")) == 2
 
 
-def _drag(page, a, b, steps=20, bulge=0.0):
-    page.mouse.move(*a)
-    page.mouse.down()
-    for t in np.linspace(0, 1, steps)[1:]:
-        page.mouse.move(a[0] + t * (b[0] - a[0]),
-                        a[1] + t * (b[1] - a[1]) - bulge * np.sin(np.pi * t))
-    page.mouse.up()
-
-
 def test_drawn_strokes_are_accepted_by_sculpt_decompose(page):
     from fabflow.nodes.sculpt.nodes import decompose
 
-    setup_viewer(page)
-    surface = run_yaml("fabflow: 1\nname: s\nnodes:\n  m: {type: mesh.primitive, params: "
-                       "{shape: stool, resolution: 32}}\noutputs:\n  m: m\n")["m"]
-    show(page, {"surface": surface}, {"surface": "Mesh"})
+    surface = _stool_shown(page, 32)
     page.evaluate("window.__ffv.viewer.setPickMode('strokes', {style: 'short'})")
     cam = page.evaluate("window.__ffv.viewer.getCamera()")
     # two strokes across the front: one above the waist, one below
